@@ -1,0 +1,771 @@
+"""Bulk writer of rosbag2 bags with MCAP storage.
+
+The offline engine produces every message of a run at once, as numpy columns. Writing them
+one by one through a generic serializer and bag writer costs a few microseconds per message,
+which dominates a sweep (16 runs x 13 topics x 18,000 messages). This module therefore
+
+* serializes fixed-layout messages (all varying fields primitive, strings and sequences
+  constant per topic) in bulk: a template message is serialized once with
+  ``rosbags``' CDR serializer and the varying fields are written into a
+  ``(n_messages, size)`` byte array at offsets computed from the CDR alignment rules
+  (:class:`FixedLayout`);
+* writes MCAP files chunk by chunk from numpy record arrays (:class:`BagWriter`): one
+  topic per chunk, chunks of about ``chunk_bytes``, with message indexes, chunk indexes,
+  statistics and summary offsets, plus the rosbag2 ``metadata.yaml``.
+
+The file layout follows the MCAP specification (https://mcap.dev/spec) and the records
+that the rosbag2 MCAP storage plugin writes (profile ``ros2``, schema encoding
+``ros2msg``, message encoding ``cdr``, a ``rosbag2`` metadata record). Chunks of different
+topics overlap in time, which the specification allows; indexed readers (rosbag2,
+``rosbags``) merge them in log-time order, and a reader that asks for one topic only reads
+that topic's chunks.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import shutil
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import yaml
+
+from .errors import BagWriterError
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping, Sequence
+
+    from numpy.typing import ArrayLike, NDArray
+    from rosbags.typesys.store import Typestore
+
+__all__ = [
+    "BagWriter",
+    "FixedLayout",
+    "fcev_msg_dir",
+    "fcev_typestore",
+]
+
+_MAGIC = b"\x89MCAP0\r\n"
+_OP_HEADER = 0x01
+_OP_FOOTER = 0x02
+_OP_SCHEMA = 0x03
+_OP_CHANNEL = 0x04
+_OP_MESSAGE = 0x05
+_OP_CHUNK = 0x06
+_OP_MESSAGE_INDEX = 0x07
+_OP_CHUNK_INDEX = 0x08
+_OP_STATISTICS = 0x0B
+_OP_METADATA = 0x0C
+_OP_METADATA_INDEX = 0x0D
+_OP_SUMMARY_OFFSET = 0x0E
+_OP_DATA_END = 0x0F
+
+#: Bytes of a message record before its payload: opcode, length, channel id, sequence,
+#: log time, publish time.
+_MESSAGE_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8
+
+_PRIMITIVES: dict[str, str] = {
+    "bool": "u1",
+    "byte": "u1",
+    "char": "u1",
+    "int8": "i1",
+    "uint8": "u1",
+    "int16": "<i2",
+    "uint16": "<u2",
+    "int32": "<i4",
+    "uint32": "<u4",
+    "int64": "<i8",
+    "uint64": "<u8",
+    "float32": "<f4",
+    "float64": "<f8",
+}
+
+_TIME_TYPE = "builtin_interfaces/msg/Time"
+_NS_PER_S = 1_000_000_000
+
+# Default QoS offered by the engine's publishers (rosbag2 v9 notation, rclpy defaults:
+# keep last 10, reliable, volatile, infinite durations).
+_INFINITE = {"sec": 9223372036, "nsec": 854775807}
+_DEFAULT_QOS: list[dict[str, Any]] = [
+    {
+        "history": "keep_last",
+        "depth": 10,
+        "reliability": "reliable",
+        "durability": "volatile",
+        "deadline": dict(_INFINITE),
+        "lifespan": dict(_INFINITE),
+        "liveliness": "automatic",
+        "liveliness_lease_duration": dict(_INFINITE),
+        "avoid_ros_namespace_conventions": False,
+    },
+]
+
+
+def fcev_msg_dir() -> Path:
+    """Directory with the ``fcev_msgs`` ``.msg`` files.
+
+    Returns
+    -------
+    pathlib.Path
+        ``share/fcev_msgs/msg`` of an installed workspace (ament index) if there is one,
+        else ``src/fcev_msgs/msg`` of the source tree this module belongs to.
+
+    Raises
+    ------
+    BagWriterError
+        If neither directory exists.
+    """
+    try:
+        from ament_index_python.packages import (  # noqa: PLC0415
+            PackageNotFoundError,
+            get_package_share_directory,
+        )
+
+        try:
+            share = Path(get_package_share_directory("fcev_msgs")) / "msg"
+            if share.is_dir():
+                return share
+        except (PackageNotFoundError, ValueError, LookupError, OSError):
+            pass
+    except ImportError:
+        pass
+    source = Path(__file__).resolve().parents[2] / "fcev_msgs" / "msg"
+    if source.is_dir():
+        return source
+    msg = f"fcev_msgs message definitions not found (looked in the ament index and {source})"
+    raise BagWriterError(msg)
+
+
+def fcev_typestore(msg_dir: Path | None = None) -> Typestore:
+    """ROS 2 Jazzy type store with the ``fcev_msgs`` types registered.
+
+    Parameters
+    ----------
+    msg_dir : pathlib.Path, optional
+        Directory of the ``.msg`` files; :func:`fcev_msg_dir` when omitted.
+
+    Returns
+    -------
+    rosbags.typesys.store.Typestore
+        Type store for serialization and message definitions.
+    """
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: PLC0415
+
+    directory = fcev_msg_dir() if msg_dir is None else Path(msg_dir)
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    types: dict[str, Any] = {}
+    for path in sorted(directory.glob("*.msg")):
+        types.update(get_types_from_msg(path.read_text(encoding="utf-8"), f"fcev_msgs/msg/{path.stem}"))
+    if not types:
+        msg = f"no .msg files in {directory}"
+        raise BagWriterError(msg)
+    typestore.register(types)
+    return typestore
+
+
+def _align(pos: int, size: int) -> int:
+    return (pos + size - 1) // size * size
+
+
+@dataclass(frozen=True)
+class _Field:
+    offset: int
+    dtype: np.dtype[Any]
+
+
+class FixedLayout:
+    """CDR byte layout of a message type whose varying fields are primitives.
+
+    Parameters
+    ----------
+    typestore : rosbags.typesys.store.Typestore
+        Type store that knows ``msgtype`` and its dependencies.
+    msgtype : str
+        Message type, e.g. ``fcev_msgs/msg/Site1Coupling``.
+    constants : mapping of str to object, optional
+        Values of fields that are the same in every message of a topic, by dotted path
+        (``header.frame_id``, ``direction``, ``present``). Strings must be constant
+        (their length moves later offsets); sequences must be empty.
+
+    Notes
+    -----
+    Offsets follow XCDR1 (the ROS 2 default, little endian): a 4-byte encapsulation
+    header, then each primitive aligned to its size (at most 8) relative to the end of
+    the header, strings as uint32 length (including the terminating NUL) plus bytes,
+    sequences as uint32 count plus elements. The template is serialized by
+    ``typestore.serialize_cdr`` so that the constant parts are exactly ``rosbags``'.
+    """
+
+    def __init__(
+        self,
+        typestore: Typestore,
+        msgtype: str,
+        constants: Mapping[str, object] | None = None,
+    ) -> None:
+        self.msgtype = msgtype
+        self._typestore = typestore
+        self._constants = dict(constants or {})
+        self.fields: dict[str, _Field] = {}
+        self.time_fields: set[str] = set()
+        self._used: set[str] = set()
+        end = self._walk(msgtype, "", 0)
+        unused = set(self._constants) - self._used
+        if unused:
+            msg = f"{msgtype}: unknown constant field(s) {sorted(unused)}"
+            raise BagWriterError(msg)
+        message = self._build(msgtype, "")
+        template = np.frombuffer(bytes(typestore.serialize_cdr(message, msgtype)), dtype=np.uint8)
+        if template.size != end + 4:
+            msg = f"{msgtype}: computed CDR size {end + 4} differs from the serializer's {template.size}"
+            raise BagWriterError(msg)
+        self.template = template
+        self.size = int(template.size)
+
+    def _walk(self, msgtype: str, prefix: str, pos: int) -> int:
+        if msgtype == _TIME_TYPE and prefix:
+            self.time_fields.add(prefix[:-1])
+        _, fields = self._typestore.fielddefs[msgtype]
+        for name, (nodetype, desc) in fields:
+            path = prefix + name
+            kind = int(nodetype)
+            if kind == 1:  # BASE
+                typename = desc[0]
+                if typename == "string":
+                    value = self._constants.get(path, "")
+                    if path in self._constants:
+                        self._used.add(path)
+                    pos = _align(pos, 4) + 4 + len(str(value).encode()) + 1
+                    continue
+                dtype = np.dtype(_PRIMITIVES[typename])
+                pos = _align(pos, min(dtype.itemsize, 8))
+                if path in self._constants:
+                    self._used.add(path)
+                self.fields[path] = _Field(pos, dtype)
+                pos += dtype.itemsize
+            elif kind == 2:  # NAME
+                pos = self._walk(desc, path + ".", pos)
+            elif kind == 4:  # SEQUENCE: constant and empty
+                if path in self._constants:
+                    msg = f"{self.msgtype}: sequence field {path!r} must stay empty in a fixed layout"
+                    raise BagWriterError(msg)
+                pos = _align(pos, 4) + 4
+            else:
+                msg = f"{self.msgtype}: field {path!r} (arrays) is not supported in a fixed layout"
+                raise BagWriterError(msg)
+        return pos
+
+    def _build(self, msgtype: str, prefix: str) -> object:
+        _, fields = self._typestore.fielddefs[msgtype]
+        kwargs: dict[str, object] = {}
+        for name, (nodetype, desc) in fields:
+            path = prefix + name
+            kind = int(nodetype)
+            if kind == 1:
+                typename = desc[0]
+                if typename == "string":
+                    kwargs[name] = str(self._constants.get(path, ""))
+                elif typename == "bool":
+                    kwargs[name] = bool(self._constants.get(path, False))
+                elif typename.startswith("float"):
+                    kwargs[name] = float(self._constants.get(path, 0.0))  # type: ignore[arg-type]
+                else:
+                    kwargs[name] = int(self._constants.get(path, 0))  # type: ignore[call-overload]
+            elif kind == 2:
+                kwargs[name] = self._build(desc, path + ".")
+            else:
+                sub_kind, sub_desc = desc[0]
+                if int(sub_kind) == 1 and sub_desc[0] != "string":
+                    kwargs[name] = np.empty(0, dtype=np.dtype(_PRIMITIVES[sub_desc[0]]))
+                else:
+                    kwargs[name] = []
+        return self._typestore.types[msgtype](**kwargs)
+
+    def serialize(self, n_messages: int, columns: Mapping[str, ArrayLike]) -> NDArray[np.uint8]:
+        """Serialize ``n_messages`` messages at once.
+
+        Parameters
+        ----------
+        n_messages : int
+            Number of messages [-].
+        columns : mapping of str to array_like
+            Value of each varying field by dotted path, each a scalar or an array of shape
+            ``(n_messages,)``. A ``builtin_interfaces/msg/Time`` field (e.g.
+            ``header.stamp``) may be given as integer nanoseconds [ns]; it is split into
+            ``sec`` and ``nanosec``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``uint8`` array of shape ``(n_messages, size)``, one CDR message per row.
+        """
+        out = np.empty((n_messages, self.size), dtype=np.uint8)
+        out[:] = self.template
+        for path, values in columns.items():
+            if path in self.time_fields:
+                ns = np.asarray(values, dtype=np.int64)
+                self._put(out, path + ".sec", ns // _NS_PER_S)
+                self._put(out, path + ".nanosec", ns % _NS_PER_S)
+            else:
+                self._put(out, path, values)
+        return out
+
+    def _put(self, out: NDArray[np.uint8], path: str, values: ArrayLike) -> None:
+        try:
+            spec = self.fields[path]
+        except KeyError:
+            msg = f"{self.msgtype} has no primitive field {path!r}; fields: {sorted(self.fields)}"
+            raise BagWriterError(msg) from None
+        column = np.broadcast_to(np.asarray(values).astype(spec.dtype), (out.shape[0],))
+        width = spec.dtype.itemsize
+        out[:, 4 + spec.offset : 4 + spec.offset + width] = (
+            np.ascontiguousarray(column).view(np.uint8).reshape(out.shape[0], width)
+        )
+
+
+def _u16(value: int) -> bytes:
+    return struct.pack("<H", value)
+
+
+def _u32(value: int) -> bytes:
+    return struct.pack("<I", value)
+
+
+def _u64(value: int) -> bytes:
+    return struct.pack("<Q", value)
+
+
+def _string(text: str) -> bytes:
+    data = text.encode()
+    return _u32(len(data)) + data
+
+
+def _record(opcode: int, body: bytes) -> bytes:
+    return bytes((opcode,)) + _u64(len(body)) + body
+
+
+@dataclass
+class _Topic:
+    channel_id: int
+    name: str
+    msgtype: str
+    schema_id: int
+    count: int = 0
+    last_time_ns: int = -1
+
+
+@dataclass
+class _ChunkIndex:
+    start_ns: int
+    end_ns: int
+    offset: int
+    length: int
+    index_offsets: list[tuple[int, int]]
+    index_length: int
+    compressed_size: int
+    uncompressed_size: int
+
+
+@dataclass
+class BagWriter:
+    """Writer of one rosbag2 bag (directory with ``metadata.yaml`` and one MCAP file).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        Bag directory; must not exist.
+    typestore : rosbags.typesys.store.Typestore
+        Type store with every message type that will be written (:func:`fcev_typestore`).
+    chunk_bytes : int
+        Target uncompressed size of a chunk [bytes].
+    compression : str
+        Chunk compression: ``""`` (none, the fastest) or ``"zstd"``.
+    custom_data : mapping of str to str
+        Key/value pairs stored in ``metadata.yaml``'s ``custom_data``.
+
+    Notes
+    -----
+    Register every topic with :meth:`add_topic`, then write each topic's messages with
+    :meth:`write_fixed` or :meth:`write_serialized` in non-decreasing log time (several
+    calls per topic are fine). :meth:`close` writes the summary section, the footer and
+    ``metadata.yaml``; use the writer as a context manager so that a failed run leaves
+    no partial bag directory.
+    """
+
+    path: Path
+    typestore: Typestore
+    chunk_bytes: int = 1 << 20
+    compression: str = ""
+    custom_data: Mapping[str, str] = field(default_factory=dict)
+    _topics: dict[str, _Topic] = field(default_factory=dict, init=False)
+    _schemas: dict[str, tuple[int, str]] = field(default_factory=dict, init=False)
+    _chunks: list[_ChunkIndex] = field(default_factory=list, init=False)
+    _file: Any = field(default=None, init=False)
+    _position: int = field(default=0, init=False)
+    _started: bool = field(default=False, init=False)
+
+    def __post_init__(self) -> None:
+        self.path = Path(self.path)
+        if self.compression not in ("", "zstd"):
+            msg = f"compression = {self.compression!r}: must be '' or 'zstd'"
+            raise BagWriterError(msg)
+        if self.path.exists():
+            msg = f"{self.path} exists already; a bag is never overwritten"
+            raise BagWriterError(msg)
+        self.path.mkdir(parents=True)
+        self.mcap_path = self.path / f"{self.path.name}_0.mcap"
+        self._file = self.mcap_path.open("xb")
+        self._emit(_MAGIC)
+        self._emit(_record(_OP_HEADER, _string("ros2") + _string("fcev_bringup")))
+
+    # -- low level -----------------------------------------------------------------------
+    def _emit(self, data: bytes | memoryview) -> None:
+        self._file.write(data)
+        self._position += len(data)
+
+    def _schema_record(self, schema_id: int, msgtype: str, definition: str) -> bytes:
+        return _record(
+            _OP_SCHEMA,
+            _u16(schema_id) + _string(msgtype) + _string("ros2msg") + _string(definition),
+        )
+
+    def _channel_record(self, topic: _Topic) -> bytes:
+        qos = yaml.safe_dump(_DEFAULT_QOS, default_flow_style=False).strip()
+        metadata = _string("offered_qos_profiles") + _string(qos)
+        return _record(
+            _OP_CHANNEL,
+            _u16(topic.channel_id)
+            + _u16(topic.schema_id)
+            + _string(topic.name)
+            + _string("cdr")
+            + _u32(len(metadata))
+            + metadata,
+        )
+
+    # -- public --------------------------------------------------------------------------
+    def add_topic(self, topic: str, msgtype: str) -> None:
+        """Register a topic.
+
+        Parameters
+        ----------
+        topic : str
+            Absolute topic name, e.g. ``/site1/coupling/out``.
+        msgtype : str
+            Message type, e.g. ``fcev_msgs/msg/Site1Coupling``.
+
+        Raises
+        ------
+        BagWriterError
+            If the topic exists already, the type is unknown or messages were written.
+        """
+        if self._started:
+            msg = f"{topic}: topics must be added before the first message is written"
+            raise BagWriterError(msg)
+        if topic in self._topics:
+            msg = f"{topic}: topic added twice"
+            raise BagWriterError(msg)
+        if msgtype not in self.typestore.fielddefs:
+            msg = f"{topic}: unknown message type {msgtype!r}"
+            raise BagWriterError(msg)
+        if msgtype not in self._schemas:
+            definition, _ = self.typestore.generate_msgdef(msgtype, ros_version=2)
+            self._schemas[msgtype] = (len(self._schemas) + 1, definition)
+        self._topics[topic] = _Topic(len(self._topics) + 1, topic, msgtype, self._schemas[msgtype][0])
+
+    def _start(self) -> None:
+        if self._started:
+            return
+        self._started = True
+        for msgtype, (schema_id, definition) in self._schemas.items():
+            self._emit(self._schema_record(schema_id, msgtype, definition))
+        for topic in self._topics.values():
+            self._emit(self._channel_record(topic))
+
+    def _topic(self, topic: str, log_time_ns: NDArray[np.int64]) -> _Topic:
+        try:
+            entry = self._topics[topic]
+        except KeyError:
+            msg = f"{topic}: topic was not added; topics: {sorted(self._topics)}"
+            raise BagWriterError(msg) from None
+        if log_time_ns.ndim != 1:
+            msg = f"{topic}: log times must be a 1-D array [ns]"
+            raise BagWriterError(msg)
+        if log_time_ns.size and (
+            np.any(np.diff(log_time_ns) < 0) or log_time_ns[0] < entry.last_time_ns or log_time_ns[0] < 0
+        ):
+            msg = f"{topic}: log times must be non-negative and non-decreasing [ns]"
+            raise BagWriterError(msg)
+        return entry
+
+    def write_fixed(self, topic: str, log_time_ns: ArrayLike, payloads: NDArray[np.uint8]) -> None:
+        """Write messages of equal size.
+
+        Parameters
+        ----------
+        topic : str
+            A registered topic.
+        log_time_ns : array_like of int
+            Log (= publish) time of each message [ns], non-decreasing.
+        payloads : numpy.ndarray
+            ``uint8`` array ``(n_messages, size)`` of CDR messages, e.g. from
+            :meth:`FixedLayout.serialize`.
+        """
+        times = np.asarray(log_time_ns, dtype=np.int64)
+        entry = self._topic(topic, times)
+        if payloads.ndim != 2 or payloads.shape[0] != times.size or payloads.dtype != np.uint8:
+            msg = f"{topic}: payloads must be uint8 of shape ({times.size}, size)"
+            raise BagWriterError(msg)
+        self._start()
+        n, size = payloads.shape
+        if n == 0:
+            return
+        dtype = np.dtype(
+            [
+                ("op", "u1"),
+                ("length", "<u8"),
+                ("channel", "<u2"),
+                ("sequence", "<u4"),
+                ("log_time", "<u8"),
+                ("publish_time", "<u8"),
+                ("data", "u1", (size,)),
+            ],
+        )
+        records = np.empty(n, dtype=dtype)
+        records["op"] = _OP_MESSAGE
+        records["length"] = _MESSAGE_OVERHEAD - 9 + size
+        records["channel"] = entry.channel_id
+        records["sequence"] = np.arange(entry.count, entry.count + n, dtype=np.uint64).astype(np.uint32)
+        records["log_time"] = times
+        records["publish_time"] = times
+        records["data"] = payloads
+        per_chunk = max(1, self.chunk_bytes // dtype.itemsize)
+        for start in range(0, n, per_chunk):
+            stop = min(n, start + per_chunk)
+            offsets = np.arange(stop - start, dtype=np.uint64) * np.uint64(dtype.itemsize)
+            self._write_chunk(entry, times[start:stop], offsets, records[start:stop].tobytes())
+        entry.count += n
+        entry.last_time_ns = int(times[-1])
+
+    def write_serialized(self, topic: str, log_time_ns: ArrayLike, payloads: Sequence[bytes]) -> None:
+        """Write messages of any size (e.g. ``diagnostic_msgs/msg/DiagnosticArray``).
+
+        Parameters
+        ----------
+        topic : str
+            A registered topic.
+        log_time_ns : array_like of int
+            Log (= publish) time of each message [ns], non-decreasing.
+        payloads : sequence of bytes
+            CDR messages, e.g. from ``typestore.serialize_cdr``.
+        """
+        times = np.asarray(log_time_ns, dtype=np.int64)
+        entry = self._topic(topic, times)
+        if len(payloads) != times.size:
+            msg = f"{topic}: {len(payloads)} payloads for {times.size} log times"
+            raise BagWriterError(msg)
+        self._start()
+        head = struct.Struct("<BQHIQQ")
+        start = 0
+        while start < times.size:
+            parts: list[bytes] = []
+            offsets: list[int] = []
+            size = 0
+            index = start
+            while index < times.size and (size < self.chunk_bytes or index == start):
+                data = payloads[index]
+                offsets.append(size)
+                stamp = int(times[index])
+                parts.append(
+                    head.pack(_OP_MESSAGE, _MESSAGE_OVERHEAD - 9 + len(data), entry.channel_id,
+                              (entry.count + index) & 0xFFFFFFFF, stamp, stamp),
+                )
+                parts.append(bytes(data))
+                size += _MESSAGE_OVERHEAD + len(data)
+                index += 1
+            self._write_chunk(entry, times[start:index], np.asarray(offsets, dtype=np.uint64), b"".join(parts))
+            start = index
+        entry.count += times.size
+        if times.size:
+            entry.last_time_ns = int(times[-1])
+
+    def _write_chunk(
+        self,
+        entry: _Topic,
+        times: NDArray[np.int64],
+        offsets: NDArray[np.uint64],
+        records: bytes,
+    ) -> None:
+        if self.compression == "zstd":
+            try:
+                from compression import zstd  # type: ignore[import-not-found]  # noqa: PLC0415
+            except ImportError:
+                from backports import zstd  # type: ignore[no-redef]  # noqa: PLC0415
+            data = zstd.compress(records)
+        else:
+            data = records
+        start_ns, end_ns = int(times[0]), int(times[-1])
+        body_head = (
+            _u64(start_ns) + _u64(end_ns) + _u64(len(records)) + _u32(0) + _string(self.compression) + _u64(len(data))
+        )
+        chunk_offset = self._position
+        self._emit(bytes((_OP_CHUNK,)) + _u64(len(body_head) + len(data)) + body_head)
+        self._emit(data)
+        chunk_length = self._position - chunk_offset
+        pairs = np.empty((times.size, 2), dtype="<u8")
+        pairs[:, 0] = times
+        pairs[:, 1] = offsets
+        index_offset = self._position
+        index_body = _u16(entry.channel_id) + _u32(pairs.nbytes) + pairs.tobytes()
+        self._emit(_record(_OP_MESSAGE_INDEX, index_body))
+        self._chunks.append(
+            _ChunkIndex(
+                start_ns,
+                end_ns,
+                chunk_offset,
+                chunk_length,
+                [(entry.channel_id, index_offset)],
+                self._position - index_offset,
+                len(data),
+                len(records),
+            ),
+        )
+
+    def _metadata(self) -> dict[str, Any]:
+        counts = [t.count for t in self._topics.values()]
+        starts = [c.start_ns for c in self._chunks]
+        ends = [c.end_ns for c in self._chunks]
+        start = min(starts) if starts else 0
+        duration = (max(ends) - start) if ends else 0
+        topics = [
+            {
+                "topic_metadata": {
+                    "name": t.name,
+                    "type": t.msgtype,
+                    "serialization_format": "cdr",
+                    "offered_qos_profiles": copy.deepcopy(_DEFAULT_QOS),
+                    "type_description_hash": self.typestore.hash_rihs01(t.msgtype),
+                },
+                "message_count": t.count,
+            }
+            for t in self._topics.values()
+        ]
+        return {
+            "version": 9,
+            "storage_identifier": "mcap",
+            "relative_file_paths": [self.mcap_path.name],
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": sum(counts),
+            "topics_with_message_count": topics,
+            "compression_format": "",
+            "compression_mode": "",
+            "files": [
+                {
+                    "path": self.mcap_path.name,
+                    "starting_time": {"nanoseconds_since_epoch": start},
+                    "duration": {"nanoseconds": duration},
+                    "message_count": sum(counts),
+                },
+            ],
+            "custom_data": dict(self.custom_data),
+            "ros_distro": "jazzy",
+        }
+
+    def close(self) -> None:
+        """Write the summary section, the footer and ``metadata.yaml``; close the file."""
+        self._start()
+        info = self._metadata()
+        serialized = yaml.safe_dump(info, default_flow_style=False, sort_keys=False).strip()
+        metadata_offset = self._position
+        entries = _string("serialized_metadata") + _string(serialized)
+        self._emit(_record(_OP_METADATA, _string("rosbag2") + _u32(len(entries)) + entries))
+        metadata_length = self._position - metadata_offset
+        self._emit(_record(_OP_DATA_END, _u32(0)))
+
+        summary_start = self._position
+        schema_start = self._position
+        for msgtype, (schema_id, definition) in self._schemas.items():
+            self._emit(self._schema_record(schema_id, msgtype, definition))
+        channel_start = self._position
+        for topic in self._topics.values():
+            self._emit(self._channel_record(topic))
+        chunk_index_start = self._position
+        for chunk in self._chunks:
+            pairs = b"".join(_u16(cid) + _u64(offset) for cid, offset in chunk.index_offsets)
+            self._emit(
+                _record(
+                    _OP_CHUNK_INDEX,
+                    _u64(chunk.start_ns)
+                    + _u64(chunk.end_ns)
+                    + _u64(chunk.offset)
+                    + _u64(chunk.length)
+                    + _u32(len(pairs))
+                    + pairs
+                    + _u64(chunk.index_length)
+                    + _string(self.compression)
+                    + _u64(chunk.compressed_size)
+                    + _u64(chunk.uncompressed_size),
+                ),
+            )
+        metadata_index_start = self._position
+        self._emit(
+            _record(_OP_METADATA_INDEX, _u64(metadata_offset) + _u64(metadata_length) + _string("rosbag2")),
+        )
+        statistics_start = self._position
+        channel_counts = b"".join(_u16(t.channel_id) + _u64(t.count) for t in self._topics.values())
+        start_ns = min((c.start_ns for c in self._chunks), default=0)
+        end_ns = max((c.end_ns for c in self._chunks), default=0)
+        self._emit(
+            _record(
+                _OP_STATISTICS,
+                _u64(sum(t.count for t in self._topics.values()))
+                + _u16(len(self._schemas))
+                + _u32(len(self._topics))
+                + _u32(0)
+                + _u32(1)
+                + _u32(len(self._chunks))
+                + _u64(start_ns)
+                + _u64(end_ns)
+                + _u32(len(channel_counts))
+                + channel_counts,
+            ),
+        )
+        offsets_start = self._position
+        groups = (
+            (_OP_SCHEMA, schema_start, channel_start),
+            (_OP_CHANNEL, channel_start, chunk_index_start),
+            (_OP_CHUNK_INDEX, chunk_index_start, metadata_index_start),
+            (_OP_METADATA_INDEX, metadata_index_start, statistics_start),
+            (_OP_STATISTICS, statistics_start, offsets_start),
+        )
+        for opcode, begin, end in groups:
+            if end > begin:
+                self._emit(_record(_OP_SUMMARY_OFFSET, bytes((opcode,)) + _u64(begin) + _u64(end - begin)))
+        self._emit(_record(_OP_FOOTER, _u64(summary_start) + _u64(offsets_start) + _u32(0)))
+        self._emit(_MAGIC)
+        self._file.close()
+        self._file = None
+
+        text = yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False, sort_keys=False)
+        tmp = self.path / "metadata.yaml.tmp"
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, self.path / "metadata.yaml")
+
+    def abort(self) -> None:
+        """Close the file and remove the bag directory."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+        shutil.rmtree(self.path, ignore_errors=True)
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()

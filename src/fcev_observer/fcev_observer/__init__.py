@@ -1,0 +1,1 @@
+"""Internet link emulation (delay, jitter, trace replay, loss) and delay compensators (sliding-surface observer, extrapolation, model-based), with the delay relay and observer nodes."""

@@ -1,0 +1,463 @@
+"""Parameter sets of site 2 and their loader.
+
+The user-facing parameters are frozen dataclasses, validated on construction.
+:meth:`Site2Params.kernel` flattens them into the :class:`Site2Kernel` named tuple
+of floats that the numba kernel :func:`fcev_site2.site.site2_step` takes.
+
+Parameter file
+--------------
+``config/site2.yaml`` is a ROS 2 parameter file::
+
+    site2:
+      ros__parameters:
+        preset: default
+        vehicle.mass_kg: 1600.0
+        motor.peak_power_w: 25000.0
+        ...
+
+Keys are the dotted names ``<group>.<field>`` of :data:`PARAMETER_NAMES`
+(nested mappings are flattened to dotted names, as ROS does). The sections
+``/**``, ``site2`` and ``/site2`` are merged in that order (other nodes' sections are
+ignored, so one file can configure the whole graph); ``use_sim_time`` is ignored.
+Unknown keys raise :class:`~fcev_site2.errors.UnknownParameterError`, bad values
+:class:`~fcev_site2.errors.ParameterError`.
+
+Presets
+-------
+A preset is a named set of parameter values (:data:`PRESETS`) applied on top of
+the parameter file; explicit ``overrides`` are applied last. Precedence, lowest
+first: dataclass defaults, file, preset, overrides. ``default`` changes nothing
+(the dataclass defaults *are* the default preset); ``paper_literal`` sets the
+study's motor ratings, 4 × 0.8 kW rated / 4 × 2.5 kW peak, with which a 1600 kg
+car cannot follow WLTC class 3 (about 49 kW peak tractive demand at the wheels).
+The default motors, 4 × 8 kW rated / 4 × 25 kW peak, follow WLTC.
+The preset is the ``preset`` argument, else the file's ``preset`` key, else
+``default``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import yaml
+
+from fcev_site2.errors import ConfigFileError, ParameterError, UnknownParameterError
+from fcev_site2.motor import loss_coefficients
+
+__all__ = [
+    "VehicleParams",
+    "MotorParams",
+    "BrakeParams",
+    "Site2Params",
+    "Site2Kernel",
+    "PRESETS",
+    "PARAMETER_NAMES",
+    "NODE_NAME",
+    "default_config_path",
+    "load_site2_params",
+]
+
+NODE_NAME = "site2"
+_NODE_KEYS = ("/**", "site2", "/site2")
+#: ROS-level parameters a site-2 parameter file may carry and the models ignore.
+ROS_IGNORED_KEYS: tuple[str, ...] = ("use_sim_time",)
+
+
+def _num(default: float, unit: str, low: float, high: float, *, low_open: bool = False,
+         high_open: bool = False, integer: bool = False) -> Any:
+    """Dataclass field with its unit and allowed range in the metadata."""
+    return dataclasses.field(default=default, metadata={
+        "unit": unit, "low": low, "high": high, "low_open": low_open,
+        "high_open": high_open, "integer": integer})
+
+
+def _allowed(meta: Mapping[str, Any]) -> str:
+    kind = "an integer" if meta["integer"] else "a number"
+    left = "(" if meta["low_open"] else "["
+    right = ")" if meta["high_open"] else "]"
+    return f"{kind} in {left}{meta['low']:g}, {meta['high']:g}{right}"
+
+
+def _validate(obj: Any, group: str) -> None:
+    """Check every field of a parameter dataclass against its metadata."""
+    for field in dataclasses.fields(obj):
+        meta = field.metadata
+        value = getattr(obj, field.name)
+        name = f"{group}.{field.name}"
+        ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+        if ok and meta["integer"]:
+            ok = float(value).is_integer()
+        if ok:
+            v = float(value)
+            ok = math.isfinite(v)
+            ok = ok and (v > meta["low"] if meta["low_open"] else v >= meta["low"])
+            ok = ok and (v < meta["high"] if meta["high_open"] else v <= meta["high"])
+        if not ok:
+            raise ParameterError(name, value, meta["unit"], _allowed(meta))
+        object.__setattr__(obj, field.name, int(value) if meta["integer"] else float(value))
+
+
+@dataclasses.dataclass(frozen=True)
+class VehicleParams:
+    """Longitudinal vehicle parameters (SPEC section 3).
+
+    Attributes
+    ----------
+    mass_kg : float
+        Vehicle mass m [kg].
+    transmission_ratio : float
+        Motor speed / wheel speed i [-] (1 for in-wheel motors).
+    transmission_efficiency : float
+        Transmission efficiency η_t [-].
+    tyre_radius_m : float
+        Dynamic tyre radius r [m].
+    rolling_resistance : float
+        Rolling resistance coefficient f [-].
+    drag_coefficient : float
+        Aerodynamic drag coefficient C_d [-].
+    frontal_area_m2 : float
+        Frontal area A [m²].
+    air_density_kg_m3 : float
+        Air density ρ [kg/m³].
+    rotational_mass_factor : float
+        Rotational mass factor δ [-].
+    gravity_m_s2 : float
+        Gravitational acceleration g [m/s²].
+    road_grade_rad : float
+        Constant road grade angle α [rad], + uphill.
+    """
+
+    mass_kg: float = _num(1600.0, "kg", 0.0, 100000.0, low_open=True)
+    transmission_ratio: float = _num(1.0, "-", 0.0, 100.0, low_open=True)
+    transmission_efficiency: float = _num(0.92, "-", 0.0, 1.0, low_open=True)
+    tyre_radius_m: float = _num(0.3, "m", 0.0, 2.0, low_open=True)
+    rolling_resistance: float = _num(0.01, "-", 0.0, 0.5)
+    drag_coefficient: float = _num(0.35, "-", 0.0, 3.0)
+    frontal_area_m2: float = _num(2.8, "m2", 0.0, 50.0)
+    air_density_kg_m3: float = _num(1.2, "kg/m3", 0.0, 2.0)
+    rotational_mass_factor: float = _num(1.05, "-", 1.0, 3.0)
+    gravity_m_s2: float = _num(9.81, "m/s2", 0.0, 30.0, low_open=True)
+    road_grade_rad: float = _num(0.0, "rad", -0.5, 0.5)
+
+    def __post_init__(self) -> None:
+        _validate(self, "vehicle")
+
+
+@dataclasses.dataclass(frozen=True)
+class MotorParams:
+    """Parameters of one of the identical in-wheel e-motors.
+
+    Attributes
+    ----------
+    n_motors : int
+        Number of identical motors sharing the torque demand equally [-].
+    rated_power_w : float
+        Rated (continuous) mechanical power of one motor [W]; scales the losses.
+    peak_power_w : float
+        Peak mechanical power of one motor [W]; the transient envelope.
+    base_speed_rad_s : float
+        Base speed [rad/s]; the maximum torque is ``peak_power_w / base_speed_rad_s``
+        and the rated torque ``rated_power_w / base_speed_rad_s``.
+    max_speed_rad_s : float
+        Maximum shaft speed [rad/s]; no torque above it.
+    rated_efficiency : float
+        Efficiency at the rated point [-].
+    copper_loss_share, iron_loss_share, windage_loss_share : float
+        Shares of the rated-point loss in the copper (T²), iron (w) and windage (w³)
+        terms [-]; the remainder is constant loss. Their sum must not exceed 1.
+    efficiency_min, efficiency_max : float
+        Clipping range of the operating-point efficiency [-].
+
+    Notes
+    -----
+    Default: 4 × 8 kW rated / 4 × 25 kW peak with a 60 rad/s base speed (about
+    65 km/h with the 0.3 m tyre), i.e. 417 N·m maximum torque per motor; enough for
+    WLTC class 3 (about 49 kW and 950 N·m total peak demand at the motors).
+    The loss shares 0.6/0.25/0.05/0.1 and the rated efficiency 0.92 are typical of
+    a permanent-magnet machine at its rated point (Larminie & Lowry, ch. 7.2).
+    """
+
+    n_motors: int = _num(4, "-", 1, 16, integer=True)
+    rated_power_w: float = _num(8000.0, "W", 0.0, 1.0e6, low_open=True)
+    peak_power_w: float = _num(25000.0, "W", 0.0, 1.0e6, low_open=True)
+    base_speed_rad_s: float = _num(60.0, "rad/s", 0.0, 2000.0, low_open=True)
+    max_speed_rad_s: float = _num(160.0, "rad/s", 0.0, 5000.0, low_open=True)
+    rated_efficiency: float = _num(0.92, "-", 0.5, 1.0, high_open=True)
+    copper_loss_share: float = _num(0.6, "-", 0.0, 1.0)
+    iron_loss_share: float = _num(0.25, "-", 0.0, 1.0)
+    windage_loss_share: float = _num(0.05, "-", 0.0, 1.0)
+    efficiency_min: float = _num(0.5, "-", 0.0, 1.0, low_open=True)
+    efficiency_max: float = _num(0.97, "-", 0.0, 1.0, low_open=True)
+
+    def __post_init__(self) -> None:
+        _validate(self, "motor")
+        if self.peak_power_w < self.rated_power_w:
+            raise ParameterError("motor.peak_power_w", self.peak_power_w, "W",
+                                 f"a number >= motor.rated_power_w = {self.rated_power_w:g}")
+        if self.max_speed_rad_s <= self.base_speed_rad_s:
+            raise ParameterError("motor.max_speed_rad_s", self.max_speed_rad_s, "rad/s",
+                                 f"a number > motor.base_speed_rad_s = {self.base_speed_rad_s:g}")
+        shares = self.copper_loss_share + self.iron_loss_share + self.windage_loss_share
+        if shares > 1.0 + 1e-12:
+            raise ParameterError("motor.windage_loss_share", self.windage_loss_share, "-",
+                                 "a number with copper + iron + windage shares <= 1")
+        if self.efficiency_max < self.efficiency_min:
+            raise ParameterError("motor.efficiency_max", self.efficiency_max, "-",
+                                 f"a number >= motor.efficiency_min = {self.efficiency_min:g}")
+
+    @property
+    def max_torque_nm(self) -> float:
+        """Maximum torque of one motor, ``peak_power_w / base_speed_rad_s`` [N·m]."""
+        return self.peak_power_w / self.base_speed_rad_s
+
+    @property
+    def rated_torque_nm(self) -> float:
+        """Rated torque of one motor, ``rated_power_w / base_speed_rad_s`` [N·m]."""
+        return self.rated_power_w / self.base_speed_rad_s
+
+
+@dataclasses.dataclass(frozen=True)
+class BrakeParams:
+    """Brake blending: regeneration first, friction brakes for the rest.
+
+    Attributes
+    ----------
+    regen_power_max_w : float
+        Limit of the total electrical regeneration power fed into the DC bus [W].
+        Default 12 kW: the battery pack's -45 A charge limit is 14.9-16.7 kW at
+        330-370 V pack voltage, and the fuel cell's minimum power also charges the
+        battery during regeneration, so 12 kW keeps the charge current inside the
+        limit with margin.
+    regen_min_speed_m_s : float
+        Speed below which regeneration fades out [m/s]; smoothstep from 0 at
+        standstill to full at this speed.
+    friction_max_force_n : float
+        Largest total friction brake force at the wheels [N] (default about 1 g).
+    """
+
+    regen_power_max_w: float = _num(12000.0, "W", 0.0, 1.0e6)
+    regen_min_speed_m_s: float = _num(2.0, "m/s", 0.0, 20.0)
+    friction_max_force_n: float = _num(16000.0, "N", 0.0, 1.0e6)
+
+    def __post_init__(self) -> None:
+        _validate(self, "brake")
+
+
+class Site2Kernel(NamedTuple):
+    """Flat kernel parameters of :func:`fcev_site2.site.site2_step` (SI units)."""
+
+    mass_kg: float
+    transmission_ratio: float
+    transmission_efficiency: float
+    tyre_radius_m: float
+    rolling_resistance: float
+    drag_coefficient: float
+    frontal_area_m2: float
+    air_density_kg_m3: float
+    rotational_mass_factor: float
+    gravity_m_s2: float
+    road_grade_rad: float
+    n_motors: float
+    motor_max_torque_nm: float
+    motor_peak_power_w: float
+    motor_max_speed_rad_s: float
+    k_copper: float
+    k_iron: float
+    k_windage: float
+    constant_loss_w: float
+    efficiency_min: float
+    efficiency_max: float
+    regen_power_max_w: float
+    regen_min_speed_m_s: float
+    friction_max_force_n: float
+
+
+_GROUPS: dict[str, type] = {"vehicle": VehicleParams, "motor": MotorParams, "brake": BrakeParams}
+
+
+@dataclasses.dataclass(frozen=True)
+class Site2Params:
+    """All parameters of site 2.
+
+    Attributes
+    ----------
+    vehicle : VehicleParams
+        Longitudinal dynamics.
+    motor : MotorParams
+        The in-wheel e-motors.
+    brake : BrakeParams
+        Regeneration limits and friction brakes.
+    preset : str
+        Name of the preset the set was built with (informational).
+    """
+
+    vehicle: VehicleParams = dataclasses.field(default_factory=VehicleParams)
+    motor: MotorParams = dataclasses.field(default_factory=MotorParams)
+    brake: BrakeParams = dataclasses.field(default_factory=BrakeParams)
+    preset: str = "default"
+
+    def kernel(self) -> Site2Kernel:
+        """Kernel parameters for :func:`fcev_site2.site.site2_step`."""
+        v, m, b = self.vehicle, self.motor, self.brake
+        k_c, k_i, k_w, c0 = loss_coefficients(
+            m.rated_power_w, m.base_speed_rad_s, m.rated_efficiency,
+            m.copper_loss_share, m.iron_loss_share, m.windage_loss_share)
+        return Site2Kernel(
+            mass_kg=v.mass_kg, transmission_ratio=v.transmission_ratio,
+            transmission_efficiency=v.transmission_efficiency, tyre_radius_m=v.tyre_radius_m,
+            rolling_resistance=v.rolling_resistance, drag_coefficient=v.drag_coefficient,
+            frontal_area_m2=v.frontal_area_m2, air_density_kg_m3=v.air_density_kg_m3,
+            rotational_mass_factor=v.rotational_mass_factor, gravity_m_s2=v.gravity_m_s2,
+            road_grade_rad=v.road_grade_rad, n_motors=float(m.n_motors),
+            motor_max_torque_nm=m.max_torque_nm, motor_peak_power_w=m.peak_power_w,
+            motor_max_speed_rad_s=m.max_speed_rad_s, k_copper=k_c, k_iron=k_i,
+            k_windage=k_w, constant_loss_w=c0, efficiency_min=m.efficiency_min,
+            efficiency_max=m.efficiency_max, regen_power_max_w=b.regen_power_max_w,
+            regen_min_speed_m_s=b.regen_min_speed_m_s,
+            friction_max_force_n=b.friction_max_force_n)
+
+    def initial_state(self, batch: int = 1) -> np.ndarray:
+        """State array at rest, shape ``(batch, NS2)``, see :data:`fcev_site2.site.SITE2_STATE`."""
+        from fcev_site2.site import NS2
+
+        if int(batch) != batch or batch < 1:
+            raise ParameterError("batch", batch, "-", "an integer >= 1")
+        return np.zeros((int(batch), NS2), dtype=np.float64)
+
+    def as_dict(self) -> dict[str, float | int | str]:
+        """Flat ``{dotted name: value}`` mapping, the layout of the parameter file."""
+        out: dict[str, float | int | str] = {"preset": self.preset}
+        for group in _GROUPS:
+            obj = getattr(self, group)
+            for field in dataclasses.fields(obj):
+                out[f"{group}.{field.name}"] = getattr(obj, field.name)
+        return out
+
+
+PARAMETER_NAMES: tuple[str, ...] = tuple(
+    f"{group}.{field.name}" for group, cls in _GROUPS.items() for field in dataclasses.fields(cls))
+
+PRESETS: Mapping[str, Mapping[str, float]] = {
+    "default": {},
+    "paper_literal": {"motor.rated_power_w": 800.0, "motor.peak_power_w": 2500.0},
+}
+
+
+def default_config_path() -> Path:
+    """Path of the package's ``config/site2.yaml`` (source tree or installed share)."""
+    here = Path(__file__).resolve().parent.parent / "config" / "site2.yaml"
+    if here.is_file():
+        return here
+    prefix = Path(os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)[0] or "/nonexistent")
+    return prefix / "share" / NODE_NAME / "config" / "site2.yaml"
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(_flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _read_file(path: Path) -> dict[str, Any]:
+    """Flattened parameters of the site-2 sections (``/**``, ``site2``, ``/site2``) of a file."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigFileError(f"{path}: cannot read site-2 parameter file ({exc.strerror})") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
+        raise ConfigFileError(f"{where}: not valid YAML") from None
+    if not isinstance(doc, Mapping):
+        raise ConfigFileError(f"{path}: expected a mapping '{NODE_NAME}: {{ros__parameters: ...}}'")
+    flat: dict[str, Any] = {}
+    found = False
+    for key in _NODE_KEYS:
+        section = doc.get(key)
+        if section is None:
+            continue
+        if not isinstance(section, Mapping) or not isinstance(section.get("ros__parameters"), Mapping):
+            raise ConfigFileError(f"{path}: section '{key}' has no 'ros__parameters' mapping")
+        flat.update(_flatten(section["ros__parameters"]))
+        found = True
+    if not found:
+        raise ConfigFileError(
+            f"{path}: no '{NODE_NAME}' section (expected '{NODE_NAME}: {{ros__parameters: ...}}')")
+    for key in ROS_IGNORED_KEYS:
+        flat.pop(key, None)
+    return flat
+
+
+def _check_names(values: Mapping[str, Any], source: str) -> None:
+    for name in values:
+        if name not in PARAMETER_NAMES:
+            close = difflib.get_close_matches(str(name), PARAMETER_NAMES, n=1)
+            raise UnknownParameterError(str(name), source, close[0] if close else None)
+
+
+def load_site2_params(
+    path: str | os.PathLike[str] | None = None,
+    preset: str | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> Site2Params:
+    """Build validated site-2 parameters from a file, a preset and overrides.
+
+    Parameters
+    ----------
+    path : path-like or None
+        ROS 2 parameter file; ``None`` reads the package's ``config/site2.yaml``
+        (:func:`default_config_path`).
+    preset : str or None
+        Name in :data:`PRESETS`; ``None`` takes the file's ``preset`` key, else
+        ``default``.
+    overrides : mapping or None
+        ``{dotted name: value}`` applied last.
+
+    Returns
+    -------
+    Site2Params
+        The validated parameter set.
+
+    Raises
+    ------
+    ConfigFileError
+        The file is missing, not YAML or not in ROS parameter-file layout.
+    UnknownParameterError
+        A key is not in :data:`PARAMETER_NAMES`.
+    ParameterError
+        A value is outside its range, or the preset is unknown.
+    """
+    file_path = Path(path) if path is not None else default_config_path()
+    values = _read_file(file_path)
+    file_preset = values.pop("preset", None)
+    _check_names(values, str(file_path))
+    chosen = preset if preset is not None else (file_preset if file_preset is not None else "default")
+    if chosen not in PRESETS:
+        raise ParameterError("preset", chosen, "-", f"one of {', '.join(PRESETS)}")
+    values.update(PRESETS[chosen])
+    if overrides:
+        extra = dict(overrides)
+        if "preset" in extra:
+            raise ParameterError("preset", extra["preset"], "-", "given as the preset argument, not an override")
+        _check_names(extra, "overrides")
+        values.update(extra)
+    groups = {group: {} for group in _GROUPS}
+    for name, value in values.items():
+        group, field = name.split(".", 1)
+        groups[group][field] = value
+    return Site2Params(**{group: cls(**groups[group]) for group, cls in _GROUPS.items()},
+                       preset=chosen)

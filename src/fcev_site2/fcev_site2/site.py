@@ -1,0 +1,199 @@
+"""Site-2 step kernel: four in-wheel e-motors driving the longitudinal vehicle model.
+
+One call advances a batch of independent runs by one step ``dt``, following the
+step semantics of ``docs/design.md``: the outputs ``y_k`` are computed from the
+state ``x_k`` and the received coupling inputs ``u_k`` (torque demand and source
+power from site 1), then the state is integrated to ``x_{k+1}``.
+
+Notes
+-----
+Torque split and brake blending (total quantities, ``n`` identical motors):
+
+* motoring demand ``T_dem >= 0``: ``T = min(T_dem, n T_lim(w))``;
+* braking demand ``T_dem < 0``: the motors generate
+  ``T_gen = min(|T_dem|, n T_lim(w) s(v))`` with the low-speed fade ``s(v)``
+  (:func:`fcev_site2.vehicle.regen_fade`), further reduced so that the fed-back
+  electrical power ``T_gen w η`` does not exceed ``regen_power_max_w``; the
+  friction brakes take the rest of the demanded wheel force,
+  ``F_brake = (|T_dem| - T_gen) i / (η_t r)``, up to ``friction_max_force_n``.
+  The wheel force the demand asks for is thus the same however it is split.
+
+``power_request`` (p_req) is the motors' electrical power, + drawn from the DC bus.
+The received source power (p_ist) does not limit the motors: it is reported as
+``supply_power`` and the mismatch is integrated in ``bus_energy_error``.
+
+State integrals (all [J] except speed and distance) use the discrete update, so
+``drive_work - brake_work = rolling_work + aero_work + grade_work + ½ m δ v²``
+holds to rounding error (see :mod:`fcev_site2.vehicle`). The motor shaft and
+electrical energies are rectangle-rule sums ``Σ P_k dt``; ``bus_energy_error`` in the
+outputs of step ``k`` is the integral up to ``t_k`` (before step ``k``).
+"""
+
+from __future__ import annotations
+
+import numba
+
+from fcev_site2.motor import motor_efficiency, motor_electrical_power, motor_torque_limit
+from fcev_site2.vehicle import drive_force, regen_fade, road_load_forces, speed_update
+
+__all__ = [
+    "site2_step",
+    "SITE2_STATE",
+    "SITE2_OUTPUTS",
+    "NS2",
+    "NO2",
+    "STATE_SPEED", "STATE_DISTANCE", "STATE_BUS_ENERGY_ERROR", "STATE_DRIVE_WORK",
+    "STATE_BRAKE_WORK", "STATE_ROLLING_WORK", "STATE_AERO_WORK", "STATE_GRADE_WORK",
+    "STATE_MOTOR_MECHANICAL_ENERGY", "STATE_MOTOR_ELECTRICAL_ENERGY", "STATE_SUPPLY_ENERGY",
+    "OUT_VEHICLE_SPEED", "OUT_POWER_REQUEST", "OUT_MOTOR_TORQUE", "OUT_MOTOR_SPEED",
+    "OUT_MOTOR_ELECTRICAL_POWER", "OUT_MOTOR_EFFICIENCY", "OUT_ACCELERATION", "OUT_DISTANCE",
+    "OUT_BRAKE_FORCE", "OUT_SUPPLY_POWER", "OUT_BUS_ENERGY_ERROR", "OUT_TORQUE_DEMAND",
+    "OUT_MOTOR_TORQUE_LIMIT", "OUT_DRIVE_FORCE", "OUT_MOTOR_MECHANICAL_POWER",
+]
+
+#: State columns: speed [m/s], distance [m], then cumulative energies [J].
+SITE2_STATE: tuple[str, ...] = (
+    "speed",                      # vehicle speed v [m/s]
+    "distance",                   # distance driven [m]
+    "bus_energy_error",           # ∫ (electrical_power - supply_power) dt [J]
+    "drive_work",                 # ∫ F_drive v dt, motor work after the transmission [J]
+    "brake_work",                 # ∫ F_brake v dt, friction brakes [J]
+    "rolling_work",               # ∫ F_roll v dt [J]
+    "aero_work",                  # ∫ F_aero v dt [J]
+    "grade_work",                 # ∫ F_grade v dt [J]
+    "motor_mechanical_energy",    # ∫ T w dt at the motor shafts [J]
+    "motor_electrical_energy",    # ∫ P_e dt, + drawn from the bus [J]
+    "supply_energy",              # ∫ supply_power dt [J]
+)
+(STATE_SPEED, STATE_DISTANCE, STATE_BUS_ENERGY_ERROR, STATE_DRIVE_WORK, STATE_BRAKE_WORK,
+ STATE_ROLLING_WORK, STATE_AERO_WORK, STATE_GRADE_WORK, STATE_MOTOR_MECHANICAL_ENERGY,
+ STATE_MOTOR_ELECTRICAL_ENERGY, STATE_SUPPLY_ENERGY) = range(len(SITE2_STATE))
+NS2 = len(SITE2_STATE)
+
+#: Output columns of one step.
+SITE2_OUTPUTS: tuple[str, ...] = (
+    "vehicle_speed",              # v_act [m/s]
+    "power_request",              # p_req = motor electrical power [W], + from the bus
+    "motor_torque",               # total shaft torque of the motors [N·m], + motoring
+    "motor_speed",                # shaft speed [rad/s]
+    "motor_electrical_power",     # [W], + drawn from the bus
+    "motor_efficiency",           # operating-point efficiency [-]
+    "acceleration",               # (v_{k+1} - v_k) / dt [m/s²]
+    "distance",                   # distance driven up to t_k [m]
+    "brake_force",                # friction brake force at the wheels [N], >= 0
+    "supply_power",               # received source power p_ist [W]
+    "bus_energy_error",           # ∫ (electrical - supply power) dt up to t_k [J]
+    "torque_demand",              # received total torque demand T_soll [N·m]
+    "motor_torque_limit",         # total envelope torque at the current speed [N·m]
+    "drive_force",                # motor force at the wheels after the transmission [N]
+    "motor_mechanical_power",     # total shaft power T w [W]
+)
+(OUT_VEHICLE_SPEED, OUT_POWER_REQUEST, OUT_MOTOR_TORQUE, OUT_MOTOR_SPEED,
+ OUT_MOTOR_ELECTRICAL_POWER, OUT_MOTOR_EFFICIENCY, OUT_ACCELERATION, OUT_DISTANCE,
+ OUT_BRAKE_FORCE, OUT_SUPPLY_POWER, OUT_BUS_ENERGY_ERROR, OUT_TORQUE_DEMAND,
+ OUT_MOTOR_TORQUE_LIMIT, OUT_DRIVE_FORCE, OUT_MOTOR_MECHANICAL_POWER) = range(len(SITE2_OUTPUTS))
+NO2 = len(SITE2_OUTPUTS)
+
+_REGEN_LIMIT_ITERATIONS = 4
+
+
+@numba.njit(cache=True)
+def _regen_torque(p, torque_wanted_nm, speed_rad_s):
+    """Total generating torque magnitude within the electrical regeneration limit [N·m].
+
+    Fixed-point iteration of ``T = P_max / (w η(T))`` (η depends weakly on T);
+    four iterations settle it to well below 0.1 % for any sane loss model.
+    """
+    if speed_rad_s <= 0.0 or torque_wanted_nm <= 0.0:
+        return 0.0
+    n = p.n_motors
+    torque = torque_wanted_nm
+    for _ in range(_REGEN_LIMIT_ITERATIONS):
+        eta = motor_efficiency(-torque / n, speed_rad_s, p.k_copper, p.k_iron, p.k_windage,
+                               p.constant_loss_w, p.efficiency_min, p.efficiency_max)
+        if torque * speed_rad_s * eta <= p.regen_power_max_w:
+            break
+        torque = p.regen_power_max_w / (speed_rad_s * eta)
+    return torque
+
+
+@numba.njit(cache=True)
+def site2_step(p, state, rx_torque_demand, rx_source_power, dt, out):
+    """Advance site 2 (motors and vehicle) by one step for a batch of runs.
+
+    Parameters
+    ----------
+    p : Site2Kernel
+        Kernel parameters from :meth:`fcev_site2.params.Site2Params.kernel`.
+    state : numpy.ndarray
+        State ``x_k``, shape ``(batch, NS2)``, columns :data:`SITE2_STATE`;
+        overwritten with ``x_{k+1}``.
+    rx_torque_demand : numpy.ndarray
+        Received total torque demand T_soll [N·m], shape ``(batch,)``; + motoring,
+        - braking.
+    rx_source_power : numpy.ndarray
+        Received source power p_ist [W], shape ``(batch,)``.
+    dt : float
+        Step [s], > 0.
+    out : numpy.ndarray
+        Outputs ``y_k``, shape ``(batch, NO2)``, columns :data:`SITE2_OUTPUTS`; written.
+    """
+    m_eff = p.mass_kg * p.rotational_mass_factor
+    gear = p.transmission_ratio / p.tyre_radius_m          # motor speed per vehicle speed [rad/m]
+    n = p.n_motors
+    for b in range(state.shape[0]):
+        v = state[b, STATE_SPEED]
+        w = v * gear
+        t_dem = rx_torque_demand[b]
+        t_lim = n * motor_torque_limit(w, p.motor_max_torque_nm, p.motor_peak_power_w,
+                                       p.motor_max_speed_rad_s)
+        f_brake = 0.0
+        if t_dem >= 0.0:
+            torque = min(t_dem, t_lim)
+        else:
+            wanted = min(-t_dem, t_lim * regen_fade(v, p.regen_min_speed_m_s))
+            t_gen = _regen_torque(p, wanted, w)
+            torque = -t_gen
+            f_brake = min((-t_dem - t_gen) * gear / p.transmission_efficiency,
+                          p.friction_max_force_n)
+        eta = motor_efficiency(torque / n, w, p.k_copper, p.k_iron, p.k_windage,
+                               p.constant_loss_w, p.efficiency_min, p.efficiency_max)
+        p_mech = torque * w
+        p_elec = motor_electrical_power(p_mech, eta)
+        f_drive = drive_force(torque, p.transmission_ratio, p.transmission_efficiency,
+                              p.tyre_radius_m)
+        f_roll, f_aero, f_grade = road_load_forces(
+            v, p.mass_kg, p.gravity_m_s2, p.rolling_resistance, p.air_density_kg_m3,
+            p.drag_coefficient, p.frontal_area_m2, p.road_grade_rad)
+        f_net = f_drive - f_brake - f_roll - f_aero - f_grade
+        v_next, tau = speed_update(v, f_net, m_eff, dt)
+        p_supply = rx_source_power[b]
+
+        out[b, OUT_VEHICLE_SPEED] = v
+        out[b, OUT_POWER_REQUEST] = p_elec
+        out[b, OUT_MOTOR_TORQUE] = torque
+        out[b, OUT_MOTOR_SPEED] = w
+        out[b, OUT_MOTOR_ELECTRICAL_POWER] = p_elec
+        out[b, OUT_MOTOR_EFFICIENCY] = eta
+        out[b, OUT_ACCELERATION] = (v_next - v) / dt
+        out[b, OUT_DISTANCE] = state[b, STATE_DISTANCE]
+        out[b, OUT_BRAKE_FORCE] = f_brake
+        out[b, OUT_SUPPLY_POWER] = p_supply
+        out[b, OUT_BUS_ENERGY_ERROR] = state[b, STATE_BUS_ENERGY_ERROR]
+        out[b, OUT_TORQUE_DEMAND] = t_dem
+        out[b, OUT_MOTOR_TORQUE_LIMIT] = t_lim
+        out[b, OUT_DRIVE_FORCE] = f_drive
+        out[b, OUT_MOTOR_MECHANICAL_POWER] = p_mech
+
+        travel = 0.5 * (v + v_next) * tau
+        state[b, STATE_SPEED] = v_next
+        state[b, STATE_DISTANCE] += travel
+        state[b, STATE_BUS_ENERGY_ERROR] += (p_elec - p_supply) * dt
+        state[b, STATE_DRIVE_WORK] += f_drive * travel
+        state[b, STATE_BRAKE_WORK] += f_brake * travel
+        state[b, STATE_ROLLING_WORK] += f_roll * travel
+        state[b, STATE_AERO_WORK] += f_aero * travel
+        state[b, STATE_GRADE_WORK] += f_grade * travel
+        state[b, STATE_MOTOR_MECHANICAL_ENERGY] += p_mech * dt
+        state[b, STATE_MOTOR_ELECTRICAL_ENERGY] += p_elec * dt
+        state[b, STATE_SUPPLY_ENERGY] += p_supply * dt
