@@ -12,6 +12,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config/experiments', glob('config/experiments/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     package_data={package_name: ['data/*']},
@@ -23,6 +24,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'fcev = fcev_bringup.cli:main',
+            'clock = fcev_bringup.clock_node:main',
+            'recorder = fcev_bringup.recorder_node:main',
         ],
     },
 )

@@ -23,6 +23,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'delay_relay = fcev_observer.relay_node:main',
+            'observer = fcev_observer.observer_node:main',
             'fcev-lambda = fcev_observer.lambda_cli:main',
         ],
     },

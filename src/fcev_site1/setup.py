@@ -23,6 +23,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'site1 = fcev_site1.site1_node:main',
         ],
     },
 )

@@ -23,6 +23,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'site2 = fcev_site2.site2_node:main',
         ],
     },
 )

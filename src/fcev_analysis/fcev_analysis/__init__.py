@@ -1,1 +1,7 @@
 """Analysis of FCEV test bags: fidelity indicators, transparency statistics, energy tables, figures and reports."""
+
+from __future__ import annotations
+
+__all__ = ['__version__']
+
+__version__ = '0.1.0'

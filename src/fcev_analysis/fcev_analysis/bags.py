@@ -603,7 +603,7 @@ def _read(reader, bag: Path, request: Mapping[str, Sequence[str]]) -> dict[str, 
             names = [*_stamp_fields(), *request[topic]]
             stamps, logs, cols = [], [], {k: [] for k in names}
             fast = True
-            for parts in per_file:
+            for parts in (f[topic] for f in per_file):
                 for buf, log_time, dstart, dsize in parts:
                     try:
                         dec = decode_fixed(store, msgtype, buf, dstart, dsize, names)

@@ -13,11 +13,12 @@ Model (explicit Euler at ``step_s``, one recording per step):
   speeds up to 33 m/s, smoothed;
 - driver (site 1): PI controller with feed-forward on the received or estimated vehicle
   speed, torque limited to +-1000 N*m;
+- motors (site 2): torque = the received or estimated demand within +-1000 N*m;
 - vehicle (site 2): m*delta*dv/dt = T*i*eta_t/r - m*g*f*[v>0] - 0.5*rho*Cd*A*v^2 with the
   SPEC default parameters; motor electrical power T*omega/eta (driving), T*omega*eta
   (regeneration), eta = 0.9;
 - sources (site 1): the fuel cell follows the received power request within
-  [300, 6000] W at 800 W/s; the battery supplies the rest; SOC by coulomb counting at
+  [300, 6000] W at 800 W/s; the battery supplies the rest within [-45, 500] A at 360 V; SOC by coulomb counting at
   a 360 V pack (46 Ah); hydrogen from Faraday's law with a 40-cell stack whose cell
   voltage is 1.037 V - 0.0009 Ohm * I, plus 2 % purge;
 - link: constant one-way delay in both directions, exchange at step boundaries
@@ -168,7 +169,7 @@ def simulate(
     v_ref = _cycle(n, step_s, seed)
     a_ref = np.gradient(v_ref, step_s)
     m, delta, f, cd, area, rho, r_w, eta_t, eta_m = 1600.0, 1.05, 0.01, 0.35, 2.8, 1.2, 0.3, 0.92, 0.9
-    t_max, kp, ki = 1000.0, 300.0, 15.0
+    t_max, kp, ki = 1000.0, 150.0, 5.0
     hist = int(dly.max()) + 3
     idx = np.arange(b)
 
@@ -220,7 +221,7 @@ def simulate(
         i_fc = (e0 - np.sqrt(e0**2 - 4 * r_cell * p_fc / n_cells)) / (2 * r_cell)
         u_fc = n_cells * (e0 - r_cell * i_fc)
         h2_flow = 1.02 * n_cells * i_fc / (2 * _F) * _M_H2
-        p_bat = p_req - p_fc
+        p_bat = np.clip(p_req - p_fc, -45.0 * 360.0, 500.0 * 360.0)
         u_bat = 100 * (3.3 + 0.9 * soc) - 0.05 * p_bat / 360.0
         i_bat = p_bat / u_bat
         out1[k, 0], out1[k, 1] = t_dem, p_fc + p_bat
@@ -233,7 +234,7 @@ def simulate(
         # Site 2 receives / estimates site 1's outputs.
         rx1 = observe(xhat1, out1, k)
         est1[k] = rx1
-        torque, p_sup = rx1[0], rx1[1]
+        torque, p_sup = np.clip(rx1[0], -t_max, t_max), rx1[1]
         omega = v / r_w
         p_el = np.where(torque >= 0, torque * omega / eta_m, torque * omega * eta_m)
         resist = m * _G * f * (v > 0) + 0.5 * rho * cd * area * v**2
@@ -322,7 +323,8 @@ def write_bag(path: str | Path, topics: Mapping[str, TopicSeries], storage: str 
     storage : str
         ``mcap`` or ``sqlite3``.
     with_definitions : bool
-        Store message definitions in the bag (False imitates old sqlite3 bags).
+        Keep the message definitions in the bag; False (sqlite3 only) deletes them
+        afterwards, as in bags of older recorders.
 
     Returns
     -------
@@ -334,13 +336,13 @@ def write_bag(path: str | Path, topics: Mapping[str, TopicSeries], storage: str 
     store = fcev_typestore()
     path = Path(path)
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    if not with_definitions and storage == 'mcap':
+        msg = 'write_bag: with_definitions=False needs storage sqlite3'
+        raise ValueError(msg)
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         items = []
         for topic, series in topics.items():
-            if with_definitions:
-                conn = writer.add_connection(topic, series.msgtype, typestore=store)
-            else:
-                conn = writer.add_connection(topic, series.msgtype, msgdef='', rihs01='')
+            conn = writer.add_connection(topic, series.msgtype, typestore=store)
             n = len(series.stamp_ns)
             if series.msgtype == 'diagnostic_msgs/msg/DiagnosticArray':
                 cls = store.types
@@ -364,6 +366,12 @@ def write_bag(path: str | Path, topics: Mapping[str, TopicSeries], storage: str 
         items.sort(key=lambda x: x[0])
         for ts, conn, data in items:
             writer.write(conn, ts, data)
+    if not with_definitions:
+        import sqlite3  # noqa: PLC0415
+
+        for db in path.glob('*.db3'):
+            with sqlite3.connect(db) as con:
+                con.execute('DELETE FROM message_definitions')
     return path
 
 

@@ -30,8 +30,8 @@ so the engine can batch them.
 Compensators: ``none`` (zero-order hold of the newest sample), ``sliding`` (the study's
 sliding-surface observer, gain ``lambda`` [1/s], or ``adaptive_product`` for
 ``lambda = product / measured delay``), ``extrapolation`` (linear extrapolation over the
-measured delay) and ``model_based`` (local model copy corrected by the delayed samples,
-correction gain ``lambda``). A sliding gain with ``lambda * t_d >= pi/2`` for the nominal
+measured delay; ``order``, ``window``) and ``model_based`` (a local copy of the remote
+site's model driven by the local signals, corrected by the delayed samples; ``filter_s``). A sliding gain with ``lambda * t_d >= pi/2`` for the nominal
 delay ``t_d`` of its receiving direction is refused unless ``allow_unstable: true``.
 
 Seeds: the link of direction ``site1_to_site2`` is seeded with ``2*seed`` and the one of
@@ -90,7 +90,8 @@ _TOP_KEYS = (
 _CYCLE_KEYS = ("name", "file", "start_s", "end_s")
 _SITE_KEYS = ("preset", "file", "overrides")
 _LINK_KEYS = ("model", "delay_s", "jitter", "trace", "loss", "reorder", "seed")
-_COMPENSATION_KEYS = ("compensator", "lambda", "adaptive_product", "allow_unstable")
+_OPTION_KEYS = ("order", "window", "filter_s", "delay_filter_s", "history_s")
+_COMPENSATION_KEYS = ("compensator", "lambda", "adaptive_product", "allow_unstable", *_OPTION_KEYS)
 _EXTRA_KEYS = ("delay_s", "site1_to_site2", "site2_to_site1", *_COMPENSATION_KEYS)
 _HALF_PI = math.pi / 2.0
 _NS_PER_S = 1_000_000_000
@@ -194,35 +195,63 @@ class SiteConfig:
 
 @dataclass(frozen=True)
 class CompensatorConfig:
-    """Compensator used at both receiving sides.
+    """Compensator used at both receiving sides (one instance per received signal).
 
     Attributes
     ----------
     kind : str
         One of :data:`COMPENSATORS`.
     lambda_per_s : float
-        Observer gain [1/s] (``sliding``, ``model_based``); 0 for ``none`` and
-        ``extrapolation``; for the adaptive mode the gain at the nominal delay of
-        direction ``site2_to_site1``.
+        Gain of the ``sliding`` observer [1/s]; 0 for the other kinds. In the adaptive
+        mode: the gain at the nominal delay of direction ``site2_to_site1``
+        (informational; the observer adapts it to the measured delay).
     adaptive_product : float or None
         ``lambda * t_d`` kept by the delay-adaptive mode [-], else ``None``.
     allow_unstable : bool
         Accept ``lambda * t_d >= pi/2``.
+    options : mapping
+        Further keys of ``fcev_observer.compensators.CompensatorConfig``: ``order`` and
+        ``window`` (extrapolation), ``filter_s`` (model-based residual low-pass [s]),
+        ``delay_filter_s`` [s], ``history_s`` [s].
     """
 
     kind: str = "none"
     lambda_per_s: float = 0.0
     adaptive_product: float | None = None
     allow_unstable: bool = False
+    options: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def label(self) -> str:
         """Run-id part, e.g. ``sliding_l0.5``, ``none``, ``sliding_adaptive_p0.368``."""
         if self.adaptive_product is not None:
-            return f"{self.kind}_adaptive_p{self.adaptive_product:g}"
-        if self.kind in ("sliding", "model_based") and self.lambda_per_s:
-            return f"{self.kind}_l{self.lambda_per_s:g}"
-        return self.kind
+            text = f"{self.kind}_adaptive_p{self.adaptive_product:g}"
+        elif self.kind == "sliding":
+            text = f"{self.kind}_l{self.lambda_per_s:g}"
+        else:
+            text = self.kind
+        for key, short in (("order", "o"), ("window", "w"), ("filter_s", "f"), ("delay_filter_s", "df")):
+            if key in self.options:
+                text += f"_{short}{self.options[key]:g}"
+        return text
+
+    def observer_config(self, signal: str) -> Any:
+        """``fcev_observer`` configuration of the compensator of one received signal.
+
+        Parameters
+        ----------
+        signal : str
+            Name used in error messages (e.g. ``site2.torque_demand``).
+        """
+        from fcev_observer.compensators import CompensatorConfig as ObserverConfig  # noqa: PLC0415
+
+        d: dict[str, Any] = {"type": self.kind, "allow_unstable": self.allow_unstable, **self.options}
+        if self.kind == "sliding":
+            if self.adaptive_product is not None:
+                d.update(adaptive=True, lambda_delay_product=self.adaptive_product)
+            else:
+                d["lambda"] = self.lambda_per_s
+        return ObserverConfig.from_dict(d, name=signal)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain mapping (for the manifest)."""
@@ -231,6 +260,7 @@ class CompensatorConfig:
             "lambda": self.lambda_per_s,
             "adaptive_product": self.adaptive_product,
             "allow_unstable": self.allow_unstable,
+            **dict(self.options),
         }
 
 
@@ -320,8 +350,8 @@ class Experiment:
         from dataclasses import asdict  # noqa: PLC0415
 
         def site_values(loader_name: str, site: SiteConfig) -> dict[str, Any]:
-            params = _load_site(loader_name, site)
-            values = params.as_dict() if hasattr(params, "as_dict") else asdict(params)
+            params = _load_site(loader_name, site, self.cycle)
+            values = params.to_flat() if hasattr(params, "to_flat") else params.as_dict()
             return {**site.to_dict(), "values": values}
 
         return {
@@ -340,12 +370,18 @@ class Experiment:
         }
 
 
-def _load_site(which: str, site: SiteConfig) -> Any:
+def _load_site(which: str, site: SiteConfig, cycle: CycleConfig | None = None) -> Any:
+    """Validated parameters of a site (site 1's ``drive_cycle`` follows the experiment's cycle)."""
+    overrides = dict(site.overrides)
     if which == "site1":
-        from fcev_site1.site import load_site1_params as loader  # noqa: PLC0415
-    else:
-        from fcev_site2.params import load_site2_params as loader  # noqa: PLC0415
-    return loader(site.file, preset=site.preset, overrides=dict(site.overrides) or None)
+        from fcev_site1.site import load_site1_params  # noqa: PLC0415
+
+        if cycle is not None:
+            overrides["drive_cycle"] = cycle.file if cycle.file is not None else str(cycle.name)
+        return load_site1_params(site.file, preset=site.preset or "default", overrides=overrides or None)
+    from fcev_site2.params import load_site2_params  # noqa: PLC0415
+
+    return load_site2_params(site.file, preset=site.preset or "default", overrides=overrides or None)
 
 
 def _site(section: object, name: str, base: Path) -> SiteConfig:
@@ -403,23 +439,24 @@ def _compensator(entry: Mapping[str, Any], lam: object, name: str) -> Compensato
     allow = entry.get("allow_unstable", False)
     if not isinstance(allow, bool):
         raise ParameterError(f"{name}.allow_unstable", allow, "-", "true or false")
+    options = {key: entry[key] for key in _OPTION_KEYS if key in entry}
     product = entry.get("adaptive_product")
-    if product is not None:
-        if kind != "sliding":
-            raise ParameterError(f"{name}.adaptive_product", product, "-", "absent unless compensator is sliding")
+    if kind != "sliding":
+        for key, value, unit in (("lambda", lam, "1/s"), ("adaptive_product", product, "-")):
+            if value is not None:
+                raise ParameterError(f"{name}.{key}", value, unit, f"absent for compensator {kind} (only sliding has a gain)")
+        comp = CompensatorConfig(kind, 0.0, None, allow, options)
+    elif product is not None:
         if lam is not None:
             raise ParameterError(f"{name}.lambda", lam, "1/s", "absent when adaptive_product is given")
-        return CompensatorConfig(kind, 0.0, _number(product, f"{name}.adaptive_product", "-", 0.0, 100.0, low_open=True), allow)
-    if kind == "sliding":
+        value = _number(product, f"{name}.adaptive_product", "-", 0.0, 100.0, low_open=True)
+        comp = CompensatorConfig(kind, 0.0, value, allow, options)
+    else:
         if lam is None:
             raise ParameterError(f"{name}.lambda", None, "1/s", "a number in (0, 1000] (required for sliding)")
-        return CompensatorConfig(kind, _number(lam, f"{name}.lambda", "1/s", 0.0, 1000.0, low_open=True), None, allow)
-    if kind == "model_based":
-        value = 1.0 if lam is None else _number(lam, f"{name}.lambda", "1/s", 0.0, 1000.0)
-        return CompensatorConfig(kind, value, None, allow)
-    if lam is not None:
-        raise ParameterError(f"{name}.lambda", lam, "1/s", f"absent for compensator {kind} (it has no gain)")
-    return CompensatorConfig(kind, 0.0, None, allow)
+        comp = CompensatorConfig(kind, _number(lam, f"{name}.lambda", "1/s", 0.0, 1000.0, low_open=True), None, allow, options)
+    comp.observer_config(name)  # validates the options (fcev_observer's ParameterError names the key)
+    return comp
 
 
 def _check_stability(comp: CompensatorConfig, delays: Mapping[str, float], name: str) -> CompensatorConfig:
@@ -431,7 +468,7 @@ def _check_stability(comp: CompensatorConfig, delays: Mapping[str, float], name:
             )
         td = delays["site2_to_site1"]
         return CompensatorConfig(comp.kind, comp.adaptive_product / td if td > 0 else 0.0,
-                                 comp.adaptive_product, comp.allow_unstable)
+                                 comp.adaptive_product, comp.allow_unstable, comp.options)
     if comp.kind != "sliding" or comp.allow_unstable:
         return comp
     for direction in DIRECTIONS:
@@ -567,6 +604,8 @@ def parse_experiment(data: Mapping[str, Any], base_dir: str | os.PathLike[str] |
         links = _link_configs(link_d, shared, per_dir, seed, base)
         delays = {direction: float(links[direction].nominal_delay_s()) for direction in DIRECTIONS}
         comp = _check_stability(_compensator(entry, lam, entry_name), delays, entry_name)
+        for direction in DIRECTIONS:  # e.g. history_s must exceed the delay (fcev_observer's check)
+            comp.observer_config(f"{entry_name}.{direction}").validate_for_delay(delays[direction])
         run_id = f"{_delay_id(delays)}_{comp.label}" + (f"_s{seed}" if len(seeds) > 1 else "")
         if run_id in seen:
             raise ParameterError(entry_name, dict(entry), "-", f"a row different from the others (run {run_id} appears twice)")
@@ -574,7 +613,7 @@ def parse_experiment(data: Mapping[str, Any], base_dir: str | os.PathLike[str] |
         runs.append(RunConfig(run_id, seed, links, comp))
     experiment = Experiment(name, source, cycle, step_s, recording, diagnostics, site1, site2, tuple(runs))
     for which, site in (("site1", site1), ("site2", site2)):
-        _load_site(which, site)  # raises the site package's ParameterError naming the key
+        _load_site(which, site, cycle)  # raises the site package's ParameterError naming the key
     return experiment
 
 

@@ -82,6 +82,7 @@ __all__ = [
     "compensator_estimate",
     "compensator_receive",
     "compensator_reset",
+    "estimate_on_grid",
     "feed_arrived",
     "init_buffers",
     "make_compensator",
@@ -464,6 +465,39 @@ def feed_arrived(p, buf, b, values, arrival_ns, order, ptr, threshold_ns, t0_ns,
         compensator_receive(p, buf, b, values[j], t0_ns + j * dt_ns, a)
         ptr += 1
     return ptr
+
+
+@numba.njit(cache=True)
+def estimate_on_grid(p, buf, b, values, arrival_ns, order, dt_ns, t0_ns, model, out):
+    """Open-loop run of row ``b`` over a whole recorded/sent signal on the step grid.
+
+    The reference loop of one link direction: at the end of step ``k`` the samples
+    with ``a_j <= t_k`` are fed and the estimate for ``t_{k+1}`` is made, so
+    ``out[k]`` is the value the receiving site uses at step ``k``
+    (``out[0]``: ``initial_value``, or ``model[0]`` for ``model_based``).
+
+    Parameters
+    ----------
+    values : numpy.ndarray
+        Sender samples, shape ``(n,)``, stamped ``t0_ns + j*dt_ns``.
+    arrival_ns : numpy.ndarray
+        int64 arrivals from ``Channel.schedule`` (``LOST_NS`` for lost).
+    order : numpy.ndarray
+        ``link.delivery_order(arrival_ns)``.
+    dt_ns, t0_ns : int
+        Step and time of step 0 [ns].
+    model : numpy.ndarray
+        Model-copy output at each ``t_k`` (``model_based``; else ignored, e.g. nan).
+    out : numpy.ndarray
+        Output, shape ``(n,)``.
+    """
+    n = values.size
+    out[0] = model[0] if p.kind == KIND_MODEL_BASED else p.initial_value
+    ptr = 0
+    for k in range(n - 1):
+        ptr = feed_arrived(p, buf, b, values, arrival_ns, order, ptr, t0_ns + k * dt_ns, t0_ns, dt_ns)
+        out[k + 1] = compensator_estimate(p, buf, b, t0_ns + (k + 1) * dt_ns, model[k + 1])
+    return out
 
 
 def allocate_buffers(p: CompensatorKernel, batch: int = 1) -> CompensatorBuffers:

@@ -51,6 +51,17 @@ STABLE_PRODUCT_MAX = math.pi / 2.0
 FASTEST_PRODUCT = math.exp(-1.0)
 
 
+def _lambertw(z: float, k: int) -> complex:
+    """Branch ``k`` of Lambert W; exact ``-1`` at the branch point ``-1/e``.
+
+    ``scipy.special.lambertw`` returns nan at (the float nearest to) ``-1/e``, where
+    branches 0 and -1 meet at ``W = -1``.
+    """
+    if k in (0, -1) and abs(z + FASTEST_PRODUCT) <= 1e-12:
+        return complex(-1.0, 0.0)
+    return complex(lambertw(z, k))
+
+
 def _check_delay(delay_s: float, name: str = "delay_s") -> float:
     try:
         value = float(delay_s)
@@ -103,7 +114,7 @@ def characteristic_roots(
     if n < 1:
         raise ParameterError("n_branches", n_branches, "-", "an integer >= 1")
     ks = range(-n - 1, n + 1)
-    roots = np.array([complex(lambertw(-lam * td, k)) / td for k in ks])
+    roots = np.array([_lambertw(-lam * td, k) / td for k in ks])
     # remove duplicates (branches 0 and -1 coincide at -1/e)
     unique: list[complex] = []
     for r in roots:
@@ -117,7 +128,7 @@ def rightmost_root(lambda_per_s: float, delay_s: float) -> complex:
     """Rightmost root ``s_0 = W_0(-lambda*t_d)/t_d`` [1/s] (principal branch)."""
     lam = _check_lambda(lambda_per_s)
     td = _check_delay(delay_s)
-    return complex(lambertw(-lam * td, 0)) / td
+    return _lambertw(-lam * td, 0) / td
 
 
 def stable_lambda_range(delay_s: float) -> tuple[float, float]:

@@ -59,7 +59,6 @@ from typing import NamedTuple
 
 import numba
 
-
 from .errors import ParameterError
 from .params import param, validate_fields
 

@@ -1,10 +1,9 @@
 # Site-2 parameters (e-motors, vehicle, brake blending), ROS 2 parameter-file format.
 # Read by fcev_site2.params.load_site2_params and by the site-2 node (--params-file).
-# Values are the `default` preset; a preset (`default`, `paper_literal`) is applied on
-# top of this file, explicit overrides last. SI units, unit suffixes in the names.
+# Values are the dataclass defaults (`default` preset). A file given to the loader
+# overrides the chosen preset, explicit overrides come last. SI units.
 site2:
   ros__parameters:
-    preset: default
     # Longitudinal dynamics (SPEC section 3)
     vehicle.mass_kg: 1600.0
     vehicle.transmission_ratio: 1.0
@@ -21,15 +20,16 @@ site2:
     motor.n_motors: 4
     motor.rated_power_w: 8000.0
     motor.peak_power_w: 25000.0
-    motor.base_speed_rad_s: 60.0
-    motor.max_speed_rad_s: 160.0
+    motor.base_speed_rad_s: 80.0
+    motor.max_speed_rad_s: 150.0
     motor.rated_efficiency: 0.92
     motor.copper_loss_share: 0.6
     motor.iron_loss_share: 0.25
     motor.windage_loss_share: 0.05
     motor.efficiency_min: 0.5
     motor.efficiency_max: 0.97
-    # Brake blending: regeneration limit (battery -45 A at 330-370 V), fade, friction
-    brake.regen_power_max_w: 12000.0
+    # Brake blending: regeneration limit (battery -45 A at 330-370 V plus the fuel
+    # cell's power while it ramps down), low-speed fade, friction brake capacity
+    brake.regen_power_max_w: 10000.0
     brake.regen_min_speed_m_s: 2.0
     brake.friction_max_force_n: 16000.0

@@ -42,7 +42,6 @@ References
 
 from __future__ import annotations
 
-
 import numba
 
 __all__ = [
@@ -207,5 +206,3 @@ def motor_electrical_power(mechanical_power_w, efficiency):
     if mechanical_power_w >= 0.0:
         return mechanical_power_w / efficiency
     return mechanical_power_w * efficiency
-
-

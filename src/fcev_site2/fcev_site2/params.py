@@ -10,7 +10,6 @@ Parameter file
 
     site2:
       ros__parameters:
-        preset: default
         vehicle.mass_kg: 1600.0
         motor.peak_power_w: 25000.0
         ...
@@ -24,15 +23,15 @@ Unknown keys raise :class:`~fcev_site2.errors.UnknownParameterError`, bad values
 
 Presets
 -------
-A preset is a named set of parameter values (:data:`PRESETS`) applied on top of
-the parameter file; explicit ``overrides`` are applied last. Precedence, lowest
-first: dataclass defaults, file, preset, overrides. ``default`` changes nothing
+A preset is a named set of parameter values (:data:`PRESETS`) applied to the
+dataclass defaults; the parameter file then overrides the preset and explicit
+``overrides`` come last (the same order as site 1). ``default`` changes nothing
 (the dataclass defaults *are* the default preset); ``paper_literal`` sets the
 study's motor ratings, 4 × 0.8 kW rated / 4 × 2.5 kW peak, with which a 1600 kg
 car cannot follow WLTC class 3 (about 49 kW peak tractive demand at the wheels).
-The default motors, 4 × 8 kW rated / 4 × 25 kW peak, follow WLTC.
-The preset is the ``preset`` argument, else the file's ``preset`` key, else
-``default``.
+The default motors, 4 × 8 kW rated / 4 × 25 kW peak, follow WLTC. A file that
+lists every parameter (like ``config/site2.yaml``) overrides every preset value,
+so a file meant to be combined with a preset lists only the values it changes.
 """
 
 from __future__ import annotations
@@ -62,6 +61,7 @@ __all__ = [
     "NODE_NAME",
     "default_config_path",
     "load_site2_params",
+    "parameter_rows",
 ]
 
 NODE_NAME = "site2"
@@ -177,8 +177,9 @@ class MotorParams:
 
     Notes
     -----
-    Default: 4 × 8 kW rated / 4 × 25 kW peak with a 60 rad/s base speed (about
-    65 km/h with the 0.3 m tyre), i.e. 417 N·m maximum torque per motor; enough for
+    Default: 4 × 8 kW rated / 4 × 25 kW peak with an 80 rad/s base speed (about
+    86 km/h with the 0.3 m tyre), i.e. 312.5 N·m maximum torque per motor and
+    1250 N·m in total, and a 150 rad/s (162 km/h) maximum speed; enough for
     WLTC class 3 (about 49 kW and 950 N·m total peak demand at the motors).
     The loss shares 0.6/0.25/0.05/0.1 and the rated efficiency 0.92 are typical of
     a permanent-magnet machine at its rated point (Larminie & Lowry, ch. 7.2).
@@ -187,8 +188,8 @@ class MotorParams:
     n_motors: int = _num(4, "-", 1, 16, integer=True)
     rated_power_w: float = _num(8000.0, "W", 0.0, 1.0e6, low_open=True)
     peak_power_w: float = _num(25000.0, "W", 0.0, 1.0e6, low_open=True)
-    base_speed_rad_s: float = _num(60.0, "rad/s", 0.0, 2000.0, low_open=True)
-    max_speed_rad_s: float = _num(160.0, "rad/s", 0.0, 5000.0, low_open=True)
+    base_speed_rad_s: float = _num(80.0, "rad/s", 0.0, 2000.0, low_open=True)
+    max_speed_rad_s: float = _num(150.0, "rad/s", 0.0, 5000.0, low_open=True)
     rated_efficiency: float = _num(0.92, "-", 0.5, 1.0, high_open=True)
     copper_loss_share: float = _num(0.6, "-", 0.0, 1.0)
     iron_loss_share: float = _num(0.25, "-", 0.0, 1.0)
@@ -231,10 +232,12 @@ class BrakeParams:
     ----------
     regen_power_max_w : float
         Limit of the total electrical regeneration power fed into the DC bus [W].
-        Default 12 kW: the battery pack's -45 A charge limit is 14.9-16.7 kW at
-        330-370 V pack voltage, and the fuel cell's minimum power also charges the
-        battery during regeneration, so 12 kW keeps the charge current inside the
-        limit with margin.
+        Default 10 kW: the battery pack's -45 A charge limit is 14.9-16.7 kW at
+        330-370 V pack voltage, and during regeneration the pack also absorbs the
+        fuel cell's power, which ramps down from up to its 6 kW rated power at
+        1 kW/s. With 10 kW the charge current stays inside the limit over WLTC
+        class 3b (no unserved power); 12 kW leaves peaks of about 0.8 kW that the
+        pack cannot absorb.
     regen_min_speed_m_s : float
         Speed below which regeneration fades out [m/s]; smoothstep from 0 at
         standstill to full at this speed.
@@ -242,7 +245,7 @@ class BrakeParams:
         Largest total friction brake force at the wheels [N] (default about 1 g).
     """
 
-    regen_power_max_w: float = _num(12000.0, "W", 0.0, 1.0e6)
+    regen_power_max_w: float = _num(10000.0, "W", 0.0, 1.0e6)
     regen_min_speed_m_s: float = _num(2.0, "m/s", 0.0, 20.0)
     friction_max_force_n: float = _num(16000.0, "N", 0.0, 1.0e6)
 
@@ -303,6 +306,13 @@ class Site2Params:
     brake: BrakeParams = dataclasses.field(default_factory=BrakeParams)
     preset: str = "default"
 
+    def __post_init__(self) -> None:
+        for group, cls in _GROUPS.items():
+            if not isinstance(getattr(self, group), cls):
+                raise ParameterError(group, getattr(self, group), "-", f"a {cls.__name__}")
+        if self.preset not in PRESETS:
+            raise ParameterError("preset", self.preset, "-", "one of " + ", ".join(repr(n) for n in PRESETS))
+
     def kernel(self) -> Site2Kernel:
         """Kernel parameters for :func:`fcev_site2.site.site2_step`."""
         v, m, b = self.vehicle, self.motor, self.brake
@@ -327,13 +337,13 @@ class Site2Params:
         """State array at rest, shape ``(batch, NS2)``, see :data:`fcev_site2.site.SITE2_STATE`."""
         from fcev_site2.site import NS2
 
-        if int(batch) != batch or batch < 1:
-            raise ParameterError("batch", batch, "-", "an integer >= 1")
+        if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+            raise ParameterError("batch", batch, "-", "an integer in [1, inf)")
         return np.zeros((int(batch), NS2), dtype=np.float64)
 
-    def as_dict(self) -> dict[str, float | int | str]:
+    def to_flat(self) -> dict[str, float | int]:
         """Flat ``{dotted name: value}`` mapping, the layout of the parameter file."""
-        out: dict[str, float | int | str] = {"preset": self.preset}
+        out: dict[str, float | int] = {}
         for group in _GROUPS:
             obj = getattr(self, group)
             for field in dataclasses.fields(obj):
@@ -351,7 +361,11 @@ PRESETS: Mapping[str, Mapping[str, float]] = {
 
 
 def default_config_path() -> Path:
-    """Path of the package's ``config/site2.yaml`` (source tree or installed share)."""
+    """Path of the package's ``config/site2.yaml`` (source tree or installed share).
+
+    The file holds the dataclass defaults (the ``default`` preset); the tests check
+    that they agree.
+    """
     here = Path(__file__).resolve().parent.parent / "config" / "site2.yaml"
     if here.is_file():
         return here
@@ -411,21 +425,23 @@ def _check_names(values: Mapping[str, Any], source: str) -> None:
 
 def load_site2_params(
     path: str | os.PathLike[str] | None = None,
-    preset: str | None = None,
+    preset: str = "default",
     overrides: Mapping[str, Any] | None = None,
 ) -> Site2Params:
-    """Build validated site-2 parameters from a file, a preset and overrides.
+    """Build validated site-2 parameters: preset, then parameter file, then overrides.
 
     Parameters
     ----------
     path : path-like or None
-        ROS 2 parameter file; ``None`` reads the package's ``config/site2.yaml``
-        (:func:`default_config_path`).
-    preset : str or None
-        Name in :data:`PRESETS`; ``None`` takes the file's ``preset`` key, else
-        ``default``.
+        ROS 2 parameter file (``site2: {ros__parameters: {...}}``); values in it
+        override the preset. ``None`` reads no file (the dataclass defaults, which
+        equal the package's ``config/site2.yaml``, see :func:`default_config_path`).
+    preset : str
+        Name in :data:`PRESETS`: ``default`` (WLTC-capable motors) or
+        ``paper_literal`` (the study's motor table).
     overrides : mapping or None
-        ``{dotted name: value}`` applied last.
+        Last-word values, dotted (``{"motor.peak_power_w": 30000.0}``) or nested
+        (``{"motor": {"peak_power_w": 30000.0}}``).
 
     Returns
     -------
@@ -435,29 +451,50 @@ def load_site2_params(
     Raises
     ------
     ConfigFileError
-        The file is missing, not YAML or not in ROS parameter-file layout.
+        The file is missing, not YAML or has no ``site2`` section.
     UnknownParameterError
         A key is not in :data:`PARAMETER_NAMES`.
     ParameterError
         A value is outside its range, or the preset is unknown.
     """
-    file_path = Path(path) if path is not None else default_config_path()
-    values = _read_file(file_path)
-    file_preset = values.pop("preset", None)
-    _check_names(values, str(file_path))
-    chosen = preset if preset is not None else (file_preset if file_preset is not None else "default")
-    if chosen not in PRESETS:
-        raise ParameterError("preset", chosen, "-", f"one of {', '.join(PRESETS)}")
-    values.update(PRESETS[chosen])
+    if preset not in PRESETS:
+        raise ParameterError("preset", preset, "-", "one of " + ", ".join(repr(n) for n in PRESETS))
+    values: dict[str, Any] = dict(PRESETS[preset])
+    if path is not None:
+        from_file = _read_file(Path(path))
+        _check_names(from_file, str(path))
+        values.update(from_file)
     if overrides:
-        extra = dict(overrides)
-        if "preset" in extra:
-            raise ParameterError("preset", extra["preset"], "-", "given as the preset argument, not an override")
+        extra = _flatten(overrides)
         _check_names(extra, "overrides")
         values.update(extra)
-    groups = {group: {} for group in _GROUPS}
+    groups: dict[str, dict[str, Any]] = {group: {} for group in _GROUPS}
     for name, value in values.items():
         group, field = name.split(".", 1)
         groups[group][field] = value
     return Site2Params(**{group: cls(**groups[group]) for group, cls in _GROUPS.items()},
-                       preset=chosen)
+                       preset=preset)
+
+
+def _attribute_docs(cls: type) -> dict[str, str]:
+    """First description line of each attribute in a numpy-style class docstring."""
+    docs: dict[str, str] = {}
+    lines = (cls.__doc__ or "").splitlines()
+    for i, line in enumerate(lines[:-1]):
+        head = line.strip()
+        if " : " in head and lines[i + 1].startswith(" " * 8):
+            for name in head.split(" : ")[0].split(","):
+                docs[name.strip()] = lines[i + 1].strip()
+    return docs
+
+
+def parameter_rows() -> list[tuple[str, Any, str, str, str]]:
+    """Rows ``(dotted name, default, unit, allowed range, description)`` of every parameter."""
+    rows = []
+    for group, cls in _GROUPS.items():
+        docs = _attribute_docs(cls)
+        for field in dataclasses.fields(cls):
+            meta = field.metadata
+            rows.append((f"{group}.{field.name}", field.default, meta["unit"], _allowed(meta),
+                         docs.get(field.name, field.name.replace("_", " "))))
+    return rows

@@ -31,6 +31,8 @@ outputs of step ``k`` is the integral up to ``t_k`` (before step ``k``).
 
 from __future__ import annotations
 
+import math
+
 import numba
 
 from fcev_site2.motor import motor_efficiency, motor_electrical_power, motor_torque_limit
@@ -94,27 +96,35 @@ SITE2_OUTPUTS: tuple[str, ...] = (
  OUT_MOTOR_TORQUE_LIMIT, OUT_DRIVE_FORCE, OUT_MOTOR_MECHANICAL_POWER) = range(len(SITE2_OUTPUTS))
 NO2 = len(SITE2_OUTPUTS)
 
-_REGEN_LIMIT_ITERATIONS = 4
-
-
 @numba.njit(cache=True)
 def _regen_torque(p, torque_wanted_nm, speed_rad_s):
     """Total generating torque magnitude within the electrical regeneration limit [N·m].
 
-    Fixed-point iteration of ``T = P_max / (w η(T))`` (η depends weakly on T);
-    four iterations settle it to well below 0.1 % for any sane loss model.
+    The fed-back power of one motor is ``T w - P_loss(T, w)`` (unclipped efficiency),
+    so the torque at the limit ``P_1 = regen_power_max_w / n`` is the smaller root of
+    ``k_c T² - w T + (P_1 + k_i w + k_w w³ + C_0) = 0``. Where the efficiency is
+    clipped, it is constant in T and the limit is ``P_1 / (w η)``.
     """
     if speed_rad_s <= 0.0 or torque_wanted_nm <= 0.0:
         return 0.0
     n = p.n_motors
-    torque = torque_wanted_nm
-    for _ in range(_REGEN_LIMIT_ITERATIONS):
-        eta = motor_efficiency(-torque / n, speed_rad_s, p.k_copper, p.k_iron, p.k_windage,
-                               p.constant_loss_w, p.efficiency_min, p.efficiency_max)
-        if torque * speed_rad_s * eta <= p.regen_power_max_w:
-            break
-        torque = p.regen_power_max_w / (speed_rad_s * eta)
-    return torque
+    w = speed_rad_s
+    t_wanted = torque_wanted_nm / n
+    p_1 = p.regen_power_max_w / n
+    eta = motor_efficiency(-t_wanted, w, p.k_copper, p.k_iron, p.k_windage,
+                           p.constant_loss_w, p.efficiency_min, p.efficiency_max)
+    if t_wanted * w * eta <= p_1:
+        return torque_wanted_nm
+    c = p_1 + p.k_iron * w + p.k_windage * w * w * w + p.constant_loss_w
+    disc = w * w - 4.0 * p.k_copper * c
+    t = t_wanted
+    if disc >= 0.0:
+        t = 2.0 * c / (w + math.sqrt(disc))
+    eta = motor_efficiency(-t, w, p.k_copper, p.k_iron, p.k_windage,
+                           p.constant_loss_w, p.efficiency_min, p.efficiency_max)
+    if abs(t * w * eta - p_1) > 1e-9 * p_1:
+        t = p_1 / (w * eta)
+    return min(t, t_wanted) * n
 
 
 @numba.njit(cache=True)

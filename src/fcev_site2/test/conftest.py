@@ -12,7 +12,7 @@ def default_params():
     return load_site2_params()
 
 
-def run_constant(params, speed_m_s, torque_nm, steps=1, source_w=0.0, dt=0.01):
+def _run_constant(params, speed_m_s, torque_nm, steps=1, source_w=0.0, dt=0.01):
     """Step one run from ``speed_m_s`` with a constant torque demand; returns (outputs, state)."""
     k = params.kernel()
     state = params.initial_state(1)
@@ -25,3 +25,9 @@ def run_constant(params, speed_m_s, torque_nm, steps=1, source_w=0.0, dt=0.01):
         site2_step(k, state, torque, source, dt, out)
         rows[i] = out[0]
     return rows, state[0].copy()
+
+
+@pytest.fixture(scope="session")
+def run_constant():
+    """``run_constant(params, speed_m_s, torque_nm, steps=1, source_w=0.0, dt=0.01)``."""
+    return _run_constant

@@ -11,6 +11,7 @@ from numpy.testing import assert_allclose
 from fcev_site2.errors import ConfigFileError, ParameterError, UnknownParameterError
 from fcev_site2.params import (PARAMETER_NAMES, PRESETS, MotorParams, Site2Params,
                                VehicleParams, default_config_path, load_site2_params)
+from fcev_site2.site import NS2
 
 
 def _write(tmp_path, params):
@@ -21,10 +22,9 @@ def _write(tmp_path, params):
 
 def test_config_file_is_the_default_preset_and_lists_every_parameter():
     doc = yaml.safe_load(default_config_path().read_text())
-    keys = set(doc["site2"]["ros__parameters"]) - {"preset"}
-    assert keys == set(PARAMETER_NAMES)
-    assert load_site2_params() == Site2Params()
-    assert Site2Params().as_dict() == {"preset": "default", **doc["site2"]["ros__parameters"]}
+    assert set(doc["site2"]["ros__parameters"]) == set(PARAMETER_NAMES)
+    assert load_site2_params(default_config_path()) == load_site2_params() == Site2Params()
+    assert Site2Params().to_flat() == doc["site2"]["ros__parameters"]
 
 
 def test_spec_values_of_the_vehicle():
@@ -40,17 +40,18 @@ def test_presets():
     assert lit.vehicle == VehicleParams()
     d = load_site2_params(preset="default").motor
     assert (d.n_motors, d.rated_power_w, d.peak_power_w) == (4, 8000.0, 25000.0)
-    assert_allclose(d.max_torque_nm, 25000.0 / 60.0)
+    assert_allclose(d.max_torque_nm, 25000.0 / 80.0)
     assert set(PRESETS) == {"default", "paper_literal"}
 
 
-def test_preset_from_file_key_and_overrides_win(tmp_path):
-    path = _write(tmp_path, {"preset": "paper_literal", "vehicle": {"mass_kg": 1500.0},
+def test_precedence_preset_then_file_then_overrides(tmp_path):
+    path = _write(tmp_path, {"vehicle": {"mass_kg": 1500.0}, "motor.rated_power_w": 700.0,
                              "use_sim_time": True})
-    p = load_site2_params(path)
-    assert p.preset == "paper_literal" and p.vehicle.mass_kg == 1500.0
-    p = load_site2_params(path, preset="default", overrides={"motor.peak_power_w": 30000.0})
-    assert p.motor.peak_power_w == 30000.0 and p.motor.rated_power_w == 8000.0
+    p = load_site2_params(path, preset="paper_literal")
+    assert (p.preset, p.vehicle.mass_kg) == ("paper_literal", 1500.0)
+    assert (p.motor.rated_power_w, p.motor.peak_power_w) == (700.0, 2500.0)
+    p = load_site2_params(path, overrides={"motor": {"peak_power_w": 30000.0}})
+    assert (p.motor.rated_power_w, p.motor.peak_power_w) == (700.0, 30000.0)
 
 
 @pytest.mark.parametrize("overrides, message", [
@@ -95,3 +96,15 @@ def test_dataclasses_are_frozen_and_validated_directly():
         Site2Params().vehicle.mass_kg = 1.0  # type: ignore[misc]
     with pytest.raises(ParameterError, match="motor.max_speed_rad_s"):
         MotorParams(max_speed_rad_s=50.0)
+
+
+def test_kernel_is_flat_floats_and_initial_state_is_at_rest():
+    k = Site2Params().kernel()
+    assert all(isinstance(v, float) for v in k)
+    assert_allclose(k.motor_max_torque_nm, 25000.0 / 80.0)
+    state = Site2Params().initial_state(4)
+    assert state.shape == (4, NS2) and not state.any()
+    with pytest.raises(ParameterError, match="batch = 0"):
+        Site2Params().initial_state(0)
+    with pytest.raises(ParameterError, match="preset = 'fast'"):
+        Site2Params(preset="fast")

@@ -1,0 +1,64 @@
+"""Command line: ``fcev-analyze analyze DIR [--out OUT] [--groups ...] [--window 600 800]``.
+
+Exit codes: 0 success, 2 bad input (message on one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import TYPE_CHECKING
+
+from .errors import FcevAnalysisError
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+__all__ = ['build_parser', 'main']
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Argument parser of the ``analyze`` command."""
+    parser = argparse.ArgumentParser(prog='fcev-analyze', description='Analyse a results directory of FCEV runs.')
+    parser.add_argument('directory', metavar='DIR', help='results directory (manifest.json + bags/)')
+    parser.add_argument('--out', metavar='OUT', default=None, help='output directory, report in OUT/report (default DIR)')
+    parser.add_argument('--groups', nargs='+', metavar='RUN', default=None,
+                        help='extra transparency group set: run ids or DELAY_MS/COMPENSATOR[/LAMBDA]')
+    parser.add_argument('--window', nargs=2, type=float, metavar=('START', 'STOP'), default=(600.0, 800.0),
+                        help='time window of the time-series figures [s] (default 600 800)')
+    parser.add_argument('--runs', metavar='FILE', default=None,
+                        help='run description (YAML/JSON) to use instead of manifest.json')
+    parser.add_argument('--study-lambda', type=float, default=1.0,
+                        help='observer gain of the study group set [1/s] (default 1)')
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``analyze``; ``argv`` may start with the word ``analyze``.
+
+    Returns
+    -------
+    int
+        0 on success, 2 on bad input.
+    """
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if args_in and args_in[0] == 'analyze':
+        args_in = args_in[1:]
+    parser = build_parser()
+    try:
+        args = parser.parse_args(args_in)
+    except SystemExit as exc:
+        return 0 if exc.code == 0 else 2
+    from .report import analyze  # noqa: PLC0415
+
+    try:
+        result = analyze(args.directory, args.out, args.groups, tuple(args.window), args.runs, args.study_lambda)
+    except FcevAnalysisError as err:
+        print(f'fcev-analyze: error: {err}'.replace('\n', ' '), file=sys.stderr)
+        return 2
+    print(f'report: {result.html}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,198 @@
+"""Figures of the analysis (matplotlib, Agg backend, PNG and SVG).
+
+Every function draws one figure, writes ``<stem>.png`` and ``<stem>.svg`` into the
+output directory and returns the PNG bytes (for embedding in the HTML report).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .runs import SIGNALS
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+    from pathlib import Path
+
+    from .energy import EnergyRow
+    from .indicators import IndicatorRow
+    from .runs import RunSet
+    from .transparency import TransparencyResult
+
+__all__ = [
+    'energy_bars',
+    'indicator_heatmap',
+    'stability_map',
+    'time_series',
+    'transparency_overview',
+]
+
+_LABELS = {
+    'vehicle_speed': 'vehicle speed [m/s]',
+    'fuel_cell_power': 'fuel cell power [W]',
+    'battery_power': 'battery power [W]',
+    'motor_torque': 'motor torque [N·m]',
+}
+
+
+def _plt():  # noqa: ANN202
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    return plt
+
+
+def _save(fig, out_dir: Path, stem: str) -> bytes:  # noqa: ANN001
+    plt = _plt()
+    fig.savefig(out_dir / f'{stem}.svg')
+    buf = io.BytesIO()
+    fig.savefig(buf, format='png', dpi=90)
+    (out_dir / f'{stem}.png').write_bytes(buf.getvalue())
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def time_series(runset: RunSet, delay_s: tuple[float, float], window_s: tuple[float, float],
+                out_dir: Path, stem: str) -> bytes:
+    """The four signals over ``window_s`` for one delay: reference, uncompensated, each compensator."""
+    plt = _plt()
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    grid = runset.grid()
+    grid = grid[(grid >= window_s[0]) & (grid <= window_s[1])]
+    runs = [runset.reference] + [r for r in runset.runs if r.spec.delay_s == delay_s]
+    for ax, signal in zip(axes, SIGNALS, strict=True):
+        for i, run in enumerate(runs):
+            label = '0 ms (reference)' if i == 0 else run.spec.config_label
+            style = {'color': 'k', 'lw': 1.6} if i == 0 else {'lw': 1.0}
+            if run.spec.compensator == 'none' and i:
+                style = {'color': 'tab:red', 'lw': 1.0, 'ls': '--'}
+            ax.plot(grid, runset.resampled(run, signal, grid), label=label, **style)
+        ax.set_ylabel(_LABELS[signal])
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=3, loc='upper right')
+    axes[0].set_title(f'delay {runs[-1].spec.delay_label}, {window_s[0]:g}–{window_s[1]:g} s')
+    axes[-1].set_xlabel('time [s]')
+    fig.tight_layout()
+    return _save(fig, out_dir, stem)
+
+
+def indicator_heatmap(rows: Sequence[IndicatorRow], out_dir: Path, stem: str = 'pn_heatmap') -> bytes:
+    """p_n per signal: rows compensator/lambda, columns delay (log colour scale around 1)."""
+    plt = _plt()
+    from matplotlib.colors import LogNorm  # noqa: PLC0415
+
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
+    delays = list(dict.fromkeys(r.delay for r in rows))
+    configs = list(dict.fromkeys(r.config for r in rows if r.config != 'none'))
+    vals = [r.p_n for r in rows if r.config != 'none' and np.isfinite(r.p_n) and r.p_n > 0]
+    span = max(2.0, max((max(v, 1 / v) for v in vals), default=2.0))
+    norm = LogNorm(1 / span, span)
+    for ax, signal in zip(axes.flat, SIGNALS, strict=True):
+        mat = np.full((len(configs), len(delays)), np.nan)
+        for r in rows:
+            if r.signal == signal and r.config in configs:
+                mat[configs.index(r.config), delays.index(r.delay)] = r.p_n
+        img = ax.imshow(np.where(mat > 0, mat, np.nan), cmap='RdYlGn_r', norm=norm, aspect='auto')
+        for (i, j), val in np.ndenumerate(mat):
+            ax.text(j, i, f'{val:.3g}', ha='center', va='center', fontsize=8)
+        ax.set_xticks(range(len(delays)), delays)
+        ax.set_yticks(range(len(configs)), configs)
+        ax.set_title(f'p_n {signal}')
+    fig.colorbar(img, ax=axes, shrink=0.8, label='p_n [-] (< 1: compensator helps)')
+    return _save(fig, out_dir, stem)
+
+
+def transparency_overview(results: Sequence[TransparencyResult], out_dir: Path,
+                          stem: str = 'transparency') -> bytes:
+    """Adjusted Dunn p values per pair (rows) and signal/variant (columns); 0.05 marked."""
+    plt = _plt()
+    cols = [f'{r.signal}\n{r.group_set}, {r.variant}' for r in results]
+    pairs = list(dict.fromkeys(f'{p.group_a} vs {p.group_b}' for r in results for p in r.pairs))
+    mat = np.full((len(pairs), len(results)), np.nan)
+    for j, res in enumerate(results):
+        for p in res.pairs:
+            mat[pairs.index(f'{p.group_a} vs {p.group_b}'), j] = p.p_adjusted
+    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(cols) + 3), max(3, 0.35 * len(pairs) + 2)))
+    logp = np.log10(np.clip(mat, 1e-300, 1))
+    img = ax.imshow(logp, cmap='viridis', aspect='auto', vmin=-10, vmax=0)
+    for (i, j), val in np.ndenumerate(mat):
+        if np.isfinite(val):
+            ax.text(j, i, 'same' if val > 0.05 else f'{val:.0e}', ha='center', va='center', fontsize=6,
+                    color='k' if val > 0.05 else 'w')
+    ax.set_xticks(range(len(cols)), cols, fontsize=6, rotation=45, ha='right')
+    ax.set_yticks(range(len(pairs)), pairs, fontsize=7)
+    fig.colorbar(img, ax=ax, label='log10 adjusted p (Dunn, Bonferroni)')
+    ax.set_title('transparency: "same" = adjusted p > 0.05')
+    fig.tight_layout()
+    return _save(fig, out_dir, stem)
+
+
+def energy_bars(rows: Sequence[EnergyRow], out_dir: Path, stem: str = 'energy') -> bytes:
+    """Hydrogen, fuel cell, battery and source energy, final SOC per run."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.5))
+    ids = [r.run_id for r in rows]
+    x = np.arange(len(rows))
+    axes[0].bar(x, [r.hydrogen_g for r in rows], color='tab:blue')
+    axes[0].set_ylabel('hydrogen [g]')
+    w = 0.28
+    axes[1].bar(x - w, [r.fuel_cell_energy_kj for r in rows], w, label='fuel cell')
+    axes[1].bar(x, [r.battery_energy_kj for r in rows], w, label='battery')
+    axes[1].bar(x + w, [r.source_energy_kj for r in rows], w, label='sum')
+    axes[1].set_ylabel('output energy [kJ]')
+    axes[1].legend(fontsize=7)
+    axes[2].bar(x, [r.final_soc for r in rows], color='tab:green')
+    axes[2].set_ylabel('final SOC [-]')
+    for ax in axes:
+        ax.set_xticks(x, ids, rotation=90, fontsize=6)
+        ax.grid(axis='y', alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, out_dir, stem)
+
+
+def _boundaries() -> tuple[float, float, object]:
+    """(pi/2, 1/e, rightmost-root function) from fcev_observer.stability when importable."""
+    try:
+        from fcev_observer import stability  # noqa: PLC0415
+
+        return stability.STABLE_PRODUCT_MAX, stability.FASTEST_PRODUCT, stability.rightmost_root
+    except ImportError:
+        from scipy.special import lambertw  # noqa: PLC0415
+
+        return math.pi / 2, math.exp(-1), lambda lam, td: complex(lambertw(-lam * td, 0)) / td
+
+
+def stability_map(runset: RunSet, out_dir: Path, stem: str = 'stability') -> bytes:
+    """Decay rate of the sliding observer's error over (t_d, lambda) with the Lambert-W bounds and the runs."""
+    plt = _plt()
+    stable_max, fastest, root = _boundaries()
+    runs = [r for r in runset.runs if r.spec.lam is not None and not r.spec.is_reference]
+    td_max = max([0.6] + [max(r.spec.delay_s) * 1.2 for r in runs])
+    lam_max = max([2.0] + [r.spec.lam * 1.2 for r in runs])  # type: ignore[operator]
+    tds = np.linspace(td_max / 80, td_max, 80)
+    lams = np.linspace(lam_max / 80, lam_max, 80)
+    rate = np.array([[root(lam, td).real for td in tds] for lam in lams])
+    fig, ax = plt.subplots(figsize=(7, 5))
+    lim = float(np.nanmax(np.abs(rate)))
+    img = ax.pcolormesh(tds, lams, rate, cmap='RdBu_r', vmin=-lim, vmax=lim, shading='auto')
+    fig.colorbar(img, ax=ax, label='Re s_0 = Re W_0(-λ t_d)/t_d [1/s]')
+    ax.plot(tds, stable_max / tds, 'k-', label='λ t_d = π/2 (stability limit)')
+    ax.plot(tds, fastest / tds, 'k--', label='λ t_d = 1/e (fastest non-oscillating)')
+    for run in runs:
+        td = max(run.spec.delay_s)
+        ok = 0 < run.spec.lam * td < stable_max  # type: ignore[operator]
+        ax.plot(td, run.spec.lam, 'o' if ok else 'x', color='k', ms=7)
+        ax.annotate(run.spec.run_id, (td, run.spec.lam), fontsize=6, xytext=(3, 3), textcoords='offset points')
+    ax.set_ylim(0, lam_max)
+    ax.set_xlim(0, td_max)
+    ax.set_xlabel('one-way delay t_d [s]')
+    ax.set_ylabel('λ [1/s]')
+    ax.legend(fontsize=7, loc='upper right')
+    fig.tight_layout()
+    return _save(fig, out_dir, stem)

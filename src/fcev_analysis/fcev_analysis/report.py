@@ -1,0 +1,265 @@
+"""The analysis of a results directory and its report.
+
+:func:`analyze` reads the runs, computes indicators, transparency statistics and
+energy figures, draws the figures and writes under ``<out>/report/``:
+
+- ``report.html`` (self-contained, figures embedded as base64 PNG) and ``report.md``;
+- tables as CSV and JSON: ``runs``, ``indicators`` (long form), ``p_n_<signal>`` and
+  ``p_<signal>`` (study layout: rows compensator/lambda, columns delay), ``energy``,
+  ``kruskal_wallis``, ``dunn``;
+- figures as PNG and SVG: ``timeseries_<delay>``, ``pn_heatmap``, ``transparency``,
+  ``energy``, ``stability``.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import dataclasses
+import html
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from . import figures
+from .energy import EnergyRow, compute_energy
+from .errors import ParameterError, RunSetError
+from .indicators import IndicatorRow, compute_indicators
+from .runs import SIGNALS, load_run_specs, load_runs
+from .transparency import TransparencyResult, transparency_test
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from .runs import Run, RunSet
+
+__all__ = ['AnalysisResult', 'analyze', 'resolve_groups', 'study_groups']
+
+INDEPENDENCE_CAVEAT = (
+    'Kruskal-Wallis and Dunn assume independent samples. The samples of a time series on the '
+    'recording grid are strongly autocorrelated, so the nominal sample size overstates the '
+    'information and the "all samples" p values are far too small. The "thinned" variant keeps '
+    'one sample per decorrelation time (twice the integral time scale of the autocorrelation '
+    'function) and is the more honest estimate; read both as descriptive.'
+)
+
+
+@dataclass(frozen=True)
+class AnalysisResult:
+    """Everything :func:`analyze` computed and where it wrote the report."""
+
+    directory: Path
+    report_dir: Path
+    html: Path
+    indicators: tuple[IndicatorRow, ...]
+    energy: tuple[EnergyRow, ...]
+    transparency: tuple[TransparencyResult, ...]
+
+
+def study_groups(runset: RunSet, lam: float = 1.0) -> list[Run]:
+    """The study's group set: 0 ms, the smallest delay without observer, every delay with observer.
+
+    The observer run of a delay is the sliding run with gain ``lam`` when present, else
+    the first compensated run of that delay.
+    """
+    groups = [runset.reference]
+    delays = runset.delays
+    if not delays:
+        return groups
+    groups.append(runset.uncompensated(delays[0]))
+    for delay in delays:
+        comp = [r for r in runset.runs if r.spec.delay_s == delay and r.spec.compensator != 'none']
+        pick = [r for r in comp if r.spec.compensator == 'sliding' and r.spec.lam is not None
+                and math.isclose(r.spec.lam, lam)]
+        if pick or comp:
+            groups.append((pick or comp)[0])
+    return groups
+
+
+def resolve_groups(runset: RunSet, tokens: Sequence[str]) -> list[Run]:
+    """Runs named by tokens: a run id, or ``DELAY_MS/COMPENSATOR[/LAMBDA]`` (e.g. ``400/sliding/1``)."""
+    out = []
+    for token in tokens:
+        if token in runset.by_id:
+            out.append(runset.by_id[token])
+            continue
+        parts = token.split('/')
+        match = []
+        try:
+            if len(parts) in (2, 3):
+                delay = float(parts[0].removesuffix('ms')) / 1000
+                lam = float(parts[2]) if len(parts) == 3 else None
+                match = [r for r in runset.runs
+                         if math.isclose(max(r.spec.delay_s), delay, abs_tol=1e-9)
+                         and math.isclose(min(r.spec.delay_s), delay, abs_tol=1e-9)
+                         and r.spec.compensator == parts[1]
+                         and (lam is None or (r.spec.lam is not None and math.isclose(r.spec.lam, lam)))]
+        except ValueError:
+            match = []
+        if len(match) != 1:
+            raise ParameterError('groups', token, '-', 'a run id or DELAY_MS/COMPENSATOR[/LAMBDA] naming one run '
+                                 f'(run ids: {", ".join(runset.by_id)})')
+        out.append(match[0])
+    if len(out) < 2 or len({r.spec.run_id for r in out}) != len(out):
+        raise ParameterError('groups', list(tokens), '-', 'at least two different runs')
+    return out
+
+
+def _transparency(runset: RunSet, sets: dict[str, list[Run]]) -> list[TransparencyResult]:
+    grid = runset.grid()
+    results = []
+    for set_name, runs in sets.items():
+        names = [r.spec.run_id for r in runs]
+        for signal in SIGNALS:
+            samples = [runset.resampled(r, signal, grid) for r in runs]
+            for thin in (False, True):
+                results.append(transparency_test(samples, names, signal, set_name, runset.period_s, thin))
+    return results
+
+
+def _pivot(rows: Sequence[IndicatorRow], signal: str, key: str) -> tuple[list[str], list[list[object]]]:
+    delays = list(dict.fromkeys(r.delay for r in rows))
+    configs = list(dict.fromkeys(r.config for r in rows))
+    table = {(r.config, r.delay): getattr(r, key) for r in rows if r.signal == signal}
+    header = ['config', *delays]
+    body = [[c, *[table.get((c, d), float('nan')) for d in delays]] for c in configs]
+    return header, body
+
+
+def _write_table(out: Path, stem: str, header: list[str], body: list[list[object]]) -> None:
+    with (out / f'{stem}.csv').open('w', newline='') as fobj:
+        writer = csv.writer(fobj)
+        writer.writerow(header)
+        writer.writerows(body)
+    (out / f'{stem}.json').write_text(json.dumps([dict(zip(header, row, strict=True)) for row in body],
+                                                 indent=1, allow_nan=True))
+
+
+def _fmt(val: object) -> str:
+    if isinstance(val, float):
+        return 'NaN' if math.isnan(val) else f'{val:.4g}'
+    return str(val)
+
+
+def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequence[str] | None = None,
+            window_s: tuple[float, float] = (600.0, 800.0), runs_file: str | Path | None = None,
+            study_lambda: float = 1.0) -> AnalysisResult:
+    """Analyse a results directory and write its report.
+
+    Parameters
+    ----------
+    directory : str or pathlib.Path
+        Results directory (``manifest.json`` + ``bags/``, or bags + run description).
+    out : str or pathlib.Path or None
+        Output directory; the report goes to ``<out>/report/`` (default ``directory``).
+    groups : Sequence[str] or None
+        Extra transparency group set (run ids or ``DELAY_MS/COMPENSATOR[/LAMBDA]``).
+    window_s : tuple[float, float]
+        Time window of the time-series figures [s].
+    runs_file : str or pathlib.Path or None
+        Run description to use instead of the manifest.
+    study_lambda : float
+        Gain of the observer runs in the study's group set [1/s].
+
+    Returns
+    -------
+    AnalysisResult
+        Tables and paths.
+
+    Raises
+    ------
+    FcevAnalysisError
+        Bad bags, missing topics, runs that do not belong together, bad parameters.
+    """
+    directory = Path(directory)
+    if not (len(window_s) == 2 and all(math.isfinite(x) for x in window_s) and 0 <= window_s[0] < window_s[1]):
+        raise ParameterError('window_s', tuple(window_s), 's', 'a pair (start, stop) with 0 <= start < stop')
+    specs = load_run_specs(directory, runs_file)
+    runset = load_runs(specs)
+    if window_s[0] >= runset.span_s[1]:
+        raise ParameterError('window_s', tuple(window_s), 's',
+                             f'inside the common span of the runs [{runset.span_s[0]:g}, {runset.span_s[1]:g}]')
+    indicators = compute_indicators(runset)
+    energy = compute_energy(runset)
+    sets = {'study': study_groups(runset, study_lambda)}
+    if groups:
+        sets['user'] = resolve_groups(runset, groups)
+    if len(sets['study']) < 2:
+        msg = 'the study group set needs at least one delayed run'
+        raise RunSetError(msg)
+    transparency = _transparency(runset, sets)
+
+    report = Path(out if out is not None else directory) / 'report'
+    report.mkdir(parents=True, exist_ok=True)
+    figs: list[tuple[str, bytes]] = []
+    for delay in runset.delays:
+        label = next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == delay)
+        stem = 'timeseries_' + label.replace(' ', '').replace('/', '_')
+        figs.append((f'Signals at {label}, {window_s[0]:g}–{window_s[1]:g} s',
+                     figures.time_series(runset, delay, window_s, report, stem)))
+    figs.append(('p_n heatmap', figures.indicator_heatmap(indicators, report)))
+    figs.append(('Transparency overview', figures.transparency_overview(transparency, report)))
+    figs.append(('Energy', figures.energy_bars(energy, report)))
+    figs.append(('Observer stability map', figures.stability_map(runset, report)))
+
+    tables: list[tuple[str, str, list[str], list[list[object]]]] = []
+    tables.append(('Runs', 'runs', ['run_id', 'delay', 'config', 'bag'],
+                   [[r.spec.run_id, r.spec.delay_label, r.spec.config_label, str(r.spec.bag)] for r in runset.runs]))
+    for signal, (_, _, unit) in SIGNALS.items():
+        tables.append((f'p_n {signal} [-]', f'p_n_{signal}', *_pivot(indicators, signal, 'p_n')))
+        tables.append((f'p {signal} [{unit}·√s]', f'p_{signal}', *_pivot(indicators, signal, 'p')))
+    ind_fields = [f.name for f in dataclasses.fields(IndicatorRow)]
+    tables.append(('Indicators (long form)', 'indicators', ind_fields,
+                   [list(dataclasses.astuple(r)) for r in indicators]))
+    en_fields = [f.name for f in dataclasses.fields(EnergyRow)]
+    tables.append(('Energy', 'energy', en_fields, [list(dataclasses.astuple(r)) for r in energy]))
+    tables.append(('Kruskal-Wallis', 'kruskal_wallis',
+                   ['signal', 'group_set', 'variant', 'groups', 'n', 'thinning_step', 'H', 'p', 'epsilon_squared'],
+                   [[t.signal, t.group_set, t.variant, ' | '.join(t.groups), ' | '.join(map(str, t.n)),
+                     t.thinning_step, t.h, t.p, t.epsilon_squared] for t in transparency]))
+    dunn_fields = [f.name for f in dataclasses.fields(transparency[0].pairs[0])]
+    tables.append(('Dunn pairwise comparisons (Bonferroni)', 'dunn', ['signal', 'group_set', 'variant', *dunn_fields],
+                   [[t.signal, t.group_set, t.variant, *dataclasses.astuple(p)] for t in transparency
+                    for p in t.pairs]))
+    for _, stem, header, body in tables:
+        _write_table(report, stem, header, body)
+
+    title = f'FCEV distributed test analysis: {directory}'
+    notes = [
+        'Time base: header.stamp of the state topics (sample time), relative to the first vehicle state '
+        f'sample; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s every {runset.period_s:g} s '
+        '(linear interpolation).',
+        'p = ||v − v_i||₂, p_n = ||v − v_i||₂ / ||v_d − v_i||₂ with ||e||₂ = sqrt(∫ e² dt) (exact for the '
+        'piecewise-linear interpolant on the common grid); p has the unit of the signal times √s. p_n < 1: the compensator helps.',
+        'Energy: fuel cell and battery output energies are trapezoidal integrals of the recorded powers; '
+        'hydrogen is the final cumulative consumption.',
+        INDEPENDENCE_CAVEAT,
+    ]
+    parts = [f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>{html.escape(title)}</title>',
+             '<style>body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;'
+             'font-size:12px;margin-bottom:1.5em}td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}'
+             'th{background:#eee}img{max-width:100%}</style></head><body>',
+             f'<h1>{html.escape(title)}</h1>', '<ul>'] + [f'<li>{html.escape(n)}</li>' for n in notes] + ['</ul>']
+    md = [f'# {title}', ''] + [f'- {n}' for n in notes] + ['']
+    for caption, stem, header, body in tables:
+        parts.append(f'<h2>{html.escape(caption)}</h2><table><tr>'
+                     + ''.join(f'<th>{html.escape(h)}</th>' for h in header) + '</tr>')
+        parts.extend('<tr>' + ''.join(f'<td>{html.escape(_fmt(v))}</td>' for v in row) + '</tr>' for row in body)
+        parts.append(f'</table><p>CSV: {stem}.csv, JSON: {stem}.json</p>')
+        md += [f'## {caption}', '', '| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+        md += ['| ' + ' | '.join(_fmt(v) for v in row) + ' |' for row in body]
+        md += ['', f'CSV: `{stem}.csv`, JSON: `{stem}.json`', '']
+    stems = [f'timeseries_{next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == d)}'
+             .replace(' ', '').replace('/', '_') for d in runset.delays]
+    stems += ['pn_heatmap', 'transparency', 'energy', 'stability']
+    for (caption, png), stem in zip(figs, stems, strict=True):
+        parts.append(f'<h2>{html.escape(caption)}</h2><img alt="{stem}" src="data:image/png;base64,'
+                     f'{base64.b64encode(png).decode()}">')
+        md += [f'## {caption}', '', f'![{stem}]({stem}.png)', '']
+    parts.append('</body></html>')
+    html_path = report / 'report.html'
+    html_path.write_text('\n'.join(parts))
+    (report / 'report.md').write_text('\n'.join(md))
+    return AnalysisResult(directory, report, html_path, tuple(indicators), tuple(energy), tuple(transparency))

@@ -1,0 +1,116 @@
+"""Bag reading: bulk CDR decoding against rosbags, storages, corrupt input."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+from fcev_analysis import bags, synthetic
+from fcev_analysis.errors import BagError, TopicError
+
+TYPES = {
+    'fcev_msgs/msg/VehicleState': ('speed', 'acceleration', 'distance', 'brake_force'),
+    'fcev_msgs/msg/FuelCellState': ('power', 'h2_consumed', 'efficiency'),
+    'fcev_msgs/msg/Site1Coupling': ('seq', 'torque_demand', 'source_power'),
+    'sensor_msgs/msg/BatteryState': ('voltage', 'current', 'percentage', 'present'),
+    'fcev_msgs/msg/LinkStatistics': ('received', 'delay_mean', 'delay_p99'),
+}
+
+
+@pytest.mark.parametrize('msgtype', list(TYPES))
+def test_bulk_decode_equals_rosbags_deserializer(msgtype):
+    store = bags.fcev_typestore()
+    cls = store.types
+    rng = np.random.default_rng(7)
+    raws = []
+    for i in range(40):
+        # frame_id lengths 0..7 move every later field across alignment boundaries.
+        header = cls['std_msgs/msg/Header'](stamp=cls['builtin_interfaces/msg/Time'](sec=i, nanosec=i * 1000),
+                                           frame_id='f' * (i % 8))
+        kwargs = {}
+        for name, (_, arg) in store.fielddefs[msgtype][1][1:]:
+            typ = arg[0] if isinstance(arg, tuple) else None
+            if typ in ('float64', 'float32'):
+                kwargs[name] = float(np.float32(rng.normal()))
+            elif typ in ('uint64', 'uint8'):
+                kwargs[name] = int(rng.integers(0, 200))
+            elif typ == 'bool':
+                kwargs[name] = bool(i % 2)
+            elif typ == 'string':
+                kwargs[name] = 'x' * (i % 5)
+            else:
+                kwargs[name] = np.array([1.5, 2.5], dtype=np.float32)
+        raws.append(bytes(store.serialize_cdr(cls[msgtype](header=header, **kwargs), msgtype)))
+    lengths = np.array([len(r) for r in raws])
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    buf = np.frombuffer(b''.join(raws), dtype=np.uint8)
+    names = ['header.stamp.sec', 'header.stamp.nanosec', *TYPES[msgtype]]
+    dec = bags.decode_fixed(store, msgtype, buf, starts, lengths, names)
+    assert dec is not None
+    for i, raw in enumerate(raws):
+        msg = store.deserialize_cdr(raw, msgtype)
+        assert dec['header.stamp.sec'][i] == msg.header.stamp.sec
+        assert dec['header.stamp.nanosec'][i] == msg.header.stamp.nanosec
+        for name in TYPES[msgtype]:
+            assert dec[name][i] == getattr(msg, name), (name, i)
+    # A field behind the sequences of BatteryState is not in the fixed prefix: no fast path.
+    if msgtype == 'sensor_msgs/msg/BatteryState':
+        assert bags.decode_fixed(store, msgtype, buf, starts, lengths, ['location']) is None
+    # Truncated payloads are refused, not misread.
+    with pytest.raises(ValueError, match='too short'):
+        bags.decode_fixed(store, msgtype, buf, starts, np.minimum(lengths, 18), names)
+
+
+def test_bulk_encode_roundtrip():
+    store = bags.fcev_typestore()
+    vals = {'header.stamp.sec': np.arange(5, dtype=np.int32), 'header.stamp.nanosec': np.full(5, 7, np.uint32),
+            'percentage': np.linspace(0.2, 0.9, 5), 'voltage': np.full(5, 360.0)}
+    rows = bags.encode_fixed(store, 'sensor_msgs/msg/BatteryState', vals, 5, {'header.frame_id': 'bat'})
+    for i, row in enumerate(rows):
+        msg = store.deserialize_cdr(row.tobytes(), 'sensor_msgs/msg/BatteryState')
+        assert msg.header.frame_id == 'bat'
+        assert msg.header.stamp.sec == i
+        assert_allclose(msg.percentage, np.float32(vals['percentage'][i]))
+        assert len(msg.cell_voltage) == 0
+
+
+def _topics(duration_s=30.0):
+    return synthetic.simulate([synthetic.SyntheticRun('r', 0.25, 'none')], duration_s)['r']
+
+
+def test_mcap_and_sqlite3_without_definitions_agree(tmp_path):
+    topics = _topics()
+    mcap = synthetic.write_bag(tmp_path / 'mcap', topics)
+    sql = synthetic.write_bag(tmp_path / 'sql', topics, storage='sqlite3', with_definitions=False)
+    request = {'/site2/vehicle/state': ('speed', 'distance'), '/site1/battery/state': ('percentage',)}
+    a = bags.read_topics(mcap, request)
+    b = bags.read_topics(sql, request)
+    for topic in request:
+        assert_array_equal(a[topic].stamp_ns, b[topic].stamp_ns)
+        assert_array_equal(a[topic].log_time_ns, b[topic].log_time_ns)
+        for name in request[topic]:
+            assert_array_equal(a[topic].fields[name], b[topic].fields[name])
+    # Values as written; 30 s at 0.1 s -> 301 samples, stamps 0.0 ... 30.0 s.
+    assert len(a['/site2/vehicle/state'].stamp_ns) == 301
+    assert a['/site2/vehicle/state'].stamp_ns[-1] == 30_000_000_000
+    assert_allclose(a['/site2/vehicle/state'].fields['distance'], topics['/site2/vehicle/state'].values['distance'])
+
+
+def test_truncated_and_missing(tmp_path):
+    bag = synthetic.write_bag(tmp_path / 'bag', _topics())
+    with pytest.raises(TopicError, match=r'/site9/none.*missing'):
+        bags.read_topics(bag, {'/site9/none': ('x',)})
+    cut = tmp_path / 'cut'
+    shutil.copytree(bag, cut)
+    data = (bag / 'bag.mcap').read_bytes()
+    (cut / 'bag.mcap').unlink()
+    (cut / 'cut.mcap').write_bytes(data[: len(data) // 2])
+    meta = (bag / 'metadata.yaml').read_text().replace('bag.mcap', 'cut.mcap')
+    (cut / 'metadata.yaml').write_text(meta)
+    with pytest.raises(BagError, match=str(cut)):
+        bags.read_topics(cut, {'/site2/vehicle/state': ('speed',)})
+    with pytest.raises(BagError, match='does not exist'):
+        bags.read_topics(tmp_path / 'nothing', {'/site2/vehicle/state': ('speed',)})

@@ -1,0 +1,197 @@
+"""The ``fcev`` command line.
+
+``fcev experiment [FILE] --out DIR [--jobs N] [--resume]``
+    Validate an experiment file (default: ``config/experiments/paper.yaml``), run it with
+    the offline engine and write ``DIR/manifest.json``, ``DIR/bags/<id>/`` and
+    ``DIR/report/``. Progress bars per run and overall, a summary table at the end.
+    Ctrl-C keeps the finished runs (the manifest lists exactly the complete bags) and
+    removes the unfinished bag directories.
+``fcev analyze DIR [...]``
+    Analyse a results directory (delegates to ``fcev_analysis.cli:main``).
+
+Errors in the input (unknown key, value out of range, missing file) print one line naming
+the key and the allowed values and exit with code 2, before anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main"]
+
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+def _error_types() -> tuple[type[BaseException], ...]:
+    from fcev_observer.errors import FcevObserverError  # noqa: PLC0415
+    from fcev_site1.errors import FcevSite1Error  # noqa: PLC0415
+    from fcev_site2.errors import FcevSite2Error  # noqa: PLC0415
+
+    from .errors import FcevBringupError  # noqa: PLC0415
+
+    return (FcevBringupError, FcevSite1Error, FcevSite2Error, FcevObserverError)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fcev",
+        description="FCEV distributed test platform: offline experiments and analysis.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    exp = sub.add_parser("experiment", help="run an experiment file with the offline engine")
+    exp.add_argument("file", nargs="?", type=Path, default=None,
+                     help="experiment YAML (default: config/experiments/paper.yaml)")
+    exp.add_argument("--out", required=True, type=Path, help="results directory")
+    exp.add_argument("--jobs", type=int, default=None,
+                     help="worker processes (default: number of CPUs, at most the number of runs)")
+    exp.add_argument("--resume", action="store_true",
+                     help="keep the finished runs of an existing manifest and run the others")
+    exp.add_argument("--no-progress", action="store_true", help="no progress bars")
+    ana = sub.add_parser("analyze", help="analyse a results directory (fcev_analysis)", add_help=False)
+    ana.add_argument("args", nargs=argparse.REMAINDER)
+    return parser
+
+
+class _Bars:
+    """tqdm bars: one per run and one overall."""
+
+    def __init__(self, run_ids: Sequence[str], enabled: bool) -> None:
+        from tqdm import tqdm  # noqa: PLC0415
+
+        self.enabled = enabled
+        self.units = 100
+        self.width = max((len(r) for r in run_ids), default=8)
+        self.overall = tqdm(total=len(run_ids), desc="overall".ljust(self.width + 15), unit="run", position=0,
+                            disable=not enabled, leave=True, bar_format="{desc} {percentage:3.0f}%|{bar:40}| "
+                            "{n_fmt}/{total_fmt} runs [{elapsed}<{remaining}]")
+        self.bars = {
+            run_id: tqdm(total=self.units, desc=self._desc(run_id, "waiting"), position=i + 1,
+                         disable=not enabled, leave=True, bar_format="{desc} {percentage:3.0f}%|{bar:40}|")
+            for i, run_id in enumerate(run_ids)
+        }
+
+    def _desc(self, run_id: str, stage: str) -> str:
+        return f"{run_id.ljust(self.width)}  {stage:<13}"
+
+    def __call__(self, event: str, run_id: str, done: Any, total: Any) -> None:
+        bar = self.bars.get(run_id)
+        if bar is None:
+            return
+        if event == "simulate":
+            value = int(80 * done / max(total, 1))
+            bar.set_description_str(self._desc(run_id, "simulate"), refresh=False)
+        elif event == "bag":
+            value = 80 + int(20 * done / max(total, 1))
+            bar.set_description_str(self._desc(run_id, "bag"), refresh=False)
+        else:
+            value = self.units
+            bar.set_description_str(self._desc(run_id, f"done {done['wall_time_s']:.2f} s"), refresh=False)
+            self.overall.update(1)
+        bar.update(max(0, value - bar.n))
+
+    def close(self) -> None:
+        for bar in self.bars.values():
+            bar.close()
+        self.overall.close()
+
+
+def _summary(entries: Sequence[dict[str, Any]], out: Path) -> str:
+    from .engine import _summary_rows  # noqa: PLC0415
+
+    rows = _summary_rows(entries, out)
+    header = ("run", "delay 1>2 [s]", "delay 2>1 [s]", "compensator", "lambda [1/s]", "distance [km]",
+              "H2 [g]", "final SOC [-]", "wall [s]")
+    table = [header, *rows]
+    widths = [max(len(str(r[i])) for r in table) for i in range(len(header))]
+    lines = ["  ".join(str(v).ljust(w) for v, w in zip(r, widths)) for r in table]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    from .engine import run_experiment  # noqa: PLC0415
+    from .experiment import load_experiment  # noqa: PLC0415
+
+    errors = _error_types()
+    try:
+        experiment = load_experiment(args.file)
+        jobs = args.jobs if args.jobs is not None else max(1, min(os.cpu_count() or 1, len(experiment.runs)))
+        if jobs < 1:
+            from .errors import ParameterError  # noqa: PLC0415
+
+            raise ParameterError("--jobs", jobs, "-", "an integer >= 1")
+        out: Path = args.out
+        if (out / "manifest.json").exists() and not args.resume:
+            from .errors import ExperimentError  # noqa: PLC0415
+
+            raise ExperimentError(f"{out / 'manifest.json'} exists: use another --out directory or --resume")
+        if out.exists() and not out.is_dir():
+            from .errors import ExperimentError  # noqa: PLC0415
+
+            raise ExperimentError(f"--out {out}: exists and is not a directory")
+    except errors as exc:
+        print(f"fcev experiment: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    bars = _Bars([r.id for r in experiment.runs], enabled=not args.no_progress and sys.stderr.isatty())
+    try:
+        entries = run_experiment(experiment, out, jobs=jobs, resume=args.resume, progress=bars)
+    except KeyboardInterrupt:
+        bars.close()
+        from .engine import read_manifest  # noqa: PLC0415
+
+        kept = read_manifest(out)
+        print(f"\nfcev experiment: interrupted; {len(kept)} of {len(experiment.runs)} runs kept in "
+              f"{out / 'manifest.json'}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except errors as exc:
+        bars.close()
+        print(f"fcev experiment: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    bars.close()
+    print(_summary(entries, out))
+    print(f"\n{len(entries)} runs of {experiment.name!r} in {out} (manifest.json, bags/, report/)")
+    return 0
+
+
+def _analyze(argv: Sequence[str]) -> int:
+    try:
+        from fcev_analysis.cli import main as analysis_main  # noqa: PLC0415
+    except ImportError as exc:
+        print(f"fcev analyze: error: the analysis package is not available ({exc})", file=sys.stderr)
+        return EXIT_USAGE
+    result = analysis_main(list(argv))
+    return int(result or 0)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``fcev``.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments without the program name (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit code: 0 success, 2 bad input, 130 interrupted.
+    """
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    if args_list and args_list[0] == "analyze":
+        return _analyze(args_list[1:])
+    parser = _parser()
+    args = parser.parse_args(args_list)
+    if args.command == "experiment":
+        return _experiment(args)
+    parser.error(f"unknown command {args.command!r}")
+    return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

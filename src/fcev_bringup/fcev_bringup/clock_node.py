@@ -1,0 +1,137 @@
+"""Simulated time for the FCEV graph on one host: ``/clock`` in lock-step or paced mode.
+
+Lock-step (``mode: lockstep``): simulated time advances by one step only when every
+stepping node listed in ``stepping_nodes`` has reported the current step on
+``/fcev/step_done`` (the non-real-time mode of the Distributed Co-Simulation Protocol),
+so results do not depend on machine load. Paced (``mode: paced``): simulated time
+advances by one step every ``step_period_s / real_time_factor`` of wall time.
+
+Progress (simulated time, real-time factor) is logged every ``progress_period_s`` of
+wall time and printed as ``progress sim_time_s=<t> rtf=<x>`` lines on stdout for
+``fcev run``.
+"""
+from __future__ import annotations
+
+from fcev_common import qos
+from fcev_common.entry import run_nodes
+from fcev_common.lockstep import STEP_TOPIC, ns_to_time
+from fcev_common.parameters import ConfigError, Param, declare
+from fcev_msgs.msg import StepDone
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+__all__ = ['ClockNode', 'main']
+
+PARAMETERS = (
+    Param('mode', 'lockstep', 'Time mode: lockstep (wait for every stepping node) or paced '
+          '(real time x real_time_factor).', choices=('lockstep', 'paced')),
+    Param('step_period_s', 0.01, 'Step period of the simulation [s].', low=1e-4, high=1.0),
+    Param('end_time_s', 1800.0, 'Simulated time at which the clock stops [s]; '
+          '0 runs until shut down.', low=0.0, high=1e7),
+    Param('real_time_factor', 1.0, 'Paced mode: simulated seconds per wall-clock second [-].',
+          low=1e-3, high=1e3),
+    Param('stepping_nodes', ['/site1', '/site2'], 'Lock-step: fully qualified names of the '
+          'nodes that must report every step [-].'),
+    Param('start_delay_s', 0.5, 'Wall time to wait after every stepping node is ready, '
+          'so that late subscriptions match [s].', low=0.0, high=60.0),
+    Param('progress_period_s', 1.0, 'Wall time between progress reports [s].',
+          low=0.05, high=3600.0),
+)
+
+
+class ClockNode(Node):
+    """Publishes ``/clock``; stops the process when ``end_time_s`` is reached."""
+
+    def __init__(self) -> None:
+        super().__init__('clock')
+        p = declare(self, PARAMETERS)
+        self._dt_ns = round(p['step_period_s'] * 1e9)
+        self._end_ns = round(p['end_time_s'] * 1e9)
+        if self._end_ns and self._end_ns % self._dt_ns:
+            raise ConfigError(f'parameter end_time_s = {p["end_time_s"]}: must be a multiple '
+                              f'of step_period_s = {p["step_period_s"]}')
+        self._mode = p['mode']
+        self._steppers = set(p['stepping_nodes'])
+        if self._mode == 'lockstep' and not self._steppers:
+            raise ConfigError('parameter stepping_nodes = []: lockstep needs at least one node')
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._pub = self.create_publisher(ClockMsg, '/clock', qos.STEP)
+        self._k = -1
+        self._ready: set[str] = set()
+        self._done: dict[int, set[str]] = {}
+        self._started_wall_ns: int | None = None
+        self._last_progress = (0, 0)
+        self.finished = False
+        self.create_timer(p['progress_period_s'], self._progress, clock=self._wall)
+        if self._mode == 'lockstep':
+            self.create_subscription(StepDone, STEP_TOPIC, self._on_report, qos.STEP)
+            self._start_timer = None
+            self._start_delay_s = p['start_delay_s']
+        else:
+            period = p['step_period_s'] / p['real_time_factor']
+            self._publish_next()
+            self.create_timer(period, self._publish_next, clock=self._wall)
+
+    def _publish_next(self) -> None:
+        if self.finished:
+            return
+        t_ns = (self._k + 1) * self._dt_ns
+        if self._end_ns and t_ns > self._end_ns:
+            self._finish()
+            return
+        self._k += 1
+        if self._started_wall_ns is None:
+            self._started_wall_ns = self._wall.now().nanoseconds
+        self._pub.publish(ClockMsg(clock=ns_to_time(t_ns)))
+
+    def _on_report(self, msg: StepDone) -> None:
+        if msg.node not in self._steppers:
+            return
+        if msg.step == StepDone.READY:
+            self._ready.add(msg.node)
+            if self._ready == self._steppers and self._k < 0 and self._start_timer is None:
+                self.get_logger().info(f'all {len(self._steppers)} stepping nodes ready')
+                self._start_timer = self.create_timer(self._start_delay_s, self._start,
+                                                      clock=self._wall)
+            return
+        done = self._done.setdefault(msg.step, set())
+        done.add(msg.node)
+        while self._k >= 0 and self._done.get(self._k) == self._steppers:
+            del self._done[self._k]
+            self._publish_next()
+            if self.finished:
+                return
+
+    def _start(self) -> None:
+        self._start_timer.cancel()
+        if self._k < 0:
+            self._publish_next()
+
+    def _progress(self) -> None:
+        if self._started_wall_ns is None:
+            return
+        wall_ns = self._wall.now().nanoseconds
+        sim_ns = max(self._k, 0) * self._dt_ns
+        last_wall, last_sim = self._last_progress
+        rtf = (sim_ns - last_sim) / (wall_ns - last_wall) if last_wall else float('nan')
+        self._last_progress = (wall_ns, sim_ns)
+        print(f'progress sim_time_s={sim_ns * 1e-9:.3f} rtf={rtf:.2f}', flush=True)
+
+    def _finish(self) -> None:
+        self.finished = True
+        wall_s = (self._wall.now().nanoseconds - (self._started_wall_ns or 0)) * 1e-9
+        sim_s = self._k * self._dt_ns * 1e-9
+        print(f'finished sim_time_s={sim_s:.3f} wall_time_s={wall_s:.3f} '
+              f'rtf={sim_s / wall_s if wall_s > 0 else float("nan"):.2f}', flush=True)
+        self.get_logger().info(f'end time {sim_s:.3f} s reached')
+        self.context.try_shutdown()
+
+
+def main(argv=None) -> int:
+    return run_nodes('clock', __doc__.split('\n\n')[0], PARAMETERS, lambda: [ClockNode()],
+                     argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,269 @@
+"""Run an experiment through the live ROS 2 graph on this host (``fcev run``).
+
+One run = one process per node, as ``ros2 run`` would start them: ``site1``, ``site2``,
+``delay_relay``, an ``observer`` per receiving site, ``clock`` and ``recorder``, each
+with a parameter file written from the run's resolved configuration, so the graph
+computes what the offline engine computes for the same experiment file.
+
+Time modes: ``lockstep`` (simulated time advances when every node has finished the
+step: results independent of machine load, as fast as the graph can go) and ``paced``
+(simulated time at ``real_time_factor`` x real time).
+
+DDS stays on this host: every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+and the run's ``ROS_DOMAIN_ID``.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import yaml
+
+from .errors import FcevBringupError
+
+__all__ = ['GRAPH_TOPICS', 'GraphRun', 'GraphError', 'node_parameters', 'run_graph']
+
+GRAPH_TOPICS = (
+    '/site1/coupling/out', '/site1/coupling/in', '/site1/coupling/estimate',
+    '/site2/coupling/out', '/site2/coupling/in', '/site2/coupling/estimate',
+    '/site1/fuel_cell/state', '/site1/battery/state', '/site1/battery/power',
+    '/site1/driver/state', '/site2/motor/state', '/site2/vehicle/state',
+    '/link/statistics', '/site1/observer/status', '/site2/observer/status', '/diagnostics',
+)
+
+#: node name -> (package, executable)
+NODES = {
+    'site1': ('fcev_site1', 'site1'),
+    'site2': ('fcev_site2', 'site2'),
+    'delay_relay': ('fcev_observer', 'delay_relay'),
+    'observer_site1': ('fcev_observer', 'observer'),
+    'observer_site2': ('fcev_observer', 'observer'),
+    'recorder': ('fcev_bringup', 'recorder'),
+    'clock': ('fcev_bringup', 'clock'),
+}
+STEPPING = ('site1', 'site2', 'delay_relay', 'observer_site1', 'observer_site2', 'recorder')
+
+
+class GraphError(FcevBringupError):
+    """A node of the graph failed to start or stopped early."""
+
+
+@dataclass
+class GraphRun:
+    """Outcome of one run through the graph."""
+
+    run_id: str
+    bag: Path
+    wall_time_s: float
+    sim_time_s: float
+    interrupted: bool
+
+
+def _link_parameters(link: Any) -> dict[str, Any]:
+    d = asdict(link)
+    out: dict[str, Any] = {'model': d['model'], 'delay_s': float(d['delay_s']),
+                           'reorder': bool(d['reorder']), 'seed': int(d['seed'])}
+    if d.get('jitter'):
+        for key, value in d['jitter'].items():
+            out[f'jitter.{key}'] = value if key == 'distribution' else float(value)
+    if d.get('trace'):
+        for key, value in d['trace'].items():
+            out[f'trace.{key}'] = value
+    for key, value in d['loss'].items():
+        out[f'loss.{key}'] = value if key == 'model' else float(value)
+    if d['loss']['model'] == 'none':
+        out = {k: v for k, v in out.items() if not k.startswith('loss.') or k == 'loss.model'}
+    if d.get('jitter'):
+        dist = d['jitter']['distribution']
+        keep = {'uniform': ('low_s', 'high_s'), 'normal': ('mean_s', 'std_s'),
+                'shifted_gamma': ('shape', 'scale_s')}[dist]
+        out = {k: v for k, v in out.items()
+               if not k.startswith('jitter.') or k.split('.')[1] in keep + ('distribution',)}
+    return out
+
+
+def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
+                    real_time_factor: float = 1.0) -> dict[str, dict[str, Any]]:
+    """Parameters of every node of ``run`` (node name -> parameters)."""
+    from .experiment import DIRECTIONS, _load_site
+
+    dt = experiment.step_s
+    lockstep = mode == 'lockstep'
+    common = {'use_sim_time': True, 'step_period_s': dt, 'lockstep': lockstep}
+    site1 = _load_site('site1', experiment.site1, experiment.cycle)
+    site2 = _load_site('site2', experiment.site2, experiment.cycle)
+    cycle = experiment.cycle
+    segment = {'cycle_start_s': float(cycle.start_s or 0.0), 'cycle_end_s': float(cycle.end_s or 0.0)}
+    from .engine import reference_speed
+    n_steps = reference_speed(experiment).size - 1
+    delays = run.delay_s
+    comp = run.compensator
+    params: dict[str, dict[str, Any]] = {
+        'site1': {**common, 'input_upstream': '/observer_site1', **segment,
+                  **{k: v for k, v in site1.to_flat().items()}},
+        'site2': {**common, 'input_upstream': '/observer_site2',
+                  **{k: v for k, v in site2.to_flat().items()}},
+        'delay_relay': {**common, 'statistics_period_s': experiment.diagnostics_period_s},
+        'recorder': {'use_sim_time': True, 'bag_path': str(bag_path), 'topics': list(GRAPH_TOPICS),
+                     'lockstep': lockstep, 'step_period_s': dt,
+                     'stepping_nodes': [f'/{n}' for n in STEPPING if n != 'recorder']},
+        'clock': {'mode': mode, 'step_period_s': dt, 'end_time_s': (n_steps - 1) * dt,
+                  'real_time_factor': float(real_time_factor),
+                  'stepping_nodes': [f'/{n}' for n in STEPPING]},
+    }
+    params['site2'].pop('preset', None)
+    for direction in DIRECTIONS:
+        for key, value in _link_parameters(run.links[direction]).items():
+            params['delay_relay'][f'{direction}.{key}'] = value
+    remote = {'site1': ('site2', 'site2_to_site1'), 'site2': ('site1', 'site1_to_site2')}
+    for site, (other, direction) in remote.items():
+        config = comp.observer_config(f'{site}.compensator').as_dict()
+        p = {**common, 'site': site, 'status_period_s': experiment.diagnostics_period_s,
+             'compensator.delay_s': float(delays[direction])}
+        for key in ('type', 'lambda', 'adaptive', 'lambda_delay_product', 'order', 'window',
+                    'filter_s', 'delay_filter_s', 'history_s', 'allow_unstable'):
+            value = config[key]
+            p[f'compensator.{key}'] = float(value) if isinstance(value, float) else value
+        if comp.kind == 'model_based':
+            p['model.params_file'] = str(bag_path.parent / f'.{run.id}_{other}.yaml')
+            p['model.cycle_start_s'] = segment['cycle_start_s']
+            p['model.cycle_end_s'] = segment['cycle_end_s']
+        params[f'observer_{site}'] = p
+    return params
+
+
+def _write_params(path: Path, node: str, values: Mapping[str, Any]) -> None:
+    path.write_text(yaml.safe_dump({f'/{node}': {'ros__parameters': dict(values)}},
+                                   sort_keys=True))
+
+
+def _executable(package: str, name: str) -> str:
+    from ament_index_python.packages import get_package_prefix
+
+    path = Path(get_package_prefix(package)) / 'lib' / package / name
+    if not path.is_file():
+        raise GraphError(f'{package}/{name} is not installed at {path} (run make build)')
+    return str(path)
+
+
+def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockstep',
+              real_time_factor: float = 1.0, env: Mapping[str, str] | None = None,
+              progress: Callable[[float, float], None] | None = None,
+              stop: threading.Event | None = None, timeout_s: float | None = None) -> GraphRun:
+    """Run ``run`` through the graph and record it to ``bag_path``.
+
+    Parameters
+    ----------
+    experiment, run
+        The experiment and one of its runs (:mod:`fcev_bringup.experiment`).
+    bag_path : Path
+        Bag directory to create.
+    mode : str
+        ``lockstep`` or ``paced``.
+    real_time_factor : float
+        Paced mode: simulated seconds per wall second.
+    env : mapping, optional
+        Environment of the node processes (default: this process's, with DDS kept on
+        localhost).
+    progress : callable, optional
+        ``progress(sim_time_s, real_time_factor)`` on every report of the clock.
+    stop : threading.Event, optional
+        Set it to stop the run early (the bag keeps what was recorded).
+    timeout_s : float, optional
+        Wall-time limit; the run is stopped and :class:`GraphError` raised past it.
+    """
+    bag_path = Path(bag_path)
+    bag_path.parent.mkdir(parents=True, exist_ok=True)
+    params = node_parameters(experiment, run, mode=mode, bag_path=bag_path,
+                             real_time_factor=real_time_factor)
+    cfg_dir = bag_path.parent / f'.{run.id}_params'
+    cfg_dir.mkdir(parents=True, exist_ok=True)
+    if run.compensator.kind == 'model_based':
+        from .experiment import _load_site
+        for other in ('site1', 'site2'):
+            site = _load_site(other, getattr(experiment, other), experiment.cycle)
+            _write_params(bag_path.parent / f'.{run.id}_{other}.yaml', other, site.to_flat())
+    environ = dict(os.environ if env is None else env)
+    environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    environ.setdefault('PYTHONUNBUFFERED', '1')
+    procs: dict[str, subprocess.Popen] = {}
+    logs: dict[str, Path] = {}
+    start = time.monotonic()
+    sim_time = 0.0
+    interrupted = False
+    try:
+        for node, (package, exe) in NODES.items():
+            file = cfg_dir / f'{node}.yaml'
+            _write_params(file, node, params[node])
+            cmd = [_executable(package, exe), '--ros-args', '-r', f'__node:={node}',
+                   '--params-file', str(file)]
+            if node in ('site1', 'site2'):  # the site models consume the observer's estimate
+                cmd += ['-r', f'/{node}/coupling/in:=/{node}/coupling/estimate']
+            logs[node] = cfg_dir / f'{node}.log'
+            if node == 'clock':
+                procs[node] = subprocess.Popen(cmd, env=environ, stdout=subprocess.PIPE,
+                                               stderr=subprocess.STDOUT, text=True)
+            else:
+                with logs[node].open('w') as log:
+                    procs[node] = subprocess.Popen(cmd, env=environ, stdout=log,
+                                                   stderr=subprocess.STDOUT)
+        clock = procs['clock']
+        lines: list[str] = []
+        reader = threading.Thread(target=lambda: lines.extend(clock.stdout), daemon=True)
+        reader.start()
+        seen = 0
+        while clock.poll() is None or reader.is_alive():
+            time.sleep(0.1)
+            for line in lines[seen:]:
+                if line.startswith(('progress', 'finished')):
+                    fields = dict(item.split('=') for item in line.split()[1:])
+                    sim_time = float(fields['sim_time_s'])
+                    if progress is not None:
+                        progress(sim_time, float(fields['rtf']))
+            seen = len(lines)
+            for node, proc in procs.items():
+                if node != 'clock' and proc.poll() is not None:
+                    raise GraphError(f'node {node} stopped early (exit {proc.returncode}): '
+                                     f'{_tail(logs[node])}')
+            if stop is not None and stop.is_set():
+                interrupted = True
+                break
+            if timeout_s is not None and time.monotonic() - start > timeout_s:
+                raise GraphError(f'run {run.id} exceeded {timeout_s:g} s of wall time at '
+                                 f'simulated time {sim_time:.1f} s')
+        if not interrupted and clock.wait() != 0:
+            raise GraphError(f'clock stopped with exit {clock.returncode}: {"".join(lines[-5:])}')
+    finally:
+        _stop_all(procs)
+    wall = time.monotonic() - start
+    return GraphRun(run.id, bag_path, wall, sim_time, interrupted)
+
+
+def _tail(path: Path, n: int = 5) -> str:
+    try:
+        return ' | '.join(path.read_text().strip().splitlines()[-n:])
+    except OSError:
+        return ''
+
+
+def _stop_all(procs: Mapping[str, subprocess.Popen]) -> None:
+    """SIGINT every node (the recorder closes its bag), then wait; kill stragglers."""
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + 20.0
+    for proc in procs.values():
+        try:
+            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        if proc.stdout is not None and proc.stdout is not sys.stdout:
+            proc.stdout.close()

@@ -1,0 +1,53 @@
+"""Entry point of every node executable: ``--help``, clean start-up errors, clean exit."""
+from __future__ import annotations
+
+import sys
+from typing import Callable, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+
+from fcev_common.parameters import ConfigError, Param, describe
+
+__all__ = ['run_nodes']
+
+
+def run_nodes(executable: str, summary: str, params: Sequence[Param],
+              factory: Callable[[], Sequence[Node]], argv: Sequence[str] | None = None) -> int:
+    """Run the nodes that ``factory`` creates until shutdown; return the exit code.
+
+    ``--help`` prints the usage and the parameters. A :class:`ConfigError` (or a
+    ``ValueError`` from a model's parameter check) at start-up prints one line naming
+    the parameter and stops with exit code 2. Nodes with a ``close()`` method get it
+    called on every way out (Ctrl-C, SIGTERM via rclpy's signal handling, errors).
+    """
+    args = list(sys.argv if argv is None else argv)
+    plain = remove_ros_args(args)
+    if any(a in ('-h', '--help') for a in plain[1:]):
+        print(f'usage: {executable} [--ros-args [-p NAME:=VALUE]... [--params-file FILE]'
+              f' [-r FROM:=TO]...]\n\n{summary}\n\nparameters:\n{describe(params)}')
+        return 0
+    rclpy.init(args=args)
+    nodes: list[Node] = []
+    try:
+        try:
+            nodes = list(factory())
+        except (ConfigError, ValueError) as err:
+            print(f'{executable}: {err}', file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        for node in nodes:
+            executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

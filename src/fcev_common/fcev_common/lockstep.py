@@ -1,0 +1,230 @@
+"""Stepping protocol shared by every node that steps the co-simulation.
+
+A :class:`Stepper` drives a node's ``step(k, t_ns)`` callback and, in lock-step mode,
+makes the result independent of machine load (the non-real-time mode of the
+Distributed Co-Simulation Protocol):
+
+* The ``clock`` node publishes simulated time ``t_k`` on ``/clock`` once every stepping
+  node has reported step ``k - 1`` on ``/fcev/step_done``.
+* Each report (``fcev_msgs/StepDone``) carries, per output topic of the node, how many
+  messages it has published so far. A subscriber therefore knows exactly which
+  messages belong to a step: before a node runs step ``k`` it waits until every input
+  has received the count its upstream node reported for step ``k - lag`` (``lag`` 1 for
+  the other site's data, which is used one step later; 0 within a step, e.g. a relay
+  forwarding what a site published in the same step), and consumes exactly those.
+
+In paced mode (simulated time driven by a real-time clock, or the wall clock on real
+rigs) no step waits: a timer on the node clock triggers the steps and every input
+releases whatever has arrived.
+
+Time inside is integer nanoseconds; the step period is a parameter of the node.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from builtin_interfaces.msg import Time
+from fcev_msgs.msg import StepDone
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from fcev_common import qos
+
+__all__ = ['STEP_TOPIC', 'StepInput', 'Stepper', 'ns_to_time', 'time_to_ns']
+
+STEP_TOPIC = '/fcev/step_done'
+
+
+def ns_to_time(t_ns: int) -> Time:
+    """``builtin_interfaces/Time`` of an integer-nanosecond time."""
+    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+
+
+def time_to_ns(stamp: Time) -> int:
+    """Integer nanoseconds of a ``builtin_interfaces/Time``."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+@dataclass
+class StepInput:
+    """Messages of one input topic, released to the node step by step."""
+
+    topic: str
+    upstreams: tuple[str, ...]
+    lag: int
+    pending: deque = field(default_factory=deque)
+    received: int = 0
+    released: int = 0
+
+    def push(self, msg: Any) -> None:
+        self.pending.append(msg)
+        self.received += 1
+
+    def release(self, count: int | None) -> list:
+        """Pop the messages up to total ``count`` (all when ``None``)."""
+        n = len(self.pending) if count is None else count - self.released
+        out = [self.pending.popleft() for _ in range(n)]
+        self.released += n
+        return out
+
+
+class Stepper:
+    """Runs ``step(k, t_ns, inputs)`` for a node in lock-step or paced mode.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node that steps.
+    step_period_ns : int
+        Step period [ns].
+    lockstep : bool
+        Wait for the clock and the upstream reports (True) or step on a timer of the
+        node clock (False).
+    step : callable
+        ``step(k, t_ns, released)`` with ``released`` a dict topic -> list of the
+        messages that belong to this step, in arrival order.
+    """
+
+    def __init__(self, node: Node, *, step_period_ns: int, lockstep: bool,
+                 step: Callable[[int, int, dict[str, list]], None]) -> None:
+        self._node = node
+        self._dt_ns = int(step_period_ns)
+        self._lockstep = lockstep
+        self._step = step
+        self._inputs: dict[str, StepInput] = {}
+        self._resolved: dict[str, str] = {}
+        self._counts: dict[str, int] = {}
+        self._reports: dict[str, dict[int, dict[str, int]]] = {}
+        self._pending_steps: deque[tuple[int, int]] = deque()
+        self._next_k = 0
+        self._t0_ns: int | None = None
+        self.name = node.get_fully_qualified_name()
+        self._done_pub = node.create_publisher(StepDone, STEP_TOPIC, qos.STEP)
+        if lockstep:
+            node.create_subscription(StepDone, STEP_TOPIC, self._on_report, qos.STEP)
+            node.create_subscription(Clock, '/clock', self._on_clock, qos.STEP)
+        else:
+            self._timer = node.create_timer(self._dt_ns * 1e-9, self._on_timer)
+
+    @property
+    def lockstep(self) -> bool:
+        return self._lockstep
+
+    def add_input(self, topic: str, upstream: str | tuple[str, ...], lag: int) -> StepInput:
+        """Register an input published by node(s) ``upstream``.
+
+        What the upstream nodes published in their step ``j`` is released to this
+        node's step ``j + lag``.
+        """
+        upstreams = (upstream,) if isinstance(upstream, str) else tuple(upstream)
+        item = StepInput(topic, upstreams, lag)
+        self._inputs[topic] = item
+        # Reports name topics as published, i.e. after remapping on both sides.
+        self._resolved[topic] = self._node.resolve_topic_name(topic)
+        for name in upstreams:
+            self._reports.setdefault(name, {})
+        return item
+
+    def counted(self, publisher) -> Callable[[Any], None]:
+        """Return ``publish(msg)`` for ``publisher`` that counts messages for the reports."""
+        name = publisher.topic_name
+        self._counts[name] = 0
+
+        def publish(msg: Any) -> None:
+            publisher.publish(msg)
+            self._counts[name] += 1
+        return publish
+
+    def ready(self) -> None:
+        """Tell the clock that this node is ready for step 0."""
+        self._report(StepDone.READY, 0)
+        if not self._lockstep:
+            self._on_timer()
+
+    def receive(self, topic: str, msg: Any) -> None:
+        """Feed a message of input ``topic``; steps that were waiting for it run."""
+        self._inputs[topic].push(msg)
+        self._run_ready_steps()
+
+    # -- internals -----------------------------------------------------------
+    def _report(self, k: int, t_ns: int) -> None:
+        msg = StepDone(node=self.name, step=k, topics=list(self._counts),
+                       counts=list(self._counts.values()))
+        msg.header.stamp = ns_to_time(t_ns)
+        self._done_pub.publish(msg)
+
+    def _on_report(self, msg: StepDone) -> None:
+        steps = self._reports.get(msg.node)
+        if steps is None or msg.step == StepDone.READY:
+            return
+        steps[msg.step] = dict(zip(msg.topics, msg.counts))
+        self._run_ready_steps()
+
+    def _on_clock(self, msg: Clock) -> None:
+        t_ns = time_to_ns(msg.clock)
+        if self._t0_ns is None:
+            self._t0_ns = t_ns
+        k = round((t_ns - self._t0_ns) / self._dt_ns)
+        if k >= self._next_k:
+            self._pending_steps.append((k, t_ns))
+            self._next_k = k + 1
+        self._run_ready_steps()
+
+    def _on_timer(self) -> None:
+        t_ns = self._node.get_clock().now().nanoseconds
+        if self._t0_ns is None:
+            self._t0_ns = t_ns
+        k = self._next_k
+        self._next_k += 1
+        self._pending_steps.append((k, t_ns))
+        self._run_ready_steps()
+
+    def _release_counts(self, k: int) -> dict[str, int | None] | None:
+        """Per input, the message count that belongs to step k; None while waiting."""
+        counts: dict[str, int | None] = {}
+        for topic, item in self._inputs.items():
+            if not self._lockstep:
+                counts[topic] = None
+                continue
+            j = k - item.lag
+            if j < 0:
+                counts[topic] = item.released
+                continue
+            need = 0
+            counted = False
+            published = self._resolved[topic]
+            for name in item.upstreams:
+                report = self._reports[name].get(j)
+                if report is None:
+                    return None
+                counted = counted or published in report
+                need += report.get(published, 0)
+            if not counted:
+                # The upstream nodes do not count this topic: release what has arrived.
+                counts[topic] = None
+                continue
+            if item.received < need:
+                return None
+            counts[topic] = need
+        return counts
+
+    def _run_ready_steps(self) -> None:
+        while self._pending_steps:
+            k, t_ns = self._pending_steps[0]
+            counts = self._release_counts(k)
+            if counts is None:
+                return
+            self._pending_steps.popleft()
+            released = {topic: self._inputs[topic].release(n) for topic, n in counts.items()}
+            self._step(k, t_ns, released)
+            self._report(k, t_ns)
+            self._forget(k)
+
+    def _forget(self, k: int) -> None:
+        for item in self._inputs.values():
+            for name in item.upstreams:
+                steps = self._reports[name]
+                for old in [s for s in steps if s < k - item.lag - 1]:
+                    del steps[old]

@@ -1,0 +1,52 @@
+"""QoS profiles of the FCEV platform, named once.
+
+Coupling topics cross sites. They are RELIABLE with a KEEP_LAST history deep enough to
+hold several seconds of 100 Hz samples, and TRANSIENT_LOCAL so that a receiver that
+matches late (discovery across an Internet link takes seconds) still gets the samples
+published before it matched; in lock-step runs nothing may be lost. Over a real
+Internet link RELIABLE turns a lost packet into a retransmission, i.e. extra delay the
+receiver measures from the stamps; choose ``COUPLING_BEST_EFFORT`` (parameter
+``coupling_reliability: best_effort``) to get loss plus zero-order hold instead, which
+is the study's semantics of a lost sample.
+
+State topics stay inside a site: RELIABLE, VOLATILE, KEEP_LAST 100 (the recorder must
+not drop them under load). The lock-step protocol topic is RELIABLE, TRANSIENT_LOCAL
+and deep, so that no step report is ever missed.
+"""
+from __future__ import annotations
+
+from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
+                       QoSReliabilityPolicy)
+
+__all__ = ['COUPLING', 'COUPLING_BEST_EFFORT', 'STATE', 'STEP', 'coupling_profile']
+
+COUPLING = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST, depth=1000,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+)
+COUPLING_BEST_EFFORT = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST, depth=100,
+    reliability=QoSReliabilityPolicy.BEST_EFFORT,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
+STATE = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST, depth=100,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
+STEP = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST, depth=1000,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
+def coupling_profile(reliability: str) -> QoSProfile:
+    """Coupling QoS for ``reliability`` in {"reliable", "best_effort"}."""
+    if reliability == 'reliable':
+        return COUPLING
+    if reliability == 'best_effort':
+        return COUPLING_BEST_EFFORT
+    raise ValueError(f'coupling_reliability = {reliability!r}: must be one of '
+                     '"reliable", "best_effort"')

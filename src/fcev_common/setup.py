@@ -1,0 +1,19 @@
+from setuptools import find_packages, setup
+
+package_name = 'fcev_common'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='FCEV platform maintainers',
+    maintainer_email='maintainers@fcev-platform.org',
+    description='Node-side utilities shared by the FCEV platform nodes.',
+    license='Apache-2.0',
+)

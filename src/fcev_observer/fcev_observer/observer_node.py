@@ -1,0 +1,253 @@
+"""Observer: reconstructs the remote site's coupling signals from delayed samples.
+
+One node per receiving site (``site: site1`` or ``site2``). It feeds every sample that
+arrives on the site's ``…/coupling/in`` topic to one compensator per signal
+(:mod:`fcev_observer.compensators`, the kernels the offline engine runs) and publishes,
+once per step ``k``, the estimate **for** ``t_{k+1}`` on ``…/coupling/estimate``
+(stamped ``t_{k+1}``), which the site model consumes at step ``k+1``.
+
+Compensator ``model_based`` runs a local copy of the remote site's kernel driven by
+this site's own outgoing samples (``…/coupling/out``): at site 1 a copy of site 2
+(motors, vehicle) predicts speed and power request from site 1's torque demand and
+source power; at site 2 a copy of site 1 (driver, ECU, sources, with the drive cycle)
+predicts torque demand and source power. The copy's parameters are read from the
+remote site's parameter file (``model.params_file``, ``model.preset``).
+
+A sliding-observer gain outside the stable range for ``compensator.delay_s`` stops the
+node at start (unless ``compensator.allow_unstable``). Status goes to
+``/<site>/observer/status`` (fcev_msgs/ObserverStatus) and ``/diagnostics``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from fcev_common import qos
+from fcev_common.entry import run_nodes
+from fcev_common.lockstep import Stepper, ns_to_time, time_to_ns
+from fcev_common.parameters import ConfigError, Param, declare
+from fcev_msgs.msg import ObserverStatus, Site1Coupling, Site2Coupling
+from rclpy.node import Node
+
+from fcev_observer.compensators import COMPENSATOR_TYPES, CompensatorConfig, make_compensator
+from fcev_observer.errors import FcevObserverError
+
+__all__ = ['ObserverNode', 'main']
+
+#: site -> (received type, its fields, own outgoing type, its fields)
+SITES = {
+    'site1': (Site2Coupling, ('vehicle_speed', 'power_request'),
+              Site1Coupling, ('torque_demand', 'source_power')),
+    'site2': (Site1Coupling, ('torque_demand', 'source_power'),
+              Site2Coupling, ('vehicle_speed', 'power_request')),
+}
+
+PARAMETERS = (
+    Param('site', 'site2', 'Receiving site whose input this observer reconstructs [-].',
+          choices=tuple(SITES)),
+    Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
+    Param('lockstep', False, 'Step with the lock-step clock [-].'),
+    Param('input_upstream', '/delay_relay', 'Lock-step: node that publishes .../coupling/in [-].'),
+    Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
+          choices=('reliable', 'best_effort')),
+    Param('status_period_s', 1.0, 'Period of the status and /diagnostics [s].',
+          low=0.01, high=3600.0),
+    Param('compensator.type', 'none', 'Compensator [-].', choices=COMPENSATOR_TYPES),
+    Param('compensator.lambda', 1.0, 'Sliding-observer gain lambda [1/s].'),
+    Param('compensator.adaptive', False, 'Delay-adaptive gain lambda = product / t_d [-].'),
+    Param('compensator.lambda_delay_product', 1.0 / math.e,
+          'Adaptive mode: lambda*t_d kept [-]; stable below pi/2.', low=0.0),
+    Param('compensator.order', 1, 'Extrapolation polynomial order [-].', low=0, high=3),
+    Param('compensator.window', 0, 'Extrapolation samples fitted [-]; 0 = order + 1.',
+          low=0, high=10000),
+    Param('compensator.filter_s', 0.0, 'Model-based residual low-pass time constant [s].',
+          low=0.0, high=3600.0),
+    Param('compensator.delay_filter_s', 1.0, 'Measured-delay smoothing time constant [s].',
+          low=0.0, high=3600.0),
+    Param('compensator.history_s', 5.0, 'Estimate history kept [s]; must exceed the delay.',
+          low=0.0, high=3600.0),
+    Param('compensator.allow_unstable', False, 'Accept a gain outside the stable range [-].'),
+    Param('compensator.delay_s', -1.0, 'Configured one-way delay for the stability check '
+          '[s]; < 0 skips the check (delay only measured).'),
+    Param('model.params_file', '', 'Parameter file of the remote site for the model copy '
+          '[path]; empty uses the preset.'),
+    Param('model.preset', 'default', 'Preset of the remote site model copy [-].'),
+    Param('model.cycle_start_s', 0.0, 'Site-2 copy of site 1: cycle segment start [s].',
+          low=0.0),
+    Param('model.cycle_end_s', 0.0, 'Site-2 copy of site 1: cycle segment end [s]; 0 = end.',
+          low=0.0),
+)
+
+
+def compensator_config(p: dict) -> CompensatorConfig:
+    """Compensator configuration from the flat parameter values."""
+    d = {key.split('.', 1)[1]: p[key] for key in p
+         if key.startswith('compensator.') and key != 'compensator.delay_s'}
+    if not d['window']:
+        d.pop('window')
+    return CompensatorConfig.from_dict(d, name='compensator')
+
+
+class _ModelCopy:
+    """Local copy of the remote site's kernel, advanced with this site's outputs."""
+
+    def __init__(self, site: str, p: dict, dt_s: float) -> None:
+        path = p['model.params_file'] or None
+        self._dt = dt_s
+        if site == 'site1':  # predict site 2 from site 1's torque demand and source power
+            from fcev_site2 import site as s2
+            from fcev_site2.params import load_site2_params
+            params = load_site2_params(path, preset=p['model.preset'])
+            self._step = s2.site2_step
+            self._cols = (s2.OUT_VEHICLE_SPEED, s2.OUT_POWER_REQUEST)
+            self._out = np.zeros((1, s2.NO2))
+            self._v_ref = None
+        else:  # predict site 1 from the drive cycle and site 2's speed and power request
+            from fcev_site1 import site as s1
+            from fcev_site1.cycle import load_cycle
+            from fcev_site1.site1_node import reference_speed
+            params = s1.load_site1_params(path, preset=p['model.preset'])
+            v_grid = reference_speed(load_cycle(params.drive_cycle), dt_s,
+                                     p['model.cycle_start_s'], p['model.cycle_end_s'])
+            self._v_ref = np.concatenate((v_grid, v_grid[-1:]))
+            self._n = v_grid.size - 1
+            self._step = s1.site1_step
+            self._cols = (s1.Y1_TORQUE_DEMAND, s1.Y1_SOURCE_POWER)
+            self._out = np.zeros((1, s1.NO1))
+        self._kernel = params.kernel()
+        self._state = params.initial_state(1)
+        self._a = np.zeros(1)
+        self._b = np.zeros(1)
+        self._v0 = np.zeros(1)
+        self._v1 = np.zeros(1)
+        self.outputs = (math.nan, math.nan)
+        self.advance(-1, 0.0, 0.0)  # state at t_1 after the zero inputs of "step -1"
+
+    def advance(self, k: int, a: float, b: float) -> tuple[float, float]:
+        """Step the copy with this site's outputs of step ``k``; outputs for ``t_{k+1}``."""
+        self._a[0], self._b[0] = a, b
+        if self._v_ref is None:
+            self._step(self._kernel, self._state, self._a, self._b, self._dt, self._out)
+        else:
+            i = min(k + 1, self._n)
+            self._v0[0] = self._v_ref[i]
+            self._v1[0] = self._v_ref[i + 1]
+            self._step(self._kernel, self._state, self._v0, self._v1, self._a, self._b,
+                       self._dt, self._out)
+        self.outputs = (float(self._out[0, self._cols[0]]), float(self._out[0, self._cols[1]]))
+        return self.outputs
+
+
+class ObserverNode(Node):
+    """One compensator per received signal; publishes the estimate for the next step."""
+
+    def __init__(self) -> None:
+        super().__init__('observer')
+        p = declare(self, PARAMETERS)
+        self._site = p['site']
+        in_type, self._fields, own_type, self._own_fields = SITES[self._site]
+        self._dt_ns = round(p['step_period_s'] * 1e9)
+        delay = p['compensator.delay_s'] if p['compensator.delay_s'] >= 0 else None
+        try:
+            config = compensator_config(p)
+            self._comps = [make_compensator(config, p['step_period_s'], delay,
+                                            name=f'compensator.{f}') for f in self._fields]
+            self._model = (_ModelCopy(self._site, p, p['step_period_s'])
+                           if config.type == 'model_based' else None)
+        except (FcevObserverError, ValueError) as err:
+            raise ConfigError(str(err)) from None
+        self._config = config
+        self._est_type = in_type
+        self._gaps = 0
+        self._last_seq = -1
+        self._local = (0.0, 0.0)
+        profile = qos.coupling_profile(p['coupling_reliability'])
+        topic_in = f'/{self._site}/coupling/in'
+        topic_own = f'/{self._site}/coupling/out'
+        self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=p['lockstep'],
+                                step=self._on_step)
+        self._stepper.add_input(topic_in, p['input_upstream'], lag=0)
+        self.create_subscription(in_type, topic_in,
+                                 lambda m: self._on_message(topic_in, m), profile)
+        if self._model is not None:
+            self._stepper.add_input(topic_own, f'/{self._site}', lag=0)
+            self.create_subscription(own_type, topic_own,
+                                     lambda m: self._on_message(topic_own, m), profile)
+        self._topic_in, self._topic_own = topic_in, topic_own
+        self._pub_est = self._stepper.counted(
+            self.create_publisher(in_type, f'/{self._site}/coupling/estimate', profile))
+        self._pub_status = self.create_publisher(ObserverStatus, f'/{self._site}/observer/status',
+                                                 qos.STATE)
+        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
+        self.create_timer(p['status_period_s'], self._publish_status)
+        self._stepper.ready()
+
+    def _on_message(self, topic: str, msg) -> None:
+        if self._stepper.lockstep:
+            self._stepper.receive(topic, msg)
+        elif topic == self._topic_in:
+            self._feed(msg, self.get_clock().now().nanoseconds)
+        else:
+            self._local = tuple(getattr(msg, f) for f in self._own_fields)
+
+    def _feed(self, msg, arrival_ns: int) -> None:
+        if self._last_seq >= 0 and msg.seq > self._last_seq + 1:
+            self._gaps += msg.seq - self._last_seq - 1
+        self._last_seq = max(self._last_seq, msg.seq)
+        stamp = time_to_ns(msg.header.stamp)
+        for comp, f in zip(self._comps, self._fields):
+            comp.receive(getattr(msg, f), stamp, arrival_ns)
+
+    def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
+        if self._stepper.lockstep:
+            for msg in released[self._topic_in]:
+                self._feed(msg, t_ns)
+            own = released.get(self._topic_own, [])
+            if own:
+                self._local = tuple(getattr(own[-1], f) for f in self._own_fields)
+        model = (math.nan, math.nan)
+        if self._model is not None:
+            model = self._model.advance(k, *self._local)
+        target = t_ns + self._dt_ns
+        est = self._est_type(seq=k + 1)
+        for comp, f, m in zip(self._comps, self._fields, model):
+            setattr(est, f, comp.estimate(target, m))
+        est.header.stamp = ns_to_time(target)
+        self._pub_est(est)
+
+    def _publish_status(self) -> None:
+        now = self.get_clock().now().to_msg()
+        diag = DiagnosticArray()
+        diag.header.stamp = now
+        for comp, f in zip(self._comps, self._fields):
+            s = comp.status()
+            msg = ObserverStatus(compensator=s['compensator'], gain=s['gain'],
+                                 delay=s['delay'] if math.isfinite(s['delay']) else 0.0,
+                                 gain_delay_product=(s['gain_delay_product']
+                                                     if math.isfinite(s['gain_delay_product'])
+                                                     else 0.0),
+                                 stable=bool(s['stable']), samples=s['samples'], gaps=self._gaps,
+                                 late=s['late'], invalid=s['invalid'])
+            msg.header.stamp = now
+            self._pub_status.publish(msg)
+            level = DiagnosticStatus.OK
+            text = 'ok'
+            if not s['stable']:
+                level, text = DiagnosticStatus.ERROR, 'gain*delay outside the stable range'
+            elif s['invalid'] or self._gaps:
+                level, text = DiagnosticStatus.WARN, (f'{s["invalid"]} invalid samples dropped, '
+                                                      f'{self._gaps} gaps')
+            diag.status.append(DiagnosticStatus(
+                level=level, name=f'observer {self._site}: {f}', hardware_id='observer',
+                message=text, values=[KeyValue(key=key, value=str(val)) for key, val in s.items()]))
+        self._pub_diag.publish(diag)
+
+
+def main(argv=None) -> int:
+    return run_nodes('observer', __doc__.split('\n\n')[0], PARAMETERS, lambda: [ObserverNode()],
+                     argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,270 @@
+"""Delay relay: the emulated Internet between site 1 and site 2 on one host.
+
+For each direction the relay subscribes to the sender's outgoing coupling topic and
+republishes every sample on the receiver's incoming topic after the delay that the
+direction's link model draws (constant, jitter, trace replay; loss; order kept unless
+reordering is on). The message is forwarded unchanged, so its ``header.stamp`` stays
+the sender's sample time and ``arrival - stamp`` is the delay the receiver sees.
+
+In lock-step runs deliveries happen at step boundaries: a sample is published in the
+first step whose time is at or after its arrival time. In paced and wall-clock runs
+each sample gets a one-shot timer on the node clock at its arrival time.
+
+Samples with a NaN or infinite field are dropped and counted. Statistics per direction
+go to ``/link/statistics`` (fcev_msgs/LinkStatistics) and ``/diagnostics`` every
+``statistics_period_s``.
+"""
+from __future__ import annotations
+
+import heapq
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from fcev_common import qos
+from fcev_common.entry import run_nodes
+from fcev_common.lockstep import Stepper, time_to_ns
+from fcev_common.parameters import ConfigError, Param, declare
+from fcev_msgs.msg import LinkStatistics, Site1Coupling, Site2Coupling
+from rclpy.node import Node
+
+from fcev_observer.errors import FcevObserverError
+from fcev_observer.link import Channel, LinkConfig
+
+__all__ = ['DIRECTIONS', 'DelayRelayNode', 'main']
+
+#: direction -> (message type, input topic, output topic, sending node, field names)
+DIRECTIONS = {
+    'site1_to_site2': (Site1Coupling, '/site1/coupling/out', '/site2/coupling/in', '/site1',
+                       ('torque_demand', 'source_power')),
+    'site2_to_site1': (Site2Coupling, '/site2/coupling/out', '/site1/coupling/in', '/site2',
+                       ('vehicle_speed', 'power_request')),
+}
+
+
+def _link_params(d: str) -> tuple[Param, ...]:
+    """Parameters of the link model of direction ``d`` (see fcev_observer.link)."""
+    return (
+        Param(f'{d}.enabled', True, f'Relay direction {d} [-].'),
+        Param(f'{d}.model', 'constant', 'Delay model [-].', choices=('constant', 'jitter', 'trace')),
+        Param(f'{d}.delay_s', 0.0, 'One-way base delay [s].', low=0.0, high=3600.0),
+        Param(f'{d}.jitter.distribution', 'normal', 'Jitter distribution [-].',
+              choices=('uniform', 'normal', 'shifted_gamma')),
+        Param(f'{d}.jitter.std_s', None, 'Jitter standard deviation [s].', low=0.0, kind=float),
+        Param(f'{d}.jitter.mean_s', None, 'Normal jitter mean [s].', kind=float),
+        Param(f'{d}.jitter.low_s', None, 'Uniform jitter lower bound [s].', kind=float),
+        Param(f'{d}.jitter.high_s', None, 'Uniform jitter upper bound [s].', kind=float),
+        Param(f'{d}.jitter.shape', None, 'Shifted-gamma shape [-].', low=0.0, kind=float),
+        Param(f'{d}.jitter.scale_s', None, 'Shifted-gamma scale [s].', low=0.0, kind=float),
+        Param(f'{d}.trace.file', '', 'Trace file of one-way delays, RTTs or ping output [path].'),
+        Param(f'{d}.trace.format', 'one_way', 'Trace format [-].', choices=('one_way', 'rtt', 'ping')),
+        Param(f'{d}.trace.unit', 's', 'Unit of one_way/rtt traces [-].', choices=('s', 'ms', 'us')),
+        Param(f'{d}.trace.loop', True, 'Restart the trace when exhausted [-].'),
+        Param(f'{d}.loss.model', 'none', 'Loss model [-].',
+              choices=('none', 'bernoulli', 'gilbert_elliott')),
+        Param(f'{d}.loss.rate', None, 'Bernoulli loss probability [-].', low=0.0, high=1.0,
+              kind=float),
+        Param(f'{d}.loss.p_good_to_bad', None, 'Gilbert-Elliott good->bad probability [-].',
+              low=0.0, high=1.0, kind=float),
+        Param(f'{d}.loss.p_bad_to_good', None, 'Gilbert-Elliott bad->good probability [-].',
+              low=0.0, high=1.0, kind=float),
+        Param(f'{d}.loss.loss_in_good', None, 'Loss probability in the good state [-].',
+              low=0.0, high=1.0, kind=float),
+        Param(f'{d}.loss.loss_in_bad', None, 'Loss probability in the bad state [-].',
+              low=0.0, high=1.0, kind=float),
+        Param(f'{d}.reorder', False, 'Let late samples be overtaken [-].'),
+        Param(f'{d}.seed', 1, 'Seed of the link random streams [-].', low=0, high=2**31 - 1),
+    )
+
+
+PARAMETERS = (
+    Param('lockstep', False, 'Step with the lock-step clock (deliver at step boundaries) [-].'),
+    Param('step_period_s', 0.01, 'Step period of the simulation [s].', low=1e-4, high=1.0),
+    Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
+          choices=('reliable', 'best_effort')),
+    Param('statistics_period_s', 1.0, 'Period of /link/statistics and /diagnostics [s].',
+          low=0.01, high=3600.0),
+    Param('delay_window', 100000, 'Number of recent delays kept for the percentiles [-].',
+          low=10, high=10_000_000),
+) + _link_params('site1_to_site2') + _link_params('site2_to_site1')
+
+
+def link_config_from_parameters(values: dict, direction: str) -> LinkConfig:
+    """Nested link configuration of ``direction`` from the flat parameter values."""
+    tree: dict = {}
+    prefix = f'{direction}.'
+    for name, value in values.items():
+        if not name.startswith(prefix) or value is None or name.endswith('.enabled'):
+            continue
+        keys = name[len(prefix):].split('.')
+        node = tree
+        for key in keys[:-1]:
+            node = node.setdefault(key, {})
+        node[keys[-1]] = value
+    model = tree.get('model', 'constant')
+    if model != 'jitter':
+        tree.pop('jitter', None)
+    if model != 'trace':
+        tree.pop('trace', None)
+    loss = tree.get('loss', {})
+    if loss.get('model', 'none') == 'none':
+        tree['loss'] = {'model': 'none'}
+    try:
+        return LinkConfig.from_dict(tree, name=direction)
+    except FcevObserverError as err:
+        raise ConfigError(str(err)) from None
+
+
+@dataclass
+class _Direction:
+    name: str
+    channel: Channel
+    fields: tuple[str, ...]
+    publish: object = None
+    pending: list = field(default_factory=list)
+    order: int = 0
+    received: int = 0
+    delivered: int = 0
+    lost: int = 0
+    invalid: int = 0
+    gaps: int = 0
+    late: int = 0
+    last_seq: int = -1
+    last_delivered_stamp: int = -1
+    delays_ns: deque = field(default_factory=deque)
+
+
+class DelayRelayNode(Node):
+    """Relays coupling samples between the sites with emulated Internet delay."""
+
+    def __init__(self) -> None:
+        super().__init__('delay_relay')
+        p = declare(self, PARAMETERS)
+        self._dt_ns = round(p['step_period_s'] * 1e9)
+        profile = qos.coupling_profile(p['coupling_reliability'])
+        self._window = p['delay_window']
+        self._dirs: dict[str, _Direction] = {}
+        self._lockstep = p['lockstep']
+        self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=self._lockstep,
+                                step=self._on_step)
+        for name, (msg_type, topic_in, topic_out, sender, fields) in DIRECTIONS.items():
+            if not p[f'{name}.enabled']:
+                continue
+            config = link_config_from_parameters(p, name)
+            try:
+                channel = Channel(config)
+            except FcevObserverError as err:
+                raise ConfigError(str(err)) from None
+            d = _Direction(name, channel, fields, delays_ns=deque(maxlen=self._window))
+            pub = self.create_publisher(msg_type, topic_out, profile)
+            d.publish = self._stepper.counted(pub)
+            self._dirs[topic_in] = d
+            self._stepper.add_input(topic_in, sender, lag=0)
+            self.create_subscription(msg_type, topic_in,
+                                     lambda msg, t=topic_in: self._on_sample(t, msg), profile)
+        if not self._dirs:
+            raise ConfigError('parameters site1_to_site2.enabled and site2_to_site1.enabled '
+                              'are both false: nothing to relay')
+        self._stats_pub = self.create_publisher(LinkStatistics, '/link/statistics', qos.STATE)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
+        self.create_timer(p['statistics_period_s'], self._publish_statistics)
+        self._stepper.ready()
+
+    # -- samples in ----------------------------------------------------------
+    def _on_sample(self, topic: str, msg) -> None:
+        if self._lockstep:
+            self._stepper.receive(topic, msg)
+        else:
+            d = self._dirs[topic]
+            arrival = self._accept(d, msg)
+            if arrival is not None:
+                self._arm_timer(d, arrival)
+
+    def _accept(self, d: _Direction, msg) -> int | None:
+        """Count, check and schedule a sample; return its arrival time [ns] or None."""
+        d.received += 1
+        if not all(math.isfinite(getattr(msg, f)) for f in d.fields):
+            d.invalid += 1
+            return None
+        if d.last_seq >= 0 and msg.seq > d.last_seq + 1:
+            d.gaps += msg.seq - d.last_seq - 1
+        d.last_seq = max(d.last_seq, msg.seq)
+        arrival = d.channel.send(time_to_ns(msg.header.stamp))
+        if arrival is None:
+            d.lost += 1
+            return None
+        heapq.heappush(d.pending, (arrival, d.order, msg))
+        d.order += 1
+        return arrival
+
+    # -- samples out ---------------------------------------------------------
+    def _deliver_due(self, d: _Direction, now_ns: int) -> None:
+        while d.pending and d.pending[0][0] <= now_ns:
+            _, _, msg = heapq.heappop(d.pending)
+            stamp = time_to_ns(msg.header.stamp)
+            if stamp < d.last_delivered_stamp:
+                d.late += 1
+            d.last_delivered_stamp = max(d.last_delivered_stamp, stamp)
+            d.delays_ns.append(now_ns - stamp)
+            d.delivered += 1
+            d.publish(msg)
+
+    def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
+        for topic, msgs in released.items():
+            d = self._dirs[topic]
+            for msg in msgs:
+                self._accept(d, msg)
+        for d in self._dirs.values():
+            self._deliver_due(d, t_ns)
+
+    def _arm_timer(self, d: _Direction, due_ns: int) -> None:
+        """One-shot timer on the node clock that delivers what is due at ``due_ns``."""
+        now_ns = self.get_clock().now().nanoseconds
+        wait_s = max((due_ns - now_ns) * 1e-9, 1e-6)
+        holder: list = []
+
+        def fire() -> None:
+            holder[0].cancel()
+            self.destroy_timer(holder[0])
+            self._deliver_due(d, self.get_clock().now().nanoseconds)
+
+        holder.append(self.create_timer(wait_s, fire))
+
+    # -- statistics ----------------------------------------------------------
+    def _publish_statistics(self) -> None:
+        now = self.get_clock().now()
+        diag = DiagnosticArray()
+        diag.header.stamp = now.to_msg()
+        for d in self._dirs.values():
+            delays = np.asarray(d.delays_ns, dtype=np.int64) * 1e-9
+            stats = LinkStatistics(direction=d.name, received=d.received, delivered=d.delivered,
+                                   lost=d.lost, invalid=d.invalid, gaps=d.gaps, late=d.late)
+            stats.header.stamp = now.to_msg()
+            if delays.size:
+                stats.delay_last = float(delays[-1])
+                stats.delay_mean = float(delays.mean())
+                stats.delay_min = float(delays.min())
+                stats.delay_max = float(delays.max())
+                stats.delay_p99 = float(np.percentile(delays, 99))
+            self._stats_pub.publish(stats)
+            level = DiagnosticStatus.OK if not d.invalid else DiagnosticStatus.WARN
+            message = ('ok' if not d.invalid else f'{d.invalid} invalid samples dropped')
+            diag.status.append(DiagnosticStatus(
+                level=level, name=f'delay_relay: {d.name}', hardware_id='link', message=message,
+                values=[KeyValue(key=k, value=str(v)) for k, v in (
+                    ('received', d.received), ('delivered', d.delivered), ('lost', d.lost),
+                    ('invalid', d.invalid), ('gaps', d.gaps), ('late', d.late),
+                    ('delay_mean_s', f'{stats.delay_mean:.6f}'),
+                    ('delay_p99_s', f'{stats.delay_p99:.6f}'))]))
+        self._diag_pub.publish(diag)
+
+
+def main(argv=None) -> int:
+    return run_nodes('delay_relay', __doc__.split('\n\n')[0], PARAMETERS,
+                     lambda: [DelayRelayNode()], argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,431 @@
+"""Site-1 composite: driver, ECU, fuel cell and battery on one DC bus, one step kernel.
+
+Notes
+-----
+Step semantics (docs/design.md): at step ``k`` the site reads its coupling inputs
+``u_k`` (received vehicle speed and power request), computes its outputs
+``y_k = g(x_k, u_k)`` and integrates ``x_k -> x_{k+1}`` over ``dt``. Within a step:
+
+1. driver: torque demand from ``v_ref(t_k)``, ``v_ref(t_{k+1})`` and the received
+   speed (:mod:`fcev_site1.driver`);
+2. ECU: fuel cell command and rate-limited set-point from the received power
+   request and the battery SOC at ``t_k`` (:mod:`fcev_site1.ecu`);
+3. fuel cell: current and power for the set-point (:mod:`fcev_site1.fuel_cell`);
+4. battery: the rest ``p_req - P_fc`` within its limits (:mod:`fcev_site1.battery`);
+5. bus: ``source_power = P_fc + P_bat`` (p_ist), ``unserved_power = p_req - p_ist``.
+
+Stateful outputs (``h2_consumed``, ``soc``, ``bat_temperature``) are the values at
+``t_k``; flows (currents, powers, ``h2_mass_flow``) hold over ``[t_k, t_{k+1})``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping, NamedTuple
+
+import numba
+import numpy as np
+
+from .battery import BatteryKernel, BatteryParams, battery_core
+from .driver import DriverKernel, DriverParams, driver_core
+from .ecu import EcuKernel, EcuParams, ecu_core
+from .errors import ParameterError
+from .fuel_cell import FuelCellKernel, FuelCellParams, fuel_cell_core
+from .params import (
+    ROS_IGNORED_KEYS,
+    check_known,
+    field_docs,
+    flatten,
+    param,
+    read_ros_parameter_file,
+    text_param,
+    validate_fields,
+)
+
+__all__ = [
+    "Site1Params",
+    "Site1Kernel",
+    "PRESETS",
+    "SITE1_STATE",
+    "SITE1_OUTPUTS",
+    "NS1",
+    "NO1",
+    "load_site1_params",
+    "site1_parameter_file",
+    "site1_step",
+]
+
+#: Names of the state columns.
+SITE1_STATE: tuple[str, ...] = (
+    "driver_integral",
+    "fc_power_setpoint",
+    "fc_rc_voltage",
+    "h2_consumed",
+    "soc",
+    "bat_temperature",
+)
+(
+    S1_DRIVER_INTEGRAL,
+    S1_FC_SETPOINT,
+    S1_FC_RC_VOLTAGE,
+    S1_H2_CONSUMED,
+    S1_SOC,
+    S1_BAT_TEMPERATURE,
+) = range(6)
+NS1 = len(SITE1_STATE)
+
+#: Names of the output columns (units in the README and in :data:`SITE1_OUTPUT_UNITS`).
+SITE1_OUTPUTS: tuple[str, ...] = (
+    "torque_demand",
+    "source_power",
+    "reference_speed",
+    "feedback_speed",
+    "power_request",
+    "fc_voltage",
+    "fc_current",
+    "fc_power",
+    "fc_power_command",
+    "fc_power_setpoint",
+    "h2_mass_flow",
+    "h2_consumed",
+    "fc_efficiency",
+    "bat_voltage",
+    "bat_current",
+    "bat_power",
+    "soc",
+    "bat_temperature",
+    "bat_ocv",
+    "unserved_power",
+)
+(
+    Y1_TORQUE_DEMAND,
+    Y1_SOURCE_POWER,
+    Y1_REFERENCE_SPEED,
+    Y1_FEEDBACK_SPEED,
+    Y1_POWER_REQUEST,
+    Y1_FC_VOLTAGE,
+    Y1_FC_CURRENT,
+    Y1_FC_POWER,
+    Y1_FC_POWER_COMMAND,
+    Y1_FC_POWER_SETPOINT,
+    Y1_H2_MASS_FLOW,
+    Y1_H2_CONSUMED,
+    Y1_FC_EFFICIENCY,
+    Y1_BAT_VOLTAGE,
+    Y1_BAT_CURRENT,
+    Y1_BAT_POWER,
+    Y1_SOC,
+    Y1_BAT_TEMPERATURE,
+    Y1_BAT_OCV,
+    Y1_UNSERVED_POWER,
+) = range(20)
+NO1 = len(SITE1_OUTPUTS)
+
+#: Unit of every output column.
+SITE1_OUTPUT_UNITS: dict[str, str] = {
+    "torque_demand": "N*m",
+    "source_power": "W",
+    "reference_speed": "m/s",
+    "feedback_speed": "m/s",
+    "power_request": "W",
+    "fc_voltage": "V",
+    "fc_current": "A",
+    "fc_power": "W",
+    "fc_power_command": "W",
+    "fc_power_setpoint": "W",
+    "h2_mass_flow": "kg/s",
+    "h2_consumed": "kg",
+    "fc_efficiency": "-",
+    "bat_voltage": "V",
+    "bat_current": "A",
+    "bat_power": "W",
+    "soc": "-",
+    "bat_temperature": "K",
+    "bat_ocv": "V",
+    "unserved_power": "W",
+}
+
+__all__ += ["SITE1_OUTPUT_UNITS"]
+__all__ += [n for n in tuple(globals()) if n.startswith(("S1_", "Y1_"))]
+
+#: Named parameter presets (dotted overrides of the dataclass defaults).
+PRESETS: dict[str, dict[str, Any]] = {
+    # follows WLTC class 3: 4 x 25 kW peak (4 x 8 kW rated at site 2)
+    "default": {},
+    # the study's motor table: 4 x 2.5 kW peak (4 x 0.8 kW rated at site 2)
+    "paper_literal": {"driver.motor_peak_power_w": 2500.0},
+}
+
+_SECTIONS: dict[str, type] = {
+    "driver": DriverParams,
+    "ecu": EcuParams,
+    "fuel_cell": FuelCellParams,
+    "battery": BatteryParams,
+}
+
+
+class Site1Kernel(NamedTuple):
+    """Kernel parameters of the site composite (built by :meth:`Site1Params.kernel`)."""
+
+    driver: DriverKernel
+    ecu: EcuKernel
+    fuel_cell: FuelCellKernel
+    battery: BatteryKernel
+    ambient_temperature_k: float
+
+
+@dataclass(frozen=True)
+class Site1Params:
+    """All site-1 parameters (node ``site1`` in ROS parameter files).
+
+    Parameters
+    ----------
+    driver, ecu, fuel_cell, battery : dataclass
+        Sub-models (sections of the same name).
+    ambient_temperature_k : float
+        Ambient temperature of the battery cooling, also the initial cell
+        temperature [K].
+    drive_cycle : str
+        ``wltc_class3b`` or the path of a CSV cycle (time s, speed km/h).
+    """
+
+    driver: DriverParams = field(default_factory=DriverParams)
+    ecu: EcuParams = field(default_factory=EcuParams)
+    fuel_cell: FuelCellParams = field(default_factory=FuelCellParams)
+    battery: BatteryParams = field(default_factory=BatteryParams)
+    ambient_temperature_k: float = param(298.15, "K", 200.0, 400.0, "ambient temperature; initial battery temperature")
+    drive_cycle: str = text_param("wltc_class3b", "drive cycle: wltc_class3b or a CSV path (time s, speed km/h)")
+
+    def __post_init__(self) -> None:
+        for name, cls in _SECTIONS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ParameterError(name, getattr(self, name), "-", f"a {cls.__name__}")
+        validate_fields(self, "")
+
+    @classmethod
+    def known_names(cls) -> list[str]:
+        """Dotted names of every parameter."""
+        return [row[0] for row in cls.parameter_rows()]
+
+    @classmethod
+    def parameter_rows(cls) -> list[tuple[str, Any, str, str, str]]:
+        """Rows ``(name, default, unit, allowed, description)`` of every parameter."""
+        rows = field_docs(cls, "")
+        for name, sub in _SECTIONS.items():
+            rows.extend(field_docs(sub, name))
+        return rows
+
+    @classmethod
+    def from_flat(cls, flat: Mapping[str, Any], source: str = "parameters") -> Site1Params:
+        """Build from dotted names (unknown names raise :class:`UnknownParameterError`)."""
+        names = [n for n in flat if n not in ROS_IGNORED_KEYS]
+        check_known(names, cls.known_names(), source)
+        top: dict[str, Any] = {}
+        subs: dict[str, dict[str, Any]] = {name: {} for name in _SECTIONS}
+        for name in names:
+            head, _, tail = name.partition(".")
+            if tail:
+                subs[head][tail] = flat[name]
+            else:
+                top[name] = flat[name]
+        built = {name: sub_cls(**subs[name]) for name, sub_cls in _SECTIONS.items()}
+        return cls(**built, **top)
+
+    def to_flat(self) -> dict[str, Any]:
+        """Dotted names and values of every parameter (for manifests and files)."""
+        flat: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in _SECTIONS:
+                for sf in fields(value):
+                    flat[f"{f.name}.{sf.name}"] = getattr(value, sf.name)
+            else:
+                flat[f.name] = value
+        return flat
+
+    def kernel(self) -> Site1Kernel:
+        """Kernel parameters for :func:`site1_step`."""
+        return Site1Kernel(
+            driver=self.driver.kernel(),
+            ecu=self.ecu.kernel(self.fuel_cell),
+            fuel_cell=self.fuel_cell.kernel(),
+            battery=self.battery.kernel(),
+            ambient_temperature_k=self.ambient_temperature_k,
+        )
+
+    def initial_state(self, batch: int = 1) -> np.ndarray:
+        """State at ``t = 0``: car at rest, fuel cell idling at ``min_power_w`` in
+        steady state, battery at ``initial_soc`` and ambient temperature.
+
+        Parameters
+        ----------
+        batch : int
+            Batch size.
+
+        Returns
+        -------
+        ndarray, shape (batch, NS1)
+        """
+        if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+            raise ParameterError("batch", batch, "-", "an integer in [1, inf)")
+        state = np.zeros((int(batch), NS1))
+        state[:, S1_FC_SETPOINT] = self.fuel_cell.min_power_w
+        state[:, S1_FC_RC_VOLTAGE] = self.fuel_cell.steady_rc_voltage_v(self.fuel_cell.min_power_w)
+        state[:, S1_SOC] = self.battery.initial_soc
+        state[:, S1_BAT_TEMPERATURE] = self.ambient_temperature_k
+        return state
+
+
+def load_site1_params(
+    path: str | Path | None = None,
+    preset: str = "default",
+    overrides: Mapping[str, Any] | None = None,
+) -> Site1Params:
+    """Load site-1 parameters: preset, then parameter file, then overrides.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        ROS 2 parameter file (``site1: {ros__parameters: {...}}``, nested keys
+        flattened with dots). Values in the file override the preset.
+    preset : str
+        ``default`` (WLTC-capable motors) or ``paper_literal`` (the study's motor
+        values), see :data:`PRESETS`.
+    overrides : mapping, optional
+        Last-word values, nested (``{"fuel_cell": {"n_cells": 24}}``) or dotted
+        (``{"fuel_cell.n_cells": 24}``).
+
+    Returns
+    -------
+    Site1Params
+
+    Raises
+    ------
+    ParameterError
+        For a value outside its range or an unknown preset.
+    UnknownParameterError
+        For a name site 1 does not have.
+    ConfigFileError
+        If the file cannot be read or lacks the ``site1`` section.
+    """
+    if preset not in PRESETS:
+        allowed = "one of " + ", ".join(repr(p) for p in PRESETS)
+        raise ParameterError("preset", preset, "-", allowed)
+    known = Site1Params.known_names()
+    flat: dict[str, Any] = dict(PRESETS[preset])
+    if path is not None:
+        from_file = read_ros_parameter_file(path, "site1")
+        check_known(from_file, known, str(path))
+        flat.update(from_file)
+    if overrides:
+        extra = flatten(overrides)
+        check_known(extra, known, "overrides")
+        flat.update(extra)
+    return Site1Params.from_flat(flat, source="parameters")
+
+
+def _yaml_scalar(value: Any) -> str:
+    if isinstance(value, str):
+        plain = value.strip() == value and not any(c in value for c in ":#{}[],&*!|>'\"%@`")
+        return value if plain else json.dumps(value)
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def site1_parameter_file(params: Site1Params, header: str = "") -> str:
+    """ROS 2 parameter file text (nested sections, one commented line per parameter).
+
+    Parameters
+    ----------
+    params : Site1Params
+        Values to write.
+    header : str
+        Comment lines put at the top (without ``#``).
+    """
+    docs = {row[0]: row for row in Site1Params.parameter_rows()}
+    flat = params.to_flat()
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+    lines += ["site1:", "  ros__parameters:"]
+    current = None
+    for name, value in flat.items():
+        head, _, tail = name.partition(".")
+        _, _, unit, allowed, doc = docs[name]
+        comment = f"  # [{unit}] {doc}; {allowed}"
+        if tail:
+            if head != current:
+                lines.append(f"    {head}:")
+                current = head
+            lines.append(f"      {tail}: {_yaml_scalar(value)}{comment}")
+        else:
+            lines.append(f"    {name}: {_yaml_scalar(value)}{comment}")
+    return "\n".join(lines) + "\n"
+
+
+@numba.njit(cache=True)
+def site1_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt, out):
+    """Step a batch of site-1 models (outputs ``y_k``, state ``x_k -> x_{k+1}``).
+
+    Parameters
+    ----------
+    p : Site1Kernel
+        Kernel parameters (:meth:`Site1Params.kernel`).
+    state : ndarray, shape (batch, NS1)
+        State (columns ``S1_*``), updated in place.
+    v_ref_now, v_ref_next : ndarray, shape (batch,)
+        Cycle reference speed at ``t_k`` and ``t_{k+1}`` [m/s].
+    rx_speed : ndarray, shape (batch,)
+        Received (or estimated) vehicle speed [m/s].
+    rx_power_request : ndarray, shape (batch,)
+        Received (or estimated) electrical power request of the motors [W].
+    dt : float
+        Step [s].
+    out : ndarray, shape (batch, NO1)
+        Receives the outputs (columns ``Y1_*``, names :data:`SITE1_OUTPUTS`).
+    """
+    ambient = p.ambient_temperature_k
+    for b in range(state.shape[0]):
+        torque, _t_ff, integral_next = driver_core(
+            p.driver, state[b, S1_DRIVER_INTEGRAL], v_ref_now[b], v_ref_next[b], rx_speed[b], dt
+        )
+        p_req = rx_power_request[b]
+        soc = state[b, S1_SOC]
+        temp = state[b, S1_BAT_TEMPERATURE]
+        command, setpoint = ecu_core(p.ecu, state[b, S1_FC_SETPOINT], p_req, soc, dt)
+        u_fc, i_fc, p_fc, mdot, eff, rc_next, h2_next = fuel_cell_core(
+            p.fuel_cell, state[b, S1_FC_RC_VOLTAGE], state[b, S1_H2_CONSUMED], setpoint, dt
+        )
+        u_bat, i_bat, p_bat, ocv, soc_next, temp_next = battery_core(
+            p.battery, soc, temp, p_req - p_fc, ambient, dt
+        )
+        p_ist = p_fc + p_bat
+
+        out[b, Y1_TORQUE_DEMAND] = torque
+        out[b, Y1_SOURCE_POWER] = p_ist
+        out[b, Y1_REFERENCE_SPEED] = v_ref_now[b]
+        out[b, Y1_FEEDBACK_SPEED] = rx_speed[b]
+        out[b, Y1_POWER_REQUEST] = p_req
+        out[b, Y1_FC_VOLTAGE] = u_fc
+        out[b, Y1_FC_CURRENT] = i_fc
+        out[b, Y1_FC_POWER] = p_fc
+        out[b, Y1_FC_POWER_COMMAND] = command
+        out[b, Y1_FC_POWER_SETPOINT] = setpoint
+        out[b, Y1_H2_MASS_FLOW] = mdot
+        out[b, Y1_H2_CONSUMED] = state[b, S1_H2_CONSUMED]
+        out[b, Y1_FC_EFFICIENCY] = eff
+        out[b, Y1_BAT_VOLTAGE] = u_bat
+        out[b, Y1_BAT_CURRENT] = i_bat
+        out[b, Y1_BAT_POWER] = p_bat
+        out[b, Y1_SOC] = soc
+        out[b, Y1_BAT_TEMPERATURE] = temp
+        out[b, Y1_BAT_OCV] = ocv
+        out[b, Y1_UNSERVED_POWER] = p_req - p_ist
+
+        state[b, S1_DRIVER_INTEGRAL] = integral_next
+        state[b, S1_FC_SETPOINT] = setpoint
+        state[b, S1_FC_RC_VOLTAGE] = rc_next
+        state[b, S1_H2_CONSUMED] = h2_next
+        state[b, S1_SOC] = soc_next
+        state[b, S1_BAT_TEMPERATURE] = temp_next

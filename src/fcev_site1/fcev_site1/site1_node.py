@@ -1,0 +1,188 @@
+"""Site 1 of the FCEV test: drive cycle, driver, energy management, fuel cell, battery.
+
+One node steps :func:`fcev_site1.site.site1_step` (the kernel the offline engine runs)
+once per step on the ROS clock. It consumes the vehicle speed and power request of
+site 2 from ``/site1/coupling/in`` — remap it to ``/site1/coupling/estimate`` to use the
+observer's reconstruction — and publishes ``/site1/coupling/out`` (torque demand,
+source power; stamp = sample time, seq = step index) and the site-1 state topics every
+step. Invalid (NaN/inf) and late coupling samples are dropped and counted, sequence
+gaps counted; all of it is reported on ``/diagnostics``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from fcev_common import qos
+from fcev_common.coupling import CouplingReceiver
+from fcev_common.entry import run_nodes
+from fcev_common.lockstep import Stepper, ns_to_time
+from fcev_common.parameters import ConfigError, Param, declare, model_params, set_values
+from fcev_msgs.msg import BatteryPower, DriverState, FuelCellState, Site1Coupling, Site2Coupling
+from rclpy.node import Node
+from sensor_msgs.msg import BatteryState
+
+from fcev_site1 import site as s1
+from fcev_site1.cycle import load_cycle
+from fcev_site1.errors import FcevSite1Error
+
+__all__ = ['Site1Node', 'main', 'reference_speed']
+
+NODE_PARAMETERS = (
+    Param('preset', 'default', 'Model preset; parameters set below override it [-].',
+          choices=tuple(s1.PRESETS)),
+    Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
+    Param('lockstep', False, 'Step with the lock-step clock [-].'),
+    Param('input_upstream', '/observer_site1', 'Lock-step: node that publishes the coupling '
+          'input this node consumes (the observer, or /delay_relay without one) [-].'),
+    Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
+          choices=('reliable', 'best_effort')),
+    Param('cycle_start_s', 0.0, 'Start of the cycle segment to drive [s].', low=0.0),
+    Param('cycle_end_s', 0.0, 'End of the cycle segment [s]; 0 drives to the cycle end.',
+          low=0.0),
+    Param('diagnostics_period_s', 1.0, 'Period of /diagnostics [s].', low=0.01, high=3600.0),
+)
+MODEL_PARAMETERS = model_params(s1.Site1Params.parameter_rows())
+PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
+
+
+def reference_speed(cycle, dt_s: float, start_s: float = 0.0, end_s: float = 0.0) -> np.ndarray:
+    """Reference speed ``v_ref(t_k)`` on the step grid of a cycle segment [m/s].
+
+    ``t_k = start_s + k dt``, ``k = 0 .. n_steps`` (``end_s = 0``: to the cycle's end).
+    The site steps ``k = 0 .. n_steps - 1`` and reads ``v_ref(t_{k+1})`` for the
+    driver's feed-forward.
+    """
+    end = cycle.duration_s if not end_s else min(end_s, cycle.duration_s)
+    if end - start_s < dt_s:
+        raise ConfigError(f'parameter cycle_end_s = {end_s}: must be > cycle_start_s + '
+                          f'step_period_s (the cycle ends at {cycle.duration_s:g} s)')
+    if start_s == 0.0 and end == cycle.duration_s:
+        return np.ascontiguousarray(cycle.on_grid(dt_s)[1], dtype=np.float64)
+    n = int(math.floor((end - start_s) / dt_s + 1e-9)) + 1
+    return np.ascontiguousarray(cycle.speed_at(start_s + np.arange(n) * dt_s), dtype=np.float64)
+
+
+class Site1Node(Node):
+    """Steps the site-1 kernel and publishes its coupling sample and states."""
+
+    def __init__(self) -> None:
+        super().__init__('site1')
+        p = declare(self, PARAMETERS)
+        try:
+            self.params = s1.load_site1_params(
+                preset=p['preset'],
+                overrides=set_values(p, [q.name for q in MODEL_PARAMETERS]))
+            cycle = load_cycle(self.params.drive_cycle)
+        except FcevSite1Error as err:
+            raise ConfigError(str(err)) from None
+        self._dt = p['step_period_s']
+        self._dt_ns = round(self._dt * 1e9)
+        v_grid = reference_speed(cycle, self._dt, p['cycle_start_s'], p['cycle_end_s'])
+        self.n_steps = v_grid.size - 1
+        self._v_ref = np.concatenate((v_grid, v_grid[-1:]))
+        self._kernel = self.params.kernel()
+        self._state = self.params.initial_state(1)
+        self._out = np.zeros((1, s1.NO1))
+        self._rx_speed = np.zeros(1)
+        self._rx_preq = np.zeros(1)
+        self._vnow = np.zeros(1)
+        self._vnext = np.zeros(1)
+        self._capacity_ah = (self.params.battery.cell_capacity_ah
+                             * self.params.battery.n_parallel)
+        self._input = CouplingReceiver('site1: coupling input', ('vehicle_speed', 'power_request'))
+        profile = qos.coupling_profile(p['coupling_reliability'])
+        self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=p['lockstep'],
+                                step=self._on_step)
+        self._stepper.add_input('/site1/coupling/in', p['input_upstream'], lag=1)
+        self.create_subscription(Site2Coupling, '/site1/coupling/in', self._on_input, profile)
+        counted = self._stepper.counted
+        self._pub_out = counted(self.create_publisher(Site1Coupling, '/site1/coupling/out',
+                                                      profile))
+        self._pub_fc = counted(self.create_publisher(FuelCellState, '/site1/fuel_cell/state',
+                                                     qos.STATE))
+        self._pub_bat = counted(self.create_publisher(BatteryState, '/site1/battery/state',
+                                                      qos.STATE))
+        self._pub_bat_power = counted(self.create_publisher(
+            BatteryPower, '/site1/battery/power', qos.STATE))
+        self._pub_driver = counted(self.create_publisher(DriverState, '/site1/driver/state',
+                                                         qos.STATE))
+        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
+        self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
+        self._stepper.ready()
+
+    def _on_input(self, msg: Site2Coupling) -> None:
+        if self._stepper.lockstep:
+            self._stepper.receive('/site1/coupling/in', msg)
+        else:
+            self._input.accept(msg, self.get_clock().now().nanoseconds)
+
+    def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
+        if self._stepper.lockstep:
+            for msg in released['/site1/coupling/in']:
+                self._input.accept(msg, t_ns)
+        kk = min(k, self.n_steps)
+        self._vnow[0] = self._v_ref[kk]
+        self._vnext[0] = self._v_ref[kk + 1]
+        self._rx_speed[0], self._rx_preq[0] = self._input.values
+        s1.site1_step(self._kernel, self._state, self._vnow, self._vnext, self._rx_speed,
+                      self._rx_preq, self._dt, self._out)
+        self._publish(k, ns_to_time(t_ns), self._out[0])
+
+    def _publish(self, k: int, stamp, y: np.ndarray) -> None:
+        out = Site1Coupling(seq=k, torque_demand=float(y[s1.Y1_TORQUE_DEMAND]),
+                            source_power=float(y[s1.Y1_SOURCE_POWER]))
+        out.header.stamp = stamp
+        self._pub_out(out)
+        fc = FuelCellState(stack_voltage=float(y[s1.Y1_FC_VOLTAGE]),
+                           current=float(y[s1.Y1_FC_CURRENT]), power=float(y[s1.Y1_FC_POWER]),
+                           power_command=float(y[s1.Y1_FC_POWER_COMMAND]),
+                           h2_mass_flow=float(y[s1.Y1_H2_MASS_FLOW]),
+                           h2_consumed=float(y[s1.Y1_H2_CONSUMED]),
+                           efficiency=float(y[s1.Y1_FC_EFFICIENCY]))
+        fc.header.stamp = stamp
+        self._pub_fc(fc)
+        self._pub_bat(battery_state(y, self._capacity_ah, stamp))
+        bp = BatteryPower(power=float(y[s1.Y1_BAT_POWER]), current=float(y[s1.Y1_BAT_CURRENT]),
+                          temperature=float(y[s1.Y1_BAT_TEMPERATURE]))
+        bp.header.stamp = stamp
+        self._pub_bat_power(bp)
+        drv = DriverState(reference_speed=float(y[s1.Y1_REFERENCE_SPEED]),
+                          torque_demand=float(y[s1.Y1_TORQUE_DEMAND]),
+                          feedback_speed=float(y[s1.Y1_FEEDBACK_SPEED]))
+        drv.header.stamp = stamp
+        self._pub_driver(drv)
+
+    def _publish_diagnostics(self) -> None:
+        diag = DiagnosticArray()
+        diag.header.stamp = self.get_clock().now().to_msg()
+        diag.status.append(self._input.status())
+        self._pub_diag.publish(diag)
+
+
+def battery_state(y: np.ndarray, capacity_ah: float, stamp) -> BatteryState:
+    """``sensor_msgs/BatteryState`` of site-1 outputs ``y`` (current < 0 discharging)."""
+    current = float(y[s1.Y1_BAT_CURRENT])
+    soc = float(y[s1.Y1_SOC])
+    msg = BatteryState(voltage=float(y[s1.Y1_BAT_VOLTAGE]), current=-current,
+                       charge=soc * capacity_ah, capacity=capacity_ah,
+                       design_capacity=capacity_ah, percentage=soc,
+                       temperature=float(y[s1.Y1_BAT_TEMPERATURE]) - 273.15, present=True,
+                       power_supply_status=(BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
+                                            if current > 0 else
+                                            BatteryState.POWER_SUPPLY_STATUS_CHARGING
+                                            if current < 0 else
+                                            BatteryState.POWER_SUPPLY_STATUS_NOT_CHARGING),
+                       power_supply_technology=BatteryState.POWER_SUPPLY_TECHNOLOGY_LIFE,
+                       power_supply_health=BatteryState.POWER_SUPPLY_HEALTH_GOOD)
+    msg.header.stamp = stamp
+    return msg
+
+
+def main(argv=None) -> int:
+    return run_nodes('site1', __doc__.split('\n\n')[0], PARAMETERS, lambda: [Site1Node()], argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,125 @@
+"""Site 2 of the FCEV test: four in-wheel e-motors and the longitudinal vehicle.
+
+One node steps :func:`fcev_site2.site.site2_step` (the kernel the offline engine runs)
+once per step on the ROS clock. It consumes the torque demand and source power of
+site 1 from ``/site2/coupling/in`` — remap it to ``/site2/coupling/estimate`` to use the
+observer's reconstruction — and publishes ``/site2/coupling/out`` (vehicle speed, power
+request; stamp = sample time, seq = step index), ``/site2/motor/state`` and
+``/site2/vehicle/state`` every step. Invalid (NaN/inf) and late coupling samples are
+dropped and counted, sequence gaps counted; all of it is reported on ``/diagnostics``.
+"""
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from fcev_common import qos
+from fcev_common.coupling import CouplingReceiver
+from fcev_common.entry import run_nodes
+from fcev_common.lockstep import Stepper, ns_to_time
+from fcev_common.parameters import ConfigError, Param, declare, model_params, set_values
+from fcev_msgs.msg import MotorState, Site1Coupling, Site2Coupling, VehicleState
+from rclpy.node import Node
+
+from fcev_site2 import params as p2
+from fcev_site2 import site as s2
+from fcev_site2.errors import FcevSite2Error
+
+__all__ = ['Site2Node', 'main']
+
+NODE_PARAMETERS = (
+    Param('preset', 'default', 'Model preset; parameters set below override it [-].',
+          choices=tuple(p2.PRESETS)),
+    Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
+    Param('lockstep', False, 'Step with the lock-step clock [-].'),
+    Param('input_upstream', '/observer_site2', 'Lock-step: node that publishes the coupling '
+          'input this node consumes (the observer, or /delay_relay without one) [-].'),
+    Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
+          choices=('reliable', 'best_effort')),
+    Param('diagnostics_period_s', 1.0, 'Period of /diagnostics [s].', low=0.01, high=3600.0),
+)
+MODEL_PARAMETERS = model_params(p2.parameter_rows())
+PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
+
+
+class Site2Node(Node):
+    """Steps the site-2 kernel and publishes its coupling sample and states."""
+
+    def __init__(self) -> None:
+        super().__init__('site2')
+        p = declare(self, PARAMETERS)
+        try:
+            self.params = p2.load_site2_params(
+                preset=p['preset'],
+                overrides=set_values(p, [q.name for q in MODEL_PARAMETERS]))
+        except FcevSite2Error as err:
+            raise ConfigError(str(err)) from None
+        self._dt = p['step_period_s']
+        self._dt_ns = round(self._dt * 1e9)
+        self._kernel = self.params.kernel()
+        self._state = self.params.initial_state(1)
+        self._out = np.zeros((1, s2.NO2))
+        self._rx_torque = np.zeros(1)
+        self._rx_power = np.zeros(1)
+        self._input = CouplingReceiver('site2: coupling input', ('torque_demand', 'source_power'))
+        profile = qos.coupling_profile(p['coupling_reliability'])
+        self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=p['lockstep'],
+                                step=self._on_step)
+        self._stepper.add_input('/site2/coupling/in', p['input_upstream'], lag=1)
+        self.create_subscription(Site1Coupling, '/site2/coupling/in', self._on_input, profile)
+        counted = self._stepper.counted
+        self._pub_out = counted(self.create_publisher(Site2Coupling, '/site2/coupling/out',
+                                                      profile))
+        self._pub_motor = counted(self.create_publisher(MotorState, '/site2/motor/state',
+                                                        qos.STATE))
+        self._pub_vehicle = counted(self.create_publisher(VehicleState, '/site2/vehicle/state',
+                                                          qos.STATE))
+        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
+        self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
+        self._stepper.ready()
+
+    def _on_input(self, msg: Site1Coupling) -> None:
+        if self._stepper.lockstep:
+            self._stepper.receive('/site2/coupling/in', msg)
+        else:
+            self._input.accept(msg, self.get_clock().now().nanoseconds)
+
+    def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
+        if self._stepper.lockstep:
+            for msg in released['/site2/coupling/in']:
+                self._input.accept(msg, t_ns)
+        self._rx_torque[0], self._rx_power[0] = self._input.values
+        s2.site2_step(self._kernel, self._state, self._rx_torque, self._rx_power, self._dt,
+                      self._out)
+        y = self._out[0]
+        stamp = ns_to_time(t_ns)
+        out = Site2Coupling(seq=k, vehicle_speed=float(y[s2.OUT_VEHICLE_SPEED]),
+                            power_request=float(y[s2.OUT_POWER_REQUEST]))
+        out.header.stamp = stamp
+        self._pub_out(out)
+        motor = MotorState(torque=float(y[s2.OUT_MOTOR_TORQUE]), speed=float(y[s2.OUT_MOTOR_SPEED]),
+                           electrical_power=float(y[s2.OUT_MOTOR_ELECTRICAL_POWER]),
+                           efficiency=float(y[s2.OUT_MOTOR_EFFICIENCY]),
+                           supply_power=float(y[s2.OUT_SUPPLY_POWER]),
+                           bus_energy_error=float(y[s2.OUT_BUS_ENERGY_ERROR]))
+        motor.header.stamp = stamp
+        self._pub_motor(motor)
+        vehicle = VehicleState(speed=float(y[s2.OUT_VEHICLE_SPEED]),
+                               acceleration=float(y[s2.OUT_ACCELERATION]),
+                               distance=float(y[s2.OUT_DISTANCE]),
+                               brake_force=float(y[s2.OUT_BRAKE_FORCE]))
+        vehicle.header.stamp = stamp
+        self._pub_vehicle(vehicle)
+
+    def _publish_diagnostics(self) -> None:
+        diag = DiagnosticArray()
+        diag.header.stamp = self.get_clock().now().to_msg()
+        diag.status.append(self._input.status())
+        self._pub_diag.publish(diag)
+
+
+def main(argv=None) -> int:
+    return run_nodes('site2', __doc__.split('\n\n')[0], PARAMETERS, lambda: [Site2Node()], argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
