@@ -24,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'fcev-analyze = fcev_analysis.cli:main',
+            'analysis = fcev_analysis.analysis_node:main',
         ],
     },
 )

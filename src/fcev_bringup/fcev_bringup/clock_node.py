@@ -2,7 +2,7 @@
 
 Lock-step (``mode: lockstep``): simulated time advances by one step only when every
 stepping node listed in ``stepping_nodes`` has reported the current step on
-``/fcev/step_done`` (the non-real-time mode of the Distributed Co-Simulation Protocol),
+``/fcev/step_done/<node>`` (the non-real-time mode of the Distributed Co-Simulation Protocol),
 so results do not depend on machine load. Paced (``mode: paced``): simulated time
 advances by one step every ``step_period_s / real_time_factor`` of wall time.
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from fcev_common import qos
 from fcev_common.entry import run_nodes
-from fcev_common.lockstep import STEP_TOPIC, ns_to_time
+from fcev_common.lockstep import ns_to_time, step_topic
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_msgs.msg import StepDone
 from rclpy.clock import Clock, ClockType
@@ -65,7 +65,8 @@ class ClockNode(Node):
         self.finished = False
         self.create_timer(p['progress_period_s'], self._progress, clock=self._wall)
         if self._mode == 'lockstep':
-            self.create_subscription(StepDone, STEP_TOPIC, self._on_report, qos.STEP)
+            for name in sorted(self._steppers):
+                self.create_subscription(StepDone, step_topic(name), self._on_report, qos.STEP)
             self._start_timer = None
             self._start_delay_s = p['start_delay_s']
         else:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import yaml
 from fcev_common.entry import run_nodes
-from fcev_common.lockstep import Stepper
+from fcev_common.lockstep import STEP_TOPIC, Stepper
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_common.typestore import message_definition
 from rclpy.clock import Clock, ClockType
@@ -34,7 +34,7 @@ __all__ = ['BagSink', 'RecorderNode', 'main']
 PARAMETERS = (
     Param('bag_path', '', 'Directory of the bag to write; must not exist [path].'),
     Param('topics', [''], 'Topics to record; [""] records every topic discovered [-].'),
-    Param('exclude', ['/parameter_events', '/rosout', '/fcev/step_done', '/clock'],
+    Param('exclude', ['/parameter_events', '/rosout', '/clock'],
           'Topics never recorded when recording all [-].'),
     Param('flush_period_s', 1.0, 'Wall time between flushes to disk [s].', low=0.05, high=60.0),
     Param('discovery_period_s', 0.1, 'Wall time between topic discovery passes [s].',
@@ -185,7 +185,8 @@ class RecorderNode(Node):
                 continue
             if self._wanted and name not in self._wanted:
                 continue
-            if not self._wanted and name in self._exclude:
+            if not self._wanted and (name in self._exclude
+                                     or name.startswith(STEP_TOPIC + '/')):
                 continue
             infos = self.get_publishers_info_by_topic(name)
             if not infos:

@@ -6,7 +6,7 @@ Distributed Co-Simulation Protocol):
 
 * The ``clock`` node publishes simulated time ``t_k`` on ``/clock`` once every stepping
   node has reported step ``k - 1`` on ``/fcev/step_done``.
-* Each report (``fcev_msgs/StepDone``) carries, per output topic of the node, how many
+* Each report (``fcev_msgs/StepDone`` on ``/fcev/step_done/<node>``) carries, per output topic of the node, how many
   messages it has published so far. A subscriber therefore knows exactly which
   messages belong to a step: before a node runs step ``k`` it waits until every input
   has received the count its upstream node reported for step ``k - lag`` (``lag`` 1 for
@@ -32,9 +32,14 @@ from rosgraph_msgs.msg import Clock
 
 from fcev_common import qos
 
-__all__ = ['STEP_TOPIC', 'StepInput', 'Stepper', 'ns_to_time', 'time_to_ns']
+__all__ = ['STEP_TOPIC', 'StepInput', 'Stepper', 'ns_to_time', 'step_topic', 'time_to_ns']
 
 STEP_TOPIC = '/fcev/step_done'
+
+
+def step_topic(node: str) -> str:
+    """Topic on which the node named ``node`` (fully qualified) reports its steps."""
+    return STEP_TOPIC + node
 
 
 def ns_to_time(t_ns: int) -> Time:
@@ -101,9 +106,8 @@ class Stepper:
         self._next_k = 0
         self._t0_ns: int | None = None
         self.name = node.get_fully_qualified_name()
-        self._done_pub = node.create_publisher(StepDone, STEP_TOPIC, qos.STEP)
+        self._done_pub = node.create_publisher(StepDone, step_topic(self.name), qos.STEP)
         if lockstep:
-            node.create_subscription(StepDone, STEP_TOPIC, self._on_report, qos.STEP)
             node.create_subscription(Clock, '/clock', self._on_clock, qos.STEP)
         else:
             self._timer = node.create_timer(self._dt_ns * 1e-9, self._on_timer)
@@ -124,7 +128,11 @@ class Stepper:
         # Reports name topics as published, i.e. after remapping on both sides.
         self._resolved[topic] = self._node.resolve_topic_name(topic)
         for name in upstreams:
-            self._reports.setdefault(name, {})
+            if name not in self._reports:
+                self._reports[name] = {}
+                if self._lockstep:
+                    self._node.create_subscription(StepDone, step_topic(name), self._on_report,
+                                                   qos.STEP)
         return item
 
     def counted(self, publisher) -> Callable[[Any], None]:

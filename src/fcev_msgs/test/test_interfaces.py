@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 HERE = Path(__file__).resolve().parent
@@ -111,16 +112,30 @@ def _to_rosbags(store, typename: str, value):
             kwargs[fname] = _to_rosbags(store, spec, item)
         elif kind == 4:  # SEQUENCE
             sub_kind, sub_spec = spec[0]
-            kwargs[fname] = [_to_rosbags(store, sub_spec, v) if sub_kind == 2 else v for v in item]
+            if sub_kind == 2:
+                kwargs[fname] = [_to_rosbags(store, sub_spec, v) for v in item]
+            elif sub_spec[0] == 'string':
+                kwargs[fname] = list(item)
+            else:  # numeric sequences are numpy arrays in rosbags
+                kwargs[fname] = np.asarray(item, dtype=_NUMPY[sub_spec[0]])
         else:
             kwargs[fname] = item
     return cls(**kwargs)
 
 
+_NUMPY = {'bool': np.bool_, 'byte': np.uint8, 'char': np.uint8, 'int8': np.int8,
+          'uint8': np.uint8, 'int16': np.int16, 'uint16': np.uint16, 'int32': np.int32,
+          'uint32': np.uint32, 'int64': np.int64, 'uint64': np.uint64, 'float32': np.float32,
+          'float64': np.float64}
+
+
 def _from_rosbags(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
     if hasattr(obj, '__dataclass_fields__'):
+        # fields only: constants (e.g. StepDone.READY) are class-level attributes in rclpy
         return {k: _from_rosbags(getattr(obj, k)) for k in obj.__dataclass_fields__
-                if k != '__msgtype__'}
+                if k != '__msgtype__' and not k.isupper()}
     if isinstance(obj, list):
         return [_from_rosbags(v) for v in obj]
     return obj

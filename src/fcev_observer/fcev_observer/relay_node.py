@@ -8,7 +8,9 @@ the sender's sample time and ``arrival - stamp`` is the delay the receiver sees.
 
 In lock-step runs deliveries happen at step boundaries: a sample is published in the
 first step whose time is at or after its arrival time. In paced and wall-clock runs
-each sample gets a one-shot timer on the node clock at its arrival time.
+the relay does not step: one timer per direction on the node clock is armed for the
+earliest pending arrival time and re-armed after each delivery (no timer per sample,
+so the executor's wait set stays small and the delivery latency low).
 
 Samples with a NaN or infinite field are dropped and counted. Statistics per direction
 go to ``/link/statistics`` (fcev_msgs/LinkStatistics) and ``/diagnostics`` every
@@ -134,6 +136,8 @@ class _Direction:
     last_seq: int = -1
     last_delivered_stamp: int = -1
     delays_ns: deque = field(default_factory=deque)
+    timer: object = None
+    armed_ns: int | None = None
 
 
 class DelayRelayNode(Node):
@@ -147,8 +151,9 @@ class DelayRelayNode(Node):
         self._window = p['delay_window']
         self._dirs: dict[str, _Direction] = {}
         self._lockstep = p['lockstep']
-        self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=self._lockstep,
-                                step=self._on_step)
+        # Paced and wall-clock runs need no steps: each direction delivers on its timer.
+        self._stepper = (Stepper(self, step_period_ns=self._dt_ns, lockstep=True,
+                                 step=self._on_step) if self._lockstep else None)
         for name, (msg_type, topic_in, topic_out, sender, fields) in DIRECTIONS.items():
             if not p[f'{name}.enabled']:
                 continue
@@ -159,9 +164,14 @@ class DelayRelayNode(Node):
                 raise ConfigError(str(err)) from None
             d = _Direction(name, channel, fields, delays_ns=deque(maxlen=self._window))
             pub = self.create_publisher(msg_type, topic_out, profile)
-            d.publish = self._stepper.counted(pub)
+            if self._lockstep:
+                d.publish = self._stepper.counted(pub)
+                self._stepper.add_input(topic_in, sender, lag=0)
+            else:
+                d.publish = pub.publish
+                d.timer = self.create_timer(1.0, lambda d=d: self._on_due(d))
+                d.timer.cancel()
             self._dirs[topic_in] = d
-            self._stepper.add_input(topic_in, sender, lag=0)
             self.create_subscription(msg_type, topic_in,
                                      lambda msg, t=topic_in: self._on_sample(t, msg), profile)
         if not self._dirs:
@@ -170,7 +180,8 @@ class DelayRelayNode(Node):
         self._stats_pub = self.create_publisher(LinkStatistics, '/link/statistics', qos.STATE)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
         self.create_timer(p['statistics_period_s'], self._publish_statistics)
-        self._stepper.ready()
+        if self._stepper is not None:
+            self._stepper.ready()
 
     # -- samples in ----------------------------------------------------------
     def _on_sample(self, topic: str, msg) -> None:
@@ -185,12 +196,13 @@ class DelayRelayNode(Node):
     def _accept(self, d: _Direction, msg) -> int | None:
         """Count, check and schedule a sample; return its arrival time [ns] or None."""
         d.received += 1
-        if not all(math.isfinite(getattr(msg, f)) for f in d.fields):
-            d.invalid += 1
-            return None
+        # An invalid sample was received: it is counted as invalid, not as a gap.
         if d.last_seq >= 0 and msg.seq > d.last_seq + 1:
             d.gaps += msg.seq - d.last_seq - 1
         d.last_seq = max(d.last_seq, msg.seq)
+        if not all(math.isfinite(getattr(msg, f)) for f in d.fields):
+            d.invalid += 1
+            return None
         arrival = d.channel.send(time_to_ns(msg.header.stamp))
         if arrival is None:
             d.lost += 1
@@ -220,17 +232,24 @@ class DelayRelayNode(Node):
             self._deliver_due(d, t_ns)
 
     def _arm_timer(self, d: _Direction, due_ns: int) -> None:
-        """One-shot timer on the node clock that delivers what is due at ``due_ns``."""
+        """Make the direction's timer fire at ``due_ns`` if that is before its armed time."""
+        if d.armed_ns is None or due_ns < d.armed_ns:
+            self._rearm(d)
+
+    def _rearm(self, d: _Direction) -> None:
+        """Arm the direction's timer for the earliest pending arrival (cancel if none)."""
+        if not d.pending:
+            d.timer.cancel()
+            d.armed_ns = None
+            return
+        d.armed_ns = d.pending[0][0]
         now_ns = self.get_clock().now().nanoseconds
-        wait_s = max((due_ns - now_ns) * 1e-9, 1e-6)
-        holder: list = []
+        d.timer.timer_period_ns = max(d.armed_ns - now_ns, 1000)
+        d.timer.reset()
 
-        def fire() -> None:
-            holder[0].cancel()
-            self.destroy_timer(holder[0])
-            self._deliver_due(d, self.get_clock().now().nanoseconds)
-
-        holder.append(self.create_timer(wait_s, fire))
+    def _on_due(self, d: _Direction) -> None:
+        self._deliver_due(d, self.get_clock().now().nanoseconds)
+        self._rearm(d)
 
     # -- statistics ----------------------------------------------------------
     def _publish_statistics(self) -> None:

@@ -1,0 +1,595 @@
+"""Two sites on two emulated hosts: network namespaces joined by a delayed Ethernet link.
+
+Site 1 and site 2 of the FCEV graph run in two Linux network namespaces, each with its
+own loopback and one Ethernet interface on a /30. The interfaces are the two ends of a
+user-space delay line (:mod:`fcev_bringup.delayline`), so every DDS packet between the
+sites — discovery, data, heartbeats, acknowledgements — crosses a link with a one-way
+delay per direction, as it would cross the Internet between two labs. No relay node
+runs: the delay is the network's, and the receivers measure it from the stamps.
+
+DDS in each namespace is configured as it would be on a real host of a two-lab setup
+(see ``docs/two_sites.md``):
+
+* ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` — no shared memory, all traffic through sockets;
+* a Fast DDS XML profile (``FASTDDS_DEFAULT_PROFILES_FILE``) with multicast discovery
+  off and static initial peers: the other site's address and this host's loopback;
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`` so that the ROS layer leaves the
+  profile as it is, and one ``ROS_DOMAIN_ID`` for both sites.
+
+Namespaces, devices and processes are named with a prefix unique to the run and are
+removed on every way out (:class:`TwoHosts` is a context manager). Root is needed.
+
+In each namespace the graph is: ``site<i>``, ``observer`` (``site: site<i>``) and
+``recorder``, on the wall clock (``use_sim_time: false``, ``lockstep: false``). The site
+consumes the observer's estimate (``/site<i>/coupling/in:=/site<i>/coupling/estimate``)
+and the observer reads the other site's outgoing topic as it arrives over the link
+(``/site<i>/coupling/in:=/site<j>/coupling/out``). Each recorder writes the topics of its
+own site and the remote outgoing topic as received there; :func:`merge_site_bags` puts
+them into one bag of the standard layout (``docs/design.md``), the received samples
+under ``/site<i>/coupling/in`` with their arrival times as log times.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import FcevBringupError, ParameterError
+
+__all__ = [
+    "LOCAL_TOPICS",
+    "SITES",
+    "SiteHost",
+    "TwoHostError",
+    "TwoHostRun",
+    "TwoHosts",
+    "dds_environment",
+    "fastdds_profile",
+    "merge_site_bags",
+    "preflight",
+    "run_two_hosts",
+    "site_parameters",
+]
+
+SITES = ("site1", "site2")
+_OTHER = {"site1": "site2", "site2": "site1"}
+_DIRECTION = {"site1": "site1_to_site2", "site2": "site2_to_site1"}
+
+#: Topics each namespace's recorder writes (the remote ``…/coupling/out`` as received).
+LOCAL_TOPICS = {
+    "site1": ("/site1/coupling/out", "/site2/coupling/out", "/site1/coupling/estimate",
+              "/site1/fuel_cell/state", "/site1/battery/state", "/site1/battery/power",
+              "/site1/driver/state", "/site1/observer/status"),
+    "site2": ("/site2/coupling/out", "/site1/coupling/out", "/site2/coupling/estimate",
+              "/site2/motor/state", "/site2/vehicle/state", "/site2/observer/status"),
+}
+_NS_PER_S = 1_000_000_000
+
+
+class TwoHostError(FcevBringupError):
+    """The two-host setup cannot be created, or a process of it failed."""
+
+
+def preflight() -> str | None:
+    """Why the two-host harness cannot run here, or ``None`` if it can.
+
+    Returns
+    -------
+    str or None
+        A one-line reason (not root, no ``ip netns``, no ``/dev/net/tun``).
+    """
+    if os.geteuid() != 0:
+        return "network namespaces and TAP devices need root"
+    if shutil.which("ip") is None:
+        return "the ip command (iproute2) is not installed"
+    if not os.path.exists("/dev/net/tun"):
+        return "/dev/net/tun is missing (no tun/tap support)"
+    done = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True)
+    if done.returncode != 0:
+        return f"ip netns is unavailable: {done.stderr.strip()}"
+    return None
+
+
+@dataclass(frozen=True)
+class SiteHost:
+    """One emulated host.
+
+    Attributes
+    ----------
+    site : str
+        ``site1`` or ``site2``.
+    netns : str
+        Network namespace name.
+    tap : str
+        Name of its end of the link (a TAP device).
+    address : str
+        IPv4 address on the link.
+    """
+
+    site: str
+    netns: str
+    tap: str
+    address: str
+
+
+def fastdds_profile(own: str, peer: str) -> str:
+    """Fast DDS XML profile: UDPv4 only, no multicast, static peers.
+
+    Parameters
+    ----------
+    own : str
+        This host's address on the link (unicast discovery locators listen on it).
+    peer : str
+        The other site's address.
+
+    Returns
+    -------
+    str
+        The XML document (default participant profile).
+
+    Notes
+    -----
+    The metatraffic unicast locator list with an empty locator replaces the default
+    locators, so no multicast locator is created; participants then find each other
+    only through the initial peers (ports from the RTPS well-known port formula for
+    participant ids 0 .. ``maxInitialPeersRange`` - 1).
+    """
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>fcev_udpv4</transport_id>
+        <type>UDPv4</type>
+        <maxInitialPeersRange>8</maxInitialPeersRange>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="fcev_two_sites" is_default_profile="true">
+      <rtps>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <userTransports>
+          <transport_id>fcev_udpv4</transport_id>
+        </userTransports>
+        <builtin>
+          <metatrafficUnicastLocatorList>
+            <locator/>
+          </metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator><udpv4><address>{peer}</address></udpv4></locator>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </initialPeersList>
+        </builtin>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+
+
+def dds_environment(base: Mapping[str, str], profile: Path, domain_id: int, log_dir: Path) -> dict[str, str]:
+    """Environment of a DDS process on an emulated host.
+
+    Parameters
+    ----------
+    base : mapping
+        Environment to start from (PATH, AMENT_PREFIX_PATH, LD_LIBRARY_PATH, ...).
+    profile : Path
+        Fast DDS XML profile of the host (:func:`fastdds_profile`).
+    domain_id : int
+        ROS domain id shared by both hosts.
+    log_dir : Path
+        ``ROS_LOG_DIR``.
+    """
+    env = dict(base)
+    for key in ("ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY", "FASTRTPS_DEFAULT_PROFILES_FILE",
+                "RMW_FASTRTPS_USE_QOS_FROM_XML", "ROS_DISCOVERY_SERVER"):
+        env.pop(key, None)
+    env.update({
+        "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+        "ROS_DOMAIN_ID": str(int(domain_id)),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT",
+        "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
+        "FASTDDS_DEFAULT_PROFILES_FILE": str(profile),
+        "ROS_LOG_DIR": str(log_dir),
+        "PYTHONUNBUFFERED": "1",
+    })
+    return env
+
+
+def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    done = subprocess.run(["ip", *args], capture_output=True, text=True)
+    if check and done.returncode != 0:
+        raise TwoHostError(f"ip {' '.join(args)}: {done.stderr.strip()}")
+    return done
+
+
+@dataclass
+class _Proc:
+    name: str
+    popen: subprocess.Popen
+    log: Path
+
+
+class TwoHosts:
+    """Two network namespaces joined by a delay line; a context manager.
+
+    Parameters
+    ----------
+    work_dir : Path
+        Directory for the DDS profiles and process logs.
+    delay_s : mapping
+        One-way delay per direction, ``{"site1_to_site2": s, "site2_to_site1": s}`` [s].
+    prefix : str, optional
+        Name prefix of the namespaces and devices (default ``fcevt`` + a per-process
+        number); at most 9 characters.
+    domain_id : int, optional
+        ROS domain id of both hosts (default derived from the process id).
+    subnet : str
+        The first three octets of the /30 (``10.250.0`` gives ``.1`` and ``.2``).
+
+    Notes
+    -----
+    On entry: the namespaces are created, the delay line started (it creates the TAP
+    devices and moves one into each namespace), addresses set, ``lo`` and the link
+    brought up, IPv6 switched off on them. On exit, on every path: the processes started
+    with :meth:`start` get SIGINT (then SIGKILL after ``stop_timeout_s``), the delay line
+    SIGTERM (its devices vanish with it), and the namespaces are deleted.
+    """
+
+    def __init__(self, work_dir: Path, delay_s: Mapping[str, float], *, prefix: str | None = None,
+                 domain_id: int | None = None, subnet: str = "10.250.0", stop_timeout_s: float = 20.0) -> None:
+        prefix = prefix or f"fcevt{os.getpid() % 10000}"
+        if not prefix.isalnum() or len(prefix) > 9:
+            raise ParameterError("prefix", prefix, "-", "1 to 9 letters or digits")
+        self.delay_s = {d: float(delay_s[d]) for d in ("site1_to_site2", "site2_to_site1")}
+        for d, value in self.delay_s.items():
+            if not 0.0 <= value <= 10.0:
+                raise ParameterError(f"delay_s.{d}", value, "s", "a number in [0, 10]")
+        self.work_dir = Path(work_dir)
+        self.domain_id = int(domain_id if domain_id is not None else 1 + os.getpid() % 100)
+        self.hosts = {site: SiteHost(site, f"{prefix}_{site}", f"{prefix}{site[-1]}", f"{subnet}.{i + 1}")
+                      for i, site in enumerate(SITES)}
+        self.stop_timeout_s = float(stop_timeout_s)
+        self.link_stats: dict[str, Any] = {}
+        self._procs: list[_Proc] = []
+        self._line: subprocess.Popen | None = None
+        self._netns: list[str] = []
+
+    # -- setup and teardown -----------------------------------------------------
+    def __enter__(self) -> TwoHosts:
+        try:
+            self._setup()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _setup(self) -> None:
+        reason = preflight()
+        if reason is not None:
+            raise TwoHostError(reason)
+        self.work_dir.mkdir(parents=True, exist_ok=True)
+        for host in self.hosts.values():
+            _ip("netns", "add", host.netns)
+            self._netns.append(host.netns)
+        h1, h2 = self.hosts["site1"], self.hosts["site2"]
+        cmd = [sys.executable, "-m", "fcev_bringup.delayline",
+               "--end", f"{h1.tap}:{h1.netns}", "--end", f"{h2.tap}:{h2.netns}",
+               "--delay-ms", repr(self.delay_s["site1_to_site2"] * 1e3),
+               "--delay-back-ms", repr(self.delay_s["site2_to_site1"] * 1e3)]
+        self._line_log = self.work_dir / "delayline.log"
+        self._line = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._line_log.open("w"), text=True,
+                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        first = self._line.stdout.readline().strip() if self._line.stdout else ""
+        if first != "ready":
+            self._line.wait(timeout=10)
+            raise TwoHostError(f"delay line did not start: {self._line_log.read_text().strip()}")
+        for host in self.hosts.values():
+            n = host.netns
+            for key in ("all", "default", "lo", host.tap):
+                _ip("netns", "exec", n, "sysctl", "-q", "-w", f"net.ipv6.conf.{key}.disable_ipv6=1", check=False)
+            _ip("-n", n, "link", "set", "lo", "up")
+            _ip("-n", n, "addr", "add", f"{host.address}/30", "dev", host.tap)
+            _ip("-n", n, "link", "set", host.tap, "up")
+            profile = self.work_dir / f"fastdds_{host.site}.xml"
+            profile.write_text(fastdds_profile(host.address, self.hosts[_OTHER[host.site]].address))
+
+    def close(self) -> None:
+        """Stop every process, the delay line, and delete the namespaces (idempotent)."""
+        try:
+            _stop([p.popen for p in self._procs], signal.SIGINT, self.stop_timeout_s)
+        finally:
+            self._procs.clear()
+            if self._line is not None:
+                _stop([self._line], signal.SIGTERM, 5.0)
+                if self._line.stdout is not None:
+                    text = self._line.stdout.read()
+                    self._line.stdout.close()
+                    for line in text.splitlines():
+                        if line.startswith("{"):
+                            self.link_stats = json.loads(line)
+                self._line = None
+            for n in self._netns:
+                _kill_netns_pids(n)
+                _ip("netns", "delete", n, check=False)
+            self._netns.clear()
+
+    # -- processes ----------------------------------------------------------------
+    def environment(self, site: str, base: Mapping[str, str] | None = None) -> dict[str, str]:
+        """DDS environment of a process on host ``site`` (see :func:`dds_environment`)."""
+        log_dir = self.work_dir / f"ros_log_{site}"
+        return dds_environment(os.environ if base is None else base, self.work_dir / f"fastdds_{site}.xml",
+                               self.domain_id, log_dir)
+
+    def start(self, site: str, name: str, cmd: Sequence[str], env: Mapping[str, str] | None = None) -> subprocess.Popen:
+        """Start ``cmd`` in the namespace of ``site``; output goes to ``<work_dir>/<name>.log``."""
+        host = self.hosts[site]
+        log = self.work_dir / f"{name}.log"
+        with log.open("w") as out:
+            popen = subprocess.Popen(["ip", "netns", "exec", host.netns, *cmd],
+                                     env=dict(env) if env is not None else self.environment(site),
+                                     stdout=out, stderr=subprocess.STDOUT)
+        self._procs.append(_Proc(name, popen, log))
+        return popen
+
+    def check_running(self) -> None:
+        """Raise :class:`TwoHostError` if a started process has stopped."""
+        for p in self._procs:
+            if p.popen.poll() is not None:
+                raise TwoHostError(f"{p.name} stopped early (exit {p.popen.returncode}): {_tail(p.log)}")
+        if self._line is not None and self._line.poll() is not None:
+            raise TwoHostError(f"delay line stopped (exit {self._line.returncode}): {_tail(self._line_log)}")
+
+    def stop_processes(self) -> None:
+        """SIGINT the started processes (recorders close their bags) and wait for them."""
+        _stop([p.popen for p in self._procs], signal.SIGINT, self.stop_timeout_s)
+        self._procs.clear()
+
+
+def _stop(procs: Sequence[subprocess.Popen], sig: int, timeout_s: float) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(sig)
+    deadline = time.monotonic() + timeout_s
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _kill_netns_pids(netns: str) -> None:
+    """SIGKILL whatever still runs in a namespace this harness created."""
+    done = _ip("netns", "pids", netns, check=False)
+    for pid in done.stdout.split():
+        try:
+            os.kill(int(pid), signal.SIGKILL)
+        except (ProcessLookupError, ValueError):
+            pass
+
+
+def _tail(path: Path, n: int = 5) -> str:
+    try:
+        return " | ".join(path.read_text().strip().splitlines()[-n:])
+    except OSError:
+        return ""
+
+
+# -- the FCEV graph on two hosts --------------------------------------------------------
+
+
+def site_parameters(experiment: Any, run: Any, site: str, bag_path: Path,
+                    delay_s: Mapping[str, float] | None = None) -> dict[str, dict[str, Any]]:
+    """Parameters of the nodes of one host: ``site<i>``, ``observer_site<i>``, ``recorder_site<i>``.
+
+    The graph's parameters (:func:`fcev_bringup.graph.node_parameters`) on the wall clock
+    (``use_sim_time: false``, ``lockstep: false``); the observer's nominal delay is the
+    delay injected on the link towards it; the recorder writes :data:`LOCAL_TOPICS`.
+    """
+    from .graph import node_parameters  # noqa: PLC0415
+
+    if site not in SITES:
+        raise ParameterError("site", site, "-", "site1 or site2")
+    graph = node_parameters(experiment, run, mode="paced", bag_path=Path(bag_path))
+    delays = dict(run.delay_s if delay_s is None else delay_s)
+    node = dict(graph[site], use_sim_time=False, lockstep=False)
+    observer = dict(graph[f"observer_{site}"], use_sim_time=False, lockstep=False)
+    observer["compensator.delay_s"] = float(delays[_DIRECTION[_OTHER[site]]])
+    if "model.params_file" in observer:
+        observer["model.params_file"] = str(Path(bag_path).parent / f".{run.id}_{_OTHER[site]}.yaml")
+    recorder = {"use_sim_time": False, "lockstep": False, "bag_path": str(bag_path),
+                "topics": list(LOCAL_TOPICS[site])}
+    return {site: node, f"observer_{site}": observer, f"recorder_{site}": recorder}
+
+
+@dataclass
+class TwoHostRun:
+    """Outcome of :func:`run_two_hosts`.
+
+    Attributes
+    ----------
+    run_id : str
+        Run identifier.
+    bag : Path
+        Merged bag in the standard layout.
+    site_bags : dict
+        ``{site: bag}`` as recorded on each host.
+    delay_s : dict
+        Injected one-way delay per direction [s].
+    wall_time_s : float
+        Time the sites ran [s].
+    link_stats : dict
+        Delay-line statistics (frames, bytes, lateness per direction).
+    """
+
+    run_id: str
+    bag: Path
+    site_bags: dict[str, Path]
+    delay_s: dict[str, float]
+    wall_time_s: float
+    link_stats: dict[str, Any] = field(default_factory=dict)
+
+
+def _write_params(path: Path, node: str, values: Mapping[str, Any]) -> None:
+    path.write_text(yaml.safe_dump({f"/{node}": {"ros__parameters": dict(values)}}, sort_keys=True))
+
+
+def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
+                  delay_s: float | Mapping[str, float] | None = None, duration_s: float | None = None, *,
+                  settle_s: float | None = None, prefix: str | None = None,
+                  env: Mapping[str, str] | None = None) -> TwoHostRun:
+    """Run ``run`` with each site on its own emulated host, the link delaying the packets.
+
+    Parameters
+    ----------
+    experiment, run
+        The experiment and one of its runs (:mod:`fcev_bringup.experiment`); the run's
+        compensator is used, its link model is not (the delay line is the link).
+    out_dir : path
+        Results directory: ``bags/<id>/`` (merged), ``hosts/<id>_<site>/`` (per host),
+        ``hosts/<id>_work/`` (profiles, parameters, logs).
+    delay_s : float or mapping, optional
+        Injected one-way delay [s], one value for both directions or per direction
+        (default: the run's nominal delays).
+    duration_s : float, optional
+        Wall time the sites run [s] (default: the cycle segment's length).
+    settle_s : float, optional
+        Extra time after ``duration_s`` so that the last samples cross the link [s]
+        (default: the larger delay + 1 s).
+    prefix : str, optional
+        Namespace and device name prefix (:class:`TwoHosts`).
+    env : mapping, optional
+        Base environment of the node processes (default: this process's).
+
+    Returns
+    -------
+    TwoHostRun
+        Bag paths and link statistics.
+    """
+    from .engine import reference_speed  # noqa: PLC0415
+    from .graph import NODES, _executable  # noqa: PLC0415
+
+    if delay_s is None:
+        delays = dict(run.delay_s)
+    elif isinstance(delay_s, Mapping):
+        delays = {d: float(delay_s[d]) for d in ("site1_to_site2", "site2_to_site1")}
+    else:
+        delays = {"site1_to_site2": float(delay_s), "site2_to_site1": float(delay_s)}
+    if duration_s is None:
+        duration_s = (reference_speed(experiment).size - 1) * experiment.step_s
+    if not 1.0 <= float(duration_s) <= 86400.0:
+        raise ParameterError("duration_s", duration_s, "s", "a number in [1, 86400]")
+    settle = max(delays.values()) + 1.0 if settle_s is None else float(settle_s)
+    out = Path(out_dir)
+    hosts_dir = out / "hosts"
+    work = hosts_dir / f"{run.id}_work"
+    site_bags = {site: hosts_dir / f"{run.id}_{site}" for site in SITES}
+    merged = out / "bags" / run.id
+    for path in (*site_bags.values(), merged):
+        if path.exists():
+            raise TwoHostError(f"{path} exists already: choose another out_dir")
+    work.mkdir(parents=True, exist_ok=True)
+    merged.parent.mkdir(parents=True, exist_ok=True)
+    if run.compensator.kind == "model_based":
+        from .experiment import _load_site  # noqa: PLC0415
+        for other in SITES:
+            params = _load_site(other, getattr(experiment, other), experiment.cycle)
+            _write_params(hosts_dir / f".{run.id}_{other}.yaml", other, params.to_flat())
+    base = dict(os.environ if env is None else env)
+    start = time.monotonic()
+    with TwoHosts(work, delays, prefix=prefix) as hosts:
+        def launch(site: str, node: str, package: str, exe: str, params: Mapping[str, Any],
+                   remaps: Sequence[str]) -> None:
+            file = work / f"{node}.yaml"
+            _write_params(file, node, params)
+            cmd = [_executable(package, exe), "--ros-args", "-r", f"__node:={node}", "--params-file", str(file)]
+            for remap in remaps:
+                cmd += ["-r", remap]
+            hosts.start(site, node, cmd, hosts.environment(site, base))
+
+        params = {site: site_parameters(experiment, run, site, site_bags[site], delays) for site in SITES}
+        # Recorders and observers first, so that they are matched when the sites start.
+        for site in SITES:
+            launch(site, f"recorder_{site}", *NODES["recorder"], params[site][f"recorder_{site}"], ())
+            launch(site, f"observer_{site}", *NODES[f"observer_{site}"], params[site][f"observer_{site}"],
+                   (f"/{site}/coupling/in:=/{_OTHER[site]}/coupling/out",))
+        time.sleep(1.0)
+        for site in ("site2", "site1"):
+            launch(site, site, *NODES[site], params[site][site],
+                   (f"/{site}/coupling/in:=/{site}/coupling/estimate",))
+        start = time.monotonic()
+        deadline = start + float(duration_s) + settle
+        while time.monotonic() < deadline:
+            hosts.check_running()
+            time.sleep(0.2)
+        wall = time.monotonic() - start
+        hosts.stop_processes()
+    for site, bag in site_bags.items():
+        if not (bag / "metadata.yaml").is_file():
+            raise TwoHostError(f"the recorder of {site} left no bag at {bag}: see {work}/recorder_{site}.log")
+    merge_site_bags(site_bags, merged)
+    return TwoHostRun(run.id, merged, site_bags, delays, wall, hosts.link_stats)
+
+
+def merge_site_bags(site_bags: Mapping[str, Path], out: Path) -> Path:
+    """Merge the bags of the two hosts into one bag of the standard layout.
+
+    Each host's topics are taken from its own bag; the remote ``…/coupling/out`` as
+    received on host ``site<i>`` becomes ``/site<i>/coupling/in`` (log time = arrival on
+    that host, stamp = the sender's sample time).
+
+    Parameters
+    ----------
+    site_bags : mapping
+        ``{"site1": bag, "site2": bag}``.
+    out : Path
+        Bag directory to write; must not exist.
+
+    Returns
+    -------
+    Path
+        ``out``.
+    """
+    from fcev_common.typestore import message_definition  # noqa: PLC0415
+    from rosbags.highlevel import AnyReader  # noqa: PLC0415
+    from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: PLC0415
+
+    from .bagwriter import fcev_typestore  # noqa: PLC0415
+
+    out = Path(out)
+    if out.exists():
+        raise TwoHostError(f"{out} exists already: choose another directory")
+    rename = {"site1": {"/site2/coupling/out": "/site1/coupling/in"},
+              "site2": {"/site1/coupling/out": "/site2/coupling/in"}}
+    messages: list[tuple[int, str, bytes]] = []
+    types: dict[str, str] = {}
+    for site, bag in site_bags.items():
+        with AnyReader([Path(bag)], default_typestore=fcev_typestore()) as reader:
+            for conn, log_time, raw in reader.messages():
+                topic = rename[site].get(conn.topic, conn.topic)
+                types[topic] = conn.msgtype
+                messages.append((log_time, topic, raw))
+    messages.sort(key=lambda m: m[0])
+    with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns = {}
+        for topic in sorted(types):
+            msgdef, rihs01 = message_definition(types[topic])
+            conns[topic] = writer.add_connection(topic, types[topic], msgdef=msgdef, rihs01=rihs01)
+        for log_time, topic, raw in messages:
+            writer.write(conns[topic], log_time, raw)
+    return out

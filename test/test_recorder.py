@@ -1,0 +1,136 @@
+"""The recorder keeps every message on SIGINT/SIGTERM and all but the last flush on SIGKILL.
+
+A publisher process sends two coupling topics at 100 Hz (wall clock, seq numbers, a log
+of what it sent and when); the recorder records both. After a few seconds the recorder
+gets a signal; the bag must read with rosbags, hold a contiguous run of seq numbers per
+topic up to what was published before the signal (SIGINT, SIGTERM: all but the last
+~0.1 s in flight; SIGKILL: all but at most one flush period), and its metadata.yaml
+must describe exactly the MCAP files and messages in the directory.
+"""
+from __future__ import annotations
+
+import importlib.util
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+_spec = importlib.util.spec_from_file_location('node_processes',
+                                               Path(__file__).with_name('node_processes.py'))
+np_ = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(np_)
+
+TOPICS = {'/site1/coupling/out': 'Site1Coupling', '/site2/coupling/out': 'Site2Coupling'}
+RATE_HZ = 100.0
+FLUSH_PERIOD_S = 1.0
+RECORD_S = 3.5
+IN_FLIGHT_S = 0.1  # samples published this close to the signal may still be in transit
+KILL_MARGIN_S = 0.3  # scheduling margin on top of one flush period
+
+
+def _record(tmp_path: Path, ros_env: dict, sig: int) -> dict:
+    bag = tmp_path / 'bag'
+    sent_log = tmp_path / 'sent.txt'
+    with np_.Processes(ros_env, tmp_path / 'logs') as procs:
+        procs.script('publisher', np_.PUBLISHER, '--log', str(sent_log), '--rate-hz',
+                     str(RATE_HZ), *(f'{t}:{k}' for t, k in TOPICS.items()))
+        topics = ','.join(f'"{t}"' for t in TOPICS)
+        recorder = procs.node('recorder', 'fcev_bringup', 'recorder', '-p', f'bag_path:={bag}',
+                              '-p', f'topics:=[{topics}]', '-p',
+                              f'flush_period_s:={FLUSH_PERIOD_S}')
+        deadline = time.monotonic() + 60.0
+        while 'recording 2 topics' not in procs.log('recorder'):
+            procs.check_running()
+            assert time.monotonic() < deadline, procs.log('recorder')
+            time.sleep(0.05)
+        time.sleep(RECORD_S)
+        procs.check_running()
+        signalled_ns = time.time_ns()
+        recorder.send_signal(sig)
+        code = recorder.wait(timeout=20.0)
+        log = procs.log('recorder')
+        procs.stop('publisher')
+    sent = np.loadtxt(sent_log, dtype=np.int64, ndmin=2)
+    return {'bag': bag, 'code': code, 'log': log, 'signalled_ns': signalled_ns,
+            'sent_seq': sent[:, 0], 'sent_stamp': sent[:, 1]}
+
+
+def _read_bag(bag: Path) -> dict[str, list[tuple[int, int, int]]]:
+    """Per topic: (log time, seq, stamp) of every message, in bag order."""
+    from rosbags.highlevel import AnyReader
+
+    from fcev_bringup.bagwriter import fcev_typestore
+
+    out: dict[str, list] = {t: [] for t in TOPICS}
+    with AnyReader([bag], default_typestore=fcev_typestore()) as reader:
+        for conn, log_time, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp = msg.header.stamp.sec * np_.NS + msg.header.stamp.nanosec
+            out[conn.topic].append((log_time, msg.seq, stamp))
+    return out
+
+
+def _check_metadata(bag: Path, messages: dict[str, list]) -> dict:
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    files = sorted(p.name for p in bag.glob('*.mcap'))
+    assert sorted(info['relative_file_paths']) == files
+    assert [f['path'] for f in info['files']] == info['relative_file_paths']
+    assert info['storage_identifier'] == 'mcap'
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info['topics_with_message_count']}
+    assert counts == {t: len(m) for t, m in messages.items()}
+    assert info['message_count'] == sum(counts.values())
+    assert sum(f['message_count'] for f in info['files']) == info['message_count']
+    log_times = np.array([m[0] for ms in messages.values() for m in ms])
+    assert info['starting_time']['nanoseconds_since_epoch'] == log_times.min()
+    assert info['duration']['nanoseconds'] == log_times.max() - log_times.min()
+    types = {t['topic_metadata']['name']: t['topic_metadata']['type']
+             for t in info['topics_with_message_count']}
+    assert types == {t: f'fcev_msgs/msg/{k}' for t, k in TOPICS.items()}
+    return info
+
+
+def _check_contiguous(run: dict, messages: dict[str, list]) -> dict[str, float]:
+    """Seq contiguous per topic; return the newest seconds lost per topic."""
+    before = run['sent_stamp'] <= run['signalled_ns']
+    last_sent = int(run['sent_seq'][before].max())
+    lost_s = {}
+    for topic, items in messages.items():
+        seq = np.array([s for _, s, _ in items])
+        log_times = np.array([t for t, _, _ in items])
+        assert seq.size > RECORD_S * RATE_HZ / 2, (topic, seq.size)
+        np.testing.assert_array_equal(np.diff(seq), 1, err_msg=f'{topic}: seq not contiguous')
+        assert np.all(np.diff(log_times) >= 0), f'{topic}: log times go back'
+        # A message is logged after it was stamped and before the recorder stopped.
+        stamps = np.array([s for _, _, s in items])
+        assert np.all(log_times >= stamps)
+        lost_s[topic] = (last_sent - seq[-1]) / RATE_HZ
+    return lost_s
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_clean_stop_keeps_every_message_up_to_the_signal(tmp_path, ros_env, sig):
+    run = _record(tmp_path, ros_env, sig)
+    assert run['code'] == 0, run['log']
+    assert 'Traceback' not in run['log'], run['log']
+    messages = _read_bag(run['bag'])
+    info = _check_metadata(run['bag'], messages)
+    assert len(info['files']) >= 3  # one file per flush period, the last one on close
+    lost_s = _check_contiguous(run, messages)
+    for topic, lost in lost_s.items():
+        assert lost <= IN_FLIGHT_S, f'{topic}: newest {lost:.2f} s missing after {sig!r}'
+    assert not [p for p in run['bag'].iterdir() if p.name.startswith('.')]
+
+
+def test_sigkill_loses_at_most_one_flush_period(tmp_path, ros_env):
+    run = _record(tmp_path, ros_env, signal.SIGKILL)
+    assert run['code'] == -signal.SIGKILL
+    messages = _read_bag(run['bag'])
+    _check_metadata(run['bag'], messages)
+    lost_s = _check_contiguous(run, messages)
+    for topic, lost in lost_s.items():
+        assert lost <= FLUSH_PERIOD_S + KILL_MARGIN_S, f'{topic}: newest {lost:.2f} s lost'
+    print(f'SIGKILL lost the newest {max(lost_s.values()):.2f} s')
