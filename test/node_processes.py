@@ -74,6 +74,13 @@ class Processes:
     def log(self, name: str) -> str:
         return (self.log_dir / f'{name}.log').read_text()
 
+    def cpu_seconds(self, name: str) -> float:
+        """CPU time (user + system) a running process has used so far [s]."""
+        import os
+
+        fields = Path(f'/proc/{self.procs[name].pid}/stat').read_text().rsplit(')', 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
     def check_running(self) -> None:
         for name, proc in self.procs.items():
             if name in self.stopped:

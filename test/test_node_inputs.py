@@ -174,5 +174,7 @@ def test_unstable_gain_runs_when_allowed_and_is_reported(tmp_path, ros_env):
     assert status['stable'] is False
     assert status['samples'] > 50
     np.testing.assert_allclose(status['gain'], 5.0)
-    np.testing.assert_allclose(status['delay'], 0.4, atol=0.01)
-    np.testing.assert_allclose(status['gain_delay_product'], 2.0, atol=0.05)
+    # The measured delay is the relay's 0.4 s plus transport and scheduling latency.
+    assert 0.4 <= status['delay'] < 0.6
+    np.testing.assert_allclose(status['gain_delay_product'], 5.0 * status['delay'])
+    assert status['gain_delay_product'] > math.pi / 2

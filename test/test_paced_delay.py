@@ -83,8 +83,11 @@ def test_wall_clock_relay_delay_is_250ms_within_2ms_and_lossless(tmp_path, ros_e
             assert time.monotonic() < deadline, 'no relayed samples'
             time.sleep(0.1)
         flowing_ns = time.time_ns()
+        cpu_s = {node: procs.cpu_seconds(node) for node in NODES}
         time.sleep(MEASURE_S)
         procs.check_running()
+        cpu = ', '.join(f'{node} {(procs.cpu_seconds(node) - cpu_s[node]) / MEASURE_S:.0%}'
+                        for node in NODES)
         for node in NODES:
             assert 'Traceback' not in procs.log(node), procs.log(node)
         # Clean stops on signals are the recorder test's subject; here only the run counts.
@@ -120,6 +123,6 @@ def test_wall_clock_relay_delay_is_250ms_within_2ms_and_lossless(tmp_path, ros_e
             f'max={error_s.max() * 1e3:.3f} ms (middleware reception p99 '
             f'{np.percentile(rmw_s, 99) * 1e3:.3f} ms); start-up: {startup.sum()} samples, '
             f'max delay {delay_s[startup].max(initial=0.0) * 1e3:.1f} ms')))
-    print('\n'.join(text for _, text in figures))
+    print('\n'.join(text for _, text in figures) + f'\nCPU of one core: {cpu}')
     for p99_s, text in figures:
         assert p99_s <= TOLERANCE_S, text

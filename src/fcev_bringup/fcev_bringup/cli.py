@@ -6,6 +6,11 @@
     ``DIR/report/``. Progress bars per run and overall, a summary table at the end.
     Ctrl-C keeps the finished runs (the manifest lists exactly the complete bags) and
     removes the unfinished bag directories.
+``fcev run [FILE] --out DIR [--mode lockstep|paced] [--real-time-factor X]``
+    Run the same experiment file through the live ROS 2 graph on this host (a process
+    per site, the delay relay, the observers, the clock and the recorder) and write the
+    same layout. Progress shows simulated time and the real-time factor; Ctrl-C stops
+    the graph cleanly and keeps what was recorded.
 ``fcev analyze DIR [...]``
     Analyse a results directory (delegates to ``fcev_analysis.cli:main``).
 
@@ -53,6 +58,18 @@ def _parser() -> argparse.ArgumentParser:
     exp.add_argument("--resume", action="store_true",
                      help="keep the finished runs of an existing manifest and run the others")
     exp.add_argument("--no-progress", action="store_true", help="no progress bars")
+    run = sub.add_parser("run", help="run an experiment file through the live ROS 2 graph")
+    run.add_argument("file", nargs="?", type=Path, default=None,
+                     help="experiment YAML (default: config/experiments/paper.yaml)")
+    run.add_argument("--out", required=True, type=Path, help="results directory")
+    run.add_argument("--mode", choices=("lockstep", "paced"), default="lockstep",
+                     help="lockstep: simulated time waits for every node (default); "
+                          "paced: simulated time at --real-time-factor x real time")
+    run.add_argument("--real-time-factor", type=float, default=1.0,
+                     help="paced mode: simulated seconds per wall second (default 1)")
+    run.add_argument("--runs", nargs="+", default=None, metavar="ID",
+                     help="only these run ids of the experiment")
+    run.add_argument("--no-progress", action="store_true", help="no progress line")
     ana = sub.add_parser("analyze", help="analyse a results directory (fcev_analysis)", add_help=False)
     ana.add_argument("args", nargs=argparse.REMAINDER)
     return parser
@@ -159,6 +176,59 @@ def _experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    import dataclasses  # noqa: PLC0415
+    import signal  # noqa: PLC0415
+
+    from .experiment import load_experiment  # noqa: PLC0415
+    from .graph import GraphError, run_live  # noqa: PLC0415
+
+    errors = _error_types()
+    try:
+        experiment = load_experiment(args.file)
+        if args.runs:
+            experiment = dataclasses.replace(experiment, runs=tuple(experiment.run(r) for r in args.runs))
+        if not 1e-3 <= args.real_time_factor <= 1e3:
+            from .errors import ParameterError  # noqa: PLC0415
+
+            raise ParameterError("--real-time-factor", args.real_time_factor, "-", "a number in [0.001, 1000]")
+        if (args.out / "manifest.json").exists():
+            from .errors import ExperimentError  # noqa: PLC0415
+
+            raise ExperimentError(f"{args.out / 'manifest.json'} exists: use another --out directory")
+    except errors as exc:
+        print(f"fcev run: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    show = not args.no_progress
+
+    def progress(run_id: str, sim_s: float, end_s: float, rtf: float) -> None:
+        if show:
+            print(f"\r{run_id}: simulated {sim_s:8.2f} / {end_s:.2f} s  real-time factor {rtf:6.2f}",
+                  end="", file=sys.stderr, flush=True)
+
+    def terminate(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        entries = run_live(experiment, args.out, mode=args.mode, real_time_factor=args.real_time_factor,
+                           progress=progress)
+    except KeyboardInterrupt:
+        print(f"\nfcev run: interrupted; finished runs and the bag of the interrupted run are kept "
+              f"in {args.out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (GraphError, *errors) as exc:
+        print(f"\nfcev run: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if show:
+        print(file=sys.stderr)
+    print(_summary(entries, args.out))
+    print(f"\n{len(entries)} runs of {experiment.name!r} through the ROS graph ({args.mode}) in {args.out}")
+    return 0
+
+
 def _analyze(argv: Sequence[str]) -> int:
     try:
         from fcev_analysis.cli import main as analysis_main  # noqa: PLC0415
@@ -189,6 +259,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(args_list)
     if args.command == "experiment":
         return _experiment(args)
+    if args.command == "run":
+        return _run(args)
     parser.error(f"unknown command {args.command!r}")
     return EXIT_USAGE
 

@@ -74,6 +74,7 @@ from fcev_site1.site import (
     Y1_UNSERVED_POWER,
     site1_step,
 )
+from fcev_site1.site import battery_state_fields
 from fcev_site2.site import (
     NO2,
     NS2,
@@ -779,13 +780,8 @@ BAG_TOPICS: tuple[tuple[str, str], ...] = (
 
 _BATTERY_CONSTANTS = {
     "present": True,
-    "power_supply_technology": 2,  # POWER_SUPPLY_TECHNOLOGY_LION
     "location": "site1",
 }
-_STATUS_CHARGING, _STATUS_DISCHARGING, _STATUS_NOT_CHARGING = 1, 2, 3
-_HEALTH_GOOD, _HEALTH_OVERHEAT = 1, 2
-_OVERHEAT_C = 60.0
-_ZERO_CURRENT_A = 1e-6
 
 
 class _Layouts:
@@ -992,24 +988,12 @@ def write_bag(
             "h2_mass_flow": col1["h2_mass_flow"], "h2_consumed": col1["h2_consumed"],
             "efficiency": col1["fc_efficiency"]}))
         tick()
-        bk = result.site1_params.battery
-        factor = np.maximum(1.0 + bk.capacity_temperature_coefficient_per_k
-                            * (col1["bat_temperature"] - bk.reference_temperature_k), _capacity_floor())
-        design_ah = bk.n_parallel * bk.cell_capacity_ah
-        capacity_ah = design_ah * factor
-        current = col1["bat_current"]
-        supply = np.where(current > _ZERO_CURRENT_A, _STATUS_DISCHARGING,
-                          np.where(current < -_ZERO_CURRENT_A, _STATUS_CHARGING, _STATUS_NOT_CHARGING))
-        temperature_c = col1["bat_temperature"] - 273.15
+        battery = battery_state_fields(result.site1_params, col1)
         bag.write_fixed("/site1/battery/state", t_rec, lay.battery.serialize(n, {
-            **header, "voltage": col1["bat_voltage"], "temperature": temperature_c,
-            "current": -current, "charge": col1["soc"] * capacity_ah, "capacity": capacity_ah,
-            "design_capacity": design_ah, "percentage": col1["soc"],
-            "power_supply_status": supply,
-            "power_supply_health": np.where(temperature_c > _OVERHEAT_C, _HEALTH_OVERHEAT, _HEALTH_GOOD)}))
+            **header, **{k: np.broadcast_to(v, (n,)) for k, v in battery.items()}}))
         tick()
         bag.write_fixed("/site1/battery/power", t_rec, lay.battery_power.serialize(n, {
-            **header, "power": col1["bat_power"], "current": current, "temperature": col1["bat_temperature"]}))
+            **header, "power": col1["bat_power"], "current": col1["bat_current"], "temperature": col1["bat_temperature"]}))
         tick()
         bag.write_fixed("/site1/driver/state", t_rec, lay.driver.serialize(n, {
             **header, "reference_speed": col1["reference_speed"], "torque_demand": col1["torque_demand"],
@@ -1043,12 +1027,6 @@ def write_bag(
         bag.write_serialized("/diagnostics", t_diag,
                              _diagnostics(lay.typestore, run, t_diag, stats, result.status[index]))
         tick()
-
-
-def _capacity_floor() -> float:
-    from fcev_site1.battery import CAPACITY_FACTOR_FLOOR  # noqa: PLC0415
-
-    return float(CAPACITY_FACTOR_FLOOR)
 
 
 # ------------------------------------------------------------------------ experiments

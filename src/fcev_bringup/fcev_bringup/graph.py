@@ -267,3 +267,67 @@ def _stop_all(procs: Mapping[str, subprocess.Popen]) -> None:
             proc.wait()
         if proc.stdout is not None and proc.stdout is not sys.stdout:
             proc.stdout.close()
+
+
+def run_live(experiment: Any, out_dir: Path, *, mode: str = 'lockstep',
+             real_time_factor: float = 1.0,
+             progress: Callable[[str, float, float, float], None] | None = None,
+             timeout_s: float | None = None) -> list[dict[str, Any]]:
+    """Run every run of ``experiment`` through the graph into ``out_dir``.
+
+    Writes the layout of ``fcev experiment`` (``manifest.json``, ``bags/<id>/``), with
+    ``"engine": "graph"`` and the time mode in each entry. The manifest is rewritten
+    atomically after each finished run. On Ctrl-C the nodes are stopped, the bag of the
+    run in progress is closed and kept, and listed under ``"interrupted"`` (not under
+    ``"runs"``, which holds complete runs only); ``KeyboardInterrupt`` propagates.
+
+    Parameters
+    ----------
+    progress : callable, optional
+        ``progress(run_id, sim_time_s, end_time_s, real_time_factor)``.
+    """
+    from .engine import _manifest_entry, read_manifest, reference_speed, write_manifest
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / 'report').mkdir(exist_ok=True)
+    entries = read_manifest(out_dir)
+    done = {e['id'] for e in entries}
+    end_s = (reference_speed(experiment).size - 2) * experiment.step_s
+    for run in experiment.runs:
+        if run.id in done:
+            continue
+        bag = out_dir / 'bags' / run.id
+        if bag.exists():
+            raise GraphError(f'{bag} exists but is not in the manifest: remove it or use '
+                             'another --out directory')
+
+        def report(sim_s: float, rtf: float, run_id: str = run.id) -> None:
+            if progress is not None:
+                progress(run_id, sim_s, end_s, rtf)
+        try:
+            result = run_graph(experiment, run, bag, mode=mode,
+                               real_time_factor=real_time_factor, progress=report,
+                               timeout_s=timeout_s)
+        except KeyboardInterrupt:
+            _write_interrupted(out_dir, entries, run.id, write_manifest)
+            raise
+        entry = _manifest_entry(experiment, run, result.wall_time_s)
+        entry.update(engine='graph', mode=mode)
+        if mode == 'paced':
+            entry['real_time_factor'] = real_time_factor
+        entries.append(entry)
+        write_manifest(out_dir, entries)
+    return entries
+
+
+def _write_interrupted(out_dir: Path, entries: list, run_id: str, write_manifest) -> None:
+    import json
+
+    write_manifest(out_dir, entries)
+    path = out_dir / 'manifest.json'
+    data = json.loads(path.read_text())
+    data['interrupted'] = [{'id': run_id, 'bag': f'bags/{run_id}'}]
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(data, indent=1) + '\n')
+    os.replace(tmp, path)

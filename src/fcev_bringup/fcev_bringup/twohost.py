@@ -432,7 +432,10 @@ class TwoHostRun:
     delay_s : dict
         Injected one-way delay per direction [s].
     wall_time_s : float
-        Time the sites ran [s].
+        Time the sites ran after both had all their topics [s].
+    complete : bool
+        Site 1 published the ``duration_s / step`` steps before ``max_wall_s`` ran out
+        (a loaded machine makes wall-clock nodes miss timer ticks).
     link_stats : dict
         Delay-line statistics (frames, bytes, lateness per direction).
     """
@@ -442,6 +445,7 @@ class TwoHostRun:
     site_bags: dict[str, Path]
     delay_s: dict[str, float]
     wall_time_s: float
+    complete: bool
     link_stats: dict[str, Any] = field(default_factory=dict)
 
 
@@ -451,7 +455,8 @@ def _write_params(path: Path, node: str, values: Mapping[str, Any]) -> None:
 
 def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
                   delay_s: float | Mapping[str, float] | None = None, duration_s: float | None = None, *,
-                  settle_s: float | None = None, prefix: str | None = None,
+                  settle_s: float | None = None, startup_timeout_s: float = 60.0,
+                  max_wall_s: float | None = None, prefix: str | None = None,
                   env: Mapping[str, str] | None = None) -> TwoHostRun:
     """Run ``run`` with each site on its own emulated host, the link delaying the packets.
 
@@ -467,10 +472,18 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
         Injected one-way delay [s], one value for both directions or per direction
         (default: the run's nominal delays).
     duration_s : float, optional
-        Wall time the sites run [s] (default: the cycle segment's length).
+        Simulated time to run [s] (default: the cycle segment's length): the run lasts
+        until site 1 has published ``duration_s / step`` steps (as its recorder counts
+        them), then ``settle_s`` more.
     settle_s : float, optional
         Extra time after ``duration_s`` so that the last samples cross the link [s]
         (default: the larger delay + 1 s).
+    startup_timeout_s : float
+        Wall time allowed until both recorders see all their topics, i.e. until both
+        sites run and each receives the other over the link [s].
+    max_wall_s : float, optional
+        Wall time allowed for the steps once started [s] (default 1.5 ``duration_s`` +
+        30 s); past it the run stops with ``complete = False``.
     prefix : str, optional
         Namespace and device name prefix (:class:`TwoHosts`).
     env : mapping, optional
@@ -532,9 +545,18 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
         for site in ("site2", "site1"):
             launch(site, site, *NODES[site], params[site][site],
                    (f"/{site}/coupling/in:=/{site}/coupling/estimate",))
+        _wait_for_recorders(hosts, work, startup_timeout_s)
         start = time.monotonic()
-        deadline = start + float(duration_s) + settle
-        while time.monotonic() < deadline:
+        target = round(float(duration_s) / experiment.step_s)
+        limit = start + (1.5 * float(duration_s) + 30.0 if max_wall_s is None else float(max_wall_s))
+        steps = 0
+        while steps < target and time.monotonic() < limit:
+            hosts.check_running()
+            time.sleep(0.5)
+            steps = _recorded_count(site_bags["site1"], "/site1/coupling/out")
+        complete = steps >= target
+        settle_end = time.monotonic() + settle
+        while time.monotonic() < settle_end:
             hosts.check_running()
             time.sleep(0.2)
         wall = time.monotonic() - start
@@ -543,7 +565,35 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
         if not (bag / "metadata.yaml").is_file():
             raise TwoHostError(f"the recorder of {site} left no bag at {bag}: see {work}/recorder_{site}.log")
     merge_site_bags(site_bags, merged)
-    return TwoHostRun(run.id, merged, site_bags, delays, wall, hosts.link_stats)
+    return TwoHostRun(run.id, merged, site_bags, delays, wall, complete, hosts.link_stats)
+
+
+def _recorded_count(bag: Path, topic: str) -> int:
+    """Messages of ``topic`` the recorder has flushed to ``bag`` so far."""
+    try:
+        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    except (OSError, KeyError, TypeError, yaml.YAMLError):
+        return 0
+    for item in info.get("topics_with_message_count", []):
+        if item["topic_metadata"]["name"] == topic:
+            return int(item["message_count"])
+    return 0
+
+
+def _wait_for_recorders(hosts: TwoHosts, work: Path, timeout_s: float) -> None:
+    """Wait until each recorder reports that it records all its topics."""
+    deadline = time.monotonic() + timeout_s
+    pending = set(SITES)
+    while pending:
+        hosts.check_running()
+        for site in list(pending):
+            log = work / f"recorder_{site}.log"
+            if log.is_file() and "recording" in log.read_text():
+                pending.discard(site)
+        if pending and time.monotonic() > deadline:
+            raise TwoHostError(f"the recorders of {', '.join(sorted(pending))} did not see all their topics "
+                               f"within {timeout_s:g} s (discovery across the link failed?): see {work}")
+        time.sleep(0.1)
 
 
 def merge_site_bags(site_bags: Mapping[str, Path], out: Path) -> Path:

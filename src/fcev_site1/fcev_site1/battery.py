@@ -57,6 +57,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numba
+import numpy as np
 
 from .errors import ParameterError
 from .params import param, validate_fields
@@ -185,6 +186,21 @@ class BatteryParams:
             * self.cell_specific_heat_j_per_kg_k
             / (self.heat_transfer_coefficient_w_per_m2_k * self.cell_surface_m2)
         )
+
+    @property
+    def design_capacity_ah(self) -> float:
+        """Pack capacity at the reference temperature ``N_p C_cell`` [A h]."""
+        return self.n_parallel * self.cell_capacity_ah
+
+    def pack_capacity_ah(self, temperature_k):
+        """Pack capacity at cell temperature ``temperature_k`` [K] (array or float) [A h].
+
+        ``N_p C_cell max(0.1, 1 + alpha (T - T_ref))``, as :func:`capacity_factor`.
+        """
+        factor = np.maximum(1.0 + self.capacity_temperature_coefficient_per_k
+                            * (np.asarray(temperature_k) - self.reference_temperature_k),
+                            CAPACITY_FACTOR_FLOOR)
+        return self.design_capacity_ah * factor
 
     @property
     def pack_resistance_ohm(self) -> float:

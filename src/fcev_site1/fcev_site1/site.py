@@ -55,6 +55,7 @@ __all__ = [
     "load_site1_params",
     "site1_parameter_file",
     "site1_step",
+    "battery_state_fields",
 ]
 
 #: Names of the state columns.
@@ -429,3 +430,55 @@ def site1_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt, 
         state[b, S1_H2_CONSUMED] = h2_next
         state[b, S1_SOC] = soc_next
         state[b, S1_BAT_TEMPERATURE] = temp_next
+
+
+#: ``sensor_msgs/BatteryState`` constants used by :func:`battery_state_fields`.
+POWER_SUPPLY_STATUS_CHARGING, POWER_SUPPLY_STATUS_DISCHARGING, POWER_SUPPLY_STATUS_NOT_CHARGING = 1, 2, 3
+POWER_SUPPLY_HEALTH_GOOD, POWER_SUPPLY_HEALTH_OVERHEAT = 1, 2
+POWER_SUPPLY_TECHNOLOGY_LIFE = 4
+#: Cell temperature above which the pack reports OVERHEAT [deg C].
+OVERHEAT_C = 60.0
+#: Current below which the pack counts as idle [A].
+IDLE_CURRENT_A = 1e-6
+
+
+def battery_state_fields(params: Site1Params, outputs: Mapping[str, Any]) -> dict[str, Any]:
+    """Fields of ``sensor_msgs/BatteryState`` from site-1 outputs (arrays or floats).
+
+    Parameters
+    ----------
+    params : Site1Params
+        Site parameters (pack capacity and its temperature dependence).
+    outputs : mapping
+        ``bat_voltage`` [V], ``bat_current`` [A, + discharging], ``soc`` [-] and
+        ``bat_temperature`` [K].
+
+    Returns
+    -------
+    dict
+        ``voltage`` [V], ``current`` [A, < 0 discharging: the message's convention],
+        ``charge`` and ``capacity`` [A h] at the cell temperature, ``design_capacity``
+        [A h], ``percentage`` (= SOC in [0, 1]), ``temperature`` [deg C], and the power
+        supply status, health and technology codes.
+    """
+    battery = params.battery
+    current = np.asarray(outputs["bat_current"])
+    soc = np.asarray(outputs["soc"])
+    temperature_c = np.asarray(outputs["bat_temperature"]) - 273.15
+    capacity_ah = battery.pack_capacity_ah(outputs["bat_temperature"])
+    return {
+        "voltage": outputs["bat_voltage"],
+        "current": -current,
+        "charge": soc * capacity_ah,
+        "capacity": capacity_ah,
+        "design_capacity": battery.design_capacity_ah,
+        "percentage": soc,
+        "temperature": temperature_c,
+        "power_supply_status": np.where(
+            current > IDLE_CURRENT_A, POWER_SUPPLY_STATUS_DISCHARGING,
+            np.where(current < -IDLE_CURRENT_A, POWER_SUPPLY_STATUS_CHARGING,
+                     POWER_SUPPLY_STATUS_NOT_CHARGING)),
+        "power_supply_health": np.where(temperature_c > OVERHEAT_C, POWER_SUPPLY_HEALTH_OVERHEAT,
+                                        POWER_SUPPLY_HEALTH_GOOD),
+        "power_supply_technology": POWER_SUPPLY_TECHNOLOGY_LIFE,
+    }

@@ -89,8 +89,6 @@ class Site1Node(Node):
         self._rx_preq = np.zeros(1)
         self._vnow = np.zeros(1)
         self._vnext = np.zeros(1)
-        self._capacity_ah = (self.params.battery.cell_capacity_ah
-                             * self.params.battery.n_parallel)
         self._input = CouplingReceiver('site1: coupling input', ('vehicle_speed', 'power_request'))
         profile = qos.coupling_profile(p['coupling_reliability'])
         self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=p['lockstep'],
@@ -143,7 +141,7 @@ class Site1Node(Node):
                            efficiency=float(y[s1.Y1_FC_EFFICIENCY]))
         fc.header.stamp = stamp
         self._pub_fc(fc)
-        self._pub_bat(battery_state(y, self._capacity_ah, stamp))
+        self._pub_bat(battery_state(self.params, y, stamp))
         bp = BatteryPower(power=float(y[s1.Y1_BAT_POWER]), current=float(y[s1.Y1_BAT_CURRENT]),
                           temperature=float(y[s1.Y1_BAT_TEMPERATURE]))
         bp.header.stamp = stamp
@@ -161,21 +159,12 @@ class Site1Node(Node):
         self._pub_diag.publish(diag)
 
 
-def battery_state(y: np.ndarray, capacity_ah: float, stamp) -> BatteryState:
+def battery_state(params: s1.Site1Params, y: np.ndarray, stamp) -> BatteryState:
     """``sensor_msgs/BatteryState`` of site-1 outputs ``y`` (current < 0 discharging)."""
-    current = float(y[s1.Y1_BAT_CURRENT])
-    soc = float(y[s1.Y1_SOC])
-    msg = BatteryState(voltage=float(y[s1.Y1_BAT_VOLTAGE]), current=-current,
-                       charge=soc * capacity_ah, capacity=capacity_ah,
-                       design_capacity=capacity_ah, percentage=soc,
-                       temperature=float(y[s1.Y1_BAT_TEMPERATURE]) - 273.15, present=True,
-                       power_supply_status=(BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
-                                            if current > 0 else
-                                            BatteryState.POWER_SUPPLY_STATUS_CHARGING
-                                            if current < 0 else
-                                            BatteryState.POWER_SUPPLY_STATUS_NOT_CHARGING),
-                       power_supply_technology=BatteryState.POWER_SUPPLY_TECHNOLOGY_LIFE,
-                       power_supply_health=BatteryState.POWER_SUPPLY_HEALTH_GOOD)
+    fields = s1.battery_state_fields(params, {name: float(y[i]) for i, name in
+                                              enumerate(s1.SITE1_OUTPUTS)})
+    msg = BatteryState(present=True, location='site1', **{k: (int(v) if k.startswith('power_supply') else float(v))
+                                        for k, v in fields.items()})
     msg.header.stamp = stamp
     return msg
 
