@@ -4,11 +4,15 @@ site1, site2, delay_relay (0.25 s constant both ways) and one observer per site
 (compensator none) run on the wall clock (``use_sim_time: false``, ``lockstep: false``),
 as on real rigs, for 30 s with the parameter files ``fcev run`` would write. A probe
 process subscribed to both ``…/coupling/in`` topics measures the one-way delay
-``arrival (its wall clock) - header.stamp`` of every relayed sample.
+``arrival (its wall clock) - header.stamp`` of every relayed sample: no sample may be
+lost from the first one on, and once the link is up (samples stamped after the probe has
+seen both directions flowing) the 99th percentile of ``|delay - 0.25 s|`` must be
+within 2 ms. The figures are printed (``pytest -s``), with the CPU share of each node.
 """
 from __future__ import annotations
 
 import importlib.util
+import os
 import time
 from pathlib import Path
 
@@ -88,6 +92,7 @@ def test_wall_clock_relay_delay_is_250ms_within_2ms_and_lossless(tmp_path, ros_e
         procs.check_running()
         cpu = ', '.join(f'{node} {(procs.cpu_seconds(node) - cpu_s[node]) / MEASURE_S:.0%}'
                         for node in NODES)
+        cpu += ' (load average {:.1f} {:.1f} {:.1f})'.format(*os.getloadavg())
         for node in NODES:
             assert 'Traceback' not in procs.log(node), procs.log(node)
         # Clean stops on signals are the recorder test's subject; here only the run counts.

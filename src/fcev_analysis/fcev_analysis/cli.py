@@ -1,4 +1,4 @@
-"""Command line: ``fcev-analyze analyze DIR [--out OUT] [--groups ...] [--window 600 800]``.
+"""Command line: ``fcev-analyze analyze DIR [--out OUT] [--groups ...] [--window 600 800] [--compare OTHER_DIR]``.
 
 Exit codes: 0 success, 2 bad input (message on one line on stderr).
 """
@@ -30,6 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help='run description (YAML/JSON) to use instead of manifest.json')
     parser.add_argument('--study-lambda', type=float, default=1.0,
                         help='observer gain of the study group set [1/s] (default 1)')
+    parser.add_argument('--compare', metavar='OTHER_DIR', default=None,
+                        help='results directory of the same experiment from the other engine (e.g. the live '
+                             'graph beside the offline engine): compare every run id present in both')
     return parser
 
 
@@ -52,7 +55,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .report import analyze  # noqa: PLC0415
 
     try:
-        result = analyze(args.directory, args.out, args.groups, tuple(args.window), args.runs, args.study_lambda)
+        result = analyze(args.directory, args.out, args.groups, tuple(args.window), args.runs, args.study_lambda,
+                         args.compare)
     except FcevAnalysisError as err:
         print(f'fcev-analyze: error: {err}'.replace('\n', ' '), file=sys.stderr)
         return 2

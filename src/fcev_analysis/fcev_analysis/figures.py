@@ -18,12 +18,14 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
     from pathlib import Path
 
+    from .compare import Comparison
     from .energy import EnergyRow
     from .indicators import IndicatorRow
     from .runs import RunSet
     from .transparency import TransparencyResult
 
 __all__ = [
+    'comparison_speed',
     'energy_bars',
     'indicator_heatmap',
     'stability_map',
@@ -194,5 +196,32 @@ def stability_map(runset: RunSet, out_dir: Path, stem: str = 'stability') -> byt
     ax.set_xlabel('one-way delay t_d [s]')
     ax.set_ylabel('λ [1/s]')
     ax.legend(fontsize=7, loc='upper right')
+    fig.tight_layout()
+    return _save(fig, out_dir, stem)
+
+
+def comparison_speed(comparison: Comparison, run_ids: Sequence[str], window_s: tuple[float, float],
+                     out_dir: Path, stem: str = 'comparison_speed') -> bytes:
+    """Vehicle speed of both directories over ``window_s``, one panel per run, difference on a twin axis."""
+    plt = _plt()
+    grid = comparison.grid_s
+    grid = grid[(grid >= window_s[0]) & (grid <= window_s[1])]
+    sets = comparison.runset_a, comparison.runset_b
+    fig, axes = plt.subplots(len(run_ids), 1, figsize=(9, 1.2 + 2.2 * len(run_ids)), sharex=True, squeeze=False)
+    for ax, run_id in zip(axes[:, 0], run_ids, strict=True):
+        v_a, v_b = (s.resampled(s.by_id[run_id], 'vehicle_speed', grid) for s in sets)  # type: ignore[union-attr]
+        ax.plot(grid, v_a, color='tab:blue', lw=1.4, label=comparison.label_a)
+        ax.plot(grid, v_b, color='tab:orange', lw=1.0, ls='--', label=comparison.label_b)
+        twin = ax.twinx()
+        twin.plot(grid, v_b - v_a, color='tab:red', lw=0.8, ls=':',
+                  label=f'{comparison.label_b} − {comparison.label_a}')
+        twin.set_ylabel('difference [m/s]', fontsize=8)
+        ax.set_ylabel(_LABELS['vehicle_speed'], fontsize=8)
+        spec = sets[0].by_id[run_id].spec  # type: ignore[union-attr]
+        ax.set_title(f'{run_id}: {spec.delay_label}, {spec.config_label}', fontsize=9)
+        ax.grid(alpha=0.3)
+        lines = ax.get_lines() + twin.get_lines()
+        ax.legend(lines, [ln.get_label() for ln in lines], fontsize=7, loc='upper right')
+    axes[-1, 0].set_xlabel('time [s]')
     fig.tight_layout()
     return _save(fig, out_dir, stem)

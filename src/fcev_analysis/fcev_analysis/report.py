@@ -8,7 +8,9 @@ energy figures, draws the figures and writes under ``<out>/report/``:
   ``p_<signal>`` (study layout: rows compensator/lambda, columns delay), ``energy``,
   ``kruskal_wallis``, ``dunn``;
 - figures as PNG and SVG: ``timeseries_<delay>``, ``pn_heatmap``, ``transparency``,
-  ``energy``, ``stability``.
+  ``energy``, ``stability``;
+- with ``compare``: the table ``comparison`` (section "Live graph vs offline engine",
+  see :mod:`fcev_analysis.compare`) and the figure ``comparison_speed``.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from . import figures
+from .compare import DIFFERS, IDENTICAL, REL_TOL, SPEED_TOL_M_S, WITHIN, Comparison, compare_directories
 from .energy import EnergyRow, compute_energy
 from .errors import ParameterError, RunSetError
 from .indicators import IndicatorRow, compute_indicators
@@ -56,6 +59,7 @@ class AnalysisResult:
     indicators: tuple[IndicatorRow, ...]
     energy: tuple[EnergyRow, ...]
     transparency: tuple[TransparencyResult, ...]
+    comparison: Comparison | None = None
 
 
 def study_groups(runset: RunSet, lam: float = 1.0) -> list[Run]:
@@ -143,9 +147,54 @@ def _fmt(val: object) -> str:
     return str(val)
 
 
+COMPARISON_CAPTION = 'Live graph vs offline engine'
+
+#: Most panels of the comparison figure.
+_COMPARISON_PANELS = 6
+
+
+def _comparison_runs(comparison: Comparison, study: Sequence[Run]) -> list[str]:
+    """Runs of the comparison figure: the compensated runs of both (those of the study set first)."""
+    common = comparison.common
+    runs = comparison.runset_a.by_id  # type: ignore[union-attr]
+    comp = [rid for rid in common if runs[rid].spec.compensator != 'none']
+    in_study = [r.spec.run_id for r in study if r.spec.run_id in comp]
+    pick = in_study or comp or common
+    return pick[:_COMPARISON_PANELS]
+
+
+def _describe(label: str, directory: Path, engine: str, mode: str | None) -> str:
+    return f'{label}: {directory} (engine {engine}' + (f', mode {mode})' if mode else ')')
+
+
+def _comparison_notes(comparison: Comparison) -> list[str]:
+    verdicts = [r.verdict for r in comparison.rows]
+    counts = ', '.join(f'{verdicts.count(v)} {v}' for v in (IDENTICAL, WITHIN, DIFFERS))
+    only = {lab: [r.run_id for r in comparison.rows if r.verdict == f'only in {lab}']
+            for lab in (comparison.label_a, comparison.label_b)}
+    notes = [
+        _describe(comparison.label_a, comparison.directory_a, comparison.engine_a, comparison.mode_a),
+        _describe(comparison.label_b, comparison.directory_b, comparison.engine_b, comparison.mode_b),
+        f'{len(comparison.common)} run(s) in both directories: {counts}.',
+    ]
+    notes += [f'Only in {lab}: {", ".join(ids)}.' for lab, ids in only.items() if ids]
+    if comparison.common:
+        grid = comparison.grid_s
+        notes.append(f'Signals compared on the common grid {grid[0]:g}–{grid[-1]:g} s every '
+                     f'{comparison.runset_a.period_s:g} s (linear interpolation); '  # type: ignore[union-attr]
+                     f'relative difference = ({comparison.label_b} − {comparison.label_a}) / '
+                     f'|{comparison.label_a}|; max_abs_diff = max |{comparison.label_b} − {comparison.label_a}| '
+                     'in the signal unit.')
+    notes.append(f'Verdict: "{IDENTICAL}" when every difference is exactly 0; "{WITHIN}" when every relative '
+                 f'difference is at most {REL_TOL:g} in magnitude, the speed differs by at most '
+                 f'{SPEED_TOL_M_S:g} m/s and each power and torque by at most {REL_TOL:g} × its peak magnitude '
+                 f'in {comparison.label_a}; else "{DIFFERS}".')
+    return notes
+
+
 def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequence[str] | None = None,
             window_s: tuple[float, float] = (600.0, 800.0), runs_file: str | Path | None = None,
-            study_lambda: float = 1.0) -> AnalysisResult:
+            study_lambda: float = 1.0, compare: str | Path | None = None) -> AnalysisResult:
     """Analyse a results directory and write its report.
 
     Parameters
@@ -162,6 +211,10 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
         Run description to use instead of the manifest.
     study_lambda : float
         Gain of the observer runs in the study's group set [1/s].
+    compare : str or pathlib.Path or None
+        Another results directory of the same experiment (e.g. the live graph's beside
+        the offline engine's): every run id present in both is compared (energy figures,
+        maximum signal differences, verdict), see :mod:`fcev_analysis.compare`.
 
     Returns
     -------
@@ -171,7 +224,8 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
     Raises
     ------
     FcevAnalysisError
-        Bad bags, missing topics, runs that do not belong together, bad parameters.
+        Bad bags, missing topics, runs that do not belong together, bad parameters,
+        a ``compare`` directory recorded differently (period, duration).
     """
     directory = Path(directory)
     if not (len(window_s) == 2 and all(math.isfinite(x) for x in window_s) and 0 <= window_s[0] < window_s[1]):
@@ -181,6 +235,7 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
     if window_s[0] >= runset.span_s[1]:
         raise ParameterError('window_s', tuple(window_s), 's',
                              f'inside the common span of the runs [{runset.span_s[0]:g}, {runset.span_s[1]:g}]')
+    comparison = compare_directories(runset, directory, compare, specs) if compare is not None else None
     indicators = compute_indicators(runset)
     energy = compute_energy(runset)
     sets = {'study': study_groups(runset, study_lambda)}
@@ -193,16 +248,21 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
 
     report = Path(out if out is not None else directory) / 'report'
     report.mkdir(parents=True, exist_ok=True)
-    figs: list[tuple[str, bytes]] = []
+    figs: list[tuple[str, str, bytes]] = []
     for delay in runset.delays:
         label = next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == delay)
         stem = 'timeseries_' + label.replace(' ', '').replace('/', '_')
-        figs.append((f'Signals at {label}, {window_s[0]:g}–{window_s[1]:g} s',
+        figs.append((f'Signals at {label}, {window_s[0]:g}–{window_s[1]:g} s', stem,
                      figures.time_series(runset, delay, window_s, report, stem)))
-    figs.append(('p_n heatmap', figures.indicator_heatmap(indicators, report)))
-    figs.append(('Transparency overview', figures.transparency_overview(transparency, report)))
-    figs.append(('Energy', figures.energy_bars(energy, report)))
-    figs.append(('Observer stability map', figures.stability_map(runset, report)))
+    figs.append(('p_n heatmap', 'pn_heatmap', figures.indicator_heatmap(indicators, report)))
+    figs.append(('Transparency overview', 'transparency', figures.transparency_overview(transparency, report)))
+    figs.append(('Energy', 'energy', figures.energy_bars(energy, report)))
+    figs.append(('Observer stability map', 'stability', figures.stability_map(runset, report)))
+    if comparison is not None and comparison.common:
+        shown = _comparison_runs(comparison, sets['study'])
+        figs.append((f'Vehicle speed, {comparison.label_a} vs {comparison.label_b}, '
+                     f'{window_s[0]:g}–{window_s[1]:g} s', 'comparison_speed',
+                     figures.comparison_speed(comparison, shown, window_s, report)))
 
     tables: list[tuple[str, str, list[str], list[list[object]]]] = []
     tables.append(('Runs', 'runs', ['run_id', 'delay', 'config', 'bag'],
@@ -225,6 +285,8 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
                     for p in t.pairs]))
     for _, stem, header, body in tables:
         _write_table(report, stem, header, body)
+    if comparison is not None:
+        _write_table(report, 'comparison', *comparison.table())
 
     title = f'FCEV distributed test analysis: {directory}'
     notes = [
@@ -251,10 +313,18 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
         md += [f'## {caption}', '', '| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
         md += ['| ' + ' | '.join(_fmt(v) for v in row) + ' |' for row in body]
         md += ['', f'CSV: `{stem}.csv`, JSON: `{stem}.json`', '']
-    stems = [f'timeseries_{next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == d)}'
-             .replace(' ', '').replace('/', '_') for d in runset.delays]
-    stems += ['pn_heatmap', 'transparency', 'energy', 'stability']
-    for (caption, png), stem in zip(figs, stems, strict=True):
+    if comparison is not None:
+        header, body = comparison.table()
+        intro = _comparison_notes(comparison)
+        parts.append(f'<h2>{COMPARISON_CAPTION}</h2><ul>' + ''.join(f'<li>{html.escape(n)}</li>' for n in intro)
+                     + '</ul><table><tr>' + ''.join(f'<th>{html.escape(h)}</th>' for h in header) + '</tr>')
+        parts.extend('<tr>' + ''.join(f'<td>{html.escape(_fmt(v))}</td>' for v in row) + '</tr>' for row in body)
+        parts.append('</table><p>CSV: comparison.csv, JSON: comparison.json</p>')
+        md += [f'## {COMPARISON_CAPTION}', ''] + [f'- {n}' for n in intro] + ['']
+        md += ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+        md += ['| ' + ' | '.join(_fmt(v) for v in row) + ' |' for row in body]
+        md += ['', 'CSV: `comparison.csv`, JSON: `comparison.json`', '']
+    for caption, stem, png in figs:
         parts.append(f'<h2>{html.escape(caption)}</h2><img alt="{stem}" src="data:image/png;base64,'
                      f'{base64.b64encode(png).decode()}">')
         md += [f'## {caption}', '', f'![{stem}]({stem}.png)', '']
@@ -262,4 +332,5 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
     html_path = report / 'report.html'
     html_path.write_text('\n'.join(parts))
     (report / 'report.md').write_text('\n'.join(md))
-    return AnalysisResult(directory, report, html_path, tuple(indicators), tuple(energy), tuple(transparency))
+    return AnalysisResult(directory, report, html_path, tuple(indicators), tuple(energy), tuple(transparency),
+                          comparison)

@@ -81,6 +81,11 @@ class RunSpec:
         Compensator name (``none`` for the uncompensated run).
     lam : float or None
         Observer gain [1/s], None without a gain.
+    engine : str
+        Engine that recorded the run (manifest key ``engine``; ``offline`` when absent,
+        ``graph`` for the live ROS graph).
+    mode : str or None
+        Time mode of a graph run (manifest key ``mode``, e.g. ``lockstep``), else None.
     """
 
     run_id: str
@@ -88,6 +93,8 @@ class RunSpec:
     delay_s: tuple[float, float]
     compensator: str
     lam: float | None
+    engine: str = 'offline'
+    mode: str | None = None
 
     @property
     def delay_label(self) -> str:
@@ -284,6 +291,8 @@ def load_run_specs(directory: str | Path, runs_file: str | Path | None = None) -
             delay_s=_delay_pair(entry['delay_s'], where),
             compensator=comp,
             lam=None if lam is None or comp == 'none' else float(lam),
+            engine=str(entry.get('engine') or 'offline'),
+            mode=None if entry.get('mode') is None else str(entry['mode']),
         ))
     ids = [s.run_id for s in specs]
     if len(set(ids)) != len(ids):
@@ -292,7 +301,8 @@ def load_run_specs(directory: str | Path, runs_file: str | Path | None = None) -
     return specs
 
 
-def load_runs(specs: Sequence[RunSpec], request: Mapping[str, Sequence[str]] | None = None) -> RunSet:
+def load_runs(specs: Sequence[RunSpec], request: Mapping[str, Sequence[str]] | None = None,
+              require_matrix: bool = True) -> RunSet:
     """Read the bags of the runs and check that they belong together.
 
     Checks: a no-delay reference exists; every delay has an uncompensated run; all runs
@@ -306,6 +316,10 @@ def load_runs(specs: Sequence[RunSpec], request: Mapping[str, Sequence[str]] | N
         Runs to read.
     request : Mapping[str, Sequence[str]] or None
         Topics and fields to read, default :data:`REQUEST`.
+    require_matrix : bool
+        Check the study matrix (reference and uncompensated runs). False reads any
+        non-empty subset of a study (e.g. the runs two directories have in common); the
+        other checks then compare against the no-delay run if present, else the first run.
 
     Returns
     -------
@@ -320,10 +334,13 @@ def load_runs(specs: Sequence[RunSpec], request: Mapping[str, Sequence[str]] | N
         If the runs do not belong together.
     """
     request = REQUEST if request is None else request
-    if not any(s.is_reference for s in specs):
+    if not specs:
+        msg = 'no runs to read'
+        raise RunSetError(msg)
+    if require_matrix and not any(s.is_reference for s in specs):
         msg = 'no no-delay (0 ms) reference run among ' + ', '.join(s.run_id for s in specs)
         raise RunSetError(msg)
-    for delay in sorted({s.delay_s for s in specs if not s.is_reference}):
+    for delay in sorted({s.delay_s for s in specs if not s.is_reference} if require_matrix else ()):
         if not any(s.delay_s == delay and s.compensator == 'none' for s in specs):
             label = next(s.delay_label for s in specs if s.delay_s == delay)
             msg = f'no uncompensated run (compensator none) for delay {label}'
@@ -341,7 +358,7 @@ def load_runs(specs: Sequence[RunSpec], request: Mapping[str, Sequence[str]] | N
         if len(t) < 3:
             raise BagError(str(run.spec.bag), f'topic {_TIME_TOPIC}: fewer than 3 samples') from None
         periods[run.spec.run_id] = float(np.median(np.diff(t)))
-    ref = next(r for r in runs if r.spec.is_reference)
+    ref = next((r for r in runs if r.spec.is_reference), runs[0])
     period = periods[ref.spec.run_id]
     for rid, per in periods.items():
         if abs(per - period) > 1e-6 * period:

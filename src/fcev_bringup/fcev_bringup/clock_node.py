@@ -33,6 +33,8 @@ PARAMETERS = (
           low=1e-3, high=1e3),
     Param('stepping_nodes', ['/site1', '/site2'], 'Lock-step: fully qualified names of the '
           'nodes that must report every step [-].'),
+    Param('lagging_nodes', [''], 'Lock-step: stepping nodes the clock lets lag one step '
+          'behind (the recorder: off the critical path) [-].'),
     Param('start_delay_s', 0.5, 'Wall time to wait after every stepping node is ready, '
           'so that late subscriptions match [s].', low=0.0, high=60.0),
     Param('progress_period_s', 1.0, 'Wall time between progress reports [s].',
@@ -53,6 +55,11 @@ class ClockNode(Node):
                               f'of step_period_s = {p["step_period_s"]}')
         self._mode = p['mode']
         self._steppers = set(p['stepping_nodes'])
+        self._lagging = {n for n in p['lagging_nodes'] if n}
+        if not self._lagging <= self._steppers:
+            raise ConfigError(f'parameter lagging_nodes = {sorted(self._lagging)}: must be '
+                              'among stepping_nodes')
+        self._leading = self._steppers - self._lagging
         if self._mode == 'lockstep' and not self._steppers:
             raise ConfigError('parameter stepping_nodes = []: lockstep needs at least one node')
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -96,13 +103,22 @@ class ClockNode(Node):
                 self._start_timer = self.create_timer(self._start_delay_s, self._start,
                                                       clock=self._wall)
             return
-        done = self._done.setdefault(msg.step, set())
-        done.add(msg.node)
-        while self._k >= 0 and self._done.get(self._k) == self._steppers:
-            del self._done[self._k]
+        self._done.setdefault(msg.step, set()).add(msg.node)
+        while self._k >= 0 and self._step_complete(self._k):
+            self._done.pop(self._k - 1, None)
             self._publish_next()
             if self.finished:
                 return
+
+    def _step_complete(self, k: int) -> bool:
+        """Whether t_{k+1} may be published: the leading nodes have finished step k and
+        the lagging ones step k - 1 (at the end: step k too)."""
+        done = self._done.get(k, set())
+        if not self._leading <= done:
+            return False
+        last = self._end_ns and (k + 1) * self._dt_ns > self._end_ns
+        lagging_step = k if last else k - 1
+        return lagging_step < 0 or self._lagging <= self._done.get(lagging_step, set())
 
     def _start(self) -> None:
         self._start_timer.cancel()

@@ -64,6 +64,8 @@ class GraphRun:
     wall_time_s: float
     sim_time_s: float
     interrupted: bool
+    cpu_s: dict
+    stepping_wall_s: float = float('nan')
 
 
 def _link_parameters(link: Any) -> dict[str, Any]:
@@ -116,7 +118,8 @@ def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
                      'stepping_nodes': [f'/{n}' for n in STEPPING if n != 'recorder']},
         'clock': {'mode': mode, 'step_period_s': dt, 'end_time_s': (n_steps - 1) * dt,
                   'real_time_factor': float(real_time_factor),
-                  'stepping_nodes': [f'/{n}' for n in STEPPING]},
+                  'stepping_nodes': [f'/{n}' for n in STEPPING],
+                  'lagging_nodes': ['/recorder']},
     }
     params['site2'].pop('preset', None)
     for direction in DIRECTIONS:
@@ -197,6 +200,7 @@ def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockste
     logs: dict[str, Path] = {}
     start = time.monotonic()
     sim_time = 0.0
+    stepping_wall = float('nan')
     interrupted = False
     try:
         for node, (package, exe) in NODES.items():
@@ -225,6 +229,7 @@ def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockste
                 if line.startswith(('progress', 'finished')):
                     fields = dict(item.split('=') for item in line.split()[1:])
                     sim_time = float(fields['sim_time_s'])
+                    stepping_wall = float(fields.get('wall_time_s', 'nan'))
                     if progress is not None:
                         progress(sim_time, float(fields['rtf']))
             seen = len(lines)
@@ -241,9 +246,19 @@ def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockste
         if not interrupted and clock.wait() != 0:
             raise GraphError(f'clock stopped with exit {clock.returncode}: {"".join(lines[-5:])}')
     finally:
+        wall = time.monotonic() - start
+        cpu = {node: _cpu_time_s(proc.pid) for node, proc in procs.items()}
         _stop_all(procs)
-    wall = time.monotonic() - start
-    return GraphRun(run.id, bag_path, wall, sim_time, interrupted)
+    return GraphRun(run.id, bag_path, wall, sim_time, interrupted, cpu, stepping_wall)
+
+
+def _cpu_time_s(pid: int) -> float:
+    """User + system CPU time of a running process [s] (nan once it has exited)."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return float('nan')
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def _tail(path: Path, n: int = 5) -> str:

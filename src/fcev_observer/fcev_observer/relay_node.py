@@ -192,6 +192,13 @@ class DelayRelayNode(Node):
             arrival = self._accept(d, msg)
             if arrival is not None:
                 self._arm_timer(d, arrival)
+            # A sender steps periodically, so its new sample often comes in just when an
+            # older one falls due: deliver now rather than one executor pass later.
+            now_ns = self.get_clock().now().nanoseconds
+            for other in self._dirs.values():
+                if other.pending and other.pending[0][0] <= now_ns:
+                    self._deliver_due(other, now_ns)
+                    self._rearm(other)
 
     def _accept(self, d: _Direction, msg) -> int | None:
         """Count, check and schedule a sample; return its arrival time [ns] or None."""

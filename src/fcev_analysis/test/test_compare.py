@@ -1,0 +1,175 @@
+"""Comparison of two results directories (live graph vs offline engine)."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import shutil
+
+import pytest
+from numpy.testing import assert_allclose
+
+from fcev_analysis import synthetic
+from fcev_analysis.cli import main
+from fcev_analysis.compare import DIFFERS, IDENTICAL, WITHIN, compare_directories
+from fcev_analysis.errors import RunSetError
+from fcev_analysis.runs import load_run_specs, load_runs
+
+
+# Configurations of the shared ``results`` fixture (conftest) that the tests rewrite.
+PERTURBED = {'d250_sliding_l1': synthetic.SyntheticRun('d250_sliding_l1', 0.25, 'sliding', 1.0),
+             'd400_sliding_l0.5': synthetic.SyntheticRun('d400_sliding_l0.5', 0.4, 'sliding', 0.5)}
+SPEED_SCALE = 1.001     # d250_sliding_l1: vehicle speed +0.1 % -> about 0.02 m/s -> differs
+FC_POWER_SCALE = 1.00001  # d400_sliding_l0.5: fuel cell power +0.001 % -> within
+
+
+def _as_graph(directory, drop=(), extra=None):
+    """Mark every entry of a copied directory as recorded by the graph in lockstep."""
+    path = directory / 'manifest.json'
+    manifest = json.loads(path.read_text())
+    runs = [dict(r, engine='graph', mode='lockstep') for r in manifest['runs'] if r['id'] not in drop]
+    if extra:
+        runs.append(dict(runs[0], id=extra, bag=f'bags/{runs[0]["id"]}'))
+    path.write_text(json.dumps({'runs': runs}))
+    return directory
+
+
+def _scaled_bag(directory, run_id, topic, field, scale):
+    """Rewrite one run's bag with one field of one topic scaled (the rest as simulated)."""
+    spec = PERTURBED[run_id]
+    topics = synthetic.simulate([spec], duration_s=240.0, seed=1)[run_id]
+    series = topics[topic]
+    topics[topic] = dataclasses.replace(series, values={**series.values, field: series.values[field] * scale})
+    shutil.rmtree(directory / 'bags' / run_id)
+    synthetic.write_bag(directory / 'bags' / run_id, topics)
+
+
+@pytest.fixture(scope='module')
+def runset(results):
+    return load_runs(load_run_specs(results))
+
+
+@pytest.fixture(scope='module')
+def graph_copy(results, tmp_path_factory):
+    """Byte copy of the offline results, labelled graph; d400_none missing, an extra run d0_extra."""
+    return _as_graph(shutil.copytree(results, tmp_path_factory.mktemp('graph') / 'results'),
+                     drop=('d400_none',), extra='d0_extra')
+
+
+@pytest.fixture(scope='module')
+def perturbed(results, tmp_path_factory):
+    """Copy with the speed of d250_sliding_l1 and the fuel cell power of d400_sliding_l0.5 scaled."""
+    out = shutil.copytree(results, tmp_path_factory.mktemp('perturbed') / 'results')
+    _scaled_bag(out, 'd250_sliding_l1', '/site2/vehicle/state', 'speed', SPEED_SCALE)
+    _scaled_bag(out, 'd400_sliding_l0.5', '/site1/fuel_cell/state', 'power', FC_POWER_SCALE)
+    return _as_graph(out)
+
+
+def test_identical_copy(results, runset, graph_copy):
+    cmp = compare_directories(runset, results, graph_copy)
+    assert (cmp.label_a, cmp.label_b, cmp.mode_a, cmp.mode_b) == ('offline', 'graph', None, 'lockstep')
+    verdicts = {r.run_id: r.verdict for r in cmp.rows}
+    assert verdicts == {'d0_none': IDENTICAL, 'd250_none': IDENTICAL, 'd250_sliding_l1': IDENTICAL,
+                        'd400_none': 'only in offline', 'd400_sliding_l0.5': IDENTICAL, 'd0_extra': 'only in graph'}
+    for row in cmp.rows:
+        if row.verdict == IDENTICAL:
+            assert set(row.rel_diff.values()) == {0.0}
+            assert set(row.max_abs_diff.values()) == {0.0}
+            assert row.energy_a == row.energy_b
+    # Common grid: 0-240 s every 0.1 s.
+    assert_allclose([cmp.grid_s[0], cmp.grid_s[-1], len(cmp.grid_s)], [0.0, 240.0, 2401])
+
+
+def test_same_engine_labels(results, runset, tmp_path):
+    cmp = compare_directories(runset, results, shutil.copytree(results, tmp_path / 'copy'))
+    assert (cmp.label_a, cmp.label_b) == ('offline1', 'offline2')
+    assert {r.verdict for r in cmp.rows} == {IDENTICAL}
+
+
+def test_perturbed_runs(results, runset, perturbed):
+    cmp = compare_directories(runset, results, perturbed)
+    rows = {r.run_id: r for r in cmp.rows}
+    for rid in ('d0_none', 'd250_none', 'd400_none'):
+        assert rows[rid].verdict == IDENTICAL
+        assert set(rows[rid].max_abs_diff.values()) == {0.0}
+
+    # Speed scaled by 1.001: max |v_b - v_a| = 0.001 * max v_a on the grid.
+    speed = rows['d250_sliding_l1']
+    grid = cmp.grid_s
+    v_a = runset.resampled(runset.by_id['d250_sliding_l1'], 'vehicle_speed', grid)
+    assert_allclose(speed.max_abs_diff['vehicle_speed'], (SPEED_SCALE - 1) * v_a.max(), rtol=1e-9)
+    assert speed.max_abs_diff['vehicle_speed'] > 0.01
+    assert speed.verdict == DIFFERS
+    # Only the speed field was scaled: powers, torque, hydrogen, energies and distance are unchanged.
+    assert speed.max_abs_diff['fuel_cell_power'] == speed.max_abs_diff['motor_torque'] == 0.0
+    assert set(speed.rel_diff.values()) == {0.0}
+
+    # Fuel cell power scaled by s = 1 + 1e-5: the trapezoidal energy scales alike, rel diff = s - 1.
+    fc = rows['d400_sliding_l0.5']
+    assert_allclose(fc.rel_diff['fuel_cell_energy_kj'], FC_POWER_SCALE - 1, rtol=1e-6)
+    p_a = runset.resampled(runset.by_id['d400_sliding_l0.5'], 'fuel_cell_power', grid)
+    assert_allclose(fc.max_abs_diff['fuel_cell_power'], (FC_POWER_SCALE - 1) * p_a.max(), rtol=1e-6)
+    assert fc.max_abs_diff['vehicle_speed'] == 0.0
+    assert fc.rel_diff['hydrogen_g'] == fc.rel_diff['distance_m'] == 0.0
+    assert fc.verdict == WITHIN
+
+
+def test_cli_report(results, graph_copy, tmp_path):
+    rc = main(['analyze', str(results), '--compare', str(graph_copy), '--out', str(tmp_path),
+               '--window', '60', '200'])
+    assert rc == 0
+    report = tmp_path / 'report'
+    with (report / 'comparison.csv').open() as fobj:
+        rows = {r['run_id']: r for r in csv.DictReader(fobj)}
+    assert rows['d250_sliding_l1']['verdict'] == IDENTICAL
+    row = rows['d250_sliding_l1']
+    assert float(row['hydrogen_g_graph']) == float(row['hydrogen_g_offline']) > 0
+    assert float(rows['d250_sliding_l1']['max_abs_diff_motor_torque_n_m']) == 0.0
+    assert rows['d0_extra']['verdict'] == 'only in graph'
+    assert rows['d400_none']['verdict'] == 'only in offline'
+    data = json.loads((report / 'comparison.json').read_text())
+    assert {r['run_id'] for r in data} == set(rows)
+    md = (report / 'report.md').read_text()
+    assert '## Live graph vs offline engine' in md
+    assert f'graph: {graph_copy} (engine graph, mode lockstep)' in md
+    assert f'offline: {results} (engine offline)' in md
+    assert 'Only in graph: d0_extra.' in md
+    assert 'Live graph vs offline engine' in (report / 'report.html').read_text()
+    assert (report / 'comparison_speed.png').stat().st_size > 1000
+    assert (report / 'comparison_speed.svg').is_file()
+
+
+@pytest.fixture(scope='module')
+def coarse(tmp_path_factory):
+    """The reference run recorded every 0.2 s instead of 0.1 s."""
+    return synthetic.write_results(tmp_path_factory.mktemp('coarse') / 'results',
+                                   [synthetic.SyntheticRun('d0_none', 0.0, 'none')],
+                                   duration_s=240.0, step_s=0.2, seed=1)
+
+
+@pytest.mark.parametrize(('other', 'expect'), [('shorter', 'run d0_none lasts 240 s in'),
+                                               ('coarse', 'recording period 0.1 s in')])
+def test_incompatible(results, runset, request, capsys, tmp_path, other, expect):
+    other_dir = request.getfixturevalue(other)
+    with pytest.raises(RunSetError) as info:
+        compare_directories(runset, results, other_dir)
+    msg = str(info.value)
+    assert expect in msg
+    assert str(results) in msg
+    assert str(other_dir) in msg
+    rc = main(['analyze', str(results), '--compare', str(other_dir), '--out', str(tmp_path), '--window', '60', '200'])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count('\n') == 1
+    assert str(other_dir) in err
+    assert not (tmp_path / 'report').exists()
+
+
+def test_config_mismatch(results, runset, tmp_path):
+    other = shutil.copytree(results, tmp_path / 'copy')
+    manifest = json.loads((other / 'manifest.json').read_text())
+    manifest['runs'][2]['lambda'] = 2.0
+    (other / 'manifest.json').write_text(json.dumps(manifest))
+    with pytest.raises(RunSetError, match=r'run d250_sliding_l1 is 250 ms sliding λ=1 in .* sliding λ=2 in'):
+        compare_directories(runset, results, other)
