@@ -130,4 +130,4 @@ def test_wall_clock_relay_delay_is_250ms_within_2ms_and_lossless(tmp_path, ros_e
             f'max delay {delay_s[startup].max(initial=0.0) * 1e3:.1f} ms')))
     print('\n'.join(text for _, text in figures) + f'\nCPU of one core: {cpu}')
     for p99_s, text in figures:
-        assert p99_s <= TOLERANCE_S, text
+        assert p99_s <= TOLERANCE_S, f'{text}; CPU of one core: {cpu}'

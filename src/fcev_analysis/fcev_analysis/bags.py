@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 import numba
 import numpy as np
 
+from fcev_common.typestore import fcev_msg_dir, fcev_typestore
 from .errors import BagError, TopicError
 
 if TYPE_CHECKING:
@@ -92,60 +93,6 @@ class TopicData:
 
 
 # --------------------------------------------------------------------------- types
-
-
-def fcev_msg_dir() -> Path:
-    """Directory with the ``fcev_msgs`` ``.msg`` files.
-
-    Returns
-    -------
-    pathlib.Path
-        ``<share>/fcev_msgs/msg`` from the ament index when ``fcev_msgs`` is installed,
-        else ``src/fcev_msgs/msg`` next to this package in the source tree.
-
-    Raises
-    ------
-    BagError
-        If neither directory exists.
-    """
-    candidates: list[Path] = []
-    try:
-        from ament_index_python.packages import (  # noqa: PLC0415
-            PackageNotFoundError,
-            get_package_share_directory,
-        )
-    except ImportError:
-        pass
-    else:
-        try:
-            candidates.append(Path(get_package_share_directory('fcev_msgs')) / 'msg')
-        except (PackageNotFoundError, OSError, ValueError):
-            pass
-    candidates.append(Path(__file__).resolve().parents[2] / 'fcev_msgs' / 'msg')
-    for cand in candidates:
-        if cand.is_dir() and any(cand.glob('*.msg')):
-            return cand
-    tried = ', '.join(str(x) for x in candidates)
-    raise BagError('fcev_msgs', f'message definitions not found (looked in {tried})') from None
-
-
-@functools.cache
-def fcev_typestore() -> Typestore:
-    """Type store with the ROS 2 Jazzy types and the ``fcev_msgs`` messages.
-
-    Returns
-    -------
-    rosbags.typesys.store.Typestore
-        Built once on first call.
-    """
-    from rosbags.typesys import Stores, get_typestore, get_types_from_msg  # noqa: PLC0415
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    types: dict[str, object] = {}
-    for path in sorted(fcev_msg_dir().glob('*.msg')):
-        types.update(get_types_from_msg(path.read_text(), f'fcev_msgs/msg/{path.stem}'))
-    store.register(types)  # type: ignore[arg-type]
-    return store
 
 
 # --------------------------------------------------------------------- CDR layout

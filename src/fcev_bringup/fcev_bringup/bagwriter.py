@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
+from fcev_common.typestore import fcev_msg_dir, fcev_typestore
 
 from .errors import BagWriterError
 
@@ -103,68 +104,6 @@ _DEFAULT_QOS: list[dict[str, Any]] = [
         "avoid_ros_namespace_conventions": False,
     },
 ]
-
-
-def fcev_msg_dir() -> Path:
-    """Directory with the ``fcev_msgs`` ``.msg`` files.
-
-    Returns
-    -------
-    pathlib.Path
-        ``share/fcev_msgs/msg`` of an installed workspace (ament index) if there is one,
-        else ``src/fcev_msgs/msg`` of the source tree this module belongs to.
-
-    Raises
-    ------
-    BagWriterError
-        If neither directory exists.
-    """
-    try:
-        from ament_index_python.packages import (  # noqa: PLC0415
-            PackageNotFoundError,
-            get_package_share_directory,
-        )
-
-        try:
-            share = Path(get_package_share_directory("fcev_msgs")) / "msg"
-            if share.is_dir():
-                return share
-        except (PackageNotFoundError, ValueError, LookupError, OSError):
-            pass
-    except ImportError:
-        pass
-    source = Path(__file__).resolve().parents[2] / "fcev_msgs" / "msg"
-    if source.is_dir():
-        return source
-    msg = f"fcev_msgs message definitions not found (looked in the ament index and {source})"
-    raise BagWriterError(msg)
-
-
-def fcev_typestore(msg_dir: Path | None = None) -> Typestore:
-    """ROS 2 Jazzy type store with the ``fcev_msgs`` types registered.
-
-    Parameters
-    ----------
-    msg_dir : pathlib.Path, optional
-        Directory of the ``.msg`` files; :func:`fcev_msg_dir` when omitted.
-
-    Returns
-    -------
-    rosbags.typesys.store.Typestore
-        Type store for serialization and message definitions.
-    """
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: PLC0415
-
-    directory = fcev_msg_dir() if msg_dir is None else Path(msg_dir)
-    typestore = get_typestore(Stores.ROS2_JAZZY)
-    types: dict[str, Any] = {}
-    for path in sorted(directory.glob("*.msg")):
-        types.update(get_types_from_msg(path.read_text(encoding="utf-8"), f"fcev_msgs/msg/{path.stem}"))
-    if not types:
-        msg = f"no .msg files in {directory}"
-        raise BagWriterError(msg)
-    typestore.register(types)
-    return typestore
 
 
 def _align(pos: int, size: int) -> int:

@@ -15,7 +15,7 @@ from pathlib import Path
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-__all__ = ['MessageTypeError', 'fcev_typestore', 'message_definition']
+__all__ = ['MessageTypeError', 'fcev_msg_dir', 'fcev_typestore', 'message_definition']
 
 
 class MessageTypeError(LookupError):
@@ -35,14 +35,23 @@ def _share_dir(package: str) -> Path:
                                '(source install/setup.bash)') from None
 
 
+def fcev_msg_dir() -> Path:
+    """Directory of the ``fcev_msgs`` ``.msg`` files: ``share/fcev_msgs/msg`` of the
+    installed workspace, else ``src/fcev_msgs/msg`` of this source tree."""
+    directory = _share_dir('fcev_msgs') / 'msg'
+    if not any(directory.glob('*.msg')):
+        raise MessageTypeError(f'no .msg files in {directory}')
+    return directory
+
+
 @lru_cache(maxsize=1)
 def fcev_typestore() -> Typestore:
-    """Typestore of ROS 2 Jazzy plus the installed ``fcev_msgs`` types."""
+    """Typestore of ROS 2 Jazzy plus the ``fcev_msgs`` types (built once, on first use)."""
     store = get_typestore(Stores.ROS2_JAZZY)
-    share = _share_dir('fcev_msgs')
     types = {}
-    for path in sorted((share / 'msg').glob('*.msg')):
-        types.update(get_types_from_msg(path.read_text(), f'fcev_msgs/msg/{path.stem}'))
+    for path in sorted(fcev_msg_dir().glob('*.msg')):
+        types.update(get_types_from_msg(path.read_text(encoding='utf-8'),
+                                        f'fcev_msgs/msg/{path.stem}'))
     store.register(types)
     return store
 
