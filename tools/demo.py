@@ -6,7 +6,7 @@
 2. The headline configuration (400 ms, sliding observer lambda 0.5, with its 0 ms and
    uncompensated references) through the live ROS 2 graph (lock-step, a process per
    node) into ``results/headline-graph/``, and with the offline engine into
-   ``results/headline-offline/``; the graph's report shows both side by side.
+   ``results/headline-offline/``; that report shows the two engines side by side.
 
 Finished steps are skipped on a second run (delete ``results/`` to start over).
 """
@@ -60,10 +60,9 @@ def main() -> int:
             import shutil
             shutil.rmtree(graph)  # an interrupted live run starts over
         _fcev('run', headline, '--out', str(graph), '--mode', 'lockstep')
-    _fcev('analyze', str(offline), '--window', '0', '200')
-    _fcev('analyze', str(graph), '--window', '0', '200', '--compare', str(offline))
+    _fcev('analyze', str(offline), '--window', '0', '200', '--compare', str(graph))
     print('\nreports:')
-    for path in (out, offline, graph):
+    for path in (out, offline):
         print(f'  {path / "report" / "report.html"}')
     return 0
 

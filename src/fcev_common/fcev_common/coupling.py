@@ -49,6 +49,10 @@ class CouplingReceiver:
     def accept(self, msg: Any, arrival_ns: int) -> bool:
         """Take ``msg`` if it is valid and newer; return whether it was taken."""
         self.received += 1
+        # gaps first: a dropped invalid sample is counted as invalid, not also as a gap
+        if self.last_seq >= 0 and msg.seq > self.last_seq + 1:
+            self.gaps += msg.seq - self.last_seq - 1
+        self.last_seq = max(self.last_seq, msg.seq)
         vals = [getattr(msg, f) for f in self.fields]
         if not all(math.isfinite(v) for v in vals):
             self.invalid += 1
@@ -57,9 +61,6 @@ class CouplingReceiver:
         if stamp <= self.last_stamp_ns:
             self.late += 1
             return False
-        if self.last_seq >= 0 and msg.seq > self.last_seq + 1:
-            self.gaps += msg.seq - self.last_seq - 1
-        self.last_seq = msg.seq
         self.last_stamp_ns = stamp
         self.last_arrival_ns = arrival_ns
         self.last_delay_ns = arrival_ns - stamp

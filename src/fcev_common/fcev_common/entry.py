@@ -1,11 +1,13 @@
 """Entry point of every node executable: ``--help``, clean start-up errors, clean exit."""
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
@@ -21,7 +23,8 @@ def run_nodes(executable: str, summary: str, params: Sequence[Param],
     ``--help`` prints the usage and the parameters. A :class:`ConfigError` (or a
     ``ValueError`` from a model's parameter check) at start-up prints one line naming
     the parameter and stops with exit code 2. Nodes with a ``close()`` method get it
-    called on every way out (Ctrl-C, SIGTERM via rclpy's signal handling, errors).
+    called on every way out (SIGINT/Ctrl-C, SIGTERM, a node shutting the context
+    down, errors).
     """
     args = list(sys.argv if argv is None else argv)
     plain = remove_ros_args(args)
@@ -29,7 +32,15 @@ def run_nodes(executable: str, summary: str, params: Sequence[Param],
         print(f'usage: {executable} [--ros-args [-p NAME:=VALUE]... [--params-file FILE]'
               f' [-r FROM:=TO]...]\n\n{summary}\n\nparameters:\n{describe(params)}')
         return 0
-    rclpy.init(args=args)
+    stop: list[int] = []
+
+    def request_stop(signum: int, frame: object) -> None:
+        stop.append(signum)
+
+    # Own handlers: a signal only sets a flag that the spin loop checks between callbacks,
+    # so it never interrupts rclpy inside a callback or while it builds a wait set.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     nodes: list[Node] = []
     try:
         try:
@@ -40,8 +51,9 @@ def run_nodes(executable: str, summary: str, params: Sequence[Param],
         executor = SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
         pass
     finally:
         for node in nodes:
@@ -50,4 +62,6 @@ def run_nodes(executable: str, summary: str, params: Sequence[Param],
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0

@@ -158,6 +158,8 @@ class Stepper:
 
     # -- internals -----------------------------------------------------------
     def _report(self, k: int, t_ns: int) -> None:
+        if not self._lockstep:
+            return  # only the lock-step clock and subscribers read the reports
         msg = StepDone(node=self.name, step=k, topics=list(self._counts),
                        counts=list(self._counts.values()))
         msg.header.stamp = ns_to_time(t_ns)

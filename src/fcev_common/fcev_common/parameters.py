@@ -100,7 +100,9 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
         try:
             value = node.declare_parameter(p.name, default, desc).value
         except (InvalidParameterValueException, InvalidParameterTypeException):
-            raise ConfigError(f'parameter {p.name}: must be {p.allowed()} '
+            given = getattr(node, '_parameter_overrides', {}).get(p.name)
+            shown = '' if given is None else f' = {given.value!r}'
+            raise ConfigError(f'parameter {p.name}{shown}: must be {p.allowed()} '
                               f'({p.description})') from None
         values[p.name] = _checked(p, kind, value)
     return values

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import time
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -88,6 +89,9 @@ PARAMETERS = (
           choices=('reliable', 'best_effort')),
     Param('statistics_period_s', 1.0, 'Period of /link/statistics and /diagnostics [s].',
           low=0.01, high=3600.0),
+    Param('wake_lead_s', 0.002, 'Wall clock only: the delivery timer wakes this much early '
+          'and the relay then sleeps to the exact arrival time, so executor latency does not '
+          'add to the delay [s].', low=0.0, high=0.05),
     Param('delay_window', 100000, 'Number of recent delays kept for the percentiles [-].',
           low=10, high=10_000_000),
 ) + _link_params('site1_to_site2') + _link_params('site2_to_site1')
@@ -151,6 +155,9 @@ class DelayRelayNode(Node):
         self._window = p['delay_window']
         self._dirs: dict[str, _Direction] = {}
         self._lockstep = p['lockstep']
+        # Sleeping to the arrival time is only right when the node clock is the wall clock.
+        sim_time = self.get_parameter('use_sim_time').value
+        self._lead_ns = 0 if (self._lockstep or sim_time) else round(p['wake_lead_s'] * 1e9)
         # Paced and wall-clock runs need no steps: each direction delivers on its timer.
         self._stepper = (Stepper(self, step_period_ns=self._dt_ns, lockstep=True,
                                  step=self._on_step) if self._lockstep else None)
@@ -251,10 +258,14 @@ class DelayRelayNode(Node):
             return
         d.armed_ns = d.pending[0][0]
         now_ns = self.get_clock().now().nanoseconds
-        d.timer.timer_period_ns = max(d.armed_ns - now_ns, 1000)
+        d.timer.timer_period_ns = max(d.armed_ns - self._lead_ns - now_ns, 1000)
         d.timer.reset()
 
     def _on_due(self, d: _Direction) -> None:
+        if self._lead_ns and d.pending:
+            wait_ns = d.pending[0][0] - self.get_clock().now().nanoseconds
+            if 0 < wait_ns <= self._lead_ns:
+                time.sleep(wait_ns * 1e-9)  # wall clock == node clock here (no sim time)
         self._deliver_due(d, self.get_clock().now().nanoseconds)
         self._rearm(d)
 
