@@ -14,12 +14,15 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 
 import rclpy
 from fcev_common import qos
 from fcev_msgs.msg import Site1Coupling, Site2Coupling
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 TYPES = {'Site1Coupling': (Site1Coupling, ('torque_demand', 'source_power')),
          'Site2Coupling': (Site2Coupling, ('vehicle_speed', 'power_request'))}
@@ -32,7 +35,11 @@ def main() -> int:
     parser.add_argument('--rate-hz', type=float, default=100.0)
     parser.add_argument('--invalid-every', type=int, default=0)
     args = parser.parse_args()
-    rclpy.init()
+    # A signal only sets a flag, so a tick is never cut between publish and log.
+    stop: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: stop.append(signum))
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node('coupling_publisher')
     pubs = []
     for spec in args.topics:
@@ -57,10 +64,13 @@ def main() -> int:
 
     node.create_timer(1.0 / args.rate_hz, tick)
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        while not stop:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    except ExternalShutdownException:
         pass
     finally:
+        for pub, _, _ in pubs:  # reliable: the last samples reach the receivers before exit
+            pub.wait_for_all_acked(Duration(seconds=2.0))
         log.close()
         node.destroy_node()
         rclpy.try_shutdown()

@@ -42,6 +42,12 @@ def test_physics_checks_hold_in_every_run_of_the_matrix(paper, record_property):
     for b, run in enumerate(result.runs):
         if run.compensator.kind == "none" or run.delay_s["site2_to_site1"] == 0.0:
             assert errors["bus_energy"][b] < 1e-3, run.id
+    # per site, in every run (with compensation site 1 serves the *estimated* request, so
+    # the cross-site balance above is the coupling error, reported as bus_energy_error):
+    # site 1 delivers exactly what it was asked for, P_fc + P_bat = p_req,rx - unserved
+    source = result.total("fc_energy") + result.total("battery_energy")
+    served = result.total("requested_energy") - result.total("unserved_energy")
+    assert np.all(np.abs(source - served) <= 1e-9 * result.total("requested_abs"))
     # without compensation every delay still drives the cycle's 23.27 km (0.5 %)
     none = [b for b, r in enumerate(result.runs) if r.compensator.kind == "none"]
     assert_allclose(result.final("site2.distance")[none], wltc_class3b().distance_m(), rtol=5e-3)
