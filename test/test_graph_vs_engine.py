@@ -82,7 +82,7 @@ def test_lockstep_graph_equals_offline_engine(both, run_id):
     for topic in STATE_TOPICS:
         engine = _by_stamp(offline / 'bags' / run_id, topic)
         graph = _by_stamp(live / 'bags' / run_id, topic)
-        assert len(graph) >= 10 * (len(engine) - 1), f'{topic}: graph publishes every step'
+        assert sorted(graph) == sorted(engine), f'{topic}: same recording grid'
         for stamp, fields in engine.items():
             assert stamp in graph, f'{topic}: graph has no message stamped {stamp} ns'
             assert graph[stamp] == fields, f'{topic} at {stamp * 1e-9:.2f} s'

@@ -16,6 +16,7 @@ from __future__ import annotations
 import importlib
 import os
 import shutil
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,6 +32,9 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 __all__ = ['BagSink', 'RecorderNode', 'main']
 
+#: header.stamp after the 4-byte CDR encapsulation (byte 1: 1 little-, 0 big-endian)
+_STAMP = {1: struct.Struct('<iI'), 0: struct.Struct('>iI')}
+
 PARAMETERS = (
     Param('bag_path', '', 'Directory of the bag to write; must not exist [path].'),
     Param('topics', [''], 'Topics to record; [""] records every topic discovered [-].'),
@@ -39,6 +43,10 @@ PARAMETERS = (
     Param('flush_period_s', 1.0, 'Wall time between flushes to disk [s].', low=0.05, high=60.0),
     Param('discovery_period_s', 0.1, 'Wall time between topic discovery passes [s].',
           low=0.01, high=10.0),
+    Param('decimate_period_s', 0.0, 'Record only the messages of decimated_topics whose '
+          'header stamp is a multiple of this period (the offline engine\'s recording '
+          'period); 0 records every message [s].', low=0.0, high=3600.0),
+    Param('decimated_topics', [''], 'Topics that decimate_period_s applies to [-].'),
     Param('lockstep', False, 'Step with the lock-step graph (exact log times) [-].'),
     Param('step_period_s', 0.01, 'Lock-step: step period [s].', low=1e-4, high=1.0),
     Param('stepping_nodes', ['/site1', '/site2'], 'Lock-step: nodes whose messages are '
@@ -163,6 +171,8 @@ class RecorderNode(Node):
             raise ConfigError('parameter bag_path is empty: give the bag directory to write')
         self._sink = BagSink(Path(p['bag_path']))
         self._wanted = [t for t in p['topics'] if t]
+        self._decimate_ns = round(p['decimate_period_s'] * 1e9)
+        self._decimated = {t for t in p['decimated_topics'] if t} if self._decimate_ns else set()
         self._exclude = set(p['exclude'])
         self._subs: dict[str, object] = {}
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -214,15 +224,27 @@ class RecorderNode(Node):
             self._stepper.add_input(name, publishers, lag=0)
             callback = (lambda data, name=name: self._stepper.receive(name, data))
         else:
-            callback = (lambda data, name=name: self._sink.write(
+            callback = (lambda data, name=name: self._write(
                 name, self.get_clock().now().nanoseconds, data))
         self._subs[name] = self.create_subscription(_message_class(msgtype), name, callback,
                                                     profile, raw=True)
 
+    def _keep(self, name: str, data: bytes) -> bool:
+        """Whether a serialized message of ``name`` is on the recording grid."""
+        if name not in self._decimated:
+            return True
+        # CDR: 4-byte encapsulation, then header.stamp (int32 sec, uint32 nanosec)
+        sec, nanosec = _STAMP[data[1] & 1].unpack_from(data, 4)
+        return (sec * 1_000_000_000 + nanosec) % self._decimate_ns == 0
+
+    def _write(self, name: str, log_time_ns: int, data: bytes) -> None:
+        if self._keep(name, data):
+            self._sink.write(name, log_time_ns, data)
+
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
         for name, items in released.items():
             for data in items:
-                self._sink.write(name, t_ns, data)
+                self._write(name, t_ns, data)
 
     def close(self) -> None:
         self._sink.close()
