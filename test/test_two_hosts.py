@@ -34,6 +34,9 @@ DELAY_12_S = 0.25
 SEGMENT_S = 60.0
 #: Median extra delay allowed over the injected one [s] (delay line, DDS, Python).
 EXTRA_MEDIAN_S = 0.005
+#: The same for the real nodes, whose executors also add their wake-up latency [s]
+#: (measured 2.4 ms idle, up to 4.9 ms with the machine loaded).
+EXTRA_MEDIAN_NODES_S = 0.010
 
 PROBE = '''
 """Publish a stamped Header at 50 Hz, or print the delays (arrival - stamp) received."""
@@ -173,7 +176,7 @@ def test_coupling_samples_arrive_with_the_link_delay(wltc_run, in_topic, out_top
     extra_median = np.median(steady) - DELAY_12_S
     print(f"{in_topic}: median one-way delay {np.median(steady) * 1e3:.2f} ms "
           f"(p95 {np.percentile(steady, 95) * 1e3:.1f} ms) over {steady.size} samples")
-    assert 0.0 <= extra_median < EXTRA_MEDIAN_S
+    assert 0.0 <= extra_median < EXTRA_MEDIAN_NODES_S
     assert result.link_stats["a_to_b"]["dropped"] == result.link_stats["b_to_a"]["dropped"] == 0
 
 
