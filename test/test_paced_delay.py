@@ -9,11 +9,14 @@ lost from the first one on, and once the link is up (samples stamped after the p
 seen both directions flowing) the 99th percentile of ``|delay - 0.25 s|`` must be
 within 6 ms. The figures are printed (``pytest -s``), with the CPU share of each node.
 
-The target of the ROS graph issue is 2 ms at p99. On this 2-core machine the rclpy relay
-reaches 1.8-2.4 ms when the machine is otherwise idle (median excess 0.6-0.9 ms:
-timer wake-up, a synchronous reliable publish of about 0.5 ms, loopback transport) and
-3.5-3.9 ms inside the full test suite, so the test guards 6 ms, and the 2 ms target
-stays open.
+The target of the ROS graph issue is 2 ms at p99. The relay delivers from a thread that
+sleeps to each arrival time and starts the publish early by its running duration. On
+this 2-core machine, with nothing else running, the 99th percentile of |delay - 250 ms|
+is 1.5-2.1 ms at the receiver's middleware (the reception time DDS stamps) and
+2.4-3.5 ms in the probe's callback, which adds the probe's own executor latency (the
+median excess is 0.25-0.8 ms). The machine's timing is noisy, though: in some runs,
+with no more load of ours, the tail reached 20-57 ms. So the test guards 6 ms on the
+callback time and prints both figures.
 """
 from __future__ import annotations
 
@@ -82,8 +85,6 @@ def test_wall_clock_relay_delay_is_250ms_within_2ms_and_lossless(tmp_path, ros_e
         for node, (package, exe) in NODES.items():
             file = np_.write_params(tmp_path / f'{node}.yaml', node, params[node])
             args = ['-r', f'__node:={node}', '--params-file', str(file)]
-            if node in ('site1', 'site2'):  # as in fcev run: the sites consume the estimate
-                args += ['-r', f'/{node}/coupling/in:=/{node}/coupling/estimate']
             procs.node(node, package, exe, *args)
             if node == 'observer_site2':  # relay up before the sites send
                 procs.wait_for(ready, timeout_s=60.0)

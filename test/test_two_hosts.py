@@ -6,10 +6,15 @@ UDPv4 only, static peers and no multicast. The tests check that
 
 * the link adds exactly the configured one-way delay per direction to a DDS message
   (two tiny rclpy processes, stamps on the ROS wall clock that both namespaces share);
-* the FCEV graph (site, observer, recorder per host; wall clock; no relay; compensator
-  ``none``) drives 60 s of WLTC across the link with a 250 ms one-way delay: the delay
-  measured from the stamps of ``/site2/coupling/in`` is 250 ms plus a few ms, no
-  coupling sample is lost, and the vehicle covers the cycle's distance.
+* the FCEV graph (site, observer, recorder per host; wall clock, one common start; no
+  relay; sliding observers, lambda 0.5) drives 300 s of WLTC across the link with a
+  250 ms one-way delay: the delays measured from the stamps (bag and observers) are
+  250 ms plus a few ms, no coupling sample is lost, and energies and normalised
+  indicators agree with the relay-emulated run of the same configuration;
+* cutting the link for 2 s: both sites detect it within the timeout plus one step,
+  report ERROR on ``/diagnostics``, enter their safe states (site 1: torque demand
+  ramped to zero, fuel cell idle; site 2: brake), recover when the link returns, and the
+  bag holds the whole episode.
 
 Needs root (namespaces, TAP devices); skipped otherwise.
 """
@@ -31,7 +36,6 @@ if _REASON is not None:
 
 NS = 1_000_000_000
 DELAY_12_S = 0.25
-SEGMENT_S = 60.0
 #: Median extra delay allowed over the injected one [s] (delay line, DDS, Python).
 EXTRA_MEDIAN_S = 0.005
 #: The same for the real nodes, whose executors also add their wake-up latency [s]
@@ -137,21 +141,62 @@ def test_link_adds_the_configured_one_way_delay(probe_delays, name, nominal_s, s
         assert link_stats[stats_key]["dropped"] == 0
 
 
-@pytest.fixture(scope="module")
-def wltc_run(tmp_path_factory):
+# -- the FCEV graph across the link ------------------------------------------------------
+
+#: WLTC medium phase from 589 s (car at rest at the start), 300 s.
+CYCLE = {"name": "wltc_class3b", "start_s": 589.0, "end_s": 889.0}
+SEGMENT_S = 300.0
+DT = 0.01
+DT_NS = 10_000_000
+#: Link timeout of the sites [s] (their default) and safe-state ramp of site 1 [s].
+TIMEOUT_S = 0.5
+RESUME_S = 0.5
+RAMP_S = 1.0
+DECEL = 2.0
+
+
+def _experiment(end_s: float):
     from fcev_bringup.experiment import parse_experiment
 
-    experiment = parse_experiment({
+    return parse_experiment({
         "name": "two_hosts",
-        "cycle": {"name": "wltc_class3b", "end_s": SEGMENT_S},
-        "step_s": 0.01,
+        "cycle": {**CYCLE, "end_s": end_s},
+        "step_s": DT,
+        "recording_period_s": 0.1,
         "link": {"model": "constant", "delay_s": DELAY_12_S},
-        "compensation": [{"compensator": "none"}],
+        "compensation": [{"compensator": "none"}, {"compensator": "sliding", "lambda": 0.5}],
+        "extra": [{"delay_s": 0.0, "compensator": "none"}],
     })
-    run = experiment.runs[0]
+
+
+def _run_id(experiment, delay_s: float, kind: str) -> object:
+    for run in experiment.runs:
+        if run.compensator.kind == kind and run.delay_s["site1_to_site2"] == delay_s:
+            return run
+    raise KeyError((delay_s, kind))
+
+
+def _steps(samples, start_ns: int) -> tuple[np.ndarray, list]:
+    """Step index (from the common start) of every sample, and the messages."""
+    k = np.array([(_stamp(m) - start_ns) / DT_NS for _, m in samples])
+    assert_allclose(k, np.round(k), atol=1e-6)  # stamps on the common grid
+    return np.round(k).astype(np.int64), [m for _, m in samples]
+
+
+@pytest.fixture(scope="module")
+def wltc_run(tmp_path_factory):
+    """300 s across the namespaces, 250 ms each way, sliding observers (lambda 0.5)."""
+    from fcev_bringup.engine import simulate
+
+    experiment = _experiment(CYCLE["end_s"])
+    run = _run_id(experiment, DELAY_12_S, "sliding")
     out = tmp_path_factory.mktemp("two_hosts")
     result = run_two_hosts(experiment, run, out, DELAY_12_S, SEGMENT_S)
-    return experiment, result, _read(result.bag)
+    # The same configuration with the relay's link emulation (the offline engine runs the
+    # relay's link and the nodes' kernels; test_graph_vs_engine: identical to the
+    # lock-step graph with the delay_relay node), and its references.
+    reference = simulate(experiment)
+    return experiment, result, _read(result.bag), reference
 
 
 @pytest.mark.parametrize(("in_topic", "out_topic"), [
@@ -159,45 +204,233 @@ def wltc_run(tmp_path_factory):
     ("/site1/coupling/in", "/site2/coupling/out"),
 ], ids=["site1_to_site2", "site2_to_site1"])
 def test_coupling_samples_arrive_with_the_link_delay(wltc_run, in_topic, out_topic):
-    _, result, data = wltc_run
+    _, result, data, _ = wltc_run
     received = data[in_topic]
     arrival_ns = np.array([t for t, _ in received])
     delay_s = (arrival_ns - np.array([_stamp(m) for _, m in received])) / NS
     seqs = np.array([m.seq for _, m in received])
     # Reliable coupling across the link: every sample from step 0 on, in order, none lost.
     np.testing.assert_array_equal(seqs, np.arange(seqs.size))
-    sent = {m.seq for _, m in data[out_topic]}
-    assert set(seqs.tolist()) <= sent and seqs.size >= len(sent) - 200
-    # The samples published before the receiver matched come in one burst (late,
-    # transient-local history); the delay is measured on the rest.
-    steady = delay_s[np.searchsorted(arrival_ns, arrival_ns[0] + 5 * NS):]
-    assert steady.size > 0.5 * SEGMENT_S / 0.01
-    assert steady.min() >= DELAY_12_S - 5e-4
-    extra_median = np.median(steady) - DELAY_12_S
-    print(f"{in_topic}: median one-way delay {np.median(steady) * 1e3:.2f} ms "
-          f"(p95 {np.percentile(steady, 95) * 1e3:.1f} ms) over {steady.size} samples")
+    assert seqs.size >= SEGMENT_S / DT
+    # Common start: the receivers were matched before step 0, so even the first
+    # samples arrive one link delay after their stamp.
+    assert delay_s.min() >= DELAY_12_S - 5e-4
+    extra_median = np.median(delay_s) - DELAY_12_S
+    print(f"{in_topic}: one-way delay median {np.median(delay_s) * 1e3:.2f} ms, "
+          f"p99 {np.percentile(delay_s, 99) * 1e3:.1f} ms, max {delay_s.max() * 1e3:.1f} ms "
+          f"over {delay_s.size} samples")
     assert 0.0 <= extra_median < EXTRA_MEDIAN_NODES_S
     assert result.link_stats["a_to_b"]["dropped"] == result.link_stats["b_to_a"]["dropped"] == 0
 
 
-def test_vehicle_drives_the_cycle_segment_across_the_link(wltc_run):
-    from fcev_site1.cycle import load_cycle
+@pytest.mark.parametrize("site", ["site1", "site2"])
+def test_observers_measure_the_injected_delay(wltc_run, site):
+    _, _, data, _ = wltc_run
+    status = [m for _, m in data[f"/{site}/observer/status"]]
+    flowing = [m for m in status if m.samples > 0]
+    steady = np.array([m.delay for m in flowing[3:]])  # after the delay filter (1 s) settles
+    print(f"observer {site}: measured delay {np.median(steady) * 1e3:.2f} ms "
+          f"[{steady.min() * 1e3:.2f}, {steady.max() * 1e3:.2f}]")
+    assert steady.size >= SEGMENT_S / 1.0 - 20
+    assert np.all(steady >= DELAY_12_S - 5e-4)
+    assert np.median(steady) - DELAY_12_S < EXTRA_MEDIAN_NODES_S
+    assert all(m.stable and m.gaps == 0 and m.invalid == 0 for m in status)
 
-    experiment, result, data = wltc_run
-    assert result.complete, "site 1 did not step the whole segment in the allowed wall time"
-    dt = experiment.step_s
-    n_steps = round(SEGMENT_S / dt)
-    out1 = data["/site1/coupling/out"]
-    last = {m.seq: _stamp(m) for _, m in out1}
-    assert max(last) >= n_steps - 1, "site 1 did not drive the whole segment"
-    t_end = last[n_steps - 1]
-    vehicle = data["/site2/vehicle/state"]
-    stamps = np.array([_stamp(m) for _, m in vehicle])
-    distance = np.array([m.distance for _, m in vehicle])
-    # Distance when the last torque demand of the segment has crossed the link.
-    driven_m = distance[min(np.searchsorted(stamps, t_end + round(DELAY_12_S * NS)), distance.size - 1)]
-    _, v = load_cycle("wltc_class3b").on_grid(dt)
-    cycle_m = float(np.sum(v[:n_steps]) * dt)
-    print(f"distance driven {driven_m:.1f} m, cycle segment {cycle_m:.1f} m")
-    assert driven_m > 0.0
-    assert_allclose(driven_m, cycle_m, rtol=0.05)
+
+def test_sites_keep_the_step_rate(wltc_run):
+    """Both sites step on the common grid with every step published once."""
+    _, result, data, _ = wltc_run
+    start_ns = round(result.start_time_s * NS)
+    for topic in ("/site1/coupling/out", "/site2/coupling/out"):
+        k, msgs = _steps(data[topic], start_ns)
+        np.testing.assert_array_equal(k, np.arange(k.size))
+        np.testing.assert_array_equal([m.seq for m in msgs], k)
+        assert k.size >= SEGMENT_S / DT
+
+
+def _two_host_totals(data, start_ns: int, n: int) -> dict[str, float]:
+    k_fc, fc = _steps(data["/site1/fuel_cell/state"], start_ns)
+    k_bp, bp = _steps(data["/site1/battery/power"], start_ns)
+    k_v, veh = _steps(data["/site2/vehicle/state"], start_ns)
+    assert k_fc[n] == n and k_bp[n - 1] == n - 1 and k_v[n] == n
+    return {
+        "h2_consumed_g": fc[n].h2_consumed * 1e3,
+        "fc_energy_kj": sum(m.power for m in fc[:n]) * DT / 1e3,
+        "battery_energy_kj": sum(m.power for m in bp[:n]) * DT / 1e3,
+        "distance_m": veh[n].distance,
+    }
+
+
+def test_energies_agree_with_the_relay_emulated_run(wltc_run):
+    from fcev_bringup.engine import run_summary
+
+    experiment, result, data, reference = wltc_run
+    run = _run_id(experiment, DELAY_12_S, "sliding")
+    n = round(SEGMENT_S / DT)
+    assert result.complete
+    ours = _two_host_totals(data, round(result.start_time_s * NS), n)
+    relay = run_summary(reference, reference.index(run.id))
+    for key, value in ours.items():
+        print(f"{key}: two hosts {value:.3f}, relay-emulated {relay[key]:.3f} "
+              f"({(value / relay[key] - 1) * 100:+.3f} %)")
+    for key in ("h2_consumed_g", "fc_energy_kj", "battery_energy_kj", "distance_m"):
+        assert_allclose(ours[key], relay[key], rtol=0.01, err_msg=key)
+
+
+@pytest.mark.parametrize(("topic", "field", "name"), [
+    ("/site2/vehicle/state", "speed", "site2.vehicle_speed"),
+    ("/site1/coupling/out", "torque_demand", "site1.torque_demand"),
+    ("/site2/coupling/out", "power_request", "site2.power_request"),
+], ids=["vehicle_speed", "torque_demand", "power_request"])
+def test_normalised_indicator_agrees_with_the_relay_emulated_run(wltc_run, topic, field, name):
+    from fcev_analysis.indicators import normalized_indicator
+
+    experiment, result, data, reference = wltc_run
+    every = reference.record_every
+    n_rec = reference.n_records
+    time_s = np.arange(n_rec) * every * DT
+    runs = {"sliding": (DELAY_12_S, "sliding"), "none": (DELAY_12_S, "none"), "ideal": (0.0, "none")}
+    ref = {key: reference.signal(name)[reference.index(_run_id(experiment, *run).id), :n_rec]
+           for key, run in runs.items()}
+    k, msgs = _steps(data[topic], round(result.start_time_s * NS))
+    values = np.array([getattr(m, field) for m in msgs])
+    ours = values[np.searchsorted(k, np.arange(n_rec) * every)]
+    _, pn_ours = normalized_indicator(ours, ref["ideal"], ref["none"], time_s)
+    _, pn_relay = normalized_indicator(ref["sliding"], ref["ideal"], ref["none"], time_s)
+    print(f"{name}: p_n two hosts {pn_ours:.4f}, relay-emulated {pn_relay:.4f}")
+    assert abs(pn_ours - pn_relay) <= 0.05
+
+
+# -- a 2 s link cut: detection, safe state, recovery -------------------------------------
+
+#: diagnostic_msgs/DiagnosticStatus level as read from a bag
+ERROR = 2
+CUT_END_S = 639.0      # 50 s segment; the car drives at 47 km/h when the link is cut
+CUT_AT_S = 30.0
+CUT_LENGTH_S = 2.0
+#: Longest time from the link's return to the sites' "link up" [s] (measured 1.6-2.5 s).
+RECOVERY_MAX_S = 4.0
+
+
+@pytest.fixture(scope="module")
+def cut_run(tmp_path_factory):
+    experiment = _experiment(CUT_END_S)
+    run = _run_id(experiment, DELAY_12_S, "sliding")
+    out = tmp_path_factory.mktemp("two_hosts_cut")
+    result = run_two_hosts(experiment, run, out, DELAY_12_S, CUT_END_S - CYCLE["start_s"],
+                           link_cut=(CUT_AT_S, CUT_LENGTH_S))
+    return experiment, result, _read(result.bag)
+
+
+def _link_diagnostics(data, site: str) -> list[tuple[int, object]]:
+    out = []
+    for _, msg in data["/diagnostics"]:
+        for status in msg.status:
+            if status.name == f"{site}: link":
+                out.append((_stamp(msg), status))
+    return out
+
+
+def _value(status, key: str) -> str:
+    return next(kv.value for kv in status.values if kv.key == key)
+
+
+@pytest.mark.parametrize("site", ["site1", "site2"])
+def test_link_cut_is_detected_within_the_timeout_plus_one_step(cut_run, site):
+    _, result, data = cut_run
+    cut_s, restore_s = result.cut_times_s
+    assert_allclose(cut_s - result.start_time_s, CUT_AT_S, atol=0.01)
+    assert_allclose(restore_s - cut_s, CUT_LENGTH_S, atol=0.01)
+    diags = _link_diagnostics(data, site)
+    errors = [(t, s) for t, s in diags if s.level == ERROR]
+    assert errors, f"{site} never reported the link down"
+    _, first = errors[0]
+    silent_since = float(_value(first, "silent_since_s"))
+    down_since = float(_value(first, "down_since_s"))
+    print(f"{site}: last sample {silent_since - cut_s:+.3f} s after the cut, down "
+          f"{down_since - silent_since:.3f} s after it")
+    # the last sample before the outage was sent within a step before the cut
+    assert -DT - 0.003 <= silent_since - cut_s - DELAY_12_S <= 0.03
+    # detection: within the timeout plus one step (plus the node's wake-up latency)
+    assert TIMEOUT_S < down_since - silent_since <= TIMEOUT_S + DT + 0.003
+    assert int(_value(errors[-1][1], "outages")) == 1
+    # recovery: OK again, after the samples have flowed for the resume time
+    ok_after = [(t, s) for t, s in diags if t > errors[-1][0] and s.level != ERROR]
+    assert ok_after, f"{site} did not report the link up again"
+    back_s = ok_after[0][0] / NS
+    print(f"{site}: up again {back_s - restore_s:.3f} s after the link returned")
+    # the backlog sent during the cut is repaired first (reliable, in order, a round trip
+    # per repair), then fresh samples must flow for the resume time
+    assert DELAY_12_S + RESUME_S - 0.02 <= back_s - restore_s <= RECOVERY_MAX_S
+    assert _value(ok_after[-1][1], "state") == "up"
+
+
+def _episode(result, data, site: str) -> tuple[int, int]:
+    """Steps (from the start) of entering and leaving the safe state."""
+    start_ns = round(result.start_time_s * NS)
+    diags = _link_diagnostics(data, site)
+    down = next(s for _, s in diags if s.level == ERROR)
+    enter = round((float(_value(down, "down_since_s")) * NS - start_ns) / DT_NS)
+    up_t = next(t for t, s in diags if t > round(float(_value(down, "down_since_s")) * NS)
+                and s.level != ERROR)
+    leave = (up_t - start_ns) // DT_NS
+    return enter, leave
+
+
+def test_site1_safe_state_ramps_torque_to_zero_and_idles_the_fuel_cell(cut_run):
+    experiment, result, data = cut_run
+    start_ns = round(result.start_time_s * NS)
+    enter, leave = _episode(result, data, "site1")
+    k, out = _steps(data["/site1/coupling/out"], start_ns)
+    torque = np.array([m.torque_demand for m in out])
+    k_fc, fc = _steps(data["/site1/fuel_cell/state"], start_ns)
+    command = np.array([m.power_command for m in fc])
+    ramp = round(RAMP_S / DT)
+    t0 = torque[enter - 1]
+    print(f"site1: safe state steps {enter}..{leave}, torque demand at entry {t0:.1f} N m")
+    assert abs(t0) > 50.0  # the car was driving
+    # linear ramp to zero over RAMP_S, then zero until the link is back
+    expected = t0 * np.clip(1.0 - (np.arange(enter, leave) - enter) * DT / RAMP_S, 0.0, None)
+    assert_allclose(torque[enter:leave], expected, atol=1e-6)
+    assert np.all(torque[enter + ramp:leave] == 0.0)
+    from fcev_site1.site import load_site1_params
+
+    assert np.all(command[enter:leave] == load_site1_params().fuel_cell.min_power_w)
+    # after the safe state the driver drives again
+    assert np.any(np.abs(torque[leave + 1:leave + 200]) > 50.0)
+
+
+def test_site2_safe_state_brakes_and_resumes(cut_run):
+    _, result, data = cut_run
+    start_ns = round(result.start_time_s * NS)
+    enter, leave = _episode(result, data, "site2")
+    k, veh = _steps(data["/site2/vehicle/state"], start_ns)
+    speed = np.array([m.speed for m in veh])
+    accel = np.array([m.acceleration for m in veh])
+    print(f"site2: safe state steps {enter}..{leave}: speed {speed[enter]:.2f} -> "
+          f"{speed[leave]:.2f} m/s")
+    assert speed[enter] > 5.0
+    moving = speed[enter:leave] > 0.0
+    assert np.all(accel[enter:leave][moving] <= -DECEL * 0.999)
+    assert_allclose(speed[enter] - speed[leave - 1], DECEL * (leave - 1 - enter) * DT, rtol=0.15)
+    # recovery: the vehicle accelerates again towards the cycle
+    assert np.max(speed[leave:leave + 500]) > speed[leave] + 1.0
+
+
+def test_bag_holds_the_whole_episode(cut_run):
+    _, result, data = cut_run
+    start_ns = round(result.start_time_s * NS)
+    n = round((CUT_END_S - CYCLE["start_s"]) / DT)
+    for topic in ("/site1/coupling/out", "/site2/coupling/out", "/site1/fuel_cell/state",
+                  "/site1/battery/power", "/site1/driver/state", "/site2/vehicle/state",
+                  "/site2/motor/state"):
+        k, _ = _steps(data[topic], start_ns)
+        np.testing.assert_array_equal(k[:n], np.arange(n), err_msg=topic)
+    # the samples sent while the link was cut arrive after it returns (reliable,
+    # retransmitted from the writer's history): none is missing at the receivers
+    for topic in ("/site1/coupling/in", "/site2/coupling/in"):
+        seqs = np.array([m.seq for _, m in data[topic]])
+        np.testing.assert_array_equal(seqs, np.arange(seqs.size), err_msg=topic)
+        assert seqs.size >= n
+    lost = result.link_stats["a_to_b"]["cut"] + result.link_stats["b_to_a"]["cut"]
+    assert lost > 2 * CUT_LENGTH_S / DT  # the cut did cut: at least the coupling samples

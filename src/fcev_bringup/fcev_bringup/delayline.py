@@ -25,7 +25,9 @@ Run as a program (root only)::
         --delay-ms 250 [--delay-back-ms 250]
 
 It prints ``ready`` once both devices are in their namespaces, relays until SIGINT or
-SIGTERM, and prints one line of JSON statistics at exit.
+SIGTERM, and prints one line of JSON statistics at exit. SIGUSR1 cuts the link (every
+frame sent into it is lost, both directions; frames already on the way still arrive,
+as on a real path), SIGUSR2 restores it.
 """
 
 from __future__ import annotations
@@ -104,6 +106,8 @@ class DirectionStats:
         Frames and bytes delivered [-], [B].
     dropped : int
         Frames the receiving device refused (queue full) [-].
+    cut : int
+        Frames lost because the link was cut [-].
     late_max_ns : int
         Largest delivery time minus due time [ns].
     late_sum_ns : int
@@ -113,12 +117,13 @@ class DirectionStats:
     frames: int = 0
     bytes: int = 0
     dropped: int = 0
+    cut: int = 0
     late_max_ns: int = 0
     late_sum_ns: int = 0
 
     def as_dict(self) -> dict[str, float]:
         mean = self.late_sum_ns / self.frames if self.frames else 0.0
-        return {"frames": self.frames, "bytes": self.bytes, "dropped": self.dropped,
+        return {"frames": self.frames, "bytes": self.bytes, "dropped": self.dropped, "cut": self.cut,
                 "late_mean_ms": mean / _NS_PER_MS, "late_max_ms": self.late_max_ns / _NS_PER_MS}
 
 
@@ -152,6 +157,9 @@ class DelayLine:
         self._dirs = {fd_a: _Direction(fd_a, fd_b, delay_ab_ns), fd_b: _Direction(fd_b, fd_a, delay_ba_ns)}
         self._max_queued = int(max_queued)
         self.overflow = 0
+        #: While True every frame sent into the link is lost (:meth:`run`: SIGUSR1/SIGUSR2).
+        self.cut = False
+        self.cuts: list[tuple[int, int]] = []
 
     @property
     def stats(self) -> dict[str, dict[str, float]]:
@@ -160,7 +168,12 @@ class DelayLine:
         return {"a_to_b": a.stats.as_dict(), "b_to_a": b.stats.as_dict()}
 
     def run(self, stop_fd: int) -> None:
-        """Relay until ``stop_fd`` becomes readable."""
+        """Relay until ``stop_fd`` delivers a byte other than SIGUSR1/SIGUSR2.
+
+        ``stop_fd`` is the read end of the signal wake-up pipe
+        (:func:`signal.set_wakeup_fd`): each byte is a signal number. SIGUSR1 cuts the
+        link, SIGUSR2 restores it; the times are kept in :attr:`cuts` (monotonic ns).
+        """
         ep = select.epoll()
         try:
             for fd in self._dirs:
@@ -174,10 +187,25 @@ class DelayLine:
                 events = ep.poll(timeout)
                 for fd, _ in events:
                     if fd == stop_fd:
-                        return
+                        if not self._control(os.read(stop_fd, 64)):
+                            return
+                        continue
                     self._read(self._dirs[fd])
         finally:
             ep.close()
+
+    def _control(self, signals: bytes) -> bool:
+        """Apply the signals received; False when one of them asks to stop."""
+        for signum in signals:
+            if signum == signal.SIGUSR1 and not self.cut:
+                self.cut = True
+                self.cuts.append((time.monotonic_ns(), -1))
+            elif signum == signal.SIGUSR2 and self.cut:
+                self.cut = False
+                self.cuts[-1] = (self.cuts[-1][0], time.monotonic_ns())
+            elif signum not in (signal.SIGUSR1, signal.SIGUSR2):
+                return False
+        return True
 
     def _read(self, d: _Direction) -> None:
         while True:
@@ -187,6 +215,9 @@ class DelayLine:
                 return
             if not frame:
                 return
+            if self.cut:
+                d.stats.cut += 1
+                continue
             if len(d.queue) >= self._max_queued:
                 self.overflow += 1
                 continue
@@ -242,12 +273,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 move_to_netns(name, netns)
             stop_r, stop_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
             signal.set_wakeup_fd(stop_w)
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
                 signal.signal(sig, lambda *_: None)
             line = DelayLine(fds[0], fds[1], delays[0], delays[1])
             print("ready", flush=True)
             line.run(stop_r)
-            print(json.dumps({**line.stats, "overflow": line.overflow}), flush=True)
+            print(json.dumps({**line.stats, "overflow": line.overflow,
+                              "cuts_ns": [list(c) for c in line.cuts]}), flush=True)
         finally:
             for fd in fds:
                 os.close(fd)

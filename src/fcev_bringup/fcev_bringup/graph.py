@@ -109,8 +109,10 @@ def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
     comp = run.compensator
     params: dict[str, dict[str, Any]] = {
         'site1': {**common, 'input_upstream': '/observer_site1', **segment,
+                  'input_topic': '/site1/coupling/estimate',
                   **{k: v for k, v in site1.to_flat().items()}},
         'site2': {**common, 'input_upstream': '/observer_site2',
+                  'input_topic': '/site2/coupling/estimate',
                   **{k: v for k, v in site2.to_flat().items()}},
         'delay_relay': {**common, 'statistics_period_s': experiment.diagnostics_period_s},
         'recorder': {'use_sim_time': True, 'bag_path': str(bag_path), 'topics': list(GRAPH_TOPICS),
@@ -211,8 +213,6 @@ def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockste
             _write_params(file, node, params[node])
             cmd = [_executable(package, exe), '--ros-args', '-r', f'__node:={node}',
                    '--params-file', str(file)]
-            if node in ('site1', 'site2'):  # the site models consume the observer's estimate
-                cmd += ['-r', f'/{node}/coupling/in:=/{node}/coupling/estimate']
             logs[node] = cfg_dir / f'{node}.log'
             if node == 'clock':
                 procs[node] = subprocess.Popen(cmd, env=environ, stdout=subprocess.PIPE,

@@ -9,7 +9,11 @@ message up to the last flush.
 
 In lock-step runs (``lockstep: true``) the recorder steps with the graph: messages
 published by the stepping nodes in step ``k`` get the log time ``t_k`` exactly, so the
-bag does not depend on machine load; other messages get the node clock's time.
+bag does not depend on machine load. Other messages get their reception time: on the
+wall clock (``use_sim_time: false``) the time the middleware received the sample
+(``received_timestamp`` of the message info, taken in the DDS receive thread), so that
+the recorder's own executor latency (a flush, a busy core) never shows up as link
+delay; with simulated time the node clock's time at the callback.
 """
 from __future__ import annotations
 
@@ -176,6 +180,7 @@ class RecorderNode(Node):
         self._exclude = set(p['exclude'])
         self._subs: dict[str, object] = {}
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._steppers = set(p['stepping_nodes']) if p['lockstep'] else set()
         self._stepper = None
         if p['lockstep'] and not self._wanted:
@@ -223,9 +228,12 @@ class RecorderNode(Node):
         if self._stepper is not None and set(publishers) <= self._steppers:
             self._stepper.add_input(name, publishers, lag=0)
             callback = (lambda data, name=name: self._stepper.receive(name, data))
-        else:
+        elif self._sim_time:
             callback = (lambda data, name=name: self._write(
                 name, self.get_clock().now().nanoseconds, data))
+        else:  # wall clock: the middleware's reception time (same system clock)
+            callback = (lambda data, info, name=name: self._write(
+                name, info['received_timestamp'], data))
         self._subs[name] = self.create_subscription(_message_class(msgtype), name, callback,
                                                     profile, raw=True)
 

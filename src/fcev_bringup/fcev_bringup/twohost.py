@@ -20,9 +20,11 @@ Namespaces, devices and processes are named with a prefix unique to the run and 
 removed on every way out (:class:`TwoHosts` is a context manager). Root is needed.
 
 In each namespace the graph is: ``site<i>``, ``observer`` (``site: site<i>``) and
-``recorder``, on the wall clock (``use_sim_time: false``, ``lockstep: false``). The site
-consumes the observer's estimate (``/site<i>/coupling/in:=/site<i>/coupling/estimate``)
-and the observer reads the other site's outgoing topic as it arrives over the link
+``recorder``, on the wall clock (``use_sim_time: false``, ``lockstep: false``), all
+given one start time (``start_time_s``) so that both sites step on the same time grid
+from the same instant. The site consumes the observer's estimate (``input_topic:
+/site<i>/coupling/estimate``); the observer, and the site's link-health monitor, read the
+other site's outgoing topic as it arrives over the link
 (``/site<i>/coupling/in:=/site<j>/coupling/out``). Each recorder writes the topics of its
 own site and the remote outgoing topic as received there; :func:`merge_site_bags` puts
 them into one bag of the standard layout (``docs/design.md``), the received samples
@@ -32,6 +34,7 @@ under ``/site<i>/coupling/in`` with their arrival times as log times.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -70,9 +73,10 @@ _DIRECTION = {"site1": "site1_to_site2", "site2": "site2_to_site1"}
 LOCAL_TOPICS = {
     "site1": ("/site1/coupling/out", "/site2/coupling/out", "/site1/coupling/estimate",
               "/site1/fuel_cell/state", "/site1/battery/state", "/site1/battery/power",
-              "/site1/driver/state", "/site1/observer/status"),
+              "/site1/driver/state", "/site1/observer/status", "/diagnostics"),
     "site2": ("/site2/coupling/out", "/site1/coupling/out", "/site2/coupling/estimate",
-              "/site2/motor/state", "/site2/vehicle/state", "/site2/observer/status"),
+              "/site2/motor/state", "/site2/vehicle/state", "/site2/observer/status",
+              "/diagnostics"),
 }
 _NS_PER_S = 1_000_000_000
 
@@ -144,6 +148,11 @@ def fastdds_profile(own: str, peer: str) -> str:
     locators, so no multicast locator is created; participants then find each other
     only through the initial peers (ports from the RTPS well-known port formula for
     participant ids 0 .. ``maxInitialPeersRange`` - 1).
+
+    Reliable writers announce their history every 100 ms (``heartbeatPeriod``; Fast
+    DDS's default is 3 s), so that samples lost on the link — a cut, a dropped packet —
+    are repaired within about one round trip plus 100 ms instead of seconds, during
+    which the in-order delivery of a reliable reader holds back every later sample.
     """
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
@@ -172,6 +181,11 @@ def fastdds_profile(own: str, peer: str) -> str:
         </builtin>
       </rtps>
     </participant>
+    <data_writer profile_name="fcev_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
   </profiles>
 </dds>
 """
@@ -354,6 +368,19 @@ class TwoHosts:
         if self._line is not None and self._line.poll() is not None:
             raise TwoHostError(f"delay line stopped (exit {self._line.returncode}): {_tail(self._line_log)}")
 
+    def cut_link(self) -> None:
+        """Cut the link: every packet sent into it from now on is lost, both ways."""
+        self._signal_line(signal.SIGUSR1)
+
+    def restore_link(self) -> None:
+        """Restore a cut link."""
+        self._signal_line(signal.SIGUSR2)
+
+    def _signal_line(self, sig: int) -> None:
+        if self._line is None or self._line.poll() is not None:
+            raise TwoHostError("the delay line is not running")
+        self._line.send_signal(sig)
+
     def stop_processes(self) -> None:
         """SIGINT the started processes (recorders close their bags) and wait for them."""
         _stop([p.popen for p in self._procs], signal.SIGINT, self.stop_timeout_s)
@@ -394,12 +421,16 @@ def _tail(path: Path, n: int = 5) -> str:
 
 
 def site_parameters(experiment: Any, run: Any, site: str, bag_path: Path,
-                    delay_s: Mapping[str, float] | None = None) -> dict[str, dict[str, Any]]:
+                    delay_s: Mapping[str, float] | None = None, start_time_s: float = 0.0,
+                    site_overrides: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
     """Parameters of the nodes of one host: ``site<i>``, ``observer_site<i>``, ``recorder_site<i>``.
 
     The graph's parameters (:func:`fcev_bringup.graph.node_parameters`) on the wall clock
-    (``use_sim_time: false``, ``lockstep: false``); the observer's nominal delay is the
-    delay injected on the link towards it; the recorder writes :data:`LOCAL_TOPICS`.
+    (``use_sim_time: false``, ``lockstep: false``), with the start time ``start_time_s``
+    (UNIX time [s], 0: each node starts when ready) for the site and the observer; the
+    observer's nominal delay is the delay injected on the link towards it; the recorder
+    writes :data:`LOCAL_TOPICS`. ``site_overrides`` are set on the site node last (e.g.
+    ``link.timeout_s``).
     """
     from .graph import node_parameters  # noqa: PLC0415
 
@@ -407,8 +438,9 @@ def site_parameters(experiment: Any, run: Any, site: str, bag_path: Path,
         raise ParameterError("site", site, "-", "site1 or site2")
     graph = node_parameters(experiment, run, mode="paced", bag_path=Path(bag_path))
     delays = dict(run.delay_s if delay_s is None else delay_s)
-    node = dict(graph[site], use_sim_time=False, lockstep=False)
-    observer = dict(graph[f"observer_{site}"], use_sim_time=False, lockstep=False)
+    start = {"use_sim_time": False, "lockstep": False, "start_time_s": float(start_time_s)}
+    node = {**graph[site], **start, **dict(site_overrides or {})}
+    observer = {**graph[f"observer_{site}"], **start}
     observer["compensator.delay_s"] = float(delays[_DIRECTION[_OTHER[site]]])
     if "model.params_file" in observer:
         observer["model.params_file"] = str(Path(bag_path).parent / f".{run.id}_{_OTHER[site]}.yaml")
@@ -431,22 +463,25 @@ class TwoHostRun:
         ``{site: bag}`` as recorded on each host.
     delay_s : dict
         Injected one-way delay per direction [s].
-    wall_time_s : float
-        Time the sites ran after both had all their topics [s].
+    start_time_s : float
+        Common start of both sites, step 0 (UNIX time) [s].
     complete : bool
-        Site 1 published the ``duration_s / step`` steps before ``max_wall_s`` ran out
-        (a loaded machine makes wall-clock nodes miss timer ticks).
+        Site 1's recorder holds the ``duration_s / step`` steps.
     link_stats : dict
-        Delay-line statistics (frames, bytes, lateness per direction).
+        Delay-line statistics (frames, bytes, lateness, frames lost to a cut per
+        direction).
+    cut_times_s : tuple of float
+        When the link was cut and restored (UNIX time) [s].
     """
 
     run_id: str
     bag: Path
     site_bags: dict[str, Path]
     delay_s: dict[str, float]
-    wall_time_s: float
+    start_time_s: float
     complete: bool
     link_stats: dict[str, Any] = field(default_factory=dict)
+    cut_times_s: tuple[float, ...] = ()
 
 
 def _write_params(path: Path, node: str, values: Mapping[str, Any]) -> None:
@@ -455,9 +490,10 @@ def _write_params(path: Path, node: str, values: Mapping[str, Any]) -> None:
 
 def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
                   delay_s: float | Mapping[str, float] | None = None, duration_s: float | None = None, *,
-                  settle_s: float | None = None, startup_timeout_s: float = 60.0,
-                  max_wall_s: float | None = None, prefix: str | None = None,
-                  env: Mapping[str, str] | None = None) -> TwoHostRun:
+                  settle_s: float | None = None, start_lead_s: float = 20.0,
+                  link_cut: tuple[float, float] | None = None,
+                  site_overrides: Mapping[str, Mapping[str, Any]] | None = None,
+                  prefix: str | None = None, env: Mapping[str, str] | None = None) -> TwoHostRun:
     """Run ``run`` with each site on its own emulated host, the link delaying the packets.
 
     Parameters
@@ -472,18 +508,19 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
         Injected one-way delay [s], one value for both directions or per direction
         (default: the run's nominal delays).
     duration_s : float, optional
-        Simulated time to run [s] (default: the cycle segment's length): the run lasts
-        until site 1 has published ``duration_s / step`` steps (as its recorder counts
-        them), then ``settle_s`` more.
+        Simulated (= wall) time to run from the common start [s] (default: the cycle
+        segment's length), then ``settle_s`` more.
     settle_s : float, optional
         Extra time after ``duration_s`` so that the last samples cross the link [s]
         (default: the larger delay + 1 s).
-    startup_timeout_s : float
-        Wall time allowed until both recorders see all their topics, i.e. until both
-        sites run and each receives the other over the link [s].
-    max_wall_s : float, optional
-        Wall time allowed for the steps once started [s] (default 1.5 ``duration_s`` +
-        30 s); past it the run stops with ``complete = False``.
+    start_lead_s : float
+        The common start is this long after the nodes are launched [s]: discovery
+        across the link must be complete by then (both recorders see all their topics),
+        otherwise the run stops with :class:`TwoHostError`.
+    link_cut : (float, float), optional
+        ``(at_s, length_s)``: cut the link ``at_s`` after the start for ``length_s`` [s].
+    site_overrides : mapping, optional
+        ``{"site1": {...}, "site2": {...}}``: parameters set on the site nodes last.
     prefix : str, optional
         Namespace and device name prefix (:class:`TwoHosts`).
     env : mapping, optional
@@ -492,7 +529,7 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
     Returns
     -------
     TwoHostRun
-        Bag paths and link statistics.
+        Bag paths, start and cut times, link statistics.
     """
     from .engine import reference_speed  # noqa: PLC0415
     from .graph import NODES, _executable  # noqa: PLC0415
@@ -503,10 +540,17 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
         delays = {d: float(delay_s[d]) for d in ("site1_to_site2", "site2_to_site1")}
     else:
         delays = {"site1_to_site2": float(delay_s), "site2_to_site1": float(delay_s)}
+    n_steps = reference_speed(experiment).size - 1
     if duration_s is None:
-        duration_s = (reference_speed(experiment).size - 1) * experiment.step_s
+        duration_s = n_steps * experiment.step_s
     if not 1.0 <= float(duration_s) <= 86400.0:
         raise ParameterError("duration_s", duration_s, "s", "a number in [1, 86400]")
+    if not 2.0 <= float(start_lead_s) <= 600.0:
+        raise ParameterError("start_lead_s", start_lead_s, "s", "a number in [2, 600]")
+    if link_cut is not None:
+        at_s, length_s = (float(v) for v in link_cut)
+        if not (0.0 < at_s and 0.0 < length_s and at_s + length_s < float(duration_s)):
+            raise ParameterError("link_cut", link_cut, "s", f"(at, length) > 0 with at + length < {duration_s}")
     settle = max(delays.values()) + 1.0 if settle_s is None else float(settle_s)
     out = Path(out_dir)
     hosts_dir = out / "hosts"
@@ -524,8 +568,12 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
             params = _load_site(other, getattr(experiment, other), experiment.cycle)
             _write_params(hosts_dir / f".{run.id}_{other}.yaml", other, params.to_flat())
     base = dict(os.environ if env is None else env)
-    start = time.monotonic()
+    overrides = dict(site_overrides or {})
+    cut_times: list[float] = []
     with TwoHosts(work, delays, prefix=prefix) as hosts:
+        # The nodes share the wall clock of this machine (two hosts: NTP/PTP-synchronised).
+        start_s = math.ceil(time.time() + float(start_lead_s))
+
         def launch(site: str, node: str, package: str, exe: str, params: Mapping[str, Any],
                    remaps: Sequence[str]) -> None:
             file = work / f"{node}.yaml"
@@ -535,37 +583,38 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
                 cmd += ["-r", remap]
             hosts.start(site, node, cmd, hosts.environment(site, base))
 
-        params = {site: site_parameters(experiment, run, site, site_bags[site], delays) for site in SITES}
-        # Recorders and observers first, so that they are matched when the sites start.
+        params = {site: site_parameters(experiment, run, site, site_bags[site], delays, start_s,
+                                        overrides.get(site))
+                  for site in SITES}
         for site in SITES:
+            remote = (f"/{site}/coupling/in:=/{_OTHER[site]}/coupling/out",)
             launch(site, f"recorder_{site}", *NODES["recorder"], params[site][f"recorder_{site}"], ())
             launch(site, f"observer_{site}", *NODES[f"observer_{site}"], params[site][f"observer_{site}"],
-                   (f"/{site}/coupling/in:=/{_OTHER[site]}/coupling/out",))
-        time.sleep(1.0)
-        for site in ("site2", "site1"):
-            launch(site, site, *NODES[site], params[site][site],
-                   (f"/{site}/coupling/in:=/{site}/coupling/estimate",))
-        _wait_for_recorders(hosts, work, startup_timeout_s)
-        start = time.monotonic()
-        target = round(float(duration_s) / experiment.step_s)
-        limit = start + (1.5 * float(duration_s) + 30.0 if max_wall_s is None else float(max_wall_s))
-        steps = 0
-        while steps < target and time.monotonic() < limit:
+                   remote)
+            launch(site, site, *NODES[site], params[site][site], remote)
+        _wait_for_recorders(hosts, work, start_s - time.time() - 0.5)
+        end_s = start_s + float(duration_s) + settle
+        events = []
+        if link_cut is not None:
+            events = [(start_s + link_cut[0], hosts.cut_link), (start_s + link_cut[0] + link_cut[1], hosts.restore_link)]
+        while time.time() < end_s:
             hosts.check_running()
-            time.sleep(0.5)
-            steps = _recorded_count(site_bags["site1"], "/site1/coupling/out")
-        complete = steps >= target
-        settle_end = time.monotonic() + settle
-        while time.monotonic() < settle_end:
-            hosts.check_running()
-            time.sleep(0.2)
-        wall = time.monotonic() - start
+            if events and time.time() >= events[0][0] - 0.2:
+                time.sleep(max(0.0, events[0][0] - time.time()))
+                _, action = events.pop(0)
+                action()
+                cut_times.append(time.time())
+                continue
+            time.sleep(0.2 if not events else max(0.0, min(0.2, events[0][0] - 0.2 - time.time())))
         hosts.stop_processes()
     for site, bag in site_bags.items():
         if not (bag / "metadata.yaml").is_file():
             raise TwoHostError(f"the recorder of {site} left no bag at {bag}: see {work}/recorder_{site}.log")
+    target = min(round(float(duration_s) / experiment.step_s), n_steps)
+    complete = _recorded_count(site_bags["site1"], "/site1/coupling/out") >= target
     merge_site_bags(site_bags, merged)
-    return TwoHostRun(run.id, merged, site_bags, delays, wall, complete, hosts.link_stats)
+    return TwoHostRun(run.id, merged, site_bags, delays, float(start_s), complete, hosts.link_stats,
+                      tuple(cut_times))
 
 
 def _recorded_count(bag: Path, topic: str) -> int:
@@ -601,7 +650,9 @@ def merge_site_bags(site_bags: Mapping[str, Path], out: Path) -> Path:
 
     Each host's topics are taken from its own bag; the remote ``…/coupling/out`` as
     received on host ``site<i>`` becomes ``/site<i>/coupling/in`` (log time = arrival on
-    that host, stamp = the sender's sample time).
+    that host, stamp = the sender's sample time). ``/diagnostics`` crosses the link
+    too; each host's bag gives the merged bag only the diagnostics of its own nodes
+    (status names ``site<i>: …`` and ``observer site<i>: …``), at their local log times.
 
     Parameters
     ----------
@@ -630,7 +681,12 @@ def merge_site_bags(site_bags: Mapping[str, Path], out: Path) -> Path:
     types: dict[str, str] = {}
     for site, bag in site_bags.items():
         with AnyReader([Path(bag)], default_typestore=fcev_typestore()) as reader:
+            own = (f"{site}:", f"observer {site}:")
             for conn, log_time, raw in reader.messages():
+                if conn.topic == "/diagnostics" and not any(
+                        status.name.startswith(own)
+                        for status in reader.deserialize(raw, conn.msgtype).status):
+                    continue
                 topic = rename[site].get(conn.topic, conn.topic)
                 types[topic] = conn.msgtype
                 messages.append((log_time, topic, raw))

@@ -1,4 +1,4 @@
-"""Receiving side of a coupling topic: validity, sequence gaps, late samples, delay."""
+"""Receiving side of a coupling topic: validity, sequence gaps, late samples, delay, link health."""
 from __future__ import annotations
 
 import math
@@ -7,9 +7,11 @@ from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
+from fcev_common.link_health import LinkMonitor
 from fcev_common.lockstep import time_to_ns
+from fcev_common.parameters import Param
 
-__all__ = ['CouplingReceiver']
+__all__ = ['CouplingReceiver', 'SiteInput', 'site_input_parameters']
 
 
 @dataclass
@@ -85,3 +87,111 @@ class CouplingReceiver:
                                         ('invalid', self.invalid), ('late', self.late),
                                         ('gaps', self.gaps),
                                         ('delay_s', f'{self.last_delay_ns * 1e-9:.6f}'))])
+
+
+def site_input_parameters(site: str) -> tuple[Param, ...]:
+    """Parameters of a site node's coupling input, start time and link health."""
+    return (
+        Param('input_topic', f'/{site}/coupling/in', 'Coupling input the model consumes: '
+              f'/{site}/coupling/in (the remote samples) or /{site}/coupling/estimate (the '
+              'observer\'s reconstruction) [-].', read_only=True),
+        Param('start_time_s', 0.0, 'Paced mode: time of step 0 on the node clock (on the wall '
+              'clock: UNIX time, the same at both sites) [s]; 0 starts when ready.', low=0.0),
+        Param('link.timeout_s', 0.5, f'Paced mode: silence on /{site}/coupling/in after which '
+              'the link is down and the safe state is entered [s]; must exceed the one-way '
+              'delay; 0 disables.', low=0.0, high=60.0),
+        Param('link.resume_s', 0.5, 'Paced mode: time the samples must flow again before '
+              'the safe state is left [s].', low=0.0, high=60.0),
+        Param('link.check_age', True, 'Paced mode: count only samples no older than '
+              'link.timeout_s (arrival - stamp; needs synchronised clocks) as the link being '
+              'back, not the backlog retransmitted after an outage [-].'),
+    )
+
+
+class SiteInput:
+    """Coupling input of a site node: the values its model uses and the link's health.
+
+    The model consumes ``input_topic`` (the remote samples, or the observer's estimate
+    of them). The link is judged on the remote samples themselves,
+    ``/<site>/coupling/in`` (on two hosts remapped to the other site's
+    ``…/coupling/out``): in paced mode a :class:`~fcev_common.link_health.LinkMonitor`
+    is fed their arrivals and checked at every step. In lock-step mode time is
+    simulated and the link cannot fall silent, so there is no monitor.
+    """
+
+    def __init__(self, node: Any, stepper: Any, site: str, msg_type: type,
+                 fields: Sequence[str], p: dict, profile: Any, upstream: str) -> None:
+        self._node = node
+        self._link_name = f'{site}: link'
+        self._lockstep = stepper.lockstep
+        self.topic = p['input_topic']
+        self.raw_topic = f'/{site}/coupling/in'
+        self.input = CouplingReceiver(f'{site}: coupling input', fields)
+        self.link = self.input
+        stepper.add_input(self.topic, upstream, lag=1)
+        self._stepper = stepper
+        node.create_subscription(msg_type, self.topic, self._on_input, profile)
+        timeout_ns = round(p['link.timeout_s'] * 1e9)
+        self.monitor: LinkMonitor | None = None
+        if not self._lockstep and timeout_ns > 0:
+            self.monitor = LinkMonitor(timeout_ns, round(p['link.resume_s'] * 1e9),
+                                       p['link.check_age'])
+            if node.resolve_topic_name(self.topic) != node.resolve_topic_name(self.raw_topic):
+                self.link = CouplingReceiver(self._link_name, fields)
+                node.create_subscription(msg_type, self.raw_topic, self._on_raw, profile)
+
+    def _now(self) -> int:
+        return self._node.get_clock().now().nanoseconds
+
+    def _on_input(self, msg: Any) -> None:
+        if self._lockstep:
+            self._stepper.receive(self.topic, msg)
+            return
+        now = self._now()
+        if self.input.accept(msg, now) and self.link is self.input and self.monitor is not None:
+            self.monitor.arrived(now, self.input.last_stamp_ns)
+
+    def _on_raw(self, msg: Any) -> None:
+        now = self._now()
+        if self.link.accept(msg, now):
+            self.monitor.arrived(now, self.link.last_stamp_ns)
+
+    def start(self, t0_ns: int) -> None:
+        """The first step runs at ``t0_ns``: the link's silence is counted from there."""
+        if self.monitor is not None:
+            self.monitor.start(t0_ns)
+
+    def step(self, t_ns: int, released: dict[str, list]) -> tuple[list, bool]:
+        """Values for step ``t_ns`` and whether the link state changed at this step."""
+        if self._lockstep:
+            for msg in released[self.topic]:
+                self.input.accept(msg, t_ns)
+            return self.input.values, False
+        if self.monitor is None:
+            return self.input.values, False
+        before = self.monitor.state
+        return self.input.values, self.monitor.check(self._now()) != before
+
+    @property
+    def link_up(self) -> bool:
+        return self.monitor is None or self.monitor.up
+
+    def statuses(self, extra: Sequence[tuple[str, Any]] = ()) -> list[DiagnosticStatus]:
+        """Diagnostics: the consumed input, and the link (ERROR while it is down)."""
+        out = [self.input.status()]
+        if self.monitor is None:
+            return out
+        m = self.monitor
+        link = self.link.status()  # a new message: renaming it leaves the input's alone
+        link.name = self._link_name
+        if not m.up:
+            link.level = DiagnosticStatus.ERROR
+            link.message = (f'link down: no sample on {self.raw_topic} for more than '
+                            f'{m.timeout_ns * 1e-9:g} s; safe state')
+        link.values += [KeyValue(key=k, value=str(v)) for k, v in (
+            ('state', m.state), ('outages', m.outages),
+            ('silent_since_s', f'{m.silent_since_ns * 1e-9:.6f}'),
+            ('down_since_s', f'{m.down_since_ns * 1e-9:.6f}'),
+            ('last_arrival_s', f'{m.last_arrival_ns * 1e-9:.6f}'),
+            ('timeout_s', f'{m.timeout_ns * 1e-9:g}'), *extra)]
+        return out + [link]

@@ -1,6 +1,7 @@
 """Entry point of every node executable: ``--help``, clean start-up errors, clean exit."""
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 from typing import Callable, Sequence
@@ -48,6 +49,11 @@ def run_nodes(executable: str, summary: str, params: Sequence[Param],
         except (ConfigError, ValueError) as err:
             print(f'{executable}: {err}', file=sys.stderr)
             return 2
+        # Everything built so far lives as long as the process: keep it out of the
+        # garbage collector's full passes, which would otherwise pause a real-time node
+        # for tens of milliseconds.
+        gc.collect()
+        gc.freeze()
         executor = SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)

@@ -14,13 +14,18 @@ Distributed Co-Simulation Protocol):
   forwarding what a site published in the same step), and consumes exactly those.
 
 In paced mode (simulated time driven by a real-time clock, or the wall clock on real
-rigs) no step waits: a timer on the node clock triggers the steps and every input
-releases whatever has arrived.
+rigs) no step waits: step ``k`` is due at ``t_k = t_0 + k dt`` on the node clock, and
+every input releases whatever has arrived. ``t_0`` is a common start time that both
+sites are given (``start_time_ns``; on two hosts their clocks are synchronised), or the
+time the node became ready. A timer anchored at ``t_0`` wakes the node once per period;
+the steps due by then run, so a late wake-up (machine load) is caught up in a burst
+instead of silently stretching time, and counted as an overrun.
 
 Time inside is integer nanoseconds; the step period is a parameter of the node.
 """
 from __future__ import annotations
 
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -35,6 +40,8 @@ from fcev_common import qos
 __all__ = ['STEP_TOPIC', 'StepInput', 'Stepper', 'ns_to_time', 'step_topic', 'time_to_ns']
 
 STEP_TOPIC = '/fcev/step_done'
+#: Paced mode on the wall clock: the start timer fires this early, then sleeps to t_0.
+_ANCHOR_LEAD_NS = 20_000_000
 
 
 def step_topic(node: str) -> str:
@@ -90,10 +97,21 @@ class Stepper:
     step : callable
         ``step(k, t_ns, released)`` with ``released`` a dict topic -> list of the
         messages that belong to this step, in arrival order.
+    start_time_ns : int, optional
+        Paced mode: time of step 0 on the node clock [ns]; ``None`` starts when the
+        node is ready. A start time in the past is refused at :meth:`ready`.
+
+    Attributes
+    ----------
+    overruns : int
+        Paced mode: steps that ran more than one period after they were due.
+    max_lateness_ns : int
+        Paced mode: largest ``now - t_k`` when step ``k`` ran [ns].
     """
 
     def __init__(self, node: Node, *, step_period_ns: int, lockstep: bool,
-                 step: Callable[[int, int, dict[str, list]], None]) -> None:
+                 step: Callable[[int, int, dict[str, list]], None],
+                 start_time_ns: int | None = None) -> None:
         self._node = node
         self._dt_ns = int(step_period_ns)
         self._lockstep = lockstep
@@ -105,16 +123,28 @@ class Stepper:
         self._pending_steps: deque[tuple[int, int]] = deque()
         self._next_k = 0
         self._t0_ns: int | None = None
+        self._start_ns = None if start_time_ns is None else int(start_time_ns)
+        self._timer = None
+        self.overruns = 0
+        self.max_lateness_ns = 0
         self.name = node.get_fully_qualified_name()
         self._done_pub = node.create_publisher(StepDone, step_topic(self.name), qos.STEP)
         if lockstep:
             node.create_subscription(Clock, '/clock', self._on_clock, qos.STEP)
-        else:
-            self._timer = node.create_timer(self._dt_ns * 1e-9, self._on_timer)
 
     @property
     def lockstep(self) -> bool:
         return self._lockstep
+
+    @property
+    def start_time_ns(self) -> int | None:
+        """Time of step 0 on the node clock [ns] (``None`` before it is known)."""
+        return self._t0_ns
+
+    @property
+    def next_step(self) -> int:
+        """Index of the next step to run."""
+        return self._next_k
 
     def add_input(self, topic: str, upstream: str | tuple[str, ...], lag: int) -> StepInput:
         """Register an input published by node(s) ``upstream``.
@@ -146,10 +176,29 @@ class Stepper:
         return publish
 
     def ready(self) -> None:
-        """Tell the clock that this node is ready for step 0."""
+        """Tell the clock that this node is ready for step 0 (paced: start the timer).
+
+        Raises
+        ------
+        ValueError
+            Paced mode: the start time has passed already.
+        """
         self._report(StepDone.READY, 0)
-        if not self._lockstep:
-            self._on_timer()
+        if self._lockstep:
+            return
+        now = self._node.get_clock().now().nanoseconds
+        if self._start_ns is None:
+            self._start(now)
+        elif self._start_ns < now:
+            raise ValueError(f'parameter start_time_s = {self._start_ns * 1e-9:.3f}: the start '
+                             f'time has passed ({(now - self._start_ns) * 1e-9:.3f} s ago); '
+                             'give a time in the future on the node clock, or 0')
+        else:
+            # One-shot wake-up just before t_0; the periodic timer created at t_0 is
+            # anchored there (rcl timers keep their phase), so every step is due on time.
+            lead = _ANCHOR_LEAD_NS if self._wall_clock() else 0
+            self._timer = self._node.create_timer(max(self._start_ns - now - lead, 1000) * 1e-9,
+                                                  lambda: self._start(self._start_ns))
 
     def receive(self, topic: str, msg: Any) -> None:
         """Feed a message of input ``topic``; steps that were waiting for it run."""
@@ -182,13 +231,35 @@ class Stepper:
             self._next_k = k + 1
         self._run_ready_steps()
 
+    def _wall_clock(self) -> bool:
+        return not self._node.get_parameter('use_sim_time').value
+
+    def _start(self, t0_ns: int) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._node.destroy_timer(self._timer)
+        if self._wall_clock():
+            # the node clock is the system clock here: sleep the executor's wake-up
+            # latency away so the timer's phase is t_0 to a fraction of a millisecond
+            wait_ns = t0_ns - self._node.get_clock().now().nanoseconds
+            if wait_ns > 0:
+                time.sleep(wait_ns * 1e-9)
+        self._t0_ns = t0_ns
+        self._timer = self._node.create_timer(self._dt_ns * 1e-9, self._on_timer)
+        self._on_timer()
+
     def _on_timer(self) -> None:
-        t_ns = self._node.get_clock().now().nanoseconds
-        if self._t0_ns is None:
-            self._t0_ns = t_ns
-        k = self._next_k
-        self._next_k += 1
-        self._pending_steps.append((k, t_ns))
+        now = self._node.get_clock().now().nanoseconds
+        due = (now - self._t0_ns) // self._dt_ns
+        while self._next_k <= due:
+            k = self._next_k
+            self._next_k += 1
+            t_ns = self._t0_ns + k * self._dt_ns
+            late = now - t_ns
+            self.max_lateness_ns = max(self.max_lateness_ns, late)
+            if late > self._dt_ns:
+                self.overruns += 1
+            self._pending_steps.append((k, t_ns))
         self._run_ready_steps()
 
     def _release_counts(self, k: int) -> dict[str, int | None] | None:

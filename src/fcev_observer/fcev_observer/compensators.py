@@ -33,8 +33,15 @@ Discretisation of the sliding observer (explicit Euler from the previous target
 ``t_{k-1}`` to the new target ``t_k``, ``h = t_k - t_{k-1}``), with ``s`` the newest
 received sample (stamp ``t_s``, value ``x_s``) and ``s'`` the one before::
 
-    xdot_s = (x_s - x_s') / (t_s - t_s')          (0 with a single sample)
-    x_hat_k = x_hat_{k-1} + h*(xdot_s - lambda*(x_hat(t_s) - x_s))
+    x_hat_k = x_hat_{k-1} + (x_s - x_u) - h*lambda*(x_hat(t_s) - x_s)
+
+where ``x_u`` is the newest sample at the previous estimate (``x_u = x_s`` when nothing
+new came in; no feed-forward before the first sample). The feed-forward term is the
+exact integral of ``xdot_d(t - t_d)`` over the step: the change of the delayed signal.
+With one sample per step (constant delay, no loss) it equals ``h*xdot_s`` with ``xdot_s
+= (x_s - x_s')/(t_s - t_s')``; when arrivals are irregular (jitter, a real network, a
+late wake-up: no sample in one step, two in the next), the slope form would count a
+sample interval twice or not at all and the error would decay only with ``lambda``.
 
 ``x_hat(t_s)`` is read (linear interpolation) from the observer's own estimate
 history at the sample's stamp; before the first estimate it is ``initial_value``.
@@ -100,8 +107,9 @@ ST_LAMBDA = 1         # gain in use [1/s] (engine may set it per row before the 
 ST_DELAY_S = 2        # smoothed measured delay arrival - stamp [s]
 ST_LAST_DELAY_S = 3   # last measured delay [s]
 ST_RESIDUAL = 4       # filtered model residual [signal unit]
-N_STATE = 5
-STATE_NAMES = ("estimate", "lambda", "delay", "last_delay", "residual")
+ST_USED_VALUE = 5     # sliding: value of the newest sample at the previous estimate
+N_STATE = 6
+STATE_NAMES = ("estimate", "lambda", "delay", "last_delay", "residual", "used_value")
 
 # int64 counter columns
 CT_SAMPLES = 0        # accepted samples
@@ -112,7 +120,8 @@ CT_HIST_HEAD = 4
 CT_LAST_TARGET_NS = 5
 CT_LATE = 6           # dropped: stamp not newer than the newest accepted one
 CT_INVALID = 7        # dropped: NaN/inf value
-CT_USED_STAMP_NS = 8  # stamp of the sample last used for the model residual
+CT_USED_STAMP_NS = 8  # stamp of the newest sample at the previous estimate (sliding,
+                      # model_based: the sample last used for the residual)
 CT_STARTED = 9        # estimate called at least once
 CT_HIST_MISSES = 10   # lookups older than the history kept
 N_COUNTERS = 11
@@ -390,7 +399,6 @@ def compensator_estimate(p, buf, b, target_ns, model_now):
     h = (target_ns - last_target) * 1e-9 if started else p.dt_s
     count = buf.counters[b, CT_RING_COUNT]
     head = buf.counters[b, CT_RING_HEAD]
-    size = buf.sample_ns.shape[1]
     kind = p.kind
     if kind == KIND_NONE:
         y = buf.sample_value[b, head] if count > 0 else p.initial_value
@@ -399,12 +407,13 @@ def compensator_estimate(p, buf, b, target_ns, model_now):
         if count > 0:
             t_s = buf.sample_ns[b, head]
             x_s = buf.sample_value[b, head]
-            xdot = 0.0
-            if count > 1:
-                prev = (head - 1) % size
-                xdot = (x_s - buf.sample_value[b, prev]) / ((t_s - buf.sample_ns[b, prev]) * 1e-9)
+            increment = 0.0
+            if buf.counters[b, CT_USED_STAMP_NS] != _NO_STAMP:
+                increment = x_s - buf.state[b, ST_USED_VALUE]
+            buf.counters[b, CT_USED_STAMP_NS] = t_s
+            buf.state[b, ST_USED_VALUE] = x_s
             x_hat_s = _history_at(buf, b, t_s, p.initial_value)
-            y = x_prev + h * (xdot - buf.state[b, ST_LAMBDA] * (x_hat_s - x_s))
+            y = x_prev + increment - h * buf.state[b, ST_LAMBDA] * (x_hat_s - x_s)
         else:
             y = x_prev
         _history_push(buf, b, target_ns, y)

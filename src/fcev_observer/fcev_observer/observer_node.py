@@ -51,6 +51,8 @@ PARAMETERS = (
     Param('input_upstream', '/delay_relay', 'Lock-step: node that publishes .../coupling/in [-].'),
     Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
           choices=('reliable', 'best_effort')),
+    Param('start_time_s', 0.0, 'Paced mode: time of step 0 on the node clock (on the wall '
+          'clock: UNIX time, the same as the site\'s) [s]; 0 starts when ready.', low=0.0),
     Param('status_period_s', 1.0, 'Period of the status and /diagnostics [s].',
           low=0.01, high=3600.0),
     Param('compensator.type', 'none', 'Compensator [-].', choices=COMPENSATOR_TYPES),
@@ -158,6 +160,7 @@ class ObserverNode(Node):
         except (FcevObserverError, ValueError) as err:
             raise ConfigError(str(err)) from None
         self._config = config
+        self._warm_up(config, p['step_period_s'], delay)
         self._est_type = in_type
         self._gaps = 0
         self._last_seq = -1
@@ -166,7 +169,8 @@ class ObserverNode(Node):
         topic_in = f'/{self._site}/coupling/in'
         topic_own = f'/{self._site}/coupling/out'
         self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=p['lockstep'],
-                                step=self._on_step)
+                                step=self._on_step,
+                                start_time_ns=round(p['start_time_s'] * 1e9) or None)
         self._stepper.add_input(topic_in, p['input_upstream'], lag=0)
         self.create_subscription(in_type, topic_in,
                                  lambda m: self._on_message(topic_in, m), profile)
@@ -182,6 +186,14 @@ class ObserverNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
         self.create_timer(p['status_period_s'], self._publish_status)
         self._stepper.ready()
+
+    @staticmethod
+    def _warm_up(config: CompensatorConfig, dt_s: float, delay_s: float | None) -> None:
+        """Load the compiled compensator kernels now, not at the first sample (a few
+        hundred ms of real time)."""
+        comp = make_compensator(config, dt_s, delay_s)
+        comp.receive(0.0, 0, 1)
+        comp.estimate(2, 0.0)
 
     def _on_message(self, topic: str, msg) -> None:
         if self._stepper.lockstep:

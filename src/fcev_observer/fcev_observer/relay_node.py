@@ -7,10 +7,12 @@ reordering is on). The message is forwarded unchanged, so its ``header.stamp`` s
 the sender's sample time and ``arrival - stamp`` is the delay the receiver sees.
 
 In lock-step runs deliveries happen at step boundaries: a sample is published in the
-first step whose time is at or after its arrival time. In paced and wall-clock runs
+first step whose time is at or after its arrival time. In paced runs on simulated time
 the relay does not step: one timer per direction on the node clock is armed for the
-earliest pending arrival time and re-armed after each delivery (no timer per sample,
-so the executor's wait set stays small and the delivery latency low).
+earliest pending arrival time and re-armed after each delivery. On the wall clock a
+delivery thread sleeps to the earliest arrival time and publishes there, outside the
+executor, so neither the executor's wake-up latency nor the callbacks it is running
+(samples in, statistics) delay a delivery.
 
 Samples with a NaN or infinite field are dropped and counted. Statistics per direction
 go to ``/link/statistics`` (fcev_msgs/LinkStatistics) and ``/diagnostics`` every
@@ -20,7 +22,8 @@ from __future__ import annotations
 
 import heapq
 import math
-import time
+import sys
+import threading
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -37,6 +40,12 @@ from fcev_observer.errors import FcevObserverError
 from fcev_observer.link import Channel, LinkConfig
 
 __all__ = ['DIRECTIONS', 'DelayRelayNode', 'main']
+
+#: Interpreter switch interval on the wall clock (default 5 ms) [s].
+_SWITCH_INTERVAL_S = 0.0002
+#: Wall clock: gain of the running mean of the publish duration, and its cap [-], [ns].
+_COST_GAIN = 0.05
+_MAX_LEAD_NS = 2_000_000
 
 #: direction -> (message type, input topic, output topic, sending node, field names)
 DIRECTIONS = {
@@ -89,9 +98,6 @@ PARAMETERS = (
           choices=('reliable', 'best_effort')),
     Param('statistics_period_s', 1.0, 'Period of /link/statistics and /diagnostics [s].',
           low=0.01, high=3600.0),
-    Param('wake_lead_s', 0.002, 'Wall clock only: the delivery timer wakes this much early '
-          'and the relay then sleeps to the exact arrival time, so executor latency does not '
-          'add to the delay [s].', low=0.0, high=0.05),
     Param('delay_window', 100000, 'Number of recent delays kept for the percentiles [-].',
           low=10, high=10_000_000),
 ) + _link_params('site1_to_site2') + _link_params('site2_to_site1')
@@ -157,7 +163,9 @@ class DelayRelayNode(Node):
         self._lockstep = p['lockstep']
         # Sleeping to the arrival time is only right when the node clock is the wall clock.
         sim_time = self.get_parameter('use_sim_time').value
-        self._lead_ns = 0 if (self._lockstep or sim_time) else round(p['wake_lead_s'] * 1e9)
+        self._lock = threading.Condition()
+        self._thread: threading.Thread | None = None
+        self._stopping = False
         # Paced and wall-clock runs need no steps: each direction delivers on its timer.
         self._stepper = (Stepper(self, step_period_ns=self._dt_ns, lockstep=True,
                                  step=self._on_step) if self._lockstep else None)
@@ -174,10 +182,12 @@ class DelayRelayNode(Node):
             if self._lockstep:
                 d.publish = self._stepper.counted(pub)
                 self._stepper.add_input(topic_in, sender, lag=0)
-            else:
+            elif sim_time:
                 d.publish = pub.publish
                 d.timer = self.create_timer(1.0, lambda d=d: self._on_due(d))
                 d.timer.cancel()
+            else:
+                d.publish = pub.publish
             self._dirs[topic_in] = d
             self.create_subscription(msg_type, topic_in,
                                      lambda msg, t=topic_in: self._on_sample(t, msg), profile)
@@ -187,13 +197,35 @@ class DelayRelayNode(Node):
         self._stats_pub = self.create_publisher(LinkStatistics, '/link/statistics', qos.STATE)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
         self.create_timer(p['statistics_period_s'], self._publish_statistics)
+        if not (self._lockstep or sim_time):
+            # The delivery thread must get the interpreter within a fraction of a
+            # millisecond of waking, not after the default 5 ms switch interval.
+            sys.setswitchinterval(_SWITCH_INTERVAL_S)
+            self._thread = threading.Thread(target=self._deliver_on_time, name='delivery',
+                                            daemon=True)
+            self._thread.start()
         if self._stepper is not None:
             self._stepper.ready()
+
+    def close(self) -> None:
+        """Stop the delivery thread (samples still pending are not delivered)."""
+        if self._thread is not None:
+            with self._lock:
+                self._stopping = True
+                self._lock.notify()
+            self._thread.join(timeout=2.0)
+            self._thread = None
 
     # -- samples in ----------------------------------------------------------
     def _on_sample(self, topic: str, msg) -> None:
         if self._lockstep:
             self._stepper.receive(topic, msg)
+        elif self._thread is not None:
+            with self._lock:
+                head = self._next_due()
+                arrival = self._accept(self._dirs[topic], msg)
+                if arrival is not None and (head is None or arrival < head):
+                    self._lock.notify()  # the delivery thread sleeps for a later arrival
         else:
             d = self._dirs[topic]
             arrival = self._accept(d, msg)
@@ -227,15 +259,57 @@ class DelayRelayNode(Node):
 
     # -- samples out ---------------------------------------------------------
     def _deliver_due(self, d: _Direction, now_ns: int) -> None:
+        for msg in self._pop_due(d, now_ns):
+            d.publish(msg)
+
+    def _pop_due(self, d: _Direction, now_ns: int, record: bool = True) -> list:
+        """Take the samples due by ``now_ns`` off the queue and count them."""
+        out = []
         while d.pending and d.pending[0][0] <= now_ns:
             _, _, msg = heapq.heappop(d.pending)
             stamp = time_to_ns(msg.header.stamp)
             if stamp < d.last_delivered_stamp:
                 d.late += 1
             d.last_delivered_stamp = max(d.last_delivered_stamp, stamp)
-            d.delays_ns.append(now_ns - stamp)
+            if record:
+                d.delays_ns.append(now_ns - stamp)
             d.delivered += 1
-            d.publish(msg)
+            out.append(msg)
+        return out
+
+    def _next_due(self) -> int | None:
+        return min((d.pending[0][0] for d in self._dirs.values() if d.pending), default=None)
+
+    def _deliver_on_time(self) -> None:
+        """Delivery thread (wall clock): sleep to the next arrival time, publish.
+
+        A publish takes a few hundred microseconds (serialisation, the reliable
+        writer); the thread starts it early by its recent duration (a running mean),
+        so that the sample leaves the relay at its arrival time. The delay statistics
+        are taken when the publish returns.
+        """
+        clock = self.get_clock()
+        cost_ns = 0.0
+        while True:
+            with self._lock:
+                if self._stopping:
+                    return
+                due = self._next_due()
+                now_ns = clock.now().nanoseconds
+                lead_ns = min(int(cost_ns), _MAX_LEAD_NS)
+                if due is None or due - lead_ns > now_ns:
+                    self._lock.wait(None if due is None else (due - lead_ns - now_ns) * 1e-9)
+                    continue
+                batch = [(d, self._pop_due(d, now_ns + lead_ns, record=False))
+                         for d in self._dirs.values()]
+            for d, msgs in batch:  # publish outside the lock: samples keep coming in
+                for msg in msgs:
+                    before = clock.now().nanoseconds
+                    d.publish(msg)
+                    after = clock.now().nanoseconds
+                    cost_ns += _COST_GAIN * ((after - before) - cost_ns)
+                    with self._lock:
+                        d.delays_ns.append(after - time_to_ns(msg.header.stamp))
 
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
         for topic, msgs in released.items():
@@ -262,10 +336,6 @@ class DelayRelayNode(Node):
         d.timer.reset()
 
     def _on_due(self, d: _Direction) -> None:
-        if self._lead_ns and d.pending:
-            wait_ns = d.pending[0][0] - self.get_clock().now().nanoseconds
-            if 0 < wait_ns <= self._lead_ns:
-                time.sleep(wait_ns * 1e-9)  # wall clock == node clock here (no sim time)
         self._deliver_due(d, self.get_clock().now().nanoseconds)
         self._rearm(d)
 
@@ -275,7 +345,8 @@ class DelayRelayNode(Node):
         diag = DiagnosticArray()
         diag.header.stamp = now.to_msg()
         for d in self._dirs.values():
-            delays = np.asarray(d.delays_ns, dtype=np.int64) * 1e-9
+            with self._lock:
+                delays = np.asarray(d.delays_ns, dtype=np.int64) * 1e-9
             stats = LinkStatistics(direction=d.name, received=d.received, delivered=d.delivered,
                                    lost=d.lost, invalid=d.invalid, gaps=d.gaps, late=d.late)
             stats.header.stamp = now.to_msg()

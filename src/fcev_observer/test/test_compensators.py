@@ -276,3 +276,43 @@ def test_model_based_requires_model_output():
     comp = make_compensator({"type": "model_based"}, 0.01)
     with pytest.raises(ParameterError, match="model_now"):
         comp.estimate(10_000_000)
+
+
+# ------------------------------------------------ sliding with irregular arrivals
+@pytest.mark.parametrize("pattern", ["regular", "pairs", "late_tenth"],
+                         ids=["one_per_step", "two_every_other_step", "every_tenth_one_step_late"])
+def test_sliding_feed_forward_counts_every_sample_interval_once(pattern):
+    """A ramp seen through a 250 ms delay: the estimate leads the delayed ramp by the
+    same amount however the samples are grouped into steps (a network delivers them
+    irregularly), because the feed-forward adds the change of the received signal."""
+    dt_ns, delay_ns, slope = 10_000_000, 250_000_000, 2.0   # ramp 2 units/s
+    comp = make_compensator({"type": "sliding", "lambda": 0.5}, 0.01, 0.25)
+    n = 3000
+    est = np.zeros(n)
+    sent = np.arange(n)
+    if pattern == "regular":
+        arrival_step = sent + 25
+    elif pattern == "pairs":
+        arrival_step = sent + 25 + (sent % 2 == 0)          # even ones one step late
+    else:
+        arrival_step = sent + 25 + (sent % 10 == 0)          # every tenth one step late
+    j = 0
+    for k in range(n):
+        while j < n and arrival_step[j] <= k:
+            comp.receive(slope * sent[j] * dt_ns * 1e-9, sent[j] * dt_ns, arrival_step[j] * dt_ns)
+            j += 1
+        est[k] = comp.estimate((k + 1) * dt_ns)
+    t = (np.arange(n) + 1) * dt_ns * 1e-9
+    # the sliding observer on a ramp: x_hat - x(t - t_d) -> slope/lambda * (1 - ...) after
+    # the transient; the regular case is the reference for the grouping
+    reference = make_compensator({"type": "sliding", "lambda": 0.5}, 0.01, 0.25)
+    ref = np.zeros(n)
+    for k in range(n):
+        if k >= 25:
+            reference.receive(slope * (k - 25) * dt_ns * 1e-9, (k - 25) * dt_ns, k * dt_ns)
+        ref[k] = reference.estimate((k + 1) * dt_ns)
+    tail = t > 20.0
+    # grouping changes the estimate by at most one sample's change, never drifts
+    assert np.max(np.abs(est[tail] - ref[tail])) <= 1.001 * slope * dt_ns * 1e-9
+    # and the estimate tracks the undelayed ramp within the observer's steady lag
+    assert np.all(np.abs(est[tail] - slope * t[tail]) < slope * 0.25 + slope * dt_ns * 1e-9)

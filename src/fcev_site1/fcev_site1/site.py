@@ -55,6 +55,7 @@ __all__ = [
     "load_site1_params",
     "site1_parameter_file",
     "site1_step",
+    "site1_safe_step",
     "battery_state_fields",
 ]
 
@@ -386,50 +387,94 @@ def site1_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt, 
     out : ndarray, shape (batch, NO1)
         Receives the outputs (columns ``Y1_*``, names :data:`SITE1_OUTPUTS`).
     """
-    ambient = p.ambient_temperature_k
     for b in range(state.shape[0]):
         torque, _t_ff, integral_next = driver_core(
             p.driver, state[b, S1_DRIVER_INTEGRAL], v_ref_now[b], v_ref_next[b], rx_speed[b], dt
         )
         p_req = rx_power_request[b]
-        soc = state[b, S1_SOC]
-        temp = state[b, S1_BAT_TEMPERATURE]
-        command, setpoint = ecu_core(p.ecu, state[b, S1_FC_SETPOINT], p_req, soc, dt)
-        u_fc, i_fc, p_fc, mdot, eff, rc_next, h2_next = fuel_cell_core(
-            p.fuel_cell, state[b, S1_FC_RC_VOLTAGE], state[b, S1_H2_CONSUMED], setpoint, dt
-        )
-        u_bat, i_bat, p_bat, ocv, soc_next, temp_next = battery_core(
-            p.battery, soc, temp, p_req - p_fc, ambient, dt
-        )
-        p_ist = p_fc + p_bat
+        command, setpoint = ecu_core(p.ecu, state[b, S1_FC_SETPOINT], p_req, state[b, S1_SOC], dt)
+        _sources_step(p, state, b, torque, integral_next, v_ref_now[b], rx_speed[b], p_req,
+                      command, setpoint, dt, out)
 
-        out[b, Y1_TORQUE_DEMAND] = torque
-        out[b, Y1_SOURCE_POWER] = p_ist
-        out[b, Y1_REFERENCE_SPEED] = v_ref_now[b]
-        out[b, Y1_FEEDBACK_SPEED] = rx_speed[b]
-        out[b, Y1_POWER_REQUEST] = p_req
-        out[b, Y1_FC_VOLTAGE] = u_fc
-        out[b, Y1_FC_CURRENT] = i_fc
-        out[b, Y1_FC_POWER] = p_fc
-        out[b, Y1_FC_POWER_COMMAND] = command
-        out[b, Y1_FC_POWER_SETPOINT] = setpoint
-        out[b, Y1_H2_MASS_FLOW] = mdot
-        out[b, Y1_H2_CONSUMED] = state[b, S1_H2_CONSUMED]
-        out[b, Y1_FC_EFFICIENCY] = eff
-        out[b, Y1_BAT_VOLTAGE] = u_bat
-        out[b, Y1_BAT_CURRENT] = i_bat
-        out[b, Y1_BAT_POWER] = p_bat
-        out[b, Y1_SOC] = soc
-        out[b, Y1_BAT_TEMPERATURE] = temp
-        out[b, Y1_BAT_OCV] = ocv
-        out[b, Y1_UNSERVED_POWER] = p_req - p_ist
 
-        state[b, S1_DRIVER_INTEGRAL] = integral_next
-        state[b, S1_FC_SETPOINT] = setpoint
-        state[b, S1_FC_RC_VOLTAGE] = rc_next
-        state[b, S1_H2_CONSUMED] = h2_next
-        state[b, S1_SOC] = soc_next
-        state[b, S1_BAT_TEMPERATURE] = temp_next
+@numba.njit(cache=True)
+def site1_safe_step(p, state, v_ref_now, torque_demand, rx_speed, bus_load, dt, out):
+    """Step a batch of site-1 models in the safe state (link down).
+
+    The driver is bypassed: the torque demand sent is ``torque_demand`` (ramped to zero
+    by the caller, :mod:`fcev_site1.safe_state`) and its integrator is frozen, so that
+    it resumes without wind-up. The fuel cell is commanded to idle (``min_power_w``)
+    through its rate limit. The sources serve ``bus_load``.
+
+    Parameters
+    ----------
+    p : Site1Kernel
+        Kernel parameters.
+    state : ndarray, shape (batch, NS1)
+        State, updated in place.
+    v_ref_now : ndarray, shape (batch,)
+        Cycle reference speed at ``t_k`` (reported only) [m/s].
+    torque_demand : ndarray, shape (batch,)
+        Torque demand to send [N*m].
+    rx_speed : ndarray, shape (batch,)
+        Vehicle speed held from the last sample (reported only) [m/s].
+    bus_load : ndarray, shape (batch,)
+        Electrical power the sources serve [W].
+    dt : float
+        Step [s].
+    out : ndarray, shape (batch, NO1)
+        Receives the outputs.
+    """
+    idle = p.ecu.fc_min_power_w
+    step = p.ecu.fc_rate_limit_w_per_s * dt
+    for b in range(state.shape[0]):
+        previous = state[b, S1_FC_SETPOINT]
+        setpoint = previous + min(max(idle - previous, -step), step)
+        _sources_step(p, state, b, torque_demand[b], state[b, S1_DRIVER_INTEGRAL], v_ref_now[b],
+                      rx_speed[b], bus_load[b], idle, setpoint, dt, out)
+
+
+@numba.njit(cache=True)
+def _sources_step(p, state, b, torque, integral_next, v_ref_now, rx_speed, p_req, command,
+                  setpoint, dt, out):
+    """Fuel cell, battery and bus of run ``b`` for a given torque demand and set-point."""
+    soc = state[b, S1_SOC]
+    temp = state[b, S1_BAT_TEMPERATURE]
+    u_fc, i_fc, p_fc, mdot, eff, rc_next, h2_next = fuel_cell_core(
+        p.fuel_cell, state[b, S1_FC_RC_VOLTAGE], state[b, S1_H2_CONSUMED], setpoint, dt
+    )
+    u_bat, i_bat, p_bat, ocv, soc_next, temp_next = battery_core(
+        p.battery, soc, temp, p_req - p_fc, p.ambient_temperature_k, dt
+    )
+    p_ist = p_fc + p_bat
+
+    out[b, Y1_TORQUE_DEMAND] = torque
+    out[b, Y1_SOURCE_POWER] = p_ist
+    out[b, Y1_REFERENCE_SPEED] = v_ref_now
+    out[b, Y1_FEEDBACK_SPEED] = rx_speed
+    out[b, Y1_POWER_REQUEST] = p_req
+    out[b, Y1_FC_VOLTAGE] = u_fc
+    out[b, Y1_FC_CURRENT] = i_fc
+    out[b, Y1_FC_POWER] = p_fc
+    out[b, Y1_FC_POWER_COMMAND] = command
+    out[b, Y1_FC_POWER_SETPOINT] = setpoint
+    out[b, Y1_H2_MASS_FLOW] = mdot
+    out[b, Y1_H2_CONSUMED] = state[b, S1_H2_CONSUMED]
+    out[b, Y1_FC_EFFICIENCY] = eff
+    out[b, Y1_BAT_VOLTAGE] = u_bat
+    out[b, Y1_BAT_CURRENT] = i_bat
+    out[b, Y1_BAT_POWER] = p_bat
+    out[b, Y1_SOC] = soc
+    out[b, Y1_BAT_TEMPERATURE] = temp
+    out[b, Y1_BAT_OCV] = ocv
+    out[b, Y1_UNSERVED_POWER] = p_req - p_ist
+
+    state[b, S1_DRIVER_INTEGRAL] = integral_next
+    state[b, S1_FC_SETPOINT] = setpoint
+    state[b, S1_FC_RC_VOLTAGE] = rc_next
+    state[b, S1_H2_CONSUMED] = h2_next
+    state[b, S1_SOC] = soc_next
+    state[b, S1_BAT_TEMPERATURE] = temp_next
 
 
 #: ``sensor_msgs/BatteryState`` constants used by :func:`battery_state_fields`.

@@ -2,11 +2,18 @@
 
 One node steps :func:`fcev_site1.site.site1_step` (the kernel the offline engine runs)
 once per step on the ROS clock. It consumes the vehicle speed and power request of
-site 2 from ``/site1/coupling/in`` — remap it to ``/site1/coupling/estimate`` to use the
-observer's reconstruction — and publishes ``/site1/coupling/out`` (torque demand,
-source power; stamp = sample time, seq = step index) and the site-1 state topics every
-step. Invalid (NaN/inf) and late coupling samples are dropped and counted, sequence
-gaps counted; all of it is reported on ``/diagnostics``.
+site 2 from ``input_topic``: ``/site1/coupling/in`` (the remote samples), or
+``/site1/coupling/estimate`` to use the observer's reconstruction. It publishes
+``/site1/coupling/out`` (torque demand, source power; stamp = sample time, seq = step
+index) and the site-1 state topics every step. Invalid (NaN/inf) and late coupling
+samples are dropped and counted, sequence gaps counted; all of it is reported on
+``/diagnostics``.
+
+Link health (paced mode): when no sample of ``/site1/coupling/in`` has arrived for
+``link.timeout_s``, the node reports ERROR on ``/diagnostics`` and enters the safe state
+(:mod:`fcev_site1.safe_state`: torque demand and bus load ramped to zero over
+``safe_state.ramp_s``, fuel cell to idle); it resumes normal operation once samples
+have flowed again for ``link.resume_s``.
 """
 from __future__ import annotations
 
@@ -15,7 +22,7 @@ import math
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from fcev_common import qos
-from fcev_common.coupling import CouplingReceiver
+from fcev_common.coupling import SiteInput, site_input_parameters
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time
 from fcev_common.parameters import ConfigError, Param, declare, model_params, set_values
@@ -26,6 +33,7 @@ from sensor_msgs.msg import BatteryState
 from fcev_site1 import site as s1
 from fcev_site1.cycle import load_cycle
 from fcev_site1.errors import FcevSite1Error
+from fcev_site1.safe_state import SafeState1
 
 __all__ = ['Site1Node', 'main', 'reference_speed']
 
@@ -42,6 +50,9 @@ NODE_PARAMETERS = (
     Param('cycle_end_s', 0.0, 'End of the cycle segment [s]; 0 drives to the cycle end.',
           low=0.0),
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics [s].', low=0.01, high=3600.0),
+    *site_input_parameters('site1'),
+    Param('safe_state.ramp_s', 1.0, 'Safe state: time over which the torque demand and the '
+          'bus load ramp to zero [s].', low=0.01, high=60.0),
 )
 MODEL_PARAMETERS = model_params(s1.Site1Params.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
@@ -89,12 +100,17 @@ class Site1Node(Node):
         self._rx_preq = np.zeros(1)
         self._vnow = np.zeros(1)
         self._vnext = np.zeros(1)
-        self._input = CouplingReceiver('site1: coupling input', ('vehicle_speed', 'power_request'))
+        self._torque = np.zeros(1)
+        self._load = np.zeros(1)
+        self._safe = SafeState1(round(p['safe_state.ramp_s'] * 1e9))
+        self._warm_up()
         profile = qos.coupling_profile(p['coupling_reliability'])
         self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=p['lockstep'],
-                                step=self._on_step)
-        self._stepper.add_input('/site1/coupling/in', p['input_upstream'], lag=1)
-        self.create_subscription(Site2Coupling, '/site1/coupling/in', self._on_input, profile)
+                                step=self._on_step,
+                                start_time_ns=round(p['start_time_s'] * 1e9) or None)
+        self._input = SiteInput(self, self._stepper, 'site1', Site2Coupling,
+                                ('vehicle_speed', 'power_request'), p, profile,
+                                p['input_upstream'])
         counted = self._stepper.counted
         self._pub_out = counted(self.create_publisher(Site1Coupling, '/site1/coupling/out',
                                                       profile))
@@ -110,23 +126,43 @@ class Site1Node(Node):
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self._stepper.ready()
 
-    def _on_input(self, msg: Site2Coupling) -> None:
-        if self._stepper.lockstep:
-            self._stepper.receive('/site1/coupling/in', msg)
-        else:
-            self._input.accept(msg, self.get_clock().now().nanoseconds)
+    def _warm_up(self) -> None:
+        """Load the compiled kernels now, not at the first step (or the first outage),
+        where it would cost a few hundred ms of real time."""
+        state = self.params.initial_state(1)
+        s1.site1_step(self._kernel, state, self._vnow, self._vnext, self._rx_speed,
+                      self._rx_preq, self._dt, self._out)
+        s1.site1_safe_step(self._kernel, state, self._vnow, self._torque, self._rx_speed,
+                           self._load, self._dt, self._out)
+        self._out[:] = 0.0
 
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
-        if self._stepper.lockstep:
-            for msg in released['/site1/coupling/in']:
-                self._input.accept(msg, t_ns)
+        if k == 0:
+            self._input.start(t_ns)
+        values, changed = self._input.step(t_ns, released)
         kk = min(k, self.n_steps)
         self._vnow[0] = self._v_ref[kk]
         self._vnext[0] = self._v_ref[kk + 1]
-        self._rx_speed[0], self._rx_preq[0] = self._input.values
-        s1.site1_step(self._kernel, self._state, self._vnow, self._vnext, self._rx_speed,
-                      self._rx_preq, self._dt, self._out)
+        self._rx_speed[0], self._rx_preq[0] = values
+        if changed:
+            if self._input.link_up:
+                self._safe.leave()
+                self.get_logger().info('link up again: safe state left')
+            else:
+                self._safe.enter(t_ns, float(self._out[0, s1.Y1_TORQUE_DEMAND]),
+                                 float(self._out[0, s1.Y1_POWER_REQUEST]))
+                self.get_logger().error('link down: safe state (torque demand and bus load '
+                                        'ramped to zero, fuel cell to idle)')
+        if self._safe.active:
+            self._torque[0], self._load[0] = self._safe.values(t_ns)
+            s1.site1_safe_step(self._kernel, self._state, self._vnow, self._torque,
+                               self._rx_speed, self._load, self._dt, self._out)
+        else:
+            s1.site1_step(self._kernel, self._state, self._vnow, self._vnext, self._rx_speed,
+                          self._rx_preq, self._dt, self._out)
         self._publish(k, ns_to_time(t_ns), self._out[0])
+        if changed:
+            self._publish_diagnostics()
 
     def _publish(self, k: int, stamp, y: np.ndarray) -> None:
         out = Site1Coupling(seq=k, torque_demand=float(y[s1.Y1_TORQUE_DEMAND]),
@@ -155,7 +191,10 @@ class Site1Node(Node):
     def _publish_diagnostics(self) -> None:
         diag = DiagnosticArray()
         diag.header.stamp = self.get_clock().now().to_msg()
-        diag.status.append(self._input.status())
+        st = self._stepper
+        diag.status.extend(self._input.statuses((
+            ('safe_state', self._safe.active), ('overruns', st.overruns),
+            ('max_lateness_s', f'{st.max_lateness_ns * 1e-9:.6f}'))))
         self._pub_diag.publish(diag)
 
 

@@ -26,18 +26,24 @@ def generate_launch_description() -> LaunchDescription:
     return LaunchDescription([
         DeclareLaunchArgument('params_file', default_value=str(share / 'site1.yaml'),
                               description='Parameter file of the site1 model.'),
+        DeclareLaunchArgument('start_time_s', default_value='0.0',
+                              description='Common start (UNIX time, both sites) [s]; 0 = now.'),
         DeclareLaunchArgument('compensator', default_value='sliding',
                               description='none | sliding | extrapolation | model_based'),
         DeclareLaunchArgument('lambda', default_value='0.5', description='Sliding-observer gain [1/s].'),
         DeclareLaunchArgument('delay_s', default_value='0.25',
                               description='Expected one-way delay for the stability check [s].'),
         Node(package='fcev_site1', executable='site1', name='site1', output='screen',
-             parameters=[arg('params_file')],
-             remappings=[('/site1/coupling/in', '/site1/coupling/estimate')]),
+             parameters=[arg('params_file'), {'input_topic': '/site1/coupling/estimate',
+                                              'start_time_s': ParameterValue(
+                                                  arg('start_time_s'), value_type=float)}],
+             # the link is judged on the remote samples as they arrive
+             remappings=[('/site1/coupling/in', '/site2/coupling/out')]),
         # no relay between hosts: the observer takes the remote samples as they arrive
         Node(package='fcev_observer', executable='observer', name='observer_site1', output='screen',
              remappings=[('/site1/coupling/in', '/site2/coupling/out')],
              parameters=[str(observer_file), {
+                 'start_time_s': ParameterValue(arg('start_time_s'), value_type=float),
                  'compensator.type': arg('compensator'),
                  'compensator.lambda': ParameterValue(arg('lambda'), value_type=float),
                  'compensator.delay_s': ParameterValue(arg('delay_s'), value_type=float)}]),

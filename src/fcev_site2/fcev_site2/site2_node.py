@@ -2,18 +2,24 @@
 
 One node steps :func:`fcev_site2.site.site2_step` (the kernel the offline engine runs)
 once per step on the ROS clock. It consumes the torque demand and source power of
-site 1 from ``/site2/coupling/in`` — remap it to ``/site2/coupling/estimate`` to use the
-observer's reconstruction — and publishes ``/site2/coupling/out`` (vehicle speed, power
-request; stamp = sample time, seq = step index), ``/site2/motor/state`` and
-``/site2/vehicle/state`` every step. Invalid (NaN/inf) and late coupling samples are
-dropped and counted, sequence gaps counted; all of it is reported on ``/diagnostics``.
+site 1 from ``input_topic``: ``/site2/coupling/in`` (the remote samples), or
+``/site2/coupling/estimate`` to use the observer's reconstruction. It publishes
+``/site2/coupling/out`` (vehicle speed, power request; stamp = sample time, seq = step
+index), ``/site2/motor/state`` and ``/site2/vehicle/state`` every step. Invalid
+(NaN/inf) and late coupling samples are dropped and counted, sequence gaps counted;
+all of it is reported on ``/diagnostics``.
+
+Link health (paced mode): when no sample of ``/site2/coupling/in`` has arrived for
+``link.timeout_s``, the node reports ERROR on ``/diagnostics`` and enters the safe state
+(:mod:`fcev_site2.safe_state`: brake to a stop at ``safe_state.deceleration_mps2``); it
+follows the torque demand again once samples have flowed for ``link.resume_s``.
 """
 from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from fcev_common import qos
-from fcev_common.coupling import CouplingReceiver
+from fcev_common.coupling import SiteInput, site_input_parameters
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time
 from fcev_common.parameters import ConfigError, Param, declare, model_params, set_values
@@ -23,6 +29,7 @@ from rclpy.node import Node
 from fcev_site2 import params as p2
 from fcev_site2 import site as s2
 from fcev_site2.errors import FcevSite2Error
+from fcev_site2.safe_state import safe_torque_demand
 
 __all__ = ['Site2Node', 'main']
 
@@ -36,6 +43,9 @@ NODE_PARAMETERS = (
     Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
           choices=('reliable', 'best_effort')),
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics [s].', low=0.01, high=3600.0),
+    *site_input_parameters('site2'),
+    Param('safe_state.deceleration_mps2', 2.0, 'Safe state: deceleration of the brake to a '
+          'stop [m/s^2].', low=0.1, high=10.0),
 )
 MODEL_PARAMETERS = model_params(p2.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
@@ -60,12 +70,18 @@ class Site2Node(Node):
         self._out = np.zeros((1, s2.NO2))
         self._rx_torque = np.zeros(1)
         self._rx_power = np.zeros(1)
-        self._input = CouplingReceiver('site2: coupling input', ('torque_demand', 'source_power'))
+        self._safe_torque_nm = safe_torque_demand(self._kernel, p['safe_state.deceleration_mps2'])
+        # load the compiled kernel now, not at the first step (a few hundred ms)
+        s2.site2_step(self._kernel, self.params.initial_state(1), self._rx_torque,
+                      self._rx_power, self._dt, self._out)
+        self._out[:] = 0.0
         profile = qos.coupling_profile(p['coupling_reliability'])
         self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=p['lockstep'],
-                                step=self._on_step)
-        self._stepper.add_input('/site2/coupling/in', p['input_upstream'], lag=1)
-        self.create_subscription(Site1Coupling, '/site2/coupling/in', self._on_input, profile)
+                                step=self._on_step,
+                                start_time_ns=round(p['start_time_s'] * 1e9) or None)
+        self._input = SiteInput(self, self._stepper, 'site2', Site1Coupling,
+                                ('torque_demand', 'source_power'), p, profile,
+                                p['input_upstream'])
         counted = self._stepper.counted
         self._pub_out = counted(self.create_publisher(Site2Coupling, '/site2/coupling/out',
                                                       profile))
@@ -77,17 +93,18 @@ class Site2Node(Node):
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self._stepper.ready()
 
-    def _on_input(self, msg: Site1Coupling) -> None:
-        if self._stepper.lockstep:
-            self._stepper.receive('/site2/coupling/in', msg)
-        else:
-            self._input.accept(msg, self.get_clock().now().nanoseconds)
-
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
-        if self._stepper.lockstep:
-            for msg in released['/site2/coupling/in']:
-                self._input.accept(msg, t_ns)
-        self._rx_torque[0], self._rx_power[0] = self._input.values
+        if k == 0:
+            self._input.start(t_ns)
+        values, changed = self._input.step(t_ns, released)
+        self._rx_torque[0], self._rx_power[0] = values
+        if changed:
+            if self._input.link_up:
+                self.get_logger().info('link up again: following the torque demand')
+            else:
+                self.get_logger().error('link down: safe state (brake to a stop)')
+        if not self._input.link_up:
+            self._rx_torque[0] = self._safe_torque_nm
         s2.site2_step(self._kernel, self._state, self._rx_torque, self._rx_power, self._dt,
                       self._out)
         y = self._out[0]
@@ -109,11 +126,16 @@ class Site2Node(Node):
                                brake_force=float(y[s2.OUT_BRAKE_FORCE]))
         vehicle.header.stamp = stamp
         self._pub_vehicle(vehicle)
+        if changed:
+            self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
         diag = DiagnosticArray()
         diag.header.stamp = self.get_clock().now().to_msg()
-        diag.status.append(self._input.status())
+        st = self._stepper
+        diag.status.extend(self._input.statuses((
+            ('safe_state', not self._input.link_up), ('overruns', st.overruns),
+            ('max_lateness_s', f'{st.max_lateness_ns * 1e-9:.6f}'))))
         self._pub_diag.publish(diag)
 
 
