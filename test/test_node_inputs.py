@@ -133,8 +133,12 @@ def _start_fails(ros_env, package: str, exe: str, *params: str) -> str:
      ('site1_to_site2.delay_s', '[0, 3600]', '[s]')),
     ('fcev_observer', 'delay_relay', ('site2_to_site1.model:=wormhole',),
      ('site2_to_site1.model', "'constant', 'jitter', 'trace'")),
+    ('fcev_site1', 'site1', ('start_time_s:=1000.0',), ('start_time_s', '1000.000', 'has passed')),
+    ('fcev_site1', 'site1', ('link.timeout_s:=-1.0',), ('link.timeout_s', '[0, 60]', '[s]')),
+    ('fcev_site2', 'site2', ('safe_state.deceleration_mps2:=0.0',),
+     ('safe_state.deceleration_mps2', '[0.1, 10]')),
 ], ids=['site1-n_cells', 'site2-step', 'observer-unstable-lambda', 'relay-negative-delay',
-        'relay-model'])
+        'relay-model', 'site1-start-in-the-past', 'site1-negative-timeout', 'site2-no-brake'])
 def test_invalid_parameter_stops_the_node_with_one_line(ros_env, package, exe, params, expected):
     line = _start_fails(ros_env, package, exe, *params)
     for text in expected:
