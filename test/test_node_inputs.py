@@ -43,8 +43,11 @@ def test_site2_drops_counts_and_reports_invalid_coupling_samples(tmp_path, ros_e
     out = tmp_path / 'probe.jsonl'
     ready = tmp_path / 'ready'
     with np_.Processes(ros_env, tmp_path / 'logs') as procs:
+        # link health off: the test publisher starts well after the site (the safe
+        # state is test_two_hosts.py's subject)
         procs.node('site2', 'fcev_site2', 'site2', '-p', 'use_sim_time:=false', '-p',
-                   'lockstep:=false', '-p', f'diagnostics_period_s:={REPORT_PERIOD_S}')
+                   'lockstep:=false', '-p', f'diagnostics_period_s:={REPORT_PERIOD_S}',
+                   '-p', 'link.timeout_s:=0.0')
         procs.script('probe', np_.PROBE, '--out', str(out), '--ready', str(ready),
                      '/site2/motor/state:fcev_msgs/msg/MotorState',
                      '/diagnostics:diagnostic_msgs/msg/DiagnosticArray')

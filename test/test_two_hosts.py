@@ -351,8 +351,10 @@ def test_link_cut_is_detected_within_the_timeout_plus_one_step(cut_run, site):
           f"{down_since - silent_since:.3f} s after it")
     # the last sample before the outage was sent within a step before the cut
     assert -DT - 0.003 <= silent_since - cut_s - DELAY_12_S <= 0.03
-    # detection: within the timeout plus one step (plus the node's wake-up latency)
-    assert TIMEOUT_S < down_since - silent_since <= TIMEOUT_S + DT + 0.003
+    # detection: the safe state is in force from a step no later than the timeout plus one
+    # step (down_since is that step's time; the silence is judged on the clock, which runs
+    # a wake-up latency ahead of the step time)
+    assert TIMEOUT_S - 0.005 < down_since - silent_since <= TIMEOUT_S + DT + 1e-6
     assert int(_value(errors[-1][1], "outages")) == 1
     # recovery: OK again, after the samples have flowed for the resume time
     ok_after = [(t, s) for t, s in diags if t > errors[-1][0] and s.level != ERROR]

@@ -170,7 +170,8 @@ class SiteInput:
         if self.monitor is None:
             return self.input.values, False
         before = self.monitor.state
-        return self.input.values, self.monitor.check(self._now()) != before
+        # the silence is judged on the clock's now; a transition is dated to the step
+        return self.input.values, self.monitor.check(self._now(), t_ns) != before
 
     @property
     def link_up(self) -> bool:

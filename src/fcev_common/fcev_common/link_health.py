@@ -51,7 +51,7 @@ class LinkMonitor:
     outages : int
         Times the link went down.
     down_since_ns : int
-        Time of the check that found the link down [ns] (-1 while up).
+        Time of the check that found the link down, or its ``at_ns`` [ns] (-1 while up).
     silent_since_ns : int
         Arrival of the last sample before the current outage, or the start [ns].
     """
@@ -86,15 +86,19 @@ class LinkMonitor:
             self._flowing_since_ns = arrival_ns
         self.last_arrival_ns = arrival_ns
 
-    def check(self, now_ns: int) -> str:
-        """Link state at ``now_ns``; updates :attr:`state` and the outage counters."""
+    def check(self, now_ns: int, at_ns: int | None = None) -> str:
+        """Link state at ``now_ns``; updates :attr:`state` and the outage counters.
+
+        ``at_ns`` is the time recorded for a transition to down (default ``now_ns``),
+        e.g. the time of the step that enters the safe state.
+        """
         last = max(self.last_arrival_ns, self._start_ns)
         silent = now_ns - last > self.timeout_ns
         if self.state == LINK_UP:
             if silent:
                 self.state = LINK_DOWN
                 self.outages += 1
-                self.down_since_ns = now_ns
+                self.down_since_ns = now_ns if at_ns is None else at_ns
                 self.silent_since_ns = last
         elif (not silent and self._flowing_since_ns > self.silent_since_ns
               and self.last_arrival_ns - self._flowing_since_ns >= self.resume_ns):

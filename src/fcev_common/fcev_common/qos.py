@@ -9,8 +9,10 @@ receiver measures from the stamps; choose ``COUPLING_BEST_EFFORT`` (parameter
 ``coupling_reliability: best_effort``) to get loss plus zero-order hold instead, which
 is the study's semantics of a lost sample.
 
-State topics stay inside a site: RELIABLE, VOLATILE, KEEP_LAST 100 (the recorder must
-not drop them under load). The lock-step protocol topic is RELIABLE, TRANSIENT_LOCAL
+State topics stay inside a site: RELIABLE, VOLATILE, KEEP_LAST 1000 (10 s at 100 Hz: a
+reliable writer overwrites samples a reader has not acknowledged yet once its history
+is full, so the depth is what a recorder may fall behind, e.g. while a burst of
+retransmitted coupling samples comes in after an outage, without losing a message). The lock-step protocol topic is RELIABLE, TRANSIENT_LOCAL
 and deep, so that no step report is ever missed.
 """
 from __future__ import annotations
@@ -31,7 +33,7 @@ COUPLING_BEST_EFFORT = QoSProfile(
     durability=QoSDurabilityPolicy.VOLATILE,
 )
 STATE = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST, depth=100,
+    history=QoSHistoryPolicy.KEEP_LAST, depth=1000,
     reliability=QoSReliabilityPolicy.RELIABLE,
     durability=QoSDurabilityPolicy.VOLATILE,
 )
