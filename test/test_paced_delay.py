@@ -7,7 +7,7 @@ process subscribed to both ``…/coupling/in`` topics measures the one-way delay
 ``arrival (its wall clock) - header.stamp`` of every relayed sample: no sample may be
 lost from the first one on, and once the link is up (samples stamped after the probe has
 seen both directions flowing) the 99th percentile of ``|delay - 0.25 s|`` must be
-within 6 ms. The figures are printed (``pytest -s``), with the CPU share of each node.
+within 10 ms. The figures are printed (``pytest -s``), with the CPU share of each node.
 
 The target of the ROS graph issue is 2 ms at p99. The relay delivers from a thread that
 sleeps to each arrival time and starts the publish early by its running duration. On
