@@ -332,7 +332,7 @@ class DelayRelayNode(Node):
             return
         d.armed_ns = d.pending[0][0]
         now_ns = self.get_clock().now().nanoseconds
-        d.timer.timer_period_ns = max(d.armed_ns - self._lead_ns - now_ns, 1000)
+        d.timer.timer_period_ns = max(d.armed_ns - now_ns, 1000)
         d.timer.reset()
 
     def _on_due(self, d: _Direction) -> None:
