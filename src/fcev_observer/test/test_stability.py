@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from scipy.optimize import brentq
 
 from fcev_observer.errors import ParameterError, UnstableGainError
 from fcev_observer.lambda_cli import main
@@ -22,13 +23,36 @@ from fcev_observer.stability import (
 )
 
 
+def _principal_root(lam: float, delay_s: float) -> complex:
+    """Rightmost root of ``s + lam exp(-s t_d) = 0`` by bracketing, without Lambert W.
+
+    For ``lam t_d <= 1/e`` the rightmost root is real and lies in ``[-1/t_d, 0)``,
+    where ``f(s) = s + lam exp(-s t_d)`` changes sign. Above ``1/e`` it is complex:
+    with ``s = (sigma + j theta) / t_d`` the real and imaginary parts of the equation
+    give ``sigma = -theta cot(theta)`` and
+    ``h(theta) = theta - lam t_d exp(theta cot(theta)) sin(theta) = 0``, which has its
+    root in ``(0, pi)`` (``h < 0`` near 0, ``h -> pi`` at ``pi``).
+    """
+    x = lam * delay_s
+    if x <= math.exp(-1.0):
+        s = brentq(lambda s: s + lam * math.exp(-s * delay_s), -1.0 / delay_s, 0.0,
+                   xtol=1e-15, rtol=1e-15)
+        return complex(s, 0.0)
+    theta = brentq(lambda th: th - x * math.exp(th / math.tan(th)) * math.sin(th),
+                   1e-9, math.pi - 1e-9, xtol=1e-15, rtol=1e-15)
+    return complex(-theta / math.tan(theta), theta) / delay_s
+
+
 @pytest.mark.parametrize("delay_s", [0.25, 0.4, 0.5])
 @pytest.mark.parametrize("lam", [0.5, 1.0, 1.5, 4.0])
 def test_roots_solve_the_characteristic_equation(delay_s, lam):
     roots = characteristic_roots(lam, delay_s, 7)
     assert_allclose(roots + lam * np.exp(-roots * delay_s), 0.0, atol=1e-9 * np.abs(roots).max())
     assert np.all(np.diff(roots.real) <= 1e-12)  # rightmost first
-    assert roots[0] == pytest.approx(rightmost_root(lam, delay_s))
+    # the rightmost root is the one found by bracketing the equation itself
+    reference = _principal_root(lam, delay_s)
+    assert abs(roots[0] - reference) <= 1e-9 * abs(reference)
+    assert abs(rightmost_root(lam, delay_s) - reference) <= 1e-9 * abs(reference)
     assert (roots[0].real < 0) == is_stable(lam, delay_s)
 
 
@@ -62,14 +86,16 @@ def test_check_gain_refuses_unstable_with_clear_message():
         analyse(-1.0, 1.0)
 
 
-def test_cli_json(capsys):
+def test_cli_json_gives_the_rightmost_root_of_the_characteristic_equation(capsys):
     assert main(["--delay", "0.4", "--lambda", "1.5", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["stable"] is True
     assert out["lambda_max"] == pytest.approx(math.pi / 0.8)
     assert out["lambda_fastest"] == pytest.approx(1 / (math.e * 0.4))
-    s0 = rightmost_root(1.5, 0.4)
-    assert out["rightmost_root"] == pytest.approx([s0.real, s0.imag])
+    # independent reference: bracketing (no Lambert W); s_0 = -1.676 + 2.406j 1/s
+    s0 = _principal_root(1.5, 0.4)
+    assert_allclose(out["rightmost_root"], [s0.real, s0.imag], rtol=1e-9)
+    assert abs(s0 + 1.5 * np.exp(-s0 * 0.4)) < 1e-12
     assert main(["--delay", "0.4", "--lambda", "4.0", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["stable"] is False
 
