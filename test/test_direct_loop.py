@@ -17,7 +17,6 @@ from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from fcev_bringup.direct import run_direct
 from fcev_site1.cycle import wltc_class3b
-from fcev_site1.fuel_cell import FARADAY_C_PER_MOL
 from fcev_site1.site import load_site1_params
 from fcev_site2.params import load_site2_params
 
@@ -28,6 +27,16 @@ BAND_S = 1.0            # ... and ±1 s
 #: cycle's mean motor demand (about 8.5 kW) exceeds the 6 kW rated fuel cell, so the
 #: battery supplies the rest and SOC falls to about 0.44; the band is target -0.25/+0.05.
 SOC_BAND = (0.35, 0.65)
+
+# Published constants, independent of the code's own:
+#: Faraday constant [C/mol], CODATA 2018 (exact in the 2019 SI: e N_A).
+FARADAY_C_PER_MOL = 96485.33212
+#: Molar mass of H2 [kg/mol], 2 x 1.00794 g/mol (IUPAC standard atomic weight of H).
+H2_MOLAR_MASS_KG_PER_MOL = 2.01588e-3
+#: Lower heating value of H2 [J/kg], 119.96 MJ/kg (PNNL Hydrogen Data Book, "Lower and
+#: Higher Heating Values of Hydrogen and Other Fuels"; the SPEC rounds it to
+#: 1.2e5 kJ/kg, which the fuel cell uses for its efficiency).
+H2_LHV_J_PER_KG = 119.96e6
 
 
 @pytest.fixture(scope="module")
@@ -86,14 +95,56 @@ def test_default_drives_the_cycle_distance(default_run, cycle):
     assert_allclose(run.final("site2.distance")[0], cycle.distance_m(), rtol=5e-3)   # 23.27 km
 
 
-def test_default_headline_numbers(default_run, cycle, record_property):
-    _, _, run = default_run
+def _faraday_h2_kg(fc, current_a):
+    """(1 + f_purge) N M_H2 ∫ I dt / (2 F) with the published constants [kg]."""
+    charge_c = np.sum(current_a) * DT_S
+    return (1 + fc.purge_fraction) * fc.n_cells * charge_c * H2_MOLAR_MASS_KG_PER_MOL \
+        / (2 * FARADAY_C_PER_MOL)
+
+
+def test_default_headline_numbers_are_physical_facts(default_run, cycle, record_property):
+    """Distance, hydrogen, energy and SOC of the headline, each rebuilt independently."""
+    p1, _, run = default_run
     numbers = _headline(run, cycle)
     for key, value in numbers.items():
         record_property(key, value)
     print("\ndefault preset on WLTC class 3b: " + ", ".join(f"{k} = {v:.4g}" for k, v in numbers.items()))
-    # sources deliver what the motors drew: fuel cell plus battery energy
-    assert numbers["fc_energy_kj"] > 0 and numbers["hydrogen_g"] > 0
+    # distance: the integral of the recorded speed (trapezoid over each 10 ms step, the
+    # vehicle's own rule) ...
+    v = run.signal("vehicle_speed")[:, 0]
+    v_next = np.append(v[1:], run.site2_state[0, 0])
+    assert_allclose(numbers["distance_km"] * 1e3, np.sum(0.5 * (v + v_next)) * DT_S, rtol=1e-8)
+    # ... and the cycle's distance up to the driver's tracking error ∫|v - v_ref| dt,
+    # itself below 0.1 % of the distance (7.6 m of 23.27 km)
+    v_ref = run.v_ref
+    cycle_m = np.sum(0.5 * (v_ref[1:] + v_ref[:-1])) * DT_S
+    tracking_m = np.sum(np.abs(v - v_ref[:-1])) * DT_S
+    assert abs(numbers["distance_km"] * 1e3 - cycle_m) <= tracking_m < 1e-3 * cycle_m
+    # hydrogen: Faraday's law on the integrated stack current, published F and M_H2
+    fc = p1.fuel_cell
+    assert_allclose(numbers["hydrogen_g"], 1e3 * _faraday_h2_kg(fc, run.signal("fc_current")[:, 0]),
+                    rtol=1e-9)
+    # energy: the sources delivered what the motors drew one step earlier (Jacobi
+    # exchange), less the unserved power: ∑_{k>=1} (P_fc + P_bat + P_unserved)_k = ∑_{k<n-1} P_el,k
+    motor = run.signal("motor_electrical_power")[:, 0]
+    unserved_kj = run.signal("unserved_power")[1:, 0].sum() * DT_S / 1e3
+    source_kj = numbers["fc_energy_kj"] + numbers["battery_energy_kj"]
+    first_kj = (run.signal("fc_power")[0, 0] + run.signal("bat_power")[0, 0]) * DT_S / 1e3
+    assert_allclose(source_kj - first_kj + unserved_kj, motor[:-1].sum() * DT_S / 1e3,
+                    rtol=0, atol=1e-9 * np.abs(motor).sum() * DT_S / 1e3)
+    # stack efficiency on the published LHV is that of a PEM system (56 %), and the
+    # SPEC's rounded LHV the fuel cell reports with is within 0.05 % of it
+    eff = numbers["fc_energy_kj"] * 1e3 / (numbers["hydrogen_g"] * 1e-3 * H2_LHV_J_PER_KG)
+    assert 0.45 < eff < 0.65
+    assert abs(fc.h2_lower_heating_value_j_per_kg / H2_LHV_J_PER_KG - 1) < 5e-4
+    # SOC: coulomb counting of the recorded current with the capacity law of the pack,
+    # Q(T) = N_p Q_cell (1 + alpha (T - T_ref))
+    bat = p1.battery
+    temp_k = run.signal("bat_temperature")[:, 0]
+    capacity_c = 3600 * bat.n_parallel * bat.cell_capacity_ah \
+        * (1 + bat.capacity_temperature_coefficient_per_k * (temp_k - bat.reference_temperature_k))
+    soc_end = run.signal("soc")[0, 0] - np.sum(run.signal("bat_current")[:, 0] * DT_S / capacity_c)
+    assert_allclose(numbers["final_soc"], soc_end, rtol=0, atol=1e-12)
 
 
 def test_paper_literal_cannot_follow_wltc(literal_run, default_run, cycle, record_property):
@@ -168,16 +219,21 @@ def test_wheel_energy_balance(preset, default_run, literal_run):
 
 
 def test_hydrogen_follows_faraday(default_run):
-    """m_H2 = (1 + f_purge) N ∫ I dt M_H2 / (2 F) within 0.1 %."""
+    """m_H2 = (1 + f_purge) N ∫ I dt M_H2 / (2 F), published F and M_H2, to rounding error."""
     p1, _, run = default_run
     fc = p1.fuel_cell
-    charge_c = run.signal("fc_current")[:, 0].sum() * DT_S
-    expected_kg = (1 + fc.purge_fraction) * fc.n_cells * charge_c * fc.h2_molar_mass_kg_per_mol \
+    current = run.signal("fc_current")[:, 0]
+    assert_allclose(run.final("site1.h2_consumed")[0], _faraday_h2_kg(fc, current), rtol=1e-9)
+    # the same law step by step: the recorded mass flow of every step
+    flow = (1 + fc.purge_fraction) * fc.n_cells * current * H2_MOLAR_MASS_KG_PER_MOL \
         / (2 * FARADAY_C_PER_MOL)
-    assert_allclose(run.final("site1.h2_consumed")[0], expected_kg, rtol=1e-3)
-    # stack efficiency U I / (m_dot LHV) is that of a PEM system, 40-70 %
-    energy_j = run.signal("fc_power")[:, 0].sum() * DT_S
-    eff = energy_j / (run.final("site1.h2_consumed")[0] * fc.h2_lower_heating_value_j_per_kg)
+    assert_allclose(run.signal("h2_mass_flow")[:, 0], flow, rtol=1e-12, atol=0)
+    # the reported stack efficiency is U I / (m_dot LHV), LHV = 1.2e5 kJ/kg (SPEC)
+    power = run.signal("fc_power")[:, 0]
+    on = current > 0
+    assert_allclose(run.signal("fc_efficiency")[on, 0], power[on] / (flow[on] * 1.2e8), rtol=1e-9)
+    # stack efficiency on the published LHV is that of a PEM system, 40-70 %
+    eff = power.sum() * DT_S / (run.final("site1.h2_consumed")[0] * H2_LHV_J_PER_KG)
     assert 0.4 < eff < 0.7
 
 
