@@ -15,6 +15,10 @@ the values are gathered with one fancy index per field. For MCAP files the recor
 structure is walked by a compiled function instead of per-record Python. Anything the
 fast path cannot do (big-endian CDR, sequences before a wanted field, one topic on
 several channels) goes through rosbags' deserializer message by message.
+
+The CDR layout rules (field order, primitives) and the bulk encoder are those of
+:mod:`fcev_common.codec`, which the engine's bag writer uses too (``encode_fixed`` is
+re-exported here).
 """
 
 from __future__ import annotations
@@ -28,6 +32,15 @@ from typing import TYPE_CHECKING
 import numba
 import numpy as np
 
+from fcev_common.codec import (
+    MCAP_MAGIC,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_MESSAGE,
+    PRIMITIVES,
+    encode_fixed,
+    wire_fields,
+)
 from fcev_common.typestore import fcev_msg_dir, fcev_typestore
 from .errors import BagError, TopicError
 
@@ -44,28 +57,6 @@ __all__ = [
     'fcev_typestore',
     'read_topics',
 ]
-
-_PRIMITIVES: dict[str, str] = {
-    'bool': 'u1',
-    'byte': 'u1',
-    'char': 'u1',
-    'int8': 'i1',
-    'uint8': 'u1',
-    'int16': '<i2',
-    'uint16': '<u2',
-    'int32': '<i4',
-    'uint32': '<u4',
-    'int64': '<i8',
-    'uint64': '<u8',
-    'float32': '<f4',
-    'float64': '<f8',
-}
-
-_MCAP_MAGIC = b'\x89MCAP0\r\n'
-_OP_MESSAGE = 0x05
-_OP_CHUNK = 0x06
-_OP_CHANNEL = 0x04
-
 
 @dataclass(frozen=True)
 class TopicData:
@@ -96,34 +87,6 @@ class TopicData:
 
 
 # --------------------------------------------------------------------- CDR layout
-
-
-def _flatten(store: Typestore, msgtype: str, prefix: str = '') -> list[tuple[str, str, str]]:
-    """Flatten a message type into ``(kind, path, type)`` items in wire order.
-
-    ``kind`` is ``prim`` (primitive), ``string``, ``seq`` (a sequence of any element
-    type) or ``other`` (fixed arrays and the like, which end the fixed prefix).
-    """
-    from rosbags.interfaces import Nodetype  # noqa: PLC0415
-
-    items: list[tuple[str, str, str]] = []
-    for name, (node, arg) in store.fielddefs[msgtype][1]:
-        path = f'{prefix}{name}'
-        if node == Nodetype.NAME:
-            items.extend(_flatten(store, arg, f'{path}.'))
-        elif node == Nodetype.BASE:
-            typ = arg[0]
-            if typ in _PRIMITIVES:
-                items.append(('prim', path, typ))
-            elif typ == 'string':
-                items.append(('string', path, typ))
-            else:
-                items.append(('other', path, typ))
-        elif node == Nodetype.SEQUENCE:
-            items.append(('seq', path, ''))
-        else:
-            items.append(('other', path, ''))
-    return items
 
 
 def _gather(buf: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
@@ -175,10 +138,10 @@ def decode_fixed(
     wanted = set(fields)
     out: dict[str, np.ndarray] = {}
     if n == 0:
-        items = {p: t for k, p, t in _flatten(store, msgtype) if k == 'prim'}
+        items = {p: t for k, p, t in wire_fields(store, msgtype) if k == 'prim'}
         if not wanted <= set(items):
             return None
-        return {f: np.empty(0, dtype=_PRIMITIVES[items[f]]) for f in fields}
+        return {f: np.empty(0, dtype=PRIMITIVES[items[f]]) for f in fields}
     starts = np.asarray(starts, dtype=np.int64)
     lengths = np.asarray(lengths, dtype=np.int64)
     if np.any(lengths < 4):
@@ -190,11 +153,11 @@ def decode_fixed(
     base = starts + 4
     body = lengths - 4
     pos = np.zeros(n, dtype=np.int64)
-    for kind, path, typ in _flatten(store, msgtype):
+    for kind, path, typ in wire_fields(store, msgtype):
         if not wanted - set(out):
             break
         if kind == 'prim':
-            dtype = _PRIMITIVES[typ]
+            dtype = PRIMITIVES[typ]
             size = np.dtype(dtype).itemsize
             pos = (pos + size - 1) // size * size
             if np.any(pos + size > body):
@@ -218,74 +181,6 @@ def decode_fixed(
     if wanted - set(out):
         return None
     return {f: out[f] for f in fields}
-
-
-def encode_fixed(
-    store: Typestore,
-    msgtype: str,
-    values: Mapping[str, np.ndarray],
-    n: int,
-    strings: Mapping[str, str] | None = None,
-) -> np.ndarray:
-    """Serialize ``n`` messages of one type to CDR (little endian) in bulk.
-
-    Parameters
-    ----------
-    store : Typestore
-        Type store that knows ``msgtype``.
-    msgtype : str
-        Message type.
-    values : Mapping[str, numpy.ndarray]
-        Values per dotted primitive field path, arrays of length ``n`` (or scalars);
-        missing primitive fields are 0.
-    n : int
-        Number of messages.
-    strings : Mapping[str, str] or None
-        Constant value per string field (default empty strings); sequences are empty.
-
-    Returns
-    -------
-    numpy.ndarray
-        uint8 array of shape ``(n, size)``; row ``i`` is the payload of message ``i``.
-    """
-    strings = dict(strings or {})
-    layout: list[tuple[int, str, object]] = []
-    pos = 0
-    for kind, path, typ in _flatten(store, msgtype):
-        if kind == 'prim':
-            size = np.dtype(_PRIMITIVES[typ]).itemsize
-            pos = (pos + size - 1) // size * size
-            layout.append((pos, path, _PRIMITIVES[typ]))
-            pos += size
-        elif kind == 'string':
-            raw = strings.get(path, '').encode() + b'\x00'
-            pos = (pos + 3) // 4 * 4
-            layout.append((pos, path, raw))
-            pos += 4 + len(raw)
-        elif kind == 'seq':
-            pos = (pos + 3) // 4 * 4
-            layout.append((pos, path, b''))
-            pos += 4
-        else:
-            msg = f'{msgtype}.{path}: bulk encoding supports primitives, strings and empty sequences'
-            raise ValueError(msg)
-    total = 4 + pos
-    out = np.zeros((n, total), dtype=np.uint8)
-    out[:, 1] = 1
-    for offset, path, spec in layout:
-        start = 4 + offset
-        if isinstance(spec, bytes):
-            head = np.array([len(spec)], dtype='<u4').view(np.uint8) if spec else np.zeros(4, np.uint8)
-            out[:, start : start + 4] = head
-            if spec:
-                out[:, start + 4 : start + 4 + len(spec)] = np.frombuffer(spec, dtype=np.uint8)
-        else:
-            dtype = np.dtype(spec)  # type: ignore[arg-type]
-            col = np.broadcast_to(np.asarray(values.get(path, 0)).astype(dtype), (n,))
-            out[:, start : start + dtype.itemsize] = np.ascontiguousarray(col).view(np.uint8).reshape(
-                n, dtype.itemsize
-            )
-    return out
 
 
 # ------------------------------------------------------------------------- MCAP
@@ -375,16 +270,16 @@ def _mcap_messages(path: Path, topics: Sequence[str]) -> dict[str, list[tuple[np
             raise ValueError(msg)
         mapped = mmap.mmap(fobj.fileno(), 0, access=mmap.ACCESS_READ)
     filebuf = np.frombuffer(mapped, dtype=np.uint8)
-    if bytes(filebuf[:8]) != _MCAP_MAGIC or bytes(filebuf[-8:]) != _MCAP_MAGIC:
+    if bytes(filebuf[:8]) != MCAP_MAGIC or bytes(filebuf[-8:]) != MCAP_MAGIC:
         msg = 'MCAP magic missing (truncated file?)'
         raise ValueError(msg)
     ops, starts, sizes = _walk(filebuf, 8, size - 8, 'file')
 
     segments: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-    top_msgs = ops == _OP_MESSAGE
+    top_msgs = ops == OP_MESSAGE
     if np.any(top_msgs):
         segments.append((filebuf, ops[top_msgs], starts[top_msgs], sizes[top_msgs]))
-    for start, rsize in zip(starts[ops == _OP_CHUNK], sizes[ops == _OP_CHUNK], strict=True):
+    for start, rsize in zip(starts[ops == OP_CHUNK], sizes[ops == OP_CHUNK], strict=True):
         start = int(start)
         uncompressed = _u64(filebuf, start + 16)
         clen = _u32(filebuf, start + 28)
@@ -406,8 +301,8 @@ def _mcap_messages(path: Path, topics: Sequence[str]) -> dict[str, list[tuple[np
 
     # Channels: top level (summary) and inside chunks.
     channels: dict[int, str] = {}
-    chan_sources = [(filebuf, starts[ops == _OP_CHANNEL])]
-    chan_sources += [(b, s[o == _OP_CHANNEL]) for b, o, s, _ in segments]
+    chan_sources = [(filebuf, starts[ops == OP_CHANNEL])]
+    chan_sources += [(b, s[o == OP_CHANNEL]) for b, o, s, _ in segments]
     for buf, chan_starts in chan_sources:
         for at in chan_starts:
             at = int(at)
@@ -425,7 +320,7 @@ def _mcap_messages(path: Path, topics: Sequence[str]) -> dict[str, list[tuple[np
         cid = ids[topic][0]
         parts = []
         for buf, cops, cstarts, csizes in segments:
-            sel = cops == _OP_MESSAGE
+            sel = cops == OP_MESSAGE
             mstarts = cstarts[sel]
             msizes = csizes[sel]
             if len(mstarts) == 0:

@@ -5,10 +5,9 @@ one by one through a generic serializer and bag writer costs a few microseconds 
 which dominates a sweep (16 runs x 13 topics x 18,000 messages). This module therefore
 
 * serializes fixed-layout messages (all varying fields primitive, strings and sequences
-  constant per topic) in bulk: a template message is serialized once with
-  ``rosbags``' CDR serializer and the varying fields are written into a
-  ``(n_messages, size)`` byte array at offsets computed from the CDR alignment rules
-  (:class:`FixedLayout`);
+  constant per topic) in bulk with the codec the analysis reader shares
+  (:class:`fcev_common.codec.FixedLayout`; :class:`FixedLayout` here raises this
+  package's :class:`~fcev_bringup.errors.BagWriterError`);
 * writes MCAP files chunk by chunk from numpy record arrays (:class:`BagWriter`): one
   topic per chunk, chunks of about ``chunk_bytes``, with message indexes, chunk indexes,
   statistics and summary offsets, plus the rosbag2 ``metadata.yaml``.
@@ -33,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
+from fcev_common import codec
 from fcev_common.typestore import fcev_msg_dir, fcev_typestore
 
 from .errors import BagWriterError
@@ -50,43 +50,9 @@ __all__ = [
     "fcev_typestore",
 ]
 
-_MAGIC = b"\x89MCAP0\r\n"
-_OP_HEADER = 0x01
-_OP_FOOTER = 0x02
-_OP_SCHEMA = 0x03
-_OP_CHANNEL = 0x04
-_OP_MESSAGE = 0x05
-_OP_CHUNK = 0x06
-_OP_MESSAGE_INDEX = 0x07
-_OP_CHUNK_INDEX = 0x08
-_OP_STATISTICS = 0x0B
-_OP_METADATA = 0x0C
-_OP_METADATA_INDEX = 0x0D
-_OP_SUMMARY_OFFSET = 0x0E
-_OP_DATA_END = 0x0F
-
 #: Bytes of a message record before its payload: opcode, length, channel id, sequence,
 #: log time, publish time.
 _MESSAGE_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8
-
-_PRIMITIVES: dict[str, str] = {
-    "bool": "u1",
-    "byte": "u1",
-    "char": "u1",
-    "int8": "i1",
-    "uint8": "u1",
-    "int16": "<i2",
-    "uint16": "<u2",
-    "int32": "<i4",
-    "uint32": "<u4",
-    "int64": "<i8",
-    "uint64": "<u8",
-    "float32": "<f4",
-    "float64": "<f8",
-}
-
-_TIME_TYPE = "builtin_interfaces/msg/Time"
-_NS_PER_S = 1_000_000_000
 
 # Default QoS offered by the engine's publishers (rosbag2 v9 notation, rclpy defaults:
 # keep last 10, reliable, volatile, infinite durations).
@@ -106,163 +72,14 @@ _DEFAULT_QOS: list[dict[str, Any]] = [
 ]
 
 
-def _align(pos: int, size: int) -> int:
-    return (pos + size - 1) // size * size
+class FixedLayout(codec.FixedLayout):
+    """:class:`fcev_common.codec.FixedLayout` whose refusals are :class:`BagWriterError`.
 
-
-@dataclass(frozen=True)
-class _Field:
-    offset: int
-    dtype: np.dtype[Any]
-
-
-class FixedLayout:
-    """CDR byte layout of a message type whose varying fields are primitives.
-
-    Parameters
-    ----------
-    typestore : rosbags.typesys.store.Typestore
-        Type store that knows ``msgtype`` and its dependencies.
-    msgtype : str
-        Message type, e.g. ``fcev_msgs/msg/Site1Coupling``.
-    constants : mapping of str to object, optional
-        Values of fields that are the same in every message of a topic, by dotted path
-        (``header.frame_id``, ``direction``, ``present``). Strings must be constant
-        (their length moves later offsets); sequences must be empty.
-
-    Notes
-    -----
-    Offsets follow XCDR1 (the ROS 2 default, little endian): a 4-byte encapsulation
-    header, then each primitive aligned to its size (at most 8) relative to the end of
-    the header, strings as uint32 length (including the terminating NUL) plus bytes,
-    sequences as uint32 count plus elements. The template is serialized by
-    ``typestore.serialize_cdr`` so that the constant parts are exactly ``rosbags``'.
+    A bag that cannot be written is an error of this package (:mod:`fcev_bringup.errors`),
+    which the command line reports on one line.
     """
 
-    def __init__(
-        self,
-        typestore: Typestore,
-        msgtype: str,
-        constants: Mapping[str, object] | None = None,
-    ) -> None:
-        self.msgtype = msgtype
-        self._typestore = typestore
-        self._constants = dict(constants or {})
-        self.fields: dict[str, _Field] = {}
-        self.time_fields: set[str] = set()
-        self._used: set[str] = set()
-        end = self._walk(msgtype, "", 0)
-        unused = set(self._constants) - self._used
-        if unused:
-            msg = f"{msgtype}: unknown constant field(s) {sorted(unused)}"
-            raise BagWriterError(msg)
-        message = self._build(msgtype, "")
-        template = np.frombuffer(bytes(typestore.serialize_cdr(message, msgtype)), dtype=np.uint8)
-        if template.size != end + 4:
-            msg = f"{msgtype}: computed CDR size {end + 4} differs from the serializer's {template.size}"
-            raise BagWriterError(msg)
-        self.template = template
-        self.size = int(template.size)
-
-    def _walk(self, msgtype: str, prefix: str, pos: int) -> int:
-        if msgtype == _TIME_TYPE and prefix:
-            self.time_fields.add(prefix[:-1])
-        _, fields = self._typestore.fielddefs[msgtype]
-        for name, (nodetype, desc) in fields:
-            path = prefix + name
-            kind = int(nodetype)
-            if kind == 1:  # BASE
-                typename = desc[0]
-                if typename == "string":
-                    value = self._constants.get(path, "")
-                    if path in self._constants:
-                        self._used.add(path)
-                    pos = _align(pos, 4) + 4 + len(str(value).encode()) + 1
-                    continue
-                dtype = np.dtype(_PRIMITIVES[typename])
-                pos = _align(pos, min(dtype.itemsize, 8))
-                if path in self._constants:
-                    self._used.add(path)
-                self.fields[path] = _Field(pos, dtype)
-                pos += dtype.itemsize
-            elif kind == 2:  # NAME
-                pos = self._walk(desc, path + ".", pos)
-            elif kind == 4:  # SEQUENCE: constant and empty
-                if path in self._constants:
-                    msg = f"{self.msgtype}: sequence field {path!r} must stay empty in a fixed layout"
-                    raise BagWriterError(msg)
-                pos = _align(pos, 4) + 4
-            else:
-                msg = f"{self.msgtype}: field {path!r} (arrays) is not supported in a fixed layout"
-                raise BagWriterError(msg)
-        return pos
-
-    def _build(self, msgtype: str, prefix: str) -> object:
-        _, fields = self._typestore.fielddefs[msgtype]
-        kwargs: dict[str, object] = {}
-        for name, (nodetype, desc) in fields:
-            path = prefix + name
-            kind = int(nodetype)
-            if kind == 1:
-                typename = desc[0]
-                if typename == "string":
-                    kwargs[name] = str(self._constants.get(path, ""))
-                elif typename == "bool":
-                    kwargs[name] = bool(self._constants.get(path, False))
-                elif typename.startswith("float"):
-                    kwargs[name] = float(self._constants.get(path, 0.0))  # type: ignore[arg-type]
-                else:
-                    kwargs[name] = int(self._constants.get(path, 0))  # type: ignore[call-overload]
-            elif kind == 2:
-                kwargs[name] = self._build(desc, path + ".")
-            else:
-                sub_kind, sub_desc = desc[0]
-                if int(sub_kind) == 1 and sub_desc[0] != "string":
-                    kwargs[name] = np.empty(0, dtype=np.dtype(_PRIMITIVES[sub_desc[0]]))
-                else:
-                    kwargs[name] = []
-        return self._typestore.types[msgtype](**kwargs)
-
-    def serialize(self, n_messages: int, columns: Mapping[str, ArrayLike]) -> NDArray[np.uint8]:
-        """Serialize ``n_messages`` messages at once.
-
-        Parameters
-        ----------
-        n_messages : int
-            Number of messages [-].
-        columns : mapping of str to array_like
-            Value of each varying field by dotted path, each a scalar or an array of shape
-            ``(n_messages,)``. A ``builtin_interfaces/msg/Time`` field (e.g.
-            ``header.stamp``) may be given as integer nanoseconds [ns]; it is split into
-            ``sec`` and ``nanosec``.
-
-        Returns
-        -------
-        numpy.ndarray
-            ``uint8`` array of shape ``(n_messages, size)``, one CDR message per row.
-        """
-        out = np.empty((n_messages, self.size), dtype=np.uint8)
-        out[:] = self.template
-        for path, values in columns.items():
-            if path in self.time_fields:
-                ns = np.asarray(values, dtype=np.int64)
-                self._put(out, path + ".sec", ns // _NS_PER_S)
-                self._put(out, path + ".nanosec", ns % _NS_PER_S)
-            else:
-                self._put(out, path, values)
-        return out
-
-    def _put(self, out: NDArray[np.uint8], path: str, values: ArrayLike) -> None:
-        try:
-            spec = self.fields[path]
-        except KeyError:
-            msg = f"{self.msgtype} has no primitive field {path!r}; fields: {sorted(self.fields)}"
-            raise BagWriterError(msg) from None
-        column = np.broadcast_to(np.asarray(values).astype(spec.dtype), (out.shape[0],))
-        width = spec.dtype.itemsize
-        out[:, 4 + spec.offset : 4 + spec.offset + width] = (
-            np.ascontiguousarray(column).view(np.uint8).reshape(out.shape[0], width)
-        )
+    error = BagWriterError
 
 
 def _u16(value: int) -> bytes:
@@ -357,8 +174,8 @@ class BagWriter:
         self.path.mkdir(parents=True)
         self.mcap_path = self.path / f"{self.path.name}_0.mcap"
         self._file = self.mcap_path.open("xb")
-        self._emit(_MAGIC)
-        self._emit(_record(_OP_HEADER, _string("ros2") + _string("fcev_bringup")))
+        self._emit(codec.MCAP_MAGIC)
+        self._emit(_record(codec.OP_HEADER, _string("ros2") + _string("fcev_bringup")))
 
     # -- low level -----------------------------------------------------------------------
     def _emit(self, data: bytes | memoryview) -> None:
@@ -367,7 +184,7 @@ class BagWriter:
 
     def _schema_record(self, schema_id: int, msgtype: str, definition: str) -> bytes:
         return _record(
-            _OP_SCHEMA,
+            codec.OP_SCHEMA,
             _u16(schema_id) + _string(msgtype) + _string("ros2msg") + _string(definition),
         )
 
@@ -375,7 +192,7 @@ class BagWriter:
         qos = yaml.safe_dump(_DEFAULT_QOS, default_flow_style=False).strip()
         metadata = _string("offered_qos_profiles") + _string(qos)
         return _record(
-            _OP_CHANNEL,
+            codec.OP_CHANNEL,
             _u16(topic.channel_id)
             + _u16(topic.schema_id)
             + _string(topic.name)
@@ -473,7 +290,7 @@ class BagWriter:
             ],
         )
         records = np.empty(n, dtype=dtype)
-        records["op"] = _OP_MESSAGE
+        records["op"] = codec.OP_MESSAGE
         records["length"] = _MESSAGE_OVERHEAD - 9 + size
         records["channel"] = entry.channel_id
         records["sequence"] = np.arange(entry.count, entry.count + n, dtype=np.uint64).astype(np.uint32)
@@ -518,7 +335,7 @@ class BagWriter:
                 offsets.append(size)
                 stamp = int(times[index])
                 parts.append(
-                    head.pack(_OP_MESSAGE, _MESSAGE_OVERHEAD - 9 + len(data), entry.channel_id,
+                    head.pack(codec.OP_MESSAGE, _MESSAGE_OVERHEAD - 9 + len(data), entry.channel_id,
                               (entry.count + index) & 0xFFFFFFFF, stamp, stamp),
                 )
                 parts.append(bytes(data))
@@ -538,6 +355,7 @@ class BagWriter:
         records: bytes,
     ) -> None:
         if self.compression == "zstd":
+            # optional dependency, only for compressed bags: Python 3.14's module or the backport
             try:
                 from compression import zstd  # type: ignore[import-not-found]  # noqa: PLC0415
             except ImportError:
@@ -550,7 +368,7 @@ class BagWriter:
             _u64(start_ns) + _u64(end_ns) + _u64(len(records)) + _u32(0) + _string(self.compression) + _u64(len(data))
         )
         chunk_offset = self._position
-        self._emit(bytes((_OP_CHUNK,)) + _u64(len(body_head) + len(data)) + body_head)
+        self._emit(bytes((codec.OP_CHUNK,)) + _u64(len(body_head) + len(data)) + body_head)
         self._emit(data)
         chunk_length = self._position - chunk_offset
         pairs = np.empty((times.size, 2), dtype="<u8")
@@ -558,7 +376,7 @@ class BagWriter:
         pairs[:, 1] = offsets
         index_offset = self._position
         index_body = _u16(entry.channel_id) + _u32(pairs.nbytes) + pairs.tobytes()
-        self._emit(_record(_OP_MESSAGE_INDEX, index_body))
+        self._emit(_record(codec.OP_MESSAGE_INDEX, index_body))
         self._chunks.append(
             _ChunkIndex(
                 start_ns,
@@ -620,9 +438,9 @@ class BagWriter:
         serialized = yaml.safe_dump(info, default_flow_style=False, sort_keys=False).strip()
         metadata_offset = self._position
         entries = _string("serialized_metadata") + _string(serialized)
-        self._emit(_record(_OP_METADATA, _string("rosbag2") + _u32(len(entries)) + entries))
+        self._emit(_record(codec.OP_METADATA, _string("rosbag2") + _u32(len(entries)) + entries))
         metadata_length = self._position - metadata_offset
-        self._emit(_record(_OP_DATA_END, _u32(0)))
+        self._emit(_record(codec.OP_DATA_END, _u32(0)))
 
         summary_start = self._position
         schema_start = self._position
@@ -636,7 +454,7 @@ class BagWriter:
             pairs = b"".join(_u16(cid) + _u64(offset) for cid, offset in chunk.index_offsets)
             self._emit(
                 _record(
-                    _OP_CHUNK_INDEX,
+                    codec.OP_CHUNK_INDEX,
                     _u64(chunk.start_ns)
                     + _u64(chunk.end_ns)
                     + _u64(chunk.offset)
@@ -651,7 +469,7 @@ class BagWriter:
             )
         metadata_index_start = self._position
         self._emit(
-            _record(_OP_METADATA_INDEX, _u64(metadata_offset) + _u64(metadata_length) + _string("rosbag2")),
+            _record(codec.OP_METADATA_INDEX, _u64(metadata_offset) + _u64(metadata_length) + _string("rosbag2")),
         )
         statistics_start = self._position
         channel_counts = b"".join(_u16(t.channel_id) + _u64(t.count) for t in self._topics.values())
@@ -659,7 +477,7 @@ class BagWriter:
         end_ns = max((c.end_ns for c in self._chunks), default=0)
         self._emit(
             _record(
-                _OP_STATISTICS,
+                codec.OP_STATISTICS,
                 _u64(sum(t.count for t in self._topics.values()))
                 + _u16(len(self._schemas))
                 + _u32(len(self._topics))
@@ -674,17 +492,17 @@ class BagWriter:
         )
         offsets_start = self._position
         groups = (
-            (_OP_SCHEMA, schema_start, channel_start),
-            (_OP_CHANNEL, channel_start, chunk_index_start),
-            (_OP_CHUNK_INDEX, chunk_index_start, metadata_index_start),
-            (_OP_METADATA_INDEX, metadata_index_start, statistics_start),
-            (_OP_STATISTICS, statistics_start, offsets_start),
+            (codec.OP_SCHEMA, schema_start, channel_start),
+            (codec.OP_CHANNEL, channel_start, chunk_index_start),
+            (codec.OP_CHUNK_INDEX, chunk_index_start, metadata_index_start),
+            (codec.OP_METADATA_INDEX, metadata_index_start, statistics_start),
+            (codec.OP_STATISTICS, statistics_start, offsets_start),
         )
         for opcode, begin, end in groups:
             if end > begin:
-                self._emit(_record(_OP_SUMMARY_OFFSET, bytes((opcode,)) + _u64(begin) + _u64(end - begin)))
-        self._emit(_record(_OP_FOOTER, _u64(summary_start) + _u64(offsets_start) + _u32(0)))
-        self._emit(_MAGIC)
+                self._emit(_record(codec.OP_SUMMARY_OFFSET, bytes((opcode,)) + _u64(begin) + _u64(end - begin)))
+        self._emit(_record(codec.OP_FOOTER, _u64(summary_start) + _u64(offsets_start) + _u32(0)))
+        self._emit(codec.MCAP_MAGIC)
         self._file.close()
         self._file = None
 
