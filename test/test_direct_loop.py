@@ -10,6 +10,9 @@ documented band.
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -28,15 +31,14 @@ BAND_S = 1.0            # ... and ±1 s
 #: battery supplies the rest and SOC falls to about 0.44; the band is target -0.25/+0.05.
 SOC_BAND = (0.35, 0.65)
 
-# Published constants, independent of the code's own:
-#: Faraday constant [C/mol], CODATA 2018 (exact in the 2019 SI: e N_A).
-FARADAY_C_PER_MOL = 96485.33212
-#: Molar mass of H2 [kg/mol], 2 x 1.00794 g/mol (IUPAC standard atomic weight of H).
-H2_MOLAR_MASS_KG_PER_MOL = 2.01588e-3
-#: Lower heating value of H2 [J/kg], 119.96 MJ/kg (PNNL Hydrogen Data Book, "Lower and
-#: Higher Heating Values of Hydrogen and Other Fuels"; the SPEC rounds it to
-#: 1.2e5 kJ/kg, which the fuel cell uses for its efficiency).
-H2_LHV_J_PER_KG = 119.96e6
+# Published constants (F, M_H2, LHV), independent of the code's own.
+_spec = importlib.util.spec_from_file_location("published_constants",
+                                               Path(__file__).with_name("published_constants.py"))
+PUBLISHED = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(PUBLISHED)
+FARADAY_C_PER_MOL = PUBLISHED.FARADAY_C_PER_MOL
+H2_MOLAR_MASS_KG_PER_MOL = PUBLISHED.H2_MOLAR_MASS_KG_PER_MOL
+H2_LHV_J_PER_KG = PUBLISHED.H2_LHV_J_PER_KG
 
 
 @pytest.fixture(scope="module")
@@ -231,7 +233,8 @@ def test_hydrogen_follows_faraday(default_run):
     # the reported stack efficiency is U I / (m_dot LHV), LHV = 1.2e5 kJ/kg (SPEC)
     power = run.signal("fc_power")[:, 0]
     on = current > 0
-    assert_allclose(run.signal("fc_efficiency")[on, 0], power[on] / (flow[on] * 1.2e8), rtol=1e-9)
+    assert_allclose(run.signal("fc_efficiency")[on, 0],
+                    power[on] / (flow[on] * PUBLISHED.H2_LHV_SPEC_J_PER_KG), rtol=1e-9)
     # stack efficiency on the published LHV is that of a PEM system, 40-70 %
     eff = power.sum() * DT_S / (run.final("site1.h2_consumed")[0] * H2_LHV_J_PER_KG)
     assert 0.4 < eff < 0.7

@@ -79,15 +79,25 @@ def test_compensators_predict_the_speed_better_than_the_delayed_signal(matrix):
 
 
 def test_physics_checks_hold_in_every_run(matrix):
+    """The kernel's balances close to rounding error with every compensator kind.
+
+    The independent references (road load rebuilt from the outputs, Faraday with the
+    published constants, the bus energy across the link) are test/test_engine_matrix.py's.
+    """
     errors = balance_errors(matrix)
-    assert np.all(errors["wheel"] < 5e-3)
-    assert np.all(errors["faraday"] < 1e-3)
+    assert np.all(errors["wheel"] < 1e-9)
+    assert np.all(errors["faraday"] < 1e-9)
+    # without compensation the sources deliver what the motors drew, but for the
+    # requests still in flight at the end and one step of exchange lag
     for b, run in enumerate(matrix.runs):
         if run.compensator.kind == "none":
             assert errors["bus_energy"][b] < 1e-3, run.id
-    # the distance of the segment is driven in every run (within 1 %)
+    # every run drives the segment's distance up to its tracking error ∫|v - v_ref| dt
     v_ref = matrix.v_ref
     cycle_m = np.sum(0.5 * (v_ref[1:] + v_ref[:-1])) * matrix.dt_s
+    speed = matrix.site2[:, :, SITE2_OUTPUTS.index("vehicle_speed")]
+    tracking_m = np.sum(np.abs(speed - v_ref[None, :-1]), axis=1) * matrix.dt_s
+    assert np.all(np.abs(matrix.final("site2.distance") - cycle_m) <= tracking_m)
     assert_allclose(matrix.final("site2.distance"), cycle_m, rtol=1e-2)
 
 
