@@ -58,6 +58,7 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
+from fcev_common.kernels import store_row
 
 from .errors import ParameterError
 from .params import param, validate_fields
@@ -341,20 +342,9 @@ def battery_current_core(k, soc, temperature_k, current_a, ambient_k, dt):
 def battery_core(k, soc, temperature_k, power_w, ambient_k, dt):
     """One step of the pack driven by a terminal power request.
 
-    Parameters
-    ----------
-    k : BatteryKernel
-        Kernel parameters.
-    soc : float
-        State of charge at ``t_k`` [-].
-    temperature_k : float
-        Cell temperature at ``t_k`` [K].
-    power_w : float
-        Requested terminal power [W], + discharging.
-    ambient_k : float
-        Ambient temperature [K].
-    dt : float
-        Step [s].
+    The parameters are those of :func:`battery_current_core` with the requested
+    terminal power ``power_w`` [W, + discharging] in place of the current: the current
+    is :func:`battery_current_for_power` at the pack OCV of ``t_k``.
 
     Returns
     -------
@@ -394,11 +384,5 @@ def battery_step(k, state, power_w, ambient_k, dt, out):
         soc = state[b, BAT_SOC]
         temp = state[b, BAT_TEMPERATURE]
         u, i, p, ocv, soc_next, temp_next = battery_core(k, soc, temp, power_w[b], ambient_k, dt)
-        out[b, BAT_OUT_VOLTAGE] = u
-        out[b, BAT_OUT_CURRENT] = i
-        out[b, BAT_OUT_POWER] = p
-        out[b, BAT_OUT_SOC] = soc
-        out[b, BAT_OUT_TEMPERATURE] = temp
-        out[b, BAT_OUT_OCV] = ocv
-        state[b, BAT_SOC] = soc_next
-        state[b, BAT_TEMPERATURE] = temp_next
+        store_row(out, b, (u, i, p, soc, temp, ocv))  # BAT_OUTPUTS
+        store_row(state, b, (soc_next, temp_next))  # BAT_STATE

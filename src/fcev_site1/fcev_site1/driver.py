@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numba
+from fcev_common.kernels import store_row
 
 from .errors import ParameterError
 from .params import param, validate_fields
@@ -258,8 +259,5 @@ def driver_step(k, state, v_ref_now, v_ref_next, speed_mps, dt, out):
         torque, t_ff, integral_next = driver_core(
             k, state[b, DRIVER_INTEGRAL], v_ref_now[b], v_ref_next[b], speed_mps[b], dt
         )
-        out[b, DRIVER_OUT_TORQUE_DEMAND] = torque
-        out[b, DRIVER_OUT_REFERENCE_SPEED] = v_ref_now[b]
-        out[b, DRIVER_OUT_FEEDBACK_SPEED] = speed_mps[b]
-        out[b, DRIVER_OUT_FEEDFORWARD_TORQUE] = t_ff
+        store_row(out, b, (torque, v_ref_now[b], speed_mps[b], t_ff))  # DRIVER_OUTPUTS
         state[b, DRIVER_INTEGRAL] = integral_next

@@ -58,6 +58,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numba
+from fcev_common.kernels import store_row
 
 from .errors import ParameterError
 from .params import param, validate_fields
@@ -337,16 +338,11 @@ def fuel_cell_step(k, state, power_command_w, dt, out):
         Receives the outputs (columns ``FC_OUT_*``).
     """
     for b in range(state.shape[0]):
+        h2_consumed = state[b, FC_H2_CONSUMED]
         u, i, p, mdot, eff, rc_next, h2_next = fuel_cell_core(
-            k, state[b, FC_RC_VOLTAGE], state[b, FC_H2_CONSUMED], power_command_w[b], dt
+            k, state[b, FC_RC_VOLTAGE], h2_consumed, power_command_w[b], dt
         )
-        out[b, FC_OUT_VOLTAGE] = u
-        out[b, FC_OUT_CURRENT] = i
-        out[b, FC_OUT_POWER] = p
-        out[b, FC_OUT_H2_MASS_FLOW] = mdot
-        out[b, FC_OUT_H2_CONSUMED] = state[b, FC_H2_CONSUMED]
-        out[b, FC_OUT_EFFICIENCY] = eff
-        state[b, FC_RC_VOLTAGE] = rc_next
-        state[b, FC_H2_CONSUMED] = h2_next
+        store_row(out, b, (u, i, p, mdot, h2_consumed, eff))  # FC_OUTPUTS
+        store_row(state, b, (rc_next, h2_next))  # FC_STATE
 
 

@@ -27,6 +27,7 @@ from typing import Any, Mapping, NamedTuple
 
 import numba
 import numpy as np
+from fcev_common.kernels import store_row
 
 from .battery import BatteryKernel, BatteryParams, battery_core
 from .driver import DriverKernel, DriverParams, driver_core
@@ -438,43 +439,22 @@ def site1_safe_step(p, state, v_ref_now, torque_demand, rx_speed, bus_load, dt, 
 def _sources_step(p, state, b, torque, integral_next, v_ref_now, rx_speed, p_req, command,
                   setpoint, dt, out):
     """Fuel cell, battery and bus of run ``b`` for a given torque demand and set-point."""
+    h2 = state[b, S1_H2_CONSUMED]
     soc = state[b, S1_SOC]
     temp = state[b, S1_BAT_TEMPERATURE]
     u_fc, i_fc, p_fc, mdot, eff, rc_next, h2_next = fuel_cell_core(
-        p.fuel_cell, state[b, S1_FC_RC_VOLTAGE], state[b, S1_H2_CONSUMED], setpoint, dt
+        p.fuel_cell, state[b, S1_FC_RC_VOLTAGE], h2, setpoint, dt
     )
     u_bat, i_bat, p_bat, ocv, soc_next, temp_next = battery_core(
         p.battery, soc, temp, p_req - p_fc, p.ambient_temperature_k, dt
     )
     p_ist = p_fc + p_bat
-
-    out[b, Y1_TORQUE_DEMAND] = torque
-    out[b, Y1_SOURCE_POWER] = p_ist
-    out[b, Y1_REFERENCE_SPEED] = v_ref_now
-    out[b, Y1_FEEDBACK_SPEED] = rx_speed
-    out[b, Y1_POWER_REQUEST] = p_req
-    out[b, Y1_FC_VOLTAGE] = u_fc
-    out[b, Y1_FC_CURRENT] = i_fc
-    out[b, Y1_FC_POWER] = p_fc
-    out[b, Y1_FC_POWER_COMMAND] = command
-    out[b, Y1_FC_POWER_SETPOINT] = setpoint
-    out[b, Y1_H2_MASS_FLOW] = mdot
-    out[b, Y1_H2_CONSUMED] = state[b, S1_H2_CONSUMED]
-    out[b, Y1_FC_EFFICIENCY] = eff
-    out[b, Y1_BAT_VOLTAGE] = u_bat
-    out[b, Y1_BAT_CURRENT] = i_bat
-    out[b, Y1_BAT_POWER] = p_bat
-    out[b, Y1_SOC] = soc
-    out[b, Y1_BAT_TEMPERATURE] = temp
-    out[b, Y1_BAT_OCV] = ocv
-    out[b, Y1_UNSERVED_POWER] = p_req - p_ist
-
-    state[b, S1_DRIVER_INTEGRAL] = integral_next
-    state[b, S1_FC_SETPOINT] = setpoint
-    state[b, S1_FC_RC_VOLTAGE] = rc_next
-    state[b, S1_H2_CONSUMED] = h2_next
-    state[b, S1_SOC] = soc_next
-    state[b, S1_BAT_TEMPERATURE] = temp_next
+    store_row(out, b, (  # SITE1_OUTPUTS
+        torque, p_ist, v_ref_now, rx_speed, p_req,
+        u_fc, i_fc, p_fc, command, setpoint, mdot, h2, eff,
+        u_bat, i_bat, p_bat, soc, temp, ocv, p_req - p_ist,
+    ))
+    store_row(state, b, (integral_next, setpoint, rc_next, h2_next, soc_next, temp_next))  # SITE1_STATE
 
 
 #: ``sensor_msgs/BatteryState`` constants used by :func:`battery_state_fields`.

@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 
 import numba
+from fcev_common.kernels import store_row
 
 from fcev_site2.motor import motor_efficiency, motor_electrical_power, motor_torque_limit
 from fcev_site2.vehicle import drive_force, regen_fade, road_load_forces, speed_update
@@ -95,6 +96,7 @@ SITE2_OUTPUTS: tuple[str, ...] = (
  OUT_BRAKE_FORCE, OUT_SUPPLY_POWER, OUT_BUS_ENERGY_ERROR, OUT_TORQUE_DEMAND,
  OUT_MOTOR_TORQUE_LIMIT, OUT_DRIVE_FORCE, OUT_MOTOR_MECHANICAL_POWER) = range(len(SITE2_OUTPUTS))
 NO2 = len(SITE2_OUTPUTS)
+
 
 @numba.njit(cache=True)
 def _regen_torque(p, torque_wanted_nm, speed_rad_s):
@@ -179,21 +181,10 @@ def site2_step(p, state, rx_torque_demand, rx_source_power, dt, out):
         v_next, tau = speed_update(v, f_net, m_eff, dt)
         p_supply = rx_source_power[b]
 
-        out[b, OUT_VEHICLE_SPEED] = v
-        out[b, OUT_POWER_REQUEST] = p_elec
-        out[b, OUT_MOTOR_TORQUE] = torque
-        out[b, OUT_MOTOR_SPEED] = w
-        out[b, OUT_MOTOR_ELECTRICAL_POWER] = p_elec
-        out[b, OUT_MOTOR_EFFICIENCY] = eta
-        out[b, OUT_ACCELERATION] = (v_next - v) / dt
-        out[b, OUT_DISTANCE] = state[b, STATE_DISTANCE]
-        out[b, OUT_BRAKE_FORCE] = f_brake
-        out[b, OUT_SUPPLY_POWER] = p_supply
-        out[b, OUT_BUS_ENERGY_ERROR] = state[b, STATE_BUS_ENERGY_ERROR]
-        out[b, OUT_TORQUE_DEMAND] = t_dem
-        out[b, OUT_MOTOR_TORQUE_LIMIT] = t_lim
-        out[b, OUT_DRIVE_FORCE] = f_drive
-        out[b, OUT_MOTOR_MECHANICAL_POWER] = p_mech
+        store_row(out, b, (  # SITE2_OUTPUTS
+            v, p_elec, torque, w, p_elec, eta, (v_next - v) / dt, state[b, STATE_DISTANCE],
+            f_brake, p_supply, state[b, STATE_BUS_ENERGY_ERROR], t_dem, t_lim, f_drive, p_mech,
+        ))
 
         travel = 0.5 * (v + v_next) * tau
         state[b, STATE_SPEED] = v_next
