@@ -12,36 +12,37 @@ is the study's semantics of a lost sample.
 State topics stay inside a site: RELIABLE, VOLATILE, KEEP_LAST 1000 (10 s at 100 Hz: a
 reliable writer overwrites samples a reader has not acknowledged yet once its history
 is full, so the depth is what a recorder may fall behind, e.g. while a burst of
-retransmitted coupling samples comes in after an outage, without losing a message). The lock-step protocol topic is RELIABLE, TRANSIENT_LOCAL
-and deep, so that no step report is ever missed.
+retransmitted coupling samples comes in after an outage, without losing a message).
+The lock-step protocol topic is RELIABLE, TRANSIENT_LOCAL and deep, so that no step
+report is ever missed.
+
+Every profile keeps the last ``depth`` samples; :func:`keep_last` builds them, so that
+each profile states only what sets it apart.
 """
 from __future__ import annotations
 
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
                        QoSReliabilityPolicy)
 
-__all__ = ['COUPLING', 'COUPLING_BEST_EFFORT', 'STATE', 'STEP', 'coupling_profile']
+__all__ = ['COUPLING', 'COUPLING_BEST_EFFORT', 'STATE', 'STEP', 'coupling_profile', 'keep_last']
 
-COUPLING = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST, depth=1000,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
-)
-COUPLING_BEST_EFFORT = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST, depth=100,
-    reliability=QoSReliabilityPolicy.BEST_EFFORT,
-    durability=QoSDurabilityPolicy.VOLATILE,
-)
-STATE = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST, depth=1000,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.VOLATILE,
-)
-STEP = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST, depth=1000,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
-)
+RELIABLE = QoSReliabilityPolicy.RELIABLE
+BEST_EFFORT = QoSReliabilityPolicy.BEST_EFFORT
+TRANSIENT_LOCAL = QoSDurabilityPolicy.TRANSIENT_LOCAL
+VOLATILE = QoSDurabilityPolicy.VOLATILE
+
+
+def keep_last(depth: int, reliability: QoSReliabilityPolicy,
+              durability: QoSDurabilityPolicy) -> QoSProfile:
+    """A KEEP_LAST profile of ``depth`` samples with the given reliability and durability."""
+    return QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=reliability, durability=durability)
+
+
+COUPLING = keep_last(1000, RELIABLE, TRANSIENT_LOCAL)
+COUPLING_BEST_EFFORT = keep_last(100, BEST_EFFORT, VOLATILE)
+STATE = keep_last(1000, RELIABLE, VOLATILE)
+STEP = keep_last(1000, RELIABLE, TRANSIENT_LOCAL)
 
 
 def coupling_profile(reliability: str) -> QoSProfile:
