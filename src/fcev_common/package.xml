@@ -10,6 +10,11 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>fcev_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>python3-numba-pip</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <!-- site_launch: only the launch files need these -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
