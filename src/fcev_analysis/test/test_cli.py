@@ -38,6 +38,14 @@ def _manifest(results, tmp_path, edit):
     return tmp_path
 
 
+def _second_bag(bag):
+    """Manifest edit: the second run (d250_none) recorded in ``bag``."""
+    def edit(runs):
+        runs[1]['bag'] = str(bag)
+        return runs
+    return edit
+
+
 def _err(capsys, argv):
     rc = main(argv)
     err = capsys.readouterr().err
@@ -56,20 +64,14 @@ def test_missing_uncompensated(results, tmp_path, capsys):
     assert 'no uncompensated run (compensator none) for delay 400 ms' in _err(capsys, ['analyze', str(d)])
 
 
-def test_different_cycle(results, other_cycle, tmp_path, capsys):
-    def edit(runs):
-        runs[1]['bag'] = str(other_cycle / 'bags' / 'd0_none')
-        return runs
-    d = _manifest(results, tmp_path, edit)
-    assert 'run d250_none follows a different drive cycle' in _err(capsys, ['analyze', str(d)])
-
-
-def test_different_duration(results, shorter, tmp_path, capsys):
-    def edit(runs):
-        runs[1]['bag'] = str(shorter / 'bags' / 'd250_none')
-        return runs
-    d = _manifest(results, tmp_path, edit)
-    assert 'run d250_none lasts 200 s' in _err(capsys, ['analyze', str(d)])
+@pytest.mark.parametrize(('source', 'bag', 'message'), [
+    ('other_cycle', 'd0_none', 'run d250_none follows a different drive cycle'),
+    ('shorter', 'd250_none', 'run d250_none lasts 200 s'),
+], ids=['different_cycle', 'different_duration'])
+def test_a_run_of_another_experiment_is_refused(results, tmp_path, capsys, request, source, bag, message):
+    other = request.getfixturevalue(source)
+    d = _manifest(results, tmp_path, _second_bag(other / 'bags' / bag))
+    assert message in _err(capsys, ['analyze', str(d)])
 
 
 @pytest.mark.parametrize('damage', ['truncate', 'missing_topic'])
@@ -86,11 +88,7 @@ def test_bad_bag(results, tmp_path, capsys, damage):
         topics = synthetic.simulate([synthetic.SyntheticRun('x', 0.25, 'none')], 240.0)['x']
         del topics['/site1/battery/power']
         synthetic.write_bag(bag, topics)
-
-    def edit(runs):
-        runs[1]['bag'] = str(bag)
-        return runs
-    d = _manifest(results, tmp_path, edit)
+    d = _manifest(results, tmp_path, _second_bag(bag))
     err = _err(capsys, ['analyze', str(d)])
     assert str(bag) in err
     if damage == 'missing_topic':

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -76,9 +76,11 @@ _MAX_DELAY_S = 3600.0
 
 
 # ---------------------------------------------------------------- validation helpers
-def _check_keys(d: Mapping[str, Any], allowed: tuple[str, ...], name: str) -> None:
+def _check_keys(d: Mapping[str, Any], config: type, name: str) -> None:
+    """Refuse a non-mapping and any key that is not a field of the dataclass ``config``."""
     if not isinstance(d, Mapping):
         raise ParameterError(name, d, "-", "a mapping (dict)")
+    allowed = tuple(f.name for f in fields(config) if f.name != "name")
     for key in d:
         if key not in allowed:
             raise ParameterError(f"{name}.{key}", d[key], "-", f"one of the keys {', '.join(allowed)}")
@@ -152,7 +154,7 @@ class JitterConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], name: str = "link.jitter") -> JitterConfig:
-        _check_keys(d, ("distribution", "low_s", "high_s", "mean_s", "std_s", "shape", "scale_s"), name)
+        _check_keys(d, cls, name)
         dist = _choice(d, "distribution", name, JITTER_DISTRIBUTIONS)
         big = _MAX_DELAY_S
         if dist == "uniform":
@@ -214,7 +216,7 @@ class TraceConfig:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], name: str = "link.trace",
                   base_dir: str | Path | None = None) -> TraceConfig:
-        _check_keys(d, ("file", "format", "unit", "loop"), name)
+        _check_keys(d, cls, name)
         file = d.get("file")
         if not isinstance(file, (str, Path)) or not str(file):
             raise ParameterError(f"{name}.file", file, "-", "a path to a trace file")
@@ -251,7 +253,7 @@ class LossConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], name: str = "link.loss") -> LossConfig:
-        _check_keys(d, ("model", "rate", "p_good_to_bad", "p_bad_to_good", "loss_in_good", "loss_in_bad"), name)
+        _check_keys(d, cls, name)
         model = _choice(d, "model", name, LOSS_MODELS, "none")
         if model == "none":
             return cls()
@@ -319,7 +321,7 @@ class LinkConfig:
                   base_dir: str | Path | None = None) -> LinkConfig:
         """Validate a configuration mapping; errors name the key and its range."""
         d = {} if d is None else d
-        _check_keys(d, ("model", "delay_s", "jitter", "trace", "loss", "reorder", "seed"), name)
+        _check_keys(d, cls, name)
         model = _choice(d, "model", name, LINK_MODELS, "constant")
         delay = _float(d, "delay_s", name, "s", 0.0, _MAX_DELAY_S, default=0.0)
         jitter = trace = None
