@@ -24,8 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--out', metavar='OUT', default=None, help='output directory, report in OUT/report (default DIR)')
     parser.add_argument('--groups', nargs='+', metavar='RUN', default=None,
                         help='extra transparency group set: run ids or DELAY_MS/COMPENSATOR[/LAMBDA]')
-    parser.add_argument('--window', nargs=2, type=float, metavar=('START', 'STOP'), default=(600.0, 800.0),
-                        help='time window of the time-series figures [s] (default 600 800)')
+    parser.add_argument('--window', nargs=2, type=float, metavar=('START', 'STOP'), default=None,
+                        help='time window of the time-series figures [s] (default 600 800, or the '
+                             'whole run where the runs are shorter)')
     parser.add_argument('--runs', metavar='FILE', default=None,
                         help='run description (YAML/JSON) to use instead of manifest.json')
     parser.add_argument('--study-lambda', type=float, default=1.0,
@@ -55,7 +56,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .report import analyze  # noqa: PLC0415
 
     try:
-        result = analyze(args.directory, args.out, args.groups, tuple(args.window), args.runs, args.study_lambda,
+        window = None if args.window is None else tuple(args.window)
+        result = analyze(args.directory, args.out, args.groups, window, args.runs, args.study_lambda,
                          args.compare)
     except FcevAnalysisError as err:
         print(f'fcev-analyze: error: {err}'.replace('\n', ' '), file=sys.stderr)

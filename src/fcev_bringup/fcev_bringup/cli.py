@@ -1,18 +1,21 @@
 """The ``fcev`` command line.
 
-``fcev experiment [FILE] --out DIR [--jobs N] [--resume]``
+``fcev experiment [FILE] --out DIR [--jobs N] [--resume] [--duration S]``
     Validate an experiment file (default: ``config/experiments/paper.yaml``), run it with
     the offline engine and write ``DIR/manifest.json``, ``DIR/bags/<id>/`` and
     ``DIR/report/``. Progress bars per run and overall, a summary table at the end.
     Ctrl-C keeps the finished runs (the manifest lists exactly the complete bags) and
     removes the unfinished bag directories.
-``fcev run [FILE] --out DIR [--mode lockstep|paced] [--real-time-factor X]``
+``fcev run [FILE] --out DIR [--mode lockstep|paced] [--real-time-factor X] [--duration S]``
     Run the same experiment file through the live ROS 2 graph on this host (a process
     per site, the delay relay, the observers, the clock and the recorder) and write the
     same layout. Progress shows simulated time and the real-time factor; Ctrl-C stops
     the graph cleanly and keeps what was recorded.
 ``fcev analyze DIR [...]``
     Analyse a results directory (delegates to ``fcev_analysis.cli:main``).
+
+``--duration S`` runs only the first S seconds of the experiment's cycle segment (a smoke
+test of a file before the full run).
 
 Errors in the input (unknown key, value out of range, missing file) print one line naming
 the key and the allowed values and exit with code 2, before anything is written.
@@ -58,6 +61,8 @@ def _parser() -> argparse.ArgumentParser:
     exp.add_argument("--resume", action="store_true",
                      help="keep the finished runs of an existing manifest and run the others")
     exp.add_argument("--no-progress", action="store_true", help="no progress bars")
+    exp.add_argument("--duration", type=float, default=None, metavar="S",
+                     help="run only the first S seconds of the cycle segment")
     run = sub.add_parser("run", help="run an experiment file through the live ROS 2 graph")
     run.add_argument("file", nargs="?", type=Path, default=None,
                      help="experiment YAML (default: config/experiments/paper.yaml)")
@@ -70,6 +75,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--runs", nargs="+", default=None, metavar="ID",
                      help="only these run ids of the experiment")
     run.add_argument("--no-progress", action="store_true", help="no progress line")
+    run.add_argument("--duration", type=float, default=None, metavar="S",
+                     help="run only the first S seconds of the cycle segment")
     ana = sub.add_parser("analyze", help="analyse a results directory (fcev_analysis)", add_help=False)
     ana.add_argument("args", nargs=argparse.REMAINDER)
     return parser
@@ -131,13 +138,31 @@ def _summary(entries: Sequence[dict[str, Any]], out: Path) -> str:
     return "\n".join(lines)
 
 
+def _shortened(experiment: Any, duration_s: float | None) -> Any:
+    """The experiment cut to the first ``duration_s`` seconds of its cycle segment."""
+    import dataclasses  # noqa: PLC0415
+
+    from .errors import ParameterError  # noqa: PLC0415
+
+    if duration_s is None:
+        return experiment
+    cycle = experiment.cycle
+    start = cycle.start_s or 0.0
+    if not (duration_s > 0.0 and duration_s >= experiment.step_s):
+        raise ParameterError("--duration", duration_s, "s", f"a number >= the step ({experiment.step_s:g} s)")
+    end = start + duration_s
+    if cycle.end_s is not None and end >= cycle.end_s:
+        return experiment
+    return dataclasses.replace(experiment, cycle=dataclasses.replace(cycle, end_s=end))
+
+
 def _experiment(args: argparse.Namespace) -> int:
     from .engine import run_experiment  # noqa: PLC0415
     from .experiment import load_experiment  # noqa: PLC0415
 
     errors = _error_types()
     try:
-        experiment = load_experiment(args.file)
+        experiment = _shortened(load_experiment(args.file), args.duration)
         jobs = args.jobs if args.jobs is not None else max(1, min(os.cpu_count() or 1, len(experiment.runs)))
         if jobs < 1:
             from .errors import ParameterError  # noqa: PLC0415
@@ -185,7 +210,7 @@ def _run(args: argparse.Namespace) -> int:
 
     errors = _error_types()
     try:
-        experiment = load_experiment(args.file)
+        experiment = _shortened(load_experiment(args.file), args.duration)
         if args.runs:
             experiment = dataclasses.replace(experiment, runs=tuple(experiment.run(r) for r in args.runs))
         if not 1e-3 <= args.real_time_factor <= 1e3:

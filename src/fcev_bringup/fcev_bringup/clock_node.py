@@ -4,7 +4,9 @@ Lock-step (``mode: lockstep``): simulated time advances by one step only when ev
 stepping node listed in ``stepping_nodes`` has reported the current step on
 ``/fcev/step_done/<node>`` (the non-real-time mode of the Distributed Co-Simulation Protocol),
 so results do not depend on machine load. Paced (``mode: paced``): simulated time
-advances by one step every ``step_period_s / real_time_factor`` of wall time.
+advances by one step every ``step_period_s / real_time_factor`` of wall time. In both
+modes ``/clock`` starts ``start_delay_s`` after every stepping node has reported ready, so
+no node (and no recorder) misses the first steps.
 
 Progress (simulated time, real-time factor) is logged every ``progress_period_s`` of
 wall time and printed as ``progress sim_time_s=<t> rtf=<x>`` lines on stdout for
@@ -31,8 +33,8 @@ PARAMETERS = (
           '0 runs until shut down.', low=0.0, high=1e7),
     Param('real_time_factor', 1.0, 'Paced mode: simulated seconds per wall-clock second [-].',
           low=1e-3, high=1e3),
-    Param('stepping_nodes', ['/site1', '/site2'], 'Lock-step: fully qualified names of the '
-          'nodes that must report every step [-].'),
+    Param('stepping_nodes', ['/site1', '/site2'], 'Fully qualified names of the nodes that '
+          'must be ready before step 0 (both modes) and report every step (lock-step) [-].'),
     Param('lagging_nodes', [''], 'Lock-step: stepping nodes the clock lets lag one step '
           'behind (the recorder: off the critical path) [-].'),
     Param('start_delay_s', 0.5, 'Wall time to wait after every stepping node is ready, '
@@ -71,15 +73,14 @@ class ClockNode(Node):
         self._last_progress = (0, 0)
         self.finished = False
         self.create_timer(p['progress_period_s'], self._progress, clock=self._wall)
-        if self._mode == 'lockstep':
-            for name in sorted(self._steppers):
-                self.create_subscription(StepDone, step_topic(name), self._on_report, qos.STEP)
-            self._start_timer = None
-            self._start_delay_s = p['start_delay_s']
-        else:
-            period = p['step_period_s'] / p['real_time_factor']
-            self._publish_next()
-            self.create_timer(period, self._publish_next, clock=self._wall)
+        # Both modes start once every stepping node is ready (none listed: at once).
+        for name in sorted(self._steppers):
+            self.create_subscription(StepDone, step_topic(name), self._on_report, qos.STEP)
+        self._start_timer = None
+        self._start_delay_s = p['start_delay_s']
+        self._period_s = p['step_period_s'] / p['real_time_factor']
+        if not self._steppers:
+            self._start()
 
     def _publish_next(self) -> None:
         if self.finished:
@@ -103,6 +104,8 @@ class ClockNode(Node):
                 self._start_timer = self.create_timer(self._start_delay_s, self._start,
                                                       clock=self._wall)
             return
+        if self._mode != 'lockstep':
+            return
         self._done.setdefault(msg.step, set()).add(msg.node)
         while self._k >= 0 and self._step_complete(self._k):
             self._done.pop(self._k - 1, None)
@@ -121,9 +124,13 @@ class ClockNode(Node):
         return lagging_step < 0 or self._lagging <= self._done.get(lagging_step, set())
 
     def _start(self) -> None:
-        self._start_timer.cancel()
-        if self._k < 0:
-            self._publish_next()
+        if self._start_timer is not None:
+            self._start_timer.cancel()
+        if self._k >= 0:
+            return
+        self._publish_next()
+        if self._mode == 'paced':
+            self.create_timer(self._period_s, self._publish_next, clock=self._wall)
 
     def _progress(self) -> None:
         if self._started_wall_ns is None:

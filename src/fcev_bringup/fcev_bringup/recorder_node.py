@@ -26,7 +26,7 @@ from pathlib import Path
 
 import yaml
 from fcev_common.entry import run_nodes
-from fcev_common.lockstep import STEP_TOPIC, Stepper
+from fcev_common.lockstep import STEP_TOPIC, Stepper, announce_ready
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_common.typestore import message_definition
 from rclpy.clock import Clock, ClockType
@@ -212,6 +212,8 @@ class RecorderNode(Node):
             self.get_logger().info(f'recording {len(self._subs)} topics')
             if self._stepper is not None:
                 self._stepper.ready()
+            else:
+                announce_ready(self)
 
     def _subscribe(self, name: str, msgtype: str, infos) -> None:
         reliable = all(i.qos_profile.reliability == QoSReliabilityPolicy.RELIABLE for i in infos)

@@ -37,7 +37,8 @@ from rosgraph_msgs.msg import Clock
 
 from fcev_common import qos
 
-__all__ = ['STEP_TOPIC', 'StepInput', 'Stepper', 'ns_to_time', 'step_topic', 'time_to_ns']
+__all__ = ['STEP_TOPIC', 'StepInput', 'Stepper', 'announce_ready', 'ns_to_time', 'step_topic',
+           'time_to_ns']
 
 STEP_TOPIC = '/fcev/step_done'
 #: Paced mode on the wall clock: the start timer fires this early, then sleeps to t_0.
@@ -47,6 +48,20 @@ _ANCHOR_LEAD_NS = 20_000_000
 def step_topic(node: str) -> str:
     """Topic on which the node named ``node`` (fully qualified) reports its steps."""
     return STEP_TOPIC + node
+
+
+def announce_ready(node: Node, publisher=None) -> Any:
+    """Report ``node`` ready for step 0 on its step topic; return the publisher used.
+
+    The clock starts simulated time, in either mode, once every stepping node has said
+    so: a node that joins late would miss the first steps (and the recorder their
+    messages). Nodes without a :class:`Stepper` (the paced relay and recorder) call this.
+    """
+    name = node.get_fully_qualified_name()
+    if publisher is None:
+        publisher = node.create_publisher(StepDone, step_topic(name), qos.STEP)
+    publisher.publish(StepDone(node=name, step=StepDone.READY))
+    return publisher
 
 
 def ns_to_time(t_ns: int) -> Time:
@@ -183,11 +198,16 @@ class Stepper:
         ValueError
             Paced mode: the start time has passed already.
         """
-        self._report(StepDone.READY, 0)
+        announce_ready(self._node, self._done_pub)
         if self._lockstep:
             return
         now = self._node.get_clock().now().nanoseconds
-        if self._start_ns is None:
+        if self._start_ns is None and not self._wall_clock():
+            # Paced simulated time: step 0 is the clock's first tick, which comes once
+            # every node is ready; stepping at construction would run it before the
+            # others (and the recorder) are there.
+            self._node.create_subscription(Clock, '/clock', self._on_first_clock, qos.STEP)
+        elif self._start_ns is None:
             self._start(now)
         elif self._start_ns < now:
             raise ValueError(f'parameter start_time_s = {self._start_ns * 1e-9:.3f}: the start '
@@ -230,6 +250,10 @@ class Stepper:
             self._pending_steps.append((k, t_ns))
             self._next_k = k + 1
         self._run_ready_steps()
+
+    def _on_first_clock(self, msg: Clock) -> None:
+        if self._t0_ns is None:
+            self._start(time_to_ns(msg.clock))
 
     def _wall_clock(self) -> bool:
         return not self._node.get_parameter('use_sim_time').value
