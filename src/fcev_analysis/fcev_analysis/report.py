@@ -49,17 +49,25 @@ INDEPENDENCE_CAVEAT = (
 )
 
 
+#: File name of the HTML report inside the report directory.
+REPORT_HTML = 'report.html'
+
+
 @dataclass(frozen=True)
 class AnalysisResult:
     """Everything :func:`analyze` computed and where it wrote the report."""
 
     directory: Path
     report_dir: Path
-    html: Path
     indicators: tuple[IndicatorRow, ...]
     energy: tuple[EnergyRow, ...]
     transparency: tuple[TransparencyResult, ...]
     comparison: Comparison | None = None
+
+    @property
+    def html(self) -> Path:
+        """The self-contained HTML report, ``report_dir / report.html``."""
+        return self.report_dir / REPORT_HTML
 
 
 def study_groups(runset: RunSet, lam: float = 1.0) -> list[Run]:
@@ -329,8 +337,8 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
                      f'{base64.b64encode(png).decode()}">')
         md += [f'## {caption}', '', f'![{stem}]({stem}.png)', '']
     parts.append('</body></html>')
-    html_path = report / 'report.html'
-    html_path.write_text('\n'.join(parts))
+    result = AnalysisResult(directory, report, tuple(indicators), tuple(energy), tuple(transparency),
+                            comparison)
+    result.html.write_text('\n'.join(parts))
     (report / 'report.md').write_text('\n'.join(md))
-    return AnalysisResult(directory, report, html_path, tuple(indicators), tuple(energy), tuple(transparency),
-                          comparison)
+    return result
