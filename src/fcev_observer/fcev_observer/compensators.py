@@ -20,39 +20,12 @@ compensator has received the samples that arrived by ``t_{k-1}`` and
 
 Kernels and buffers
 -------------------
-All computation is in ``numba.njit(cache=True)`` functions on a batch of ``B`` rows:
-:func:`compensator_receive` and :func:`compensator_estimate` work on row ``b`` of a
-:class:`CompensatorBuffers` (arrays of shape ``(B, ...)``) with the parameters in a
-:class:`CompensatorKernel` named tuple (from :meth:`CompensatorConfig.kernel`). They can
-be called from another njit function (the offline engine's time loop). The thin
+All computation is in the ``numba.njit`` kernels of
+:mod:`fcev_observer.compensator_kernels` (the equations are in its notes), on a batch of
+rows held in a :class:`CompensatorBuffers` with the parameters in a
+:class:`CompensatorKernel` (from :meth:`CompensatorConfig.kernel`). This module
+re-exports them, so ``fcev_observer.compensators`` names every public piece; the thin
 Python class :class:`Compensator` (batch of one) runs the same kernels.
-
-Notes
------
-Discretisation of the sliding observer (explicit Euler from the previous target
-``t_{k-1}`` to the new target ``t_k``, ``h = t_k - t_{k-1}``), with ``s`` the newest
-received sample (stamp ``t_s``, value ``x_s``) and ``s'`` the one before::
-
-    x_hat_k = x_hat_{k-1} + (x_s - x_u) - h*lambda*(x_hat(t_s) - x_s)
-
-where ``x_u`` is the newest sample at the previous estimate (``x_u = x_s`` when nothing
-new came in; no feed-forward before the first sample). The feed-forward term is the
-exact integral of ``xdot_d(t - t_d)`` over the step: the change of the delayed signal.
-With one sample per step (constant delay, no loss) it equals ``h*xdot_s`` with ``xdot_s
-= (x_s - x_s')/(t_s - t_s')``; when arrivals are irregular (jitter, a real network, a
-late wake-up: no sample in one step, two in the next), the slope form would count a
-sample interval twice or not at all and the error would decay only with ``lambda``.
-
-``x_hat(t_s)`` is read (linear interpolation) from the observer's own estimate
-history at the sample's stamp; before the first estimate it is ``initial_value``.
-The delay ``t_d`` is implicit: the age of the newest sample. Adaptive gain:
-``lambda = lambda_delay_product / max(t_d_meas, dt)`` with ``t_d_meas`` the measured
-delay ``arrival - stamp`` smoothed by a first-order filter of time constant
-``delay_filter_s`` (per sample: ``alpha = 1 - exp(-(t_s - t_s')/delay_filter_s)``).
-
-Model-based: the residual ``r = x_s - x_model(t_s)`` (model history at the stamp) is
-held (``filter_s = 0``) or low-pass filtered with time constant ``filter_s``; the
-estimate is ``x_model(t_k) + r_f``.
 """
 
 from __future__ import annotations
@@ -60,471 +33,49 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
-import numba
 import numpy as np
 
+from . import compensator_kernels
+from .compensator_kernels import (
+    CT_INVALID,
+    CT_LATE,
+    CT_SAMPLES,
+    KIND_EXTRAPOLATION,
+    KIND_MODEL_BASED,
+    KIND_NONE,
+    KIND_SLIDING,
+    N_COUNTERS,
+    N_SCRATCH,
+    N_STATE,
+    ST_DELAY_S,
+    ST_ESTIMATE,
+    ST_LAMBDA,
+    ST_RESIDUAL,
+    CompensatorBuffers,
+    CompensatorKernel,
+    allocate_buffers,
+    compensator_estimate,
+    compensator_receive,
+    compensator_reset,
+    estimate_on_grid,
+    feed_arrived,
+    init_buffers,
+)
 from .errors import ParameterError
 from .stability import FASTEST_PRODUCT, STABLE_PRODUCT_MAX, check_gain, is_stable
 
 __all__ = [
     "COMPENSATOR_TYPES",
-    "CT_INVALID",
-    "CT_LATE",
-    "CT_SAMPLES",
     "Compensator",
-    "CompensatorBuffers",
     "CompensatorConfig",
-    "CompensatorKernel",
-    "KIND_EXTRAPOLATION",
-    "KIND_MODEL_BASED",
-    "KIND_NONE",
-    "KIND_SLIDING",
-    "ST_DELAY_S",
-    "ST_ESTIMATE",
-    "ST_LAMBDA",
-    "ST_RESIDUAL",
-    "allocate_buffers",
-    "compensator_estimate",
-    "compensator_receive",
-    "compensator_reset",
-    "estimate_on_grid",
-    "feed_arrived",
-    "init_buffers",
     "make_compensator",
+    *compensator_kernels.__all__,
 ]
 
+#: Type names; the index of a name is its ``KIND_*`` code in the kernels.
 COMPENSATOR_TYPES = ("none", "sliding", "extrapolation", "model_based")
-KIND_NONE = 0
-KIND_SLIDING = 1
-KIND_EXTRAPOLATION = 2
-KIND_MODEL_BASED = 3
-
-# float state columns
-ST_ESTIMATE = 0       # last estimate [signal unit]
-ST_LAMBDA = 1         # gain in use [1/s] (engine may set it per row before the run)
-ST_DELAY_S = 2        # smoothed measured delay arrival - stamp [s]
-ST_LAST_DELAY_S = 3   # last measured delay [s]
-ST_RESIDUAL = 4       # filtered model residual [signal unit]
-ST_USED_VALUE = 5     # sliding: value of the newest sample at the previous estimate
-N_STATE = 6
-STATE_NAMES = ("estimate", "lambda", "delay", "last_delay", "residual", "used_value")
-
-# int64 counter columns
-CT_SAMPLES = 0        # accepted samples
-CT_RING_COUNT = 1
-CT_RING_HEAD = 2
-CT_HIST_COUNT = 3
-CT_HIST_HEAD = 4
-CT_LAST_TARGET_NS = 5
-CT_LATE = 6           # dropped: stamp not newer than the newest accepted one
-CT_INVALID = 7        # dropped: NaN/inf value
-CT_USED_STAMP_NS = 8  # stamp of the newest sample at the previous estimate (sliding,
-                      # model_based: the sample last used for the residual)
-CT_STARTED = 9        # estimate called at least once
-CT_HIST_MISSES = 10   # lookups older than the history kept
-N_COUNTERS = 11
-COUNTER_NAMES = ("samples", "ring_count", "ring_head", "hist_count", "hist_head",
-                 "last_target_ns", "late", "invalid", "used_stamp_ns", "started",
-                 "history_misses")
-N_SCRATCH = 32
-_NO_STAMP = np.iinfo(np.int64).min
-
-
-class CompensatorKernel(NamedTuple):
-    """Kernel parameters (floats/ints) of one compensator, see :class:`CompensatorConfig`."""
-
-    kind: int
-    lambda_per_s: float
-    adaptive: int
-    lambda_delay_product: float
-    order: int
-    window: int
-    filter_s: float
-    delay_filter_s: float
-    initial_value: float
-    dt_s: float
-    ring_size: int
-    history_size: int
-
-
-class CompensatorBuffers(NamedTuple):
-    """State of a batch of compensators (row ``b`` = one run).
-
-    Attributes
-    ----------
-    state : numpy.ndarray
-        ``(B, N_STATE)`` float64, columns ``ST_*``.
-    counters : numpy.ndarray
-        ``(B, N_COUNTERS)`` int64, columns ``CT_*``.
-    sample_ns, sample_value : numpy.ndarray
-        Ring buffer of the last received samples, ``(B, ring_size)`` int64 / float64.
-    history_ns, history_value : numpy.ndarray
-        Ring buffer of the estimate history (``sliding``) or of the model-copy history
-        (``model_based``), ``(B, history_size)`` int64 / float64.
-    scratch : numpy.ndarray
-        ``(B, 32)`` float64 work space (least-squares system).
-    """
-
-    state: np.ndarray
-    counters: np.ndarray
-    sample_ns: np.ndarray
-    sample_value: np.ndarray
-    history_ns: np.ndarray
-    history_value: np.ndarray
-    scratch: np.ndarray
-
-
-# ------------------------------------------------------------------------ kernels
-@numba.njit(cache=True)
-def compensator_reset(p, buf, b):
-    """Reset row ``b`` to the initial state (gain from the parameters)."""
-    for i in range(buf.state.shape[1]):
-        buf.state[b, i] = 0.0
-    for i in range(buf.counters.shape[1]):
-        buf.counters[b, i] = 0
-    buf.state[b, ST_ESTIMATE] = p.initial_value
-    buf.state[b, ST_LAMBDA] = p.lambda_per_s
-    buf.state[b, ST_DELAY_S] = np.nan
-    buf.state[b, ST_LAST_DELAY_S] = np.nan
-    buf.counters[b, CT_RING_HEAD] = -1
-    buf.counters[b, CT_HIST_HEAD] = -1
-    buf.counters[b, CT_USED_STAMP_NS] = _NO_STAMP
-
-
-@numba.njit(cache=True)
-def init_buffers(p, buf):
-    """Reset every row of ``buf``."""
-    for b in range(buf.state.shape[0]):
-        compensator_reset(p, buf, b)
-
-
-@numba.njit(cache=True)
-def compensator_receive(p, buf, b, value, stamp_ns, arrival_ns):
-    """Hand one received sample to row ``b``.
-
-    Parameters
-    ----------
-    p : CompensatorKernel
-    buf : CompensatorBuffers
-    b : int
-        Row.
-    value : float
-        Sample value x_d(t_s) [signal unit].
-    stamp_ns : int
-        Sample time t_s (sender stamp) [ns].
-    arrival_ns : int
-        Arrival time [ns] (for the delay measurement).
-
-    Returns
-    -------
-    int
-        1 accepted, 0 dropped as late (stamp not newer than the newest accepted),
-        -1 dropped as invalid (NaN/inf).
-    """
-    if not np.isfinite(value):
-        buf.counters[b, CT_INVALID] += 1
-        return -1
-    count = buf.counters[b, CT_RING_COUNT]
-    head = buf.counters[b, CT_RING_HEAD]
-    if count > 0 and stamp_ns <= buf.sample_ns[b, head]:
-        buf.counters[b, CT_LATE] += 1
-        return 0
-    delay_s = (arrival_ns - stamp_ns) * 1e-9
-    buf.state[b, ST_LAST_DELAY_S] = delay_s
-    if count == 0 or not np.isfinite(buf.state[b, ST_DELAY_S]):
-        buf.state[b, ST_DELAY_S] = delay_s
-    else:
-        if p.delay_filter_s > 0.0:
-            alpha = 1.0 - math.exp(-(stamp_ns - buf.sample_ns[b, head]) * 1e-9 / p.delay_filter_s)
-        else:
-            alpha = 1.0
-        buf.state[b, ST_DELAY_S] += alpha * (delay_s - buf.state[b, ST_DELAY_S])
-    if p.adaptive != 0:
-        td = buf.state[b, ST_DELAY_S]
-        if td < p.dt_s:
-            td = p.dt_s
-        buf.state[b, ST_LAMBDA] = p.lambda_delay_product / td
-    size = buf.sample_ns.shape[1]
-    head = (head + 1) % size
-    buf.sample_ns[b, head] = stamp_ns
-    buf.sample_value[b, head] = value
-    buf.counters[b, CT_RING_HEAD] = head
-    if count < size:
-        buf.counters[b, CT_RING_COUNT] = count + 1
-    buf.counters[b, CT_SAMPLES] += 1
-    return 1
-
-
-@numba.njit(cache=True)
-def _history_push(buf, b, t_ns, value):
-    size = buf.history_ns.shape[1]
-    head = (buf.counters[b, CT_HIST_HEAD] + 1) % size
-    buf.history_ns[b, head] = t_ns
-    buf.history_value[b, head] = value
-    buf.counters[b, CT_HIST_HEAD] = head
-    if buf.counters[b, CT_HIST_COUNT] < size:
-        buf.counters[b, CT_HIST_COUNT] += 1
-
-
-@numba.njit(cache=True)
-def _history_at(buf, b, t_ns, before_value):
-    """History value at ``t_ns`` (linear interpolation); ``before_value`` before it starts."""
-    count = buf.counters[b, CT_HIST_COUNT]
-    if count == 0:
-        return before_value
-    size = buf.history_ns.shape[1]
-    head = buf.counters[b, CT_HIST_HEAD]
-    first = (head - count + 1) % size
-    if t_ns >= buf.history_ns[b, head]:
-        return buf.history_value[b, head]
-    if t_ns < buf.history_ns[b, first]:
-        if count == size:
-            buf.counters[b, CT_HIST_MISSES] += 1
-            return buf.history_value[b, first]
-        return before_value
-    lo = 0            # history_ns[first + lo] <= t_ns
-    hi = count - 1    # history_ns[first + hi] > t_ns
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if buf.history_ns[b, (first + mid) % size] <= t_ns:
-            lo = mid
-        else:
-            hi = mid
-    i0 = (first + lo) % size
-    i1 = (first + hi) % size
-    t0 = buf.history_ns[b, i0]
-    t1 = buf.history_ns[b, i1]
-    v0 = buf.history_value[b, i0]
-    if t1 == t0:
-        return v0
-    w = (t_ns - t0) / (t1 - t0)
-    return v0 + w * (buf.history_value[b, i1] - v0)
-
-
-@numba.njit(cache=True)
-def _extrapolate(p, buf, b, target_ns):
-    count = buf.counters[b, CT_RING_COUNT]
-    if count == 0:
-        return p.initial_value
-    size = buf.sample_ns.shape[1]
-    head = buf.counters[b, CT_RING_HEAD]
-    m = p.window if p.window < count else count
-    q = p.order if p.order < m - 1 else m - 1
-    t_ref = buf.sample_ns[b, head]
-    oldest = buf.sample_ns[b, (head - m + 1) % size]
-    scale = (t_ref - oldest) * 1e-9
-    if scale <= 0.0:
-        scale = 1.0
-    n = q + 1
-    s = buf.scratch
-    for i in range(n * n + n):
-        s[b, i] = 0.0
-    for i in range(m):
-        idx = (head - i) % size
-        tau = (buf.sample_ns[b, idx] - t_ref) * 1e-9 / scale
-        x = buf.sample_value[b, idx]
-        for r in range(n):
-            pr = tau ** r
-            s[b, n * n + r] += pr * x
-            for c in range(n):
-                s[b, r * n + c] += pr * tau ** c
-    # Gaussian elimination with partial pivoting on [A | rhs] stored in scratch
-    for col in range(n):
-        piv = col
-        best = abs(s[b, col * n + col])
-        for r in range(col + 1, n):
-            if abs(s[b, r * n + col]) > best:
-                best = abs(s[b, r * n + col])
-                piv = r
-        if piv != col:
-            for c in range(n):
-                tmp = s[b, col * n + c]
-                s[b, col * n + c] = s[b, piv * n + c]
-                s[b, piv * n + c] = tmp
-            tmp = s[b, n * n + col]
-            s[b, n * n + col] = s[b, n * n + piv]
-            s[b, n * n + piv] = tmp
-        d = s[b, col * n + col]
-        for r in range(col + 1, n):
-            f = s[b, r * n + col] / d
-            for c in range(col, n):
-                s[b, r * n + c] -= f * s[b, col * n + c]
-            s[b, n * n + r] -= f * s[b, n * n + col]
-    base = n * n + n
-    for r in range(n - 1, -1, -1):
-        acc = s[b, n * n + r]
-        for c in range(r + 1, n):
-            acc -= s[b, r * n + c] * s[b, base + c]
-        s[b, base + r] = acc / s[b, r * n + r]
-    tau_t = (target_ns - t_ref) * 1e-9 / scale
-    y = 0.0
-    for r in range(n - 1, -1, -1):
-        y = y * tau_t + s[b, base + r]
-    return y
-
-
-@numba.njit(cache=True)
-def compensator_estimate(p, buf, b, target_ns, model_now):
-    """Estimate of the remote signal FOR ``target_ns`` from the samples received so far.
-
-    Call once per receiver step (at step ``k-1`` with ``target_ns = t_k``), after the
-    samples that arrived by ``t_{k-1}`` were given to :func:`compensator_receive`.
-
-    Parameters
-    ----------
-    p : CompensatorKernel
-    buf : CompensatorBuffers
-    b : int
-        Row.
-    target_ns : int
-        Time the estimate is for [ns].
-    model_now : float
-        Local model copy's output at ``target_ns`` (``model_based`` only; ignored by
-        the other types, pass ``nan``).
-
-    Returns
-    -------
-    float
-        Estimate [signal unit] (also stored in ``state[b, ST_ESTIMATE]``).
-    """
-    started = buf.counters[b, CT_STARTED] != 0
-    last_target = buf.counters[b, CT_LAST_TARGET_NS]
-    if started and target_ns <= last_target:
-        # clock did not advance: nothing to integrate, keep the last estimate
-        if p.kind == KIND_MODEL_BASED:
-            return model_now + buf.state[b, ST_RESIDUAL]
-        return buf.state[b, ST_ESTIMATE]
-    h = (target_ns - last_target) * 1e-9 if started else p.dt_s
-    count = buf.counters[b, CT_RING_COUNT]
-    head = buf.counters[b, CT_RING_HEAD]
-    kind = p.kind
-    if kind == KIND_NONE:
-        y = buf.sample_value[b, head] if count > 0 else p.initial_value
-    elif kind == KIND_SLIDING:
-        x_prev = buf.state[b, ST_ESTIMATE]
-        if count > 0:
-            t_s = buf.sample_ns[b, head]
-            x_s = buf.sample_value[b, head]
-            increment = 0.0
-            if buf.counters[b, CT_USED_STAMP_NS] != _NO_STAMP:
-                increment = x_s - buf.state[b, ST_USED_VALUE]
-            buf.counters[b, CT_USED_STAMP_NS] = t_s
-            buf.state[b, ST_USED_VALUE] = x_s
-            x_hat_s = _history_at(buf, b, t_s, p.initial_value)
-            y = x_prev + increment - h * buf.state[b, ST_LAMBDA] * (x_hat_s - x_s)
-        else:
-            y = x_prev
-        _history_push(buf, b, target_ns, y)
-    elif kind == KIND_EXTRAPOLATION:
-        y = _extrapolate(p, buf, b, target_ns)
-    else:
-        _history_push(buf, b, target_ns, model_now)
-        if count > 0:
-            t_s = buf.sample_ns[b, head]
-            used = buf.counters[b, CT_USED_STAMP_NS]
-            if t_s > used:
-                hsize = buf.history_ns.shape[1]
-                oldest = (buf.counters[b, CT_HIST_HEAD] - buf.counters[b, CT_HIST_COUNT] + 1) % hsize
-                x_model_s = _history_at(buf, b, t_s, buf.history_value[b, oldest])
-                r = buf.sample_value[b, head] - x_model_s
-                if p.filter_s > 0.0 and used != _NO_STAMP:
-                    alpha = 1.0 - math.exp(-(t_s - used) * 1e-9 / p.filter_s)
-                else:
-                    alpha = 1.0
-                buf.state[b, ST_RESIDUAL] += alpha * (r - buf.state[b, ST_RESIDUAL])
-                buf.counters[b, CT_USED_STAMP_NS] = t_s
-        y = model_now + buf.state[b, ST_RESIDUAL]
-    buf.state[b, ST_ESTIMATE] = y
-    buf.counters[b, CT_LAST_TARGET_NS] = target_ns
-    buf.counters[b, CT_STARTED] = 1
-    return y
-
-
-@numba.njit(cache=True)
-def feed_arrived(p, buf, b, values, arrival_ns, order, ptr, threshold_ns, t0_ns, dt_ns):
-    """Give row ``b`` every sample that arrived by ``threshold_ns`` (grid face helper).
-
-    Parameters
-    ----------
-    values : numpy.ndarray
-        Sender samples ``x_d(t_j)``, ``t_j = t0_ns + j*dt_ns`` (only entries already
-        computed are read: an arrived sample has ``j*dt <= arrival - t0``).
-    arrival_ns : numpy.ndarray
-        int64 arrivals from ``Channel.schedule`` (``LOST_NS`` for lost).
-    order : numpy.ndarray
-        ``link.delivery_order(arrival_ns)``.
-    ptr : int
-        Position in ``order`` of the next sample not yet fed.
-    threshold_ns : int
-        Feed samples with ``arrival <= threshold_ns`` (``t_{k-1}`` for step ``k``).
-
-    Returns
-    -------
-    int
-        New ``ptr``.
-    """
-    n = order.size
-    while ptr < n:
-        j = order[ptr]
-        a = arrival_ns[j]
-        if a > threshold_ns:
-            break
-        compensator_receive(p, buf, b, values[j], t0_ns + j * dt_ns, a)
-        ptr += 1
-    return ptr
-
-
-@numba.njit(cache=True)
-def estimate_on_grid(p, buf, b, values, arrival_ns, order, dt_ns, t0_ns, model, out):
-    """Open-loop run of row ``b`` over a whole recorded/sent signal on the step grid.
-
-    The reference loop of one link direction: at the end of step ``k`` the samples
-    with ``a_j <= t_k`` are fed and the estimate for ``t_{k+1}`` is made, so
-    ``out[k]`` is the value the receiving site uses at step ``k``
-    (``out[0]``: ``initial_value``, or ``model[0]`` for ``model_based``).
-
-    Parameters
-    ----------
-    values : numpy.ndarray
-        Sender samples, shape ``(n,)``, stamped ``t0_ns + j*dt_ns``.
-    arrival_ns : numpy.ndarray
-        int64 arrivals from ``Channel.schedule`` (``LOST_NS`` for lost).
-    order : numpy.ndarray
-        ``link.delivery_order(arrival_ns)``.
-    dt_ns, t0_ns : int
-        Step and time of step 0 [ns].
-    model : numpy.ndarray
-        Model-copy output at each ``t_k`` (``model_based``; else ignored, e.g. nan).
-    out : numpy.ndarray
-        Output, shape ``(n,)``.
-    """
-    n = values.size
-    out[0] = model[0] if p.kind == KIND_MODEL_BASED else p.initial_value
-    ptr = 0
-    for k in range(n - 1):
-        ptr = feed_arrived(p, buf, b, values, arrival_ns, order, ptr, t0_ns + k * dt_ns, t0_ns, dt_ns)
-        out[k + 1] = compensator_estimate(p, buf, b, t0_ns + (k + 1) * dt_ns, model[k + 1])
-    return out
-
-
-def allocate_buffers(p: CompensatorKernel, batch: int = 1) -> CompensatorBuffers:
-    """Allocate and reset buffers for ``batch`` rows."""
-    if int(batch) < 1:
-        raise ParameterError("batch", batch, "-", "an integer >= 1")
-    B = int(batch)
-    buf = CompensatorBuffers(
-        state=np.zeros((B, N_STATE)),
-        counters=np.zeros((B, N_COUNTERS), np.int64),
-        sample_ns=np.zeros((B, p.ring_size), np.int64),
-        sample_value=np.zeros((B, p.ring_size)),
-        history_ns=np.zeros((B, p.history_size), np.int64),
-        history_value=np.zeros((B, p.history_size)),
-        scratch=np.zeros((B, N_SCRATCH)),
-    )
-    init_buffers(p, buf)
-    return buf
 
 
 # ------------------------------------------------------------------ configuration
