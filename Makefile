@@ -13,7 +13,7 @@ BUILD_STAMP := install/.fcev-built
 SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' 2>/dev/null)
 RUN := tools/run
 
-.PHONY: all venv build test demo bench lock clean distclean
+.PHONY: all venv build system test demo bench lock clean distclean
 
 all: build
 
@@ -27,10 +27,14 @@ build: $(BUILD_STAMP)
 $(BUILD_STAMP): $(VENV_STAMP) $(SRC_FILES)
 	tools/build.sh
 
-test: $(BUILD_STAMP)
+# System packages (Debian's chromium for the report's browser test); a no-op when present.
+system:
+	tools/setup_system.sh
+
+test: system $(BUILD_STAMP)
 	$(RUN) python -m pytest $(PYTEST_ARGS)
 
-demo: $(BUILD_STAMP)
+demo: system $(BUILD_STAMP)
 	$(RUN) python tools/demo.py
 
 bench: $(BUILD_STAMP)

@@ -126,9 +126,9 @@ class _Bars:
 
 
 def _summary(entries: Sequence[dict[str, Any]], out: Path) -> str:
-    from .engine import _summary_rows  # noqa: PLC0415
+    from .engine import summary_rows  # noqa: PLC0415
 
-    rows = _summary_rows(entries, out)
+    rows = summary_rows(entries)
     header = ("run", "delay 1>2 [s]", "delay 2>1 [s]", "compensator", "lambda [1/s]", "distance [km]",
               "H2 [g]", "final SOC [-]", "wall [s]")
     table = [header, *rows]

@@ -63,6 +63,7 @@ __all__ = [
     "SiteConfig",
     "default_experiment_path",
     "load_experiment",
+    "load_site",
     "parse_experiment",
 ]
 
@@ -350,7 +351,7 @@ class Experiment:
         from dataclasses import asdict  # noqa: PLC0415
 
         def site_values(loader_name: str, site: SiteConfig) -> dict[str, Any]:
-            params = _load_site(loader_name, site, self.cycle)
+            params = load_site(loader_name, site, self.cycle)
             values = params.to_flat() if hasattr(params, "to_flat") else params.as_dict()
             return {**site.to_dict(), "values": values}
 
@@ -370,7 +371,7 @@ class Experiment:
         }
 
 
-def _load_site(which: str, site: SiteConfig, cycle: CycleConfig | None = None) -> Any:
+def load_site(which: str, site: SiteConfig, cycle: CycleConfig | None = None) -> Any:
     """Validated parameters of a site (site 1's ``drive_cycle`` follows the experiment's cycle)."""
     overrides = dict(site.overrides)
     if which == "site1":
@@ -613,7 +614,7 @@ def parse_experiment(data: Mapping[str, Any], base_dir: str | os.PathLike[str] |
         runs.append(RunConfig(run_id, seed, links, comp))
     experiment = Experiment(name, source, cycle, step_s, recording, diagnostics, site1, site2, tuple(runs))
     for which, site in (("site1", site1), ("site2", site2)):
-        _load_site(which, site, cycle)  # raises the site package's ParameterError naming the key
+        load_site(which, site, cycle)  # raises the site package's ParameterError naming the key
     return experiment
 
 

@@ -94,13 +94,13 @@ def _link_parameters(link: Any) -> dict[str, Any]:
 def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
                     real_time_factor: float = 1.0) -> dict[str, dict[str, Any]]:
     """Parameters of every node of ``run`` (node name -> parameters)."""
-    from .experiment import DIRECTIONS, _load_site
+    from .experiment import DIRECTIONS, load_site
 
     dt = experiment.step_s
     lockstep = mode == 'lockstep'
     common = {'use_sim_time': True, 'step_period_s': dt, 'lockstep': lockstep}
-    site1 = _load_site('site1', experiment.site1, experiment.cycle)
-    site2 = _load_site('site2', experiment.site2, experiment.cycle)
+    site1 = load_site('site1', experiment.site1, experiment.cycle)
+    site2 = load_site('site2', experiment.site2, experiment.cycle)
     cycle = experiment.cycle
     segment = {'cycle_start_s': float(cycle.start_s or 0.0), 'cycle_end_s': float(cycle.end_s or 0.0)}
     from .engine import reference_speed
@@ -194,9 +194,9 @@ def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockste
     cfg_dir = bag_path.parent / f'.{run.id}_params'
     cfg_dir.mkdir(parents=True, exist_ok=True)
     if run.compensator.kind == 'model_based':
-        from .experiment import _load_site
+        from .experiment import load_site
         for other in ('site1', 'site2'):
-            site = _load_site(other, getattr(experiment, other), experiment.cycle)
+            site = load_site(other, getattr(experiment, other), experiment.cycle)
             _write_params(bag_path.parent / f'.{run.id}_{other}.yaml', other, site.to_flat())
     environ = dict(os.environ if env is None else env)
     environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -304,7 +304,7 @@ def run_live(experiment: Any, out_dir: Path, *, mode: str = 'lockstep',
     progress : callable, optional
         ``progress(run_id, sim_time_s, end_time_s, real_time_factor)``.
     """
-    from .engine import _manifest_entry, read_manifest, reference_speed, write_manifest
+    from .engine import manifest_entry, read_manifest, reference_speed, write_manifest
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -330,7 +330,7 @@ def run_live(experiment: Any, out_dir: Path, *, mode: str = 'lockstep',
         except KeyboardInterrupt:
             _write_interrupted(out_dir, entries, run.id, write_manifest)
             raise
-        entry = _manifest_entry(experiment, run, result.wall_time_s)
+        entry = manifest_entry(experiment, run, result.wall_time_s)
         entry.update(engine='graph', mode=mode)
         if mode == 'paced':
             entry['real_time_factor'] = real_time_factor

@@ -49,6 +49,7 @@ from typing import Any
 import yaml
 
 from .errors import FcevBringupError, ParameterError
+from .experiment import load_site
 
 __all__ = [
     "LOCAL_TOPICS",
@@ -563,9 +564,8 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
     work.mkdir(parents=True, exist_ok=True)
     merged.parent.mkdir(parents=True, exist_ok=True)
     if run.compensator.kind == "model_based":
-        from .experiment import _load_site  # noqa: PLC0415
         for other in SITES:
-            params = _load_site(other, getattr(experiment, other), experiment.cycle)
+            params = load_site(other, getattr(experiment, other), experiment.cycle)
             _write_params(hosts_dir / f".{run.id}_{other}.yaml", other, params.to_flat())
     base = dict(os.environ if env is None else env)
     overrides = dict(site_overrides or {})

@@ -10,12 +10,12 @@ from fcev_bringup.direct import run_direct
 from fcev_bringup.engine import (
     COMPENSATED_SIGNALS,
     balance_errors,
-    link_statistics,
     reference_speed,
     simulate,
 )
 from fcev_bringup.experiment import parse_experiment
 from fcev_observer.link import LOST_NS
+from fcev_observer.link_statistics import link_statistics
 from fcev_site1.site import SITE1_OUTPUTS, load_site1_params
 from fcev_site2.params import load_site2_params
 from fcev_site2.site import SITE2_OUTPUTS
