@@ -1,4 +1,4 @@
-"""Energy figures per run (SPEC section 6).
+"""Energy figures per run (docs/models.md, Analysis indicators).
 
 Notes
 -----

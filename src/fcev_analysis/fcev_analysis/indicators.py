@@ -1,4 +1,4 @@
-"""Fidelity indicators p and p_n (SPEC section 6).
+"""Fidelity indicators p and p_n (docs/models.md, Analysis indicators).
 
 For a signal ``v`` of a delayed, compensated run, the no-delay reference ``v_i`` and the
 uncompensated run ``v_d`` at the same delay:

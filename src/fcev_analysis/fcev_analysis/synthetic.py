@@ -1,6 +1,6 @@
 """Synthetic results directories for the analysis tests and the benchmark.
 
-A compact co-simulation of the distributed FCEV loop (SPEC sections 3-5) produces a
+A compact co-simulation of the distributed FCEV loop (docs/models.md) produces a
 results directory with the layout of ``docs/design.md`` ("Bag layout"): a
 ``manifest.json`` and one rosbag2 MCAP bag (storage version 9, message definitions
 stored) per run with all topics of the design's table. It exists so that the analysis
@@ -15,8 +15,8 @@ Model (explicit Euler at ``step_s``, one recording per step):
   speed, torque limited to +-1000 N*m;
 - motors (site 2): torque = the received or estimated demand within +-1000 N*m;
 - vehicle (site 2): m*delta*dv/dt = T*i*eta_t/r - m*g*f*[v>0] - 0.5*rho*Cd*A*v^2 with the
-  SPEC default parameters; motor electrical power T*omega/eta (driving), T*omega*eta
-  (regeneration), eta = 0.9;
+  default parameters of docs/models.md, Vehicle; motor electrical power T*omega/eta
+  (driving), T*omega*eta (regeneration), eta = 0.9;
 - sources (site 1): the fuel cell follows the received power request within
   [300, 6000] W at 800 W/s; the battery supplies the rest within [-45, 500] A at 360 V; SOC by coulomb counting at
   a 360 V pack (46 Ah); hydrogen from Faraday's law with a 40-cell stack whose cell

@@ -28,7 +28,7 @@ class CouplingReceiver:
     fields : sequence of str
         Float fields of the message the site uses.
     values : list of float
-        Newest accepted values, initially 0 (SPEC: received values start at 0).
+        Newest accepted values, initially 0 (docs/design.md, Step and exchange semantics, 5).
     """
 
     name: str

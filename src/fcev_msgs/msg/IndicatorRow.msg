@@ -1,4 +1,4 @@
-# One fidelity indicator of the analysis (SPEC section 6).
+# One fidelity indicator of the analysis (docs/models.md, Analysis indicators).
 
 # Run identifier as in manifest.json.
 string run_id

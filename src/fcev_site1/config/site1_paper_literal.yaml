@@ -36,7 +36,7 @@ site1:
       min_power_w: 300.0  # [W] minimum (idle) power while the system runs, 5 % of rated; a number in [0, 1000000]
       power_rate_limit_w_per_s: 1000.0  # [W/s] rate limit of the power command, up and down; a number in (0, 10000000]
       purge_fraction: 0.02  # [-] hydrogen vented by anode purges per reacted hydrogen; a number in [0, 1]
-      h2_lower_heating_value_j_per_kg: 120000000.0  # [J/kg] lower heating value of hydrogen (SPEC: 1.2e5 kJ/kg); a number in (0, 1000000000]
+      h2_lower_heating_value_j_per_kg: 120000000.0  # [J/kg] lower heating value of hydrogen (the study's 1.2e5 kJ/kg); a number in (0, 1000000000]
       h2_molar_mass_kg_per_mol: 0.00201588  # [kg/mol] molar mass of H2; a number in (0, 1]
     battery:
       n_series: 100  # [-] cells in series (study); an integer in [1, 1000]

@@ -129,9 +129,10 @@ class BatteryKernel(NamedTuple):
 class BatteryParams:
     """Battery pack of site 1 (section ``battery``).
 
-    Pack layout, cell capacity, geometry and current limits from SPEC section 3;
+    Pack layout, cell capacity, geometry and current limits are the study's values;
     OCV curve and resistance from Tremblay and Dessaint (2009) for a 2.3 Ah
-    LiFePO4 26650 cell; thermal data are documented engineering values.
+    LiFePO4 26650 cell; thermal data are documented engineering values
+    (table and sources: docs/models.md, Battery).
     """
 
     n_series: int = param(100, "-", 1, 1000, "cells in series (study)", integer=True)

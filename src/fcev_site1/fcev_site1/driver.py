@@ -7,7 +7,7 @@ estimated) vehicle speed ``v`` and produces the total motor torque demand
 ``T_soll`` [N m] (negative: braking request; site 2 splits it between regeneration
 and the friction brakes).
 
-Feed-forward from the driver's nominal vehicle (SPEC section 3 defaults), with the
+Feed-forward from the driver's nominal vehicle (docs/models.md, Vehicle), with the
 reference acceleration ``a_ref = (v_ref(t_{k+1}) - v_ref(t_k)) / dt``:
 
     F_ff = m delta a_ref + m g f [v_ref > 0] + 1/2 rho C_d A v_ref^2,
@@ -96,9 +96,9 @@ class DriverKernel(NamedTuple):
 class DriverParams:
     """Driver of site 1 (section ``driver``).
 
-    Nominal vehicle data are the SPEC section 3 defaults; the motor envelope is the
-    ``default`` preset (4 x 25 kW peak, WLTC-capable). The ``paper_literal`` preset
-    sets ``motor_peak_power_w`` to the study's 2.5 kW.
+    Nominal vehicle data are the defaults of docs/models.md, Vehicle; the motor
+    envelope is the ``default`` preset (4 x 25 kW peak, WLTC-capable). The
+    ``paper_literal`` preset sets ``motor_peak_power_w`` to the study's 2.5 kW.
     """
 
     vehicle_mass_kg: float = param(1600.0, "kg", 0.0, 1.0e5, "nominal vehicle mass", low_open=True)

@@ -160,7 +160,7 @@ def steady_state_current_a(
 class FuelCellParams:
     """PEM fuel cell system of site 1 (section ``fuel_cell``).
 
-    Defaults from SPEC section 3 (the study's cell equivalent circuit: 1.037 V,
+    Defaults from docs/models.md, Fuel cell (the study's cell equivalent circuit: 1.037 V,
     0.3 mohm, 0.6 mohm || 3 F; 6 kW rated, 6.5 kW peak). Rate limit, minimum power
     and purge fraction are documented engineering choices.
     """
@@ -175,7 +175,7 @@ class FuelCellParams:
     min_power_w: float = param(300.0, "W", 0.0, 1.0e6, "minimum (idle) power while the system runs, 5 % of rated")
     power_rate_limit_w_per_s: float = param(1000.0, "W/s", 0.0, 1.0e7, "rate limit of the power command, up and down", low_open=True)
     purge_fraction: float = param(0.02, "-", 0.0, 1.0, "hydrogen vented by anode purges per reacted hydrogen")
-    h2_lower_heating_value_j_per_kg: float = param(1.2e8, "J/kg", 0.0, 1.0e9, "lower heating value of hydrogen (SPEC: 1.2e5 kJ/kg)", low_open=True)
+    h2_lower_heating_value_j_per_kg: float = param(1.2e8, "J/kg", 0.0, 1.0e9, "lower heating value of hydrogen (the study's 1.2e5 kJ/kg)", low_open=True)
     h2_molar_mass_kg_per_mol: float = param(2.01588e-3, "kg/mol", 0.0, 1.0, "molar mass of H2", low_open=True)
 
     def __post_init__(self) -> None:

@@ -18,7 +18,7 @@ from fcev_site1.driver import (
 
 
 def closed_loop(params, v_ref, dt, mass_factor=1.0):
-    """Driver against a longitudinal plant (SPEC section 3 equations), one-step lag."""
+    """Driver against a longitudinal plant (docs/models.md, Vehicle), one-step lag."""
     k = params.kernel()
     m = params.vehicle_mass_kg * mass_factor
     state = np.zeros((1, 1))

@@ -82,7 +82,7 @@ def test_unserved_when_battery_limit_binds(params):
 
 
 def quasi_static_power_request(v, dt):
-    """Electrical demand of the SPEC vehicle on the cycle (90 % motor efficiency)."""
+    """Electrical demand of the default vehicle on the cycle (90 % motor efficiency)."""
     a = np.append(np.diff(v) / dt, 0.0)
     force = 1600 * 1.05 * a + 1600 * 9.81 * 0.01 * (v > 0) + 0.5 * 1.2 * 0.35 * 2.8 * v**2
     p_wheel = force * v

@@ -4,7 +4,7 @@
 # overrides the chosen preset, explicit overrides come last. SI units.
 site2:
   ros__parameters:
-    # Longitudinal dynamics (SPEC section 3)
+    # Longitudinal dynamics (docs/models.md, Vehicle)
     vehicle.mass_kg: 1600.0
     vehicle.transmission_ratio: 1.0
     vehicle.transmission_efficiency: 0.92

@@ -2,7 +2,7 @@
 
 Notes
 -----
-Longitudinal dynamics (SPEC section 3):
+Longitudinal dynamics (docs/models.md, Vehicle):
 
     m δ dv/dt = F_drive - F_brake - m g f cos(α) [v > 0] - ½ ρ C_d A v² - m g sin(α),
     v >= 0,
