@@ -21,17 +21,20 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fcev_common import qos
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time, time_to_ns
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_msgs.msg import ObserverStatus, Site1Coupling, Site2Coupling
+from fcev_site1.cycle import load_cycle, reference_speed
+from fcev_site1.site import load_site1_params
+from fcev_site2.params import load_site2_params
 from rclpy.node import Node
 
 from fcev_observer.compensators import COMPENSATOR_TYPES, CompensatorConfig, make_compensator
 from fcev_observer.errors import FcevObserverError
+from fcev_observer.model_copy import ModelCopy
 
 __all__ = ['ObserverNode', 'main']
 
@@ -91,54 +94,17 @@ def compensator_config(p: dict) -> CompensatorConfig:
     return CompensatorConfig.from_dict(d, name='compensator')
 
 
-class _ModelCopy:
-    """Local copy of the remote site's kernel, advanced with this site's outputs."""
-
-    def __init__(self, site: str, p: dict, dt_s: float) -> None:
-        path = p['model.params_file'] or None
-        self._dt = dt_s
-        if site == 'site1':  # predict site 2 from site 1's torque demand and source power
-            from fcev_site2 import site as s2
-            from fcev_site2.params import load_site2_params
-            params = load_site2_params(path, preset=p['model.preset'])
-            self._step = s2.site2_step
-            self._cols = (s2.OUT_VEHICLE_SPEED, s2.OUT_POWER_REQUEST)
-            self._out = np.zeros((1, s2.NO2))
-            self._v_ref = None
-        else:  # predict site 1 from the drive cycle and site 2's speed and power request
-            from fcev_site1 import site as s1
-            from fcev_site1.cycle import load_cycle
-            from fcev_site1.site1_node import reference_speed
-            params = s1.load_site1_params(path, preset=p['model.preset'])
-            v_grid = reference_speed(load_cycle(params.drive_cycle), dt_s,
-                                     p['model.cycle_start_s'], p['model.cycle_end_s'])
-            self._v_ref = np.concatenate((v_grid, v_grid[-1:]))
-            self._n = v_grid.size - 1
-            self._step = s1.site1_step
-            self._cols = (s1.Y1_TORQUE_DEMAND, s1.Y1_SOURCE_POWER)
-            self._out = np.zeros((1, s1.NO1))
-        self._kernel = params.kernel()
-        self._state = params.initial_state(1)
-        self._a = np.zeros(1)
-        self._b = np.zeros(1)
-        self._v0 = np.zeros(1)
-        self._v1 = np.zeros(1)
-        self.outputs = (math.nan, math.nan)
-        self.advance(-1, 0.0, 0.0)  # state at t_1 after the zero inputs of "step -1"
-
-    def advance(self, k: int, a: float, b: float) -> tuple[float, float]:
-        """Step the copy with this site's outputs of step ``k``; outputs for ``t_{k+1}``."""
-        self._a[0], self._b[0] = a, b
-        if self._v_ref is None:
-            self._step(self._kernel, self._state, self._a, self._b, self._dt, self._out)
-        else:
-            i = min(k + 1, self._n)
-            self._v0[0] = self._v_ref[i]
-            self._v1[0] = self._v_ref[i + 1]
-            self._step(self._kernel, self._state, self._v0, self._v1, self._a, self._b,
-                       self._dt, self._out)
-        self.outputs = (float(self._out[0, self._cols[0]]), float(self._out[0, self._cols[1]]))
-        return self.outputs
+def model_copy(site: str, p: dict, dt_s: float) -> ModelCopy:
+    """The model copy of the remote site, from the ``model.*`` parameters."""
+    path = p['model.params_file'] or None
+    if site == 'site1':  # predict site 2 from site 1's torque demand and source power
+        return ModelCopy(site, load_site2_params(path, preset=p['model.preset']), dt_s)
+    # predict site 1 from the drive cycle and site 2's speed and power request
+    params = load_site1_params(path, preset=p['model.preset'])
+    v_grid = reference_speed(load_cycle(params.drive_cycle), dt_s, p['model.cycle_start_s'],
+                             p['model.cycle_end_s'] or None,
+                             names=('model.cycle_start_s', 'model.cycle_end_s', 'step_period_s'))
+    return ModelCopy(site, params, dt_s, v_grid)
 
 
 class ObserverNode(Node):
@@ -155,7 +121,7 @@ class ObserverNode(Node):
             config = compensator_config(p)
             self._comps = [make_compensator(config, p['step_period_s'], delay,
                                             name=f'compensator.{f}') for f in self._fields]
-            self._model = (_ModelCopy(self._site, p, p['step_period_s'])
+            self._model = (model_copy(self._site, p, p['step_period_s'])
                            if config.type == 'model_based' else None)
         except (FcevObserverError, ValueError) as err:
             raise ConfigError(str(err)) from None

@@ -31,6 +31,7 @@ __all__ = [
     "load_cycle_csv",
     "load_cycle",
     "cycle_from_arrays",
+    "reference_speed",
 ]
 
 #: Phases of WLTC class 3b: (name, start [s], end [s]).
@@ -123,6 +124,58 @@ class DriveCycle:
         n = int(math.floor(self.duration_s / dt_s + 1e-9)) + 1
         t = np.arange(n) * float(dt_s)
         return t, self.speed_at(t)
+
+
+def reference_speed(
+    cycle: DriveCycle,
+    dt_s: float,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    *,
+    names: tuple[str, str, str] = ("start_s", "end_s", "dt_s"),
+) -> np.ndarray:
+    """Reference speed ``v_ref(t_k)`` of a cycle segment on the step grid [m/s].
+
+    Parameters
+    ----------
+    cycle : DriveCycle
+        The drive cycle.
+    dt_s : float
+        Step [s].
+    start_s : float, optional
+        Segment start [s]; default the cycle's first sample time.
+    end_s : float, optional
+        Segment end [s], cut to the cycle's end; default the cycle's end.
+    names : tuple of str
+        Names of the start, the end and the step in the caller's configuration, for the
+        error message (e.g. ``("cycle.start_s", "cycle.end_s", "step_s")``).
+
+    Returns
+    -------
+    ndarray
+        ``v_ref(t_k)``, ``t_k = start + k dt``, ``k = 0 .. n_steps`` (float64). A site
+        steps ``k = 0 .. n_steps - 1`` and reads ``v_ref(t_{k+1})`` for the driver's
+        feed-forward.
+
+    Raises
+    ------
+    ParameterError
+        The segment is shorter than one step.
+
+    Notes
+    -----
+    The whole cycle from 0 is :meth:`DriveCycle.on_grid`; a segment has
+    ``floor((end - start) / dt + 1e-9) + 1`` points.
+    """
+    start = float(cycle.time_s[0]) if start_s is None else float(start_s)
+    end = cycle.duration_s if end_s is None else min(float(end_s), cycle.duration_s)
+    if end - start < dt_s:
+        raise ParameterError(names[1], end_s, "s", f"a number > {names[0]} + {names[2]} "
+                             f"(the cycle ends at {cycle.duration_s:g} s)")
+    if start == 0.0 and end == cycle.duration_s:
+        return np.ascontiguousarray(cycle.on_grid(dt_s)[1], dtype=np.float64)
+    n = int(math.floor((end - start) / dt_s + 1e-9)) + 1
+    return np.ascontiguousarray(cycle.speed_at(start + np.arange(n) * dt_s), dtype=np.float64)
 
 
 def cycle_from_arrays(

@@ -17,8 +17,6 @@ have flowed again for ``link.resume_s``.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from fcev_common import qos
@@ -31,11 +29,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 
 from fcev_site1 import site as s1
-from fcev_site1.cycle import load_cycle
+from fcev_site1.cycle import load_cycle, reference_speed
 from fcev_site1.errors import FcevSite1Error
 from fcev_site1.safe_state import SafeState1
 
-__all__ = ['Site1Node', 'main', 'reference_speed']
+__all__ = ['Site1Node', 'main']
 
 NODE_PARAMETERS = (
     Param('preset', 'default', 'Model preset; parameters set below override it [-].',
@@ -58,23 +56,6 @@ MODEL_PARAMETERS = model_params(s1.Site1Params.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
 
 
-def reference_speed(cycle, dt_s: float, start_s: float = 0.0, end_s: float = 0.0) -> np.ndarray:
-    """Reference speed ``v_ref(t_k)`` on the step grid of a cycle segment [m/s].
-
-    ``t_k = start_s + k dt``, ``k = 0 .. n_steps`` (``end_s = 0``: to the cycle's end).
-    The site steps ``k = 0 .. n_steps - 1`` and reads ``v_ref(t_{k+1})`` for the
-    driver's feed-forward.
-    """
-    end = cycle.duration_s if not end_s else min(end_s, cycle.duration_s)
-    if end - start_s < dt_s:
-        raise ConfigError(f'parameter cycle_end_s = {end_s}: must be > cycle_start_s + '
-                          f'step_period_s (the cycle ends at {cycle.duration_s:g} s)')
-    if start_s == 0.0 and end == cycle.duration_s:
-        return np.ascontiguousarray(cycle.on_grid(dt_s)[1], dtype=np.float64)
-    n = int(math.floor((end - start_s) / dt_s + 1e-9)) + 1
-    return np.ascontiguousarray(cycle.speed_at(start_s + np.arange(n) * dt_s), dtype=np.float64)
-
-
 class Site1Node(Node):
     """Steps the site-1 kernel and publishes its coupling sample and states."""
 
@@ -86,11 +67,13 @@ class Site1Node(Node):
                 preset=p['preset'],
                 overrides=set_values(p, [q.name for q in MODEL_PARAMETERS]))
             cycle = load_cycle(self.params.drive_cycle)
+            v_grid = reference_speed(cycle, p['step_period_s'], p['cycle_start_s'],
+                                     p['cycle_end_s'] or None,
+                                     names=('cycle_start_s', 'cycle_end_s', 'step_period_s'))
         except FcevSite1Error as err:
             raise ConfigError(str(err)) from None
         self._dt = p['step_period_s']
         self._dt_ns = round(self._dt * 1e9)
-        v_grid = reference_speed(cycle, self._dt, p['cycle_start_s'], p['cycle_end_s'])
         self.n_steps = v_grid.size - 1
         self._v_ref = np.concatenate((v_grid, v_grid[-1:]))
         self._kernel = self.params.kernel()

@@ -1,0 +1,311 @@
+"""The bag of one run of an engine result: every topic of ``docs/design.md``, "Bag layout".
+
+The fixed-layout topics are serialized in bulk (:class:`fcev_bringup.bagwriter.FixedLayout`)
+and written chunk by chunk (:class:`fcev_bringup.bagwriter.BagWriter`); ``/diagnostics``
+is serialized message by message.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from fcev_observer.link_statistics import link_statistics
+from fcev_site1.site import SITE1_OUTPUTS, battery_state_fields
+from fcev_site2.site import SITE2_OUTPUTS
+
+from ..bagwriter import BagWriter, FixedLayout, fcev_typestore
+from .loop import (
+    C_POWER_REQUEST,
+    C_SOURCE_POWER,
+    C_SPEED,
+    C_TORQUE,
+    COMPENSATED_SIGNALS,
+    CS_DELAY,
+    CS_GAIN,
+    CS_INVALID,
+    CS_LATE,
+    CS_SAMPLES,
+)
+
+if TYPE_CHECKING:
+    from ..experiment import RunConfig
+    from .simulate import EngineResult
+
+__all__ = ["BAG_TOPICS", "write_bag"]
+
+#: Topics of a bag and their message types (docs/design.md, "Bag layout").
+BAG_TOPICS: tuple[tuple[str, str], ...] = (
+    ("/site1/coupling/out", "fcev_msgs/msg/Site1Coupling"),
+    ("/site2/coupling/in", "fcev_msgs/msg/Site1Coupling"),
+    ("/site2/coupling/estimate", "fcev_msgs/msg/Site1Coupling"),
+    ("/site2/coupling/out", "fcev_msgs/msg/Site2Coupling"),
+    ("/site1/coupling/in", "fcev_msgs/msg/Site2Coupling"),
+    ("/site1/coupling/estimate", "fcev_msgs/msg/Site2Coupling"),
+    ("/site1/fuel_cell/state", "fcev_msgs/msg/FuelCellState"),
+    ("/site1/battery/state", "sensor_msgs/msg/BatteryState"),
+    ("/site1/battery/power", "fcev_msgs/msg/BatteryPower"),
+    ("/site1/driver/state", "fcev_msgs/msg/DriverState"),
+    ("/site2/motor/state", "fcev_msgs/msg/MotorState"),
+    ("/site2/vehicle/state", "fcev_msgs/msg/VehicleState"),
+    ("/link/statistics", "fcev_msgs/msg/LinkStatistics"),
+    ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
+)
+_DIRECTIONS = ("site1_to_site2", "site2_to_site1")
+
+_BATTERY_CONSTANTS = {
+    "present": True,
+    "location": "site1",
+}
+_NS_PER_S = 1_000_000_000
+
+
+class _Layouts:
+    """Type store and fixed CDR layouts, built once per process (on the first bag)."""
+
+    _instance: _Layouts | None = None
+
+    def __init__(self) -> None:
+        self.typestore = fcev_typestore()
+        ts = self.typestore
+        self.site1_coupling = FixedLayout(ts, "fcev_msgs/msg/Site1Coupling")
+        self.site2_coupling = FixedLayout(ts, "fcev_msgs/msg/Site2Coupling")
+        self.fuel_cell = FixedLayout(ts, "fcev_msgs/msg/FuelCellState")
+        self.battery = FixedLayout(ts, "sensor_msgs/msg/BatteryState", _BATTERY_CONSTANTS)
+        self.battery_power = FixedLayout(ts, "fcev_msgs/msg/BatteryPower")
+        self.driver = FixedLayout(ts, "fcev_msgs/msg/DriverState")
+        self.motor = FixedLayout(ts, "fcev_msgs/msg/MotorState")
+        self.vehicle = FixedLayout(ts, "fcev_msgs/msg/VehicleState")
+        # both direction names have 14 characters: one layout serves both (patched per row)
+        self.link = FixedLayout(ts, "fcev_msgs/msg/LinkStatistics", {"direction": _DIRECTIONS[0]})
+
+    @classmethod
+    def get(cls) -> _Layouts:
+        if cls._instance is None:
+            cls._instance = cls()
+        return cls._instance
+
+
+def _coupling_in(layout: Any, stamps_every: int, dt_ns: int, values: np.ndarray,
+                 arrival: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Relayed samples whose stamps fall on the recording grid, at their arrival.
+
+    Samples lost or arriving after the last step (the end of the run) are not in the bag.
+    """
+    j = np.arange(0, values.shape[0], stamps_every, dtype=np.int64)
+    a = arrival[j]
+    keep = a <= (values.shape[0] - 1) * dt_ns
+    j, a = j[keep], a[keep]
+    order = np.argsort(a, kind="stable")
+    j, a = j[order], a[order]
+    names = layout.fields
+    cols = [n for n in names if n not in ("header.stamp.sec", "header.stamp.nanosec", "seq")]
+    data = {"header.stamp": j * dt_ns, "seq": j.astype(np.uint64)}
+    for c, name in enumerate(cols):
+        data[name] = values[j, c]
+    return a, layout.serialize(j.size, data)
+
+
+def _diagnostics(ts: Any, run: RunConfig, times_ns: np.ndarray, stats: Sequence[dict[str, np.ndarray]],
+                 status: np.ndarray) -> list[bytes]:
+    """``diagnostic_msgs/DiagnosticArray`` messages: link and observer health."""
+    types = ts.types
+    array_t = types["diagnostic_msgs/msg/DiagnosticArray"]
+    status_t = types["diagnostic_msgs/msg/DiagnosticStatus"]
+    kv_t = types["diagnostic_msgs/msg/KeyValue"]
+    header_t = types["std_msgs/msg/Header"]
+    time_t = types["builtin_interfaces/msg/Time"]
+    kind = run.compensator.kind
+    out: list[bytes] = []
+    prev_lost = [0, 0]
+    prev_delivered = [0, 0]
+    for i, t in enumerate(times_ns.tolist()):
+        statuses = []
+        for d, direction in enumerate(_DIRECTIONS):
+            st = stats[d]
+            lost = int(st["lost"][i])
+            delivered = int(st["delivered"][i])
+            new_lost = lost - prev_lost[d]
+            new_delivered = delivered - prev_delivered[d]
+            prev_lost[d], prev_delivered[d] = lost, delivered
+            delay = float(st["delay_mean"][i])
+            if i > 0 and new_delivered == 0:
+                level, message = 1, "no sample delivered in the last period"
+            elif new_lost > 0:
+                level, message = 1, f"{new_lost} sample(s) lost in the last period"
+            else:
+                level, message = 0, f"mean delay {delay:.3f} s" if math.isfinite(delay) else "waiting for samples"
+            values = [
+                kv_t(key="delay_last_s", value=f"{float(st['delay_last'][i]):.6f}"),
+                kv_t(key="delay_mean_s", value=f"{delay:.6f}"),
+                kv_t(key="delivered", value=str(delivered)),
+                kv_t(key="lost", value=str(lost)),
+                kv_t(key="gaps", value=str(int(st["gaps"][i]))),
+                kv_t(key="late", value=str(int(st["late"][i]))),
+            ]
+            statuses.append(status_t(level=level, name=f"fcev/link/{direction}", message=message,
+                                     hardware_id="fcev_offline_engine", values=values))
+        for site, cols in (("site2", (C_TORQUE, C_SOURCE_POWER)), ("site1", (C_SPEED, C_POWER_REQUEST))):
+            gain = float(status[i, cols[0], CS_GAIN])
+            delay = float(status[i, cols[0], CS_DELAY])
+            product = gain * delay if math.isfinite(delay) else float("nan")
+            stable = kind != "sliding" or not math.isfinite(product) or 0.0 < product < math.pi / 2
+            level = 0 if stable else 1
+            message = (f"{kind}, gain {gain:.4g} 1/s, delay {delay:.3f} s" if kind == "sliding"
+                       else f"{kind}, delay {delay:.3f} s")
+            if not stable:
+                message += ": gain*delay outside (0, pi/2)"
+            values = [
+                kv_t(key="compensator", value=kind),
+                kv_t(key="signals", value=",".join(COMPENSATED_SIGNALS[c][1] for c in cols)),
+                kv_t(key="gain_per_s", value=f"{gain:.6g}"),
+                kv_t(key="delay_s", value=f"{delay:.6f}"),
+                kv_t(key="gain_delay_product", value=f"{product:.6g}"),
+                kv_t(key="stable", value="true" if stable else "false"),
+                kv_t(key="samples", value=str(int(status[i, cols[0], CS_SAMPLES]))),
+                kv_t(key="late", value=str(int(status[i, cols[0], CS_LATE]))),
+                kv_t(key="invalid", value=str(int(status[i, cols[0], CS_INVALID]))),
+            ]
+            statuses.append(status_t(level=level, name=f"fcev/observer/{site}", message=message,
+                                     hardware_id="fcev_offline_engine", values=values))
+        msg = array_t(header=header_t(stamp=time_t(sec=t // _NS_PER_S, nanosec=t % _NS_PER_S), frame_id=""),
+                      status=statuses)
+        out.append(bytes(ts.serialize_cdr(msg, "diagnostic_msgs/msg/DiagnosticArray")))
+    return out
+
+
+def _link_rows(lay: _Layouts, stats: Sequence[dict[str, np.ndarray]], t_diag: np.ndarray) -> np.ndarray:
+    """``/link/statistics`` payloads, both directions at every report time (interleaved)."""
+    n_diag = t_diag.size
+    offset = lay.link.template.tobytes().find(_DIRECTIONS[0].encode())
+    rows = []
+    for direction, st in zip(_DIRECTIONS, stats):
+        payload = lay.link.serialize(n_diag, {
+            "header.stamp": t_diag, "received": st["received"], "delivered": st["delivered"],
+            "lost": st["lost"], "invalid": 0, "gaps": st["gaps"], "late": st["late"],
+            "delay_last": st["delay_last"], "delay_mean": st["delay_mean"], "delay_min": st["delay_min"],
+            "delay_max": st["delay_max"], "delay_p99": st["delay_p99"]})
+        payload[:, offset : offset + len(direction)] = np.frombuffer(direction.encode(), dtype=np.uint8)
+        rows.append(payload)
+    return np.stack(rows, axis=1).reshape(2 * n_diag, -1)
+
+
+def write_bag(
+    result: EngineResult,
+    index: int,
+    path: str | os.PathLike[str],
+    *,
+    progress: Callable[[int, int], None] | None = None,
+) -> None:
+    """Write the bag of one run of a result (topics of :data:`BAG_TOPICS`).
+
+    Parameters
+    ----------
+    result : EngineResult
+        Simulated batch.
+    index : int
+        Batch index of the run.
+    path : path-like
+        Bag directory to create (must not exist).
+    progress : callable, optional
+        Called as ``progress(done_topics, n_topics)``.
+
+    Notes
+    -----
+    Log times and stamps follow ``docs/design.md``: states and ``…/coupling/out`` at the
+    sample time ``t_k`` on the recording grid (stamp ``t_k``, ``seq = k``); ``…/coupling/in``
+    the samples stamped on the grid at their arrival time (lost samples missing);
+    ``…/coupling/estimate`` the estimate for ``t_k`` stamped ``t_k``, logged at
+    ``t_{k-1}`` when it was made (from ``k = record_every`` on); ``/diagnostics`` and
+    ``/link/statistics`` (one message per direction) every diagnostics period.
+    """
+    lay = _Layouts.get()
+    run = result.runs[index]
+    dt_ns = result.dt_ns
+    every = result.record_every
+    t_rec = result.record_times_ns
+    seq = (np.arange(result.n_records, dtype=np.uint64) * np.uint64(every))
+    y1 = result.site1[index]
+    y2 = result.site2[index]
+    est = result.estimates[index]
+    col1 = {name: y1[:, i] for i, name in enumerate(SITE1_OUTPUTS)}
+    col2 = {name: y2[:, i] for i, name in enumerate(SITE2_OUTPUTS)}
+    n = result.n_records
+    n_diag = result.status.shape[1]
+    t_diag = np.arange(n_diag, dtype=np.int64) * (result.diag_every * dt_ns)
+    done = 0
+
+    def tick() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, len(BAG_TOPICS))
+
+    custom = {
+        "fcev.engine": "offline",
+        "fcev.run_id": run.id,
+        "fcev.compensator": run.compensator.kind,
+        "fcev.step_s": repr(result.dt_s),
+    }
+    with BagWriter(Path(path), lay.typestore, custom_data=custom) as bag:
+        for topic, msgtype in BAG_TOPICS:
+            bag.add_topic(topic, msgtype)
+        stamp = {"header.stamp": t_rec, "seq": seq}
+        bag.write_fixed("/site1/coupling/out", t_rec, lay.site1_coupling.serialize(n, {
+            **stamp, "torque_demand": col1["torque_demand"], "source_power": col1["source_power"]}))
+        tick()
+        bag.write_fixed("/site2/coupling/in", *_coupling_in(lay.site1_coupling, every, dt_ns,
+                                                             result.coupling12[index], result.arrival12[index]))
+        tick()
+        est_stamp = {"header.stamp": t_rec[1:], "seq": seq[1:]}
+        bag.write_fixed("/site2/coupling/estimate", t_rec[1:] - dt_ns, lay.site1_coupling.serialize(n - 1, {
+            **est_stamp, "torque_demand": est[1:, C_TORQUE], "source_power": est[1:, C_SOURCE_POWER]}))
+        tick()
+        bag.write_fixed("/site2/coupling/out", t_rec, lay.site2_coupling.serialize(n, {
+            **stamp, "vehicle_speed": col2["vehicle_speed"], "power_request": col2["power_request"]}))
+        tick()
+        bag.write_fixed("/site1/coupling/in", *_coupling_in(lay.site2_coupling, every, dt_ns,
+                                                             result.coupling21[index], result.arrival21[index]))
+        tick()
+        bag.write_fixed("/site1/coupling/estimate", t_rec[1:] - dt_ns, lay.site2_coupling.serialize(n - 1, {
+            **est_stamp, "vehicle_speed": est[1:, C_SPEED], "power_request": est[1:, C_POWER_REQUEST]}))
+        tick()
+        header = {"header.stamp": t_rec}
+        bag.write_fixed("/site1/fuel_cell/state", t_rec, lay.fuel_cell.serialize(n, {
+            **header, "stack_voltage": col1["fc_voltage"], "current": col1["fc_current"],
+            "power": col1["fc_power"], "power_command": col1["fc_power_command"],
+            "h2_mass_flow": col1["h2_mass_flow"], "h2_consumed": col1["h2_consumed"],
+            "efficiency": col1["fc_efficiency"]}))
+        tick()
+        battery = battery_state_fields(result.site1_params, col1)
+        bag.write_fixed("/site1/battery/state", t_rec, lay.battery.serialize(n, {
+            **header, **{k: np.broadcast_to(v, (n,)) for k, v in battery.items()}}))
+        tick()
+        bag.write_fixed("/site1/battery/power", t_rec, lay.battery_power.serialize(n, {
+            **header, "power": col1["bat_power"], "current": col1["bat_current"],
+            "temperature": col1["bat_temperature"]}))
+        tick()
+        bag.write_fixed("/site1/driver/state", t_rec, lay.driver.serialize(n, {
+            **header, "reference_speed": col1["reference_speed"], "torque_demand": col1["torque_demand"],
+            "feedback_speed": col1["feedback_speed"]}))
+        tick()
+        bag.write_fixed("/site2/motor/state", t_rec, lay.motor.serialize(n, {
+            **header, "torque": col2["motor_torque"], "speed": col2["motor_speed"],
+            "electrical_power": col2["motor_electrical_power"], "efficiency": col2["motor_efficiency"],
+            "supply_power": col2["supply_power"], "bus_energy_error": col2["bus_energy_error"]}))
+        tick()
+        bag.write_fixed("/site2/vehicle/state", t_rec, lay.vehicle.serialize(n, {
+            **header, "speed": col2["vehicle_speed"], "acceleration": col2["acceleration"],
+            "distance": col2["distance"], "brake_force": col2["brake_force"]}))
+        tick()
+        stats = [link_statistics(result.arrival12[index], dt_ns, t_diag),
+                 link_statistics(result.arrival21[index], dt_ns, t_diag)]
+        bag.write_fixed("/link/statistics", np.repeat(t_diag, 2), _link_rows(lay, stats, t_diag))
+        tick()
+        bag.write_serialized("/diagnostics", t_diag,
+                             _diagnostics(lay.typestore, run, t_diag, stats, result.status[index]))
+        tick()
