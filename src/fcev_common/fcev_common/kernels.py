@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numba
 
-__all__ = ["store_row"]
+__all__ = ['store_row']
 
 
 @numba.njit(cache=True)

@@ -21,8 +21,7 @@ each profile states only what sets it apart.
 """
 from __future__ import annotations
 
-from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
-                       QoSReliabilityPolicy)
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
 __all__ = ['COUPLING', 'COUPLING_BEST_EFFORT', 'STATE', 'STEP', 'coupling_profile', 'keep_last']
 

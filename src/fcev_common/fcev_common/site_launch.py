@@ -72,11 +72,11 @@ def site_nodes(site: str) -> list[dict[str, Any]]:
 def site_launch_description(site: str) -> Any:
     """``LaunchDescription`` of ``site`` on its own host (arguments and :func:`site_nodes`)."""
     # optional dependency: ROS 2 launch, present in a full ROS 2 install only
-    from launch import LaunchDescription  # noqa: PLC0415
-    from launch.actions import DeclareLaunchArgument  # noqa: PLC0415
-    from launch.substitutions import LaunchConfiguration  # noqa: PLC0415
-    from launch_ros.actions import Node  # noqa: PLC0415
-    from launch_ros.parameter_descriptions import ParameterValue  # noqa: PLC0415
+    from launch import LaunchDescription  # noqa: PLC0415 -- optional dependency
+    from launch.actions import DeclareLaunchArgument  # noqa: PLC0415 -- optional dependency
+    from launch.substitutions import LaunchConfiguration  # noqa: PLC0415 -- optional dependency
+    from launch_ros.actions import Node  # noqa: PLC0415 -- optional dependency
+    from launch_ros.parameter_descriptions import ParameterValue  # noqa: PLC0415 -- optional dependency
 
     def value(v: Any) -> Any:
         if not isinstance(v, Arg):

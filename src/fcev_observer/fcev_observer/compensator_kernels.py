@@ -65,31 +65,31 @@ import numpy as np
 from .errors import ParameterError
 
 __all__ = [
-    "COUNTER_NAMES",
-    "CT_INVALID",
-    "CT_LATE",
-    "CT_SAMPLES",
-    "CompensatorBuffers",
-    "CompensatorKernel",
-    "KIND_EXTRAPOLATION",
-    "KIND_MODEL_BASED",
-    "KIND_NONE",
-    "KIND_SLIDING",
-    "N_COUNTERS",
-    "N_SCRATCH",
-    "N_STATE",
-    "STATE_NAMES",
-    "ST_DELAY_S",
-    "ST_ESTIMATE",
-    "ST_LAMBDA",
-    "ST_RESIDUAL",
-    "allocate_buffers",
-    "compensator_estimate",
-    "compensator_receive",
-    "compensator_reset",
-    "estimate_on_grid",
-    "feed_arrived",
-    "init_buffers",
+    'COUNTER_NAMES',
+    'CT_INVALID',
+    'CT_LATE',
+    'CT_SAMPLES',
+    'CompensatorBuffers',
+    'CompensatorKernel',
+    'KIND_EXTRAPOLATION',
+    'KIND_MODEL_BASED',
+    'KIND_NONE',
+    'KIND_SLIDING',
+    'N_COUNTERS',
+    'N_SCRATCH',
+    'N_STATE',
+    'STATE_NAMES',
+    'ST_DELAY_S',
+    'ST_ESTIMATE',
+    'ST_LAMBDA',
+    'ST_RESIDUAL',
+    'allocate_buffers',
+    'compensator_estimate',
+    'compensator_receive',
+    'compensator_reset',
+    'estimate_on_grid',
+    'feed_arrived',
+    'init_buffers',
 ]
 
 # kinds: the position of the type's name in the tuple of compensator types
@@ -106,7 +106,7 @@ ST_LAST_DELAY_S = 3   # last measured delay [s]
 ST_RESIDUAL = 4       # filtered model residual [signal unit]
 ST_USED_VALUE = 5     # sliding: value of the newest sample at the previous estimate
 N_STATE = 6
-STATE_NAMES = ("estimate", "lambda", "delay", "last_delay", "residual", "used_value")
+STATE_NAMES = ('estimate', 'lambda', 'delay', 'last_delay', 'residual', 'used_value')
 
 # int64 counter columns
 CT_SAMPLES = 0        # accepted samples
@@ -122,9 +122,9 @@ CT_USED_STAMP_NS = 8  # stamp of the newest sample at the previous estimate (sli
 CT_STARTED = 9        # estimate called at least once
 CT_HIST_MISSES = 10   # lookups older than the history kept
 N_COUNTERS = 11
-COUNTER_NAMES = ("samples", "ring_count", "ring_head", "hist_count", "hist_head",
-                 "last_target_ns", "late", "invalid", "used_stamp_ns", "started",
-                 "history_misses")
+COUNTER_NAMES = ('samples', 'ring_count', 'ring_head', 'hist_count', 'hist_head',
+                 'last_target_ns', 'late', 'invalid', 'used_stamp_ns', 'started',
+                 'history_misses')
 N_SCRATCH = 32
 _NO_STAMP = np.iinfo(np.int64).min
 
@@ -416,7 +416,8 @@ def compensator_estimate(p, buf, b, target_ns, model_now):
             used = buf.counters[b, CT_USED_STAMP_NS]
             if t_s > used:
                 hsize = buf.history_ns.shape[1]
-                oldest = (buf.counters[b, CT_HIST_HEAD] - buf.counters[b, CT_HIST_COUNT] + 1) % hsize
+                kept = buf.counters[b, CT_HIST_COUNT]
+                oldest = (buf.counters[b, CT_HIST_HEAD] - kept + 1) % hsize
                 x_model_s = _history_at(buf, b, t_s, buf.history_value[b, oldest])
                 r = buf.sample_value[b, head] - x_model_s
                 if p.filter_s > 0.0 and used != _NO_STAMP:
@@ -494,7 +495,8 @@ def estimate_on_grid(p, buf, b, values, arrival_ns, order, dt_ns, t0_ns, model, 
     out[0] = model[0] if p.kind == KIND_MODEL_BASED else p.initial_value
     ptr = 0
     for k in range(n - 1):
-        ptr = feed_arrived(p, buf, b, values, arrival_ns, order, ptr, t0_ns + k * dt_ns, t0_ns, dt_ns)
+        ptr = feed_arrived(p, buf, b, values, arrival_ns, order, ptr, t0_ns + k * dt_ns, t0_ns,
+                           dt_ns)
         out[k + 1] = compensator_estimate(p, buf, b, t0_ns + (k + 1) * dt_ns, model[k + 1])
     return out
 
@@ -502,7 +504,7 @@ def estimate_on_grid(p, buf, b, values, arrival_ns, order, dt_ns, t0_ns, model, 
 def allocate_buffers(p: CompensatorKernel, batch: int = 1) -> CompensatorBuffers:
     """Allocate and reset buffers for ``batch`` rows."""
     if int(batch) < 1:
-        raise ParameterError("batch", batch, "-", "an integer >= 1")
+        raise ParameterError('batch', batch, '-', 'an integer >= 1')
     B = int(batch)
     buf = CompensatorBuffers(
         state=np.zeros((B, N_STATE)),
