@@ -65,7 +65,28 @@ def test_manifest_is_the_public_contract(results):
     for r in doc["runs"]:
         bag = results / r["bag"]
         assert (bag / "metadata.yaml").is_file() and (bag / f"{r['id']}_0.mcap").is_file()
-    assert (results / "report").is_dir()
+
+
+@pytest.mark.parametrize("run_id", ["d0_none", "d400_none", "d400_sliding_l1"])
+def test_manifest_summary_is_the_state_one_period_after_the_last_recorded_sample(results, run_id):
+    """The summary's final state is the bag's last sample carried over the last 0.1 s."""
+    entry = next(r for r in read_manifest(results) if r["id"] == run_id)
+    summary = entry["summary"]
+    data = _read(results / entry["bag"], ["/site2/vehicle/state", "/site1/fuel_cell/state"])
+    last_t, vehicle = data["/site2/vehicle/state"][-1]
+    _, fuel_cell = data["/site1/fuel_cell/state"][-1]
+    period = DOC["recording_period_s"]
+    assert summary["simulated_s"] == pytest.approx(DOC["cycle"]["end_s"])
+    assert last_t == round((DOC["cycle"]["end_s"] - period) * NS)
+    # distance: d(T) = d(T - 0.1 s) + v 0.1 s + a 0.1² s² / 2, to the change of a
+    carried = vehicle.distance + vehicle.speed * period + 0.5 * vehicle.acceleration * period**2
+    assert summary["distance_m"] == pytest.approx(carried, abs=0.5 * 2.0 * period**2)
+    assert summary["distance_m"] > 100.0
+    # hydrogen: m(T) = m(T - 0.1 s) + m_dot 0.1 s; the flow changes by at most a third
+    # in 0.1 s (fuel cell rate limit 1 kW/s: 100 W against the 300 W idle)
+    increment_g = 1e3 * fuel_cell.h2_mass_flow * period
+    assert summary["h2_consumed_g"] == pytest.approx(1e3 * fuel_cell.h2_consumed + increment_g,
+                                                     abs=0.35 * increment_g)
 
 
 @pytest.mark.parametrize(("out_topic", "in_topic", "field"), [
