@@ -1,10 +1,13 @@
 """Errors of the analysis package.
 
 Every error the analysis raises for bad input derives from :class:`FcevAnalysisError`,
-so that a command line can print its message on one line and exit with code 2.
+so that a command line can print its message on one line and exit with code 2. The
+parameter and file errors are the platform's (:mod:`fcev_common.errors`) as analysis types.
 """
 
 from __future__ import annotations
+
+from fcev_common import errors
 
 __all__ = [
     'BagError',
@@ -15,48 +18,21 @@ __all__ = [
 ]
 
 
-class FcevAnalysisError(Exception):
+class FcevAnalysisError(errors.FcevError):
     """Base class of all analysis errors."""
 
 
-class ParameterError(FcevAnalysisError, ValueError):
-    """A parameter is outside its allowed range.
+class ParameterError(FcevAnalysisError, errors.ParameterError):
+    """An analysis parameter outside its allowed range (see the base class)."""
 
-    Parameters
-    ----------
-    name : str
-        Parameter name, e.g. ``window_s``.
-    value : object
-        Offending value.
-    unit : str
-        Unit of the parameter, ``-`` when dimensionless.
-    allowed : str
-        Allowed range in words, e.g. ``a pair (start, stop) with 0 <= start < stop``.
+
+class BagError(FcevAnalysisError, errors.InputFileError):
+    """A bag cannot be read (missing, corrupt, truncated or undecodable): ``BagError(bag, reason)``.
+
+    The message reads ``bag <path>: <reason>``.
     """
 
-    def __init__(self, name: str, value: object, unit: str, allowed: str) -> None:
-        self.name = name
-        self.value = value
-        self.unit = unit
-        self.allowed = allowed
-        super().__init__(f'{name} = {value!r}: must be {allowed} [{unit}]')
-
-
-class BagError(FcevAnalysisError):
-    """A bag cannot be read (missing, corrupt, truncated or undecodable).
-
-    Parameters
-    ----------
-    bag : str
-        Path of the bag directory or file.
-    reason : str
-        What is wrong with it.
-    """
-
-    def __init__(self, bag: str, reason: str) -> None:
-        self.bag = bag
-        self.reason = reason
-        super().__init__(f'bag {bag}: {reason}')
+    what = 'bag'
 
 
 class TopicError(BagError):

@@ -28,6 +28,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from fcev_common.contract import SITE1_TO_SITE2, SITE2_TO_SITE1
+
 from .bags import TopicData, read_topics
 from .errors import BagError, ParameterError, RunSetError
 
@@ -203,7 +205,7 @@ class RunSet:
 def _delay_pair(value: object, where: str) -> tuple[float, float]:
     if isinstance(value, dict):
         try:
-            pair = (float(value['site1_to_site2']), float(value['site2_to_site1']))
+            pair = (float(value[SITE1_TO_SITE2]), float(value[SITE2_TO_SITE1]))
         except (KeyError, TypeError, ValueError):
             msg = f'{where}: delay_s must be a number or {{site1_to_site2: s, site2_to_site1: s}}'
             raise RunSetError(msg) from None

@@ -36,6 +36,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from fcev_common.contract import DIRECTION_NAMES, SITE1_TO_SITE2
+
 from .bags import encode_fixed, fcev_typestore
 
 if TYPE_CHECKING:
@@ -303,7 +305,7 @@ def simulate(
             'received': np.arange(len(slow), dtype=np.uint64) * 10, 'delivered': np.arange(len(slow), dtype=np.uint64) * 10,
             'delay_last': np.full(len(slow), run.delay_s), 'delay_mean': np.full(len(slow), run.delay_s),
             'delay_min': np.full(len(slow), run.delay_s), 'delay_max': np.full(len(slow), run.delay_s),
-            'delay_p99': np.full(len(slow), run.delay_s)}, {'direction': 'site1_to_site2'})
+            'delay_p99': np.full(len(slow), run.delay_s)}, {'direction': SITE1_TO_SITE2})
         topics['/diagnostics'] = TopicSeries('diagnostic_msgs/msg/DiagnosticArray', slow, slow, {}, {})
         result[run.run_id] = topics
     return result
@@ -411,7 +413,7 @@ def write_results(
         write_bag(out / 'bags' / run.run_id, data[run.run_id])
         entries.append({
             'id': run.run_id,
-            'delay_s': {'site1_to_site2': run.delay_s, 'site2_to_site1': run.delay_s},
+            'delay_s': {d: run.delay_s for d in DIRECTION_NAMES},
             'compensator': run.compensator,
             'lambda': run.lam if run.compensator == 'sliding' else None,
             'seed': seed,

@@ -2,49 +2,31 @@
 
 Every error raised on purpose by the engine, the experiment loader, the bag writer and the
 command line derives from :class:`FcevBringupError`; command lines print its message on one
-line and exit with code 2.
+line and exit with code 2. :data:`CHECKS` raises the bringup :class:`ParameterError` (a
+:class:`fcev_common.errors.ParameterError`, message ``step_s = -0.01: must be a number in
+(0, 1] [s]``).
 """
 
 from __future__ import annotations
 
+from fcev_common import errors
+from fcev_common.checks import Checks
+
 __all__ = [
     "BagWriterError",
+    "CHECKS",
     "ExperimentError",
     "FcevBringupError",
     "ParameterError",
 ]
 
 
-class FcevBringupError(Exception):
+class FcevBringupError(errors.FcevError):
     """Base class of the errors of ``fcev_bringup``."""
 
 
-class ParameterError(FcevBringupError, ValueError):
-    """A configuration value outside its allowed range.
-
-    Parameters
-    ----------
-    name : str
-        Dotted name of the parameter, e.g. ``link.site1_to_site2.delay_s``.
-    value : object
-        The offending value.
-    unit : str
-        Unit of the value, ``-`` when dimensionless.
-    allowed : str
-        Human-readable description of the allowed values.
-
-    Notes
-    -----
-    The message reads ``step_s = -0.01: must be a float in (0, 1] [s]`` (``allowed`` is
-    the part after "must be").
-    """
-
-    def __init__(self, name: str, value: object, unit: str, allowed: str) -> None:
-        self.name = name
-        self.value = value
-        self.unit = unit
-        self.allowed = allowed
-        super().__init__(f"{name} = {value!r}: must be {allowed} [{unit}]")
+class ParameterError(FcevBringupError, errors.ParameterError):
+    """A configuration value outside its allowed range (see the base class)."""
 
 
 class ExperimentError(FcevBringupError):
@@ -53,3 +35,7 @@ class ExperimentError(FcevBringupError):
 
 class BagWriterError(FcevBringupError):
     """A bag that cannot be written (existing directory, unordered times, unknown topic)."""
+
+
+#: The parameter checks of :mod:`fcev_common.checks`, raising the bringup errors.
+CHECKS = Checks(ParameterError)

@@ -44,19 +44,19 @@ import copy
 import itertools
 import math
 import os
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from .errors import ExperimentError, ParameterError
+from fcev_common.contract import COMPENSATOR_KINDS, DIRECTION_NAMES, SITE2_TO_SITE1
+
+from .errors import CHECKS, ExperimentError, ParameterError
 
 __all__ = [
-    "COMPENSATORS",
-    "DIRECTIONS",
-    "CompensatorConfig",
+    "CompensatorChoice",
     "CycleConfig",
     "Experiment",
     "RunConfig",
@@ -67,10 +67,6 @@ __all__ = [
     "parse_experiment",
 ]
 
-#: Link directions, sender first.
-DIRECTIONS = ("site1_to_site2", "site2_to_site1")
-#: Compensator kinds of the receiving sides.
-COMPENSATORS = ("none", "sliding", "extrapolation", "model_based")
 #: Built-in drive cycles.
 BUILTIN_CYCLES = ("wltc_class3b",)
 
@@ -93,7 +89,7 @@ _SITE_KEYS = ("preset", "file", "overrides")
 _LINK_KEYS = ("model", "delay_s", "jitter", "trace", "loss", "reorder", "seed")
 _OPTION_KEYS = ("order", "window", "filter_s", "delay_filter_s", "history_s")
 _COMPENSATION_KEYS = ("compensator", "lambda", "adaptive_product", "allow_unstable", *_OPTION_KEYS)
-_EXTRA_KEYS = ("delay_s", "site1_to_site2", "site2_to_site1", *_COMPENSATION_KEYS)
+_EXTRA_KEYS = ("delay_s", *DIRECTION_NAMES, *_COMPENSATION_KEYS)
 _HALF_PI = math.pi / 2.0
 _NS_PER_S = 1_000_000_000
 
@@ -114,29 +110,6 @@ def default_experiment_path() -> Path:
         if prefix and candidate.is_file():
             return candidate
     return here
-
-
-def _keys(section: object, allowed: Sequence[str], name: str) -> Mapping[str, Any]:
-    if section is None:
-        return {}
-    if not isinstance(section, Mapping):
-        raise ParameterError(name, section, "-", f"a mapping with the keys {', '.join(allowed)}")
-    for key in section:
-        if key not in allowed:
-            where = f"{name}.{key}" if name else str(key)
-            raise ParameterError(where, section[key], "-", f"one of the keys {', '.join(allowed)} (unknown key {key!r})")
-    return section
-
-
-def _number(value: object, name: str, unit: str, low: float, high: float, *, low_open: bool = False) -> float:
-    bracket = "(" if low_open else "["
-    allowed = f"a number in {bracket}{low:g}, {high:g}]"
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(name, value, unit, allowed)
-    x = float(value)
-    if not math.isfinite(x) or x < low or x > high or (low_open and x == low):
-        raise ParameterError(name, value, unit, allowed)
-    return x
 
 
 def _axis(value: object, name: str) -> list[Any]:
@@ -195,13 +168,17 @@ class SiteConfig:
 
 
 @dataclass(frozen=True)
-class CompensatorConfig:
-    """Compensator used at both receiving sides (one instance per received signal).
+class CompensatorChoice:
+    """The compensator a run uses at both receiving sides (one instance per received signal).
+
+    An experiment row's choice; :meth:`observer_config` turns it into the observer's
+    kernel configuration (:class:`fcev_observer.compensators.CompensatorConfig`) for
+    one signal.
 
     Attributes
     ----------
     kind : str
-        One of :data:`COMPENSATORS`.
+        One of :data:`fcev_common.contract.COMPENSATOR_KINDS`.
     lambda_per_s : float
         Gain of the ``sliding`` observer [1/s]; 0 for the other kinds. In the adaptive
         mode: the gain at the nominal delay of direction ``site2_to_site1``
@@ -255,14 +232,11 @@ class CompensatorConfig:
         return ObserverConfig.from_dict(d, name=signal)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain mapping (for the manifest)."""
-        return {
-            "compensator": self.kind,
-            "lambda": self.lambda_per_s,
-            "adaptive_product": self.adaptive_product,
-            "allow_unstable": self.allow_unstable,
-            **dict(self.options),
-        }
+        """Plain mapping with the keys of an experiment file's row (for the manifest)."""
+        keys = {"kind": "compensator", "lambda_per_s": "lambda"}
+        out = {keys.get(f.name, f.name): getattr(self, f.name) for f in fields(self)}
+        out.update(out.pop("options"))
+        return out
 
 
 @dataclass(frozen=True)
@@ -276,20 +250,20 @@ class RunConfig:
     seed : int
         Seed of the run [-].
     links : mapping of str to fcev_observer.link.LinkConfig
-        Link of each direction of :data:`DIRECTIONS`.
-    compensator : CompensatorConfig
+        Link of each direction of :data:`fcev_common.contract.DIRECTION_NAMES`.
+    compensator : CompensatorChoice
         Compensator at both receiving sides.
     """
 
     id: str
     seed: int
     links: Mapping[str, Any]
-    compensator: CompensatorConfig
+    compensator: CompensatorChoice
 
     @property
     def delay_s(self) -> dict[str, float]:
         """Nominal one-way delay per direction [s]."""
-        return {d: float(self.links[d].nominal_delay_s()) for d in DIRECTIONS}
+        return {d: float(self.links[d].nominal_delay_s()) for d in DIRECTION_NAMES}
 
 
 @dataclass(frozen=True)
@@ -365,7 +339,7 @@ class Experiment:
             "diagnostics_period_s": self.diagnostics_period_s,
             "site1": site_values("site1", self.site1),
             "site2": site_values("site2", self.site2),
-            "link": {d: asdict(run.links[d]) for d in DIRECTIONS},
+            "link": {d: asdict(run.links[d]) for d in DIRECTION_NAMES},
             "compensator": run.compensator.to_dict(),
             "seed": run.seed,
         }
@@ -386,7 +360,7 @@ def load_site(which: str, site: SiteConfig, cycle: CycleConfig | None = None) ->
 
 
 def _site(section: object, name: str, base: Path) -> SiteConfig:
-    d = _keys(section, _SITE_KEYS, name)
+    d = CHECKS.keys(section, _SITE_KEYS, name)
     preset = d.get("preset")
     if preset is not None and not isinstance(preset, str):
         raise ParameterError(f"{name}.preset", preset, "-", "a preset name (string)")
@@ -405,12 +379,12 @@ def _site(section: object, name: str, base: Path) -> SiteConfig:
 def _cycle(section: object, base: Path) -> CycleConfig:
     if isinstance(section, str):
         section = {"name": section}
-    d = _keys(section if section is not None else {"name": "wltc_class3b"}, _CYCLE_KEYS, "cycle")
+    d = CHECKS.keys({"name": "wltc_class3b"} if section is None else section, _CYCLE_KEYS, "cycle")
     name, file = d.get("name"), d.get("file")
     if (name is None) == (file is None):
         raise ParameterError("cycle", dict(d), "-", f"exactly one of cycle.name ({', '.join(BUILTIN_CYCLES)}) or cycle.file")
-    if name is not None and name not in BUILTIN_CYCLES:
-        raise ParameterError("cycle.name", name, "-", f"one of {', '.join(BUILTIN_CYCLES)}")
+    if name is not None:
+        CHECKS.choice(name, "cycle.name", BUILTIN_CYCLES)
     if file is not None:
         path = (base / str(file)).resolve()
         if not path.is_file():
@@ -418,61 +392,59 @@ def _cycle(section: object, base: Path) -> CycleConfig:
         file = str(path)
     start = d.get("start_s")
     end = d.get("end_s")
-    start = None if start is None else _number(start, "cycle.start_s", "s", 0.0, 1e6)
-    end = None if end is None else _number(end, "cycle.end_s", "s", 0.0, 1e6, low_open=True)
+    start = None if start is None else CHECKS.number(start, "cycle.start_s", "s", 0.0, 1e6)
+    end = None if end is None else CHECKS.number(end, "cycle.end_s", "s", 0.0, 1e6, low_open=True)
     if start is not None and end is not None and end <= start:
         raise ParameterError("cycle.end_s", end, "s", f"a number > cycle.start_s = {start:g}")
     return CycleConfig(name, file, start, end)
 
 
 def _period(d: Mapping[str, Any], key: str, default: float, step_s: float) -> float:
-    value = _number(d.get(key, default), key, "s", 0.0, 3600.0, low_open=True)
+    value = CHECKS.number(d.get(key, default), key, "s", 0.0, 3600.0, low_open=True)
     ratio = value / step_s
     if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
         raise ParameterError(key, value, "s", f"a positive multiple of step_s = {step_s:g}")
     return value
 
 
-def _compensator(entry: Mapping[str, Any], lam: object, name: str) -> CompensatorConfig:
-    kind = entry.get("compensator", "none")
-    if kind not in COMPENSATORS:
-        raise ParameterError(f"{name}.compensator", kind, "-", f"one of {', '.join(COMPENSATORS)}")
-    allow = entry.get("allow_unstable", False)
-    if not isinstance(allow, bool):
-        raise ParameterError(f"{name}.allow_unstable", allow, "-", "true or false")
+def _compensator(entry: Mapping[str, Any], lam: object, name: str) -> CompensatorChoice:
+    kind = CHECKS.choice(entry.get("compensator", "none"), f"{name}.compensator", COMPENSATOR_KINDS)
+    allow = CHECKS.flag(entry.get("allow_unstable", False), f"{name}.allow_unstable")
     options = {key: entry[key] for key in _OPTION_KEYS if key in entry}
     product = entry.get("adaptive_product")
     if kind != "sliding":
         for key, value, unit in (("lambda", lam, "1/s"), ("adaptive_product", product, "-")):
             if value is not None:
                 raise ParameterError(f"{name}.{key}", value, unit, f"absent for compensator {kind} (only sliding has a gain)")
-        comp = CompensatorConfig(kind, 0.0, None, allow, options)
+        comp = CompensatorChoice(kind, 0.0, None, allow, options)
     elif product is not None:
         if lam is not None:
             raise ParameterError(f"{name}.lambda", lam, "1/s", "absent when adaptive_product is given")
-        value = _number(product, f"{name}.adaptive_product", "-", 0.0, 100.0, low_open=True)
-        comp = CompensatorConfig(kind, 0.0, value, allow, options)
+        value = CHECKS.number(product, f"{name}.adaptive_product", "-", 0.0, 100.0, low_open=True)
+        comp = CompensatorChoice(kind, 0.0, value, allow, options)
     else:
         if lam is None:
             raise ParameterError(f"{name}.lambda", None, "1/s", "a number in (0, 1000] (required for sliding)")
-        comp = CompensatorConfig(kind, _number(lam, f"{name}.lambda", "1/s", 0.0, 1000.0, low_open=True), None, allow, options)
+        gain = CHECKS.number(lam, f"{name}.lambda", "1/s", 0.0, 1000.0, low_open=True)
+        comp = CompensatorChoice(kind, gain, None, allow, options)
     comp.observer_config(name)  # validates the options (fcev_observer's ParameterError names the key)
     return comp
 
 
-def _check_stability(comp: CompensatorConfig, delays: Mapping[str, float], name: str) -> CompensatorConfig:
+def _check_stability(comp: CompensatorChoice, delays: Mapping[str, float],
+                     name: str) -> CompensatorChoice:
     if comp.adaptive_product is not None:
         if comp.adaptive_product >= _HALF_PI and not comp.allow_unstable:
             raise ParameterError(
                 f"{name}.adaptive_product", comp.adaptive_product, "-",
                 f"a number in (0, pi/2 = {_HALF_PI:.4f}) for a stable observer (or set allow_unstable: true)",
             )
-        td = delays["site2_to_site1"]
-        return CompensatorConfig(comp.kind, comp.adaptive_product / td if td > 0 else 0.0,
+        td = delays[SITE2_TO_SITE1]
+        return CompensatorChoice(comp.kind, comp.adaptive_product / td if td > 0 else 0.0,
                                  comp.adaptive_product, comp.allow_unstable, comp.options)
     if comp.kind != "sliding" or comp.allow_unstable:
         return comp
-    for direction in DIRECTIONS:
+    for direction in DIRECTION_NAMES:
         td = delays[direction]
         if comp.lambda_per_s * td >= _HALF_PI:
             limit = _HALF_PI / td
@@ -488,9 +460,10 @@ def _link_configs(link: Mapping[str, Any], shared_delay: object, per_dir: Mappin
                   seed: int, base: Path) -> dict[str, Any]:
     from fcev_observer.link import LinkConfig  # noqa: PLC0415
 
-    shared = {k: copy.deepcopy(v) for k, v in link.items() if k not in DIRECTIONS and k != "delay_s"}
+    shared = {k: copy.deepcopy(v) for k, v in link.items()
+              if k not in DIRECTION_NAMES and k != "delay_s"}
     out: dict[str, Any] = {}
-    for index, direction in enumerate(DIRECTIONS):
+    for index, direction in enumerate(DIRECTION_NAMES):
         cfg = dict(shared)
         if shared_delay is not None:
             cfg["delay_s"] = shared_delay
@@ -501,7 +474,7 @@ def _link_configs(link: Mapping[str, Any], shared_delay: object, per_dir: Mappin
 
 
 def _delay_id(delays: Mapping[str, float]) -> str:
-    ms = [round(delays[d] * 1000.0) for d in DIRECTIONS]
+    ms = [round(delays[d] * 1000.0) for d in DIRECTION_NAMES]
     return f"d{ms[0]}" if ms[0] == ms[1] else f"d{ms[0]}-{ms[1]}"
 
 
@@ -531,10 +504,10 @@ def parse_experiment(data: Mapping[str, Any], base_dir: str | os.PathLike[str] |
         ``ParameterError`` of ``fcev_observer`` / ``fcev_site1`` / ``fcev_site2``.
     """
     base = Path(base_dir) if base_dir is not None else Path.cwd()
-    d = _keys(data, _TOP_KEYS, "")
+    d = CHECKS.keys(data, _TOP_KEYS, "")
     name = str(d.get("name", Path(source).stem if source else "experiment"))
     cycle = _cycle(d.get("cycle"), base)
-    step_s = _number(d.get("step_s", 0.01), "step_s", "s", 0.0, 1.0, low_open=True)
+    step_s = CHECKS.number(d.get("step_s", 0.01), "step_s", "s", 0.0, 1.0, low_open=True)
     if abs(step_s * _NS_PER_S - round(step_s * _NS_PER_S)) > 1e-3:
         raise ParameterError("step_s", step_s, "s", "a whole number of nanoseconds in (0, 1]")
     recording = _period(d, "recording_period_s", 0.1, step_s)
@@ -542,15 +515,16 @@ def parse_experiment(data: Mapping[str, Any], base_dir: str | os.PathLike[str] |
     site1 = _site(d.get("site1"), "site1", base)
     site2 = _site(d.get("site2"), "site2", base)
 
-    link = _keys(d.get("link"), (*_LINK_KEYS, *DIRECTIONS), "link")
-    per_dir_raw = {direction: _keys(link.get(direction), _LINK_KEYS, f"link.{direction}") for direction in DIRECTIONS}
+    link = CHECKS.keys(d.get("link"), (*_LINK_KEYS, *DIRECTION_NAMES), "link")
+    per_dir_raw = {direction: CHECKS.keys(link.get(direction), _LINK_KEYS, f"link.{direction}")
+                   for direction in DIRECTION_NAMES}
     shared_delays = _axis(link.get("delay_s", 0.0), "link.delay_s")
     for value in shared_delays:
-        _number(value, "link.delay_s", "s", 0.0, 3600.0)
+        CHECKS.number(value, "link.delay_s", "s", 0.0, 3600.0)
     dir_axes = {
         direction: _axis(per_dir_raw[direction]["delay_s"], f"link.{direction}.delay_s")
         if "delay_s" in per_dir_raw[direction] else [None]
-        for direction in DIRECTIONS
+        for direction in DIRECTION_NAMES
     }
     seeds_raw = _axis(d.get("seeds", [1]), "seeds")
     seeds: list[int] = []
@@ -567,33 +541,33 @@ def parse_experiment(data: Mapping[str, Any], base_dir: str | os.PathLike[str] |
     variants: list[tuple[Mapping[str, Any], object, str]] = []
     for i, entry in enumerate(compensation):
         entry_name = f"compensation[{i}]"
-        entry = _keys(entry, _COMPENSATION_KEYS, entry_name)
+        entry = CHECKS.keys(entry, _COMPENSATION_KEYS, entry_name)
         for lam in _axis(entry.get("lambda"), f"{entry_name}.lambda"):
             variants.append((entry, lam, entry_name))
 
     rows: list[tuple[Mapping[str, Any], object, dict[str, Mapping[str, Any]], Mapping[str, Any], object, str]] = []
     for shared in shared_delays:
-        for d12 in dir_axes["site1_to_site2"]:
-            for d21 in dir_axes["site2_to_site1"]:
-                per_dir: dict[str, Mapping[str, Any]] = {}
-                for direction, value in zip(DIRECTIONS, (d12, d21)):
-                    entry = {k: v for k, v in per_dir_raw[direction].items() if k != "delay_s"}
-                    if value is not None:
-                        entry["delay_s"] = value
-                    per_dir[direction] = entry
-                for entry, lam, entry_name in variants:
-                    rows.append((link, shared, per_dir, entry, lam, entry_name))
+        for dir_delays in itertools.product(*(dir_axes[d] for d in DIRECTION_NAMES)):
+            per_dir: dict[str, Mapping[str, Any]] = {}
+            for direction, value in zip(DIRECTION_NAMES, dir_delays):
+                entry = {k: v for k, v in per_dir_raw[direction].items() if k != "delay_s"}
+                if value is not None:
+                    entry["delay_s"] = value
+                per_dir[direction] = entry
+            for entry, lam, entry_name in variants:
+                rows.append((link, shared, per_dir, entry, lam, entry_name))
     extra = d.get("extra") or []
     if not isinstance(extra, list):
         raise ParameterError("extra", extra, "-", "a list of {delay_s, compensator, lambda, ...}")
     for i, raw in enumerate(extra):
         entry_name = f"extra[{i}]"
-        entry = _keys(raw, _EXTRA_KEYS, entry_name)
-        per_dir = {direction: _keys(entry.get(direction), _LINK_KEYS, f"{entry_name}.{direction}") for direction in DIRECTIONS}
+        entry = CHECKS.keys(raw, _EXTRA_KEYS, entry_name)
+        per_dir = {d: CHECKS.keys(entry.get(d), _LINK_KEYS, f"{entry_name}.{d}")
+                   for d in DIRECTION_NAMES}
         shared = entry.get("delay_s", link.get("delay_s", 0.0))
         if isinstance(shared, list):
             raise ParameterError(f"{entry_name}.delay_s", shared, "s", "a number in [0, 3600] (extra rows are not sweeps)")
-        _number(shared, f"{entry_name}.delay_s", "s", 0.0, 3600.0)
+        CHECKS.number(shared, f"{entry_name}.delay_s", "s", 0.0, 3600.0)
         lam = entry.get("lambda")
         if isinstance(lam, list):
             raise ParameterError(f"{entry_name}.lambda", lam, "1/s", "a number (extra rows are not sweeps)")
@@ -603,9 +577,9 @@ def parse_experiment(data: Mapping[str, Any], base_dir: str | os.PathLike[str] |
     seen: set[str] = set()
     for seed, (link_d, shared, per_dir, entry, lam, entry_name) in itertools.product(seeds, rows):
         links = _link_configs(link_d, shared, per_dir, seed, base)
-        delays = {direction: float(links[direction].nominal_delay_s()) for direction in DIRECTIONS}
+        delays = {d: float(links[d].nominal_delay_s()) for d in DIRECTION_NAMES}
         comp = _check_stability(_compensator(entry, lam, entry_name), delays, entry_name)
-        for direction in DIRECTIONS:  # e.g. history_s must exceed the delay (fcev_observer's check)
+        for direction in DIRECTION_NAMES:  # e.g. history_s must exceed the delay (observer's check)
             comp.observer_config(f"{entry_name}.{direction}").validate_for_delay(delays[direction])
         run_id = f"{_delay_id(delays)}_{comp.label}" + (f"_s{seed}" if len(seeds) > 1 else "")
         if run_id in seen:

@@ -26,6 +26,8 @@ from typing import Any, Callable, Mapping
 
 import yaml
 
+from fcev_common.contract import DIRECTION_NAMES, SITES, received_by
+
 from .errors import FcevBringupError
 
 __all__ = ['GRAPH_TOPICS', 'GraphRun', 'GraphError', 'node_parameters', 'run_graph']
@@ -94,7 +96,7 @@ def _link_parameters(link: Any) -> dict[str, Any]:
 def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
                     real_time_factor: float = 1.0) -> dict[str, dict[str, Any]]:
     """Parameters of every node of ``run`` (node name -> parameters)."""
-    from .experiment import DIRECTIONS, load_site
+    from .experiment import load_site
 
     dt = experiment.step_s
     lockstep = mode == 'lockstep'
@@ -127,11 +129,11 @@ def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
                   'lagging_nodes': ['/recorder']},
     }
     params['site2'].pop('preset', None)
-    for direction in DIRECTIONS:
+    for direction in DIRECTION_NAMES:
         for key, value in _link_parameters(run.links[direction]).items():
             params['delay_relay'][f'{direction}.{key}'] = value
-    remote = {'site1': ('site2', 'site2_to_site1'), 'site2': ('site1', 'site1_to_site2')}
-    for site, (other, direction) in remote.items():
+    for site in SITES:
+        direction, other = received_by(site).name, received_by(site).sender
         config = comp.observer_config(f'{site}.compensator').as_dict()
         p = {**common, 'site': site, 'status_period_s': experiment.diagnostics_period_s,
              'compensator.delay_s': float(delays[direction])}

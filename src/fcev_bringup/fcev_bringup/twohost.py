@@ -48,6 +48,8 @@ from typing import Any
 
 import yaml
 
+from fcev_common.contract import DIRECTION_NAMES, SITE1_TO_SITE2, SITE2_TO_SITE1, SITES, received_by
+
 from .errors import FcevBringupError, ParameterError
 from .experiment import load_site
 
@@ -66,9 +68,7 @@ __all__ = [
     "site_parameters",
 ]
 
-SITES = ("site1", "site2")
-_OTHER = {"site1": "site2", "site2": "site1"}
-_DIRECTION = {"site1": "site1_to_site2", "site2": "site2_to_site1"}
+_OTHER = {site: received_by(site).sender for site in SITES}
 
 #: Topics each namespace's recorder writes (the remote ``…/coupling/out`` as received).
 LOCAL_TOPICS = {
@@ -267,7 +267,7 @@ class TwoHosts:
         prefix = prefix or f"fcevt{os.getpid() % 10000}"
         if not prefix.isalnum() or len(prefix) > 9:
             raise ParameterError("prefix", prefix, "-", "1 to 9 letters or digits")
-        self.delay_s = {d: float(delay_s[d]) for d in ("site1_to_site2", "site2_to_site1")}
+        self.delay_s = {d: float(delay_s[d]) for d in DIRECTION_NAMES}
         for d, value in self.delay_s.items():
             if not 0.0 <= value <= 10.0:
                 raise ParameterError(f"delay_s.{d}", value, "s", "a number in [0, 10]")
@@ -304,8 +304,8 @@ class TwoHosts:
         h1, h2 = self.hosts["site1"], self.hosts["site2"]
         cmd = [sys.executable, "-m", "fcev_bringup.delayline",
                "--end", f"{h1.tap}:{h1.netns}", "--end", f"{h2.tap}:{h2.netns}",
-               "--delay-ms", repr(self.delay_s["site1_to_site2"] * 1e3),
-               "--delay-back-ms", repr(self.delay_s["site2_to_site1"] * 1e3)]
+               "--delay-ms", repr(self.delay_s[SITE1_TO_SITE2] * 1e3),
+               "--delay-back-ms", repr(self.delay_s[SITE2_TO_SITE1] * 1e3)]
         self._line_log = self.work_dir / "delayline.log"
         self._line = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._line_log.open("w"), text=True,
                                       env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -442,7 +442,7 @@ def site_parameters(experiment: Any, run: Any, site: str, bag_path: Path,
     start = {"use_sim_time": False, "lockstep": False, "start_time_s": float(start_time_s)}
     node = {**graph[site], **start, **dict(site_overrides or {})}
     observer = {**graph[f"observer_{site}"], **start}
-    observer["compensator.delay_s"] = float(delays[_DIRECTION[_OTHER[site]]])
+    observer["compensator.delay_s"] = float(delays[received_by(site).name])
     if "model.params_file" in observer:
         observer["model.params_file"] = str(Path(bag_path).parent / f".{run.id}_{_OTHER[site]}.yaml")
     recorder = {"use_sim_time": False, "lockstep": False, "bag_path": str(bag_path),
@@ -538,9 +538,9 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
     if delay_s is None:
         delays = dict(run.delay_s)
     elif isinstance(delay_s, Mapping):
-        delays = {d: float(delay_s[d]) for d in ("site1_to_site2", "site2_to_site1")}
+        delays = {d: float(delay_s[d]) for d in DIRECTION_NAMES}
     else:
-        delays = {"site1_to_site2": float(delay_s), "site2_to_site1": float(delay_s)}
+        delays = {d: float(delay_s) for d in DIRECTION_NAMES}
     n_steps = reference_speed(experiment).size - 1
     if duration_s is None:
         duration_s = n_steps * experiment.step_s

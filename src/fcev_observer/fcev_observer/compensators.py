@@ -35,7 +35,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
-import numpy as np
+from fcev_common.contract import COMPENSATOR_KINDS
 
 from . import compensator_kernels
 from .compensator_kernels import (
@@ -63,38 +63,23 @@ from .compensator_kernels import (
     feed_arrived,
     init_buffers,
 )
-from .errors import ParameterError
+from .errors import CHECKS, ParameterError
 from .stability import FASTEST_PRODUCT, STABLE_PRODUCT_MAX, check_gain, is_stable
 
 __all__ = [
-    "COMPENSATOR_TYPES",
     "Compensator",
     "CompensatorConfig",
     "make_compensator",
     *compensator_kernels.__all__,
 ]
 
-#: Type names; the index of a name is its ``KIND_*`` code in the kernels.
-COMPENSATOR_TYPES = ("none", "sliding", "extrapolation", "model_based")
-
 
 # ------------------------------------------------------------------ configuration
 def _number(d: Mapping[str, Any], key: str, name: str, unit: str, lo: float, hi: float,
-            default: float, lo_open: bool = False, integer: bool = False) -> float:
-    value = d.get(key, default)
-    kind = "an integer" if integer else "a float"
-    allowed = f"{kind} in {'(' if lo_open else '['}{lo:g}, {hi:g}]"
-    bad = isinstance(value, bool) or value is None
-    if integer and not bad and not isinstance(value, (int, np.integer)):
-        bad = True
-    if not bad:
-        try:
-            x = float(value)
-        except (TypeError, ValueError):
-            bad = True
-    if bad or not math.isfinite(x) or x < lo or x > hi or (lo_open and x == lo):
-        raise ParameterError(f"{name}.{key}", value, unit, allowed)
-    return int(x) if integer else x
+            default: float, lo_open: bool = False, integer: bool = False) -> Any:
+    """``d[key]`` (``default`` when absent) checked as ``name.key`` by :data:`CHECKS`."""
+    return CHECKS.number(d.get(key, default), f"{name}.{key}", unit, lo, hi, low_open=lo_open,
+                         integer=integer)
 
 
 _KEYS = ("type", "lambda", "adaptive", "lambda_delay_product", "order", "window",
@@ -110,7 +95,8 @@ class CompensatorConfig:
     Attributes
     ----------
     type : str
-        ``none``, ``sliding``, ``extrapolation`` or ``model_based``.
+        One of :data:`fcev_common.contract.COMPENSATOR_KINDS` (``none``, ``sliding``,
+        ``extrapolation``, ``model_based``).
     lambda_per_s : float
         Observer gain lambda [1/s] (``sliding``; dict key ``lambda``), default 1.0.
     adaptive : bool
@@ -152,40 +138,33 @@ class CompensatorConfig:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None, name: str = "compensator") -> CompensatorConfig:
         """Validate a configuration mapping; errors name the key and its range."""
-        d = {} if d is None else d
-        if not isinstance(d, Mapping):
-            raise ParameterError(name, d, "-", "a mapping (dict)")
-        for key in d:
-            if key not in _KEYS:
-                raise ParameterError(f"{name}.{key}", d[key], "-", f"one of the keys {', '.join(_KEYS)}")
-        ctype = d.get("type", "none")
-        if ctype not in COMPENSATOR_TYPES:
-            raise ParameterError(f"{name}.type", ctype, "-", f"one of {', '.join(COMPENSATOR_TYPES)}")
-        flags = {}
-        for key in ("adaptive", "allow_unstable"):
-            value = d.get(key, False)
-            if not isinstance(value, (bool, np.bool_)):
-                raise ParameterError(f"{name}.{key}", value, "-", "true or false")
-            flags[key] = bool(value)
-        allow = flags["allow_unstable"]
+        d = CHECKS.keys({} if d is None else d, _KEYS, name)
+        ctype = CHECKS.choice(d.get("type", "none"), f"{name}.type", COMPENSATOR_KINDS)
+        adaptive = CHECKS.flag(d.get("adaptive", False), f"{name}.adaptive")
+        allow = CHECKS.flag(d.get("allow_unstable", False), f"{name}.allow_unstable")
         if allow:
             lam = _number(d, "lambda", name, "1/s", -1e6, 1e6, 1.0)
-            product = _number(d, "lambda_delay_product", name, "-", 0.0, 100.0, FASTEST_PRODUCT, lo_open=True)
+            product = _number(d, "lambda_delay_product", name, "-", 0.0, 100.0, FASTEST_PRODUCT,
+                              lo_open=True)
         else:
             lam = _number(d, "lambda", name, "1/s", 0.0, 1e6, 1.0, lo_open=True)
             product = _number(d, "lambda_delay_product", name, "-", 0.0, STABLE_PRODUCT_MAX,
                               FASTEST_PRODUCT, lo_open=True)
             if product >= STABLE_PRODUCT_MAX:
                 raise ParameterError(f"{name}.lambda_delay_product", product, "-",
-                                     "a float in (0, pi/2 = 1.5708) (stable range; set allow_unstable to exceed it)")
+                                     "a number in (0, pi/2 = 1.5708) (stable range; set "
+                                     "allow_unstable to exceed it)")
         order = _number(d, "order", name, "-", 0, 3, 1, integer=True)
         window_default = order + 1
         window = d.get("window")
-        window = window_default if window is None else _number(d, "window", name, "-", order + 1, 10000, window_default, integer=True)
+        if window is not None:
+            window = _number(d, "window", name, "-", order + 1, 10000, window_default, integer=True)
+        else:
+            window = window_default
         return cls(
             type=ctype,
             lambda_per_s=lam,
-            adaptive=flags["adaptive"],
+            adaptive=adaptive,
             lambda_delay_product=product,
             order=order,
             window=window,
@@ -218,21 +197,16 @@ class CompensatorConfig:
             return
         if self.type in ("sliding", "model_based") and delay_s >= self.history_s:
             raise ParameterError(f"{self.name}.history_s", self.history_s, "s",
-                                 f"a float > the delay {delay_s:g} s")
+                                 f"a number > the delay {delay_s:g} s")
         if self.type == "sliding" and not self.adaptive:
             check_gain(self.lambda_per_s, delay_s, self.allow_unstable, f"{self.name}.lambda")
 
     def kernel(self, dt_s: float) -> CompensatorKernel:
         """Kernel parameters for a receiver step ``dt_s`` [s] (sizes the history)."""
-        try:
-            dt = float(dt_s)
-        except (TypeError, ValueError):
-            raise ParameterError("dt_s", dt_s, "s", "a float in (0, 10]") from None
-        if not math.isfinite(dt) or dt <= 0.0 or dt > 10.0:
-            raise ParameterError("dt_s", dt_s, "s", "a float in (0, 10]")
+        dt = CHECKS.number(dt_s, "dt_s", "s", 0.0, 10.0, low_open=True)
         history = int(math.ceil(self.history_s / dt)) + 2
         return CompensatorKernel(
-            kind=COMPENSATOR_TYPES.index(self.type),
+            kind=COMPENSATOR_KINDS.index(self.type),
             lambda_per_s=float(self.lambda_per_s),
             adaptive=int(self.adaptive),
             lambda_delay_product=float(self.lambda_delay_product),

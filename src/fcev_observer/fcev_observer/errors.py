@@ -1,12 +1,19 @@
 """Exceptions of the ``fcev_observer`` package.
 
 Every error raised on bad user input derives from :class:`FcevObserverError`, so that
-command lines and nodes can catch one type and print one line.
+command lines and nodes can catch one type and print one line; :data:`CHECKS` raises the
+observer's :class:`ParameterError` (a :class:`fcev_common.errors.ParameterError`).
 """
 
 from __future__ import annotations
 
+import math
+
+from fcev_common import errors
+from fcev_common.checks import Checks
+
 __all__ = [
+    "CHECKS",
     "FcevObserverError",
     "ParameterError",
     "TraceError",
@@ -14,40 +21,18 @@ __all__ = [
 ]
 
 
-class FcevObserverError(Exception):
+class FcevObserverError(errors.FcevError):
     """Base class of all errors of the ``fcev_observer`` package."""
 
 
-class ParameterError(FcevObserverError, ValueError):
-    """A configuration value is missing, of the wrong type or outside its range.
-
-    Parameters
-    ----------
-    name : str
-        Dotted name of the parameter, e.g. ``link.jitter.std_s``.
-    value : object
-        The value that was given.
-    unit : str
-        Unit of the parameter, e.g. ``s`` or ``-``.
-    allowed : str
-        Human readable allowed range, e.g. ``a float in [0, 10]``.
-    """
-
-    def __init__(self, name: str, value: object, unit: str, allowed: str) -> None:
-        self.name = name
-        self.value = value
-        self.unit = unit
-        self.allowed = allowed
-        super().__init__(f"{name} = {value!r}: must be {allowed} [{unit}]")
+class ParameterError(FcevObserverError, errors.ParameterError):
+    """An observer or link configuration value outside its allowed range (see the base class)."""
 
 
-class TraceError(FcevObserverError):
-    """A delay trace file cannot be read or holds no usable delay."""
+class TraceError(FcevObserverError, errors.InputFileError):
+    """A delay trace file cannot be read or holds no usable delay: ``TraceError(path, reason)``."""
 
-    def __init__(self, path: str, reason: str) -> None:
-        self.path = path
-        self.reason = reason
-        super().__init__(f"trace file {path}: {reason}")
+    what = "trace file"
 
 
 class UnstableGainError(ParameterError):
@@ -64,8 +49,6 @@ class UnstableGainError(ParameterError):
     """
 
     def __init__(self, name: str, lambda_per_s: float, delay_s: float) -> None:
-        import math
-
         lambda_max = math.pi / 2.0 / delay_s if delay_s > 0 else math.inf
         self.lambda_per_s = lambda_per_s
         self.delay_s = delay_s
@@ -77,3 +60,7 @@ class UnstableGainError(ParameterError):
             "run it anyway)"
         )
         super().__init__(name, lambda_per_s, "1/s", allowed)
+
+
+#: The parameter checks of :mod:`fcev_common.checks`, raising the observer's errors.
+CHECKS = Checks(ParameterError)

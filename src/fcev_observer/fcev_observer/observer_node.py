@@ -23,6 +23,7 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fcev_common import qos
+from fcev_common.contract import COMPENSATOR_KINDS
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time, time_to_ns
 from fcev_common.parameters import ConfigError, Param, declare
@@ -32,7 +33,7 @@ from fcev_site1.site import load_site1_params
 from fcev_site2.params import load_site2_params
 from rclpy.node import Node
 
-from fcev_observer.compensators import COMPENSATOR_TYPES, CompensatorConfig, make_compensator
+from fcev_observer.compensators import CompensatorConfig, make_compensator
 from fcev_observer.errors import FcevObserverError
 from fcev_observer.model_copy import ModelCopy
 
@@ -58,7 +59,7 @@ PARAMETERS = (
           'clock: UNIX time, the same as the site\'s) [s]; 0 starts when ready.', low=0.0),
     Param('status_period_s', 1.0, 'Period of the status and /diagnostics [s].',
           low=0.01, high=3600.0),
-    Param('compensator.type', 'none', 'Compensator [-].', choices=COMPENSATOR_TYPES),
+    Param('compensator.type', 'none', 'Compensator [-].', choices=COMPENSATOR_KINDS),
     Param('compensator.lambda', 1.0, 'Sliding-observer gain lambda [1/s].'),
     Param('compensator.adaptive', False, 'Delay-adaptive gain lambda = product / t_d [-].'),
     Param('compensator.lambda_delay_product', 1.0 / math.e,

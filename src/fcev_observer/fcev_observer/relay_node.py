@@ -29,11 +29,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from fcev_common import qos
+from fcev_common import contract, qos
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, time_to_ns
 from fcev_common.parameters import ConfigError, Param, declare
-from fcev_msgs.msg import LinkStatistics, Site1Coupling, Site2Coupling
+from fcev_msgs import msg as fcev_msg
+from fcev_msgs.msg import LinkStatistics
 from rclpy.node import Node
 
 from fcev_observer.errors import FcevObserverError
@@ -47,12 +48,12 @@ _SWITCH_INTERVAL_S = 0.0002
 _COST_GAIN = 0.05
 _MAX_LEAD_NS = 2_000_000
 
-#: direction -> (message type, input topic, output topic, sending node, field names)
+#: direction -> (message type, input topic, output topic, sending node, field names), from
+#: the contract (:data:`fcev_common.contract.DIRECTIONS`)
 DIRECTIONS = {
-    'site1_to_site2': (Site1Coupling, '/site1/coupling/out', '/site2/coupling/in', '/site1',
-                       ('torque_demand', 'source_power')),
-    'site2_to_site1': (Site2Coupling, '/site2/coupling/out', '/site1/coupling/in', '/site2',
-                       ('vehicle_speed', 'power_request')),
+    d.name: (getattr(fcev_msg, d.message_type.rsplit('/', 1)[-1]), d.topic_out, d.topic_in,
+             f'/{d.sender}', d.fields)
+    for d in contract.DIRECTIONS
 }
 
 
@@ -100,7 +101,7 @@ PARAMETERS = (
           low=0.01, high=3600.0),
     Param('delay_window', 100000, 'Number of recent delays kept for the percentiles [-].',
           low=10, high=10_000_000),
-) + _link_params('site1_to_site2') + _link_params('site2_to_site1')
+) + tuple(p for d in contract.DIRECTION_NAMES for p in _link_params(d))
 
 
 def link_config_from_parameters(values: dict, direction: str) -> LinkConfig:

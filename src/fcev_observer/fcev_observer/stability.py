@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import lambertw
 
-from .errors import ParameterError, UnstableGainError
+from .errors import CHECKS, ParameterError, UnstableGainError
 
 __all__ = [
     "FASTEST_PRODUCT",
@@ -63,23 +63,18 @@ def _lambertw(z: float, k: int) -> complex:
 
 
 def _check_delay(delay_s: float, name: str = "delay_s") -> float:
-    try:
-        value = float(delay_s)
-    except (TypeError, ValueError):
-        raise ParameterError(name, delay_s, "s", "a float > 0") from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise ParameterError(name, delay_s, "s", "a float > 0")
-    return value
+    return CHECKS.number(delay_s, name, "s", 0.0, low_open=True)
 
 
 def _check_lambda(lambda_per_s: float, name: str = "lambda") -> float:
-    try:
-        value = float(lambda_per_s)
-    except (TypeError, ValueError):
-        raise ParameterError(name, lambda_per_s, "1/s", "a finite float") from None
-    if not math.isfinite(value):
-        raise ParameterError(name, lambda_per_s, "1/s", "a finite float")
-    return value
+    return CHECKS.number(lambda_per_s, name, "1/s")
+
+
+def _check_nonzero_lambda(lambda_per_s: float) -> float:
+    lam = _check_lambda(lambda_per_s)
+    if lam == 0.0:
+        raise ParameterError("lambda", lambda_per_s, "1/s", "a finite number != 0")
+    return lam
 
 
 def characteristic_roots(
@@ -106,13 +101,9 @@ def characteristic_roots(
     -----
     ``s_k = W_k(-lambda*t_d)/t_d`` for the branches ``k = -n .. n``.
     """
-    lam = _check_lambda(lambda_per_s)
+    lam = _check_nonzero_lambda(lambda_per_s)
     td = _check_delay(delay_s)
-    if lam == 0.0:
-        raise ParameterError("lambda", lambda_per_s, "1/s", "a float != 0")
-    n = int(n_branches)
-    if n < 1:
-        raise ParameterError("n_branches", n_branches, "-", "an integer >= 1")
+    n = CHECKS.number(n_branches, "n_branches", "-", 1, integer=True)
     ks = range(-n - 1, n + 1)
     roots = np.array([_lambertw(-lam * td, k) / td for k in ks])
     # remove duplicates (branches 0 and -1 coincide at -1/e)
@@ -249,9 +240,7 @@ def analyse(
     StabilityReport
     """
     td = _check_delay(delay_s, "delay")
-    lam = fastest_lambda(td) if lambda_per_s is None else _check_lambda(lambda_per_s)
-    if lam == 0.0:
-        raise ParameterError("lambda", lambda_per_s, "1/s", "a float != 0")
+    lam = fastest_lambda(td) if lambda_per_s is None else _check_nonzero_lambda(lambda_per_s)
     lam_max = STABLE_PRODUCT_MAX / td
     roots = tuple(complex(r) for r in characteristic_roots(lam, td, n_branches))
     return StabilityReport(

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
+from fcev_common.contract import COMPENSATOR_KINDS as COMPENSATOR_TYPES
 from fcev_observer.compensators import (
-    COMPENSATOR_TYPES,
     CompensatorConfig,
     make_compensator,
 )

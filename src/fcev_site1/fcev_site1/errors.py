@@ -1,6 +1,14 @@
-"""Exceptions of the site-1 models (drive cycle, driver, ECU, fuel cell, battery)."""
+"""Exceptions of the site-1 models (drive cycle, driver, ECU, fuel cell, battery).
+
+The parameter errors are the platform's (:mod:`fcev_common.errors`), as site-1 types so
+that ``except FcevSite1Error`` catches every site-1 input error;
+:data:`CHECKS` raises them.
+"""
 
 from __future__ import annotations
+
+from fcev_common import errors
+from fcev_common.checks import Checks
 
 __all__ = [
     "FcevSite1Error",
@@ -8,63 +16,28 @@ __all__ = [
     "UnknownParameterError",
     "ConfigFileError",
     "CycleError",
+    "CHECKS",
 ]
 
 
-class FcevSite1Error(Exception):
+class FcevSite1Error(errors.FcevError):
     """Base class of every error raised by :mod:`fcev_site1`."""
 
 
-class ParameterError(FcevSite1Error, ValueError):
-    """A parameter value is outside its allowed range.
-
-    Parameters
-    ----------
-    name : str
-        Dotted parameter name, e.g. ``fuel_cell.n_cells``.
-    value : object
-        The rejected value.
-    unit : str
-        Unit of the parameter, ``-`` for dimensionless values.
-    allowed : str
-        Human-readable allowed range, e.g. ``an integer in [1, 1000]``.
-    """
-
-    def __init__(self, name: str, value: object, unit: str, allowed: str) -> None:
-        self.name = name
-        self.value = value
-        self.unit = unit
-        self.allowed = allowed
-        super().__init__(f"{name} = {value!r}: must be {allowed} [{unit}]")
+class ParameterError(FcevSite1Error, errors.ParameterError):
+    """A site-1 parameter value outside its allowed range (see the base class)."""
 
 
-class UnknownParameterError(FcevSite1Error, KeyError):
-    """A parameter file or override names a parameter site 1 does not have.
-
-    Parameters
-    ----------
-    name : str
-        The unknown dotted name.
-    source : str
-        Where the name came from (file path, ``preset`` or ``overrides``).
-    suggestion : str or None
-        The closest known parameter name, if any.
-    """
-
-    def __init__(self, name: str, source: str, suggestion: str | None) -> None:
-        self.name = name
-        self.source = source
-        self.suggestion = suggestion
-        hint = f" (did you mean {suggestion}?)" if suggestion else ""
-        self.message = f"{name}: unknown site-1 parameter in {source}{hint}"
-        super().__init__(self.message)
-
-    def __str__(self) -> str:
-        return self.message
+class UnknownParameterError(FcevSite1Error, errors.UnknownParameterError):
+    """A parameter file or override names a parameter site 1 does not have."""
 
 
-class ConfigFileError(FcevSite1Error):
+class ConfigFileError(FcevSite1Error, errors.ConfigFileError):
     """A site-1 parameter file cannot be read or has the wrong layout."""
+
+
+#: The parameter checks of :mod:`fcev_common.checks`, raising the site-1 errors.
+CHECKS = Checks(ParameterError, UnknownParameterError, ConfigFileError, owner="site-1")
 
 
 class CycleError(FcevSite1Error, ValueError):

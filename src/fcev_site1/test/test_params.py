@@ -63,15 +63,15 @@ def test_error_message_names_parameter_unit_and_range():
 @pytest.mark.parametrize(
     ("override", "message"),
     [
-        ({"battery.max_charge_current_a": 10.0}, "battery.max_charge_current_a = 10.0: must be a number in [-100000, 0) [A]"),
-        ({"driver.vehicle_mass_kg": "heavy"}, "driver.vehicle_mass_kg = 'heavy': must be a number in (0, 100000] [kg]"),
-        ({"fuel_cell.n_cells": 2.5}, "fuel_cell.n_cells = 2.5: must be an integer in [1, 1000] [-]"),
-        ({"ecu.soc_target": True}, "ecu.soc_target = True: must be a number in (0, 1) [-]"),
-        ({"fuel_cell.n_cells": 21}, "fuel_cell.n_cells = 21: must be an integer in [22, 1000] (to reach fuel_cell.peak_power_w = 6500 W) [-]"),
-        ({"fuel_cell.min_power_w": 7000.0}, "fuel_cell.min_power_w = 7000.0: must be a number in [0, 6000) (below fuel_cell.rated_power_w) [W]"),
+        ({"fuel_cell.n_cells": 21}, "fuel_cell.n_cells = 21: must be an integer in [22, 1000] "
+                                    "(to reach fuel_cell.peak_power_w = 6500 W) [-]"),
+        ({"fuel_cell.min_power_w": 7000.0}, "fuel_cell.min_power_w = 7000.0: must be a number in "
+                                            "[0, 6000) (below fuel_cell.rated_power_w) [W]"),
     ],
+    ids=["cells_for_peak_power", "min_below_rated_power"],
 )
-def test_invalid_values(override, message):
+def test_limits_that_depend_on_another_parameter_name_it(override, message):
+    """Each declared range alone is checked in test/test_site_parameters.py."""
     with pytest.raises(ParameterError) as info:
         load_site1_params(overrides=override)
     assert str(info.value) == message

@@ -1,60 +1,34 @@
-"""Exceptions of the site-2 models (e-motors and vehicle)."""
+"""Exceptions of the site-2 models (e-motors and vehicle).
+
+The parameter errors are the platform's (:mod:`fcev_common.errors`), as site-2 types so
+that ``except FcevSite2Error`` catches every site-2 input error;
+:data:`CHECKS` raises them.
+"""
 
 from __future__ import annotations
 
-__all__ = ["FcevSite2Error", "ParameterError", "UnknownParameterError", "ConfigFileError"]
+from fcev_common import errors
+from fcev_common.checks import Checks
+
+__all__ = ["FcevSite2Error", "ParameterError", "UnknownParameterError", "ConfigFileError",
+           "CHECKS"]
 
 
-class FcevSite2Error(Exception):
+class FcevSite2Error(errors.FcevError):
     """Base class of every error raised by :mod:`fcev_site2`."""
 
 
-class ParameterError(FcevSite2Error, ValueError):
-    """A parameter value is outside its allowed range.
-
-    Parameters
-    ----------
-    name : str
-        Dotted parameter name, e.g. ``vehicle.mass_kg``.
-    value : object
-        The rejected value.
-    unit : str
-        Unit of the parameter, ``-`` for dimensionless values.
-    allowed : str
-        Human-readable allowed range, e.g. ``a number in (0, 100000]``.
-    """
-
-    def __init__(self, name: str, value: object, unit: str, allowed: str) -> None:
-        self.name = name
-        self.value = value
-        self.unit = unit
-        self.allowed = allowed
-        super().__init__(f"{name} = {value!r}: must be {allowed} [{unit}]")
+class ParameterError(FcevSite2Error, errors.ParameterError):
+    """A site-2 parameter value outside its allowed range (see the base class)."""
 
 
-class UnknownParameterError(FcevSite2Error, KeyError):
-    """A parameter file or override names a parameter site 2 does not have.
-
-    Parameters
-    ----------
-    name : str
-        The unknown dotted name.
-    source : str
-        Where the name came from (file path or ``overrides``).
-    suggestion : str or None
-        The closest known parameter name, if any.
-    """
-
-    def __init__(self, name: str, source: str, suggestion: str | None) -> None:
-        self.name = name
-        self.source = source
-        hint = f" (did you mean {suggestion}?)" if suggestion else ""
-        self.message = f"{name}: unknown site-2 parameter in {source}{hint}"
-        super().__init__(self.message)
-
-    def __str__(self) -> str:
-        return self.message
+class UnknownParameterError(FcevSite2Error, errors.UnknownParameterError):
+    """A parameter file or override names a parameter site 2 does not have."""
 
 
-class ConfigFileError(FcevSite2Error):
+class ConfigFileError(FcevSite2Error, errors.ConfigFileError):
     """A site-2 parameter file cannot be read or has the wrong layout."""
+
+
+#: The parameter checks of :mod:`fcev_common.checks`, raising the site-2 errors.
+CHECKS = Checks(ParameterError, UnknownParameterError, ConfigFileError, owner="site-2")

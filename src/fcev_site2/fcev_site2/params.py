@@ -37,18 +37,17 @@ so a file meant to be combined with a preset lists only the values it changes.
 from __future__ import annotations
 
 import dataclasses
-import difflib
-import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
-import yaml
 
-from fcev_site2.errors import ConfigFileError, ParameterError, UnknownParameterError
+from fcev_common.checks import field_rows, param
+from fcev_site2.errors import CHECKS, ParameterError
 from fcev_site2.motor import loss_coefficients
+from fcev_site2.site import NS2
 
 __all__ = [
     "VehicleParams",
@@ -65,43 +64,6 @@ __all__ = [
 ]
 
 NODE_NAME = "site2"
-_NODE_KEYS = ("/**", "site2", "/site2")
-#: ROS-level parameters a site-2 parameter file may carry and the models ignore.
-ROS_IGNORED_KEYS: tuple[str, ...] = ("use_sim_time",)
-
-
-def _num(default: float, unit: str, low: float, high: float, *, low_open: bool = False,
-         high_open: bool = False, integer: bool = False) -> Any:
-    """Dataclass field with its unit and allowed range in the metadata."""
-    return dataclasses.field(default=default, metadata={
-        "unit": unit, "low": low, "high": high, "low_open": low_open,
-        "high_open": high_open, "integer": integer})
-
-
-def _allowed(meta: Mapping[str, Any]) -> str:
-    kind = "an integer" if meta["integer"] else "a number"
-    left = "(" if meta["low_open"] else "["
-    right = ")" if meta["high_open"] else "]"
-    return f"{kind} in {left}{meta['low']:g}, {meta['high']:g}{right}"
-
-
-def _validate(obj: Any, group: str) -> None:
-    """Check every field of a parameter dataclass against its metadata."""
-    for field in dataclasses.fields(obj):
-        meta = field.metadata
-        value = getattr(obj, field.name)
-        name = f"{group}.{field.name}"
-        ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-        if ok and meta["integer"]:
-            ok = float(value).is_integer()
-        if ok:
-            v = float(value)
-            ok = math.isfinite(v)
-            ok = ok and (v > meta["low"] if meta["low_open"] else v >= meta["low"])
-            ok = ok and (v < meta["high"] if meta["high_open"] else v <= meta["high"])
-        if not ok:
-            raise ParameterError(name, value, meta["unit"], _allowed(meta))
-        object.__setattr__(obj, field.name, int(value) if meta["integer"] else float(value))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,20 +96,20 @@ class VehicleParams:
         Constant road grade angle α [rad], + uphill.
     """
 
-    mass_kg: float = _num(1600.0, "kg", 0.0, 100000.0, low_open=True)
-    transmission_ratio: float = _num(1.0, "-", 0.0, 100.0, low_open=True)
-    transmission_efficiency: float = _num(0.92, "-", 0.0, 1.0, low_open=True)
-    tyre_radius_m: float = _num(0.3, "m", 0.0, 2.0, low_open=True)
-    rolling_resistance: float = _num(0.01, "-", 0.0, 0.5)
-    drag_coefficient: float = _num(0.35, "-", 0.0, 3.0)
-    frontal_area_m2: float = _num(2.8, "m2", 0.0, 50.0)
-    air_density_kg_m3: float = _num(1.2, "kg/m3", 0.0, 2.0)
-    rotational_mass_factor: float = _num(1.05, "-", 1.0, 3.0)
-    gravity_m_s2: float = _num(9.81, "m/s2", 0.0, 30.0, low_open=True)
-    road_grade_rad: float = _num(0.0, "rad", -0.5, 0.5)
+    mass_kg: float = param(1600.0, "kg", 0.0, 100000.0, low_open=True)
+    transmission_ratio: float = param(1.0, "-", 0.0, 100.0, low_open=True)
+    transmission_efficiency: float = param(0.92, "-", 0.0, 1.0, low_open=True)
+    tyre_radius_m: float = param(0.3, "m", 0.0, 2.0, low_open=True)
+    rolling_resistance: float = param(0.01, "-", 0.0, 0.5)
+    drag_coefficient: float = param(0.35, "-", 0.0, 3.0)
+    frontal_area_m2: float = param(2.8, "m2", 0.0, 50.0)
+    air_density_kg_m3: float = param(1.2, "kg/m3", 0.0, 2.0)
+    rotational_mass_factor: float = param(1.05, "-", 1.0, 3.0)
+    gravity_m_s2: float = param(9.81, "m/s2", 0.0, 30.0, low_open=True)
+    road_grade_rad: float = param(0.0, "rad", -0.5, 0.5)
 
     def __post_init__(self) -> None:
-        _validate(self, "vehicle")
+        CHECKS.fields(self, "vehicle")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -185,20 +147,20 @@ class MotorParams:
     a permanent-magnet machine at its rated point (Larminie & Lowry, ch. 7.2).
     """
 
-    n_motors: int = _num(4, "-", 1, 16, integer=True)
-    rated_power_w: float = _num(8000.0, "W", 0.0, 1.0e6, low_open=True)
-    peak_power_w: float = _num(25000.0, "W", 0.0, 1.0e6, low_open=True)
-    base_speed_rad_s: float = _num(80.0, "rad/s", 0.0, 2000.0, low_open=True)
-    max_speed_rad_s: float = _num(150.0, "rad/s", 0.0, 5000.0, low_open=True)
-    rated_efficiency: float = _num(0.92, "-", 0.5, 1.0, high_open=True)
-    copper_loss_share: float = _num(0.6, "-", 0.0, 1.0)
-    iron_loss_share: float = _num(0.25, "-", 0.0, 1.0)
-    windage_loss_share: float = _num(0.05, "-", 0.0, 1.0)
-    efficiency_min: float = _num(0.5, "-", 0.0, 1.0, low_open=True)
-    efficiency_max: float = _num(0.97, "-", 0.0, 1.0, low_open=True)
+    n_motors: int = param(4, "-", 1, 16, integer=True)
+    rated_power_w: float = param(8000.0, "W", 0.0, 1.0e6, low_open=True)
+    peak_power_w: float = param(25000.0, "W", 0.0, 1.0e6, low_open=True)
+    base_speed_rad_s: float = param(80.0, "rad/s", 0.0, 2000.0, low_open=True)
+    max_speed_rad_s: float = param(150.0, "rad/s", 0.0, 5000.0, low_open=True)
+    rated_efficiency: float = param(0.92, "-", 0.5, 1.0, high_open=True)
+    copper_loss_share: float = param(0.6, "-", 0.0, 1.0)
+    iron_loss_share: float = param(0.25, "-", 0.0, 1.0)
+    windage_loss_share: float = param(0.05, "-", 0.0, 1.0)
+    efficiency_min: float = param(0.5, "-", 0.0, 1.0, low_open=True)
+    efficiency_max: float = param(0.97, "-", 0.0, 1.0, low_open=True)
 
     def __post_init__(self) -> None:
-        _validate(self, "motor")
+        CHECKS.fields(self, "motor")
         if self.peak_power_w < self.rated_power_w:
             raise ParameterError("motor.peak_power_w", self.peak_power_w, "W",
                                  f"a number >= motor.rated_power_w = {self.rated_power_w:g}")
@@ -245,12 +207,12 @@ class BrakeParams:
         Largest total friction brake force at the wheels [N] (default about 1 g).
     """
 
-    regen_power_max_w: float = _num(10000.0, "W", 0.0, 1.0e6)
-    regen_min_speed_m_s: float = _num(2.0, "m/s", 0.0, 20.0)
-    friction_max_force_n: float = _num(16000.0, "N", 0.0, 1.0e6)
+    regen_power_max_w: float = param(10000.0, "W", 0.0, 1.0e6)
+    regen_min_speed_m_s: float = param(2.0, "m/s", 0.0, 20.0)
+    friction_max_force_n: float = param(16000.0, "N", 0.0, 1.0e6)
 
     def __post_init__(self) -> None:
-        _validate(self, "brake")
+        CHECKS.fields(self, "brake")
 
 
 class Site2Kernel(NamedTuple):
@@ -310,8 +272,7 @@ class Site2Params:
         for group, cls in _GROUPS.items():
             if not isinstance(getattr(self, group), cls):
                 raise ParameterError(group, getattr(self, group), "-", f"a {cls.__name__}")
-        if self.preset not in PRESETS:
-            raise ParameterError("preset", self.preset, "-", "one of " + ", ".join(repr(n) for n in PRESETS))
+        CHECKS.choice(self.preset, "preset", tuple(PRESETS))
 
     def kernel(self) -> Site2Kernel:
         """Kernel parameters for :func:`fcev_site2.site.site2_step`."""
@@ -335,8 +296,6 @@ class Site2Params:
 
     def initial_state(self, batch: int = 1) -> np.ndarray:
         """State array at rest, shape ``(batch, NS2)``, see :data:`fcev_site2.site.SITE2_STATE`."""
-        from fcev_site2.site import NS2
-
         if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
             raise ParameterError("batch", batch, "-", "an integer in [1, inf)")
         return np.zeros((int(batch), NS2), dtype=np.float64)
@@ -373,56 +332,6 @@ def default_config_path() -> Path:
     return prefix / "share" / NODE_NAME / "config" / "site2.yaml"
 
 
-def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            flat.update(_flatten(value, name + "."))
-        else:
-            flat[name] = value
-    return flat
-
-
-def _read_file(path: Path) -> dict[str, Any]:
-    """Flattened parameters of the site-2 sections (``/**``, ``site2``, ``/site2``) of a file."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigFileError(f"{path}: cannot read site-2 parameter file ({exc.strerror})") from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
-        raise ConfigFileError(f"{where}: not valid YAML") from None
-    if not isinstance(doc, Mapping):
-        raise ConfigFileError(f"{path}: expected a mapping '{NODE_NAME}: {{ros__parameters: ...}}'")
-    flat: dict[str, Any] = {}
-    found = False
-    for key in _NODE_KEYS:
-        section = doc.get(key)
-        if section is None:
-            continue
-        if not isinstance(section, Mapping) or not isinstance(section.get("ros__parameters"), Mapping):
-            raise ConfigFileError(f"{path}: section '{key}' has no 'ros__parameters' mapping")
-        flat.update(_flatten(section["ros__parameters"]))
-        found = True
-    if not found:
-        raise ConfigFileError(
-            f"{path}: no '{NODE_NAME}' section (expected '{NODE_NAME}: {{ros__parameters: ...}}')")
-    for key in ROS_IGNORED_KEYS:
-        flat.pop(key, None)
-    return flat
-
-
-def _check_names(values: Mapping[str, Any], source: str) -> None:
-    for name in values:
-        if name not in PARAMETER_NAMES:
-            close = difflib.get_close_matches(str(name), PARAMETER_NAMES, n=1)
-            raise UnknownParameterError(str(name), source, close[0] if close else None)
-
-
 def load_site2_params(
     path: str | os.PathLike[str] | None = None,
     preset: str = "default",
@@ -457,17 +366,11 @@ def load_site2_params(
     ParameterError
         A value is outside its range, or the preset is unknown.
     """
-    if preset not in PRESETS:
-        raise ParameterError("preset", preset, "-", "one of " + ", ".join(repr(n) for n in PRESETS))
-    values: dict[str, Any] = dict(PRESETS[preset])
+    values: dict[str, Any] = dict(PRESETS[CHECKS.choice(preset, "preset", tuple(PRESETS))])
     if path is not None:
-        from_file = _read_file(Path(path))
-        _check_names(from_file, str(path))
-        values.update(from_file)
+        values.update(CHECKS.parameter_file(path, NODE_NAME, PARAMETER_NAMES))
     if overrides:
-        extra = _flatten(overrides)
-        _check_names(extra, "overrides")
-        values.update(extra)
+        values.update(CHECKS.values(overrides, PARAMETER_NAMES, "overrides"))
     groups: dict[str, dict[str, Any]] = {group: {} for group in _GROUPS}
     for name, value in values.items():
         group, field = name.split(".", 1)
@@ -476,25 +379,6 @@ def load_site2_params(
                        preset=preset)
 
 
-def _attribute_docs(cls: type) -> dict[str, str]:
-    """First description line of each attribute in a numpy-style class docstring."""
-    docs: dict[str, str] = {}
-    lines = (cls.__doc__ or "").splitlines()
-    for i, line in enumerate(lines[:-1]):
-        head = line.strip()
-        if " : " in head and lines[i + 1].startswith(" " * 8):
-            for name in head.split(" : ")[0].split(","):
-                docs[name.strip()] = lines[i + 1].strip()
-    return docs
-
-
 def parameter_rows() -> list[tuple[str, Any, str, str, str]]:
     """Rows ``(dotted name, default, unit, allowed range, description)`` of every parameter."""
-    rows = []
-    for group, cls in _GROUPS.items():
-        docs = _attribute_docs(cls)
-        for field in dataclasses.fields(cls):
-            meta = field.metadata
-            rows.append((f"{group}.{field.name}", field.default, meta["unit"], _allowed(meta),
-                         docs.get(field.name, field.name.replace("_", " "))))
-    return rows
+    return [row for group, cls in _GROUPS.items() for row in field_rows(cls, group)]

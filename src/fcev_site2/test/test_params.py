@@ -54,20 +54,19 @@ def test_precedence_preset_then_file_then_overrides(tmp_path):
     assert (p.motor.rated_power_w, p.motor.peak_power_w) == (700.0, 30000.0)
 
 
-@pytest.mark.parametrize("overrides, message", [
-    ({"vehicle.mass_kg": -3.0}, "vehicle.mass_kg = -3.0: must be a number in (0, 100000] [kg]"),
-    ({"motor.n_motors": 2.5}, "motor.n_motors = 2.5: must be an integer in [1, 16] [-]"),
-    ({"vehicle.transmission_efficiency": 1.2},
-     "vehicle.transmission_efficiency = 1.2: must be a number in (0, 1] [-]"),
-    ({"brake.regen_power_max_w": "12 kW"},
-     "brake.regen_power_max_w = '12 kW': must be a number in [0, 1e+06] [W]"),
-    ({"motor.peak_power_w": 5000.0},
-     "motor.peak_power_w = 5000.0: must be a number >= motor.rated_power_w = 8000 [W]"),
-])
-def test_invalid_values_name_parameter_unit_and_range(overrides, message):
+def test_motor_limits_that_depend_on_another_parameter_name_it():
+    """Each declared range alone is checked in test/test_site_parameters.py."""
     with pytest.raises(ParameterError) as info:
-        load_site2_params(overrides=overrides)
-    assert str(info.value) == message
+        load_site2_params(overrides={"motor.peak_power_w": 5000.0})
+    assert str(info.value) == ("motor.peak_power_w = 5000.0: must be a number >= "
+                               "motor.rated_power_w = 8000 [W]")
+    assert (info.value.name, info.value.unit) == ("motor.peak_power_w", "W")
+    with pytest.raises(ParameterError, match="motor.max_speed_rad_s = 80.0: must be a number > "
+                                             "motor.base_speed_rad_s = 80"):
+        load_site2_params(overrides={"motor.max_speed_rad_s": 80.0})
+    with pytest.raises(ParameterError, match="motor.windage_loss_share = 0.2: must be a number "
+                                             "with copper"):
+        load_site2_params(overrides={"motor.windage_loss_share": 0.2})
 
 
 def test_unknown_keys_and_presets_are_errors(tmp_path):

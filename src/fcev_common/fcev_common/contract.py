@@ -1,0 +1,179 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The coupling contract of the two sites: directions, coupling fields, topics, compensators.
+
+Every module that names a link direction, a coupling topic or a compensator kind takes it
+from here, so each of these facts is stated once. No ``rclpy`` and no message import:
+message types are named as in bags and type stores (``fcev_msgs/msg/Site1Coupling``).
+
+Directions
+    ``site1_to_site2`` carries site 1's :data:`SITE1_COUPLING_FIELDS` (torque demand,
+    source power) in ``fcev_msgs/msg/Site1Coupling``; ``site2_to_site1`` carries site 2's
+    :data:`SITE2_COUPLING_FIELDS` (vehicle speed, power request) in
+    ``fcev_msgs/msg/Site2Coupling``.
+Topics of a site ``s`` (:func:`site_topics`)
+    ``/s/coupling/out``: the samples the site sends (stamp = sample time);
+    ``/s/coupling/in``: the other site's samples as they arrive through the link;
+    ``/s/coupling/estimate``: the observer's estimate of the other site's samples;
+    ``/s/observer/status``: that observer's status.
+    Shared: :data:`LINK_STATISTICS_TOPIC`, :data:`DIAGNOSTICS_TOPIC`, :data:`CLOCK_TOPIC`.
+Compensator kinds (:data:`COMPENSATOR_KINDS`)
+    ``none`` (zero-order hold of the newest sample), ``sliding`` (the sliding-surface
+    observer), ``extrapolation`` (polynomial predictor), ``model_based`` (local model
+    copy corrected by the delayed samples); the position in the tuple is the kind code
+    of the compiled compensator kernel.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+__all__ = [
+    'BAG_TOPICS',
+    'CLOCK_TOPIC',
+    'COMPENSATOR_KINDS',
+    'DIAGNOSTICS_TOPIC',
+    'DIRECTIONS',
+    'DIRECTION_NAMES',
+    'Direction',
+    'LINK_STATISTICS_TOPIC',
+    'SITE1_COUPLING_FIELDS',
+    'SITE1_TO_SITE2',
+    'SITE2_COUPLING_FIELDS',
+    'SITE2_TO_SITE1',
+    'SITES',
+    'STATE_TOPICS',
+    'SiteTopics',
+    'direction',
+    'received_by',
+    'sent_by',
+    'site_topics',
+]
+
+#: The two sites (node names and topic namespaces).
+SITES: tuple[str, str] = ('site1', 'site2')
+#: Name of the direction from site 1 to site 2.
+SITE1_TO_SITE2 = 'site1_to_site2'
+#: Name of the direction from site 2 to site 1.
+SITE2_TO_SITE1 = 'site2_to_site1'
+#: Coupling fields site 1 sends: total torque demand [N*m], source power [W].
+SITE1_COUPLING_FIELDS: tuple[str, str] = ('torque_demand', 'source_power')
+#: Coupling fields site 2 sends: vehicle speed [m/s], power request [W].
+SITE2_COUPLING_FIELDS: tuple[str, str] = ('vehicle_speed', 'power_request')
+
+#: Compensator kinds of the receiving sides; the index is the kernel's kind code.
+COMPENSATOR_KINDS: tuple[str, ...] = ('none', 'sliding', 'extrapolation', 'model_based')
+
+#: Link statistics of both directions (``fcev_msgs/msg/LinkStatistics``).
+LINK_STATISTICS_TOPIC = '/link/statistics'
+#: Diagnostics of every node (``diagnostic_msgs/msg/DiagnosticArray``).
+DIAGNOSTICS_TOPIC = '/diagnostics'
+#: Simulated time (``rosgraph_msgs/msg/Clock``).
+CLOCK_TOPIC = '/clock'
+
+
+class SiteTopics(NamedTuple):
+    """Coupling topics of one site (see the module documentation)."""
+
+    out: str
+    incoming: str
+    estimate: str
+    observer_status: str
+
+
+def site_topics(site: str) -> SiteTopics:
+    """Coupling topics of ``site`` (``site1`` or ``site2``)."""
+    if site not in SITES:
+        raise KeyError(f"unknown site {site!r}; sites: {', '.join(SITES)}")
+    return SiteTopics(f'/{site}/coupling/out', f'/{site}/coupling/in',
+                      f'/{site}/coupling/estimate', f'/{site}/observer/status')
+
+
+class Direction(NamedTuple):
+    """One direction of the coupling link.
+
+    Attributes
+    ----------
+    name : str
+        ``site1_to_site2`` or ``site2_to_site1``.
+    sender, receiver : str
+        Sending and receiving site.
+    message_type : str
+        Type of the coupling samples, e.g. ``fcev_msgs/msg/Site1Coupling``.
+    fields : tuple of str
+        Coupling fields of the message, in message order.
+    topic_out : str
+        Topic the sender publishes its samples on (``/site1/coupling/out``).
+    topic_in : str
+        Topic the samples arrive on at the receiver (``/site2/coupling/in``).
+    topic_estimate : str
+        Topic of the receiver's estimate of the samples (``/site2/coupling/estimate``).
+    """
+
+    name: str
+    sender: str
+    receiver: str
+    message_type: str
+    fields: tuple[str, ...]
+    topic_out: str
+    topic_in: str
+    topic_estimate: str
+
+
+def _link(sender: str, receiver: str, message_type: str, fields: tuple[str, ...]) -> Direction:
+    """The direction from ``sender`` to ``receiver``, named and with its topics."""
+    to = site_topics(receiver)
+    return Direction(f'{sender}_to_{receiver}', sender, receiver, message_type, fields,
+                     site_topics(sender).out, to.incoming, to.estimate)
+
+
+#: The two directions, ``site1_to_site2`` first (the order of every per-direction axis).
+DIRECTIONS: tuple[Direction, Direction] = (
+    _link('site1', 'site2', 'fcev_msgs/msg/Site1Coupling', SITE1_COUPLING_FIELDS),
+    _link('site2', 'site1', 'fcev_msgs/msg/Site2Coupling', SITE2_COUPLING_FIELDS),
+)
+#: Names of :data:`DIRECTIONS`, in the same order.
+DIRECTION_NAMES: tuple[str, str] = (SITE1_TO_SITE2, SITE2_TO_SITE1)
+
+
+def _find(key: str, value: str) -> Direction:
+    for d in DIRECTIONS:
+        if getattr(d, key) == value:
+            return d
+    listed = ', '.join(f'{d.name} ({d.sender} -> {d.receiver})' for d in DIRECTIONS)
+    raise KeyError(f'no direction with {key} {value!r}; directions: {listed}')
+
+
+def direction(name: str) -> Direction:
+    """The direction called ``name`` (``site1_to_site2`` or ``site2_to_site1``)."""
+    return _find('name', name)
+
+
+def sent_by(site: str) -> Direction:
+    """The direction whose samples ``site`` sends."""
+    return _find('sender', site)
+
+
+def received_by(site: str) -> Direction:
+    """The direction whose samples ``site`` receives."""
+    return _find('receiver', site)
+
+
+#: Model state topics of the sites and their message types.
+STATE_TOPICS: tuple[tuple[str, str], ...] = (
+    ('/site1/fuel_cell/state', 'fcev_msgs/msg/FuelCellState'),
+    ('/site1/battery/state', 'sensor_msgs/msg/BatteryState'),
+    ('/site1/battery/power', 'fcev_msgs/msg/BatteryPower'),
+    ('/site1/driver/state', 'fcev_msgs/msg/DriverState'),
+    ('/site2/motor/state', 'fcev_msgs/msg/MotorState'),
+    ('/site2/vehicle/state', 'fcev_msgs/msg/VehicleState'),
+)
+
+#: Topics of a run's bag and their message types (``docs/design.md``, "Bag layout"): per
+#: direction the sent, the received and the estimated samples, then the states, the link
+#: statistics and the diagnostics.
+BAG_TOPICS: tuple[tuple[str, str], ...] = (
+    *((topic, d.message_type) for d in DIRECTIONS
+      for topic in (d.topic_out, d.topic_in, d.topic_estimate)),
+    *STATE_TOPICS,
+    (LINK_STATISTICS_TOPIC, 'fcev_msgs/msg/LinkStatistics'),
+    (DIAGNOSTICS_TOPIC, 'diagnostic_msgs/msg/DiagnosticArray'),
+)
