@@ -11,7 +11,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json')),
         ('share/' + package_name + '/config/experiments', glob('config/experiments/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
@@ -27,6 +27,7 @@ setup(
             'fcev = fcev_bringup.cli:main',
             'clock = fcev_bringup.clock_node:main',
             'recorder = fcev_bringup.recorder_node:main',
+            'live_view = fcev_bringup.live_view_node:main',
         ],
     },
 )
