@@ -11,14 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from fcev_analysis import synthetic
-
-RUNS = [
-    synthetic.SyntheticRun('d0_none', 0.0, 'none'),
-    synthetic.SyntheticRun('d250_none', 0.25, 'none'),
-    synthetic.SyntheticRun('d250_sliding_l1', 0.25, 'sliding', 1.0),
-]
-WINDOW = '[20.0, 100.0]'
+RUNS = ('d0_none', 'd250_none', 'd250_sliding_l1')
+WINDOW = '[5.0, 35.0]'
 
 
 def _executable() -> str:
@@ -55,9 +49,10 @@ def _csv(path: Path) -> list[dict[str, str]]:
 
 
 @pytest.fixture(scope='module')
-def small_results(tmp_path_factory):
-    """Three runs (0 ms, 250 ms without and with the sliding observer), 120 s at 0.1 s."""
-    return synthetic.write_results(tmp_path_factory.mktemp('node') / 'results', RUNS, duration_s=120.0, seed=3)
+def small_results(bag_tools, tmp_path_factory):
+    """Three engine runs (0 ms, 250 ms without and with the sliding observer), 40 s at 0.1 s."""
+    return bag_tools.engine_results(tmp_path_factory.mktemp('node') / 'results',
+                                    bag_tools.experiment(run_ids=RUNS))
 
 
 class _Probe:
@@ -130,14 +125,14 @@ def test_service_and_summary(small_results, tmp_path, ros_env):
 
         # Energy rows equal the report's energy table.
         energy = _csv(report / 'energy.csv')
-        assert [e.run_id for e in summary.energy] == [r['run_id'] for r in energy] == [r.run_id for r in RUNS]
+        assert [e.run_id for e in summary.energy] == [r['run_id'] for r in energy] == list(RUNS)
         for msg, row in zip(summary.energy, energy, strict=True):
             for field, column in (('hydrogen', 'hydrogen_g'), ('fuel_cell_energy', 'fuel_cell_energy_kj'),
                                   ('battery_energy', 'battery_energy_kj'), ('source_energy', 'source_energy_kj'),
                                   ('final_soc', 'final_soc'), ('distance', 'distance_m')):
                 assert math.isclose(getattr(msg, field), float(row[column]), rel_tol=0, abs_tol=1e-9), (msg.run_id, field)
             assert math.isclose(msg.source_energy, msg.fuel_cell_energy + msg.battery_energy, rel_tol=1e-12)
-            assert msg.hydrogen > 0 and 0 < msg.distance < 120.0 * 40.0  # 120 s below 40 m/s
+            assert msg.hydrogen > 0 and 0 < msg.distance < 40.0 * 15.0  # 40 s below 15 m/s
         # Indicator rows equal the long-form indicator table: delayed runs x four signals.
         indicators = _csv(report / 'indicators.csv')
         assert len(summary.indicators) == len(indicators) == 2 * 4

@@ -1,4 +1,4 @@
-"""Bag reading: bulk CDR decoding against rosbags, storages, corrupt input."""
+"""Bag reading: bulk CDR decoding against rosbags, storages, corrupt input, engine bags."""
 
 from __future__ import annotations
 
@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from fcev_analysis import bags, synthetic
+from rosbags.highlevel import AnyReader
+
+from fcev_analysis import bags
 from fcev_analysis.errors import BagError, TopicError
 
 TYPES = {
@@ -77,39 +79,59 @@ def test_bulk_encode_roundtrip():
         assert len(msg.cell_voltage) == 0
 
 
-def _topics(duration_s=30.0):
-    return synthetic.simulate([synthetic.SyntheticRun('r', 0.25, 'none')], duration_s)['r']
+def _rosbags_values(bag, topic, field):
+    """Stamps [ns] and one field of a topic, decoded message by message with rosbags."""
+    stamps, values = [], []
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            values.append(getattr(msg, field))
+    return np.array(stamps, dtype=np.int64), np.array(values)
 
 
-def test_mcap_and_sqlite3_without_definitions_agree(tmp_path):
-    topics = _topics()
-    mcap = synthetic.write_bag(tmp_path / 'mcap', topics)
-    sql = synthetic.write_bag(tmp_path / 'sql', topics, storage='sqlite3', with_definitions=False)
+def test_engine_bag_reads_as_rosbags_decodes_it(results):
+    """The fast path on a bag the offline engine wrote: 40 s at 0.1 s, values as rosbags sees them."""
+    bag = results / 'bags' / 'd250_sliding_l1'
+    request = {'/site2/vehicle/state': ('speed', 'distance'), '/site1/fuel_cell/state': ('h2_consumed',),
+               '/site1/battery/state': ('percentage',)}
+    data = bags.read_topics(bag, request)
+    for topic, fields in request.items():
+        for name in fields:
+            stamps, values = _rosbags_values(bag, topic, name)
+            assert_array_equal(data[topic].stamp_ns, stamps)
+            assert_array_equal(data[topic].fields[name], values)
+    vehicle = data['/site2/vehicle/state']
+    assert vehicle.stamp_ns.size == 400 and vehicle.stamp_ns[-1] == 39_900_000_000
+    assert np.all(np.diff(vehicle.fields['distance']) >= 0) and vehicle.fields['speed'].max() > 10.0
+
+
+def test_mcap_and_sqlite3_without_definitions_agree(results, bag_tools, tmp_path):
+    src = results / 'bags' / 'd250_none'
+    mcap = bag_tools.copy_bag(src, tmp_path / 'mcap')
+    sql = bag_tools.copy_bag(src, tmp_path / 'sql', storage='sqlite3', with_definitions=False)
     request = {'/site2/vehicle/state': ('speed', 'distance'), '/site1/battery/state': ('percentage',)}
+    original = bags.read_topics(src, request)
     a = bags.read_topics(mcap, request)
     b = bags.read_topics(sql, request)
     for topic in request:
-        assert_array_equal(a[topic].stamp_ns, b[topic].stamp_ns)
-        assert_array_equal(a[topic].log_time_ns, b[topic].log_time_ns)
-        for name in request[topic]:
-            assert_array_equal(a[topic].fields[name], b[topic].fields[name])
-    # Values as written; 30 s at 0.1 s -> 301 samples, stamps 0.0 ... 30.0 s.
-    assert len(a['/site2/vehicle/state'].stamp_ns) == 301
-    assert a['/site2/vehicle/state'].stamp_ns[-1] == 30_000_000_000
-    assert_allclose(a['/site2/vehicle/state'].fields['distance'], topics['/site2/vehicle/state'].values['distance'])
+        for other in (a, b):
+            assert_array_equal(other[topic].stamp_ns, original[topic].stamp_ns)
+            assert_array_equal(other[topic].log_time_ns, original[topic].log_time_ns)
+            for name in request[topic]:
+                assert_array_equal(other[topic].fields[name], original[topic].fields[name])
 
 
-def test_truncated_and_missing(tmp_path):
-    bag = synthetic.write_bag(tmp_path / 'bag', _topics())
+def test_truncated_and_missing(results, bag_tools, tmp_path):
+    bag = results / 'bags' / 'd250_none'
     with pytest.raises(TopicError, match=r'/site9/none.*missing'):
         bags.read_topics(bag, {'/site9/none': ('x',)})
     cut = tmp_path / 'cut'
     shutil.copytree(bag, cut)
-    data = (bag / 'bag.mcap').read_bytes()
-    (cut / 'bag.mcap').unlink()
-    (cut / 'cut.mcap').write_bytes(data[: len(data) // 2])
-    meta = (bag / 'metadata.yaml').read_text().replace('bag.mcap', 'cut.mcap')
-    (cut / 'metadata.yaml').write_text(meta)
+    storage = bag_tools.bag_file(cut)
+    data = storage.read_bytes()
+    storage.write_bytes(data[: len(data) // 2])
     with pytest.raises(BagError, match=str(cut)):
         bags.read_topics(cut, {'/site2/vehicle/state': ('speed',)})
     with pytest.raises(BagError, match='does not exist'):

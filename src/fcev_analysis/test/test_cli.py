@@ -12,7 +12,7 @@ from fcev_analysis.cli import main
 
 def test_report_written(results, tmp_path, capsys):
     rc = main(['analyze', str(results), '--out', str(tmp_path), '--groups', 'd0_none', '250/none', '400/sliding/0.5',
-               '--window', '60', '200'])
+               '--window', '5', '35'])
     assert rc == 0
     report = tmp_path / 'report'
     html = (report / 'report.html').read_text()
@@ -66,7 +66,7 @@ def test_missing_uncompensated(results, tmp_path, capsys):
 
 @pytest.mark.parametrize(('source', 'bag', 'message'), [
     ('other_cycle', 'd0_none', 'run d250_none follows a different drive cycle'),
-    ('shorter', 'd250_none', 'run d250_none lasts 200 s'),
+    ('shorter', 'd250_none', 'run d250_none lasts 29.9 s, reference d0_none lasts 39.9 s'),
 ], ids=['different_cycle', 'different_duration'])
 def test_a_run_of_another_experiment_is_refused(results, tmp_path, capsys, request, source, bag, message):
     other = request.getfixturevalue(source)
@@ -75,19 +75,15 @@ def test_a_run_of_another_experiment_is_refused(results, tmp_path, capsys, reque
 
 
 @pytest.mark.parametrize('damage', ['truncate', 'missing_topic'])
-def test_bad_bag(results, tmp_path, capsys, damage):
+def test_bad_bag(results, bag_tools, tmp_path, capsys, damage):
     bag = tmp_path / 'bags' / 'd250_none'
-    shutil.copytree(results / 'bags' / 'd250_none', bag)
     if damage == 'truncate':
-        mcap = bag / 'd250_none.mcap'
+        shutil.copytree(results / 'bags' / 'd250_none', bag)
+        mcap = bag_tools.bag_file(bag)
         data = mcap.read_bytes()
         mcap.write_bytes(data[: len(data) * 2 // 3])
     else:
-        from fcev_analysis import synthetic
-        shutil.rmtree(bag)
-        topics = synthetic.simulate([synthetic.SyntheticRun('x', 0.25, 'none')], 240.0)['x']
-        del topics['/site1/battery/power']
-        synthetic.write_bag(bag, topics)
+        bag_tools.copy_bag(results / 'bags' / 'd250_none', bag, drop=['/site1/battery/power'])
     d = _manifest(results, tmp_path, _second_bag(bag))
     err = _err(capsys, ['analyze', str(d)])
     assert str(bag) in err

@@ -3,24 +3,19 @@
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import shutil
 
 import pytest
 from numpy.testing import assert_allclose
 
-from fcev_analysis import synthetic
 from fcev_analysis.cli import main
 from fcev_analysis.compare import DIFFERS, IDENTICAL, WITHIN, compare_directories
 from fcev_analysis.errors import RunSetError
 from fcev_analysis.runs import load_run_specs, load_runs
 
 
-# Configurations of the shared ``results`` fixture (conftest) that the tests rewrite.
-PERTURBED = {'d250_sliding_l1': synthetic.SyntheticRun('d250_sliding_l1', 0.25, 'sliding', 1.0),
-             'd400_sliding_l0.5': synthetic.SyntheticRun('d400_sliding_l0.5', 0.4, 'sliding', 0.5)}
-SPEED_SCALE = 1.001     # d250_sliding_l1: vehicle speed +0.1 % -> about 0.02 m/s -> differs
+SPEED_SCALE = 1.001     # d250_sliding_l1: vehicle speed +0.1 % -> about 0.015 m/s -> differs
 FC_POWER_SCALE = 1.00001  # d400_sliding_l0.5: fuel cell power +0.001 % -> within
 
 
@@ -35,14 +30,11 @@ def _as_graph(directory, drop=(), extra=None):
     return directory
 
 
-def _scaled_bag(directory, run_id, topic, field, scale):
-    """Rewrite one run's bag with one field of one topic scaled (the rest as simulated)."""
-    spec = PERTURBED[run_id]
-    topics = synthetic.simulate([spec], duration_s=240.0, seed=1)[run_id]
-    series = topics[topic]
-    topics[topic] = dataclasses.replace(series, values={**series.values, field: series.values[field] * scale})
+def _scaled_bag(bag_tools, results, directory, run_id, topic, field, scale):
+    """Rewrite one run's bag with one field of one topic scaled (the rest copied raw)."""
     shutil.rmtree(directory / 'bags' / run_id)
-    synthetic.write_bag(directory / 'bags' / run_id, topics)
+    bag_tools.copy_bag(results / 'bags' / run_id, directory / 'bags' / run_id,
+                       edit={topic: bag_tools.scaled(field, scale)})
 
 
 @pytest.fixture(scope='module')
@@ -51,18 +43,19 @@ def runset(results):
 
 
 @pytest.fixture(scope='module')
-def graph_copy(results, tmp_path_factory):
+def graph_copy(results, bag_tools, tmp_path_factory):
     """Byte copy of the offline results, labelled graph; d400_none missing, an extra run d0_extra."""
-    return _as_graph(shutil.copytree(results, tmp_path_factory.mktemp('graph') / 'results'),
+    return _as_graph(bag_tools.copy_results(results, tmp_path_factory.mktemp('graph') / 'results'),
                      drop=('d400_none',), extra='d0_extra')
 
 
 @pytest.fixture(scope='module')
-def perturbed(results, tmp_path_factory):
+def perturbed(results, bag_tools, tmp_path_factory):
     """Copy with the speed of d250_sliding_l1 and the fuel cell power of d400_sliding_l0.5 scaled."""
-    out = shutil.copytree(results, tmp_path_factory.mktemp('perturbed') / 'results')
-    _scaled_bag(out, 'd250_sliding_l1', '/site2/vehicle/state', 'speed', SPEED_SCALE)
-    _scaled_bag(out, 'd400_sliding_l0.5', '/site1/fuel_cell/state', 'power', FC_POWER_SCALE)
+    out = bag_tools.copy_results(results, tmp_path_factory.mktemp('perturbed') / 'results')
+    _scaled_bag(bag_tools, results, out, 'd250_sliding_l1', '/site2/vehicle/state', 'speed', SPEED_SCALE)
+    _scaled_bag(bag_tools, results, out, 'd400_sliding_l0.5', '/site1/fuel_cell/state', 'power',
+                FC_POWER_SCALE)
     return _as_graph(out)
 
 
@@ -77,12 +70,27 @@ def test_identical_copy(results, runset, graph_copy):
             assert set(row.rel_diff.values()) == {0.0}
             assert set(row.max_abs_diff.values()) == {0.0}
             assert row.energy_a == row.energy_b
-    # Common grid: 0-240 s every 0.1 s.
-    assert_allclose([cmp.grid_s[0], cmp.grid_s[-1], len(cmp.grid_s)], [0.0, 240.0, 2401])
+    # Common grid: 0-39.9 s every 0.1 s.
+    assert_allclose([cmp.grid_s[0], cmp.grid_s[-1], len(cmp.grid_s)], [0.0, 39.9, 400])
 
 
-def test_same_engine_labels(results, runset, tmp_path):
-    cmp = compare_directories(runset, results, shutil.copytree(results, tmp_path / 'copy'))
+def test_lockstep_graph_bags_are_identical_to_the_engine_bags(graph_pair):
+    """A real graph run (relay, observer, recorder over DDS) compares identical, field by field."""
+    offline, live = graph_pair
+    runset = load_runs(load_run_specs(offline))
+    cmp = compare_directories(runset, offline, live)
+    assert (cmp.label_a, cmp.label_b, cmp.mode_b) == ('offline', 'graph', 'lockstep')
+    verdicts = {r.run_id: r.verdict for r in cmp.rows}
+    assert verdicts == {'d0_none': 'only in offline', 'd250_none': 'only in offline',
+                        'd250_sliding_l1': IDENTICAL}
+    row = next(r for r in cmp.rows if r.run_id == 'd250_sliding_l1')
+    assert set(row.max_abs_diff.values()) == {0.0} and row.energy_a == row.energy_b
+    assert row.energy_a.distance_m > 10.0 and row.energy_a.hydrogen_g > 0.0  # the car drove (17 m)
+    assert_allclose([cmp.grid_s[0], cmp.grid_s[-1], len(cmp.grid_s)], [0.0, 9.9, 100])
+
+
+def test_same_engine_labels(results, runset, bag_tools, tmp_path):
+    cmp = compare_directories(runset, results, bag_tools.copy_results(results, tmp_path / 'copy'))
     assert (cmp.label_a, cmp.label_b) == ('offline1', 'offline2')
     assert {r.verdict for r in cmp.rows} == {IDENTICAL}
 
@@ -117,7 +125,7 @@ def test_perturbed_runs(results, runset, perturbed):
 
 def test_cli_report(results, graph_copy, tmp_path):
     rc = main(['analyze', str(results), '--compare', str(graph_copy), '--out', str(tmp_path),
-               '--window', '60', '200'])
+               '--window', '5', '35'])
     assert rc == 0
     report = tmp_path / 'report'
     with (report / 'comparison.csv').open() as fobj:
@@ -141,14 +149,13 @@ def test_cli_report(results, graph_copy, tmp_path):
 
 
 @pytest.fixture(scope='module')
-def coarse(tmp_path_factory):
+def coarse(bag_tools, tmp_path_factory):
     """The reference run recorded every 0.2 s instead of 0.1 s."""
-    return synthetic.write_results(tmp_path_factory.mktemp('coarse') / 'results',
-                                   [synthetic.SyntheticRun('d0_none', 0.0, 'none')],
-                                   duration_s=240.0, step_s=0.2, seed=1)
+    exp = bag_tools.experiment(recording_period_s=0.2, run_ids=['d0_none'])
+    return bag_tools.engine_results(tmp_path_factory.mktemp('coarse') / 'results', exp)
 
 
-@pytest.mark.parametrize(('other', 'expect'), [('shorter', 'run d0_none lasts 240 s in'),
+@pytest.mark.parametrize(('other', 'expect'), [('shorter', 'run d0_none lasts 39.9 s in'),
                                                ('coarse', 'recording period 0.1 s in')])
 def test_incompatible(results, runset, request, capsys, tmp_path, other, expect):
     other_dir = request.getfixturevalue(other)
@@ -158,7 +165,7 @@ def test_incompatible(results, runset, request, capsys, tmp_path, other, expect)
     assert expect in msg
     assert str(results) in msg
     assert str(other_dir) in msg
-    rc = main(['analyze', str(results), '--compare', str(other_dir), '--out', str(tmp_path), '--window', '60', '200'])
+    rc = main(['analyze', str(results), '--compare', str(other_dir), '--out', str(tmp_path), '--window', '5', '35'])
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count('\n') == 1
@@ -166,8 +173,8 @@ def test_incompatible(results, runset, request, capsys, tmp_path, other, expect)
     assert not (tmp_path / 'report').exists()
 
 
-def test_config_mismatch(results, runset, tmp_path):
-    other = shutil.copytree(results, tmp_path / 'copy')
+def test_config_mismatch(results, runset, bag_tools, tmp_path):
+    other = bag_tools.copy_results(results, tmp_path / 'copy')
     manifest = json.loads((other / 'manifest.json').read_text())
     manifest['runs'][2]['lambda'] = 2.0
     (other / 'manifest.json').write_text(json.dumps(manifest))

@@ -1,4 +1,4 @@
-"""Indicators p, p_n and energy figures on synthetic runs."""
+"""Indicators p, p_n and energy figures, on analytic signals and on the engine's bags."""
 
 from __future__ import annotations
 
@@ -72,10 +72,13 @@ def test_energy_balance(results):
     ref = rows['d0_none']
     run = runset.by_id['d0_none']
     t, v = run.series('/site2/vehicle/state', 'speed')
-    # Distance equals the integral of the speed (explicit Euler in the generator).
-    assert_allclose(ref.distance_m, np.sum(v[:-1] * np.diff(t)), rtol=1e-9)
+    # Distance at the last sample equals the integral of the speed sampled every 0.1 s
+    # (the engine integrates exactly at 10 ms; the trapezoid at 0.1 s errs by < 0.2 %).
+    assert ref.distance_m > 300.0
+    assert_allclose(ref.distance_m, np.trapezoid(v, t), rtol=2e-3)
     assert_allclose(ref.source_energy_kj, ref.fuel_cell_energy_kj + ref.battery_energy_kj)
     # Fuel cell energy / hydrogen: stack efficiency times LHV 120 kJ/g is between 40 % and 70 %.
     ratio = ref.fuel_cell_energy_kj / (ref.hydrogen_g * 120.0)
     assert 0.4 < ratio < 0.7
-    assert 0.0 < ref.final_soc < 1.0
+    # The battery starts at SOC 0.6 and supplies what the fuel cell does not: it discharges.
+    assert ref.battery_energy_kj > 0.0 and 0.5 < ref.final_soc < 0.6
