@@ -64,9 +64,11 @@ def test_newton_and_road_load_hold_at_every_recorded_step(paper):
     veh = result.site2_params.vehicle
     for b, run in enumerate(result.runs):
         out = result.site2[b]
-        v, acc, torque = out[:, Y2["vehicle_speed"]], out[:, Y2["acceleration"]], out[:, Y2["motor_torque"]]
+        v, acc = out[:, Y2["vehicle_speed"]], out[:, Y2["acceleration"]]
+        torque = out[:, Y2["motor_torque"]]
         ratio, eta, radius = veh.transmission_ratio, veh.transmission_efficiency, veh.tyre_radius_m
-        drive = np.where(torque >= 0, torque * ratio * eta / radius, torque * ratio / (eta * radius))
+        drive = np.where(torque >= 0, torque * ratio * eta / radius,
+                         torque * ratio / (eta * radius))
         assert_allclose(out[:, Y2["drive_force"]], drive, rtol=1e-12, atol=0, err_msg=run.id)
         brake = out[:, Y2["brake_force"]]
         road = sum(_road_load_n(veh, v))
@@ -111,12 +113,13 @@ def test_hydrogen_follows_faraday_with_the_published_constants(paper):
     fc = result.site1_params.fuel_cell
     per_coulomb = (1 + fc.purge_fraction) * fc.n_cells * PUBLISHED.H2_MOLAR_MASS_KG_PER_MOL \
         / (2 * PUBLISHED.FARADAY_C_PER_MOL)
-    assert_allclose(result.final("site1.h2_consumed"), per_coulomb * result.total("fc_charge"), rtol=1e-9)
-    assert_allclose(result.signal("site1.h2_mass_flow"), per_coulomb * result.signal("site1.fc_current"),
-                    rtol=1e-12, atol=0)
-    assert np.all(result.final("site1.h2_consumed") > 0.05)  # about 96 g over the cycle
+    h2 = result.final("site1.h2_consumed")
+    assert_allclose(h2, per_coulomb * result.total("fc_charge"), rtol=1e-9)
+    assert_allclose(result.signal("site1.h2_mass_flow"),
+                    per_coulomb * result.signal("site1.fc_current"), rtol=1e-12, atol=0)
+    assert np.all(h2 > 0.05)  # about 96 g over the cycle
     # stack efficiency on the published LHV: a PEM system's 40-70 %
-    eff = result.total("fc_energy") / (result.final("site1.h2_consumed") * PUBLISHED.H2_LHV_J_PER_KG)
+    eff = result.total("fc_energy") / (h2 * PUBLISHED.H2_LHV_J_PER_KG)
     assert np.all((eff > 0.4) & (eff < 0.7))
 
 
@@ -133,7 +136,8 @@ def test_bus_energy_crosses_the_link_exactly(paper, record_property):
     source = result.coupling12[:, :, 1].sum(axis=1) * dt          # P_fc + P_bat sent by site 1
     unserved = result.total("unserved_energy")
     served = result.total("requested_energy") - unserved
-    assert np.all(np.abs(result.total("fc_energy") + result.total("battery_energy") - served) <= 1e-9 * scale)
+    sources = result.total("fc_energy") + result.total("battery_energy")
+    assert np.all(np.abs(sources - served) <= 1e-9 * scale)
     assert np.all(np.abs(source - served) <= 1e-9 * scale)
     checked = 0
     for b, run in enumerate(result.runs):
@@ -152,7 +156,7 @@ def test_bus_energy_crosses_the_link_exactly(paper, record_property):
 
 
 def test_every_run_drives_the_cycle_within_its_tracking_error(paper):
-    """|distance - ∫ v_ref dt| <= ∫ |v - v_ref| dt; without compensation that is 23.27 km (0.5 %)."""
+    """|distance - ∫ v_ref dt| <= ∫ |v - v_ref| dt; without compensation 23.27 km (0.5 %)."""
     exp, result = paper
     assert len(result.runs) == 16 and result.n_steps == 180_000
     v_ref = result.v_ref

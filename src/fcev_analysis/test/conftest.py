@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-_spec = importlib.util.spec_from_file_location('bag_tools', Path(__file__).with_name('bag_tools.py'))
+_spec = importlib.util.spec_from_file_location('bag_tools',
+                                               Path(__file__).with_name('bag_tools.py'))
 tools = sys.modules.setdefault('bag_tools', importlib.util.module_from_spec(_spec))
 _spec.loader.exec_module(tools)
 
@@ -31,14 +32,15 @@ def bag_tools():
 
 @pytest.fixture(scope='session')
 def results(tmp_path_factory):
-    """Five engine runs of 40 s at 0.1 s: 0 ms, 250 ms (none, sliding 1), 400 ms (none, sliding 0.5)."""
+    """Five engine runs, 40 s at 0.1 s: 0 ms, 250 ms (none, sliding 1), 400 ms (none, sliding 0.5)."""
     return tools.engine_results(tmp_path_factory.mktemp('res') / 'results', tools.experiment())
 
 
 @pytest.fixture(scope='session')
 def other_cycle(tmp_path_factory):
     """The reference run on another 40 s of the cycle (from 60 s)."""
-    exp = tools.experiment({'name': 'wltc_class3b', 'start_s': 60.0, 'end_s': 100.0}, run_ids=['d0_none'])
+    exp = tools.experiment({'name': 'wltc_class3b', 'start_s': 60.0, 'end_s': 100.0},
+                           run_ids=['d0_none'])
     return tools.engine_results(tmp_path_factory.mktemp('res2') / 'results', exp)
 
 

@@ -92,10 +92,10 @@ def _rosbags_values(bag, topic, field):
 
 
 def test_engine_bag_reads_as_rosbags_decodes_it(results):
-    """The fast path on a bag the offline engine wrote: 40 s at 0.1 s, values as rosbags sees them."""
+    """The fast path on a bag the offline engine wrote (40 s at 0.1 s) reads what rosbags does."""
     bag = results / 'bags' / 'd250_sliding_l1'
-    request = {'/site2/vehicle/state': ('speed', 'distance'), '/site1/fuel_cell/state': ('h2_consumed',),
-               '/site1/battery/state': ('percentage',)}
+    request = {'/site2/vehicle/state': ('speed', 'distance'),
+               '/site1/fuel_cell/state': ('h2_consumed',), '/site1/battery/state': ('percentage',)}
     data = bags.read_topics(bag, request)
     for topic, fields in request.items():
         for name in fields:

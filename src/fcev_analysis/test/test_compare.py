@@ -53,7 +53,8 @@ def graph_copy(results, bag_tools, tmp_path_factory):
 def perturbed(results, bag_tools, tmp_path_factory):
     """Copy with the speed of d250_sliding_l1 and the fuel cell power of d400_sliding_l0.5 scaled."""
     out = bag_tools.copy_results(results, tmp_path_factory.mktemp('perturbed') / 'results')
-    _scaled_bag(bag_tools, results, out, 'd250_sliding_l1', '/site2/vehicle/state', 'speed', SPEED_SCALE)
+    _scaled_bag(bag_tools, results, out, 'd250_sliding_l1', '/site2/vehicle/state', 'speed',
+                SPEED_SCALE)
     _scaled_bag(bag_tools, results, out, 'd400_sliding_l0.5', '/site1/fuel_cell/state', 'power',
                 FC_POWER_SCALE)
     return _as_graph(out)
@@ -165,7 +166,8 @@ def test_incompatible(results, runset, request, capsys, tmp_path, other, expect)
     assert expect in msg
     assert str(results) in msg
     assert str(other_dir) in msg
-    rc = main(['analyze', str(results), '--compare', str(other_dir), '--out', str(tmp_path), '--window', '5', '35'])
+    rc = main(['analyze', str(results), '--compare', str(other_dir), '--out', str(tmp_path),
+               '--window', '5', '35'])
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count('\n') == 1

@@ -2,9 +2,9 @@
 
 A :class:`~fcev_common.lockstep.Stepper` runs in a node of the test's own. In paced mode
 the node clock follows ``/clock`` (``use_sim_time``): step 0 is the clock's first tick
-and wake-ups fall on chosen times; in lock-step mode the test plays the clock and an upstream node: it publishes ``/clock``,
-the upstream's step reports and its messages in any order, and checks which messages
-each step is given.
+and wake-ups fall on chosen times; in lock-step mode the test plays the clock and an
+upstream node: it publishes ``/clock``, the upstream's step reports and its messages in
+any order, and checks which messages each step is given.
 """
 from __future__ import annotations
 
