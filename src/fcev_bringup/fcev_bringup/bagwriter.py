@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
+
 from fcev_common import codec
 from fcev_common.typestore import fcev_msg_dir, fcev_typestore
 
@@ -229,7 +230,8 @@ class BagWriter:
         if msgtype not in self._schemas:
             definition, _ = self.typestore.generate_msgdef(msgtype, ros_version=2)
             self._schemas[msgtype] = (len(self._schemas) + 1, definition)
-        self._topics[topic] = _Topic(len(self._topics) + 1, topic, msgtype, self._schemas[msgtype][0])
+        schema_id = self._schemas[msgtype][0]
+        self._topics[topic] = _Topic(len(self._topics) + 1, topic, msgtype, schema_id)
 
     def _start(self) -> None:
         if self._started:
@@ -250,7 +252,8 @@ class BagWriter:
             msg = f"{topic}: log times must be a 1-D array [ns]"
             raise BagWriterError(msg)
         if log_time_ns.size and (
-            np.any(np.diff(log_time_ns) < 0) or log_time_ns[0] < entry.last_time_ns or log_time_ns[0] < 0
+            np.any(np.diff(log_time_ns) < 0) or log_time_ns[0] < entry.last_time_ns
+            or log_time_ns[0] < 0
         ):
             msg = f"{topic}: log times must be non-negative and non-decreasing [ns]"
             raise BagWriterError(msg)
@@ -293,7 +296,8 @@ class BagWriter:
         records["op"] = codec.OP_MESSAGE
         records["length"] = _MESSAGE_OVERHEAD - 9 + size
         records["channel"] = entry.channel_id
-        records["sequence"] = np.arange(entry.count, entry.count + n, dtype=np.uint64).astype(np.uint32)
+        sequence = np.arange(entry.count, entry.count + n, dtype=np.uint64)
+        records["sequence"] = sequence.astype(np.uint32)
         records["log_time"] = times
         records["publish_time"] = times
         records["data"] = payloads
@@ -305,7 +309,8 @@ class BagWriter:
         entry.count += n
         entry.last_time_ns = int(times[-1])
 
-    def write_serialized(self, topic: str, log_time_ns: ArrayLike, payloads: Sequence[bytes]) -> None:
+    def write_serialized(self, topic: str, log_time_ns: ArrayLike,
+                         payloads: Sequence[bytes]) -> None:
         """Write messages of any size (e.g. ``diagnostic_msgs/msg/DiagnosticArray``).
 
         Parameters
@@ -341,7 +346,8 @@ class BagWriter:
                 parts.append(bytes(data))
                 size += _MESSAGE_OVERHEAD + len(data)
                 index += 1
-            self._write_chunk(entry, times[start:index], np.asarray(offsets, dtype=np.uint64), b"".join(parts))
+            offsets_array = np.asarray(offsets, dtype=np.uint64)
+            self._write_chunk(entry, times[start:index], offsets_array, b"".join(parts))
             start = index
         entry.count += times.size
         if times.size:
@@ -365,7 +371,8 @@ class BagWriter:
             data = records
         start_ns, end_ns = int(times[0]), int(times[-1])
         body_head = (
-            _u64(start_ns) + _u64(end_ns) + _u64(len(records)) + _u32(0) + _string(self.compression) + _u64(len(data))
+            _u64(start_ns) + _u64(end_ns) + _u64(len(records)) + _u32(0)
+            + _string(self.compression) + _u64(len(data))
         )
         chunk_offset = self._position
         self._emit(bytes((codec.OP_CHUNK,)) + _u64(len(body_head) + len(data)) + body_head)
@@ -469,7 +476,8 @@ class BagWriter:
             )
         metadata_index_start = self._position
         self._emit(
-            _record(codec.OP_METADATA_INDEX, _u64(metadata_offset) + _u64(metadata_length) + _string("rosbag2")),
+            _record(codec.OP_METADATA_INDEX,
+                    _u64(metadata_offset) + _u64(metadata_length) + _string("rosbag2")),
         )
         statistics_start = self._position
         channel_counts = b"".join(_u16(t.channel_id) + _u64(t.count) for t in self._topics.values())
@@ -500,13 +508,15 @@ class BagWriter:
         )
         for opcode, begin, end in groups:
             if end > begin:
-                self._emit(_record(codec.OP_SUMMARY_OFFSET, bytes((opcode,)) + _u64(begin) + _u64(end - begin)))
+                body = bytes((opcode,)) + _u64(begin) + _u64(end - begin)
+                self._emit(_record(codec.OP_SUMMARY_OFFSET, body))
         self._emit(_record(codec.OP_FOOTER, _u64(summary_start) + _u64(offsets_start) + _u32(0)))
         self._emit(codec.MCAP_MAGIC)
         self._file.close()
         self._file = None
 
-        text = yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False, sort_keys=False)
+        text = yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False,
+                              sort_keys=False)
         tmp = self.path / "metadata.yaml.tmp"
         tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, self.path / "metadata.yaml")

@@ -32,7 +32,8 @@ __all__ = ["DELAY_KEYS", "link_statistics"]
 DELAY_KEYS = ("delay_last", "delay_mean", "delay_min", "delay_max", "delay_p99")
 
 
-def link_statistics(arrival_ns: np.ndarray, dt_ns: int, times_ns: np.ndarray) -> dict[str, np.ndarray]:
+def link_statistics(arrival_ns: np.ndarray, dt_ns: int,
+                    times_ns: np.ndarray) -> dict[str, np.ndarray]:
     """Statistics of one direction of the link at given times.
 
     Parameters

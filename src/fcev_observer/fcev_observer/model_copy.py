@@ -28,6 +28,8 @@ from typing import Any, NamedTuple
 
 import numba
 import numpy as np
+
+from fcev_common.contract import DIRECTIONS
 from fcev_site1.site import NO1, Y1_SOURCE_POWER, Y1_TORQUE_DEMAND, site1_step
 from fcev_site2.site import NO2, OUT_POWER_REQUEST, OUT_VEHICLE_SPEED, site2_step
 
@@ -47,7 +49,7 @@ PREDICTED: dict[str, tuple[int, int]] = {
     "site1": (OUT_VEHICLE_SPEED, OUT_POWER_REQUEST),
     "site2": (Y1_TORQUE_DEMAND, Y1_SOURCE_POWER),
 }
-_REMOTE = {"site1": "site2", "site2": "site1"}
+_REMOTE = {d.receiver: d.sender for d in DIRECTIONS}
 
 
 class CopyBuffers(NamedTuple):

@@ -14,7 +14,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from fcev_observer.link_statistics import link_statistics
+
+from fcev_common.contract import (
+    BAG_TOPICS,
+    DIAGNOSTICS_TOPIC,
+    DIRECTION_NAMES,
+    DIRECTIONS,
+    LINK_STATISTICS_TOPIC,
+)
+from fcev_observer.link_statistics import DELAY_KEYS, link_statistics
 from fcev_site1.site import SITE1_OUTPUTS, battery_state_fields
 from fcev_site2.site import SITE2_OUTPUTS
 
@@ -38,24 +46,9 @@ if TYPE_CHECKING:
 
 __all__ = ["BAG_TOPICS", "write_bag"]
 
-#: Topics of a bag and their message types (docs/design.md, "Bag layout").
-BAG_TOPICS: tuple[tuple[str, str], ...] = (
-    ("/site1/coupling/out", "fcev_msgs/msg/Site1Coupling"),
-    ("/site2/coupling/in", "fcev_msgs/msg/Site1Coupling"),
-    ("/site2/coupling/estimate", "fcev_msgs/msg/Site1Coupling"),
-    ("/site2/coupling/out", "fcev_msgs/msg/Site2Coupling"),
-    ("/site1/coupling/in", "fcev_msgs/msg/Site2Coupling"),
-    ("/site1/coupling/estimate", "fcev_msgs/msg/Site2Coupling"),
-    ("/site1/fuel_cell/state", "fcev_msgs/msg/FuelCellState"),
-    ("/site1/battery/state", "sensor_msgs/msg/BatteryState"),
-    ("/site1/battery/power", "fcev_msgs/msg/BatteryPower"),
-    ("/site1/driver/state", "fcev_msgs/msg/DriverState"),
-    ("/site2/motor/state", "fcev_msgs/msg/MotorState"),
-    ("/site2/vehicle/state", "fcev_msgs/msg/VehicleState"),
-    ("/link/statistics", "fcev_msgs/msg/LinkStatistics"),
-    ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
-)
-_DIRECTIONS = ("site1_to_site2", "site2_to_site1")
+# BAG_TOPICS (fcev_common.contract) is the bag layout; this module writes every topic of it
+# that the offline engine has data for.
+
 
 _BATTERY_CONSTANTS = {
     "present": True,
@@ -72,8 +65,8 @@ class _Layouts:
     def __init__(self) -> None:
         self.typestore = fcev_typestore()
         ts = self.typestore
-        self.site1_coupling = FixedLayout(ts, "fcev_msgs/msg/Site1Coupling")
-        self.site2_coupling = FixedLayout(ts, "fcev_msgs/msg/Site2Coupling")
+        # the coupling samples of each direction (contract order)
+        self.coupling = tuple(FixedLayout(ts, d.message_type) for d in DIRECTIONS)
         self.fuel_cell = FixedLayout(ts, "fcev_msgs/msg/FuelCellState")
         self.battery = FixedLayout(ts, "sensor_msgs/msg/BatteryState", _BATTERY_CONSTANTS)
         self.battery_power = FixedLayout(ts, "fcev_msgs/msg/BatteryPower")
@@ -81,7 +74,8 @@ class _Layouts:
         self.motor = FixedLayout(ts, "fcev_msgs/msg/MotorState")
         self.vehicle = FixedLayout(ts, "fcev_msgs/msg/VehicleState")
         # both direction names have 14 characters: one layout serves both (patched per row)
-        self.link = FixedLayout(ts, "fcev_msgs/msg/LinkStatistics", {"direction": _DIRECTIONS[0]})
+        self.link = FixedLayout(ts, "fcev_msgs/msg/LinkStatistics",
+                                {"direction": DIRECTION_NAMES[0]})
 
     @classmethod
     def get(cls) -> _Layouts:
@@ -90,11 +84,12 @@ class _Layouts:
         return cls._instance
 
 
-def _coupling_in(layout: Any, stamps_every: int, dt_ns: int, values: np.ndarray,
-                 arrival: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _coupling_in(layout: Any, fields: Sequence[str], stamps_every: int, dt_ns: int,
+                 values: np.ndarray, arrival: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Relayed samples whose stamps fall on the recording grid, at their arrival.
 
-    Samples lost or arriving after the last step (the end of the run) are not in the bag.
+    ``values`` holds the sent samples ``(n_steps, len(fields))``. Samples lost or arriving
+    after the last step (the end of the run) are not in the bag.
     """
     j = np.arange(0, values.shape[0], stamps_every, dtype=np.int64)
     a = arrival[j]
@@ -102,10 +97,8 @@ def _coupling_in(layout: Any, stamps_every: int, dt_ns: int, values: np.ndarray,
     j, a = j[keep], a[keep]
     order = np.argsort(a, kind="stable")
     j, a = j[order], a[order]
-    names = layout.fields
-    cols = [n for n in names if n not in ("header.stamp.sec", "header.stamp.nanosec", "seq")]
     data = {"header.stamp": j * dt_ns, "seq": j.astype(np.uint64)}
-    for c, name in enumerate(cols):
+    for c, name in enumerate(fields):
         data[name] = values[j, c]
     return a, layout.serialize(j.size, data)
 
@@ -125,7 +118,7 @@ def _diagnostics(ts: Any, run: RunConfig, times_ns: np.ndarray, stats: Sequence[
     prev_delivered = [0, 0]
     for i, t in enumerate(times_ns.tolist()):
         statuses = []
-        for d, direction in enumerate(_DIRECTIONS):
+        for d, direction in enumerate(DIRECTION_NAMES):
             st = stats[d]
             lost = int(st["lost"][i])
             delivered = int(st["delivered"][i])
@@ -178,18 +171,19 @@ def _diagnostics(ts: Any, run: RunConfig, times_ns: np.ndarray, stats: Sequence[
     return out
 
 
-def _link_rows(lay: _Layouts, stats: Sequence[dict[str, np.ndarray]], t_diag: np.ndarray) -> np.ndarray:
+def _link_rows(lay: _Layouts, stats: Sequence[dict[str, np.ndarray]],
+               t_diag: np.ndarray) -> np.ndarray:
     """``/link/statistics`` payloads, both directions at every report time (interleaved)."""
     n_diag = t_diag.size
-    offset = lay.link.template.tobytes().find(_DIRECTIONS[0].encode())
+    offset = lay.link.template.tobytes().find(DIRECTION_NAMES[0].encode())
     rows = []
-    for direction, st in zip(_DIRECTIONS, stats):
+    for direction, st in zip(DIRECTION_NAMES, stats):
         payload = lay.link.serialize(n_diag, {
             "header.stamp": t_diag, "received": st["received"], "delivered": st["delivered"],
             "lost": st["lost"], "invalid": 0, "gaps": st["gaps"], "late": st["late"],
-            "delay_last": st["delay_last"], "delay_mean": st["delay_mean"], "delay_min": st["delay_min"],
-            "delay_max": st["delay_max"], "delay_p99": st["delay_p99"]})
-        payload[:, offset : offset + len(direction)] = np.frombuffer(direction.encode(), dtype=np.uint8)
+            **{key: st[key] for key in DELAY_KEYS}})
+        name = np.frombuffer(direction.encode(), dtype=np.uint8)
+        payload[:, offset : offset + len(direction)] = name
         rows.append(payload)
     return np.stack(rows, axis=1).reshape(2 * n_diag, -1)
 
@@ -255,25 +249,22 @@ def write_bag(
         for topic, msgtype in BAG_TOPICS:
             bag.add_topic(topic, msgtype)
         stamp = {"header.stamp": t_rec, "seq": seq}
-        bag.write_fixed("/site1/coupling/out", t_rec, lay.site1_coupling.serialize(n, {
-            **stamp, "torque_demand": col1["torque_demand"], "source_power": col1["source_power"]}))
-        tick()
-        bag.write_fixed("/site2/coupling/in", *_coupling_in(lay.site1_coupling, every, dt_ns,
-                                                             result.coupling12[index], result.arrival12[index]))
-        tick()
         est_stamp = {"header.stamp": t_rec[1:], "seq": seq[1:]}
-        bag.write_fixed("/site2/coupling/estimate", t_rec[1:] - dt_ns, lay.site1_coupling.serialize(n - 1, {
-            **est_stamp, "torque_demand": est[1:, C_TORQUE], "source_power": est[1:, C_SOURCE_POWER]}))
-        tick()
-        bag.write_fixed("/site2/coupling/out", t_rec, lay.site2_coupling.serialize(n, {
-            **stamp, "vehicle_speed": col2["vehicle_speed"], "power_request": col2["power_request"]}))
-        tick()
-        bag.write_fixed("/site1/coupling/in", *_coupling_in(lay.site2_coupling, every, dt_ns,
-                                                             result.coupling21[index], result.arrival21[index]))
-        tick()
-        bag.write_fixed("/site1/coupling/estimate", t_rec[1:] - dt_ns, lay.site2_coupling.serialize(n - 1, {
-            **est_stamp, "vehicle_speed": est[1:, C_SPEED], "power_request": est[1:, C_POWER_REQUEST]}))
-        tick()
+        outputs = ((y1, SITE1_OUTPUTS), (y2, SITE2_OUTPUTS))
+        sent = (result.coupling12[index], result.coupling21[index])
+        arrival = (result.arrival12[index], result.arrival21[index])
+        for d, direction in enumerate(DIRECTIONS):  # sent, received, estimated by the receiver
+            layout, fields = lay.coupling[d], direction.fields
+            y, names = outputs[d]
+            bag.write_fixed(direction.topic_out, t_rec, layout.serialize(n, {
+                **stamp, **{f: y[:, names.index(f)] for f in fields}}))
+            tick()
+            bag.write_fixed(direction.topic_in,
+                            *_coupling_in(layout, fields, every, dt_ns, sent[d], arrival[d]))
+            tick()
+            bag.write_fixed(direction.topic_estimate, t_rec[1:] - dt_ns, layout.serialize(n - 1, {
+                **est_stamp, **{f: est[1:, 2 * d + i] for i, f in enumerate(fields)}}))
+            tick()
         header = {"header.stamp": t_rec}
         bag.write_fixed("/site1/fuel_cell/state", t_rec, lay.fuel_cell.serialize(n, {
             **header, "stack_voltage": col1["fc_voltage"], "current": col1["fc_current"],
@@ -290,12 +281,14 @@ def write_bag(
             "temperature": col1["bat_temperature"]}))
         tick()
         bag.write_fixed("/site1/driver/state", t_rec, lay.driver.serialize(n, {
-            **header, "reference_speed": col1["reference_speed"], "torque_demand": col1["torque_demand"],
+            **header, "reference_speed": col1["reference_speed"],
+            "torque_demand": col1["torque_demand"],
             "feedback_speed": col1["feedback_speed"]}))
         tick()
         bag.write_fixed("/site2/motor/state", t_rec, lay.motor.serialize(n, {
             **header, "torque": col2["motor_torque"], "speed": col2["motor_speed"],
-            "electrical_power": col2["motor_electrical_power"], "efficiency": col2["motor_efficiency"],
+            "electrical_power": col2["motor_electrical_power"],
+            "efficiency": col2["motor_efficiency"],
             "supply_power": col2["supply_power"], "bus_energy_error": col2["bus_energy_error"]}))
         tick()
         bag.write_fixed("/site2/vehicle/state", t_rec, lay.vehicle.serialize(n, {
@@ -304,8 +297,10 @@ def write_bag(
         tick()
         stats = [link_statistics(result.arrival12[index], dt_ns, t_diag),
                  link_statistics(result.arrival21[index], dt_ns, t_diag)]
-        bag.write_fixed("/link/statistics", np.repeat(t_diag, 2), _link_rows(lay, stats, t_diag))
+        bag.write_fixed(LINK_STATISTICS_TOPIC, np.repeat(t_diag, 2), _link_rows(lay, stats, t_diag))
         tick()
-        bag.write_serialized("/diagnostics", t_diag,
+        bag.write_serialized(DIAGNOSTICS_TOPIC, t_diag,
                              _diagnostics(lay.typestore, run, t_diag, stats, result.status[index]))
         tick()
+    if progress is not None and done < len(BAG_TOPICS):  # contract topics the engine does not fill
+        progress(len(BAG_TOPICS), len(BAG_TOPICS))

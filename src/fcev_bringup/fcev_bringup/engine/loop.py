@@ -11,11 +11,9 @@ bundled by concern, like :class:`fcev_observer.compensators.CompensatorBuffers`:
 * :class:`Compensation`: one compensator per received signal;
 * :class:`Recording`: what is kept for the bags and the physics checks.
 
-Each block of a step is an njit function of its own (:func:`step_sites`,
-:func:`send_samples`, :func:`accumulate_totals`, :func:`record_outputs`,
-:func:`step_copies`, :func:`compensate`, :func:`record_estimates`,
-:func:`record_status`), callable and testable alone. The semantics of a step are in
-:mod:`fcev_bringup.engine`.
+Each bundle is built and checked on its own (:mod:`fcev_bringup.engine.simulate`:
+``links``, ``compensation``, ``copies``); the loop reads their arrays once per call and
+runs the steps, whose semantics are in :mod:`fcev_bringup.engine`.
 """
 
 from __future__ import annotations
@@ -25,6 +23,8 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
+
+from fcev_common.contract import DIRECTIONS
 from fcev_observer import compensators as comp
 from fcev_observer.model_copy import CopyBuffers, advance_site1_copy, advance_site2_copy
 from fcev_site1.site import (
@@ -49,26 +49,15 @@ __all__ = [
     "Links",
     "Recording",
     "Sites",
-    "accumulate_totals",
-    "compensate",
     "engine_loop",
     "kernel_row",
-    "record_estimates",
-    "record_outputs",
-    "record_status",
-    "send_samples",
-    "step_copies",
-    "step_sites",
 ]
 
-#: Received signals, one compensator each: (receiving site, name).
+#: Received signals, one compensator each: (receiving site, name), direction by direction
+#: (site 2 receives torque demand and source power, site 1 vehicle speed and power request).
 #: Rows of the compensator buffers are ``4*b + c`` for run ``b`` and signal ``c``.
-COMPENSATED_SIGNALS: tuple[tuple[str, str], ...] = (
-    ("site2", "torque_demand"),
-    ("site2", "source_power"),
-    ("site1", "vehicle_speed"),
-    ("site1", "power_request"),
-)
+COMPENSATED_SIGNALS: tuple[tuple[str, str], ...] = tuple(
+    (d.receiver, name) for d in DIRECTIONS for name in d.fields)
 C_TORQUE, C_SOURCE_POWER, C_SPEED, C_POWER_REQUEST = range(4)
 N_SIGNALS = len(COMPENSATED_SIGNALS)
 
@@ -249,162 +238,6 @@ def kernel_row(params, r):
     )
 
 
-@numba.njit(cache=True, inline="always")
-def step_sites(p1, p2, k, s, est):
-    """Step both sites at step ``k`` with the estimates ``est`` ``(B, 4)`` as their inputs."""
-    for b in range(s.state1.shape[0]):
-        s.v_now[b] = s.v_ref[k]
-        s.v_next[b] = s.v_ref[k + 1]
-        s.rx_torque[b] = est[b, C_TORQUE]
-        s.rx_power[b] = est[b, C_SOURCE_POWER]
-        s.rx_speed[b] = est[b, C_SPEED]
-        s.rx_preq[b] = est[b, C_POWER_REQUEST]
-    site1_step(p1, s.state1, s.v_now, s.v_next, s.rx_speed, s.rx_preq, s.dt, s.out1)
-    site2_step(p2, s.state2, s.rx_torque, s.rx_power, s.dt, s.out2)
-
-
-@numba.njit(cache=True, inline="always")
-def send_samples(k, s, links):
-    """Both sites' coupling samples of step ``k`` into ``links.sent``."""
-    for b in range(s.out1.shape[0]):
-        links.sent[0, b, k, 0] = s.out1[b, Y1_TORQUE_DEMAND]
-        links.sent[0, b, k, 1] = s.out1[b, Y1_SOURCE_POWER]
-        links.sent[1, b, k, 0] = s.out2[b, OUT_VEHICLE_SPEED]
-        links.sent[1, b, k, 1] = s.out2[b, OUT_POWER_REQUEST]
-
-
-@numba.njit(cache=True, inline="always")
-def accumulate_totals(s, totals):
-    """Add this step's integrands times ``dt`` to the run integrals (:data:`TOTALS`)."""
-    dt = s.dt
-    for b in range(s.out1.shape[0]):
-        p_req = s.out1[b, Y1_POWER_REQUEST]
-        totals[b, T_FC_CHARGE] += s.out1[b, Y1_FC_CURRENT] * dt
-        totals[b, T_FC_ENERGY] += s.out1[b, Y1_FC_POWER] * dt
-        totals[b, T_BAT_ENERGY] += s.out1[b, Y1_BAT_POWER] * dt
-        totals[b, T_REQUESTED] += p_req * dt
-        totals[b, T_SOURCE] += s.out1[b, Y1_SOURCE_POWER] * dt
-        totals[b, T_UNSERVED] += s.out1[b, Y1_UNSERVED_POWER] * dt
-        totals[b, T_REQUESTED_ABS] += abs(p_req) * dt
-
-
-@numba.njit(cache=True, inline="always")
-def record_outputs(k, s, rec):
-    """Keep the outputs of step ``k`` if it is on the recording grid."""
-    if k % rec.record_every != 0:
-        return
-    i = k // rec.record_every
-    for b in range(s.out1.shape[0]):
-        for c in range(s.out1.shape[1]):
-            rec.site1[b, i, c] = s.out1[b, c]
-        for c in range(s.out2.shape[1]):
-            rec.site2[b, i, c] = s.out2[b, c]
-
-
-@numba.njit(cache=True, inline="always")
-def step_copies(p1, p2, k, s, copies):
-    """Advance the model copies with the local outputs of step ``k`` (outputs for ``t_{k+1}``)."""
-    n_copy = copies.run.shape[0]
-    if n_copy == 0:
-        return
-    for m in range(n_copy):
-        b = copies.run[m]
-        copies.of_site2.u1[m] = s.out1[b, Y1_TORQUE_DEMAND]
-        copies.of_site2.u2[m] = s.out1[b, Y1_SOURCE_POWER]
-        copies.of_site1.u1[m] = s.out2[b, OUT_VEHICLE_SPEED]
-        copies.of_site1.u2[m] = s.out2[b, OUT_POWER_REQUEST]
-    advance_site2_copy(p2, copies.of_site2, s.dt)
-    advance_site1_copy(p1, copies.of_site1, s.v_ref, k, s.dt)
-
-
-@numba.njit(cache=True, inline="always")
-def _model_now(copies, m, c):
-    """Model copy ``m``'s prediction of signal ``c`` for the next step (NaN without a copy)."""
-    if m < 0:
-        return math.nan
-    if c == C_TORQUE:
-        return copies.of_site1.out[m, Y1_TORQUE_DEMAND]
-    if c == C_SOURCE_POWER:
-        return copies.of_site1.out[m, Y1_SOURCE_POWER]
-    if c == C_SPEED:
-        return copies.of_site2.out[m, OUT_VEHICLE_SPEED]
-    return copies.of_site2.out[m, OUT_POWER_REQUEST]
-
-
-@numba.njit(cache=True, inline="always")
-def compensate(k, dt_ns, links, copies, cs):
-    """Hand over the samples arrived by ``t_k``; estimates for ``t_{k+1}`` into ``cs.estimate``."""
-    t_ns = k * dt_ns
-    target = t_ns + dt_ns
-    est = cs.estimate
-    for b in range(est.shape[0]):
-        if cs.hold[b]:
-            # compensator "none": zero-order hold of the newest arrived sample
-            for d in range(2):
-                j = links.newest[d, b, k + 1]
-                est[b, 2 * d] = links.sent[d, b, j, 0] if j >= 0 else 0.0
-                est[b, 2 * d + 1] = links.sent[d, b, j, 1] if j >= 0 else 0.0
-            continue
-        for d in range(2):
-            # deliver the samples of direction d that arrived by t_k, in delivery order
-            q = links.ptr[d, b]
-            while q < links.n_order[d, b]:
-                j = links.order[d, b, q]
-                a = links.arrival[d, b, j]
-                if a > t_ns:
-                    break
-                for c in range(2 * d, 2 * d + 2):
-                    r = N_SIGNALS * b + c
-                    comp.compensator_receive(kernel_row(cs.params, r), cs.buffers, r,
-                                             links.sent[d, b, j, c - 2 * d], j * dt_ns, a)
-                q += 1
-            links.ptr[d, b] = q
-        m = copies.index[b]
-        for c in range(N_SIGNALS):
-            r = N_SIGNALS * b + c
-            est[b, c] = comp.compensator_estimate(kernel_row(cs.params, r), cs.buffers, r, target,
-                                                  _model_now(copies, m, c))
-
-
-@numba.njit(cache=True, inline="always")
-def record_estimates(k, est, rec):
-    """Keep the estimates for ``t_{k+1}`` if that time is on the recording grid."""
-    if (k + 1) % rec.record_every != 0:
-        return
-    i = (k + 1) // rec.record_every
-    if i >= rec.estimates.shape[1]:
-        return
-    for b in range(est.shape[0]):
-        for c in range(N_SIGNALS):
-            rec.estimates[b, i, c] = est[b, c]
-
-
-@numba.njit(cache=True, inline="always")
-def record_status(k, cs, rec):
-    """Keep the compensator status at step ``k`` if it is on the diagnostics grid.
-
-    The runs with compensator ``none`` are filled from the link schedule after the loop.
-    """
-    if k % rec.diag_every != 0:
-        return
-    i = k // rec.diag_every
-    if i >= rec.status.shape[1]:
-        return
-    buf = cs.buffers
-    for b in range(cs.hold.shape[0]):
-        if cs.hold[b]:
-            continue
-        for c in range(N_SIGNALS):
-            r = N_SIGNALS * b + c
-            kind = int(cs.params[r, 0])
-            st = rec.status[b, i, c]
-            st[CS_GAIN] = buf.state[r, comp.ST_LAMBDA] if kind == comp.KIND_SLIDING else 0.0
-            st[CS_DELAY] = buf.state[r, comp.ST_DELAY_S]
-            st[CS_SAMPLES] = buf.counters[r, comp.CT_SAMPLES]
-            st[CS_LATE] = buf.counters[r, comp.CT_LATE]
-            st[CS_INVALID] = buf.counters[r, comp.CT_INVALID]
-
-
 @numba.njit(cache=True)
 def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec):
     """Advance a batch of coupled runs from step ``k_start`` to ``k_stop`` (exclusive).
@@ -425,13 +258,131 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec):
         Compensators and the estimates; updated.
     rec : Recording
         Recorded outputs, estimates, status and integrals; written.
+
+    Notes
+    -----
+    The arrays are read out of the tuples once per call: every array handed to a
+    compiled call is reference-counted, so the step code works on local names and calls
+    only the kernels (sites, model copies, compensators).
     """
+    dt, dt_ns, v_ref = sites.dt, sites.dt_ns, sites.v_ref
+    state1, state2, out1, out2 = sites.state1, sites.state2, sites.out1, sites.out2
+    v_now, v_next = sites.v_now, sites.v_next
+    rx_speed, rx_preq = sites.rx_speed, sites.rx_preq
+    rx_torque, rx_power = sites.rx_torque, sites.rx_power
+    sent, arrival, order, n_order = links.sent, links.arrival, links.order, links.n_order
+    newest, ptr = links.newest, links.ptr
+    copy_run, copy_index = copies.run, copies.index
+    of_site2, of_site1 = copies.of_site2, copies.of_site1
+    c2_u1, c2_u2, c2_out = of_site2.u1, of_site2.u2, of_site2.out
+    c1_u1, c1_u2, c1_out = of_site1.u1, of_site1.u2, of_site1.out
+    hold, params, buf, est = cs.hold, cs.params, cs.buffers, cs.estimate
+    record_every, rec1, rec2, rec_est = rec.record_every, rec.site1, rec.site2, rec.estimates
+    diag_every, status, totals = rec.diag_every, rec.status, rec.totals
+    batch = state1.shape[0]
+    n_copy = copy_run.shape[0]
+    n_rec = rec1.shape[1]
+    n_diag = status.shape[1]
     for k in range(k_start, k_stop):
-        step_sites(p1, p2, k, sites, cs.estimate)
-        send_samples(k, sites, links)
-        accumulate_totals(sites, rec.totals)
-        record_outputs(k, sites, rec)
-        step_copies(p1, p2, k, sites, copies)
-        compensate(k, sites.dt_ns, links, copies, cs)
-        record_estimates(k, cs.estimate, rec)
-        record_status(k, cs, rec)
+        t_ns = k * dt_ns
+        # both sites step with the estimates for t_k
+        for b in range(batch):
+            v_now[b] = v_ref[k]
+            v_next[b] = v_ref[k + 1]
+            rx_torque[b] = est[b, C_TORQUE]
+            rx_power[b] = est[b, C_SOURCE_POWER]
+            rx_speed[b] = est[b, C_SPEED]
+            rx_preq[b] = est[b, C_POWER_REQUEST]
+        site1_step(p1, state1, v_now, v_next, rx_speed, rx_preq, dt, out1)
+        site2_step(p2, state2, rx_torque, rx_power, dt, out2)
+        # the samples they send, and the run integrals
+        for b in range(batch):
+            sent[0, b, k, 0] = out1[b, Y1_TORQUE_DEMAND]
+            sent[0, b, k, 1] = out1[b, Y1_SOURCE_POWER]
+            sent[1, b, k, 0] = out2[b, OUT_VEHICLE_SPEED]
+            sent[1, b, k, 1] = out2[b, OUT_POWER_REQUEST]
+            p_req = out1[b, Y1_POWER_REQUEST]
+            totals[b, T_FC_CHARGE] += out1[b, Y1_FC_CURRENT] * dt
+            totals[b, T_FC_ENERGY] += out1[b, Y1_FC_POWER] * dt
+            totals[b, T_BAT_ENERGY] += out1[b, Y1_BAT_POWER] * dt
+            totals[b, T_REQUESTED] += p_req * dt
+            totals[b, T_SOURCE] += out1[b, Y1_SOURCE_POWER] * dt
+            totals[b, T_UNSERVED] += out1[b, Y1_UNSERVED_POWER] * dt
+            totals[b, T_REQUESTED_ABS] += abs(p_req) * dt
+        if k % record_every == 0:
+            i = k // record_every
+            for b in range(batch):
+                for c in range(out1.shape[1]):
+                    rec1[b, i, c] = out1[b, c]
+                for c in range(out2.shape[1]):
+                    rec2[b, i, c] = out2[b, c]
+        # model copies, advanced with the local outputs of this step (outputs for t_{k+1})
+        if n_copy > 0:
+            for m in range(n_copy):
+                b = copy_run[m]
+                c2_u1[m] = out1[b, Y1_TORQUE_DEMAND]
+                c2_u2[m] = out1[b, Y1_SOURCE_POWER]
+                c1_u1[m] = out2[b, OUT_VEHICLE_SPEED]
+                c1_u2[m] = out2[b, OUT_POWER_REQUEST]
+            advance_site2_copy(p2, of_site2, dt)
+            advance_site1_copy(p1, of_site1, v_ref, k, dt)
+        # compensators: samples arrived by t_k -> estimates for t_{k+1}
+        target = t_ns + dt_ns
+        for b in range(batch):
+            if hold[b]:
+                # compensator "none": zero-order hold of the newest arrived sample
+                for d in range(2):
+                    j = newest[d, b, k + 1]
+                    est[b, 2 * d] = sent[d, b, j, 0] if j >= 0 else 0.0
+                    est[b, 2 * d + 1] = sent[d, b, j, 1] if j >= 0 else 0.0
+                continue
+            for d in range(2):
+                # deliver the samples of direction d that arrived by t_k, in delivery order
+                q = ptr[d, b]
+                while q < n_order[d, b]:
+                    j = order[d, b, q]
+                    a = arrival[d, b, j]
+                    if a > t_ns:
+                        break
+                    for c in range(2 * d, 2 * d + 2):
+                        r = N_SIGNALS * b + c
+                        value = sent[d, b, j, c - 2 * d]
+                        comp.compensator_receive(kernel_row(params, r), buf, r, value, j * dt_ns, a)
+                    q += 1
+                ptr[d, b] = q
+            m = copy_index[b]
+            for c in range(N_SIGNALS):
+                model_now = math.nan
+                if m >= 0:
+                    if c == C_TORQUE:
+                        model_now = c1_out[m, Y1_TORQUE_DEMAND]
+                    elif c == C_SOURCE_POWER:
+                        model_now = c1_out[m, Y1_SOURCE_POWER]
+                    elif c == C_SPEED:
+                        model_now = c2_out[m, OUT_VEHICLE_SPEED]
+                    else:
+                        model_now = c2_out[m, OUT_POWER_REQUEST]
+                r = N_SIGNALS * b + c
+                est[b, c] = comp.compensator_estimate(kernel_row(params, r), buf, r, target,
+                                                      model_now)
+        if (k + 1) % record_every == 0:
+            i = (k + 1) // record_every
+            if i < n_rec:
+                for b in range(batch):
+                    for c in range(N_SIGNALS):
+                        rec_est[b, i, c] = est[b, c]
+        if k % diag_every == 0:
+            i = k // diag_every
+            if i < n_diag:
+                for b in range(batch):
+                    if hold[b]:
+                        continue  # filled from the link schedule after the loop
+                    for c in range(N_SIGNALS):
+                        r = N_SIGNALS * b + c
+                        kind = int(params[r, 0])
+                        sliding = kind == comp.KIND_SLIDING
+                        status[b, i, c, CS_GAIN] = buf.state[r, comp.ST_LAMBDA] if sliding else 0.0
+                        status[b, i, c, CS_DELAY] = buf.state[r, comp.ST_DELAY_S]
+                        status[b, i, c, CS_SAMPLES] = buf.counters[r, comp.CT_SAMPLES]
+                        status[b, i, c, CS_LATE] = buf.counters[r, comp.CT_LATE]
+                        status[b, i, c, CS_INVALID] = buf.counters[r, comp.CT_INVALID]

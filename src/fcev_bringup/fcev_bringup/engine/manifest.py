@@ -40,7 +40,7 @@ def run_summary(result: EngineResult, index: int) -> dict[str, Any]:
     """
     errors = balance_errors(result)
     return {
-        "distance_m": float(result.final("site2.distance")[0]),
+        "distance_m": float(result.final("site2.distance")[index]),
         "h2_consumed_g": float(result.final("site1.h2_consumed")[index] * 1e3),
         "fc_energy_kj": float(result.total("fc_energy")[index] / 1e3),
         "battery_energy_kj": float(result.total("battery_energy")[index] / 1e3),
@@ -125,7 +125,8 @@ def write_manifest(out_dir: str | os.PathLike[str], entries: Sequence[dict[str, 
     """
     path = Path(out_dir) / "manifest.json"
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"runs": list(entries)}, indent=1, allow_nan=True) + "\n", encoding="utf-8")
+    text = json.dumps({"runs": list(entries)}, indent=1, allow_nan=True) + "\n"
+    tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
     return path
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from fcev_common.contract import DIRECTION_NAMES
 from fcev_observer import compensators as comp
 from fcev_observer.link import Channel, delivery_order, newest_usable
 from fcev_observer.link_statistics import link_statistics
@@ -73,9 +75,6 @@ __all__ = [
     "reference_speed",
     "simulate",
 ]
-
-#: Direction names in the order of the link axis of :class:`~fcev_bringup.engine.loop.Links`.
-_DIRECTIONS = ("site1_to_site2", "site2_to_site1")
 
 ProgressCallback = Callable[[int, int], None]
 
@@ -223,7 +222,8 @@ def balance_errors(result: EngineResult) -> dict[str, np.ndarray]:
     source = result.total("fc_energy") + result.total("battery_energy")
     motor = s2[:, STATE_MOTOR_ELECTRICAL_ENERGY]
     bus = np.abs(source - motor) / np.maximum(np.abs(motor), 1e-12)
-    unserved = np.abs(result.total("unserved_energy")) / np.maximum(result.total("requested_abs"), 1e-12)
+    requested = np.maximum(result.total("requested_abs"), 1e-12)
+    unserved = np.abs(result.total("unserved_energy")) / requested
     v = s2[:, STATE_SPEED]
     k2 = result.site2_params.kernel()
     e_kin = 0.5 * k2.mass_kg * k2.rotational_mass_factor * v * v
@@ -232,7 +232,8 @@ def balance_errors(result: EngineResult) -> dict[str, np.ndarray]:
     work = np.abs(s2[:, STATE_DRIVE_WORK]) + np.abs(s2[:, STATE_BRAKE_WORK])
     wheel = np.abs(lhs - rhs) / np.maximum(work, 1e-12)
     h2 = result.site1_state[:, S1_H2_CONSUMED]
-    faraday_h2 = result.site1_params.kernel().fuel_cell.h2_kg_per_coulomb * result.total("fc_charge")
+    h2_per_coulomb = result.site1_params.kernel().fuel_cell.h2_kg_per_coulomb
+    faraday_h2 = h2_per_coulomb * result.total("fc_charge")
     faraday = np.abs(h2 - faraday_h2) / np.maximum(np.abs(h2), 1e-300)
     return {"bus_energy": bus, "unserved": unserved, "wheel": wheel, "faraday": faraday}
 
@@ -245,7 +246,7 @@ def links(runs: Sequence[RunConfig], n_steps: int, dt_ns: int) -> Links:
     n_order = np.zeros((2, batch), np.int64)
     newest = np.empty((2, batch, n_steps + 1), np.int64)
     for b, run in enumerate(runs):
-        for d, direction in enumerate(_DIRECTIONS):
+        for d, direction in enumerate(DIRECTION_NAMES):  # the link axis
             arrival[d, b] = Channel(run.links[direction]).schedule(n_steps, dt_ns)
             delivered = delivery_order(arrival[d, b])
             order[d, b, : delivered.size] = delivered
@@ -279,7 +280,8 @@ def compensation(runs: Sequence[RunConfig], dt_s: float) -> Compensation:
     for r, kernel in enumerate(kernels):
         comp.compensator_reset(kernel, buf, r)
     hold = np.asarray([run.compensator.kind == "none" for run in runs], dtype=np.bool_)
-    return Compensation(hold=hold, params=params, buffers=buf, estimate=np.zeros((len(runs), N_SIGNALS)))
+    return Compensation(hold=hold, params=params, buffers=buf,
+                        estimate=np.zeros((len(runs), N_SIGNALS)))
 
 
 def copies(runs: Sequence[RunConfig], site1_params: Any, site2_params: Any, v_ref: np.ndarray,
@@ -309,7 +311,8 @@ def hold_status(rec: Recording, cs: Compensation, lk: Links, dt_ns: int) -> None
             arrival = lk.arrival[d, b]
             stats = link_statistics(arrival, dt_ns, steps * dt_ns)
             j = lk.newest[d, b, steps + 1]
-            age = np.where(j >= 0, (arrival[np.maximum(j, 0)] - np.maximum(j, 0) * dt_ns) * 1e-9, np.nan)
+            jj = np.maximum(j, 0)
+            age = np.where(j >= 0, (arrival[jj] - jj * dt_ns) * 1e-9, np.nan)
             for c in (2 * d, 2 * d + 1):
                 rec.status[b, :, c, CS_GAIN] = 0.0
                 rec.status[b, :, c, CS_DELAY] = age
@@ -370,7 +373,8 @@ def simulate(
     cs = compensation(runs, dt)
     cp = copies(runs, site1_params, site2_params, v_ref, dt)
     rec = Recording(record_every=record_every, site1=np.zeros((batch, n_rec, NO1)),
-                    site2=np.zeros((batch, n_rec, NO2)), estimates=np.zeros((batch, n_rec, N_SIGNALS)),
+                    site2=np.zeros((batch, n_rec, NO2)),
+                    estimates=np.zeros((batch, n_rec, N_SIGNALS)),
                     diag_every=diag_every, status=np.zeros((batch, n_diag, N_SIGNALS, N_STATUS)),
                     totals=np.zeros((batch, N_TOTALS)))
 
