@@ -8,14 +8,16 @@ by the tuple of names, and not again by one assignment per column.
 
 from __future__ import annotations
 
-import numba
+from numba import types
+from numba.extending import overload
 
 __all__ = ['store_row']
 
 
-@numba.njit(cache=True)
 def store_row(array, b, values):
     """Store ``values`` in row ``b`` of ``array``: ``array[b, c] = values[c]``.
+
+    Callable from Python and from ``numba.njit`` code.
 
     Parameters
     ----------
@@ -26,5 +28,21 @@ def store_row(array, b, values):
     values : tuple of float
         One value per column, ``len(values) <= n``, in column order.
     """
-    for c in range(len(values)):
-        array[b, c] = values[c]
+    for c, value in enumerate(values):
+        array[b, c] = value
+
+
+@overload(store_row)
+def _store_row_compiled(array, b, values):
+    """Compiled :func:`store_row`: one store per column at a constant index.
+
+    A loop over the tuple with a variable index makes numba copy the tuple to the stack
+    and load each element back, about six times slower than plain stores for a row of
+    20 columns; so the body is written out for the tuple's length.
+    """
+    if not isinstance(values, types.BaseTuple):
+        return None
+    body = ''.join(f'    array[b, {c}] = values[{c}]\n' for c in range(len(values)))
+    namespace: dict[str, object] = {}
+    exec('def store(array, b, values):\n' + (body or '    pass\n'), namespace)
+    return namespace['store']
