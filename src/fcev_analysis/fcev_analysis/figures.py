@@ -64,7 +64,7 @@ def time_series(runset: RunSet, delay_s: tuple[float, float], window_s: tuple[fl
                 out_dir: Path, stem: str) -> bytes:
     """The four signals over ``window_s`` for one delay: reference, uncompensated, each compensator."""
     plt = _plt()
-    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9.5), sharex=True, layout='constrained')
     grid = runset.grid()
     grid = grid[(grid >= window_s[0]) & (grid <= window_s[1])]
     runs = [runset.reference] + [r for r in runset.runs if r.spec.delay_s == delay_s]
@@ -77,36 +77,53 @@ def time_series(runset: RunSet, delay_s: tuple[float, float], window_s: tuple[fl
             ax.plot(grid, runset.resampled(run, signal, grid), label=label, **style)
         ax.set_ylabel(_LABELS[signal])
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=3, loc='upper right')
-    axes[0].set_title(f'delay {runs[-1].spec.delay_label}, {window_s[0]:g}–{window_s[1]:g} s')
+    # Legend and title above the panels, so that they cover no curve.
+    fig.legend(*axes[0].get_legend_handles_labels(), loc='outside upper center', fontsize=8,
+               ncol=min(len(runs), 5), title=f'delay {runs[-1].spec.delay_label}, '
+               f'{window_s[0]:g}–{window_s[1]:g} s', title_fontsize=9)
     axes[-1].set_xlabel('time [s]')
-    fig.tight_layout()
     return _save(fig, out_dir, stem)
 
 
 def indicator_heatmap(rows: Sequence[IndicatorRow], out_dir: Path, stem: str = 'pn_heatmap') -> bytes:
-    """p_n per signal: rows compensator/lambda, columns delay (log colour scale around 1)."""
+    """p_n per signal: rows compensator/lambda, columns delay (log colour scale around 1).
+
+    The panels share their axes: row labels only on the left column, delays only on the
+    bottom row, so that no label runs into a neighbouring panel.
+    """
     plt = _plt()
     from matplotlib.colors import LogNorm  # noqa: PLC0415
+    from matplotlib import ticker  # noqa: PLC0415 -- cold start: matplotlib on first use
 
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
     delays = list(dict.fromkeys(r.delay for r in rows))
     configs = list(dict.fromkeys(r.config for r in rows if r.config != 'none'))
+    height = 2.2 + 0.55 * 2 * max(1, len(configs))
+    fig, axes = plt.subplots(2, 2, figsize=(10, height), sharex=True, sharey=True,
+                             layout='constrained')
     vals = [r.p_n for r in rows if r.config != 'none' and np.isfinite(r.p_n) and r.p_n > 0]
     span = max(2.0, max((max(v, 1 / v) for v in vals), default=2.0))
     norm = LogNorm(1 / span, span)
+    cmap = plt.get_cmap('RdYlGn_r')
     for ax, signal in zip(axes.flat, SIGNALS, strict=True):
         mat = np.full((len(configs), len(delays)), np.nan)
         for r in rows:
             if r.signal == signal and r.config in configs:
                 mat[configs.index(r.config), delays.index(r.delay)] = r.p_n
-        img = ax.imshow(np.where(mat > 0, mat, np.nan), cmap='RdYlGn_r', norm=norm, aspect='auto')
+        img = ax.imshow(np.where(mat > 0, mat, np.nan), cmap=cmap, norm=norm, aspect='auto')
         for (i, j), val in np.ndenumerate(mat):
-            ax.text(j, i, f'{val:.3g}', ha='center', va='center', fontsize=8)
+            # White on the dark ends of the colour map, black in its light middle.
+            dark = np.isfinite(val) and val > 0 and abs(math.log(val)) > 0.6 * math.log(span)
+            ax.text(j, i, f'{val:.3g}', ha='center', va='center', fontsize=8,
+                    color='w' if dark else 'k')
         ax.set_xticks(range(len(delays)), delays)
         ax.set_yticks(range(len(configs)), configs)
-        ax.set_title(f'p_n {signal}')
-    fig.colorbar(img, ax=axes, shrink=0.8, label='p_n [-] (< 1: compensator helps)')
+        ax.set_title(f'p_n {signal}', fontsize=10)
+        ax.label_outer()
+    bar = fig.colorbar(img, ax=axes, shrink=0.8, label='p_n [-] (< 1: compensator helps)')
+    ticks = [t for t in (0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100) if 1 / span <= t <= span]
+    bar.ax.yaxis.set_major_locator(ticker.FixedLocator(ticks))
+    bar.ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f'{v:g}'))
+    bar.ax.yaxis.set_minor_locator(ticker.NullLocator())
     return _save(fig, out_dir, stem)
 
 
@@ -120,7 +137,8 @@ def transparency_overview(results: Sequence[TransparencyResult], out_dir: Path,
     for j, res in enumerate(results):
         for p in res.pairs:
             mat[pairs.index(f'{p.group_a} vs {p.group_b}'), j] = p.p_adjusted
-    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(cols) + 3), max(3, 0.35 * len(pairs) + 2)))
+    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(cols) + 3), max(3, 0.35 * len(pairs) + 2)),
+                           layout='constrained')
     logp = np.log10(np.clip(mat, 1e-300, 1))
     img = ax.imshow(logp, cmap='viridis', aspect='auto', vmin=-10, vmax=0)
     for (i, j), val in np.ndenumerate(mat):
@@ -131,7 +149,6 @@ def transparency_overview(results: Sequence[TransparencyResult], out_dir: Path,
     ax.set_yticks(range(len(pairs)), pairs, fontsize=7)
     fig.colorbar(img, ax=ax, label='log10 adjusted p (Dunn, Bonferroni)')
     ax.set_title('transparency: "same" = adjusted p > 0.05')
-    fig.tight_layout()
     return _save(fig, out_dir, stem)
 
 
@@ -176,27 +193,30 @@ def stability_map(runset: RunSet, out_dir: Path, stem: str = 'stability') -> byt
     stable_max, fastest, root = _boundaries()
     runs = [r for r in runset.runs if r.spec.lam is not None and not r.spec.is_reference]
     td_max = max([0.6] + [max(r.spec.delay_s) * 1.2 for r in runs])
-    lam_max = max([2.0] + [r.spec.lam * 1.2 for r in runs])  # type: ignore[operator]
+    # Tall enough to show the stability limit lambda = (pi/2) / t_d at the largest delay.
+    lam_max = max([2.0, 1.1 * stable_max / td_max] + [r.spec.lam * 1.2 for r in runs])  # type: ignore[operator]
     tds = np.linspace(td_max / 80, td_max, 80)
     lams = np.linspace(lam_max / 80, lam_max, 80)
     rate = np.array([[root(lam, td).real for td in tds] for lam in lams])
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = plt.subplots(figsize=(7, 5), layout='constrained')
     lim = float(np.nanmax(np.abs(rate)))
     img = ax.pcolormesh(tds, lams, rate, cmap='RdBu_r', vmin=-lim, vmax=lim, shading='auto')
     fig.colorbar(img, ax=ax, label='Re s_0 = Re W_0(-λ t_d)/t_d [1/s]')
     ax.plot(tds, stable_max / tds, 'k-', label='λ t_d = π/2 (stability limit)')
     ax.plot(tds, fastest / tds, 'k--', label='λ t_d = 1/e (fastest non-oscillating)')
-    for run in runs:
-        td = max(run.spec.delay_s)
-        ok = 0 < run.spec.lam * td < stable_max  # type: ignore[operator]
-        ax.plot(td, run.spec.lam, 'o' if ok else 'x', color='k', ms=7)
-        ax.annotate(run.spec.run_id, (td, run.spec.lam), fontsize=6, xytext=(3, 3), textcoords='offset points')
+    # The runs are their (t_d, lambda) points; no run-id labels, which collide where delays
+    # or gains lie close together.
+    for marker, label, inside in (('o', 'run, λ t_d < π/2', True),
+                                  ('x', 'run, λ t_d ≥ π/2', False)):
+        pts = [(max(r.spec.delay_s), r.spec.lam) for r in runs
+               if (0 < r.spec.lam * max(r.spec.delay_s) < stable_max) == inside]  # type: ignore[operator]
+        if pts:
+            ax.plot(*zip(*pts, strict=True), marker, color='k', ms=7, ls='none', label=label)
     ax.set_ylim(0, lam_max)
     ax.set_xlim(0, td_max)
     ax.set_xlabel('one-way delay t_d [s]')
     ax.set_ylabel('λ [1/s]')
-    ax.legend(fontsize=7, loc='upper right')
-    fig.tight_layout()
+    ax.legend(fontsize=7, loc='lower left')
     return _save(fig, out_dir, stem)
 
 

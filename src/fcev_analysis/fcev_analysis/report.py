@@ -3,10 +3,14 @@
 :func:`analyze` reads the runs, computes indicators, transparency statistics and
 energy figures, draws the figures and writes under ``<out>/report/``:
 
-- ``report.html`` (self-contained, figures embedded as base64 PNG) and ``report.md``;
+- ``report.html`` (self-contained, figures embedded as base64 PNG) and ``report.md``,
+  read top-down: the summary of findings (:mod:`fcev_analysis.findings`), the figures,
+  the tables (the long-form ones collapsed in the HTML), the method notes; paths are
+  relative to the results directory;
 - tables as CSV and JSON: ``runs``, ``indicators`` (long form), ``p_n_<signal>`` and
   ``p_<signal>`` (study layout: rows compensator/lambda, columns delay), ``energy``,
-  ``kruskal_wallis``, ``dunn``;
+  ``kruskal_wallis``, ``dunn``, ``checks`` (every run against the 0 ms reference, with
+  its flags) and ``best_compensator`` (lowest p_n per delay and signal);
 - figures as PNG and SVG: ``timeseries_<delay>``, ``pn_heatmap``, ``transparency``,
   ``energy``, ``stability``;
 - with ``compare``: the table ``comparison`` (section "Live graph vs offline engine",
@@ -21,6 +25,7 @@ import dataclasses
 import html
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -29,6 +34,7 @@ from . import figures
 from .compare import DIFFERS, IDENTICAL, REL_TOL, SPEED_TOL_M_S, WITHIN, Comparison, compare_directories
 from .energy import EnergyRow, compute_energy
 from .errors import ParameterError, RunSetError
+from .findings import Findings, oscillations, summarize
 from .indicators import IndicatorRow, compute_indicators
 from .runs import SIGNALS, load_run_specs, load_runs
 from .transparency import TransparencyResult, transparency_test
@@ -63,6 +69,7 @@ class AnalysisResult:
     energy: tuple[EnergyRow, ...]
     transparency: tuple[TransparencyResult, ...]
     comparison: Comparison | None = None
+    findings: Findings | None = None
 
     @property
     def html(self) -> Path:
@@ -200,8 +207,117 @@ def _comparison_notes(comparison: Comparison) -> list[str]:
     return notes
 
 
+@dataclass(frozen=True)
+class _Table:
+    """A report table: caption, file stem, header, rows; ``collapsed`` in the HTML."""
+
+    caption: str
+    stem: str
+    header: list[str]
+    body: list[list[object]]
+    collapsed: bool = False
+
+
+#: File stem of the best-compensator table (shown in the summary, not again among the tables).
+BEST_STEM = 'best_compensator'
+
+#: Style of the HTML report (one sheet, no external resources).
+_STYLE = (
+    'body{font-family:sans-serif;margin:2em;max-width:1200px;line-height:1.4}'
+    'table{border-collapse:collapse;font-size:12px;margin-bottom:1em}'
+    'td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}th{background:#eee}'
+    'img{max-width:100%}details{margin:0.8em 0}summary{cursor:pointer;font-weight:bold}'
+    '.flags li{color:#a00}p.files{font-size:11px;color:#555}'
+)
+
+
+def _html_table(header: Sequence[str], body: Sequence[Sequence[object]]) -> str:
+    head = ''.join(f'<th>{html.escape(h)}</th>' for h in header)
+    rows = ''.join('<tr>' + ''.join(f'<td>{html.escape(_fmt(v))}</td>' for v in row) + '</tr>'
+                   for row in body)
+    return f'<table><tr>{head}</tr>{rows}</table>'
+
+
+def _md_table(header: Sequence[str], body: Sequence[Sequence[object]]) -> list[str]:
+    return (['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+            + ['| ' + ' | '.join(_fmt(v) for v in row) + ' |' for row in body])
+
+
+def _html_list(items: Sequence[str], cls: str = '') -> str:
+    attr = f' class="{cls}"' if cls else ''
+    return f'<ul{attr}>' + ''.join(f'<li>{html.escape(n)}</li>' for n in items) + '</ul>'
+
+
+def _summary_sections(summary: Findings) -> list[tuple[str, list[str], str]]:
+    """The summary's sub-sections as (heading, sentences, HTML list class); the best table aside."""
+    flagged = summary.flag_lines() or ['No run is flagged: none oscillates, none has a large p_n, '
+                                       'none is far off in energy or SOC.']
+    return [
+        ('Runs flagged unstable or far off in energy or SOC', flagged,
+         'flags' if summary.flagged else ''),
+        ('Transparency (Kruskal-Wallis, Dunn)', summary.verdict_lines(), ''),
+        ('Rules and thresholds', summary.rule_lines(), ''),
+    ]
+
+
+def _render(title: str, intro: str, summary: Findings, figs: Sequence[tuple[str, str, bytes]],
+            tables: Sequence[_Table], comparison: Comparison | None,
+            notes: Sequence[str]) -> tuple[str, str]:
+    """HTML page and Markdown text, read top-down: summary, figures, tables, comparison, method."""
+    best_header, best_body = summary.best_table()
+    best_caption = 'Best compensator per delay: lowest p_n per signal ("none": p_n = 1)'
+    parts = ['<!DOCTYPE html><html><head><meta charset="utf-8">',
+             f'<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>',
+             f'<h1>{html.escape(title)}</h1>',
+             f'<p>{html.escape(intro)}</p>', '<section id="summary"><h2>Summary of findings</h2>',
+             f'<h3>{html.escape(best_caption)}</h3>', _html_table(best_header, best_body),
+             f'<p class="files">CSV: {BEST_STEM}.csv, JSON: {BEST_STEM}.json</p>']
+    md = [f'# {title}', '', intro, '', '## Summary of findings', '', f'### {best_caption}', '',
+          *_md_table(best_header, best_body), '',
+          f'CSV: `{BEST_STEM}.csv`, JSON: `{BEST_STEM}.json`', '']
+    for heading, lines, cls in _summary_sections(summary):
+        parts += [f'<h3>{html.escape(heading)}</h3>', _html_list(lines, cls)]
+        md += [f'### {heading}', '', *[f'- {n}' for n in lines], '']
+    parts.append('</section><section id="figures"><h2>Figures</h2>')
+    md += ['## Figures', '']
+    for caption, stem, png in figs:
+        data = base64.b64encode(png).decode()
+        parts.append(f'<figure><h3>{html.escape(caption)}</h3>'
+                     f'<img alt="{stem}" src="data:image/png;base64,{data}"></figure>')
+        md += [f'### {caption}', '', f'![{stem}]({stem}.png)', '']
+    parts.append('</section><section id="tables"><h2>Tables</h2>')
+    md += ['## Tables', '']
+    for t in tables:
+        files = f'<p class="files">CSV: {t.stem}.csv, JSON: {t.stem}.json</p>'
+        if t.collapsed:
+            parts.append(f'<details><summary>{html.escape(t.caption)} ({len(t.body)} rows)'
+                         f'</summary>{_html_table(t.header, t.body)}{files}</details>')
+        else:
+            parts.append(f'<h3>{html.escape(t.caption)}</h3>{_html_table(t.header, t.body)}{files}')
+        md += [f'### {t.caption}', '', *_md_table(t.header, t.body), '',
+               f'CSV: `{t.stem}.csv`, JSON: `{t.stem}.json`', '']
+    parts.append('</section>')
+    if comparison is not None:
+        header, body = comparison.table()
+        lines = _comparison_notes(comparison)
+        parts.append(f'<section id="comparison"><h2>{COMPARISON_CAPTION}</h2>' + _html_list(lines)
+                     + _html_table(header, body)
+                     + '<p class="files">CSV: comparison.csv, JSON: comparison.json</p></section>')
+        md += [f'## {COMPARISON_CAPTION}', '', *[f'- {n}' for n in lines], '',
+               *_md_table(header, body), '', 'CSV: `comparison.csv`, JSON: `comparison.json`', '']
+    parts += ['<section id="method"><h2>Method and caveats</h2>', _html_list(notes), '</section>',
+              '</body></html>']
+    md += ['## Method and caveats', '', *[f'- {n}' for n in notes], '']
+    return '\n'.join(parts), '\n'.join(md)
+
+
+#: Time window of the time-series figures [s] unless one is given: 200 s of the WLTC's
+#: medium and high phases, where the delay effects on speed and power are easy to see.
+DEFAULT_WINDOW_S = (600.0, 800.0)
+
+
 def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequence[str] | None = None,
-            window_s: tuple[float, float] = (600.0, 800.0), runs_file: str | Path | None = None,
+            window_s: tuple[float, float] | None = None, runs_file: str | Path | None = None,
             study_lambda: float = 1.0, compare: str | Path | None = None) -> AnalysisResult:
     """Analyse a results directory and write its report.
 
@@ -213,8 +329,9 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
         Output directory; the report goes to ``<out>/report/`` (default ``directory``).
     groups : Sequence[str] or None
         Extra transparency group set (run ids or ``DELAY_MS/COMPENSATOR[/LAMBDA]``).
-    window_s : tuple[float, float]
-        Time window of the time-series figures [s].
+    window_s : tuple[float, float] or None
+        Time window of the time-series figures [s] (default :data:`DEFAULT_WINDOW_S` where
+        the runs reach it, else their whole common span).
     runs_file : str or pathlib.Path or None
         Run description to use instead of the manifest.
     study_lambda : float
@@ -236,10 +353,12 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
         a ``compare`` directory recorded differently (period, duration).
     """
     directory = Path(directory)
-    if not (len(window_s) == 2 and all(math.isfinite(x) for x in window_s) and 0 <= window_s[0] < window_s[1]):
-        raise ParameterError('window_s', tuple(window_s), 's', 'a pair (start, stop) with 0 <= start < stop')
     specs = load_run_specs(directory, runs_file)
     runset = load_runs(specs)
+    if window_s is None:
+        window_s = DEFAULT_WINDOW_S if DEFAULT_WINDOW_S[0] < runset.span_s[1] else runset.span_s
+    if not (len(window_s) == 2 and all(math.isfinite(x) for x in window_s) and 0 <= window_s[0] < window_s[1]):
+        raise ParameterError('window_s', tuple(window_s), 's', 'a pair (start, stop) with 0 <= start < stop')
     if window_s[0] >= runset.span_s[1]:
         raise ParameterError('window_s', tuple(window_s), 's',
                              f'inside the common span of the runs [{runset.span_s[0]:g}, {runset.span_s[1]:g}]')
@@ -256,47 +375,69 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
 
     report = Path(out if out is not None else directory) / 'report'
     report.mkdir(parents=True, exist_ok=True)
-    figs: list[tuple[str, str, bytes]] = []
+    # Overviews first (they carry the summary's numbers), then the signals per delay.
+    figs: list[tuple[str, str, bytes]] = [
+        ('p_n heatmap', 'pn_heatmap', figures.indicator_heatmap(indicators, report)),
+        ('Energy', 'energy', figures.energy_bars(energy, report)),
+        ('Transparency overview', 'transparency',
+         figures.transparency_overview(transparency, report)),
+        ('Observer stability map', 'stability', figures.stability_map(runset, report)),
+    ]
     for delay in runset.delays:
         label = next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == delay)
         stem = 'timeseries_' + label.replace(' ', '').replace('/', '_')
         figs.append((f'Signals at {label}, {window_s[0]:g}–{window_s[1]:g} s', stem,
                      figures.time_series(runset, delay, window_s, report, stem)))
-    figs.append(('p_n heatmap', 'pn_heatmap', figures.indicator_heatmap(indicators, report)))
-    figs.append(('Transparency overview', 'transparency', figures.transparency_overview(transparency, report)))
-    figs.append(('Energy', 'energy', figures.energy_bars(energy, report)))
-    figs.append(('Observer stability map', 'stability', figures.stability_map(runset, report)))
     if comparison is not None and comparison.common:
         shown = _comparison_runs(comparison, sets['study'])
         figs.append((f'Vehicle speed, {comparison.label_a} vs {comparison.label_b}, '
                      f'{window_s[0]:g}–{window_s[1]:g} s', 'comparison_speed',
                      figures.comparison_speed(comparison, shown, window_s, report)))
 
-    tables: list[tuple[str, str, list[str], list[list[object]]]] = []
-    tables.append(('Runs', 'runs', ['run_id', 'delay', 'config', 'bag'],
-                   [[r.spec.run_id, r.spec.delay_label, r.spec.config_label, str(r.spec.bag)] for r in runset.runs]))
-    for signal, (_, _, unit) in SIGNALS.items():
-        tables.append((f'p_n {signal} [-]', f'p_n_{signal}', *_pivot(indicators, signal, 'p_n')))
-        tables.append((f'p {signal} [{unit}·√s]', f'p_{signal}', *_pivot(indicators, signal, 'p')))
-    ind_fields = [f.name for f in dataclasses.fields(IndicatorRow)]
-    tables.append(('Indicators (long form)', 'indicators', ind_fields,
-                   [list(dataclasses.astuple(r)) for r in indicators]))
+    summary = summarize(indicators, energy, oscillations(runset), transparency,
+                        runset.reference.spec.run_id)
+    root = directory.resolve()
+    tables: list[_Table] = []
+    tables.append(_Table('Runs', 'runs', ['run_id', 'delay', 'config', 'bag'],
+                         [[r.spec.run_id, r.spec.delay_label, r.spec.config_label,
+                           os.path.relpath(r.spec.bag, root)] for r in runset.runs]))
+    tables.append(_Table('Run checks against the 0 ms reference', 'checks',
+                         *summary.checks_table()))
+    tables += [_Table(f'p_n {signal} [-]', f'p_n_{signal}', *_pivot(indicators, signal, 'p_n'))
+               for signal in SIGNALS]
     en_fields = [f.name for f in dataclasses.fields(EnergyRow)]
-    tables.append(('Energy', 'energy', en_fields, [list(dataclasses.astuple(r)) for r in energy]))
-    tables.append(('Kruskal-Wallis', 'kruskal_wallis',
-                   ['signal', 'group_set', 'variant', 'groups', 'n', 'thinning_step', 'H', 'p', 'epsilon_squared'],
-                   [[t.signal, t.group_set, t.variant, ' | '.join(t.groups), ' | '.join(map(str, t.n)),
-                     t.thinning_step, t.h, t.p, t.epsilon_squared] for t in transparency]))
+    tables.append(_Table('Energy', 'energy', en_fields,
+                         [list(dataclasses.astuple(r)) for r in energy]))
+    tables += [_Table(f'p {signal} [{unit}·√s]', f'p_{signal}', *_pivot(indicators, signal, 'p'),
+                      collapsed=True) for signal, (_, _, unit) in SIGNALS.items()]
+    ind_fields = [f.name for f in dataclasses.fields(IndicatorRow)]
+    tables.append(_Table('Indicators (long form)', 'indicators', ind_fields,
+                         [list(dataclasses.astuple(r)) for r in indicators], collapsed=True))
+    tables.append(_Table('Kruskal-Wallis', 'kruskal_wallis',
+                         ['signal', 'group_set', 'variant', 'groups', 'n', 'thinning_step', 'H',
+                          'p', 'epsilon_squared'],
+                         [[t.signal, t.group_set, t.variant, ' | '.join(t.groups),
+                           ' | '.join(map(str, t.n)), t.thinning_step, t.h, t.p, t.epsilon_squared]
+                          for t in transparency],
+                         collapsed=True))
     dunn_fields = [f.name for f in dataclasses.fields(transparency[0].pairs[0])]
-    tables.append(('Dunn pairwise comparisons (Bonferroni)', 'dunn', ['signal', 'group_set', 'variant', *dunn_fields],
-                   [[t.signal, t.group_set, t.variant, *dataclasses.astuple(p)] for t in transparency
-                    for p in t.pairs]))
-    for _, stem, header, body in tables:
-        _write_table(report, stem, header, body)
+    tables.append(_Table('Dunn pairwise comparisons (Bonferroni)', 'dunn',
+                         ['signal', 'group_set', 'variant', *dunn_fields],
+                         [[t.signal, t.group_set, t.variant, *dataclasses.astuple(p)]
+                          for t in transparency for p in t.pairs], collapsed=True))
+    for table in tables:
+        _write_table(report, table.stem, table.header, table.body)
+    _write_table(report, BEST_STEM, *summary.best_table())
     if comparison is not None:
         _write_table(report, 'comparison', *comparison.table())
 
-    title = f'FCEV distributed test analysis: {directory}'
+    title = f'FCEV distributed test analysis: {root.name}'
+    delays = [next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == d)
+              for d in runset.delays]
+    intro = (f'{len(runset.runs)} runs, reference {runset.reference.spec.run_id}, delays '
+             f'{", ".join(delays)}; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s every '
+             f'{runset.period_s:g} s. Paths are relative to the results directory; every table is '
+             'also a CSV and a JSON file beside this report.')
     notes = [
         'Time base: header.stamp of the state topics (sample time), relative to the first vehicle state '
         f'sample; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s every {runset.period_s:g} s '
@@ -307,38 +448,9 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
         'hydrogen is the final cumulative consumption.',
         INDEPENDENCE_CAVEAT,
     ]
-    parts = [f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>{html.escape(title)}</title>',
-             '<style>body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;'
-             'font-size:12px;margin-bottom:1.5em}td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}'
-             'th{background:#eee}img{max-width:100%}</style></head><body>',
-             f'<h1>{html.escape(title)}</h1>', '<ul>'] + [f'<li>{html.escape(n)}</li>' for n in notes] + ['</ul>']
-    md = [f'# {title}', ''] + [f'- {n}' for n in notes] + ['']
-    for caption, stem, header, body in tables:
-        parts.append(f'<h2>{html.escape(caption)}</h2><table><tr>'
-                     + ''.join(f'<th>{html.escape(h)}</th>' for h in header) + '</tr>')
-        parts.extend('<tr>' + ''.join(f'<td>{html.escape(_fmt(v))}</td>' for v in row) + '</tr>' for row in body)
-        parts.append(f'</table><p>CSV: {stem}.csv, JSON: {stem}.json</p>')
-        md += [f'## {caption}', '', '| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
-        md += ['| ' + ' | '.join(_fmt(v) for v in row) + ' |' for row in body]
-        md += ['', f'CSV: `{stem}.csv`, JSON: `{stem}.json`', '']
-    if comparison is not None:
-        header, body = comparison.table()
-        intro = _comparison_notes(comparison)
-        parts.append(f'<h2>{COMPARISON_CAPTION}</h2><ul>' + ''.join(f'<li>{html.escape(n)}</li>' for n in intro)
-                     + '</ul><table><tr>' + ''.join(f'<th>{html.escape(h)}</th>' for h in header) + '</tr>')
-        parts.extend('<tr>' + ''.join(f'<td>{html.escape(_fmt(v))}</td>' for v in row) + '</tr>' for row in body)
-        parts.append('</table><p>CSV: comparison.csv, JSON: comparison.json</p>')
-        md += [f'## {COMPARISON_CAPTION}', ''] + [f'- {n}' for n in intro] + ['']
-        md += ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
-        md += ['| ' + ' | '.join(_fmt(v) for v in row) + ' |' for row in body]
-        md += ['', 'CSV: `comparison.csv`, JSON: `comparison.json`', '']
-    for caption, stem, png in figs:
-        parts.append(f'<h2>{html.escape(caption)}</h2><img alt="{stem}" src="data:image/png;base64,'
-                     f'{base64.b64encode(png).decode()}">')
-        md += [f'## {caption}', '', f'![{stem}]({stem}.png)', '']
-    parts.append('</body></html>')
+    page, md = _render(title, intro, summary, figs, tables, comparison, notes)
     result = AnalysisResult(directory, report, tuple(indicators), tuple(energy), tuple(transparency),
-                            comparison)
-    result.html.write_text('\n'.join(parts))
-    (report / 'report.md').write_text('\n'.join(md))
+                            comparison, summary)
+    result.html.write_text(page)
+    (report / 'report.md').write_text(md)
     return result
