@@ -7,6 +7,15 @@ from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
+from fcev_common.diagnostics import (
+    LinkHealth,
+    ReceiverCounts,
+    coupling_input_name,
+    link_health_name,
+    link_health_status,
+    receiver_status,
+    to_message,
+)
 from fcev_common.link_health import LinkMonitor
 from fcev_common.lockstep import time_to_ns
 from fcev_common.parameters import Param
@@ -70,23 +79,19 @@ class CouplingReceiver:
         self.accepted += 1
         return True
 
+    def counts(self) -> ReceiverCounts:
+        """The counters and the newest sample's delay [s], for the diagnostics."""
+        return ReceiverCounts(self.received, self.accepted, self.invalid, self.late, self.gaps,
+                              self.last_delay_ns * 1e-9)
+
     def status(self, stale_after_ns: int | None = None, now_ns: int | None = None
                ) -> DiagnosticStatus:
-        """Diagnostic status: WARN for dropped samples, ERROR when stale."""
-        level, message = DiagnosticStatus.OK, 'ok'
-        if self.invalid or self.gaps:
-            level = DiagnosticStatus.WARN
-            message = f'{self.invalid} invalid samples dropped, {self.gaps} gaps'
-        if (stale_after_ns is not None and now_ns is not None and self.last_arrival_ns >= 0
-                and now_ns - self.last_arrival_ns > stale_after_ns):
-            level, message = DiagnosticStatus.ERROR, 'no samples: link down'
-        return DiagnosticStatus(level=level, name=self.name, hardware_id='coupling',
-                                message=message, values=[
-                                    KeyValue(key=k, value=str(v)) for k, v in (
-                                        ('received', self.received), ('accepted', self.accepted),
-                                        ('invalid', self.invalid), ('late', self.late),
-                                        ('gaps', self.gaps),
-                                        ('delay_s', f'{self.last_delay_ns * 1e-9:.6f}'))])
+        """Diagnostic status (:func:`fcev_common.diagnostics.receiver_status`): WARN for
+        dropped samples, ERROR when stale."""
+        stale = (stale_after_ns is not None and now_ns is not None and self.last_arrival_ns >= 0
+                 and now_ns - self.last_arrival_ns > stale_after_ns)
+        return to_message(receiver_status(self.name, self.counts(), stale), DiagnosticStatus,
+                          KeyValue)
 
 
 def site_input_parameters(site: str) -> tuple[Param, ...]:
@@ -122,11 +127,12 @@ class SiteInput:
     def __init__(self, node: Any, stepper: Any, site: str, msg_type: type,
                  fields: Sequence[str], p: dict, profile: Any, upstream: str) -> None:
         self._node = node
-        self._link_name = f'{site}: link'
+        self._site = site
+        self._link_name = link_health_name(site)
         self._lockstep = stepper.lockstep
         self.topic = p['input_topic']
         self.raw_topic = f'/{site}/coupling/in'
-        self.input = CouplingReceiver(f'{site}: coupling input', fields)
+        self.input = CouplingReceiver(coupling_input_name(site), fields)
         self.link = self.input
         stepper.add_input(self.topic, upstream, lag=1)
         self._stepper = stepper
@@ -183,16 +189,8 @@ class SiteInput:
         if self.monitor is None:
             return out
         m = self.monitor
-        link = self.link.status()  # a new message: renaming it leaves the input's alone
-        link.name = self._link_name
-        if not m.up:
-            link.level = DiagnosticStatus.ERROR
-            link.message = (f'link down: no sample on {self.raw_topic} for more than '
-                            f'{m.timeout_ns * 1e-9:g} s; safe state')
-        link.values += [KeyValue(key=k, value=str(v)) for k, v in (
-            ('state', m.state), ('outages', m.outages),
-            ('silent_since_s', f'{m.silent_since_ns * 1e-9:.6f}'),
-            ('down_since_s', f'{m.down_since_ns * 1e-9:.6f}'),
-            ('last_arrival_s', f'{m.last_arrival_ns * 1e-9:.6f}'),
-            ('timeout_s', f'{m.timeout_ns * 1e-9:g}'), *extra)]
-        return out + [link]
+        health = LinkHealth(m.up, str(m.state), m.outages, m.silent_since_ns * 1e-9,
+                            m.down_since_ns * 1e-9, m.last_arrival_ns * 1e-9,
+                            m.timeout_ns * 1e-9, self.raw_topic)
+        link = link_health_status(self._site, self.link.counts(), health, extra)
+        return out + [to_message(link, DiagnosticStatus, KeyValue)]

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fcev_common import contract, qos
+from fcev_common.diagnostics import LinkCounts, link_status, to_message
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, time_to_ns
 from fcev_common.parameters import ConfigError, Param, declare
@@ -147,6 +148,7 @@ class _Direction:
     last_seq: int = -1
     last_delivered_stamp: int = -1
     delays_ns: deque = field(default_factory=deque)
+    reported: LinkCounts | None = None  # counts of the previous /diagnostics
     timer: object = None
     armed_ns: int | None = None
 
@@ -358,15 +360,14 @@ class DelayRelayNode(Node):
                 stats.delay_max = float(delays.max())
                 stats.delay_p99 = float(np.percentile(delays, 99))
             self._stats_pub.publish(stats)
-            level = DiagnosticStatus.OK if not d.invalid else DiagnosticStatus.WARN
-            message = ('ok' if not d.invalid else f'{d.invalid} invalid samples dropped')
-            diag.status.append(DiagnosticStatus(
-                level=level, name=f'delay_relay: {d.name}', hardware_id='link', message=message,
-                values=[KeyValue(key=k, value=str(v)) for k, v in (
-                    ('received', d.received), ('delivered', d.delivered), ('lost', d.lost),
-                    ('invalid', d.invalid), ('gaps', d.gaps), ('late', d.late),
-                    ('delay_mean_s', f'{stats.delay_mean:.6f}'),
-                    ('delay_p99_s', f'{stats.delay_p99:.6f}'))]))
+            nan = math.nan
+            counts = LinkCounts(
+                d.received, d.delivered, d.lost, d.invalid, d.gaps, d.late,
+                stats.delay_last if delays.size else nan, stats.delay_mean if delays.size else nan,
+                stats.delay_p99 if delays.size else nan)
+            status = link_status(d.name, counts, d.reported)
+            d.reported = counts
+            diag.status.append(to_message(status, DiagnosticStatus, KeyValue))
         self._diag_pub.publish(diag)
 
 
