@@ -227,9 +227,10 @@ def test_chromium_screenshot_of_the_report_is_a_png_with_content(results, chromi
         assert img.size == WINDOW
         rgb = np.asarray(img.convert('RGB'), dtype=float)
     gray = rgb.mean(axis=2)
-    # Not blank: text and figures leave a fifth of the page non-white and a wide spread of grey.
-    assert np.mean(gray < 240) > 0.2, f'mostly white ({shot})'
-    assert np.std(gray) > 40, f'almost uniform ({shot})'
+    # Not blank (a blank page gives 0 for both): the paper report's first 4000 px are about
+    # 20 % non-white with a grey spread near 50.
+    assert np.mean(gray < 240) > 0.05, f'mostly white ({shot})'
+    assert np.std(gray) > 20, f'almost uniform ({shot})'
     # The figures are there: coloured pixels (the heatmap, the curves), which text alone has not.
     saturation = rgb.max(axis=2) - rgb.min(axis=2)
     assert np.mean(saturation > 80) > 0.02, f'no coloured figure pixels ({shot})'
