@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Fixed-layout CDR messages in bulk, and the MCAP record opcodes.
 
 Both the offline engine's bag writer and the analysis reader handle messages whose fields

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Statistics of one direction of the link from its schedule (``fcev_msgs/LinkStatistics``).
 
 The offline engine knows the whole arrival schedule of a direction
@@ -26,10 +27,10 @@ import numpy as np
 
 from .link import LOST_NS, delivery_order
 
-__all__ = ["DELAY_KEYS", "link_statistics"]
+__all__ = ['DELAY_KEYS', 'link_statistics']
 
 #: Delay statistics of :func:`link_statistics` [s].
-DELAY_KEYS = ("delay_last", "delay_mean", "delay_min", "delay_max", "delay_p99")
+DELAY_KEYS = ('delay_last', 'delay_mean', 'delay_min', 'delay_max', 'delay_p99')
 
 
 def link_statistics(arrival_ns: np.ndarray, dt_ns: int,
@@ -58,7 +59,7 @@ def link_statistics(arrival_ns: np.ndarray, dt_ns: int,
     order = delivery_order(arrival)
     arrived = arrival[order]
     delay_s = (arrived - order * np.int64(dt_ns)) * 1e-9
-    count = np.searchsorted(arrived, times, side="right")
+    count = np.searchsorted(arrived, times, side='right')
     received = np.minimum(n, times // dt_ns + 1)
     lost = np.concatenate(([0], np.cumsum(lost_mask)))[received]
     suffix_min = np.minimum.accumulate(np.where(lost_mask, LOST_NS, arrival)[::-1])[::-1]
@@ -72,11 +73,11 @@ def link_statistics(arrival_ns: np.ndarray, dt_ns: int,
     else:
         stats = {key: np.full(times.size, np.nan) for key in DELAY_KEYS}
     return {
-        "received": received.astype(np.int64),
-        "delivered": count.astype(np.int64),
-        "lost": lost.astype(np.int64),
-        "gaps": gaps.astype(np.int64),
-        "late": late.astype(np.int64),
+        'received': received.astype(np.int64),
+        'delivered': count.astype(np.int64),
+        'lost': lost.astype(np.int64),
+        'gaps': gaps.astype(np.int64),
+        'late': late.astype(np.int64),
         **stats,
     }
 
@@ -88,18 +89,18 @@ def _delays(delay_s: np.ndarray, arrived: np.ndarray, count: np.ndarray,
     low = np.concatenate(([np.nan], np.minimum.accumulate(delay_s)))
     high = np.concatenate(([np.nan], np.maximum.accumulate(delay_s)))
     last = np.concatenate(([np.nan], delay_s))
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid='ignore', divide='ignore'):
         mean = np.where(count > 0, cum[count] / np.maximum(count, 1), np.nan)
-    window = np.searchsorted(times, arrived, side="left")  # report time that first includes it
+    window = np.searchsorted(times, arrived, side='left')  # report time that first includes it
     valid = window < times.size
     sort = np.lexsort((delay_s[valid], window[valid]))
     w_sorted = window[valid][sort]
     d_sorted = delay_s[valid][sort]
-    starts = np.searchsorted(w_sorted, np.arange(times.size), side="left")
-    stops = np.searchsorted(w_sorted, np.arange(times.size), side="right")
+    starts = np.searchsorted(w_sorted, np.arange(times.size), side='left')
+    stops = np.searchsorted(w_sorted, np.arange(times.size), side='right')
     sizes = stops - starts
     rank = starts + np.ceil(0.99 * sizes).astype(np.int64) - 1
     picked = d_sorted[np.clip(rank, 0, max(d_sorted.size - 1, 0))] if d_sorted.size else np.nan
     p99 = np.where(sizes > 0, picked, np.nan)
-    return {"delay_last": last[count], "delay_mean": mean, "delay_min": low[count],
-            "delay_max": high[count], "delay_p99": p99}
+    return {'delay_last': last[count], 'delay_mean': mean, 'delay_min': low[count],
+            'delay_max': high[count], 'delay_p99': p99}

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Local copies of the remote site's kernel for the model-based compensator.
 
 Compensator ``model_based`` (:mod:`fcev_observer.compensators`) corrects a local model of
@@ -34,20 +35,20 @@ from fcev_site1.site import NO1, Y1_SOURCE_POWER, Y1_TORQUE_DEMAND, site1_step
 from fcev_site2.site import NO2, OUT_POWER_REQUEST, OUT_VEHICLE_SPEED, site2_step
 
 __all__ = [
-    "PREDICTED",
-    "CopyBuffers",
-    "ModelCopy",
-    "advance_site1_copy",
-    "advance_site2_copy",
-    "copy_buffers",
-    "extended_reference",
+    'PREDICTED',
+    'CopyBuffers',
+    'ModelCopy',
+    'advance_site1_copy',
+    'advance_site2_copy',
+    'copy_buffers',
+    'extended_reference',
 ]
 
 #: Receiving site -> output columns of its copy of the remote kernel that predict the
 #: received signals, in message order (site 1 receives vehicle speed and power request).
 PREDICTED: dict[str, tuple[int, int]] = {
-    "site1": (OUT_VEHICLE_SPEED, OUT_POWER_REQUEST),
-    "site2": (Y1_TORQUE_DEMAND, Y1_SOURCE_POWER),
+    'site1': (OUT_VEHICLE_SPEED, OUT_POWER_REQUEST),
+    'site2': (Y1_TORQUE_DEMAND, Y1_SOURCE_POWER),
 }
 _REMOTE = {d.receiver: d.sender for d in DIRECTIONS}
 
@@ -91,9 +92,9 @@ def copy_buffers(site: str, remote_params: Any, m: int) -> CopyBuffers:
         Number of copies.
     """
     if site not in _REMOTE:
-        msg = f"site = {site!r}: must be one of {sorted(_REMOTE)} [-]"
+        msg = f'site = {site!r}: must be one of {sorted(_REMOTE)} [-]'
         raise ValueError(msg)
-    n_out = NO2 if site == "site1" else NO1
+    n_out = NO2 if site == 'site1' else NO1
     return CopyBuffers(
         state=remote_params.initial_state(max(1, m))[:m].copy(),
         out=np.zeros((m, n_out)),
@@ -148,8 +149,8 @@ class ModelCopy:
 
     def __init__(self, site: str, remote_params: Any, dt_s: float,
                  v_grid: np.ndarray | None = None) -> None:
-        if site == "site2" and v_grid is None:
-            msg = "v_grid = None: a copy of site 1 needs the reference speed [m/s]"
+        if site == 'site2' and v_grid is None:
+            msg = 'v_grid = None: a copy of site 1 needs the reference speed [m/s]'
             raise ValueError(msg)
         self.site = site  # copy_buffers checks the name
         self._dt = float(dt_s)
@@ -177,7 +178,7 @@ class ModelCopy:
         """
         c = self._buffers
         c.u1[0], c.u2[0] = u1, u2
-        if self.site == "site1":
+        if self.site == 'site1':
             advance_site2_copy(self._kernel, c, self._dt)
         else:
             advance_site1_copy(self._kernel, c, self._v_ref, k, self._dt)

@@ -24,7 +24,7 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fcev_common import qos
 from fcev_common.contract import COMPENSATOR_KINDS
-from fcev_common.diagnostics import ObserverCounts, observer_status, to_message
+from fcev_common.diagnostics import observer_counts, observer_status, to_message
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time, time_to_ns
 from fcev_common.parameters import ConfigError, Param, declare
@@ -212,13 +212,7 @@ class ObserverNode(Node):
             msg.header.stamp = now
             self._pub_status.publish(msg)
         # one /diagnostics status for the site's compensators (fcev_common.diagnostics)
-        statuses = [comp.status() for comp in self._comps]
-        counts = ObserverCounts(
-            compensator=statuses[0]['compensator'], signals=tuple(self._fields),
-            gain_per_s=statuses[0]['gain'], delay_s=statuses[0]['delay'],
-            stable=all(s['stable'] for s in statuses),
-            samples=min(s['samples'] for s in statuses), late=max(s['late'] for s in statuses),
-            invalid=max(s['invalid'] for s in statuses), gaps=self._gaps)
+        counts = observer_counts([comp.status() for comp in self._comps], self._fields, self._gaps)
         diag.status.append(to_message(observer_status(self._site, counts), DiagnosticStatus,
                                       KeyValue))
         self._pub_diag.publish(diag)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Offline co-simulation engine: both sites, the link and the compensators in one loop.
 
 The engine couples the site-1 kernel (driver, ECU, fuel cell, battery), the link of each
@@ -57,22 +58,22 @@ from .runner import EVENTS, Progress, run_experiment
 from .simulate import EngineResult, balance_errors, reference_speed, simulate
 
 __all__ = [
-    "BAG_TOPICS",
-    "COMPENSATED_SIGNALS",
-    "COMPENSATOR_STATUS",
-    "EVENTS",
-    "TOTALS",
-    "EngineResult",
-    "Progress",
-    "balance_errors",
-    "engine_loop",
-    "manifest_entry",
-    "read_manifest",
-    "reference_speed",
-    "run_experiment",
-    "run_summary",
-    "simulate",
-    "summary_rows",
-    "write_bag",
-    "write_manifest",
+    'BAG_TOPICS',
+    'COMPENSATED_SIGNALS',
+    'COMPENSATOR_STATUS',
+    'EVENTS',
+    'TOTALS',
+    'EngineResult',
+    'Progress',
+    'balance_errors',
+    'engine_loop',
+    'manifest_entry',
+    'read_manifest',
+    'reference_speed',
+    'run_experiment',
+    'run_summary',
+    'simulate',
+    'summary_rows',
+    'write_bag',
+    'write_manifest',
 ]

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The bag of one run of an engine result: every topic of ``docs/design.md``, "Bag layout".
 
 The fixed-layout topics are serialized in bulk (:class:`fcev_bringup.bagwriter.FixedLayout`)
@@ -21,18 +22,25 @@ from fcev_common.contract import (
     DIRECTION_NAMES,
     DIRECTIONS,
     LINK_STATISTICS_TOPIC,
+    OBSERVER_STATUS_TYPE,
+    site_topics,
 )
+from fcev_common.diagnostics import (
+    LinkCounts,
+    ObserverCounts,
+    Status,
+    link_status,
+    observer_status,
+    to_message,
+)
+from fcev_common.estop import STATUS_RUNNING
 from fcev_observer.link_statistics import DELAY_KEYS, link_statistics
+from fcev_observer.stability import STABLE_PRODUCT_MAX, is_stable
 from fcev_site1.site import SITE1_OUTPUTS, battery_state_fields
 from fcev_site2.site import SITE2_OUTPUTS
 
 from ..bagwriter import BagWriter, FixedLayout, fcev_typestore
 from .loop import (
-    C_POWER_REQUEST,
-    C_SOURCE_POWER,
-    C_SPEED,
-    C_TORQUE,
-    COMPENSATED_SIGNALS,
     CS_DELAY,
     CS_GAIN,
     CS_INVALID,
@@ -44,15 +52,15 @@ if TYPE_CHECKING:
     from ..experiment import RunConfig
     from .simulate import EngineResult
 
-__all__ = ["BAG_TOPICS", "write_bag"]
+__all__ = ['BAG_TOPICS', 'diagnostic_statuses', 'write_bag']
 
 # BAG_TOPICS (fcev_common.contract) is the bag layout; this module writes every topic of it
 # that the offline engine has data for.
 
 
 _BATTERY_CONSTANTS = {
-    "present": True,
-    "location": "site1",
+    'present': True,
+    'location': 'site1',
 }
 _NS_PER_S = 1_000_000_000
 
@@ -67,21 +75,31 @@ class _Layouts:
         ts = self.typestore
         # the coupling samples of each direction (contract order)
         self.coupling = tuple(FixedLayout(ts, d.message_type) for d in DIRECTIONS)
-        self.fuel_cell = FixedLayout(ts, "fcev_msgs/msg/FuelCellState")
-        self.battery = FixedLayout(ts, "sensor_msgs/msg/BatteryState", _BATTERY_CONSTANTS)
-        self.battery_power = FixedLayout(ts, "fcev_msgs/msg/BatteryPower")
-        self.driver = FixedLayout(ts, "fcev_msgs/msg/DriverState")
-        self.motor = FixedLayout(ts, "fcev_msgs/msg/MotorState")
-        self.vehicle = FixedLayout(ts, "fcev_msgs/msg/VehicleState")
+        self.fuel_cell = FixedLayout(ts, 'fcev_msgs/msg/FuelCellState')
+        self.battery = FixedLayout(ts, 'sensor_msgs/msg/BatteryState', _BATTERY_CONSTANTS)
+        self.battery_power = FixedLayout(ts, 'fcev_msgs/msg/BatteryPower')
+        self.driver = FixedLayout(ts, 'fcev_msgs/msg/DriverState')
+        self.motor = FixedLayout(ts, 'fcev_msgs/msg/MotorState')
+        self.vehicle = FixedLayout(ts, 'fcev_msgs/msg/VehicleState')
         # both direction names have 14 characters: one layout serves both (patched per row)
-        self.link = FixedLayout(ts, "fcev_msgs/msg/LinkStatistics",
-                                {"direction": DIRECTION_NAMES[0]})
+        self.link = FixedLayout(ts, 'fcev_msgs/msg/LinkStatistics',
+                                {'direction': DIRECTION_NAMES[0]})
+        self._observer_status: dict[tuple[str, str], FixedLayout] = {}
 
     @classmethod
     def get(cls) -> _Layouts:
         if cls._instance is None:
             cls._instance = cls()
         return cls._instance
+
+    def observer_status(self, compensator: str, signal: str) -> FixedLayout:
+        """Layout of ``fcev_msgs/ObserverStatus`` for one compensator kind and signal
+        (both strings constant per layout)."""
+        key = (compensator, signal)
+        if key not in self._observer_status:
+            self._observer_status[key] = FixedLayout(self.typestore, OBSERVER_STATUS_TYPE, {
+                'compensator': compensator, 'signal': signal})
+        return self._observer_status[key]
 
 
 def _coupling_in(layout: Any, fields: Sequence[str], stamps_every: int, dt_ns: int,
@@ -95,80 +113,103 @@ def _coupling_in(layout: Any, fields: Sequence[str], stamps_every: int, dt_ns: i
     a = arrival[j]
     keep = a <= (values.shape[0] - 1) * dt_ns
     j, a = j[keep], a[keep]
-    order = np.argsort(a, kind="stable")
+    order = np.argsort(a, kind='stable')
     j, a = j[order], a[order]
-    data = {"header.stamp": j * dt_ns, "seq": j.astype(np.uint64)}
+    data = {'header.stamp': j * dt_ns, 'seq': j.astype(np.uint64), 'status': STATUS_RUNNING}
     for c, name in enumerate(fields):
         data[name] = values[j, c]
     return a, layout.serialize(j.size, data)
 
 
-def _diagnostics(ts: Any, run: RunConfig, times_ns: np.ndarray, stats: Sequence[dict[str, np.ndarray]],
-                 status: np.ndarray) -> list[bytes]:
-    """``diagnostic_msgs/DiagnosticArray`` messages: link and observer health."""
-    types = ts.types
-    array_t = types["diagnostic_msgs/msg/DiagnosticArray"]
-    status_t = types["diagnostic_msgs/msg/DiagnosticStatus"]
-    kv_t = types["diagnostic_msgs/msg/KeyValue"]
-    header_t = types["std_msgs/msg/Header"]
-    time_t = types["builtin_interfaces/msg/Time"]
+def diagnostic_statuses(run: RunConfig, stats: Sequence[dict[str, np.ndarray]],
+                        status: np.ndarray) -> list[list[Status]]:
+    """The ``/diagnostics`` statuses of a run at every report time (:mod:`fcev_common.diagnostics`).
+
+    Parameters
+    ----------
+    run : RunConfig
+        The run (its compensator kind).
+    stats : sequence of dict
+        :func:`~fcev_observer.link_statistics.link_statistics` of both directions at the
+        report times.
+    status : numpy.ndarray
+        Compensator status of the run ``(n_diag, 4, 5)``, columns ``COMPENSATOR_STATUS``.
+
+    Returns
+    -------
+    list of list of Status
+        Per report time: the link of each direction, then the observer of each receiving
+        site (site 2, site 1), as the delay relay and the observer nodes report them.
+    """
     kind = run.compensator.kind
-    out: list[bytes] = []
-    prev_lost = [0, 0]
-    prev_delivered = [0, 0]
-    for i, t in enumerate(times_ns.tolist()):
+    previous: list[LinkCounts | None] = [None, None]
+    out = []
+    for i in range(status.shape[0]):
         statuses = []
         for d, direction in enumerate(DIRECTION_NAMES):
             st = stats[d]
-            lost = int(st["lost"][i])
-            delivered = int(st["delivered"][i])
-            new_lost = lost - prev_lost[d]
-            new_delivered = delivered - prev_delivered[d]
-            prev_lost[d], prev_delivered[d] = lost, delivered
-            delay = float(st["delay_mean"][i])
-            if i > 0 and new_delivered == 0:
-                level, message = 1, "no sample delivered in the last period"
-            elif new_lost > 0:
-                level, message = 1, f"{new_lost} sample(s) lost in the last period"
-            else:
-                level, message = 0, f"mean delay {delay:.3f} s" if math.isfinite(delay) else "waiting for samples"
-            values = [
-                kv_t(key="delay_last_s", value=f"{float(st['delay_last'][i]):.6f}"),
-                kv_t(key="delay_mean_s", value=f"{delay:.6f}"),
-                kv_t(key="delivered", value=str(delivered)),
-                kv_t(key="lost", value=str(lost)),
-                kv_t(key="gaps", value=str(int(st["gaps"][i]))),
-                kv_t(key="late", value=str(int(st["late"][i]))),
-            ]
-            statuses.append(status_t(level=level, name=f"fcev/link/{direction}", message=message,
-                                     hardware_id="fcev_offline_engine", values=values))
-        for site, cols in (("site2", (C_TORQUE, C_SOURCE_POWER)), ("site1", (C_SPEED, C_POWER_REQUEST))):
-            gain = float(status[i, cols[0], CS_GAIN])
-            delay = float(status[i, cols[0], CS_DELAY])
-            product = gain * delay if math.isfinite(delay) else float("nan")
-            stable = kind != "sliding" or not math.isfinite(product) or 0.0 < product < math.pi / 2
-            level = 0 if stable else 1
-            message = (f"{kind}, gain {gain:.4g} 1/s, delay {delay:.3f} s" if kind == "sliding"
-                       else f"{kind}, delay {delay:.3f} s")
-            if not stable:
-                message += ": gain*delay outside (0, pi/2)"
-            values = [
-                kv_t(key="compensator", value=kind),
-                kv_t(key="signals", value=",".join(COMPENSATED_SIGNALS[c][1] for c in cols)),
-                kv_t(key="gain_per_s", value=f"{gain:.6g}"),
-                kv_t(key="delay_s", value=f"{delay:.6f}"),
-                kv_t(key="gain_delay_product", value=f"{product:.6g}"),
-                kv_t(key="stable", value="true" if stable else "false"),
-                kv_t(key="samples", value=str(int(status[i, cols[0], CS_SAMPLES]))),
-                kv_t(key="late", value=str(int(status[i, cols[0], CS_LATE]))),
-                kv_t(key="invalid", value=str(int(status[i, cols[0], CS_INVALID]))),
-            ]
-            statuses.append(status_t(level=level, name=f"fcev/observer/{site}", message=message,
-                                     hardware_id="fcev_offline_engine", values=values))
-        msg = array_t(header=header_t(stamp=time_t(sec=t // _NS_PER_S, nanosec=t % _NS_PER_S), frame_id=""),
-                      status=statuses)
-        out.append(bytes(ts.serialize_cdr(msg, "diagnostic_msgs/msg/DiagnosticArray")))
+            now = LinkCounts(
+                received=int(st['received'][i]), delivered=int(st['delivered'][i]),
+                lost=int(st['lost'][i]), invalid=0, gaps=int(st['gaps'][i]),
+                late=int(st['late'][i]), delay_last_s=float(st['delay_last'][i]),
+                delay_mean_s=float(st['delay_mean'][i]), delay_p99_s=float(st['delay_p99'][i]))
+            statuses.append(link_status(direction, now, previous[d]))
+            previous[d] = now
+        for d, direction in enumerate(DIRECTIONS):  # the observer of the receiving site
+            rows = status[i, 2 * d : 2 * d + 2]
+            gain, delay = float(rows[0, CS_GAIN]), float(rows[0, CS_DELAY])
+            measured = math.isfinite(delay) and delay > 0.0
+            stable = kind != 'sliding' or not measured or is_stable(gain, delay)
+            counts = ObserverCounts(
+                compensator=kind, signals=direction.fields, gain_per_s=gain, delay_s=delay,
+                stable=stable, samples=int(rows[:, CS_SAMPLES].min()),
+                late=int(rows[:, CS_LATE].max()), invalid=int(rows[:, CS_INVALID].max()),
+                gaps=int(stats[d]['gaps'][i]))
+            statuses.append(observer_status(direction.receiver, counts))
+        out.append(statuses)
     return out
+
+
+def _diagnostics(ts: Any, times_ns: np.ndarray,
+                 statuses: Sequence[Sequence[Status]]) -> list[bytes]:
+    """``diagnostic_msgs/DiagnosticArray`` messages of the statuses at the report times."""
+    types = ts.types
+    array_t = types['diagnostic_msgs/msg/DiagnosticArray']
+    status_t = types['diagnostic_msgs/msg/DiagnosticStatus']
+    kv_t = types['diagnostic_msgs/msg/KeyValue']
+    header_t = types['std_msgs/msg/Header']
+    time_t = types['builtin_interfaces/msg/Time']
+    out: list[bytes] = []
+    for t, row in zip(times_ns.tolist(), statuses):
+        stamp = time_t(sec=t // _NS_PER_S, nanosec=t % _NS_PER_S)
+        msg = array_t(header=header_t(stamp=stamp, frame_id=''),
+                      status=[to_message(st, status_t, kv_t) for st in row])
+        out.append(bytes(ts.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray')))
+    return out
+
+
+def _observer_status_rows(lay: _Layouts, kind: str, fields: Sequence[str], status: np.ndarray,
+                          gaps: np.ndarray, t_diag: np.ndarray) -> list[bytes]:
+    """``…/observer/status`` payloads of one receiving site: one message per received
+    signal (``fields``, in order) at every report time, as the observer node publishes.
+
+    ``status`` is the site's compensator status ``(n_diag, len(fields), 5)`` (columns
+    ``COMPENSATOR_STATUS``), ``gaps`` the sequence gaps of its link at the report times.
+    """
+    columns = []
+    for c, signal in enumerate(fields):
+        rows = status[:, c]
+        gain, delay = rows[:, CS_GAIN], rows[:, CS_DELAY]
+        measured = np.isfinite(delay) & (delay > 0.0)
+        product = np.where(np.isfinite(delay), gain * delay, 0.0)
+        delay = np.where(np.isfinite(delay), delay, 0.0)  # 0 before the first sample
+        stable = (np.ones(delay.shape, dtype=bool) if kind != 'sliding'
+                  else ~measured | ((product > 0.0) & (product < STABLE_PRODUCT_MAX)))
+        columns.append(lay.observer_status(kind, signal).serialize(t_diag.size, {
+            'header.stamp': t_diag, 'gain': gain, 'delay': delay, 'gain_delay_product': product, 'stable': stable,
+            'samples': rows[:, CS_SAMPLES], 'gaps': gaps,
+            'late': rows[:, CS_LATE], 'invalid': rows[:, CS_INVALID]}))
+    return [payload[i].tobytes() for i in range(t_diag.size) for payload in columns]
 
 
 def _link_rows(lay: _Layouts, stats: Sequence[dict[str, np.ndarray]],
@@ -179,8 +220,8 @@ def _link_rows(lay: _Layouts, stats: Sequence[dict[str, np.ndarray]],
     rows = []
     for direction, st in zip(DIRECTION_NAMES, stats):
         payload = lay.link.serialize(n_diag, {
-            "header.stamp": t_diag, "received": st["received"], "delivered": st["delivered"],
-            "lost": st["lost"], "invalid": 0, "gaps": st["gaps"], "late": st["late"],
+            'header.stamp': t_diag, 'received': st['received'], 'delivered': st['delivered'],
+            'lost': st['lost'], 'invalid': 0, 'gaps': st['gaps'], 'late': st['late'],
             **{key: st[key] for key in DELAY_KEYS}})
         name = np.frombuffer(direction.encode(), dtype=np.uint8)
         payload[:, offset : offset + len(direction)] = name
@@ -240,16 +281,17 @@ def write_bag(
             progress(done, len(BAG_TOPICS))
 
     custom = {
-        "fcev.engine": "offline",
-        "fcev.run_id": run.id,
-        "fcev.compensator": run.compensator.kind,
-        "fcev.step_s": repr(result.dt_s),
+        'fcev.engine': 'offline',
+        'fcev.run_id': run.id,
+        'fcev.compensator': run.compensator.kind,
+        'fcev.step_s': repr(result.dt_s),
     }
     with BagWriter(Path(path), lay.typestore, custom_data=custom) as bag:
         for topic, msgtype in BAG_TOPICS:
             bag.add_topic(topic, msgtype)
-        stamp = {"header.stamp": t_rec, "seq": seq}
-        est_stamp = {"header.stamp": t_rec[1:], "seq": seq[1:]}
+        # offline there is no e-stop and no outage: every coupling sample says running
+        stamp = {'header.stamp': t_rec, 'seq': seq, 'status': STATUS_RUNNING}
+        est_stamp = {'header.stamp': t_rec[1:], 'seq': seq[1:], 'status': STATUS_RUNNING}
         outputs = ((y1, SITE1_OUTPUTS), (y2, SITE2_OUTPUTS))
         sent = (result.coupling12[index], result.coupling21[index])
         arrival = (result.arrival12[index], result.arrival21[index])
@@ -265,42 +307,51 @@ def write_bag(
             bag.write_fixed(direction.topic_estimate, t_rec[1:] - dt_ns, layout.serialize(n - 1, {
                 **est_stamp, **{f: est[1:, 2 * d + i] for i, f in enumerate(fields)}}))
             tick()
-        header = {"header.stamp": t_rec}
-        bag.write_fixed("/site1/fuel_cell/state", t_rec, lay.fuel_cell.serialize(n, {
-            **header, "stack_voltage": col1["fc_voltage"], "current": col1["fc_current"],
-            "power": col1["fc_power"], "power_command": col1["fc_power_command"],
-            "h2_mass_flow": col1["h2_mass_flow"], "h2_consumed": col1["h2_consumed"],
-            "efficiency": col1["fc_efficiency"]}))
+        header = {'header.stamp': t_rec}
+        bag.write_fixed('/site1/fuel_cell/state', t_rec, lay.fuel_cell.serialize(n, {
+            **header, 'stack_voltage': col1['fc_voltage'], 'current': col1['fc_current'],
+            'power': col1['fc_power'], 'power_command': col1['fc_power_command'],
+            'h2_mass_flow': col1['h2_mass_flow'], 'h2_consumed': col1['h2_consumed'],
+            'efficiency': col1['fc_efficiency']}))
         tick()
         battery = battery_state_fields(result.site1_params, col1)
-        bag.write_fixed("/site1/battery/state", t_rec, lay.battery.serialize(n, {
+        bag.write_fixed('/site1/battery/state', t_rec, lay.battery.serialize(n, {
             **header, **{k: np.broadcast_to(v, (n,)) for k, v in battery.items()}}))
         tick()
-        bag.write_fixed("/site1/battery/power", t_rec, lay.battery_power.serialize(n, {
-            **header, "power": col1["bat_power"], "current": col1["bat_current"],
-            "temperature": col1["bat_temperature"]}))
+        bag.write_fixed('/site1/battery/power', t_rec, lay.battery_power.serialize(n, {
+            **header, 'power': col1['bat_power'], 'current': col1['bat_current'],
+            'temperature': col1['bat_temperature']}))
         tick()
-        bag.write_fixed("/site1/driver/state", t_rec, lay.driver.serialize(n, {
-            **header, "reference_speed": col1["reference_speed"],
-            "torque_demand": col1["torque_demand"],
-            "feedback_speed": col1["feedback_speed"]}))
+        bag.write_fixed('/site1/driver/state', t_rec, lay.driver.serialize(n, {
+            **header, 'reference_speed': col1['reference_speed'],
+            'torque_demand': col1['torque_demand'],
+            'feedback_speed': col1['feedback_speed']}))
         tick()
-        bag.write_fixed("/site2/motor/state", t_rec, lay.motor.serialize(n, {
-            **header, "torque": col2["motor_torque"], "speed": col2["motor_speed"],
-            "electrical_power": col2["motor_electrical_power"],
-            "efficiency": col2["motor_efficiency"],
-            "supply_power": col2["supply_power"], "bus_energy_error": col2["bus_energy_error"]}))
+        bag.write_fixed('/site2/motor/state', t_rec, lay.motor.serialize(n, {
+            **header, 'torque': col2['motor_torque'], 'speed': col2['motor_speed'],
+            'electrical_power': col2['motor_electrical_power'],
+            'efficiency': col2['motor_efficiency'],
+            'supply_power': col2['supply_power'], 'bus_energy_error': col2['bus_energy_error']}))
         tick()
-        bag.write_fixed("/site2/vehicle/state", t_rec, lay.vehicle.serialize(n, {
-            **header, "speed": col2["vehicle_speed"], "acceleration": col2["acceleration"],
-            "distance": col2["distance"], "brake_force": col2["brake_force"]}))
+        bag.write_fixed('/site2/vehicle/state', t_rec, lay.vehicle.serialize(n, {
+            **header, 'speed': col2['vehicle_speed'], 'acceleration': col2['acceleration'],
+            'distance': col2['distance'], 'brake_force': col2['brake_force']}))
         tick()
         stats = [link_statistics(result.arrival12[index], dt_ns, t_diag),
                  link_statistics(result.arrival21[index], dt_ns, t_diag)]
         bag.write_fixed(LINK_STATISTICS_TOPIC, np.repeat(t_diag, 2), _link_rows(lay, stats, t_diag))
         tick()
+        statuses = diagnostic_statuses(run, stats, result.status[index])
         bag.write_serialized(DIAGNOSTICS_TOPIC, t_diag,
-                             _diagnostics(lay.typestore, run, t_diag, stats, result.status[index]))
+                             _diagnostics(lay.typestore, t_diag, statuses))
         tick()
+        for d, direction in enumerate(DIRECTIONS):  # the observer of the receiving site
+            bag.write_serialized(
+                site_topics(direction.receiver).observer_status,
+                np.repeat(t_diag, len(direction.fields)),
+                _observer_status_rows(lay, run.compensator.kind, direction.fields,
+                                      result.status[index][:, 2 * d : 2 * d + 2],
+                                      stats[d]['gaps'], t_diag))
+            tick()
     if progress is not None and done < len(BAG_TOPICS):  # contract topics the engine does not fill
         progress(len(BAG_TOPICS), len(BAG_TOPICS))

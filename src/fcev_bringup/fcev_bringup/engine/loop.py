@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The engine's compiled time loop and the buffers it works on, one NamedTuple per concern.
 
 :func:`engine_loop` advances a batch of ``B`` coupled runs by whole steps. Its arrays are
@@ -40,17 +41,17 @@ from fcev_site1.site import (
 from fcev_site2.site import OUT_POWER_REQUEST, OUT_VEHICLE_SPEED, site2_step
 
 __all__ = [
-    "COMPENSATED_SIGNALS",
-    "COMPENSATOR_STATUS",
-    "N_KERNEL_PARAMS",
-    "TOTALS",
-    "Compensation",
-    "Copies",
-    "Links",
-    "Recording",
-    "Sites",
-    "engine_loop",
-    "kernel_row",
+    'COMPENSATED_SIGNALS',
+    'COMPENSATOR_STATUS',
+    'N_KERNEL_PARAMS',
+    'TOTALS',
+    'Compensation',
+    'Copies',
+    'Links',
+    'Recording',
+    'Sites',
+    'engine_loop',
+    'kernel_row',
 ]
 
 #: Received signals, one compensator each: (receiving site, name), direction by direction
@@ -62,19 +63,19 @@ C_TORQUE, C_SOURCE_POWER, C_SPEED, C_POWER_REQUEST = range(4)
 N_SIGNALS = len(COMPENSATED_SIGNALS)
 
 #: Compensator status recorded every diagnostics period, per signal.
-COMPENSATOR_STATUS: tuple[str, ...] = ("gain", "delay", "samples", "late", "invalid")
+COMPENSATOR_STATUS: tuple[str, ...] = ('gain', 'delay', 'samples', 'late', 'invalid')
 (CS_GAIN, CS_DELAY, CS_SAMPLES, CS_LATE, CS_INVALID) = range(5)
 N_STATUS = len(COMPENSATOR_STATUS)
 
 #: Integrals over the whole run at full resolution (rectangle rule, sum of ``x_k dt``).
 TOTALS: tuple[str, ...] = (
-    "fc_charge",          # ∫ I_fc dt [C]
-    "fc_energy",          # ∫ P_fc dt [J]
-    "battery_energy",     # ∫ P_bat dt [J], + discharged
-    "requested_energy",   # ∫ p_req dt as used by site 1's ECU [J]
-    "source_energy",      # ∫ p_ist dt [J]
-    "unserved_energy",    # ∫ (p_req - p_ist) dt [J]
-    "requested_abs",      # ∫ |p_req| dt [J]
+    'fc_charge',          # ∫ I_fc dt [C]
+    'fc_energy',          # ∫ P_fc dt [J]
+    'battery_energy',     # ∫ P_bat dt [J], + discharged
+    'requested_energy',   # ∫ p_req dt as used by site 1's ECU [J]
+    'source_energy',      # ∫ p_ist dt [J]
+    'unserved_energy',    # ∫ (p_req - p_ist) dt [J]
+    'requested_abs',      # ∫ |p_req| dt [J]
 )
 (T_FC_CHARGE, T_FC_ENERGY, T_BAT_ENERGY, T_REQUESTED, T_SOURCE, T_UNSERVED,
  T_REQUESTED_ABS) = range(7)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The results directory's ``manifest.json``: run entries, headline numbers, summary table.
 
 Both engines (offline and the live graph, :mod:`fcev_bringup.graph`) write one entry per
@@ -19,12 +20,12 @@ if TYPE_CHECKING:
     from ..experiment import Experiment, RunConfig
 
 __all__ = [
-    "jsonable",
-    "manifest_entry",
-    "read_manifest",
-    "run_summary",
-    "summary_rows",
-    "write_manifest",
+    'jsonable',
+    'manifest_entry',
+    'read_manifest',
+    'run_summary',
+    'summary_rows',
+    'write_manifest',
 ]
 
 
@@ -40,13 +41,13 @@ def run_summary(result: EngineResult, index: int) -> dict[str, Any]:
     """
     errors = balance_errors(result)
     return {
-        "distance_m": float(result.final("site2.distance")[index]),
-        "h2_consumed_g": float(result.final("site1.h2_consumed")[index] * 1e3),
-        "fc_energy_kj": float(result.total("fc_energy")[index] / 1e3),
-        "battery_energy_kj": float(result.total("battery_energy")[index] / 1e3),
-        "final_soc": float(result.final("site1.soc")[index]),
-        "simulated_s": result.n_steps * result.dt_s,
-        "balance": {key: float(value[index]) for key, value in errors.items()},
+        'distance_m': float(result.final('site2.distance')[index]),
+        'h2_consumed_g': float(result.final('site1.h2_consumed')[index] * 1e3),
+        'fc_energy_kj': float(result.total('fc_energy')[index] / 1e3),
+        'battery_energy_kj': float(result.total('battery_energy')[index] / 1e3),
+        'final_soc': float(result.final('site1.soc')[index]),
+        'simulated_s': result.n_steps * result.dt_s,
+        'balance': {key: float(value[index]) for key, value in errors.items()},
     }
 
 
@@ -72,17 +73,17 @@ def manifest_entry(experiment: Experiment, run: RunConfig, wall_time_s: float,
         path), ``wall_time_s``, ``config`` (the resolved configuration) and ``summary``.
     """
     entry = {
-        "id": run.id,
-        "delay_s": run.delay_s,
-        "compensator": run.compensator.kind,
-        "lambda": run.compensator.lambda_per_s,
-        "seed": run.seed,
-        "bag": f"bags/{run.id}",
-        "wall_time_s": round(float(wall_time_s), 6),
-        "config": experiment.resolved(run),
+        'id': run.id,
+        'delay_s': run.delay_s,
+        'compensator': run.compensator.kind,
+        'lambda': run.compensator.lambda_per_s,
+        'seed': run.seed,
+        'bag': f'bags/{run.id}',
+        'wall_time_s': round(float(wall_time_s), 6),
+        'config': experiment.resolved(run),
     }
     if summary is not None:
-        entry["summary"] = summary
+        entry['summary'] = summary
     return entry
 
 
@@ -94,15 +95,15 @@ def summary_rows(entries: Sequence[dict[str, Any]]) -> list[tuple[str, ...]]:
     """
     rows = []
     for e in entries:
-        s = e.get("summary", {})
+        s = e.get('summary', {})
 
-        def num(key: str, scale: float = 1.0, fmt: str = "{:.3f}", s: dict[str, Any] = s) -> str:
-            return fmt.format(s[key] * scale) if key in s else "-"
+        def num(key: str, scale: float = 1.0, fmt: str = '{:.3f}', s: dict[str, Any] = s) -> str:
+            return fmt.format(s[key] * scale) if key in s else '-'
 
         rows.append((
-            e["id"], f"{e['delay_s']['site1_to_site2']:g}", f"{e['delay_s']['site2_to_site1']:g}",
-            e["compensator"], f"{e['lambda']:g}", num("distance_m", 1e-3),
-            num("h2_consumed_g", fmt="{:.2f}"), num("final_soc", fmt="{:.4f}"),
+            e['id'], f"{e['delay_s']['site1_to_site2']:g}", f"{e['delay_s']['site2_to_site1']:g}",
+            e['compensator'], f"{e['lambda']:g}", num('distance_m', 1e-3),
+            num('h2_consumed_g', fmt='{:.2f}'), num('final_soc', fmt='{:.4f}'),
             f"{e['wall_time_s']:.2f}",
         ))
     return rows
@@ -123,20 +124,20 @@ def write_manifest(out_dir: str | os.PathLike[str], entries: Sequence[dict[str, 
     pathlib.Path
         Path of the manifest.
     """
-    path = Path(out_dir) / "manifest.json"
-    tmp = path.with_suffix(".json.tmp")
-    text = json.dumps({"runs": list(entries)}, indent=1, allow_nan=True) + "\n"
-    tmp.write_text(text, encoding="utf-8")
+    path = Path(out_dir) / 'manifest.json'
+    tmp = path.with_suffix('.json.tmp')
+    text = json.dumps({'runs': list(entries)}, indent=1, allow_nan=True) + '\n'
+    tmp.write_text(text, encoding='utf-8')
     os.replace(tmp, path)
     return path
 
 
 def read_manifest(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """Run entries of ``<out>/manifest.json`` (empty if there is none)."""
-    path = Path(out_dir) / "manifest.json"
+    path = Path(out_dir) / 'manifest.json'
     if not path.is_file():
         return []
-    return list(json.loads(path.read_text(encoding="utf-8")).get("runs", []))
+    return list(json.loads(path.read_text(encoding='utf-8')).get('runs', []))
 
 
 def jsonable(value: Any) -> Any:

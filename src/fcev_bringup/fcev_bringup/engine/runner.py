@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Running an experiment: batches, worker processes, progress events, the manifest.
 
 :func:`run_experiment` splits the runs into batches (one per worker process), simulates
@@ -26,10 +27,10 @@ from .simulate import simulate
 if TYPE_CHECKING:
     from ..experiment import Experiment, RunConfig
 
-__all__ = ["EVENTS", "Progress", "run_experiment"]
+__all__ = ['EVENTS', 'Progress', 'run_experiment']
 
 #: Events passed to the progress callback of :func:`run_experiment`.
-EVENTS = ("simulate", "bag", "done")
+EVENTS = ('simulate', 'bag', 'done')
 
 Progress = Callable[[str, str, int, int], None]
 
@@ -41,16 +42,16 @@ def _batch_runs(experiment: Experiment, runs: Sequence[RunConfig], out_dir: Path
 
     def sim_progress(done: int, total: int) -> None:
         for run_id in ids:
-            emit(("simulate", run_id, done, total))
+            emit(('simulate', run_id, done, total))
 
     result = simulate(experiment, runs, progress=sim_progress)
     share = result.simulation_wall_s / len(runs)
     for index, run in enumerate(result.runs):
         start = time.perf_counter()
-        write_bag(result, index, out_dir / "bags" / run.id,
-                  progress=lambda done, total, rid=run.id: emit(("bag", rid, done, total)))
+        write_bag(result, index, out_dir / 'bags' / run.id,
+                  progress=lambda done, total, rid=run.id: emit(('bag', rid, done, total)))
         wall = share + time.perf_counter() - start
-        emit(("done", run.id, manifest_entry(experiment, run, wall, run_summary(result, index)),
+        emit(('done', run.id, manifest_entry(experiment, run, wall, run_summary(result, index)),
               result.compile_wall_s))
 
 
@@ -68,7 +69,7 @@ def _worker(experiment: Experiment, run_ids: Sequence[str], out_dir: str) -> Non
 
 def _split(runs: Sequence[RunConfig], jobs: int) -> list[list[RunConfig]]:
     """Spread the runs over ``jobs`` batches, mixing cheap (hold) and costly runs."""
-    ranked = sorted(runs, key=lambda r: r.compensator.kind == "none")
+    ranked = sorted(runs, key=lambda r: r.compensator.kind == 'none')
     batches: list[list[RunConfig]] = [[] for _ in range(min(jobs, len(runs)))]
     for i, run in enumerate(ranked):
         batches[i % len(batches)].append(run)
@@ -132,36 +133,36 @@ def run_experiment(
     """
     out = Path(out_dir)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ParameterError("jobs", jobs, "-", "an integer >= 1")
+        raise ParameterError('jobs', jobs, '-', 'an integer >= 1')
     previous = read_manifest(out) if out.exists() else []
-    if (out / "manifest.json").exists() and not resume:
+    if (out / 'manifest.json').exists() and not resume:
         msg = f"{out / 'manifest.json'} exists: use another --out directory or --resume"
         raise ExperimentError(msg)
     order = {run.id: i for i, run in enumerate(experiment.runs)}
     entries: dict[str, dict[str, Any]] = {}
     for entry in previous:
-        run_id = entry.get("id")
-        if run_id in order and (out / entry.get("bag", "")).is_dir() \
-                and entry.get("config") == jsonable(experiment.resolved(experiment.run(run_id))):
+        run_id = entry.get('id')
+        if run_id in order and (out / entry.get('bag', '')).is_dir() \
+                and entry.get('config') == jsonable(experiment.resolved(experiment.run(run_id))):
             entries[run_id] = entry
     todo = [run for run in experiment.runs if run.id not in entries]
-    (out / "bags").mkdir(parents=True, exist_ok=True)
-    (out / "report").mkdir(exist_ok=True)
+    (out / 'bags').mkdir(parents=True, exist_ok=True)
+    (out / 'report').mkdir(exist_ok=True)
     for run in todo:
-        shutil.rmtree(out / "bags" / run.id, ignore_errors=True)
-    write_manifest(out, sorted(entries.values(), key=lambda e: order[e["id"]]))
+        shutil.rmtree(out / 'bags' / run.id, ignore_errors=True)
+    write_manifest(out, sorted(entries.values(), key=lambda e: order[e['id']]))
 
     def handle(event: tuple[Any, ...]) -> None:
         kind, run_id, done, total = event
-        if kind == "done":
+        if kind == 'done':
             entries[run_id] = done
-            write_manifest(out, sorted(entries.values(), key=lambda e: order[e["id"]]))
+            write_manifest(out, sorted(entries.values(), key=lambda e: order[e['id']]))
         if progress is not None:
             progress(kind, run_id, done, total)
 
     try:
         if not todo:
-            return sorted(entries.values(), key=lambda e: order[e["id"]])
+            return sorted(entries.values(), key=lambda e: order[e['id']])
         batches = _split(todo, jobs)
         if len(batches) == 1:
             _batch_runs(experiment, batches[0], out, handle)
@@ -170,15 +171,15 @@ def run_experiment(
     finally:
         for run in experiment.runs:
             if run.id not in entries:
-                shutil.rmtree(out / "bags" / run.id, ignore_errors=True)
-        write_manifest(out, sorted(entries.values(), key=lambda e: order[e["id"]]))
-    return sorted(entries.values(), key=lambda e: order[e["id"]])
+                shutil.rmtree(out / 'bags' / run.id, ignore_errors=True)
+        write_manifest(out, sorted(entries.values(), key=lambda e: order[e['id']]))
+    return sorted(entries.values(), key=lambda e: order[e['id']])
 
 
 def _run_pool(experiment: Experiment, batches: Sequence[Sequence[RunConfig]], out: Path,
               handle: Callable[[tuple[Any, ...]], None]) -> None:
     """One worker process (forked) per batch; their progress events go to ``handle``."""
-    ctx = multiprocessing.get_context("fork")
+    ctx = multiprocessing.get_context('fork')
     queue = ctx.Queue()
     with ProcessPoolExecutor(len(batches), mp_context=ctx, initializer=_init_worker,
                              initargs=(queue,)) as pool:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Batch set-up of the engine: link schedules, compensators, model copies; the result.
 
 :func:`simulate` builds the buffers of :mod:`fcev_bringup.engine.loop` for a batch of runs
@@ -66,14 +67,14 @@ if TYPE_CHECKING:
     from ..experiment import Experiment, RunConfig
 
 __all__ = [
-    "EngineResult",
-    "ProgressCallback",
-    "balance_errors",
-    "compensation",
-    "copies",
-    "links",
-    "reference_speed",
-    "simulate",
+    'EngineResult',
+    'ProgressCallback',
+    'balance_errors',
+    'compensation',
+    'copies',
+    'links',
+    'reference_speed',
+    'simulate',
 ]
 
 ProgressCallback = Callable[[int, int], None]
@@ -92,7 +93,7 @@ def reference_speed(experiment: Experiment) -> np.ndarray:
     cfg = experiment.cycle
     cycle = load_cycle(cfg.file if cfg.file is not None else cfg.name)
     return cycle_reference_speed(cycle, experiment.step_s, cfg.start_s, cfg.end_s,
-                                 names=("cycle.start_s", "cycle.end_s", "step_s"))
+                                 names=('cycle.start_s', 'cycle.end_s', 'step_s'))
 
 
 @dataclass
@@ -180,23 +181,23 @@ class EngineResult:
 
     def signal(self, name: str) -> np.ndarray:
         """Recorded output by name (``site1.<output>``, ``site2.<output>``), ``(B, n_rec)``."""
-        site, _, bare = name.partition(".")
-        if site == "site1" and bare in SITE1_OUTPUTS:
+        site, _, bare = name.partition('.')
+        if site == 'site1' and bare in SITE1_OUTPUTS:
             return self.site1[:, :, SITE1_OUTPUTS.index(bare)]
-        if site == "site2" and bare in SITE2_OUTPUTS:
+        if site == 'site2' and bare in SITE2_OUTPUTS:
             return self.site2[:, :, SITE2_OUTPUTS.index(bare)]
-        known = [f"site1.{n}" for n in SITE1_OUTPUTS] + [f"site2.{n}" for n in SITE2_OUTPUTS]
+        known = [f'site1.{n}' for n in SITE1_OUTPUTS] + [f'site2.{n}' for n in SITE2_OUTPUTS]
         msg = f"{name!r} is no output; outputs: {', '.join(known)}"
         raise KeyError(msg)
 
     def final(self, name: str) -> np.ndarray:
         """Final state column by name (``site1.<state>``, ``site2.<state>``), ``(B,)``."""
-        site, _, bare = name.partition(".")
-        if site == "site1" and bare in SITE1_STATE:
+        site, _, bare = name.partition('.')
+        if site == 'site1' and bare in SITE1_STATE:
             return self.site1_state[:, SITE1_STATE.index(bare)]
-        if site == "site2" and bare in SITE2_STATE:
+        if site == 'site2' and bare in SITE2_STATE:
             return self.site2_state[:, SITE2_STATE.index(bare)]
-        known = [f"site1.{n}" for n in SITE1_STATE] + [f"site2.{n}" for n in SITE2_STATE]
+        known = [f'site1.{n}' for n in SITE1_STATE] + [f'site2.{n}' for n in SITE2_STATE]
         msg = f"{name!r} is no state; states: {', '.join(known)}"
         raise KeyError(msg)
 
@@ -219,11 +220,11 @@ def balance_errors(result: EngineResult) -> dict[str, np.ndarray]:
         m_H2``. Each ``(B,)`` [-].
     """
     s2 = result.site2_state
-    source = result.total("fc_energy") + result.total("battery_energy")
+    source = result.total('fc_energy') + result.total('battery_energy')
     motor = s2[:, STATE_MOTOR_ELECTRICAL_ENERGY]
     bus = np.abs(source - motor) / np.maximum(np.abs(motor), 1e-12)
-    requested = np.maximum(result.total("requested_abs"), 1e-12)
-    unserved = np.abs(result.total("unserved_energy")) / requested
+    requested = np.maximum(result.total('requested_abs'), 1e-12)
+    unserved = np.abs(result.total('unserved_energy')) / requested
     v = s2[:, STATE_SPEED]
     k2 = result.site2_params.kernel()
     e_kin = 0.5 * k2.mass_kg * k2.rotational_mass_factor * v * v
@@ -233,9 +234,9 @@ def balance_errors(result: EngineResult) -> dict[str, np.ndarray]:
     wheel = np.abs(lhs - rhs) / np.maximum(work, 1e-12)
     h2 = result.site1_state[:, S1_H2_CONSUMED]
     h2_per_coulomb = result.site1_params.kernel().fuel_cell.h2_kg_per_coulomb
-    faraday_h2 = h2_per_coulomb * result.total("fc_charge")
+    faraday_h2 = h2_per_coulomb * result.total('fc_charge')
     faraday = np.abs(h2 - faraday_h2) / np.maximum(np.abs(h2), 1e-300)
-    return {"bus_energy": bus, "unserved": unserved, "wheel": wheel, "faraday": faraday}
+    return {'bus_energy': bus, 'unserved': unserved, 'wheel': wheel, 'faraday': faraday}
 
 
 def links(runs: Sequence[RunConfig], n_steps: int, dt_ns: int) -> Links:
@@ -262,7 +263,7 @@ def compensation(runs: Sequence[RunConfig], dt_s: float) -> Compensation:
     kernels = []
     for b, run in enumerate(runs):
         for c, (site, signal) in enumerate(COMPENSATED_SIGNALS):
-            kernel = run.compensator.observer_config(f"{site}.{signal}").kernel(dt_s)
+            kernel = run.compensator.observer_config(f'{site}.{signal}').kernel(dt_s)
             params[N_SIGNALS * b + c] = np.asarray(tuple(kernel), dtype=np.float64)
             kernels.append(kernel)
     rows = len(kernels)
@@ -279,7 +280,7 @@ def compensation(runs: Sequence[RunConfig], dt_s: float) -> Compensation:
     )
     for r, kernel in enumerate(kernels):
         comp.compensator_reset(kernel, buf, r)
-    hold = np.asarray([run.compensator.kind == "none" for run in runs], dtype=np.bool_)
+    hold = np.asarray([run.compensator.kind == 'none' for run in runs], dtype=np.bool_)
     return Compensation(hold=hold, params=params, buffers=buf,
                         estimate=np.zeros((len(runs), N_SIGNALS)))
 
@@ -290,12 +291,12 @@ def copies(runs: Sequence[RunConfig], site1_params: Any, site2_params: Any, v_re
 
     ``v_ref`` is the extended reference speed (``n_steps + 2`` values).
     """
-    mb = [b for b, run in enumerate(runs) if run.compensator.kind == "model_based"]
+    mb = [b for b, run in enumerate(runs) if run.compensator.kind == 'model_based']
     index = np.full(len(runs), -1, np.int64)
     index[mb] = np.arange(len(mb))
     out = Copies(run=np.asarray(mb, dtype=np.int64), index=index,
-                 of_site2=copy_buffers("site1", site2_params, len(mb)),
-                 of_site1=copy_buffers("site2", site1_params, len(mb)))
+                 of_site2=copy_buffers('site1', site2_params, len(mb)),
+                 of_site1=copy_buffers('site2', site1_params, len(mb)))
     if mb:  # advance the copies once with the initial (zero) inputs: state at t_1
         advance_site2_copy(site2_params.kernel(), out.of_site2, dt_s)
         advance_site1_copy(site1_params.kernel(), out.of_site1, v_ref, -1, dt_s)
@@ -316,8 +317,8 @@ def hold_status(rec: Recording, cs: Compensation, lk: Links, dt_ns: int) -> None
             for c in (2 * d, 2 * d + 1):
                 rec.status[b, :, c, CS_GAIN] = 0.0
                 rec.status[b, :, c, CS_DELAY] = age
-                rec.status[b, :, c, CS_SAMPLES] = stats["delivered"] - stats["late"]
-                rec.status[b, :, c, CS_LATE] = stats["late"]
+                rec.status[b, :, c, CS_SAMPLES] = stats['delivered'] - stats['late']
+                rec.status[b, :, c, CS_LATE] = stats['late']
                 rec.status[b, :, c, CS_INVALID] = 0.0
 
 
@@ -348,12 +349,12 @@ def simulate(
     """
     runs = tuple(experiment.runs if runs is None else runs)
     if not runs:
-        raise ParameterError("runs", [], "-", "at least one run")
+        raise ParameterError('runs', [], '-', 'at least one run')
     batch = len(runs)
     dt = experiment.step_s
     dt_ns = experiment.dt_ns
-    site1_params = load_site("site1", experiment.site1, experiment.cycle)
-    site2_params = load_site("site2", experiment.site2, experiment.cycle)
+    site1_params = load_site('site1', experiment.site1, experiment.cycle)
+    site2_params = load_site('site2', experiment.site2, experiment.cycle)
     p1 = site1_params.kernel()
     p2 = site2_params.kernel()
     v_grid = reference_speed(experiment)
