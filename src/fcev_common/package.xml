@@ -10,6 +10,10 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>fcev_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- managed nodes and the sites' e-stop input -->
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numba-pip</exec_depend>

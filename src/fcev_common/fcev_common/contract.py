@@ -31,6 +31,14 @@ __all__ = [
     'CLOCK_TOPIC',
     'COMPENSATOR_KINDS',
     'DIAGNOSTICS_TOPIC',
+Coupling status (:data:`COUPLING_STATUS`, contract version :data:`COUPLING_CONTRACT_VERSION`)
+    Every coupling sample carries the operating state of its sender in ``status``:
+    ``running``, ``safe_state`` or ``estop``, the position in the tuple being the code
+    (the ``STATUS_*`` constants of the messages). A site whose newest received sample
+    says ``estop`` enters its own safe state (``docs/design.md``, "Coupling status").
+E-stop of a site node (:data:`ESTOP_TOPIC`, :data:`ESTOP_ENGAGE`, :data:`ESTOP_RESET`)
+    Private names of the node: for ``site1``, ``/site1/estop`` (``std_msgs/msg/Bool``, true
+    latches), ``/site1/estop/engage`` and ``/site1/estop/reset`` (``std_srvs/srv/Trigger``).
     'DIRECTIONS',
     'DIRECTION_NAMES',
     'Direction',
@@ -40,10 +48,17 @@ __all__ = [
     'SITE2_COUPLING_FIELDS',
     'SITE2_TO_SITE1',
     'SITES',
+    'COUPLING_CONTRACT_VERSION',
+    'COUPLING_STATUS',
     'STATE_TOPICS',
     'SiteTopics',
     'direction',
     'received_by',
+    'ESTOP_ENGAGE',
+    'ESTOP_RESET',
+    'ESTOP_SERVICES',
+    'ESTOP_TOPIC',
+    'LIFECYCLE_TRANSITIONS',
     'sent_by',
     'site_topics',
 ]
@@ -78,6 +93,22 @@ class SiteTopics(NamedTuple):
     estimate: str
     observer_status: str
 
+
+#: Names of the coupling status codes; the index is the code in the messages' ``status``.
+COUPLING_STATUS: tuple[str, str, str] = ('running', 'safe_state', 'estop')
+#: Version of the coupling messages: 1 the values, 2 added ``status`` (last field).
+COUPLING_CONTRACT_VERSION = 2
+#: E-stop input of a site node (``std_msgs/msg/Bool``; true latches, false is ignored).
+ESTOP_TOPIC = '~/estop'
+#: Service that latches the e-stop (``std_srvs/srv/Trigger``).
+ESTOP_ENGAGE = '~/estop/engage'
+#: Service that releases a latched e-stop; refused while the link is down.
+ESTOP_RESET = '~/estop/reset'
+#: The e-stop services by action (``fcev estop ACTION``).
+ESTOP_SERVICES: dict[str, str] = {'engage': ESTOP_ENGAGE, 'reset': ESTOP_RESET}
+#: Transitions of the managed nodes, by their lifecycle_msgs labels (``fcev lifecycle``).
+LIFECYCLE_TRANSITIONS: tuple[str, ...] = ('configure', 'activate', 'deactivate', 'cleanup',
+                                          'shutdown')
 
 def site_topics(site: str) -> SiteTopics:
     """Coupling topics of ``site`` (``site1`` or ``site2``)."""

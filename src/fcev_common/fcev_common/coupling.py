@@ -38,6 +38,9 @@ class CouplingReceiver:
         Float fields of the message the site uses.
     values : list of float
         Newest accepted values, initially 0 (docs/design.md, Step and exchange semantics, 5).
+    sender_status : int
+        Coupling status (``status`` field) of the newest sample by stamp, valid or not: an
+        e-stop is honoured even from a sample whose values are dropped.
     """
 
     name: str
@@ -52,6 +55,8 @@ class CouplingReceiver:
     last_stamp_ns: int = -1
     last_delay_ns: int = 0
     last_arrival_ns: int = -1
+    sender_status: int = 0
+    status_stamp_ns: int = -1
 
     def __post_init__(self) -> None:
         if not self.values:
@@ -64,11 +69,14 @@ class CouplingReceiver:
         if self.last_seq >= 0 and msg.seq > self.last_seq + 1:
             self.gaps += msg.seq - self.last_seq - 1
         self.last_seq = max(self.last_seq, msg.seq)
+        stamp = time_to_ns(msg.header.stamp)
+        if stamp > self.status_stamp_ns:
+            self.sender_status = msg.status
+            self.status_stamp_ns = stamp
         vals = [getattr(msg, f) for f in self.fields]
         if not all(math.isfinite(v) for v in vals):
             self.invalid += 1
             return False
-        stamp = time_to_ns(msg.header.stamp)
         if stamp <= self.last_stamp_ns:
             self.late += 1
             return False
@@ -182,6 +190,13 @@ class SiteInput:
     @property
     def link_up(self) -> bool:
         return self.monitor is None or self.monitor.up
+
+    @property
+    def remote_status(self) -> int:
+        """Coupling status of the newest sample from the other site: from the remote samples
+        themselves where the node subscribes to them, else from the consumed input (an
+        observer's estimate carries the status of the newest sample it received)."""
+        return self.link.sender_status
 
     def statuses(self, extra: Sequence[tuple[str, Any]] = ()) -> list[DiagnosticStatus]:
         """Diagnostics: the consumed input, and the link (ERROR while it is down)."""

@@ -1,4 +1,9 @@
-"""Entry point of every node executable: ``--help``, clean start-up errors, clean exit."""
+"""Entry point of every node executable: ``--help``, clean start-up errors, clean exit.
+
+Managed nodes (:class:`fcev_common.managed.ManagedNode`) configure and activate
+themselves here when their ``autostart`` parameter is set; a failed transition is a
+start-up error like any other.
+"""
 from __future__ import annotations
 
 import gc
@@ -8,10 +13,11 @@ from typing import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
+from fcev_common.managed import ManagedNode
 from fcev_common.parameters import ConfigError, Param, describe
 
 __all__ = ['run_nodes']
@@ -23,9 +29,11 @@ def run_nodes(executable: str, summary: str, params: Sequence[Param],
 
     ``--help`` prints the usage and the parameters. A :class:`ConfigError` (or a
     ``ValueError`` from a model's parameter check) at start-up prints one line naming
-    the parameter and stops with exit code 2. Nodes with a ``close()`` method get it
-    called on every way out (SIGINT/Ctrl-C, SIGTERM, a node shutting the context
-    down, errors).
+    the parameter and stops with exit code 2; so does a managed node whose autostart
+    fails (:meth:`~fcev_common.managed.ManagedNode.autostart`). The process ends when
+    every node is a managed node that went through the shutdown transition. Nodes with
+    a ``close()`` method get it called on every way out (SIGINT/Ctrl-C, SIGTERM, a node
+    shutting the context down, a shutdown transition, errors).
     """
     args = list(sys.argv if argv is None else argv)
     plain = remove_ros_args(args)
@@ -46,6 +54,9 @@ def run_nodes(executable: str, summary: str, params: Sequence[Param],
     try:
         try:
             nodes = list(factory())
+            for node in nodes:
+                if isinstance(node, ManagedNode):
+                    node.autostart()
         except (ConfigError, ValueError) as err:
             print(f'{executable}: {err}', file=sys.stderr)
             return 2
@@ -57,7 +68,9 @@ def run_nodes(executable: str, summary: str, params: Sequence[Param],
         executor = SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)
-        while not stop and rclpy.ok():
+        managed = [node for node in nodes if isinstance(node, ManagedNode)]
+        all_managed = len(managed) == len(nodes) > 0
+        while not stop and rclpy.ok() and not (all_managed and all(n.finalized for n in managed)):
             executor.spin_once(timeout_sec=0.1)
     except ExternalShutdownException:
         pass

@@ -84,6 +84,8 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
 
     Floating-point parameters accept integers from YAML (``delay_s: 0``); every range
     and choice is checked here, so the error names the parameter and what is allowed.
+    A parameter declared already (a managed node configured again after a cleanup) is
+    read and checked again, not declared twice.
 
     Raises
     ------
@@ -97,6 +99,9 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
         if kind is float or p.default is None:
             desc.dynamic_typing = True  # accept YAML integers for floats; unset stays None
         default = p.default
+        if node.has_parameter(p.name):
+            values[p.name] = _checked(p, kind, node.get_parameter(p.name).value)
+            continue
         try:
             value = node.declare_parameter(p.name, default, desc).value
         except (InvalidParameterValueException, InvalidParameterTypeException):

@@ -18,8 +18,18 @@ def _message_class(type_name: str) -> type:
 @pytest.mark.parametrize('direction', contract.DIRECTIONS, ids=contract.DIRECTION_NAMES)
 def test_coupling_fields_are_the_float64_fields_of_the_message_after_header_and_seq(direction):
     fields = _message_class(direction.message_type).get_fields_and_field_types()
-    assert list(fields) == ['header', 'seq', *direction.fields]
+    assert list(fields) == ['header', 'seq', *direction.fields, 'status']
     assert all(fields[name] == 'double' for name in direction.fields)
+
+
+@pytest.mark.parametrize('direction', contract.DIRECTIONS, ids=contract.DIRECTION_NAMES)
+def test_the_status_codes_of_the_coupling_messages_are_the_contract_s_status_names(direction):
+    cls = _message_class(direction.message_type)
+    assert cls.get_fields_and_field_types()['status'] == 'uint8'
+    codes = {name: getattr(cls, f'STATUS_{name.upper()}') for name in contract.COUPLING_STATUS}
+    assert codes == {name: i for i, name in enumerate(contract.COUPLING_STATUS)}
+    assert cls().status == codes['running']  # a sample built without a status is running
+    assert contract.COUPLING_CONTRACT_VERSION == 2
 
 
 def test_the_two_directions_run_opposite_ways_between_the_two_sites():

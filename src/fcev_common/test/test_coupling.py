@@ -90,6 +90,20 @@ def test_status_is_ok_then_error_once_the_samples_stop_for_longer_than_stale_aft
     assert (stale.level, stale.message) == (DiagnosticStatus.ERROR, 'no samples: link down')
 
 
+def test_the_sender_status_is_that_of_the_newest_sample_even_one_with_dropped_values():
+    rx = CouplingReceiver('rx', FIELDS)
+    assert rx.sender_status == Site1Coupling.STATUS_RUNNING
+    estop = _sample(1, 20 * MS, math.nan)
+    estop.status = Site1Coupling.STATUS_ESTOP
+    assert not rx.accept(estop, 25 * MS)               # invalid values, dropped ...
+    assert rx.sender_status == Site1Coupling.STATUS_ESTOP  # ... but the e-stop counts
+    older = _sample(0, 10 * MS)                         # running, overtaken on the link
+    assert rx.accept(older, 26 * MS)
+    assert rx.sender_status == Site1Coupling.STATUS_ESTOP  # an older sample changes nothing
+    rx.accept(_sample(2, 30 * MS), 35 * MS)
+    assert rx.sender_status == Site1Coupling.STATUS_RUNNING
+
+
 def _site_input(graph, *, lockstep: bool, input_topic: str = IN_TOPIC, timeout_s: float = 0.5,
                 resume_s: float = 0.5) -> tuple[SiteInput, object]:
     node = graph.node('site2', sim_time=not lockstep)

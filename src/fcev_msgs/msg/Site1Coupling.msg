@@ -16,3 +16,15 @@ float64 torque_demand
 # Power the sources (fuel cell + battery) deliver to the DC bus, p_ist [W].
 # + into the bus (discharging), - out of the bus (charging by regeneration).
 float64 source_power
+
+# Operating state of the sending site when it made this sample (docs/design.md,
+# "Coupling status"). A receiving site enters its own safe state while the newest sample
+# says STATUS_ESTOP. On .../estimate: the status of the newest sample the observer received.
+# Normal operation: the values follow the site's models.
+uint8 STATUS_RUNNING=0
+# Safe state for a reason of the site's own (link down, the other site's e-stop, node
+# deactivated): the values are those of the safe state.
+uint8 STATUS_SAFE_STATE=1
+# This site's e-stop is latched: safe state until it is reset at this site.
+uint8 STATUS_ESTOP=2
+uint8 status
