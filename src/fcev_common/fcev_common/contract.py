@@ -15,12 +15,30 @@ Topics of a site ``s`` (:func:`site_topics`)
     ``/s/coupling/in``: the other site's samples as they arrive through the link;
     ``/s/coupling/estimate``: the observer's estimate of the other site's samples;
     ``/s/observer/status``: that observer's status.
-    Shared: :data:`LINK_STATISTICS_TOPIC`, :data:`DIAGNOSTICS_TOPIC`, :data:`CLOCK_TOPIC`.
+    Shared: :data:`LINK_STATISTICS_TOPIC`, :data:`DIAGNOSTICS_TOPIC`,
+    :data:`PARAMETER_CHANGES_TOPIC`, :data:`CLOCK_TOPIC`.
+Names and namespaces
+    The names here are those of a platform in the root namespace, which are also the
+    names in a run's bag (:data:`BAG_TOPICS`). Nodes create every topic but
+    :data:`CLOCK_TOPIC` relative to their namespace (:func:`relative`), so a platform
+    started under ``/a`` uses ``/a/site1/coupling/out``, ``/a/diagnostics`` and so on, and
+    two platforms share a domain without crosstalk; its recorder writes the names without
+    the namespace (:func:`unnamespaced`), so every bag has one layout. ``/clock`` stays
+    absolute (rclpy's time source subscribes to it by that name): a namespaced platform
+    remaps it for every process, ``-r /clock:=/a/clock``.
 Compensator kinds (:data:`COMPENSATOR_KINDS`)
     ``none`` (zero-order hold of the newest sample), ``sliding`` (the sliding-surface
     observer), ``extrapolation`` (polynomial predictor), ``model_based`` (local model
     copy corrected by the delayed samples); the position in the tuple is the kind code
     of the compiled compensator kernel.
+Coupling status (:data:`COUPLING_STATUS`, contract version :data:`COUPLING_CONTRACT_VERSION`)
+    Every coupling sample carries the operating state of its sender in ``status``:
+    ``running``, ``safe_state`` or ``estop``, the position in the tuple being the code
+    (the ``STATUS_*`` constants of the messages). A site whose newest received sample
+    says ``estop`` enters its own safe state (``docs/design.md``, "Coupling status").
+E-stop of a site node (:data:`ESTOP_TOPIC`, :data:`ESTOP_ENGAGE`, :data:`ESTOP_RESET`)
+    Private names of the node: for ``site1``, ``/site1/estop`` (``std_msgs/msg/Bool``, true
+    latches), ``/site1/estop/engage`` and ``/site1/estop/reset`` (``std_srvs/srv/Trigger``).
 """
 from __future__ import annotations
 
@@ -30,37 +48,36 @@ __all__ = [
     'BAG_TOPICS',
     'CLOCK_TOPIC',
     'COMPENSATOR_KINDS',
+    'COUPLING_CONTRACT_VERSION',
+    'COUPLING_STATUS',
     'DIAGNOSTICS_TOPIC',
-Coupling status (:data:`COUPLING_STATUS`, contract version :data:`COUPLING_CONTRACT_VERSION`)
-    Every coupling sample carries the operating state of its sender in ``status``:
-    ``running``, ``safe_state`` or ``estop``, the position in the tuple being the code
-    (the ``STATUS_*`` constants of the messages). A site whose newest received sample
-    says ``estop`` enters its own safe state (``docs/design.md``, "Coupling status").
-E-stop of a site node (:data:`ESTOP_TOPIC`, :data:`ESTOP_ENGAGE`, :data:`ESTOP_RESET`)
-    Private names of the node: for ``site1``, ``/site1/estop`` (``std_msgs/msg/Bool``, true
-    latches), ``/site1/estop/engage`` and ``/site1/estop/reset`` (``std_srvs/srv/Trigger``).
     'DIRECTIONS',
     'DIRECTION_NAMES',
     'Direction',
-    'LINK_STATISTICS_TOPIC',
-    'SITE1_COUPLING_FIELDS',
-    'SITE1_TO_SITE2',
-    'SITE2_COUPLING_FIELDS',
-    'SITE2_TO_SITE1',
-    'SITES',
-    'COUPLING_CONTRACT_VERSION',
-    'COUPLING_STATUS',
-    'STATE_TOPICS',
-    'SiteTopics',
-    'direction',
-    'received_by',
     'ESTOP_ENGAGE',
     'ESTOP_RESET',
     'ESTOP_SERVICES',
     'ESTOP_TOPIC',
     'LIFECYCLE_TRANSITIONS',
+    'LINK_STATISTICS_TOPIC',
+    'OBSERVER_STATUS_TYPE',
+    'PARAMETER_CHANGES_TOPIC',
+    'PARAMETER_CHANGES_TYPE',
+    'SITE1_COUPLING_FIELDS',
+    'SITE1_TO_SITE2',
+    'SITE2_COUPLING_FIELDS',
+    'SITE2_TO_SITE1',
+    'SITES',
+    'STATES',
+    'STATE_TOPICS',
+    'SiteTopics',
+    'StateTopics',
+    'direction',
+    'received_by',
+    'relative',
     'sent_by',
     'site_topics',
+    'unnamespaced',
 ]
 
 #: The two sites (node names and topic namespaces).
@@ -77,23 +94,6 @@ SITE2_COUPLING_FIELDS: tuple[str, str] = ('vehicle_speed', 'power_request')
 #: Compensator kinds of the receiving sides; the index is the kernel's kind code.
 COMPENSATOR_KINDS: tuple[str, ...] = ('none', 'sliding', 'extrapolation', 'model_based')
 
-#: Link statistics of both directions (``fcev_msgs/msg/LinkStatistics``).
-LINK_STATISTICS_TOPIC = '/link/statistics'
-#: Diagnostics of every node (``diagnostic_msgs/msg/DiagnosticArray``).
-DIAGNOSTICS_TOPIC = '/diagnostics'
-#: Simulated time (``rosgraph_msgs/msg/Clock``).
-CLOCK_TOPIC = '/clock'
-
-
-class SiteTopics(NamedTuple):
-    """Coupling topics of one site (see the module documentation)."""
-
-    out: str
-    incoming: str
-    estimate: str
-    observer_status: str
-
-
 #: Names of the coupling status codes; the index is the code in the messages' ``status``.
 COUPLING_STATUS: tuple[str, str, str] = ('running', 'safe_state', 'estop')
 #: Version of the coupling messages: 1 the values, 2 added ``status`` (last field).
@@ -109,6 +109,44 @@ ESTOP_SERVICES: dict[str, str] = {'engage': ESTOP_ENGAGE, 'reset': ESTOP_RESET}
 #: Transitions of the managed nodes, by their lifecycle_msgs labels (``fcev lifecycle``).
 LIFECYCLE_TRANSITIONS: tuple[str, ...] = ('configure', 'activate', 'deactivate', 'cleanup',
                                           'shutdown')
+
+#: Link statistics of both directions (``fcev_msgs/msg/LinkStatistics``).
+LINK_STATISTICS_TOPIC = '/link/statistics'
+#: Diagnostics of every node (``diagnostic_msgs/msg/DiagnosticArray``).
+DIAGNOSTICS_TOPIC = '/diagnostics'
+#: Simulated time (``rosgraph_msgs/msg/Clock``); absolute, see the module documentation.
+CLOCK_TOPIC = '/clock'
+#: Parameter changes accepted at run time, one message per change request of a node.
+PARAMETER_CHANGES_TOPIC = '/parameter_changes'
+#: Type of :data:`PARAMETER_CHANGES_TOPIC`: ``node`` the changed node, ``stamp`` the time
+#: on its clock from which the new values apply, ``changed_parameters`` the new values.
+PARAMETER_CHANGES_TYPE = 'rcl_interfaces/msg/ParameterEvent'
+#: Type of a site's observer status topic (one message per received signal and period).
+OBSERVER_STATUS_TYPE = 'fcev_msgs/msg/ObserverStatus'
+
+
+def relative(topic: str) -> str:
+    """``topic`` relative to the node namespace: ``/site1/coupling/out`` ->
+    ``site1/coupling/out`` (resolves to ``/<ns>/site1/coupling/out`` in namespace ``<ns>``)."""
+    return topic.lstrip('/')
+
+
+def unnamespaced(topic: str, namespace: str) -> str | None:
+    """The name of the fully qualified ``topic`` without ``namespace`` (a node namespace,
+    ``/`` or ``/a/b``): ``/a/site1/coupling/out`` -> ``/site1/coupling/out``; ``None``
+    when the topic is outside the namespace."""
+    prefix = namespace.rstrip('/') + '/'
+    return '/' + topic[len(prefix):] if topic.startswith(prefix) else None
+
+
+class SiteTopics(NamedTuple):
+    """Coupling topics of one site (see the module documentation)."""
+
+    out: str
+    incoming: str
+    estimate: str
+    observer_status: str
+
 
 def site_topics(site: str) -> SiteTopics:
     """Coupling topics of ``site`` (``site1`` or ``site2``)."""
@@ -188,23 +226,35 @@ def received_by(site: str) -> Direction:
     return _find('receiver', site)
 
 
+class StateTopics(NamedTuple):
+    """Model state topics of the sites, by model (:data:`STATES`)."""
+
+    fuel_cell: str
+    battery: str
+    battery_power: str
+    driver: str
+    motor: str
+    vehicle: str
+
+
+#: Model state topics of the sites: site 1's fuel cell, battery (``sensor_msgs`` state and
+#: power), driver; site 2's motors and vehicle.
+STATES = StateTopics('/site1/fuel_cell/state', '/site1/battery/state', '/site1/battery/power',
+                     '/site1/driver/state', '/site2/motor/state', '/site2/vehicle/state')
 #: Model state topics of the sites and their message types.
-STATE_TOPICS: tuple[tuple[str, str], ...] = (
-    ('/site1/fuel_cell/state', 'fcev_msgs/msg/FuelCellState'),
-    ('/site1/battery/state', 'sensor_msgs/msg/BatteryState'),
-    ('/site1/battery/power', 'fcev_msgs/msg/BatteryPower'),
-    ('/site1/driver/state', 'fcev_msgs/msg/DriverState'),
-    ('/site2/motor/state', 'fcev_msgs/msg/MotorState'),
-    ('/site2/vehicle/state', 'fcev_msgs/msg/VehicleState'),
-)
+STATE_TOPICS: tuple[tuple[str, str], ...] = tuple(zip(STATES, (
+    'fcev_msgs/msg/FuelCellState', 'sensor_msgs/msg/BatteryState', 'fcev_msgs/msg/BatteryPower',
+    'fcev_msgs/msg/DriverState', 'fcev_msgs/msg/MotorState', 'fcev_msgs/msg/VehicleState')))
 
 #: Topics of a run's bag and their message types (``docs/design.md``, "Bag layout"): per
-#: direction the sent, the received and the estimated samples, then the states, the link
-#: statistics and the diagnostics.
+#: direction the sent, the received and the estimated samples, then the states, the
+#: observers' status, the link statistics, the diagnostics and the parameter changes.
 BAG_TOPICS: tuple[tuple[str, str], ...] = (
     *((topic, d.message_type) for d in DIRECTIONS
       for topic in (d.topic_out, d.topic_in, d.topic_estimate)),
     *STATE_TOPICS,
+    *((site_topics(s).observer_status, OBSERVER_STATUS_TYPE) for s in SITES),
     (LINK_STATISTICS_TOPIC, 'fcev_msgs/msg/LinkStatistics'),
     (DIAGNOSTICS_TOPIC, 'diagnostic_msgs/msg/DiagnosticArray'),
+    (PARAMETER_CHANGES_TOPIC, PARAMETER_CHANGES_TYPE),
 )
