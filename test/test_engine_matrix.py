@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
 from fcev_bringup.engine import balance_errors, simulate
 from fcev_bringup.experiment import load_experiment
@@ -126,9 +126,10 @@ def test_hydrogen_follows_faraday_with_the_published_constants(paper):
 def test_bus_energy_crosses_the_link_exactly(paper, record_property):
     """Sources + unserved = the requests site 1 received, rebuilt from the link's arrivals.
 
-    Without compensation site 1 holds the newest request that has arrived by the step
-    before; summed over the run that is the motors' electrical energy less the requests
-    still in flight at the end. Site 1 serves exactly what it was asked in every run.
+    Without compensation site 1 holds the newest request (and speed) that has arrived by
+    the step before, at every step; summed over the run that is the motors' electrical
+    energy less the requests still in flight at the end. Site 1 serves exactly what it
+    was asked in every run.
     """
     _, result = paper
     dt = result.dt_s
@@ -145,7 +146,14 @@ def test_bus_energy_crosses_the_link_exactly(paper, record_property):
             continue
         request = result.coupling21[b, :, 1]
         j = _received_index(result.arrival21[b], result.dt_ns)
-        received = np.where(j >= 0, request[np.maximum(j, 0)], 0.0).sum() * dt
+        held = np.where(j >= 0, request[np.maximum(j, 0)], 0.0)
+        # step by step: what site 1 recorded as the request it served, and the speed its
+        # driver saw, are the samples the link had delivered
+        every = result.record_every
+        assert_array_equal(result.signal("site1.power_request")[b], held[::every], err_msg=run.id)
+        speed = np.where(j >= 0, result.coupling21[b, np.maximum(j, 0), 0], 0.0)
+        assert_array_equal(result.signal("site1.feedback_speed")[b], speed[::every], err_msg=run.id)
+        received = held.sum() * dt
         assert abs(result.total("requested_energy")[b] - received) <= 1e-9 * scale[b], run.id
         in_flight = request[j[-1] + 1:].sum() * dt
         motor = result.final("site2.motor_electrical_energy")[b]
