@@ -32,6 +32,7 @@ from fcev_common.diagnostics import (
     to_message,
 )
 from fcev_observer.link_statistics import DELAY_KEYS, link_statistics
+from fcev_common.estop import STATUS_RUNNING
 from fcev_observer.stability import is_stable
 from fcev_site1.site import SITE1_OUTPUTS, battery_state_fields
 from fcev_site2.site import SITE2_OUTPUTS
@@ -102,7 +103,7 @@ def _coupling_in(layout: Any, fields: Sequence[str], stamps_every: int, dt_ns: i
     j, a = j[keep], a[keep]
     order = np.argsort(a, kind='stable')
     j, a = j[order], a[order]
-    data = {'header.stamp': j * dt_ns, 'seq': j.astype(np.uint64)}
+    data = {'header.stamp': j * dt_ns, 'seq': j.astype(np.uint64), 'status': STATUS_RUNNING}
     for c, name in enumerate(fields):
         data[name] = values[j, c]
     return a, layout.serialize(j.size, data)
@@ -252,8 +253,9 @@ def write_bag(
     with BagWriter(Path(path), lay.typestore, custom_data=custom) as bag:
         for topic, msgtype in BAG_TOPICS:
             bag.add_topic(topic, msgtype)
-        stamp = {'header.stamp': t_rec, 'seq': seq}
-        est_stamp = {'header.stamp': t_rec[1:], 'seq': seq[1:]}
+        # offline there is no e-stop and no outage: every coupling sample says running
+        stamp = {'header.stamp': t_rec, 'seq': seq, 'status': STATUS_RUNNING}
+        est_stamp = {'header.stamp': t_rec[1:], 'seq': seq[1:], 'status': STATUS_RUNNING}
         outputs = ((y1, SITE1_OUTPUTS), (y2, SITE2_OUTPUTS))
         sent = (result.coupling12[index], result.coupling21[index])
         arrival = (result.arrival12[index], result.arrival21[index])
