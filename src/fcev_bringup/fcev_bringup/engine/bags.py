@@ -31,8 +31,8 @@ from fcev_common.diagnostics import (
     observer_status,
     to_message,
 )
-from fcev_observer.link_statistics import DELAY_KEYS, link_statistics
 from fcev_common.estop import STATUS_RUNNING
+from fcev_observer.link_statistics import DELAY_KEYS, link_statistics
 from fcev_observer.stability import is_stable
 from fcev_site1.site import SITE1_OUTPUTS, battery_state_fields
 from fcev_site2.site import SITE2_OUTPUTS
