@@ -13,6 +13,18 @@
     the graph cleanly and keeps what was recorded.
 ``fcev analyze DIR [...]``
     Analyse a results directory (delegates to ``fcev_analysis.cli:main``).
+``fcev lifecycle ACTION [--site site1|site2|both] [--node NAME ...] [--namespace NS]
+[--timeout S]``
+    Drive the managed nodes of a running graph (``fcev_bringup.operate``): ACTION is a
+    transition (``configure``, ``activate``, ``deactivate``, ``cleanup``, ``shutdown``) or
+    ``state``. ``--site`` takes the site node (which must run) and its observer and
+    recorder where they run, ``both`` also the relay and the one-host recorder;
+    ``--node`` names the nodes instead. One line per node: its state before and after.
+    Exit code 1 when a node refuses a transition (its reason is printed), 2 when a node
+    is not there or does not answer within ``--timeout``.
+``fcev estop {engage,reset} --site site1|site2 [--at UNIX_S] [--namespace NS] [--timeout S]``
+    Latch or release the e-stop of a site (both sites enter their safe state while
+    either is latched); ``reset`` is refused while the site's link is down (exit 1).
 
 ``--duration S`` runs only the first S seconds of the experiment's cycle segment (a smoke
 test of a file before the full run).
@@ -29,6 +41,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from fcev_common.contract import ESTOP_SERVICES, LIFECYCLE_TRANSITIONS, SITES
 
 __all__ = ["main"]
 
@@ -79,6 +93,25 @@ def _parser() -> argparse.ArgumentParser:
                      help="run only the first S seconds of the cycle segment")
     ana = sub.add_parser("analyze", help="analyse a results directory (fcev_analysis)", add_help=False)
     ana.add_argument("args", nargs=argparse.REMAINDER)
+    life = sub.add_parser("lifecycle",
+                          help="drive the lifecycle transitions of a site's managed nodes")
+    life.add_argument("action", choices=(*LIFECYCLE_TRANSITIONS, "state"),
+                      help="transition to run, or state to report")
+    life.add_argument("--site", choices=(*SITES, "both"), default="both",
+                      help="the nodes of one site, or of both with the relay (default: both)")
+    life.add_argument("--node", nargs="+", default=(), metavar="NAME",
+                      help="drive exactly these nodes instead (names as in ros2 node list)")
+    stop = sub.add_parser("estop", help="engage or reset the e-stop of a site")
+    stop.add_argument("action", choices=tuple(ESTOP_SERVICES),
+                      help="engage latches, reset releases")
+    stop.add_argument("--site", choices=SITES, required=True, help="the site whose e-stop it is")
+    stop.add_argument("--at", type=float, default=None, metavar="UNIX_S",
+                      help="call at this UNIX time (after the service is found)")
+    for command in (life, stop):
+        command.add_argument("--namespace", default="/", metavar="NS",
+                             help="namespace of the platform's nodes (default: /)")
+        command.add_argument("--timeout", type=float, default=30.0, metavar="S",
+                             help="wait at most S seconds for each node and answer (default 30)")
     return parser
 
 
@@ -254,6 +287,32 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _operate(args: argparse.Namespace) -> int:
+    # rclpy is imported only here: the other subcommands start without it (cold start)
+    from .operate import OperateError, call_estop, lifecycle  # noqa: PLC0415 -- cold start
+
+    name = f"fcev {args.command}"
+    if not 0.1 <= args.timeout <= 3600.0:
+        print(f"{name}: error: --timeout = {args.timeout}: must be in [0.1, 3600] [s]",
+              file=sys.stderr)
+        return EXIT_USAGE
+    namespace = "/" + args.namespace.strip("/")
+    try:
+        if args.command == "estop":
+            ok, message, called, answered = call_estop(args.action, args.site, namespace, args.at,
+                                                       args.timeout)
+            print(f"{args.site}: e-stop {args.action}: {message} (called at {called:.6f}, "
+                  f"answered in {(answered - called) * 1e3:.1f} ms)")
+            return 0 if ok else 1
+        outcomes = lifecycle(args.action, args.site, args.node, namespace, args.timeout)
+    except OperateError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    for outcome in outcomes:
+        print(outcome.line())
+    return 0 if all(o.ok for o in outcomes) else 1
+
+
 def _analyze(argv: Sequence[str]) -> int:
     try:
         from fcev_analysis.cli import main as analysis_main  # noqa: PLC0415
@@ -275,7 +334,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns
     -------
     int
-        Exit code: 0 success, 2 bad input, 130 interrupted.
+        Exit code: 0 success, 1 a command refused (a run failed, a transition or an
+        e-stop reset refused), 2 bad input or a node not there, 130 interrupted.
     """
     args_list = list(sys.argv[1:] if argv is None else argv)
     if args_list and args_list[0] == "analyze":
@@ -286,6 +346,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _experiment(args)
     if args.command == "run":
         return _run(args)
+    if args.command in ("lifecycle", "estop"):
+        return _operate(args)
     parser.error(f"unknown command {args.command!r}")
     return EXIT_USAGE
 

@@ -7,6 +7,11 @@ and RIHS01 type hashes, and the bag is flushed to disk at least once every
 what is pending and close the bag cleanly; after SIGKILL the bag still holds every
 message up to the last flush.
 
+The node is managed (:mod:`fcev_common.managed`; ``autostart`` by default): configure
+creates the bag and starts discovering topics, activate starts writing (the node reports
+ready once it is active and every listed topic is found), deactivate stops writing and
+flushes, cleanup and shutdown close the bag.
+
 In lock-step runs (``lockstep: true``) the recorder steps with the graph: messages
 published by the stepping nodes in step ``k`` get the log time ``t_k`` exactly, so the
 bag does not depend on machine load. Other messages get their reception time: on the
@@ -27,10 +32,10 @@ from pathlib import Path
 import yaml
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import STEP_TOPIC, Stepper, announce_ready
+from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_common.typestore import message_definition
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -40,6 +45,7 @@ __all__ = ['BagSink', 'RecorderNode', 'main']
 _STAMP = {1: struct.Struct('<iI'), 0: struct.Struct('>iI')}
 
 PARAMETERS = (
+    AUTOSTART,
     Param('bag_path', '', 'Directory of the bag to write; must not exist [path].'),
     Param('topics', [''], 'Topics to record; [""] records every topic discovered [-].'),
     Param('exclude', ['/parameter_events', '/rosout', '/clock'],
@@ -165,11 +171,15 @@ def _message_class(msgtype: str):
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
-class RecorderNode(Node):
+class RecorderNode(ManagedNode):
     """Subscribes serialized to the listed (or all) topics and writes them to a bag."""
 
     def __init__(self) -> None:
         super().__init__('recorder')
+        self._sink: BagSink | None = None
+
+    def configure(self) -> None:
+        """Read and check the parameters; create the bag and start discovering topics."""
         p = declare(self, PARAMETERS)
         if not p['bag_path']:
             raise ConfigError('parameter bag_path is empty: give the bag directory to write')
@@ -192,7 +202,32 @@ class RecorderNode(Node):
         self.create_timer(p['flush_period_s'], self._sink.flush, clock=self._wall)
         self._discovery = self.create_timer(p['discovery_period_s'], self._discover,
                                             clock=self._wall)
+        self._discovered = self._announced = False
         self._discover()
+
+    def activate(self) -> None:
+        """Write from now on; report ready once every listed topic is recorded."""
+        self._announce()
+
+    def deactivate(self) -> None:
+        """Stop writing (messages are dropped while inactive); flush what is pending."""
+        self._sink.flush()
+
+    def release(self) -> None:
+        """Write what is pending and close the bag."""
+        if self._sink is not None:
+            self._sink.close()
+            self._sink = None
+
+    def _announce(self) -> None:
+        """Tell the clock this node is ready, once: when active and every topic is found."""
+        if self._announced or not (self.active and self._discovered):
+            return
+        self._announced = True
+        if self._stepper is not None:
+            self._stepper.ready()
+        else:
+            announce_ready(self)
 
     def _discover(self) -> None:
         for name, types in self.get_topic_names_and_types():
@@ -210,10 +245,8 @@ class RecorderNode(Node):
         if self._wanted and all(t in self._subs for t in self._wanted):
             self._discovery.cancel()
             self.get_logger().info(f'recording {len(self._subs)} topics')
-            if self._stepper is not None:
-                self._stepper.ready()
-            else:
-                announce_ready(self)
+            self._discovered = True
+            self._announce()
 
     def _subscribe(self, name: str, msgtype: str, infos) -> None:
         reliable = all(i.qos_profile.reliability == QoSReliabilityPolicy.RELIABLE for i in infos)
@@ -248,16 +281,13 @@ class RecorderNode(Node):
         return (sec * 1_000_000_000 + nanosec) % self._decimate_ns == 0
 
     def _write(self, name: str, log_time_ns: int, data: bytes) -> None:
-        if self._keep(name, data):
+        if self.active and self._keep(name, data):
             self._sink.write(name, log_time_ns, data)
 
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
         for name, items in released.items():
             for data in items:
                 self._write(name, t_ns, data)
-
-    def close(self) -> None:
-        self._sink.close()
 
 
 def main(argv=None) -> int:

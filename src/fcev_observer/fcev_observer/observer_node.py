@@ -16,6 +16,13 @@ remote site's parameter file (``model.params_file``, ``model.preset``).
 A sliding-observer gain outside the stable range for ``compensator.delay_s`` stops the
 node at start (unless ``compensator.allow_unstable``). Status goes to
 ``/<site>/observer/status`` (fcev_msgs/ObserverStatus) and ``/diagnostics``.
+
+The node is managed (:mod:`fcev_common.managed`; ``autostart`` by default): configure
+builds the compensators and the model copy, activate starts stepping. While inactive it
+keeps stepping and feeding the compensators but publishes the newest received sample
+itself (no prediction), the conservative fallback. Every estimate carries the coupling
+status of the newest received sample, so a site that consumes estimates learns of the
+other site's e-stop from them.
 """
 from __future__ import annotations
 
@@ -27,12 +34,12 @@ from fcev_common.contract import COMPENSATOR_KINDS
 from fcev_common.diagnostics import observer_counts, observer_status, to_message
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time, time_to_ns
+from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_msgs.msg import ObserverStatus, Site1Coupling, Site2Coupling
 from fcev_site1.cycle import load_cycle, reference_speed
 from fcev_site1.site import load_site1_params
 from fcev_site2.params import load_site2_params
-from rclpy.node import Node
 
 from fcev_observer.compensators import CompensatorConfig, make_compensator
 from fcev_observer.errors import FcevObserverError
@@ -49,6 +56,7 @@ SITES = {
 }
 
 PARAMETERS = (
+    AUTOSTART,
     Param('site', 'site2', 'Receiving site whose input this observer reconstructs [-].',
           choices=tuple(SITES)),
     Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
@@ -109,11 +117,15 @@ def model_copy(site: str, p: dict, dt_s: float) -> ModelCopy:
     return ModelCopy(site, params, dt_s, v_grid)
 
 
-class ObserverNode(Node):
+class ObserverNode(ManagedNode):
     """One compensator per received signal; publishes the estimate for the next step."""
 
     def __init__(self) -> None:
         super().__init__('observer')
+
+    def configure(self) -> None:
+        """Read and check the parameters; build the compensators, the model copy, the
+        subscriptions and the publishers."""
         p = declare(self, PARAMETERS)
         self._site = p['site']
         in_type, self._fields, own_type, self._own_fields = SITES[self._site]
@@ -133,6 +145,9 @@ class ObserverNode(Node):
         self._gaps = 0
         self._last_seq = -1
         self._local = (0.0, 0.0)
+        self._newest_stamp = -1
+        self._newest = [0.0] * len(self._fields)
+        self._sender_status = 0
         profile = qos.coupling_profile(p['coupling_reliability'])
         topic_in = f'/{self._site}/coupling/in'
         topic_own = f'/{self._site}/coupling/out'
@@ -153,7 +168,11 @@ class ObserverNode(Node):
                                                  qos.STATE)
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
         self.create_timer(p['status_period_s'], self._publish_status)
-        self._stepper.ready()
+
+    def activate(self) -> None:
+        """Step from the common start (first activation); later, compensate again."""
+        if not self.started:
+            self._stepper.ready()
 
     @staticmethod
     def _warm_up(config: CompensatorConfig, dt_s: float, delay_s: float | None) -> None:
@@ -178,6 +197,10 @@ class ObserverNode(Node):
         stamp = time_to_ns(msg.header.stamp)
         for comp, f in zip(self._comps, self._fields):
             comp.receive(getattr(msg, f), stamp, arrival_ns)
+        if stamp > self._newest_stamp:
+            self._newest_stamp = stamp
+            self._newest = [getattr(msg, f) for f in self._fields]
+            self._sender_status = msg.status
 
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
         if self._stepper.lockstep:
@@ -190,9 +213,10 @@ class ObserverNode(Node):
         if self._model is not None:
             model = self._model.advance(k, *self._local)
         target = t_ns + self._dt_ns
-        est = self._est_type(seq=k + 1)
-        for comp, f, m in zip(self._comps, self._fields, model):
-            setattr(est, f, comp.estimate(target, m))
+        est = self._est_type(seq=k + 1, status=self._sender_status)
+        for comp, f, m, newest in zip(self._comps, self._fields, model, self._newest):
+            value = comp.estimate(target, m)  # inactive too: the compensator keeps its state
+            setattr(est, f, value if self.active else newest)
         est.header.stamp = ns_to_time(target)
         self._pub_est(est)
 

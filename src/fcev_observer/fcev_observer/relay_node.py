@@ -17,6 +17,10 @@ executor, so neither the executor's wake-up latency nor the callbacks it is runn
 Samples with a NaN or infinite field are dropped and counted. Statistics per direction
 go to ``/link/statistics`` (fcev_msgs/LinkStatistics) and ``/diagnostics`` every
 ``statistics_period_s``.
+
+The node is managed (:mod:`fcev_common.managed`; ``autostart`` by default). While it is
+inactive the emulated link is cut: pending and new samples are dropped and counted
+(``blocked`` on ``/diagnostics``), so both sites' link monitors find the link down.
 """
 from __future__ import annotations
 
@@ -33,10 +37,10 @@ from fcev_common import contract, qos
 from fcev_common.diagnostics import LinkCounts, link_status, to_message
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, time_to_ns
+from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_msgs import msg as fcev_msg
 from fcev_msgs.msg import LinkStatistics
-from rclpy.node import Node
 
 from fcev_observer.errors import FcevObserverError
 from fcev_observer.link import Channel, LinkConfig
@@ -94,6 +98,7 @@ def _link_params(d: str) -> tuple[Param, ...]:
 
 
 PARAMETERS = (
+    AUTOSTART,
     Param('lockstep', False, 'Step with the lock-step clock (deliver at step boundaries) [-].'),
     Param('step_period_s', 0.01, 'Step period of the simulation [s].', low=1e-4, high=1.0),
     Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
@@ -148,16 +153,22 @@ class _Direction:
     last_seq: int = -1
     last_delivered_stamp: int = -1
     delays_ns: deque = field(default_factory=deque)
+    blocked: int = 0
     reported: LinkCounts | None = None  # counts of the previous /diagnostics
     timer: object = None
     armed_ns: int | None = None
 
 
-class DelayRelayNode(Node):
-    """Relays coupling samples between the sites with emulated Internet delay."""
+class DelayRelayNode(ManagedNode):
+    """Relays coupling samples between the sites with emulated Internet delay (managed)."""
 
     def __init__(self) -> None:
         super().__init__('delay_relay')
+        self._thread: threading.Thread | None = None
+
+    def configure(self) -> None:
+        """Read and check the parameters; build the link models, the subscriptions, the
+        publishers and (on the wall clock) the delivery thread."""
         p = declare(self, PARAMETERS)
         self._dt_ns = round(p['step_period_s'] * 1e9)
         profile = qos.coupling_profile(p['coupling_reliability'])
@@ -207,10 +218,23 @@ class DelayRelayNode(Node):
             self._thread = threading.Thread(target=self._deliver_on_time, name='delivery',
                                             daemon=True)
             self._thread.start()
-        if self._stepper is not None:
+
+    def activate(self) -> None:
+        """Report ready for step 0 (first activation); from now on samples are relayed."""
+        if not self.started and self._stepper is not None:
             self._stepper.ready()
 
-    def close(self) -> None:
+    def deactivate(self) -> None:
+        """Cut the emulated link: pending samples are dropped, new ones not relayed."""
+        with self._lock:
+            for d in self._dirs.values():
+                d.blocked += len(d.pending)
+                d.pending.clear()
+                if d.timer is not None:
+                    d.timer.cancel()
+                    d.armed_ns = None
+
+    def release(self) -> None:
         """Stop the delivery thread (samples still pending are not delivered)."""
         if self._thread is not None:
             with self._lock:
@@ -249,6 +273,9 @@ class DelayRelayNode(Node):
         if d.last_seq >= 0 and msg.seq > d.last_seq + 1:
             d.gaps += msg.seq - d.last_seq - 1
         d.last_seq = max(d.last_seq, msg.seq)
+        if not self.active:
+            d.blocked += 1
+            return None
         if not all(math.isfinite(getattr(msg, f)) for f in d.fields):
             d.invalid += 1
             return None
@@ -364,8 +391,8 @@ class DelayRelayNode(Node):
             counts = LinkCounts(
                 d.received, d.delivered, d.lost, d.invalid, d.gaps, d.late,
                 stats.delay_last if delays.size else nan, stats.delay_mean if delays.size else nan,
-                stats.delay_p99 if delays.size else nan)
-            status = link_status(d.name, counts, d.reported)
+                stats.delay_p99 if delays.size else nan, blocked=d.blocked)
+            status = link_status(d.name, counts, d.reported, active=self.active)
             d.reported = counts
             diag.status.append(to_message(status, DiagnosticStatus, KeyValue))
         self._diag_pub.publish(diag)

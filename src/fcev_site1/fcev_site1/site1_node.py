@@ -14,6 +14,15 @@ Link health (paced mode): when no sample of ``/site1/coupling/in`` has arrived f
 (:mod:`fcev_site1.safe_state`: torque demand and bus load ramped to zero over
 ``safe_state.ramp_s``, fuel cell to idle); it resumes normal operation once samples
 have flowed again for ``link.resume_s``.
+
+The same safe state holds while the e-stop of either site is engaged and while the node
+is inactive (:mod:`fcev_common.estop`): the latched e-stop input is ``/site1/estop``
+(std_msgs/Bool, true latches) and the services ``/site1/estop/engage`` and
+``/site1/estop/reset`` (std_srvs/Trigger; reset refused while the link is down). Every
+coupling sample carries the site's status (running, safe state, e-stop); a sample from
+site 2 whose status is e-stop puts site 1 in its safe state. The node is managed
+(:mod:`fcev_common.managed`): configure builds it, activate starts stepping,
+deactivate enters the safe state; with ``autostart`` (default) it does both at start.
 """
 from __future__ import annotations
 
@@ -23,9 +32,10 @@ from fcev_common import qos
 from fcev_common.coupling import SiteInput, site_input_parameters
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time
+from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.parameters import ConfigError, Param, declare, model_params, set_values
+from fcev_common.site_safety import SiteSafety
 from fcev_msgs.msg import BatteryPower, DriverState, FuelCellState, Site1Coupling, Site2Coupling
-from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 
 from fcev_site1 import site as s1
@@ -36,6 +46,7 @@ from fcev_site1.safe_state import SafeState1
 __all__ = ['Site1Node', 'main']
 
 NODE_PARAMETERS = (
+    AUTOSTART,
     Param('preset', 'default', 'Model preset; parameters set below override it [-].',
           choices=tuple(s1.PRESETS)),
     Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
@@ -56,11 +67,16 @@ MODEL_PARAMETERS = model_params(s1.Site1Params.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
 
 
-class Site1Node(Node):
-    """Steps the site-1 kernel and publishes its coupling sample and states."""
+class Site1Node(ManagedNode):
+    """Steps the site-1 kernel and publishes its coupling sample and states (managed)."""
 
     def __init__(self) -> None:
         super().__init__('site1')
+        self.safety = SiteSafety(self, 'site1', 'torque demand and bus load ramped to zero, '
+                                 'fuel cell to idle', self._on_estop)
+
+    def configure(self) -> None:
+        """Read and check the parameters; build the model, the input and the publishers."""
         p = declare(self, PARAMETERS)
         try:
             self.params = s1.load_site1_params(
@@ -107,7 +123,17 @@ class Site1Node(Node):
                                                          qos.STATE))
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
-        self._stepper.ready()
+        self.safety.link_up = lambda: self._input.link_up
+        self.safety.stepping = lambda: self.started
+
+    def activate(self) -> None:
+        """Step from the common start (first activation); later, leave the safe state."""
+        if not self.started:
+            self._stepper.ready()
+
+    def _on_estop(self) -> None:
+        if self.started:
+            self._publish_diagnostics()
 
     def _warm_up(self) -> None:
         """Load the compiled kernels now, not at the first step (or the first outage),
@@ -129,13 +155,17 @@ class Site1Node(Node):
         self._rx_speed[0], self._rx_preq[0] = values
         if changed:
             if self._input.link_up:
-                self._safe.leave()
-                self.get_logger().info('link up again: safe state left')
+                self.get_logger().info('link up again')
             else:
+                self.get_logger().error('link down')
+        if self.safety.update(t_ns, self._input.link_up, self._input.remote_status,
+                              self.active):
+            changed = True
+            if self.safety.supervisor.safe:
                 self._safe.enter(t_ns, float(self._out[0, s1.Y1_TORQUE_DEMAND]),
                                  float(self._out[0, s1.Y1_POWER_REQUEST]))
-                self.get_logger().error('link down: safe state (torque demand and bus load '
-                                        'ramped to zero, fuel cell to idle)')
+            else:
+                self._safe.leave()
         if self._safe.active:
             self._torque[0], self._load[0] = self._safe.values(t_ns)
             s1.site1_safe_step(self._kernel, self._state, self._vnow, self._torque,
@@ -149,7 +179,8 @@ class Site1Node(Node):
 
     def _publish(self, k: int, stamp, y: np.ndarray) -> None:
         out = Site1Coupling(seq=k, torque_demand=float(y[s1.Y1_TORQUE_DEMAND]),
-                            source_power=float(y[s1.Y1_SOURCE_POWER]))
+                            source_power=float(y[s1.Y1_SOURCE_POWER]),
+                            status=self.safety.status)
         out.header.stamp = stamp
         self._pub_out(out)
         fc = FuelCellState(stack_voltage=float(y[s1.Y1_FC_VOLTAGE]),
@@ -178,6 +209,7 @@ class Site1Node(Node):
         diag.status.extend(self._input.statuses((
             ('safe_state', self._safe.active), ('overruns', st.overruns),
             ('max_lateness_s', f'{st.max_lateness_ns * 1e-9:.6f}'))))
+        diag.status.append(self.safety.diagnostic())
         self._pub_diag.publish(diag)
 
 

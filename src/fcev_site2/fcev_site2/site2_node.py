@@ -13,6 +13,15 @@ Link health (paced mode): when no sample of ``/site2/coupling/in`` has arrived f
 ``link.timeout_s``, the node reports ERROR on ``/diagnostics`` and enters the safe state
 (:mod:`fcev_site2.safe_state`: brake to a stop at ``safe_state.deceleration_mps2``); it
 follows the torque demand again once samples have flowed for ``link.resume_s``.
+
+The same safe state holds while the e-stop of either site is engaged and while the node
+is inactive (:mod:`fcev_common.estop`): the latched e-stop input is ``/site2/estop``
+(std_msgs/Bool, true latches) and the services ``/site2/estop/engage`` and
+``/site2/estop/reset`` (std_srvs/Trigger; reset refused while the link is down). Every
+coupling sample carries the site's status (running, safe state, e-stop); a sample from
+site 1 whose status is e-stop puts site 2 in its safe state. The node is managed
+(:mod:`fcev_common.managed`): configure builds it, activate starts stepping,
+deactivate enters the safe state; with ``autostart`` (default) it does both at start.
 """
 from __future__ import annotations
 
@@ -22,9 +31,10 @@ from fcev_common import qos
 from fcev_common.coupling import SiteInput, site_input_parameters
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time
+from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.parameters import ConfigError, Param, declare, model_params, set_values
+from fcev_common.site_safety import SiteSafety
 from fcev_msgs.msg import MotorState, Site1Coupling, Site2Coupling, VehicleState
-from rclpy.node import Node
 
 from fcev_site2 import params as p2
 from fcev_site2 import site as s2
@@ -34,6 +44,7 @@ from fcev_site2.safe_state import safe_torque_demand
 __all__ = ['Site2Node', 'main']
 
 NODE_PARAMETERS = (
+    AUTOSTART,
     Param('preset', 'default', 'Model preset; parameters set below override it [-].',
           choices=tuple(p2.PRESETS)),
     Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
@@ -51,11 +62,15 @@ MODEL_PARAMETERS = model_params(p2.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
 
 
-class Site2Node(Node):
-    """Steps the site-2 kernel and publishes its coupling sample and states."""
+class Site2Node(ManagedNode):
+    """Steps the site-2 kernel and publishes its coupling sample and states (managed)."""
 
     def __init__(self) -> None:
         super().__init__('site2')
+        self.safety = SiteSafety(self, 'site2', 'brake to a stop', self._on_estop)
+
+    def configure(self) -> None:
+        """Read and check the parameters; build the model, the input and the publishers."""
         p = declare(self, PARAMETERS)
         try:
             self.params = p2.load_site2_params(
@@ -91,7 +106,17 @@ class Site2Node(Node):
                                                           qos.STATE))
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
-        self._stepper.ready()
+        self.safety.link_up = lambda: self._input.link_up
+        self.safety.stepping = lambda: self.started
+
+    def activate(self) -> None:
+        """Step from the common start (first activation); later, leave the safe state."""
+        if not self.started:
+            self._stepper.ready()
+
+    def _on_estop(self) -> None:
+        if self.started:
+            self._publish_diagnostics()
 
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
         if k == 0:
@@ -100,17 +125,21 @@ class Site2Node(Node):
         self._rx_torque[0], self._rx_power[0] = values
         if changed:
             if self._input.link_up:
-                self.get_logger().info('link up again: following the torque demand')
+                self.get_logger().info('link up again')
             else:
-                self.get_logger().error('link down: safe state (brake to a stop)')
-        if not self._input.link_up:
+                self.get_logger().error('link down')
+        if self.safety.update(t_ns, self._input.link_up, self._input.remote_status,
+                              self.active):
+            changed = True
+        if self.safety.supervisor.safe:
             self._rx_torque[0] = self._safe_torque_nm
         s2.site2_step(self._kernel, self._state, self._rx_torque, self._rx_power, self._dt,
                       self._out)
         y = self._out[0]
         stamp = ns_to_time(t_ns)
         out = Site2Coupling(seq=k, vehicle_speed=float(y[s2.OUT_VEHICLE_SPEED]),
-                            power_request=float(y[s2.OUT_POWER_REQUEST]))
+                            power_request=float(y[s2.OUT_POWER_REQUEST]),
+                            status=self.safety.status)
         out.header.stamp = stamp
         self._pub_out(out)
         motor = MotorState(torque=float(y[s2.OUT_MOTOR_TORQUE]), speed=float(y[s2.OUT_MOTOR_SPEED]),
@@ -134,8 +163,9 @@ class Site2Node(Node):
         diag.header.stamp = self.get_clock().now().to_msg()
         st = self._stepper
         diag.status.extend(self._input.statuses((
-            ('safe_state', not self._input.link_up), ('overruns', st.overruns),
+            ('safe_state', self.safety.supervisor.safe), ('overruns', st.overruns),
             ('max_lateness_s', f'{st.max_lateness_ns * 1e-9:.6f}'))))
+        diag.status.append(self.safety.diagnostic())
         self._pub_diag.publish(diag)
 
 
