@@ -6,11 +6,14 @@
     ``DIR/report/``. Progress bars per run and overall, a summary table at the end.
     Ctrl-C keeps the finished runs (the manifest lists exactly the complete bags) and
     removes the unfinished bag directories.
-``fcev run [FILE] --out DIR [--mode lockstep|paced] [--real-time-factor X] [--duration S]``
+``fcev run [FILE] --out DIR [--mode lockstep|paced] [--real-time-factor X] [--duration S]
+[--namespace NS]``
     Run the same experiment file through the live ROS 2 graph on this host (a process
     per site, the delay relay, the observers, the clock and the recorder) and write the
     same layout. Progress shows simulated time and the real-time factor; Ctrl-C stops
-    the graph cleanly and keeps what was recorded.
+    the graph cleanly and keeps what was recorded. ``--namespace NS`` runs every node in
+    ``/NS`` with its own ``/NS/clock``, so two runs share a ROS domain without crosstalk;
+    the bags have the same topics in every namespace.
 ``fcev analyze DIR [...]``
     Analyse a results directory (delegates to ``fcev_analysis.cli:main``).
 ``fcev lifecycle ACTION [--site site1|site2|both] [--node NAME ...] [--namespace NS]
@@ -91,6 +94,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-progress", action="store_true", help="no progress line")
     run.add_argument("--duration", type=float, default=None, metavar="S",
                      help="run only the first S seconds of the cycle segment")
+    run.add_argument("--namespace", default=None, metavar="NS",
+                     help="run every node in namespace NS (with its own clock), so that "
+                          "two platforms share a ROS domain; bags keep the same topics")
     ana = sub.add_parser("analyze", help="analyse a results directory (fcev_analysis)", add_help=False)
     ana.add_argument("args", nargs=argparse.REMAINDER)
     life = sub.add_parser("lifecycle",
@@ -239,13 +245,14 @@ def _run(args: argparse.Namespace) -> int:
     import signal  # noqa: PLC0415
 
     from .experiment import load_experiment  # noqa: PLC0415
-    from .graph import GraphError, run_live  # noqa: PLC0415
+    from .graph import GraphError, check_namespace, run_live  # noqa: PLC0415
 
     errors = _error_types()
     try:
         experiment = _shortened(load_experiment(args.file), args.duration)
         if args.runs:
             experiment = dataclasses.replace(experiment, runs=tuple(experiment.run(r) for r in args.runs))
+        namespace = check_namespace(args.namespace)
         if not 1e-3 <= args.real_time_factor <= 1e3:
             from .errors import ParameterError  # noqa: PLC0415
 
@@ -270,7 +277,7 @@ def _run(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, terminate)
     try:
         entries = run_live(experiment, args.out, mode=args.mode, real_time_factor=args.real_time_factor,
-                           progress=progress)
+                           progress=progress, namespace=namespace)
     except KeyboardInterrupt:
         print(f"\nfcev run: interrupted; finished runs and the bag of the interrupted run are kept "
               f"in {args.out}", file=sys.stderr)

@@ -15,8 +15,9 @@ wall time and printed as ``progress sim_time_s=<t> rtf=<x>`` lines on stdout for
 from __future__ import annotations
 
 from fcev_common import qos
+from fcev_common.contract import CLOCK_TOPIC
 from fcev_common.entry import run_nodes
-from fcev_common.lockstep import ns_to_time, step_topic
+from fcev_common.lockstep import node_name, ns_to_time, step_topic
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_msgs.msg import StepDone
 from rclpy.clock import Clock, ClockType
@@ -33,8 +34,9 @@ PARAMETERS = (
           '0 runs until shut down.', low=0.0, high=1e7),
     Param('real_time_factor', 1.0, 'Paced mode: simulated seconds per wall-clock second [-].',
           low=1e-3, high=1e3),
-    Param('stepping_nodes', ['/site1', '/site2'], 'Fully qualified names of the nodes that '
-          'must be ready before step 0 (both modes) and report every step (lock-step) [-].'),
+    Param('stepping_nodes', ['site1', 'site2'], 'Names of the nodes that must be ready '
+          'before step 0 (both modes) and report every step (lock-step); relative to the '
+          'node namespace unless they start with / [-].'),
     Param('lagging_nodes', [''], 'Lock-step: stepping nodes the clock lets lag one step '
           'behind (the recorder: off the critical path) [-].'),
     Param('start_delay_s', 0.5, 'Wall time to wait after every stepping node is ready, '
@@ -56,8 +58,8 @@ class ClockNode(Node):
             raise ConfigError(f'parameter end_time_s = {p["end_time_s"]}: must be a multiple '
                               f'of step_period_s = {p["step_period_s"]}')
         self._mode = p['mode']
-        self._steppers = set(p['stepping_nodes'])
-        self._lagging = {n for n in p['lagging_nodes'] if n}
+        self._steppers = {node_name(self, n) for n in p['stepping_nodes']}
+        self._lagging = {node_name(self, n) for n in p['lagging_nodes'] if n}
         if not self._lagging <= self._steppers:
             raise ConfigError(f'parameter lagging_nodes = {sorted(self._lagging)}: must be '
                               'among stepping_nodes')
@@ -65,7 +67,7 @@ class ClockNode(Node):
         if self._mode == 'lockstep' and not self._steppers:
             raise ConfigError('parameter stepping_nodes = []: lockstep needs at least one node')
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self._pub = self.create_publisher(ClockMsg, '/clock', qos.STEP)
+        self._pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, qos.STEP)
         self._k = -1
         self._ready: set[str] = set()
         self._done: dict[int, set[str]] = {}

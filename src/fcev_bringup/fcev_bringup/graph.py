@@ -11,10 +11,18 @@ step: results independent of machine load, as fast as the graph can go) and ``pa
 
 DDS stays on this host: every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
 and the run's ``ROS_DOMAIN_ID``.
+
+Namespaces: with ``namespace`` (``fcev run --namespace NS``) every node runs in ``/NS``
+(``-r __ns:=/NS``) and ``/clock`` is remapped to ``/NS/clock`` for every process (rclpy's
+time source subscribes to ``/clock`` by that absolute name), so two platforms share a
+domain without crosstalk. Every other name the nodes use is relative to the namespace
+(:mod:`fcev_common.contract`), and the recorder writes the topics without it: the bag has
+the same layout in every namespace.
 """
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -26,19 +34,22 @@ from typing import Any, Callable, Mapping
 
 import yaml
 
-from fcev_common.contract import DIRECTION_NAMES, SITES, received_by
+from fcev_common.contract import (BAG_TOPICS, CLOCK_TOPIC, DIRECTION_NAMES, SITES,
+                                  received_by, relative, site_topics)
 
-from .errors import FcevBringupError
+from .errors import FcevBringupError, ParameterError
 
-__all__ = ['GRAPH_TOPICS', 'GraphRun', 'GraphError', 'node_parameters', 'run_graph']
+__all__ = ['GRAPH_TOPICS', 'GraphRun', 'GraphError', 'check_namespace', 'node_parameters',
+           'ros_arguments', 'run_graph']
 
-GRAPH_TOPICS = (
-    '/site1/coupling/out', '/site1/coupling/in', '/site1/coupling/estimate',
-    '/site2/coupling/out', '/site2/coupling/in', '/site2/coupling/estimate',
-    '/site1/fuel_cell/state', '/site1/battery/state', '/site1/battery/power',
-    '/site1/driver/state', '/site2/motor/state', '/site2/vehicle/state',
-    '/link/statistics', '/site1/observer/status', '/site2/observer/status', '/diagnostics',
-)
+#: Topics the recorder records: the bag layout of the contract, relative to the namespace.
+GRAPH_TOPICS = tuple(relative(topic) for topic, _ in BAG_TOPICS)
+#: Topics recorded on the recording grid only: the sites' coupling samples, estimates and
+#: states (not the observers' status, which has a period of its own).
+DECIMATED_TOPICS = tuple(
+    t for t in GRAPH_TOPICS if t.startswith(tuple(f'{s}/' for s in SITES))
+    and t not in {relative(site_topics(s).observer_status) for s in SITES})
+_NAMESPACE = re.compile(r'^/?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$')
 
 #: node name -> (package, executable)
 NODES = {
@@ -55,6 +66,33 @@ STEPPING = ('site1', 'site2', 'delay_relay', 'observer_site1', 'observer_site2',
 
 class GraphError(FcevBringupError):
     """A node of the graph failed to start or stopped early."""
+
+
+def check_namespace(namespace: str | None) -> str:
+    """The fully qualified namespace of ``namespace`` (``a`` or ``/a/b``; ``None`` or ``''``:
+    the root namespace ``''``).
+
+    Raises
+    ------
+    ParameterError
+        The name is not a ROS namespace (segments of letters, digits and ``_``, each
+        starting with a letter, separated by ``/``).
+    """
+    if not namespace or namespace == '/':
+        return ''
+    if not _NAMESPACE.match(namespace):
+        raise ParameterError('--namespace', namespace, '-', 'a ROS namespace: segments of '
+                             'letters, digits and _ (each starting with a letter) joined by /')
+    return '/' + namespace.strip('/')
+
+
+def ros_arguments(node: str, namespace: str = '') -> list[str]:
+    """ROS arguments that start ``node`` in ``namespace`` (fully qualified, ``''`` for the
+    root) with that namespace's ``/clock``."""
+    args = ['-r', f'__node:={node}']
+    if namespace:
+        args += ['-r', f'__ns:={namespace}', '-r', f'{CLOCK_TOPIC}:={namespace}{CLOCK_TOPIC}']
+    return args
 
 
 @dataclass
@@ -110,23 +148,22 @@ def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
     delays = run.delay_s
     comp = run.compensator
     params: dict[str, dict[str, Any]] = {
-        'site1': {**common, 'input_upstream': '/observer_site1', **segment,
-                  'input_topic': '/site1/coupling/estimate',
+        'site1': {**common, 'input_upstream': 'observer_site1', **segment,
+                  'input_topic': relative(site_topics('site1').estimate),
                   **{k: v for k, v in site1.to_flat().items()}},
-        'site2': {**common, 'input_upstream': '/observer_site2',
-                  'input_topic': '/site2/coupling/estimate',
+        'site2': {**common, 'input_upstream': 'observer_site2',
+                  'input_topic': relative(site_topics('site2').estimate),
                   **{k: v for k, v in site2.to_flat().items()}},
         'delay_relay': {**common, 'statistics_period_s': experiment.diagnostics_period_s},
         'recorder': {'use_sim_time': True, 'bag_path': str(bag_path), 'topics': list(GRAPH_TOPICS),
                      'lockstep': lockstep, 'step_period_s': dt,
                      'decimate_period_s': experiment.recording_period_s,
-                     'decimated_topics': [t for t in GRAPH_TOPICS if t.startswith(('/site1/', '/site2/'))
-                                          and not t.endswith('/observer/status')],
-                     'stepping_nodes': [f'/{n}' for n in STEPPING if n != 'recorder']},
+                     'decimated_topics': list(DECIMATED_TOPICS),
+                     'stepping_nodes': [n for n in STEPPING if n != 'recorder']},
         'clock': {'mode': mode, 'step_period_s': dt, 'end_time_s': (n_steps - 1) * dt,
                   'real_time_factor': float(real_time_factor),
-                  'stepping_nodes': [f'/{n}' for n in STEPPING],
-                  'lagging_nodes': ['/recorder']},
+                  'stepping_nodes': list(STEPPING),
+                  'lagging_nodes': ['recorder']},
     }
     params['site2'].pop('preset', None)
     for direction in DIRECTION_NAMES:
@@ -150,7 +187,8 @@ def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
 
 
 def _write_params(path: Path, node: str, values: Mapping[str, Any]) -> None:
-    path.write_text(yaml.safe_dump({f'/{node}': {'ros__parameters': dict(values)}},
+    """Parameter file of the node whose fully qualified name is ``node`` (or ``/node``)."""
+    path.write_text(yaml.safe_dump({f'/{node.lstrip("/")}': {'ros__parameters': dict(values)}},
                                    sort_keys=True))
 
 
@@ -166,7 +204,8 @@ def _executable(package: str, name: str) -> str:
 def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockstep',
               real_time_factor: float = 1.0, env: Mapping[str, str] | None = None,
               progress: Callable[[float, float], None] | None = None,
-              stop: threading.Event | None = None, timeout_s: float | None = None) -> GraphRun:
+              stop: threading.Event | None = None, timeout_s: float | None = None,
+              namespace: str | None = None) -> GraphRun:
     """Run ``run`` through the graph and record it to ``bag_path``.
 
     Parameters
@@ -188,7 +227,10 @@ def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockste
         Set it to stop the run early (the bag keeps what was recorded).
     timeout_s : float, optional
         Wall-time limit; the run is stopped and :class:`GraphError` raised past it.
+    namespace : str, optional
+        Namespace of every node (see the module documentation); default the root.
     """
+    ns = check_namespace(namespace)
     bag_path = Path(bag_path)
     bag_path.parent.mkdir(parents=True, exist_ok=True)
     params = node_parameters(experiment, run, mode=mode, bag_path=bag_path,
@@ -212,8 +254,8 @@ def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockste
     try:
         for node, (package, exe) in NODES.items():
             file = cfg_dir / f'{node}.yaml'
-            _write_params(file, node, params[node])
-            cmd = [_executable(package, exe), '--ros-args', '-r', f'__node:={node}',
+            _write_params(file, f'{ns}/{node}', params[node])
+            cmd = [_executable(package, exe), '--ros-args', *ros_arguments(node, ns),
                    '--params-file', str(file)]
             logs[node] = cfg_dir / f'{node}.log'
             if node == 'clock':
@@ -292,7 +334,8 @@ def _stop_all(procs: Mapping[str, subprocess.Popen]) -> None:
 def run_live(experiment: Any, out_dir: Path, *, mode: str = 'lockstep',
              real_time_factor: float = 1.0,
              progress: Callable[[str, float, float, float], None] | None = None,
-             timeout_s: float | None = None) -> list[dict[str, Any]]:
+             timeout_s: float | None = None,
+             namespace: str | None = None) -> list[dict[str, Any]]:
     """Run every run of ``experiment`` through the graph into ``out_dir``.
 
     Writes the layout of ``fcev experiment`` (``manifest.json``, ``bags/<id>/``), with
@@ -305,7 +348,10 @@ def run_live(experiment: Any, out_dir: Path, *, mode: str = 'lockstep',
     ----------
     progress : callable, optional
         ``progress(run_id, sim_time_s, end_time_s, real_time_factor)``.
+    namespace : str, optional
+        Namespace of the graph's nodes (:func:`run_graph`); recorded in each entry.
     """
+    ns = check_namespace(namespace)
     from .engine import manifest_entry, read_manifest, reference_speed, write_manifest
 
     out_dir = Path(out_dir)
@@ -328,12 +374,14 @@ def run_live(experiment: Any, out_dir: Path, *, mode: str = 'lockstep',
         try:
             result = run_graph(experiment, run, bag, mode=mode,
                                real_time_factor=real_time_factor, progress=report,
-                               timeout_s=timeout_s)
+                               timeout_s=timeout_s, namespace=ns)
         except KeyboardInterrupt:
             _write_interrupted(out_dir, entries, run.id, write_manifest)
             raise
         entry = manifest_entry(experiment, run, result.wall_time_s)
         entry.update(engine='graph', mode=mode)
+        if ns:
+            entry['namespace'] = ns
         if mode == 'paced':
             entry['real_time_factor'] = real_time_factor
         entries.append(entry)

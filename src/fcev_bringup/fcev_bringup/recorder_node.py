@@ -7,11 +7,6 @@ and RIHS01 type hashes, and the bag is flushed to disk at least once every
 what is pending and close the bag cleanly; after SIGKILL the bag still holds every
 message up to the last flush.
 
-The node is managed (:mod:`fcev_common.managed`; ``autostart`` by default): configure
-creates the bag and starts discovering topics, activate starts writing (the node reports
-ready once it is active and every listed topic is found), deactivate stops writing and
-flushes, cleanup and shutdown close the bag.
-
 In lock-step runs (``lockstep: true``) the recorder steps with the graph: messages
 published by the stepping nodes in step ``k`` get the log time ``t_k`` exactly, so the
 bag does not depend on machine load. Other messages get their reception time: on the
@@ -19,6 +14,18 @@ wall clock (``use_sim_time: false``) the time the middleware received the sample
 (``received_timestamp`` of the message info, taken in the DDS receive thread), so that
 the recorder's own executor latency (a flush, a busy core) never shows up as link
 delay; with simulated time the node clock's time at the callback.
+
+Topic names are relative to the recorder's namespace (``topics``, ``decimated_topics``;
+node names in ``stepping_nodes`` too), and the bag gets them without the namespace: a
+recorder in ``/a`` records ``/a/site1/coupling/out`` as ``/site1/coupling/out``, so every
+bag has the layout of :data:`fcev_common.contract.BAG_TOPICS` whatever the namespace.
+Recording every topic (``topics: [""]``), a recorder in a namespace records the topics
+inside it only.
+
+The node is managed (:mod:`fcev_common.managed`; ``autostart`` by default): configure
+creates the bag and starts discovering topics, activate starts writing (the node reports
+ready once it is active and every listed topic is found), deactivate stops writing and
+flushes, cleanup and shutdown close the bag.
 """
 from __future__ import annotations
 
@@ -31,7 +38,8 @@ from pathlib import Path
 
 import yaml
 from fcev_common.entry import run_nodes
-from fcev_common.lockstep import STEP_TOPIC, Stepper, announce_ready
+from fcev_common.contract import unnamespaced
+from fcev_common.lockstep import Stepper, announce_ready, is_step_topic, node_name
 from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_common.typestore import message_definition
@@ -47,9 +55,10 @@ _STAMP = {1: struct.Struct('<iI'), 0: struct.Struct('>iI')}
 PARAMETERS = (
     AUTOSTART,
     Param('bag_path', '', 'Directory of the bag to write; must not exist [path].'),
-    Param('topics', [''], 'Topics to record; [""] records every topic discovered [-].'),
+    Param('topics', [''], 'Topics to record, relative to the node namespace; [""] records '
+          'every topic discovered (in a namespace: every topic inside it) [-].'),
     Param('exclude', ['/parameter_events', '/rosout', '/clock'],
-          'Topics never recorded when recording all [-].'),
+          'Topics never recorded when recording all (names as in the bag) [-].'),
     Param('flush_period_s', 1.0, 'Wall time between flushes to disk [s].', low=0.05, high=60.0),
     Param('discovery_period_s', 0.1, 'Wall time between topic discovery passes [s].',
           low=0.01, high=10.0),
@@ -59,8 +68,9 @@ PARAMETERS = (
     Param('decimated_topics', [''], 'Topics that decimate_period_s applies to [-].'),
     Param('lockstep', False, 'Step with the lock-step graph (exact log times) [-].'),
     Param('step_period_s', 0.01, 'Lock-step: step period [s].', low=1e-4, high=1.0),
-    Param('stepping_nodes', ['/site1', '/site2'], 'Lock-step: nodes whose messages are '
-          'released step by step [-].'),
+    Param('stepping_nodes', ['site1', 'site2'], 'Lock-step: nodes whose messages are '
+          'released step by step; relative to the node namespace unless they start with / '
+          '[-].'),
 )
 
 
@@ -184,14 +194,17 @@ class RecorderNode(ManagedNode):
         if not p['bag_path']:
             raise ConfigError('parameter bag_path is empty: give the bag directory to write')
         self._sink = BagSink(Path(p['bag_path']))
-        self._wanted = [t for t in p['topics'] if t]
+        self._wanted = [self.resolve_topic_name(t) for t in p['topics'] if t]
         self._decimate_ns = round(p['decimate_period_s'] * 1e9)
-        self._decimated = {t for t in p['decimated_topics'] if t} if self._decimate_ns else set()
+        self._decimated = ({self.resolve_topic_name(t) for t in p['decimated_topics'] if t}
+                           if self._decimate_ns else set())
         self._exclude = set(p['exclude'])
         self._subs: dict[str, object] = {}
+        self._bag_names: dict[str, str] = {}
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
-        self._steppers = set(p['stepping_nodes']) if p['lockstep'] else set()
+        self._steppers = ({node_name(self, n) for n in p['stepping_nodes']} if p['lockstep']
+                          else set())
         self._stepper = None
         if p['lockstep'] and not self._wanted:
             raise ConfigError('parameter topics = [""]: lockstep recording needs the list of '
@@ -229,26 +242,34 @@ class RecorderNode(ManagedNode):
         else:
             announce_ready(self)
 
+    def bag_name(self, topic: str) -> str | None:
+        """Name in the bag of the fully qualified ``topic``: without the recorder's
+        namespace; ``None`` for a topic outside a namespaced recorder's namespace."""
+        return unnamespaced(topic, self.get_namespace())
+
     def _discover(self) -> None:
         for name, types in self.get_topic_names_and_types():
             if name in self._subs or not types:
                 continue
             if self._wanted and name not in self._wanted:
                 continue
-            if not self._wanted and (name in self._exclude
-                                     or name.startswith(STEP_TOPIC + '/')):
+            bag_name = self.bag_name(name)
+            if bag_name is None and name in self._wanted:
+                bag_name = name  # asked for by its absolute name outside the namespace
+            if not self._wanted and (bag_name is None or bag_name in self._exclude
+                                     or is_step_topic(name)):
                 continue
             infos = self.get_publishers_info_by_topic(name)
             if not infos:
                 continue
-            self._subscribe(name, types[0], infos)
+            self._subscribe(name, bag_name, types[0], infos)
         if self._wanted and all(t in self._subs for t in self._wanted):
             self._discovery.cancel()
             self.get_logger().info(f'recording {len(self._subs)} topics')
             self._discovered = True
             self._announce()
 
-    def _subscribe(self, name: str, msgtype: str, infos) -> None:
+    def _subscribe(self, name: str, bag_name: str, msgtype: str, infos) -> None:
         reliable = all(i.qos_profile.reliability == QoSReliabilityPolicy.RELIABLE for i in infos)
         durable = all(i.qos_profile.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
                       for i in infos)
@@ -258,7 +279,8 @@ class RecorderNode(ManagedNode):
             else QoSReliabilityPolicy.BEST_EFFORT,
             durability=QoSDurabilityPolicy.TRANSIENT_LOCAL if durable
             else QoSDurabilityPolicy.VOLATILE)
-        self._sink.add_topic(name, msgtype)
+        self._sink.add_topic(bag_name, msgtype)
+        self._bag_names[name] = bag_name
         publishers = tuple(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos))
         if self._stepper is not None and set(publishers) <= self._steppers:
             self._stepper.add_input(name, publishers, lag=0)
@@ -282,7 +304,7 @@ class RecorderNode(ManagedNode):
 
     def _write(self, name: str, log_time_ns: int, data: bytes) -> None:
         if self.active and self._keep(name, data):
-            self._sink.write(name, log_time_ns, data)
+            self._sink.write(self._bag_names[name], log_time_ns, data)
 
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
         for name, items in released.items():

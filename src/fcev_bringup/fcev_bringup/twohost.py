@@ -48,7 +48,19 @@ from typing import Any
 
 import yaml
 
-from fcev_common.contract import DIRECTION_NAMES, SITE1_TO_SITE2, SITE2_TO_SITE1, SITES, received_by
+from fcev_common.contract import (
+    DIAGNOSTICS_TOPIC,
+    DIRECTION_NAMES,
+    ESTOP_SERVICES,
+    PARAMETER_CHANGES_TOPIC,
+    SITE1_TO_SITE2,
+    SITE2_TO_SITE1,
+    SITES,
+    STATES,
+    received_by,
+    relative,
+    site_topics,
+)
 
 from .dds import dds_environment, fastdds_profile
 from .errors import FcevBringupError, ParameterError
@@ -71,14 +83,14 @@ __all__ = [
 
 _OTHER = {site: received_by(site).sender for site in SITES}
 
-#: Topics each namespace's recorder writes (the remote ``…/coupling/out`` as received).
+#: Topics each namespace's recorder writes (the remote ``…/coupling/out`` as received):
+#: its site's outgoing samples, the remote ones, its estimate, its states, its observer's
+#: status, the diagnostics and the parameter changes.
 LOCAL_TOPICS = {
-    "site1": ("/site1/coupling/out", "/site2/coupling/out", "/site1/coupling/estimate",
-              "/site1/fuel_cell/state", "/site1/battery/state", "/site1/battery/power",
-              "/site1/driver/state", "/site1/observer/status", "/diagnostics"),
-    "site2": ("/site2/coupling/out", "/site1/coupling/out", "/site2/coupling/estimate",
-              "/site2/motor/state", "/site2/vehicle/state", "/site2/observer/status",
-              "/diagnostics"),
+    site: (site_topics(site).out, site_topics(_OTHER[site]).out, site_topics(site).estimate,
+           *(t for t in STATES if t.startswith(f"/{site}/")), site_topics(site).observer_status,
+           DIAGNOSTICS_TOPIC, PARAMETER_CHANGES_TOPIC)
+    for site in SITES
 }
 _NS_PER_S = 1_000_000_000
 
@@ -141,6 +153,7 @@ class _Proc:
     name: str
     popen: subprocess.Popen
     log: Path
+    check: bool = True
 
 
 class TwoHosts:
@@ -257,21 +270,26 @@ class TwoHosts:
         return dds_environment(os.environ if base is None else base, self.work_dir / f"fastdds_{site}.xml",
                                self.domain_id, log_dir)
 
-    def start(self, site: str, name: str, cmd: Sequence[str], env: Mapping[str, str] | None = None) -> subprocess.Popen:
-        """Start ``cmd`` in the namespace of ``site``; output goes to ``<work_dir>/<name>.log``."""
+    def start(self, site: str, name: str, cmd: Sequence[str], env: Mapping[str, str] | None = None,
+              check: bool = True) -> subprocess.Popen:
+        """Start ``cmd`` in the namespace of ``site``; output goes to ``<work_dir>/<name>.log``.
+
+        ``check=False``: a command that ends by itself (an e-stop call), not watched by
+        :meth:`check_running`.
+        """
         host = self.hosts[site]
         log = self.work_dir / f"{name}.log"
         with log.open("w") as out:
             popen = subprocess.Popen(["ip", "netns", "exec", host.netns, *cmd],
                                      env=dict(env) if env is not None else self.environment(site),
                                      stdout=out, stderr=subprocess.STDOUT)
-        self._procs.append(_Proc(name, popen, log))
+        self._procs.append(_Proc(name, popen, log, check))
         return popen
 
     def check_running(self) -> None:
         """Raise :class:`TwoHostError` if a started process has stopped."""
         for p in self._procs:
-            if p.popen.poll() is not None:
+            if p.check and p.popen.poll() is not None:
                 raise TwoHostError(f"{p.name} stopped early (exit {p.popen.returncode}): {_tail(p.log)}")
         if self._line is not None and self._line.poll() is not None:
             raise TwoHostError(f"delay line stopped (exit {self._line.returncode}): {_tail(self._line_log)}")
@@ -380,6 +398,8 @@ class TwoHostRun:
         direction).
     cut_times_s : tuple of float
         When the link was cut and restored (UNIX time) [s].
+    estop_calls : tuple of str
+        Output line of each e-stop call (``fcev estop``), in the order given.
     """
 
     run_id: str
@@ -390,6 +410,7 @@ class TwoHostRun:
     complete: bool
     link_stats: dict[str, Any] = field(default_factory=dict)
     cut_times_s: tuple[float, ...] = ()
+    estop_calls: tuple[str, ...] = ()
 
 
 def _write_params(path: Path, node: str, values: Mapping[str, Any]) -> None:
@@ -400,6 +421,7 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
                   delay_s: float | Mapping[str, float] | None = None, duration_s: float | None = None, *,
                   settle_s: float | None = None, start_lead_s: float = 20.0,
                   link_cut: tuple[float, float] | None = None,
+                  estop: Sequence[tuple[float, str, str]] = (),
                   site_overrides: Mapping[str, Mapping[str, Any]] | None = None,
                   prefix: str | None = None, env: Mapping[str, str] | None = None) -> TwoHostRun:
     """Run ``run`` with each site on its own emulated host, the link delaying the packets.
@@ -427,6 +449,10 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
         otherwise the run stops with :class:`TwoHostError`.
     link_cut : (float, float), optional
         ``(at_s, length_s)``: cut the link ``at_s`` after the start for ``length_s`` [s].
+    estop : sequence of (float, str, str)
+        ``(at_s, site, action)``: ``fcev estop ACTION --site SITE`` at ``at_s`` after the
+        start [s], run on that site's host (started with the nodes, it finds the service
+        first and calls at the given instant); ``action`` ``engage`` or ``reset``.
     site_overrides : mapping, optional
         ``{"site1": {...}, "site2": {...}}``: parameters set on the site nodes last.
     prefix : str, optional
@@ -459,6 +485,10 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
         at_s, length_s = (float(v) for v in link_cut)
         if not (0.0 < at_s and 0.0 < length_s and at_s + length_s < float(duration_s)):
             raise ParameterError("link_cut", link_cut, "s", f"(at, length) > 0 with at + length < {duration_s}")
+    for at_s, site, action in estop:
+        if site not in SITES or action not in ESTOP_SERVICES or not 0.0 < float(at_s) < float(duration_s):
+            raise ParameterError("estop", (at_s, site, action), "s",
+                                 f"(at in (0, {duration_s}), site1|site2, engage|reset)")
     settle = max(delays.values()) + 1.0 if settle_s is None else float(settle_s)
     out = Path(out_dir)
     hosts_dir = out / "hosts"
@@ -494,11 +524,19 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
                                         overrides.get(site))
                   for site in SITES}
         for site in SITES:
-            remote = (f"/{site}/coupling/in:=/{_OTHER[site]}/coupling/out",)
+            remote = (f"{relative(site_topics(site).incoming)}:="
+                      f"{relative(site_topics(_OTHER[site]).out)}",)
             launch(site, f"recorder_{site}", *NODES["recorder"], params[site][f"recorder_{site}"], ())
             launch(site, f"observer_{site}", *NODES[f"observer_{site}"], params[site][f"observer_{site}"],
                    remote)
             launch(site, site, *NODES[site], params[site][site], remote)
+        calls = []
+        for i, (at_s, site, action) in enumerate(estop):
+            calls.append(work / f"estop_{i}_{action}_{site}.log")
+            hosts.start(site, calls[-1].stem, [
+                _executable("fcev_bringup", "fcev"), "estop", action, "--site", site,
+                "--at", repr(start_s + float(at_s)), "--timeout", repr(start_lead_s + float(at_s) + 30.0),
+            ], hosts.environment(site, base), check=False)
         _wait_for_recorders(hosts, work, start_s - time.time() - 0.5)
         end_s = start_s + float(duration_s) + settle
         events = []
@@ -518,10 +556,10 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
         if not (bag / "metadata.yaml").is_file():
             raise TwoHostError(f"the recorder of {site} left no bag at {bag}: see {work}/recorder_{site}.log")
     target = min(round(float(duration_s) / experiment.step_s), n_steps)
-    complete = _recorded_count(site_bags["site1"], "/site1/coupling/out") >= target
+    complete = _recorded_count(site_bags["site1"], site_topics("site1").out) >= target
     merge_site_bags(site_bags, merged)
     return TwoHostRun(run.id, merged, site_bags, delays, float(start_s), complete, hosts.link_stats,
-                      tuple(cut_times))
+                      tuple(cut_times), tuple(_tail(c, 1) for c in calls))
 
 
 def _recorded_count(bag: Path, topic: str) -> int:
@@ -559,7 +597,9 @@ def merge_site_bags(site_bags: Mapping[str, Path], out: Path) -> Path:
     received on host ``site<i>`` becomes ``/site<i>/coupling/in`` (log time = arrival on
     that host, stamp = the sender's sample time). ``/diagnostics`` crosses the link
     too; each host's bag gives the merged bag only the diagnostics of its own nodes
-    (status names ``site<i>: …`` and ``observer site<i>: …``), at their local log times.
+    (status names ``site<i>: …`` and ``observer site<i>: …``), at their local log times,
+    and likewise only the parameter changes of its own nodes (``/site<i>``,
+    ``/observer_site<i>``).
 
     Parameters
     ----------
@@ -582,18 +622,20 @@ def merge_site_bags(site_bags: Mapping[str, Path], out: Path) -> Path:
     out = Path(out)
     if out.exists():
         raise TwoHostError(f"{out} exists already: choose another directory")
-    rename = {"site1": {"/site2/coupling/out": "/site1/coupling/in"},
-              "site2": {"/site1/coupling/out": "/site2/coupling/in"}}
+    rename = {site: {site_topics(_OTHER[site]).out: site_topics(site).incoming} for site in SITES}
     messages: list[tuple[int, str, bytes]] = []
     types: dict[str, str] = {}
     for site, bag in site_bags.items():
         with AnyReader([Path(bag)], default_typestore=fcev_typestore()) as reader:
             own = (f"{site}:", f"observer {site}:")
             for conn, log_time, raw in reader.messages():
-                if conn.topic == "/diagnostics" and not any(
+                if conn.topic == DIAGNOSTICS_TOPIC and not any(
                         status.name.startswith(own)
                         for status in reader.deserialize(raw, conn.msgtype).status):
                     continue
+                if (conn.topic == PARAMETER_CHANGES_TOPIC and reader.deserialize(
+                        raw, conn.msgtype).node not in (f"/{site}", f"/observer_{site}")):
+                    continue  # crosses the link too: each host gives its own nodes' changes
                 topic = rename[site].get(conn.topic, conn.topic)
                 types[topic] = conn.msgtype
                 messages.append((log_time, topic, raw))

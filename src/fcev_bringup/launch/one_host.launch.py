@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
+from fcev_common.contract import relative, site_topics
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
@@ -44,10 +45,10 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('real_time_factor', default_value='1.0', description='Paced mode [-].'),
         Node(package='fcev_site1', executable='site1', name='site1', output='screen',
              parameters=[_config('fcev_site1', 'site1.yaml'), common,
-                         {'input_topic': '/site1/coupling/estimate'}]),
+                         {'input_topic': relative(site_topics('site1').estimate)}]),
         Node(package='fcev_site2', executable='site2', name='site2', output='screen',
              parameters=[_config('fcev_site2', 'site2.yaml'), common,
-                         {'input_topic': '/site2/coupling/estimate'}]),
+                         {'input_topic': relative(site_topics('site2').estimate)}]),
         Node(package='fcev_observer', executable='delay_relay', name='delay_relay', output='screen',
              parameters=[_config('fcev_observer', 'delay_relay.yaml'), common,
                          {'site1_to_site2.delay_s': delay, 'site2_to_site1.delay_s': delay}]),

@@ -5,13 +5,15 @@ makes the result independent of machine load (the non-real-time mode of the
 Distributed Co-Simulation Protocol):
 
 * The ``clock`` node publishes simulated time ``t_k`` on ``/clock`` once every stepping
-  node has reported step ``k - 1`` on ``/fcev/step_done``.
-* Each report (``fcev_msgs/StepDone`` on ``/fcev/step_done/<node>``) carries, per output topic of the node, how many
-  messages it has published so far. A subscriber therefore knows exactly which
-  messages belong to a step: before a node runs step ``k`` it waits until every input
-  has received the count its upstream node reported for step ``k - lag`` (``lag`` 1 for
-  the other site's data, which is used one step later; 0 within a step, e.g. a relay
-  forwarding what a site published in the same step), and consumes exactly those.
+  node has reported step ``k - 1`` on its step topic.
+* Each report (``fcev_msgs/StepDone`` on ``/fcev/step_done/<node>``, inside the nodes'
+  namespace: ``/<ns>/fcev/step_done/<node>``, :func:`step_topic`) carries, per output
+  topic of the node, how many messages it has published so far. A subscriber therefore
+  knows exactly which messages belong to a step: before a node runs step ``k`` it waits
+  until every input has received the count its upstream node reported for step
+  ``k - lag`` (``lag`` 1 for the other site's data, which is used one step later; 0
+  within a step, e.g. a relay forwarding what a site published in the same step), and
+  consumes exactly those.
 
 In paced mode (simulated time driven by a real-time clock, or the wall clock on real
 rigs) no step waits: step ``k`` is due at ``t_k = t_0 + k dt`` on the node clock, and
@@ -20,6 +22,11 @@ sites are given (``start_time_ns``; on two hosts their clocks are synchronised),
 time the node became ready. A timer anchored at ``t_0`` wakes the node once per period;
 the steps due by then run, so a late wake-up (machine load) is caught up in a burst
 instead of silently stretching time, and counted as an overrun.
+
+Node names that parameters give (upstream nodes, stepping nodes) are relative to the
+node's namespace unless they start with ``/`` (:func:`node_name`), so a graph started
+under a namespace keeps its protocol to itself; ``/clock`` is remapped per graph (see
+:mod:`fcev_common.contract`).
 
 Time inside is integer nanoseconds; the step period is a parameter of the node.
 """
@@ -36,9 +43,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from fcev_common import qos
+from fcev_common.contract import CLOCK_TOPIC
 
-__all__ = ['STEP_TOPIC', 'StepInput', 'Stepper', 'announce_ready', 'ns_to_time', 'step_topic',
-           'time_to_ns']
+__all__ = ['STEP_TOPIC', 'StepInput', 'Stepper', 'announce_ready', 'is_step_topic', 'node_name',
+           'ns_to_time', 'step_topic', 'time_to_ns']
 
 STEP_TOPIC = '/fcev/step_done'
 #: Paced mode on the wall clock: the start timer fires this early, then sleeps to t_0.
@@ -46,8 +54,23 @@ _ANCHOR_LEAD_NS = 20_000_000
 
 
 def step_topic(node: str) -> str:
-    """Topic on which the node named ``node`` (fully qualified) reports its steps."""
-    return STEP_TOPIC + node
+    """Topic on which the node named ``node`` (fully qualified) reports its steps:
+    ``/site1`` -> ``/fcev/step_done/site1``, ``/a/site1`` -> ``/a/fcev/step_done/site1``."""
+    namespace, _, name = node.rpartition('/')
+    return f'{namespace}{STEP_TOPIC}/{name}'
+
+
+def is_step_topic(topic: str) -> bool:
+    """Whether the fully qualified ``topic`` is a step topic (of any namespace)."""
+    return f'{STEP_TOPIC}/' in topic
+
+
+def node_name(node: Node, name: str) -> str:
+    """Fully qualified name of the node called ``name`` as seen from ``node``: a name
+    without a leading ``/`` is in ``node``'s namespace (``site1`` -> ``/a/site1``)."""
+    if name.startswith('/'):
+        return name
+    return f'{node.get_namespace().rstrip("/")}/{name}'
 
 
 def announce_ready(node: Node, publisher=None) -> Any:
@@ -145,7 +168,7 @@ class Stepper:
         self.name = node.get_fully_qualified_name()
         self._done_pub = node.create_publisher(StepDone, step_topic(self.name), qos.STEP)
         if lockstep:
-            node.create_subscription(Clock, '/clock', self._on_clock, qos.STEP)
+            node.create_subscription(Clock, CLOCK_TOPIC, self._on_clock, qos.STEP)
 
     @property
     def lockstep(self) -> bool:
@@ -167,7 +190,8 @@ class Stepper:
         What the upstream nodes published in their step ``j`` is released to this
         node's step ``j + lag``.
         """
-        upstreams = (upstream,) if isinstance(upstream, str) else tuple(upstream)
+        upstreams = tuple(node_name(self._node, name) for name in
+                          ((upstream,) if isinstance(upstream, str) else upstream))
         item = StepInput(topic, upstreams, lag)
         self._inputs[topic] = item
         # Reports name topics as published, i.e. after remapping on both sides.
@@ -206,7 +230,7 @@ class Stepper:
             # Paced simulated time: step 0 is the clock's first tick, which comes once
             # every node is ready; stepping at construction would run it before the
             # others (and the recorder) are there.
-            self._node.create_subscription(Clock, '/clock', self._on_first_clock, qos.STEP)
+            self._node.create_subscription(Clock, CLOCK_TOPIC, self._on_first_clock, qos.STEP)
         elif self._start_ns is None:
             self._start(now)
         elif self._start_ns < now:

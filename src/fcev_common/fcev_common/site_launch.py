@@ -5,7 +5,8 @@ Both site launch files (``fcev_site1/launch/site1.launch.py`` and
 site. The wiring is the one of ``docs/two_sites.md``: no relay between the hosts, the
 site model consumes its observer's estimate (``input_topic``), and both the observer
 and the site's link-health monitor read the remote samples as they arrive
-(``/<site>/coupling/in`` remapped to the remote ``/<remote>/coupling/out``).
+(``<site>/coupling/in`` remapped to the remote ``<remote>/coupling/out``; names relative
+to the node namespace, so a site launched under a namespace keeps to it).
 
 :func:`site_nodes` describes the nodes as plain data (testable without ROS 2 launch);
 :func:`site_launch_description` turns that into launch actions.
@@ -17,6 +18,8 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from ament_index_python.packages import get_package_share_directory
+
+from fcev_common.contract import relative, site_topics
 
 __all__ = ['LAUNCH_ARGUMENTS', 'REMOTE', 'Arg', 'site_launch_description', 'site_nodes']
 
@@ -52,11 +55,13 @@ def site_nodes(site: str) -> list[dict[str, Any]]:
         raise ValueError(f'site = {site!r}: must be one of {", ".join(REMOTE)}')
     start = Arg('start_time_s', float)
     # the remote samples as they arrive: no relay between the hosts
-    remote_samples = [(f'/{site}/coupling/in', f'/{REMOTE[site]}/coupling/out')]
+    remote_samples = [(relative(site_topics(site).incoming),
+                       relative(site_topics(REMOTE[site]).out))]
     return [
         {'package': f'fcev_{site}', 'executable': site, 'name': site,
          'parameters': [Arg('params_file'),
-                        {'input_topic': f'/{site}/coupling/estimate', 'start_time_s': start}],
+                        {'input_topic': relative(site_topics(site).estimate),
+                         'start_time_s': start}],
          # the link is judged on the remote samples as they arrive
          'remappings': remote_samples},
         {'package': 'fcev_observer', 'executable': 'observer', 'name': f'observer_{site}',

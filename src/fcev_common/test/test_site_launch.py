@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 from ament_index_python.packages import get_package_share_directory
 
+from fcev_common.contract import relative, site_topics
 from fcev_common.site_launch import LAUNCH_ARGUMENTS, Arg, site_nodes
 
 SITES = ('site1', 'site2')
@@ -17,7 +18,7 @@ SITES = ('site1', 'site2')
 def test_site_and_observer_take_the_remote_samples_as_they_arrive(site):
     site_node, observer = site_nodes(site)
     remote = 'site2' if site == 'site1' else 'site1'
-    expected = [(f'/{site}/coupling/in', f'/{remote}/coupling/out')]
+    expected = [(f'{site}/coupling/in', f'{remote}/coupling/out')]  # relative: namespaced
     assert site_node['remappings'] == expected
     assert observer['remappings'] == expected
 
@@ -28,7 +29,7 @@ def test_the_site_model_consumes_its_observers_estimate(site):
     assert site_node['package'] == f'fcev_{site}'
     assert (site_node['executable'], site_node['name']) == (site, site)
     assert site_node['parameters'][0] == Arg('params_file')
-    assert site_node['parameters'][1]['input_topic'] == f'/{site}/coupling/estimate'
+    assert site_node['parameters'][1]['input_topic'] == relative(site_topics(site).estimate)
     assert (observer['executable'], observer['name']) == ('observer', f'observer_{site}')
     assert Path(observer['parameters'][0]).is_file()
 

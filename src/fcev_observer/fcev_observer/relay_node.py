@@ -33,15 +33,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
 from fcev_common import contract, qos
 from fcev_common.diagnostics import LinkCounts, link_status, to_message
 from fcev_common.entry import run_nodes
-from fcev_common.lockstep import Stepper, time_to_ns
+from fcev_common.lockstep import Stepper, announce_ready, time_to_ns
 from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_msgs import msg as fcev_msg
 from fcev_msgs.msg import LinkStatistics
-
 from fcev_observer.errors import FcevObserverError
 from fcev_observer.link import Channel, LinkConfig
 
@@ -54,10 +54,11 @@ _COST_GAIN = 0.05
 _MAX_LEAD_NS = 2_000_000
 
 #: direction -> (message type, input topic, output topic, sending node, field names), from
-#: the contract (:data:`fcev_common.contract.DIRECTIONS`)
+#: the contract (:data:`fcev_common.contract.DIRECTIONS`); topics and the node relative to
+#: the node namespace
 DIRECTIONS = {
-    d.name: (getattr(fcev_msg, d.message_type.rsplit('/', 1)[-1]), d.topic_out, d.topic_in,
-             f'/{d.sender}', d.fields)
+    d.name: (getattr(fcev_msg, d.message_type.rsplit('/', 1)[-1]), contract.relative(d.topic_out),
+             contract.relative(d.topic_in), d.sender, d.fields)
     for d in contract.DIRECTIONS
 }
 
@@ -153,8 +154,8 @@ class _Direction:
     last_seq: int = -1
     last_delivered_stamp: int = -1
     delays_ns: deque = field(default_factory=deque)
-    blocked: int = 0
     reported: LinkCounts | None = None  # counts of the previous /diagnostics
+    blocked: int = 0
     timer: object = None
     armed_ns: int | None = None
 
@@ -208,8 +209,10 @@ class DelayRelayNode(ManagedNode):
         if not self._dirs:
             raise ConfigError('parameters site1_to_site2.enabled and site2_to_site1.enabled '
                               'are both false: nothing to relay')
-        self._stats_pub = self.create_publisher(LinkStatistics, '/link/statistics', qos.STATE)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
+        self._stats_pub = self.create_publisher(
+            LinkStatistics, contract.relative(contract.LINK_STATISTICS_TOPIC), qos.STATE)
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, contract.relative(contract.DIAGNOSTICS_TOPIC), qos.STATE)
         self.create_timer(p['statistics_period_s'], self._publish_statistics)
         if not (self._lockstep or sim_time):
             # The delivery thread must get the interpreter within a fraction of a
@@ -221,8 +224,12 @@ class DelayRelayNode(ManagedNode):
 
     def activate(self) -> None:
         """Report ready for step 0 (first activation); from now on samples are relayed."""
-        if not self.started and self._stepper is not None:
+        if self.started:
+            return
+        if self._stepper is not None:
             self._stepper.ready()
+        else:
+            announce_ready(self)
 
     def deactivate(self) -> None:
         """Cut the emulated link: pending samples are dropped, new ones not relayed."""

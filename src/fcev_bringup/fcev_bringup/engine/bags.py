@@ -8,7 +8,6 @@ is serialized message by message.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -33,7 +32,7 @@ from fcev_common.diagnostics import (
 )
 from fcev_common.estop import STATUS_RUNNING
 from fcev_observer.link_statistics import DELAY_KEYS, link_statistics
-from fcev_observer.stability import is_stable
+from fcev_observer.stability import STABLE_PRODUCT_MAX
 from fcev_site1.site import SITE1_OUTPUTS, battery_state_fields
 from fcev_site2.site import SITE2_OUTPUTS
 
@@ -130,31 +129,36 @@ def diagnostic_statuses(run: RunConfig, stats: Sequence[dict[str, np.ndarray]],
         site (site 2, site 1), as the delay relay and the observer nodes report them.
     """
     kind = run.compensator.kind
-    previous: list[LinkCounts | None] = [None, None]
+    n_diag = status.shape[0]
+    links = []  # per direction: the counts at every report time
+    for st in stats:
+        columns = [st[key].tolist() for key in ('received', 'delivered', 'lost')]
+        columns += [[0] * n_diag]  # invalid: the engine's sites send finite values only
+        columns += [st[key].tolist() for key in ('gaps', 'late', 'delay_last', 'delay_mean',
+                                                   'delay_p99')]
+        links.append([LinkCounts(*row) for row in zip(*columns)])
+    observers = []  # per receiving site: the counts at every report time
+    for d, direction in enumerate(DIRECTIONS):
+        rows = status[:, 2 * d : 2 * d + 2]
+        gain, delay = rows[:, 0, CS_GAIN], rows[:, 0, CS_DELAY]
+        with np.errstate(invalid='ignore'):
+            measured = np.isfinite(delay) & (delay > 0.0)
+            product = gain * delay
+            # stability.is_stable: 0 < lambda * t_d < pi/2, with a gain and a measured delay
+            stable = (kind != 'sliding') | ~measured | ((product > 0.0)
+                                                       & (product < STABLE_PRODUCT_MAX))
+        columns = [gain.tolist(), delay.tolist(), stable.tolist(),
+                   rows[:, :, CS_SAMPLES].min(axis=1).astype(np.int64).tolist(),
+                   rows[:, :, CS_LATE].max(axis=1).astype(np.int64).tolist(),
+                   rows[:, :, CS_INVALID].max(axis=1).astype(np.int64).tolist(),
+                   stats[d]['gaps'].tolist()]
+        observers.append([observer_status(direction.receiver,
+                                          ObserverCounts(kind, direction.fields, *row))
+                          for row in zip(*columns)])
     out = []
-    for i in range(status.shape[0]):
-        statuses = []
-        for d, direction in enumerate(DIRECTION_NAMES):
-            st = stats[d]
-            now = LinkCounts(
-                received=int(st['received'][i]), delivered=int(st['delivered'][i]),
-                lost=int(st['lost'][i]), invalid=0, gaps=int(st['gaps'][i]),
-                late=int(st['late'][i]), delay_last_s=float(st['delay_last'][i]),
-                delay_mean_s=float(st['delay_mean'][i]), delay_p99_s=float(st['delay_p99'][i]))
-            statuses.append(link_status(direction, now, previous[d]))
-            previous[d] = now
-        for d, direction in enumerate(DIRECTIONS):  # the observer of the receiving site
-            rows = status[i, 2 * d : 2 * d + 2]
-            gain, delay = float(rows[0, CS_GAIN]), float(rows[0, CS_DELAY])
-            measured = math.isfinite(delay) and delay > 0.0
-            stable = kind != 'sliding' or not measured or is_stable(gain, delay)
-            counts = ObserverCounts(
-                compensator=kind, signals=direction.fields, gain_per_s=gain, delay_s=delay,
-                stable=stable, samples=int(rows[:, CS_SAMPLES].min()),
-                late=int(rows[:, CS_LATE].max()), invalid=int(rows[:, CS_INVALID].max()),
-                gaps=int(stats[d]['gaps'][i]))
-            statuses.append(observer_status(direction.receiver, counts))
-        out.append(statuses)
+    for i in range(n_diag):
+        out.append([link_status(name, links[d][i], links[d][i - 1] if i else None)
+                    for d, name in enumerate(DIRECTION_NAMES)] + [o[i] for o in observers])
     return out
 
 
