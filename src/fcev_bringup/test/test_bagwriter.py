@@ -20,7 +20,10 @@ TYPES = [
     ("fcev_msgs/msg/VehicleState", {}),
     ("fcev_msgs/msg/LinkStatistics", {"direction": "site2_to_site1", "header.frame_id": "link"}),
     ("sensor_msgs/msg/BatteryState", {"present": True, "location": "site1", "power_supply_technology": 2}),
+    ("fcev_msgs/msg/ObserverStatus", {"signal": "torque_demand", "compensator": "sliding"}),
 ]
+#: Boolean fields: the bulk encoder writes what it is given, so they get 0 or 1.
+BOOLEANS = ("present", "stable")
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +64,7 @@ def test_bulk_bytes_equal_rosbags_serializer(typestore, msgtype, constants):
         if spec.dtype.kind == "f":
             columns[path] = rng.normal(0.0, 1e3, n)
         elif spec.dtype == np.dtype("u1"):
-            columns[path] = rng.integers(0, 2 if path == "present" else 9, n)
+            columns[path] = rng.integers(0, 2 if path in BOOLEANS else 9, n)
         else:
             columns[path] = rng.integers(0, 2**31 - 1, n)
     columns["header.stamp"] = rng.integers(0, 1800 * 10**9, n)

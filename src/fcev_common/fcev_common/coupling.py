@@ -7,6 +7,7 @@ from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
+from fcev_common.contract import relative, site_topics
 from fcev_common.diagnostics import (
     LinkHealth,
     ReceiverCounts,
@@ -18,7 +19,7 @@ from fcev_common.diagnostics import (
 )
 from fcev_common.link_health import LinkMonitor
 from fcev_common.lockstep import time_to_ns
-from fcev_common.parameters import Param
+from fcev_common.parameters import ConfigError, Param
 
 __all__ = ['CouplingReceiver', 'SiteInput', 'site_input_parameters']
 
@@ -104,17 +105,19 @@ class CouplingReceiver:
 
 def site_input_parameters(site: str) -> tuple[Param, ...]:
     """Parameters of a site node's coupling input, start time and link health."""
+    topics = site_topics(site)
+    incoming, estimate = relative(topics.incoming), relative(topics.estimate)
     return (
-        Param('input_topic', f'/{site}/coupling/in', 'Coupling input the model consumes: '
-              f'/{site}/coupling/in (the remote samples) or /{site}/coupling/estimate (the '
-              'observer\'s reconstruction) [-].', read_only=True),
+        Param('input_topic', incoming, f'Coupling input the model consumes: {incoming} (the '
+              f"remote samples) or {estimate} (the observer's reconstruction); relative "
+              'to the node namespace [-].'),
         Param('start_time_s', 0.0, 'Paced mode: time of step 0 on the node clock (on the wall '
               'clock: UNIX time, the same at both sites) [s]; 0 starts when ready.', low=0.0),
-        Param('link.timeout_s', 0.5, f'Paced mode: silence on /{site}/coupling/in after which '
+        Param('link.timeout_s', 0.5, f'Paced mode: silence on {incoming} after which '
               'the link is down and the safe state is entered [s]; must exceed the one-way '
-              'delay; 0 disables.', low=0.0, high=60.0),
+              'delay; 0 disables (at start only).', low=0.0, high=60.0, dynamic=True),
         Param('link.resume_s', 0.5, 'Paced mode: time the samples must flow again before '
-              'the safe state is left [s].', low=0.0, high=60.0),
+              'the safe state is left [s].', low=0.0, high=60.0, dynamic=True),
         Param('link.check_age', True, 'Paced mode: count only samples no older than '
               'link.timeout_s (arrival - stamp; needs synchronised clocks) as the link being '
               'back, not the backlog retransmitted after an outage [-].'),
@@ -126,10 +129,12 @@ class SiteInput:
 
     The model consumes ``input_topic`` (the remote samples, or the observer's estimate
     of them). The link is judged on the remote samples themselves,
-    ``/<site>/coupling/in`` (on two hosts remapped to the other site's
-    ``…/coupling/out``): in paced mode a :class:`~fcev_common.link_health.LinkMonitor`
-    is fed their arrivals and checked at every step. In lock-step mode time is
-    simulated and the link cannot fall silent, so there is no monitor.
+    ``<site>/coupling/in`` (relative to the node namespace; on two hosts remapped to the
+    other site's ``…/coupling/out``): in paced mode a
+    :class:`~fcev_common.link_health.LinkMonitor` is fed their arrivals and checked at
+    every step. In lock-step mode time is simulated and the link cannot fall silent, so
+    there is no monitor. The monitor's timeout and resume time may change while the node
+    runs (:meth:`check_link_timing`, :meth:`set_link_timing`).
     """
 
     def __init__(self, node: Any, stepper: Any, site: str, msg_type: type,
@@ -139,7 +144,7 @@ class SiteInput:
         self._link_name = link_health_name(site)
         self._lockstep = stepper.lockstep
         self.topic = p['input_topic']
-        self.raw_topic = f'/{site}/coupling/in'
+        self.raw_topic = relative(site_topics(site).incoming)
         self.input = CouplingReceiver(coupling_input_name(site), fields)
         self.link = self.input
         stepper.add_input(self.topic, upstream, lag=1)
@@ -153,6 +158,35 @@ class SiteInput:
             if node.resolve_topic_name(self.topic) != node.resolve_topic_name(self.raw_topic):
                 self.link = CouplingReceiver(self._link_name, fields)
                 node.create_subscription(msg_type, self.raw_topic, self._on_raw, profile)
+
+    def check_link_timing(self, timeout_s: float, resume_s: float) -> None:
+        """Refuse a link timeout and resume time that the running monitor cannot take.
+
+        Raises
+        ------
+        ConfigError
+            There is no monitor (lock-step mode, or ``link.timeout_s`` 0 at start), the
+            timeout is 0 (the monitor is switched off at start only), or, with
+            ``link.check_age`` (synchronised clocks), the timeout does not exceed the
+            measured one-way delay.
+        """
+        if self.monitor is None:
+            why = ('lock-step mode has no link monitor (simulated time does not fall silent)'
+                   if self._lockstep else 'the link monitor is off (link.timeout_s was 0 at '
+                   'start); restart the node to switch it on')
+            raise ConfigError(f'parameters link.timeout_s, link.resume_s: {why}')
+        if timeout_s <= 0.0:
+            raise ConfigError('parameter link.timeout_s = 0: the link monitor is switched off '
+                              'at start only; must be in (0, 60] while the node runs')
+        delay_s = self.link.last_delay_ns * 1e-9
+        if self.monitor.check_age and self.link.accepted and timeout_s <= delay_s:
+            raise ConfigError(f'parameter link.timeout_s = {timeout_s:g}: must exceed the '
+                              f'measured one-way delay {delay_s:.3f} s')
+
+    def set_link_timing(self, timeout_s: float, resume_s: float) -> None:
+        """New timeout and resume time [s] of the monitor, from its next check."""
+        self.monitor.timeout_ns = round(timeout_s * 1e9)
+        self.monitor.resume_ns = round(resume_s * 1e9)
 
     def _now(self) -> int:
         return self._node.get_clock().now().nanoseconds

@@ -1,7 +1,12 @@
-# Status of the delay compensator of one receiving site; published periodically.
+# Status of the delay compensator of one received signal of a site; published
+# periodically, one message per received signal.
 
 # stamp: time of the status on the publisher's ROS clock.
 std_msgs/Header header
+
+# Received signal the status is for, a coupling field of the other site's message:
+# "vehicle_speed" or "power_request" at site 1, "torque_demand" or "source_power" at site 2.
+string signal
 
 # Compensator in use: "none", "sliding", "extrapolation", "model_based".
 string compensator

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from fcev_common.contract import COMPENSATOR_KINDS
@@ -40,8 +40,12 @@ from fcev_common.contract import COMPENSATOR_KINDS
 from . import compensator_kernels
 from .compensator_kernels import (
     CT_INVALID,
+    CT_LAST_TARGET_NS,
     CT_LATE,
+    CT_RING_COUNT,
+    CT_RING_HEAD,
     CT_SAMPLES,
+    CT_STARTED,
     KIND_EXTRAPOLATION,
     KIND_MODEL_BASED,
     KIND_NONE,
@@ -52,6 +56,7 @@ from .compensator_kernels import (
     ST_DELAY_S,
     ST_ESTIMATE,
     ST_LAMBDA,
+    ST_LAST_DELAY_S,
     ST_RESIDUAL,
     CompensatorBuffers,
     CompensatorKernel,
@@ -246,6 +251,42 @@ class Compensator:
     def reset(self) -> None:
         """Forget all samples and history."""
         compensator_reset(self.kernel, self.buffers, 0)
+
+    def set_gain(self, lambda_per_s: float) -> None:
+        """Gain lambda [1/s] from the next estimate on (a change while running).
+
+        The caller checks it (:meth:`CompensatorConfig.validate_for_delay`); in the
+        adaptive mode the gain in use stays ``lambda_delay_product / t_d``.
+        """
+        self.config = replace(self.config, lambda_per_s=float(lambda_per_s))
+        self.kernel = self.kernel._replace(lambda_per_s=float(lambda_per_s))
+        if not self.kernel.adaptive:
+            self.buffers.state[0, ST_LAMBDA] = float(lambda_per_s)
+
+    def switched(self, config: CompensatorConfig) -> Compensator:
+        """A compensator of ``config`` that takes over from this one while running.
+
+        It starts from this one's last estimate (its ``initial_value``), holds the
+        samples this one holds (the newest ones its buffer takes), its measured delay,
+        its counters and its time line, so the estimate continues without a jump to the
+        initial value; a ``sliding`` or ``model_based`` successor builds its history
+        from the switch on. The caller checks ``config`` for the delay.
+        """
+        old_state, old_counters = self.buffers.state[0], self.buffers.counters[0]
+        new = Compensator(replace(config, initial_value=float(old_state[ST_ESTIMATE])),
+                          self.kernel.dt_s)
+        size = self.buffers.sample_ns.shape[1]
+        count, head = int(old_counters[CT_RING_COUNT]), int(old_counters[CT_RING_HEAD])
+        delay_ns = round(old_state[ST_LAST_DELAY_S] * 1e9) if count else 0
+        for i in range(count):  # oldest first
+            j = (head - count + 1 + i) % size
+            stamp = int(self.buffers.sample_ns[0, j])
+            new.receive(float(self.buffers.sample_value[0, j]), stamp, stamp + delay_ns)
+        for column in (ST_DELAY_S, ST_LAST_DELAY_S):
+            new.buffers.state[0, column] = old_state[column]
+        for column in (CT_SAMPLES, CT_LATE, CT_INVALID, CT_STARTED, CT_LAST_TARGET_NS):
+            new.buffers.counters[0, column] = old_counters[column]
+        return new
 
     def receive(self, value: float, stamp_ns: int, arrival_ns: int) -> bool:
         """Hand over a received sample; False if dropped (late or NaN/inf)."""

@@ -15,7 +15,17 @@ remote site's parameter file (``model.params_file``, ``model.preset``).
 
 A sliding-observer gain outside the stable range for ``compensator.delay_s`` stops the
 node at start (unless ``compensator.allow_unstable``). Status goes to
-``/<site>/observer/status`` (fcev_msgs/ObserverStatus) and ``/diagnostics``.
+``/<site>/observer/status`` (fcev_msgs/ObserverStatus, one message per received signal,
+named in ``signal``) and ``/diagnostics``. Topics are relative to the node namespace.
+
+``compensator.lambda`` and ``compensator.type`` may be changed while the node runs
+(:class:`fcev_common.parameters.LiveParameters`), from the next step on. A gain is
+refused with the reason when it is unstable for the configured delay
+(``compensator.delay_s``) or for the delay measured so far; a new type takes over the
+samples, the measured delay and the last estimate of the old one
+(:meth:`fcev_observer.compensators.Compensator.switched`). ``model_based`` can be chosen
+at run time only if the node started with it (its model copy follows the remote site
+from step 0). Every other parameter is read-only.
 
 The node is managed (:mod:`fcev_common.managed`; ``autostart`` by default): configure
 builds the compensators and the model copy, activate starts stepping. While inactive it
@@ -29,14 +39,16 @@ from __future__ import annotations
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from fcev_common import qos
-from fcev_common.contract import COMPENSATOR_KINDS
+from fcev_common import contract, qos
+from fcev_common.contract import (COMPENSATOR_KINDS, DIAGNOSTICS_TOPIC, received_by, relative,
+                                  sent_by, site_topics)
 from fcev_common.diagnostics import observer_counts, observer_status, to_message
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time, time_to_ns
 from fcev_common.managed import AUTOSTART, ManagedNode
-from fcev_common.parameters import ConfigError, Param, declare
-from fcev_msgs.msg import ObserverStatus, Site1Coupling, Site2Coupling
+from fcev_common.parameters import ConfigError, LiveParameters, Param, declare
+from fcev_msgs import msg as fcev_msg
+from fcev_msgs.msg import ObserverStatus
 from fcev_site1.cycle import load_cycle, reference_speed
 from fcev_site1.site import load_site1_params
 from fcev_site2.params import load_site2_params
@@ -47,12 +59,16 @@ from fcev_observer.model_copy import ModelCopy
 
 __all__ = ['ObserverNode', 'main']
 
-#: site -> (received type, its fields, own outgoing type, its fields)
+
+def _message_class(type_name: str) -> type:
+    return getattr(fcev_msg, type_name.rsplit('/', 1)[-1])
+
+
+#: site -> (received type, its fields, own outgoing type, its fields), from the contract
 SITES = {
-    'site1': (Site2Coupling, ('vehicle_speed', 'power_request'),
-              Site1Coupling, ('torque_demand', 'source_power')),
-    'site2': (Site1Coupling, ('torque_demand', 'source_power'),
-              Site2Coupling, ('vehicle_speed', 'power_request')),
+    site: (_message_class(received_by(site).message_type), received_by(site).fields,
+           _message_class(sent_by(site).message_type), sent_by(site).fields)
+    for site in contract.SITES
 }
 
 PARAMETERS = (
@@ -61,15 +77,18 @@ PARAMETERS = (
           choices=tuple(SITES)),
     Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
     Param('lockstep', False, 'Step with the lock-step clock [-].'),
-    Param('input_upstream', '/delay_relay', 'Lock-step: node that publishes .../coupling/in [-].'),
+    Param('input_upstream', 'delay_relay', 'Lock-step: node that publishes .../coupling/in; '
+          'relative to the node namespace unless it starts with / [-].'),
     Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
           choices=('reliable', 'best_effort')),
     Param('start_time_s', 0.0, 'Paced mode: time of step 0 on the node clock (on the wall '
           'clock: UNIX time, the same as the site\'s) [s]; 0 starts when ready.', low=0.0),
     Param('status_period_s', 1.0, 'Period of the status and /diagnostics [s].',
           low=0.01, high=3600.0),
-    Param('compensator.type', 'none', 'Compensator [-].', choices=COMPENSATOR_KINDS),
-    Param('compensator.lambda', 1.0, 'Sliding-observer gain lambda [1/s].'),
+    Param('compensator.type', 'none', 'Compensator [-].', choices=COMPENSATOR_KINDS,
+          dynamic=True),
+    Param('compensator.lambda', 1.0, 'Sliding-observer gain lambda [1/s]; a change must be '
+          'stable for the configured and the measured delay.', dynamic=True),
     Param('compensator.adaptive', False, 'Delay-adaptive gain lambda = product / t_d [-].'),
     Param('compensator.lambda_delay_product', 1.0 / math.e,
           'Adaptive mode: lambda*t_d kept [-]; stable below pi/2.', low=0.0),
@@ -140,6 +159,8 @@ class ObserverNode(ManagedNode):
         except (FcevObserverError, ValueError) as err:
             raise ConfigError(str(err)) from None
         self._config = config
+        self._values = p
+        self._delay_s = delay
         self._warm_up(config, p['step_period_s'], delay)
         self._est_type = in_type
         self._gaps = 0
@@ -149,8 +170,8 @@ class ObserverNode(ManagedNode):
         self._newest = [0.0] * len(self._fields)
         self._sender_status = 0
         profile = qos.coupling_profile(p['coupling_reliability'])
-        topic_in = f'/{self._site}/coupling/in'
-        topic_own = f'/{self._site}/coupling/out'
+        topics = site_topics(self._site)
+        topic_in, topic_own = relative(topics.incoming), relative(topics.out)
         self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=p['lockstep'],
                                 step=self._on_step,
                                 start_time_ns=round(p['start_time_s'] * 1e9) or None)
@@ -158,21 +179,63 @@ class ObserverNode(ManagedNode):
         self.create_subscription(in_type, topic_in,
                                  lambda m: self._on_message(topic_in, m), profile)
         if self._model is not None:
-            self._stepper.add_input(topic_own, f'/{self._site}', lag=0)
+            self._stepper.add_input(topic_own, self._site, lag=0)
             self.create_subscription(own_type, topic_own,
                                      lambda m: self._on_message(topic_own, m), profile)
         self._topic_in, self._topic_own = topic_in, topic_own
         self._pub_est = self._stepper.counted(
-            self.create_publisher(in_type, f'/{self._site}/coupling/estimate', profile))
-        self._pub_status = self.create_publisher(ObserverStatus, f'/{self._site}/observer/status',
-                                                 qos.STATE)
-        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
+            self.create_publisher(in_type, relative(topics.estimate), profile))
+        self._pub_status = self.create_publisher(ObserverStatus,
+                                                 relative(topics.observer_status), qos.STATE)
+        self._pub_diag = self.create_publisher(DiagnosticArray, relative(DIAGNOSTICS_TOPIC),
+                                               qos.STATE)
+        self.live = LiveParameters(self, PARAMETERS, p, self._apply_parameters,
+                                   self._check_parameters)
         self.create_timer(p['status_period_s'], self._publish_status)
 
     def activate(self) -> None:
         """Step from the common start (first activation); later, compensate again."""
         if not self.started:
             self._stepper.ready()
+
+    def _changed_config(self, values: dict) -> CompensatorConfig:
+        """The compensator configuration with the dynamic ``values``, checked for the
+        configured delay and the delay measured so far.
+
+        Raises
+        ------
+        ConfigError
+            The configuration is invalid, a gain is unstable for either delay (the
+            message gives the stable range), or ``model_based`` is asked for without the
+            model copy.
+        """
+        try:
+            config = compensator_config({**self._values, **values})
+            if config.type == 'model_based' and self._model is None:
+                raise ConfigError("parameter compensator.type = 'model_based': the model "
+                                  'copy runs only when the observer starts with model_based '
+                                  '(it follows the remote site from step 0)')
+            measured = [c.delay_s for c in self._comps if math.isfinite(c.delay_s)]
+            delays = ([self._delay_s] if self._delay_s is not None else []) + (
+                [max(measured)] if measured else [])
+            for delay in delays:
+                config.validate_for_delay(delay)
+        except FcevObserverError as err:
+            raise ConfigError(str(err)) from None
+        return config
+
+    def _check_parameters(self, changes: dict, values: dict) -> None:
+        self._changed_config(values)
+
+    def _apply_parameters(self, changes: dict) -> None:
+        """Take accepted run-time changes (:class:`fcev_common.parameters.LiveParameters`)."""
+        config = self._changed_config({**self.live.values, **changes})
+        if config.type != self._config.type:
+            self._comps = [c.switched(config) for c in self._comps]
+        elif config.lambda_per_s != self._config.lambda_per_s:
+            for c in self._comps:
+                c.set_gain(config.lambda_per_s)
+        self._config = config
 
     @staticmethod
     def _warm_up(config: CompensatorConfig, dt_s: float, delay_s: float | None) -> None:
@@ -226,7 +289,7 @@ class ObserverNode(ManagedNode):
         diag.header.stamp = now
         for comp, f in zip(self._comps, self._fields):
             s = comp.status()
-            msg = ObserverStatus(compensator=s['compensator'], gain=s['gain'],
+            msg = ObserverStatus(signal=f, compensator=s['compensator'], gain=s['gain'],
                                  delay=s['delay'] if math.isfinite(s['delay']) else 0.0,
                                  gain_delay_product=(s['gain_delay_product']
                                                      if math.isfinite(s['gain_delay_product'])

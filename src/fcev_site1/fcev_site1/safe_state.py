@@ -40,13 +40,25 @@ class SafeState1:
     entered_ns: int = -1
     torque_nm: float = 0.0
     load_w: float = 0.0
+    next_ramp_ns: int = 0
 
     def __post_init__(self) -> None:
         if self.ramp_ns <= 0:
             raise ValueError(f'parameter safe_state.ramp_s = {self.ramp_ns * 1e-9:g}: must be > 0')
+        self.next_ramp_ns = self.ramp_ns
+
+    def set_ramp(self, ramp_ns: int) -> None:
+        """Ramp time [ns], > 0, from the next entry on (a ramp in progress keeps its own,
+        so the values it sends never jump)."""
+        if ramp_ns <= 0:
+            raise ValueError(f'parameter safe_state.ramp_s = {ramp_ns * 1e-9:g}: must be > 0')
+        self.next_ramp_ns = ramp_ns
+        if not self.active:
+            self.ramp_ns = ramp_ns
 
     def enter(self, t_ns: int, torque_nm: float, load_w: float) -> None:
         """Enter at step time ``t_ns`` from the last torque demand [N*m] and bus load [W]."""
+        self.ramp_ns = self.next_ramp_ns
         self.active = True
         self.entered_ns = t_ns
         self.torque_nm = torque_nm

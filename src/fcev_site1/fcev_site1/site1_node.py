@@ -23,17 +23,25 @@ coupling sample carries the site's status (running, safe state, e-stop); a sampl
 site 2 whose status is e-stop puts site 1 in its safe state. The node is managed
 (:mod:`fcev_common.managed`): configure builds it, activate starts stepping,
 deactivate enters the safe state; with ``autostart`` (default) it does both at start.
+
+Topics are relative to the node namespace (``/a/site1/coupling/out`` under ``/a``).
+``link.timeout_s``, ``link.resume_s`` and ``safe_state.ramp_s`` may be changed while the
+node runs (:class:`fcev_common.parameters.LiveParameters`); every other parameter is
+read-only, and the model parameters hold the values in force (the preset's where the
+user set none).
 """
 from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from fcev_common import qos
+from fcev_common.contract import DIAGNOSTICS_TOPIC, STATES, received_by, relative, sent_by
 from fcev_common.coupling import SiteInput, site_input_parameters
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time
 from fcev_common.managed import AUTOSTART, ManagedNode
-from fcev_common.parameters import ConfigError, Param, declare, model_params, set_values
+from fcev_common.parameters import (ConfigError, LiveParameters, Param, declare, model_params,
+                                    with_defaults)
 from fcev_common.site_safety import SiteSafety
 from fcev_msgs.msg import BatteryPower, DriverState, FuelCellState, Site1Coupling, Site2Coupling
 from sensor_msgs.msg import BatteryState
@@ -51,8 +59,9 @@ NODE_PARAMETERS = (
           choices=tuple(s1.PRESETS)),
     Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
     Param('lockstep', False, 'Step with the lock-step clock [-].'),
-    Param('input_upstream', '/observer_site1', 'Lock-step: node that publishes the coupling '
-          'input this node consumes (the observer, or /delay_relay without one) [-].'),
+    Param('input_upstream', 'observer_site1', 'Lock-step: node that publishes the coupling '
+          'input this node consumes (the observer, or delay_relay without one); relative to '
+          'the node namespace unless it starts with / [-].'),
     Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
           choices=('reliable', 'best_effort')),
     Param('cycle_start_s', 0.0, 'Start of the cycle segment to drive [s].', low=0.0),
@@ -61,7 +70,8 @@ NODE_PARAMETERS = (
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics [s].', low=0.01, high=3600.0),
     *site_input_parameters('site1'),
     Param('safe_state.ramp_s', 1.0, 'Safe state: time over which the torque demand and the '
-          'bus load ramp to zero [s].', low=0.01, high=60.0),
+          'bus load ramp to zero [s]; a change applies from the next entry.', low=0.01,
+          high=60.0, dynamic=True),
 )
 MODEL_PARAMETERS = model_params(s1.Site1Params.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
@@ -77,11 +87,14 @@ class Site1Node(ManagedNode):
 
     def configure(self) -> None:
         """Read and check the parameters; build the model, the input and the publishers."""
-        p = declare(self, PARAMETERS)
+        p = declare(self, NODE_PARAMETERS)
         try:
+            # the model parameters are declared with the preset's values, so that a query
+            # returns the value in force whether the user set it or not
+            preset = s1.load_site1_params(preset=p['preset']).to_flat()
+            p.update(declare(self, with_defaults(MODEL_PARAMETERS, preset)))
             self.params = s1.load_site1_params(
-                preset=p['preset'],
-                overrides=set_values(p, [q.name for q in MODEL_PARAMETERS]))
+                preset=p['preset'], overrides={q.name: p[q.name] for q in MODEL_PARAMETERS})
             cycle = load_cycle(self.params.drive_cycle)
             v_grid = reference_speed(cycle, p['step_period_s'], p['cycle_start_s'],
                                      p['cycle_end_s'] or None,
@@ -108,20 +121,22 @@ class Site1Node(ManagedNode):
                                 step=self._on_step,
                                 start_time_ns=round(p['start_time_s'] * 1e9) or None)
         self._input = SiteInput(self, self._stepper, 'site1', Site2Coupling,
-                                ('vehicle_speed', 'power_request'), p, profile,
-                                p['input_upstream'])
+                                received_by('site1').fields, p, profile, p['input_upstream'])
         counted = self._stepper.counted
-        self._pub_out = counted(self.create_publisher(Site1Coupling, '/site1/coupling/out',
-                                                      profile))
-        self._pub_fc = counted(self.create_publisher(FuelCellState, '/site1/fuel_cell/state',
+        self._pub_out = counted(self.create_publisher(
+            Site1Coupling, relative(sent_by('site1').topic_out), profile))
+        self._pub_fc = counted(self.create_publisher(FuelCellState, relative(STATES.fuel_cell),
                                                      qos.STATE))
-        self._pub_bat = counted(self.create_publisher(BatteryState, '/site1/battery/state',
+        self._pub_bat = counted(self.create_publisher(BatteryState, relative(STATES.battery),
                                                       qos.STATE))
         self._pub_bat_power = counted(self.create_publisher(
-            BatteryPower, '/site1/battery/power', qos.STATE))
-        self._pub_driver = counted(self.create_publisher(DriverState, '/site1/driver/state',
+            BatteryPower, relative(STATES.battery_power), qos.STATE))
+        self._pub_driver = counted(self.create_publisher(DriverState, relative(STATES.driver),
                                                          qos.STATE))
-        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
+        self._pub_diag = self.create_publisher(DiagnosticArray, relative(DIAGNOSTICS_TOPIC),
+                                               qos.STATE)
+        self.live = LiveParameters(self, PARAMETERS, p, self._apply_parameters,
+                                   self._check_parameters)
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self.safety.link_up = lambda: self._input.link_up
         self.safety.stepping = lambda: self.started
@@ -134,6 +149,19 @@ class Site1Node(ManagedNode):
     def _on_estop(self) -> None:
         if self.started:
             self._publish_diagnostics()
+
+    def _check_parameters(self, changes: dict, values: dict) -> None:
+        """Refuse link timing the link monitor cannot take (the reason in the error)."""
+        if {'link.timeout_s', 'link.resume_s'} & set(changes):
+            self._input.check_link_timing(values['link.timeout_s'], values['link.resume_s'])
+
+    def _apply_parameters(self, changes: dict) -> None:
+        """Take accepted run-time changes (:class:`fcev_common.parameters.LiveParameters`)."""
+        values = {**self.live.values, **changes}
+        if {'link.timeout_s', 'link.resume_s'} & set(changes):
+            self._input.set_link_timing(values['link.timeout_s'], values['link.resume_s'])
+        if 'safe_state.ramp_s' in changes:
+            self._safe.set_ramp(round(changes['safe_state.ramp_s'] * 1e9))
 
     def _warm_up(self) -> None:
         """Load the compiled kernels now, not at the first step (or the first outage),

@@ -22,17 +22,25 @@ coupling sample carries the site's status (running, safe state, e-stop); a sampl
 site 1 whose status is e-stop puts site 2 in its safe state. The node is managed
 (:mod:`fcev_common.managed`): configure builds it, activate starts stepping,
 deactivate enters the safe state; with ``autostart`` (default) it does both at start.
+
+Topics are relative to the node namespace (``/a/site2/coupling/out`` under ``/a``).
+``link.timeout_s``, ``link.resume_s`` and ``safe_state.deceleration_mps2`` may be changed
+while the node runs (:class:`fcev_common.parameters.LiveParameters`; a new deceleration
+applies at once); every other parameter is read-only, and the model parameters hold the
+values in force (the preset's where the user set none).
 """
 from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from fcev_common import qos
+from fcev_common.contract import DIAGNOSTICS_TOPIC, STATES, received_by, relative, sent_by
 from fcev_common.coupling import SiteInput, site_input_parameters
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time
 from fcev_common.managed import AUTOSTART, ManagedNode
-from fcev_common.parameters import ConfigError, Param, declare, model_params, set_values
+from fcev_common.parameters import (ConfigError, LiveParameters, Param, declare, model_params,
+                                    with_defaults)
 from fcev_common.site_safety import SiteSafety
 from fcev_msgs.msg import MotorState, Site1Coupling, Site2Coupling, VehicleState
 
@@ -49,14 +57,15 @@ NODE_PARAMETERS = (
           choices=tuple(p2.PRESETS)),
     Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
     Param('lockstep', False, 'Step with the lock-step clock [-].'),
-    Param('input_upstream', '/observer_site2', 'Lock-step: node that publishes the coupling '
-          'input this node consumes (the observer, or /delay_relay without one) [-].'),
+    Param('input_upstream', 'observer_site2', 'Lock-step: node that publishes the coupling '
+          'input this node consumes (the observer, or delay_relay without one); relative to '
+          'the node namespace unless it starts with / [-].'),
     Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
           choices=('reliable', 'best_effort')),
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics [s].', low=0.01, high=3600.0),
     *site_input_parameters('site2'),
     Param('safe_state.deceleration_mps2', 2.0, 'Safe state: deceleration of the brake to a '
-          'stop [m/s^2].', low=0.1, high=10.0),
+          'stop [m/s^2].', low=0.1, high=10.0, dynamic=True),
 )
 MODEL_PARAMETERS = model_params(p2.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
@@ -71,11 +80,14 @@ class Site2Node(ManagedNode):
 
     def configure(self) -> None:
         """Read and check the parameters; build the model, the input and the publishers."""
-        p = declare(self, PARAMETERS)
+        p = declare(self, NODE_PARAMETERS)
         try:
+            # the model parameters are declared with the preset's values, so that a query
+            # returns the value in force whether the user set it or not
+            preset = p2.load_site2_params(preset=p['preset']).to_flat()
+            p.update(declare(self, with_defaults(MODEL_PARAMETERS, preset)))
             self.params = p2.load_site2_params(
-                preset=p['preset'],
-                overrides=set_values(p, [q.name for q in MODEL_PARAMETERS]))
+                preset=p['preset'], overrides={q.name: p[q.name] for q in MODEL_PARAMETERS})
         except FcevSite2Error as err:
             raise ConfigError(str(err)) from None
         self._dt = p['step_period_s']
@@ -95,16 +107,18 @@ class Site2Node(ManagedNode):
                                 step=self._on_step,
                                 start_time_ns=round(p['start_time_s'] * 1e9) or None)
         self._input = SiteInput(self, self._stepper, 'site2', Site1Coupling,
-                                ('torque_demand', 'source_power'), p, profile,
-                                p['input_upstream'])
+                                received_by('site2').fields, p, profile, p['input_upstream'])
         counted = self._stepper.counted
-        self._pub_out = counted(self.create_publisher(Site2Coupling, '/site2/coupling/out',
-                                                      profile))
-        self._pub_motor = counted(self.create_publisher(MotorState, '/site2/motor/state',
+        self._pub_out = counted(self.create_publisher(
+            Site2Coupling, relative(sent_by('site2').topic_out), profile))
+        self._pub_motor = counted(self.create_publisher(MotorState, relative(STATES.motor),
                                                         qos.STATE))
-        self._pub_vehicle = counted(self.create_publisher(VehicleState, '/site2/vehicle/state',
+        self._pub_vehicle = counted(self.create_publisher(VehicleState, relative(STATES.vehicle),
                                                           qos.STATE))
-        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.STATE)
+        self._pub_diag = self.create_publisher(DiagnosticArray, relative(DIAGNOSTICS_TOPIC),
+                                               qos.STATE)
+        self.live = LiveParameters(self, PARAMETERS, p, self._apply_parameters,
+                                   self._check_parameters)
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self.safety.link_up = lambda: self._input.link_up
         self.safety.stepping = lambda: self.started
@@ -117,6 +131,20 @@ class Site2Node(ManagedNode):
     def _on_estop(self) -> None:
         if self.started:
             self._publish_diagnostics()
+
+    def _check_parameters(self, changes: dict, values: dict) -> None:
+        """Refuse link timing the link monitor cannot take (the reason in the error)."""
+        if {'link.timeout_s', 'link.resume_s'} & set(changes):
+            self._input.check_link_timing(values['link.timeout_s'], values['link.resume_s'])
+
+    def _apply_parameters(self, changes: dict) -> None:
+        """Take accepted run-time changes (:class:`fcev_common.parameters.LiveParameters`)."""
+        values = {**self.live.values, **changes}
+        if {'link.timeout_s', 'link.resume_s'} & set(changes):
+            self._input.set_link_timing(values['link.timeout_s'], values['link.resume_s'])
+        if 'safe_state.deceleration_mps2' in changes:
+            self._safe_torque_nm = safe_torque_demand(self._kernel,
+                                                      changes['safe_state.deceleration_mps2'])
 
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
         if k == 0:

@@ -21,6 +21,8 @@ from fcev_common.contract import (
     DIRECTION_NAMES,
     DIRECTIONS,
     LINK_STATISTICS_TOPIC,
+    OBSERVER_STATUS_TYPE,
+    site_topics,
 )
 from fcev_common.diagnostics import (
     LinkCounts,
@@ -81,12 +83,22 @@ class _Layouts:
         # both direction names have 14 characters: one layout serves both (patched per row)
         self.link = FixedLayout(ts, 'fcev_msgs/msg/LinkStatistics',
                                 {'direction': DIRECTION_NAMES[0]})
+        self._observer_status: dict[tuple[str, str], FixedLayout] = {}
 
     @classmethod
     def get(cls) -> _Layouts:
         if cls._instance is None:
             cls._instance = cls()
         return cls._instance
+
+    def observer_status(self, compensator: str, signal: str) -> FixedLayout:
+        """Layout of ``fcev_msgs/ObserverStatus`` for one compensator kind and signal
+        (both strings constant per layout)."""
+        key = (compensator, signal)
+        if key not in self._observer_status:
+            self._observer_status[key] = FixedLayout(self.typestore, OBSERVER_STATUS_TYPE, {
+                'compensator': compensator, 'signal': signal})
+        return self._observer_status[key]
 
 
 def _coupling_in(layout: Any, fields: Sequence[str], stamps_every: int, dt_ns: int,
@@ -178,6 +190,31 @@ def _diagnostics(ts: Any, times_ns: np.ndarray,
                       status=[to_message(st, status_t, kv_t) for st in row])
         out.append(bytes(ts.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray')))
     return out
+
+
+def _observer_status_rows(lay: _Layouts, kind: str, fields: Sequence[str], status: np.ndarray,
+                          gaps: np.ndarray, t_diag: np.ndarray) -> list[bytes]:
+    """``…/observer/status`` payloads of one receiving site: one message per received
+    signal (``fields``, in order) at every report time, as the observer node publishes.
+
+    ``status`` is the site's compensator status ``(n_diag, len(fields), 5)`` (columns
+    ``COMPENSATOR_STATUS``), ``gaps`` the sequence gaps of its link at the report times.
+    """
+    columns = []
+    for c, signal in enumerate(fields):
+        rows = status[:, c]
+        gain, delay = rows[:, CS_GAIN], rows[:, CS_DELAY]
+        measured = np.isfinite(delay) & (delay > 0.0)
+        product = np.where(np.isfinite(delay), gain * delay, 0.0)
+        delay = np.where(np.isfinite(delay), delay, 0.0)  # 0 before the first sample
+        stable = (np.ones(delay.shape, dtype=bool) if kind != 'sliding'
+                  else ~measured | ((product > 0.0) & (product < STABLE_PRODUCT_MAX)))
+        columns.append(lay.observer_status(kind, signal).serialize(t_diag.size, {
+            'header.stamp': t_diag, 'gain': gain, 'delay': delay, 'gain_delay_product': product,
+            'stable': stable,
+            'samples': rows[:, CS_SAMPLES], 'gaps': gaps,
+            'late': rows[:, CS_LATE], 'invalid': rows[:, CS_INVALID]}))
+    return [payload[i].tobytes() for i in range(t_diag.size) for payload in columns]
 
 
 def _link_rows(lay: _Layouts, stats: Sequence[dict[str, np.ndarray]],
@@ -313,5 +350,13 @@ def write_bag(
         bag.write_serialized(DIAGNOSTICS_TOPIC, t_diag,
                              _diagnostics(lay.typestore, t_diag, statuses))
         tick()
+        for d, direction in enumerate(DIRECTIONS):  # the observer of the receiving site
+            bag.write_serialized(
+                site_topics(direction.receiver).observer_status,
+                np.repeat(t_diag, len(direction.fields)),
+                _observer_status_rows(lay, run.compensator.kind, direction.fields,
+                                      result.status[index][:, 2 * d : 2 * d + 2],
+                                      stats[d]['gaps'], t_diag))
+            tick()
     if progress is not None and done < len(BAG_TOPICS):  # contract topics the engine does not fill
         progress(len(BAG_TOPICS), len(BAG_TOPICS))
