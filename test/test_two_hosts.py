@@ -14,7 +14,10 @@ UDPv4 only, static peers and no multicast. The tests check that
 * cutting the link for 2 s: both sites detect it within the timeout plus one step,
   report ERROR on ``/diagnostics``, enter their safe states (site 1: torque demand
   ramped to zero, fuel cell idle; site 2: brake), recover when the link returns, and the
-  bag holds the whole episode.
+  bag holds the whole episode;
+* an e-stop engaged at site 1 puts site 1 in its safe state at its next step and site 2
+  at its first step after the first ``estop`` sample arrives, one one-way delay plus a
+  step later; both report it on ``/diagnostics`` and resume when it is reset at site 1.
 
 Needs root (namespaces, TAP devices); skipped otherwise.
 """
@@ -155,12 +158,12 @@ RAMP_S = 1.0
 DECEL = 2.0
 
 
-def _experiment(end_s: float):
+def _experiment(end_s: float, start_s: float = CYCLE["start_s"]):
     from fcev_bringup.experiment import parse_experiment
 
     return parse_experiment({
         "name": "two_hosts",
-        "cycle": {**CYCLE, "end_s": end_s},
+        "cycle": {**CYCLE, "start_s": start_s, "end_s": end_s},
         "step_s": DT,
         "recording_period_s": 0.1,
         "link": {"model": "constant", "delay_s": DELAY_12_S},
@@ -436,3 +439,106 @@ def test_bag_holds_the_whole_episode(cut_run):
         assert seqs.size >= n
     lost = result.link_stats["a_to_b"]["cut"] + result.link_stats["b_to_a"]["cut"]
     assert lost > 2 * CUT_LENGTH_S / DT  # the cut did cut: at least the coupling samples
+
+
+# -- an e-stop at site 1: both sites in their safe state, released by the reset ----------
+
+#: WLTC from 600 s: the car pulls away at 601 s and drives at about 35 km/h at 610 s.
+ESTOP_START_S, ESTOP_END_S = 600.0, 625.0
+ESTOP_AT_S, RESET_AT_S = 10.0, 17.0
+SAFE_STATE, ESTOP = 1, 2
+#: Largest lateness of a step (and of a sample) that a loaded 2-core machine adds [s].
+LATE_MAX_S = 0.2
+
+
+@pytest.fixture(scope="module")
+def estop_run(tmp_path_factory):
+    experiment = _experiment(ESTOP_END_S, ESTOP_START_S)
+    run = _run_id(experiment, DELAY_12_S, "sliding")
+    out = tmp_path_factory.mktemp("two_hosts_estop")
+    result = run_two_hosts(experiment, run, out, DELAY_12_S, ESTOP_END_S - ESTOP_START_S,
+                           estop=((ESTOP_AT_S, "site1", "engage"), (RESET_AT_S, "site1", "reset")))
+    return experiment, result, _read(result.bag)
+
+
+def _estop_diagnostics(data, site: str) -> list[dict]:
+    return [{kv.key: kv.value for kv in s.values} | {"level": s.level, "t": _stamp(msg) / NS}
+            for _, msg in data["/diagnostics"] for s in msg.status if s.name == f"{site}: e-stop"]
+
+
+def _status_steps(data, topic: str, start_ns: int, status: int) -> np.ndarray:
+    k, msgs = _steps(data[topic], start_ns)
+    return k[np.array([m.status for m in msgs]) == status]
+
+
+def test_estop_at_site1_reaches_site2_within_the_one_way_delay_plus_one_step(estop_run):
+    """Site 1 enters at its next step; its first estop sample crosses the link; site 2
+    enters at its first step after that sample arrived. The instants are the nodes' own
+    (``/diagnostics``: engage time, entry steps) and the recorders' (arrival at site 2)."""
+    _, result, data = estop_run
+    start_ns = round(result.start_time_s * NS)
+    engage_call, reset_call = result.estop_calls
+    assert "e-stop engaged" in engage_call and "e-stop released" in reset_call, result.estop_calls
+    one = next(d for d in _estop_diagnostics(data, "site1")
+               if d["engaged"] == "True" and d["safe_state"] == "True")
+    two = next(d for d in _estop_diagnostics(data, "site2") if "remote_estop" in d["reasons"])
+    engaged_s = float(one["engaged_at_s"])
+    safe1_s, safe2_s = float(one["safe_since_s"]), float(two["safe_since_s"])
+    # the same instants from the samples: site 1's first estop sample, site 2's first
+    # safe_state sample (step times on the common grid)
+    k1 = _status_steps(data, "/site1/coupling/out", start_ns, ESTOP)[0]
+    k2 = _status_steps(data, "/site2/coupling/out", start_ns, SAFE_STATE)[0]
+    assert_allclose([safe1_s, safe2_s], [result.start_time_s + k1 * DT, result.start_time_s + k2 * DT],
+                    atol=1e-6)
+    arrival_s = next(t for t, m in data["/site2/coupling/in"] if m.seq == k1) / NS
+    print(f"e-stop engaged at site 1 {engaged_s - result.start_time_s:.4f} s after the start; "
+          f"site 1 safe from step {k1} ({(safe1_s - engaged_s) * 1e3:+.1f} ms); its first estop "
+          f"sample arrived at site 2 {(arrival_s - safe1_s) * 1e3:.1f} ms after its stamp; site 2 "
+          f"safe from step {k2} ({(safe2_s - arrival_s) * 1e3:+.1f} ms after the arrival): "
+          f"propagation {(safe2_s - engaged_s) * 1e3:.1f} ms from the engage, "
+          f"{(safe2_s - safe1_s) * 1e3:.1f} ms from site 1's safe state")
+    assert_allclose(engaged_s - result.start_time_s, ESTOP_AT_S, atol=0.05)
+    assert one["level"] == two["level"] == ERROR
+    assert one["source"] == "service" and two["remote_status"] == "estop"
+    # site 1: the step that runs next (the grid time of a step that ran late may precede it)
+    assert -DT <= safe1_s - engaged_s <= DT + 1e-6
+    # the sample needs the one-way delay; site 2 reacts at its next step after the arrival
+    # (whose grid time precedes the arrival by the step's lateness when the step runs late)
+    assert arrival_s - safe1_s >= DELAY_12_S - 5e-4
+    assert -DT - LATE_MAX_S <= safe2_s - arrival_s <= DT + 1e-6
+    # both together: one delay plus a step, plus what the machine's load added (a busy
+    # 2-core machine delays a step by tens of ms now and then)
+    assert DELAY_12_S <= safe2_s - safe1_s <= DELAY_12_S + DT + LATE_MAX_S
+
+
+def test_estop_brakes_site2_and_ramps_site1_to_zero_until_the_reset(estop_run):
+    _, result, data = estop_run
+    start_ns = round(result.start_time_s * NS)
+    k1 = _status_steps(data, "/site1/coupling/out", start_ns, ESTOP)
+    k2 = _status_steps(data, "/site2/coupling/out", start_ns, SAFE_STATE)
+    enter1, leave1 = k1[0], k1[-1] + 1
+    enter2, leave2 = k2[0], k2[-1] + 1
+    np.testing.assert_array_equal(k1, np.arange(enter1, leave1))  # one unbroken episode
+    np.testing.assert_array_equal(k2, np.arange(enter2, leave2))
+    k, out = _steps(data["/site1/coupling/out"], start_ns)
+    torque = np.array([m.torque_demand for m in out])
+    t0 = torque[enter1 - 1]
+    expected = t0 * np.clip(1.0 - (np.arange(enter1, leave1) - enter1) * DT / RAMP_S, 0.0, None)
+    assert abs(t0) > 50.0
+    assert_allclose(torque[enter1:leave1], expected, atol=1e-6)
+    _, veh = _steps(data["/site2/vehicle/state"], start_ns)
+    speed = np.array([m.speed for m in veh])
+    accel = np.array([m.acceleration for m in veh])
+    moving = speed[enter2:leave2] > 0.0
+    print(f"site 2 safe steps {enter2}..{leave2}: {speed[enter2]:.2f} -> {speed[leave2 - 1]:.2f} m/s; "
+          f"site 1 steps {enter1}..{leave1}")
+    assert speed[enter2] > 5.0
+    assert np.all(accel[enter2:leave2][moving] <= -DECEL * 0.999)
+    # the reset at site 1 releases site 1 at once and site 2 one delay later
+    reset_s = RESET_AT_S
+    assert reset_s - DT <= leave1 * DT <= reset_s + 2 * DT
+    assert DELAY_12_S <= (leave2 - leave1) * DT <= DELAY_12_S + DT + LATE_MAX_S
+    assert np.max(speed[leave2:leave2 + 500]) > speed[leave2] + 1.0  # driving again
+    last = {site: _estop_diagnostics(data, site)[-1] for site in ("site1", "site2")}
+    assert all(d["status"] == "running" and d["safe_state"] == "False" for d in last.values())
+    assert last["site1"]["engagements"] == "1"
