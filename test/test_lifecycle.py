@@ -177,7 +177,7 @@ def test_the_e_stop_latches_from_the_topic_and_only_the_reset_service_releases_i
 
 
 #: Publishes true then false on /site1/estop once a subscriber matches.
-ESTOP_PUBLISHER = '''
+ESTOP_PUBLISHER = """
 import time
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -196,4 +196,4 @@ print('false sent', flush=True)
 time.sleep(0.5)
 node.destroy_node()
 rclpy.shutdown()
-'''
+"""

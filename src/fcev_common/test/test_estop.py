@@ -9,8 +9,15 @@ from __future__ import annotations
 
 import pytest
 
-from fcev_common.estop import (REASONS, STATUS_ESTOP, STATUS_RUNNING, STATUS_SAFE_STATE,
-                               EStopLatch, SafetySupervisor, status_name)
+from fcev_common.estop import (
+    REASONS,
+    STATUS_ESTOP,
+    STATUS_RUNNING,
+    STATUS_SAFE_STATE,
+    EStopLatch,
+    SafetySupervisor,
+    status_name,
+)
 
 MS = 1_000_000
 
