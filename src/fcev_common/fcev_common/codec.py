@@ -10,6 +10,8 @@ constant ``frame_id``, then numbers). This module holds what they share:
   message serialized once by ``rosbags``, the varying fields written into an
   ``(n_messages, size)`` byte array at their offsets); :func:`encode_fixed` is the
   one-call form;
+* :func:`encode_diagnostic_array`: ``diagnostic_msgs/DiagnosticArray`` (strings and
+  sequences, no fixed layout) straight from plain status tuples;
 * the MCAP magic and record opcodes (https://mcap.dev/spec).
 
 Notes
@@ -25,6 +27,7 @@ Object Management Group, *DDS-XTypes 1.3*, section 7.4 (extended CDR encoding, X
 """
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -32,7 +35,7 @@ import numpy as np
 from rosbags.interfaces import Nodetype
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
+    from collections.abc import Mapping, Sequence
 
     from numpy.typing import ArrayLike, NDArray
     from rosbags.typesys.store import Typestore
@@ -58,6 +61,7 @@ __all__ = [
     'FixedLayout',
     'LayoutField',
     'align',
+    'encode_diagnostic_array',
     'encode_fixed',
     'wire_fields',
 ]
@@ -333,3 +337,53 @@ def encode_fixed(
         uint8 array of shape ``(n, size)``; row ``i`` is the payload of message ``i``.
     """
     return FixedLayout(store, msgtype, strings).serialize(n, values)
+
+
+_U32 = struct.Struct('<I')
+_TIME = struct.Struct('<iI')
+
+
+def _put_string(out: bytearray, text: str) -> None:
+    """A CDR string: aligned uint32 length (with the NUL), the bytes, the NUL."""
+    data = text.encode()
+    out += bytes(-(len(out) - CDR_HEADER_SIZE) % 4)
+    out += _U32.pack(len(data) + 1)
+    out += data
+    out.append(0)
+
+
+def encode_diagnostic_array(stamp_ns: int, statuses: Sequence[Any], frame_id: str = '') -> bytes:
+    """CDR payload of a ``diagnostic_msgs/DiagnosticArray``.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        ``header.stamp`` [ns].
+    statuses : sequence
+        Each with ``level`` (0..3), ``name``, ``message``, ``hardware_id`` and ``values``
+        (``(key, value)`` string pairs), e.g. :class:`fcev_common.diagnostics.Status`.
+    frame_id : str
+        ``header.frame_id``.
+
+    Returns
+    -------
+    bytes
+        The message as ``rosbags``' ``serialize_cdr`` writes it (little endian), without
+        building message objects.
+    """
+    out = bytearray(b'\x00\x01\x00\x00')
+    out += _TIME.pack(stamp_ns // _NS_PER_S, stamp_ns % _NS_PER_S)
+    _put_string(out, frame_id)
+    out += bytes(-(len(out) - CDR_HEADER_SIZE) % 4)
+    out += _U32.pack(len(statuses))
+    for status in statuses:
+        out.append(status.level)  # byte: no alignment
+        _put_string(out, status.name)
+        _put_string(out, status.message)
+        _put_string(out, status.hardware_id)
+        out += bytes(-(len(out) - CDR_HEADER_SIZE) % 4)
+        out += _U32.pack(len(status.values))
+        for key, value in status.values:
+            _put_string(out, key)
+            _put_string(out, value)
+    return bytes(out)

@@ -26,6 +26,7 @@ import pytest
 from fcev_bringup.engine import simulate
 from fcev_bringup.engine.bags import diagnostic_statuses
 from fcev_bringup.experiment import parse_experiment
+from fcev_common.codec import encode_diagnostic_array
 from fcev_common.contract import DIRECTIONS
 from fcev_common.diagnostics import (
     ERROR,
@@ -37,7 +38,9 @@ from fcev_common.diagnostics import (
     link_status,
     observer_counts,
     observer_status,
+    to_message,
 )
+from fcev_common.typestore import fcev_typestore
 from fcev_observer.compensators import make_compensator
 from fcev_observer.link import Channel, delivery_order
 from fcev_observer.link_statistics import link_statistics
@@ -180,3 +183,23 @@ def test_an_unstable_gain_is_an_error_and_a_stable_one_is_not(situation):
     assert ERROR not in [s.level for s in last['d400_sliding_l1']]
     assert [s.name for s in last['d400_sliding_l1']] == ['fcev/observer/site2',
                                                            'fcev/observer/site1']
+
+
+def test_the_engines_diagnostic_payloads_are_rosbags_bytes(situation):
+    """The engine writes /diagnostics with the codec's encoder: the bytes rosbags writes."""
+    ts = fcev_typestore()
+    types = ts.types
+    status_t = types['diagnostic_msgs/msg/DiagnosticStatus']
+    kv_t = types['diagnostic_msgs/msg/KeyValue']
+    _, offline, _ = situation
+    rows = [row for statuses in offline.values() for row in statuses]
+    for i, row in enumerate(rows):
+        stamp_ns = i * 1_000_000_007  # nanoseconds not a multiple of a second
+        msg = types['diagnostic_msgs/msg/DiagnosticArray'](
+            header=types['std_msgs/msg/Header'](
+                stamp=types['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
+                                                           nanosec=stamp_ns % 10**9),
+                frame_id=''),
+            status=[to_message(st, status_t, kv_t) for st in row])
+        expected = bytes(ts.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))
+        assert encode_diagnostic_array(stamp_ns, row) == expected, i

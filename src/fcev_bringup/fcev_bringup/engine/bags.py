@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fcev_common.codec import encode_diagnostic_array
 from fcev_common.contract import (
     BAG_TOPICS,
     DIAGNOSTICS_TOPIC,
@@ -30,7 +31,6 @@ from fcev_common.diagnostics import (
     Status,
     link_status,
     observer_status,
-    to_message,
 )
 from fcev_common.estop import STATUS_RUNNING
 from fcev_observer.link_statistics import DELAY_KEYS, link_statistics
@@ -61,7 +61,6 @@ _BATTERY_CONSTANTS = {
     'present': True,
     'location': 'site1',
 }
-_NS_PER_S = 1_000_000_000
 
 
 class _Layouts:
@@ -174,22 +173,9 @@ def diagnostic_statuses(run: RunConfig, stats: Sequence[dict[str, np.ndarray]],
     return out
 
 
-def _diagnostics(ts: Any, times_ns: np.ndarray,
-                 statuses: Sequence[Sequence[Status]]) -> list[bytes]:
-    """``diagnostic_msgs/DiagnosticArray`` messages of the statuses at the report times."""
-    types = ts.types
-    array_t = types['diagnostic_msgs/msg/DiagnosticArray']
-    status_t = types['diagnostic_msgs/msg/DiagnosticStatus']
-    kv_t = types['diagnostic_msgs/msg/KeyValue']
-    header_t = types['std_msgs/msg/Header']
-    time_t = types['builtin_interfaces/msg/Time']
-    out: list[bytes] = []
-    for t, row in zip(times_ns.tolist(), statuses):
-        stamp = time_t(sec=t // _NS_PER_S, nanosec=t % _NS_PER_S)
-        msg = array_t(header=header_t(stamp=stamp, frame_id=''),
-                      status=[to_message(st, status_t, kv_t) for st in row])
-        out.append(bytes(ts.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray')))
-    return out
+def _diagnostics(times_ns: np.ndarray, statuses: Sequence[Sequence[Status]]) -> list[bytes]:
+    """``diagnostic_msgs/DiagnosticArray`` payloads of the statuses at the report times."""
+    return [encode_diagnostic_array(t, row) for t, row in zip(times_ns.tolist(), statuses)]
 
 
 def _observer_status_rows(lay: _Layouts, kind: str, fields: Sequence[str], status: np.ndarray,
@@ -348,7 +334,7 @@ def write_bag(
         tick()
         statuses = diagnostic_statuses(run, stats, result.status[index])
         bag.write_serialized(DIAGNOSTICS_TOPIC, t_diag,
-                             _diagnostics(lay.typestore, t_diag, statuses))
+                             _diagnostics(t_diag, statuses))
         tick()
         for d, direction in enumerate(DIRECTIONS):  # the observer of the receiving site
             bag.write_serialized(
