@@ -23,6 +23,7 @@ from fcev_common.contract import (
     DIRECTIONS,
     LINK_STATISTICS_TOPIC,
     OBSERVER_STATUS_TYPE,
+    STATES,
     site_topics,
 )
 from fcev_common.diagnostics import (
@@ -299,32 +300,32 @@ def write_bag(
                 **est_stamp, **{f: est[1:, 2 * d + i] for i, f in enumerate(fields)}}))
             tick()
         header = {'header.stamp': t_rec}
-        bag.write_fixed('/site1/fuel_cell/state', t_rec, lay.fuel_cell.serialize(n, {
+        bag.write_fixed(STATES.fuel_cell, t_rec, lay.fuel_cell.serialize(n, {
             **header, 'stack_voltage': col1['fc_voltage'], 'current': col1['fc_current'],
             'power': col1['fc_power'], 'power_command': col1['fc_power_command'],
             'h2_mass_flow': col1['h2_mass_flow'], 'h2_consumed': col1['h2_consumed'],
             'efficiency': col1['fc_efficiency']}))
         tick()
         battery = battery_state_fields(result.site1_params, col1)
-        bag.write_fixed('/site1/battery/state', t_rec, lay.battery.serialize(n, {
+        bag.write_fixed(STATES.battery, t_rec, lay.battery.serialize(n, {
             **header, **{k: np.broadcast_to(v, (n,)) for k, v in battery.items()}}))
         tick()
-        bag.write_fixed('/site1/battery/power', t_rec, lay.battery_power.serialize(n, {
+        bag.write_fixed(STATES.battery_power, t_rec, lay.battery_power.serialize(n, {
             **header, 'power': col1['bat_power'], 'current': col1['bat_current'],
             'temperature': col1['bat_temperature']}))
         tick()
-        bag.write_fixed('/site1/driver/state', t_rec, lay.driver.serialize(n, {
+        bag.write_fixed(STATES.driver, t_rec, lay.driver.serialize(n, {
             **header, 'reference_speed': col1['reference_speed'],
             'torque_demand': col1['torque_demand'],
             'feedback_speed': col1['feedback_speed']}))
         tick()
-        bag.write_fixed('/site2/motor/state', t_rec, lay.motor.serialize(n, {
+        bag.write_fixed(STATES.motor, t_rec, lay.motor.serialize(n, {
             **header, 'torque': col2['motor_torque'], 'speed': col2['motor_speed'],
             'electrical_power': col2['motor_electrical_power'],
             'efficiency': col2['motor_efficiency'],
             'supply_power': col2['supply_power'], 'bus_energy_error': col2['bus_energy_error']}))
         tick()
-        bag.write_fixed('/site2/vehicle/state', t_rec, lay.vehicle.serialize(n, {
+        bag.write_fixed(STATES.vehicle, t_rec, lay.vehicle.serialize(n, {
             **header, 'speed': col2['vehicle_speed'], 'acceleration': col2['acceleration'],
             'distance': col2['distance'], 'brake_force': col2['brake_force']}))
         tick()

@@ -14,6 +14,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fcev_common.contract import DIRECTION_NAMES
+
 from .simulate import EngineResult, balance_errors
 
 if TYPE_CHECKING:
@@ -101,8 +103,8 @@ def summary_rows(entries: Sequence[dict[str, Any]]) -> list[tuple[str, ...]]:
             return fmt.format(s[key] * scale) if key in s else '-'
 
         rows.append((
-            e['id'], f"{e['delay_s']['site1_to_site2']:g}", f"{e['delay_s']['site2_to_site1']:g}",
-            e['compensator'], f"{e['lambda']:g}", num('distance_m', 1e-3),
+            e['id'], *(f"{e['delay_s'][d]:g}" for d in DIRECTION_NAMES), e['compensator'],
+            f"{e['lambda']:g}", num('distance_m', 1e-3),
             num('h2_consumed_g', fmt='{:.2f}'), num('final_soc', fmt='{:.4f}'),
             f"{e['wall_time_s']:.2f}",
         ))
