@@ -17,9 +17,10 @@ line is ``fcev lifecycle``):
 * **deactivate** puts the node in its safe state (the sites keep stepping in it, so the
   other site keeps its link and reads ``safe_state`` in the coupling status);
 * **cleanup** and **shutdown** destroy every publisher, subscription, service, client and
-  timer that configure and activate created, after the node's :meth:`ManagedNode.release`
-  (files closed, threads stopped). A node whose every managed node is finalized ends its
-  process (:func:`fcev_common.entry.run_nodes`).
+  timer that configure and activate created, and remove the parameter callbacks they
+  added (:class:`fcev_common.parameters.LiveParameters`), after the node's
+  :meth:`ManagedNode.release` (files closed, threads stopped). A process whose every node
+  is a finalized managed node ends (:func:`fcev_common.entry.run_nodes`).
 
 With ``autostart`` (the default) the node configures and activates itself at start, as
 before the nodes were managed: :func:`fcev_common.entry.run_nodes` calls
@@ -74,6 +75,7 @@ class ManagedNode(LifecycleNode):
         self._autostarting = False
         self._unexpected: BaseException | None = None
         self._kept: set[int] | None = None
+        self._parameter_callbacks: list[tuple[Any, Any]] = []
 
     # -- what a node implements ---------------------------------------------------
     def configure(self) -> None:
@@ -88,6 +90,11 @@ class ManagedNode(LifecycleNode):
 
     def release(self) -> None:
         """Close files and stop threads before the entities are destroyed."""
+
+    @property
+    def state(self) -> str:
+        """Label of the lifecycle state (``unconfigured``, ``inactive``, ``active``, ...)."""
+        return self._state_machine.current_state[1]
 
     # -- start without a manager ----------------------------------------------------
     def autostart(self) -> None:
@@ -163,6 +170,24 @@ class ManagedNode(LifecycleNode):
         return _SUCCESS
 
     # -- resources ----------------------------------------------------------------
+    def _track(self, callback: Any, remove: Any) -> None:
+        """Remember a parameter callback added while configured, to remove it on release
+        (rclpy adds its own during construction, before this node's attributes exist)."""
+        if getattr(self, '_kept', None) is not None:
+            self._parameter_callbacks.append((callback, remove))
+
+    def add_pre_set_parameters_callback(self, callback: Any) -> None:
+        self._track(callback, self.remove_pre_set_parameters_callback)
+        super().add_pre_set_parameters_callback(callback)
+
+    def add_on_set_parameters_callback(self, callback: Any) -> Any:
+        self._track(callback, self.remove_on_set_parameters_callback)
+        return super().add_on_set_parameters_callback(callback)
+
+    def add_post_set_parameters_callback(self, callback: Any) -> Any:
+        self._track(callback, self.remove_post_set_parameters_callback)
+        return super().add_post_set_parameters_callback(callback)
+
     def _entities(self) -> list[tuple[Any, Any]]:
         """(entity, destroy method) of every entity the node holds now."""
         return ([(e, self.destroy_timer) for e in self.timers]
@@ -179,6 +204,9 @@ class ManagedNode(LifecycleNode):
         if self._kept is None:
             return
         self.release()
+        for callback, remove in self._parameter_callbacks:
+            remove(callback)
+        self._parameter_callbacks.clear()
         for entity, destroy in self._entities():
             if id(entity) not in self._kept:
                 destroy(entity)
