@@ -80,7 +80,7 @@ def check_namespace(namespace: str | None) -> str:
     """
     if not namespace or namespace == '/':
         return ''
-    if not _NAMESPACE.match(namespace):
+    if not _NAMESPACE.match(namespace.rstrip('/')):
         raise ParameterError('--namespace', namespace, '-', 'a ROS namespace: segments of '
                              'letters, digits and _ (each starting with a letter) joined by /')
     return '/' + namespace.strip('/')
