@@ -10,6 +10,8 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>fcev_msgs</exec_depend>
   <exec_depend>fcev_common</exec_depend>
+  <exec_depend>fcev_site1</exec_depend>
+  <exec_depend>fcev_site2</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
