@@ -123,7 +123,9 @@ def test_stability_commands_print_the_verdict(workspace):
     assert 'STABLE' in text and 'lambda*t_d = 0.6' in text
     verdict = json.loads(_run('tools/run fcev-lambda --delay 0.4 --lambda 1.5 --json',
                               results, env, 120))
-    assert verdict['stable'] is True
+    # the observer's error system is stable, the closed loop around it is not
+    assert verdict['error_system']['site2_to_site1']['stable'] is True
+    assert verdict['closed_loop']['stable'] is False
 
 
 def test_package_test_command_runs_the_observer_tests(workspace):

@@ -187,8 +187,18 @@ def _boundaries() -> tuple[float, float, object]:
         return math.pi / 2, math.exp(-1), lambda lam, td: complex(lambertw(-lam * td, 0)) / td
 
 
+def _closed_loop():  # noqa: ANN202
+    """fcev_observer.loop_stability (the closed loop's stable gains) when importable, else None."""
+    try:
+        from fcev_observer import loop_stability  # noqa: PLC0415 -- optional dependency
+    except ImportError:
+        return None
+    return loop_stability
+
+
 def stability_map(runset: RunSet, out_dir: Path, stem: str = 'stability') -> bytes:
-    """Decay rate of the sliding observer's error over (t_d, lambda) with the Lambert-W bounds and the runs."""
+    """Decay rate of the sliding observer's error over (t_d, lambda) with the Lambert-W bounds,
+    the closed loop's stable gains (driver PI, vehicle, both delays, observers) and the runs."""
     plt = _plt()
     stable_max, fastest, root = _boundaries()
     runs = [r for r in runset.runs if r.spec.lam is not None and not r.spec.is_reference]
@@ -198,25 +208,49 @@ def stability_map(runset: RunSet, out_dir: Path, stem: str = 'stability') -> byt
     tds = np.linspace(td_max / 80, td_max, 80)
     lams = np.linspace(lam_max / 80, lam_max, 80)
     rate = np.array([[root(lam, td).real for td in tds] for lam in lams])
-    fig, ax = plt.subplots(figsize=(7, 5), layout='constrained')
+    fig, ax = plt.subplots(figsize=(7, 5.6), layout='constrained')
     lim = float(np.nanmax(np.abs(rate)))
     img = ax.pcolormesh(tds, lams, rate, cmap='RdBu_r', vmin=-lim, vmax=lim, shading='auto')
     fig.colorbar(img, ax=ax, label='Re s_0 = Re W_0(-λ t_d)/t_d [1/s]')
-    ax.plot(tds, stable_max / tds, 'k-', label='λ t_d = π/2 (stability limit)')
+    ax.plot(tds, stable_max / tds, 'k-', label="λ t_d = π/2 (error system's limit)")
     ax.plot(tds, fastest / tds, 'k--', label='λ t_d = 1/e (fastest non-oscillating)')
+    loop = _closed_loop()
+    ranges: dict[tuple[float, float], tuple[tuple[float, float], ...]] = {}
+
+    def stable_gains(delays: tuple[float, float]) -> tuple[tuple[float, float], ...]:
+        """Closed-loop stable gains for (t_12, t_21), default sites, 10 ms step."""
+        if delays not in ranges:
+            ranges[delays] = loop.stable_lambda_ranges(*delays)
+        return ranges[delays]
+
+    def stable(delays: tuple[float, float], lam: float) -> bool:
+        if loop is None:
+            return 0 < lam * max(delays) < stable_max
+        return any(lo < lam < hi for lo, hi in stable_gains(delays))
+
+    if loop is not None:  # symmetric delays; hatched where the closed loop is stable
+        cols = np.linspace(td_max / 24, td_max, 24)
+        gains = [stable_gains((td, td)) for td in cols]
+        for k in range(max(len(g) for g in gains)):
+            band = np.array([g[k] if len(g) > k else (np.nan, np.nan) for g in gains])
+            ax.fill_between(cols, band[:, 0], np.minimum(band[:, 1], lam_max), hatch='//',
+                            facecolor='none', edgecolor='tab:green', linewidth=0.0)
+            ax.plot(cols, band[:, 1], color='tab:green', lw=1.8, label=None if k else
+                    'closed-loop limit, t_12 = t_21 (driver PI, vehicle; hatched: stable)')
     # The runs are their (t_d, lambda) points; no run-id labels, which collide where delays
     # or gains lie close together.
-    for marker, label, inside in (('o', 'run, λ t_d < π/2', True),
-                                  ('x', 'run, λ t_d ≥ π/2', False)):
+    verdict = 'λ t_d' if loop is None else 'closed loop'
+    for marker, label, inside_loop in (('o', f'run, {verdict} stable', True),
+                                       ('x', f'run, {verdict} unstable', False)):
         pts = [(max(r.spec.delay_s), r.spec.lam) for r in runs
-               if (0 < r.spec.lam * max(r.spec.delay_s) < stable_max) == inside]  # type: ignore[operator]
+               if stable(r.spec.delay_s, r.spec.lam) == inside_loop]  # type: ignore[arg-type]
         if pts:
             ax.plot(*zip(*pts, strict=True), marker, color='k', ms=7, ls='none', label=label)
     ax.set_ylim(0, lam_max)
     ax.set_xlim(0, td_max)
     ax.set_xlabel('one-way delay t_d [s]')
     ax.set_ylabel('λ [1/s]')
-    ax.legend(fontsize=7, loc='lower left')
+    fig.legend(fontsize=7, loc='outside lower center', ncols=2)
     return _save(fig, out_dir, stem)
 
 

@@ -88,8 +88,12 @@ def test_check_gain_refuses_unstable_with_clear_message():
 
 def test_cli_json_gives_the_rightmost_root_of_the_characteristic_equation(capsys):
     assert main(["--delay", "0.4", "--lambda", "1.5", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert out["stable"] is True
+    payload = json.loads(capsys.readouterr().out)
+    out = payload["error_system"]["site1_to_site2"]
+    assert out == payload["error_system"]["site2_to_site1"]
+    # the error system is stable; the closed loop around it is not (test_loop_model.py)
+    assert out["stable"] is True and payload["closed_loop"]["stable"] is False
+    assert payload["stable"] is False
     assert out["lambda_max"] == pytest.approx(math.pi / 0.8)
     assert out["lambda_fastest"] == pytest.approx(1 / (math.e * 0.4))
     # independent reference: bracketing (no Lambert W); s_0 = -1.676 + 2.406j 1/s
@@ -97,7 +101,9 @@ def test_cli_json_gives_the_rightmost_root_of_the_characteristic_equation(capsys
     assert_allclose(out["rightmost_root"], [s0.real, s0.imag], rtol=1e-9)
     assert abs(s0 + 1.5 * np.exp(-s0 * 0.4)) < 1e-12
     assert main(["--delay", "0.4", "--lambda", "4.0", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["stable"] is False
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["error_system"]["site1_to_site2"]["stable"] is False
+    assert payload["closed_loop"]["power_observers_stable"] is False
 
 
 def test_cli_text_defaults_to_fastest(capsys):
