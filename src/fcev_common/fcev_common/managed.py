@@ -117,6 +117,8 @@ class ManagedNode(LifecycleNode):
                     raise ConfigError(self.transition_error)
         finally:
             self._autostarting = False
+        # also the process's first log line, which costs rclpy tens of ms: here, not in a step
+        self.get_logger().info('configured and active (autostart)')
 
     def close(self) -> None:
         """Release the node on the process's way out (any state)."""

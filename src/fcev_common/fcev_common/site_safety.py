@@ -12,6 +12,11 @@ They are created with the node and outlive a lifecycle cleanup, so a latched e-s
 latched through a reconfiguration. The node judges each step with
 :meth:`SiteSafety.update` and reports :meth:`SiteSafety.diagnostic` on ``/diagnostics``
 (``<site>: e-stop``: ERROR while either site's e-stop holds this one).
+
+A log line costs rclpy milliseconds (tens for the first of a process: it finds the
+caller's source with ``inspect``), which would delay the step that carries the e-stop to
+the other site. While the node steps, the lines are therefore written by
+:meth:`SiteSafety.log_change`, which the node calls once its step's samples are out.
 """
 from __future__ import annotations
 
@@ -39,8 +44,6 @@ class SiteSafety:
         ``site1`` or ``site2`` (the diagnostic status is ``<site>: e-stop``).
     action : str
         What the site's safe state does, for the log (``brake to a stop``).
-    on_engage : callable
-        Called with no argument when the e-stop latches (e.g. to report at once).
 
     Attributes
     ----------
@@ -55,8 +58,7 @@ class SiteSafety:
         ``stepping() -> bool``: the node steps (a reset needs the link only then).
     """
 
-    def __init__(self, node: Any, site: str, action: str,
-                 on_engage: Callable[[], None]) -> None:
+    def __init__(self, node: Any, site: str, action: str) -> None:
         self._node = node
         self._action = action
         self.name = f'{site}: e-stop'
@@ -64,7 +66,8 @@ class SiteSafety:
         self.supervisor = SafetySupervisor(self.latch)
         self.link_up: Callable[[], bool] = lambda: True
         self.stepping: Callable[[], bool] = lambda: False
-        self._on_engage = on_engage
+        self._reasons_changed = False
+        self._lines: list[tuple[str, str]] = []
         node.create_subscription(Bool, ESTOP_TOPIC, self._on_topic, qos.STATE)
         node.create_service(Trigger, ESTOP_ENGAGE, self._on_engage_request)
         node.create_service(Trigger, ESTOP_RESET, self._on_reset_request)
@@ -72,10 +75,15 @@ class SiteSafety:
     def _now(self) -> int:
         return self._node.get_clock().now().nanoseconds
 
+    def _log(self, level: str, text: str) -> None:
+        """Log now, or after the next step's samples while the node steps."""
+        self._lines.append((level, text))
+        if not self.stepping():
+            self.log_change()
+
     def _engaged(self, source: str) -> None:
-        self._node.get_logger().error(f'e-stop engaged ({source}): safe state at both sites '
-                                      'until it is reset here')
-        self._on_engage()
+        self._log('error', f'e-stop engaged ({source}): safe state at both sites until it is '
+                  'reset here')
 
     def _on_topic(self, msg: Bool) -> None:
         if self.latch.on_input(bool(msg.data), self._now(), 'topic'):
@@ -95,25 +103,40 @@ class SiteSafety:
                           response: Trigger.Response) -> Trigger.Response:
         link_up = self.link_up() if self.stepping() else True
         response.success, response.message = self.latch.reset(self._now(), link_up)
-        log = self._node.get_logger()
-        (log.info if response.success else log.warning)(response.message)
+        self._log('info' if response.success else 'warning', response.message)
         return response
 
     def update(self, t_ns: int, link_up: bool, remote_status: int, active: bool) -> bool:
-        """Judge step ``t_ns`` (:meth:`SafetySupervisor.update`); log a change; return it."""
+        """Judge step ``t_ns`` (:meth:`SafetySupervisor.update`); return whether the safe
+        state was entered or left."""
         sup = self.supervisor
         before = sup.reasons
         changed = sup.update(t_ns, link_up=link_up, remote_status=remote_status, active=active)
-        if sup.reasons != before:
-            log = self._node.get_logger()
+        self._reasons_changed = self._reasons_changed or sup.reasons != before
+        return changed
+
+    def log_change(self) -> None:
+        """Write the pending log lines: e-stop requests, and a change of the reasons since
+        the last call. A stepping node calls it once its step's samples are published."""
+        log = self._node.get_logger()
+        if self._reasons_changed:
+            self._reasons_changed = False
+            sup = self.supervisor
             text = f'safe state ({", ".join(sup.reasons)}): {self._action}'
             if sup.reasons == ('inactive',):
-                log.warning(text)
+                self._lines.append(('warning', text))
             elif sup.safe:
-                log.error(text)
+                self._lines.append(('error', text))
             else:
-                log.info('safe state left: normal operation')
-        return changed
+                self._lines.append(('info', 'safe state left: normal operation'))
+        lines, self._lines = self._lines, []
+        for level, text in lines:  # one call site per severity (rclpy requires it)
+            if level == 'error':
+                log.error(text)
+            elif level == 'warning':
+                log.warning(text)
+            else:
+                log.info(text)
 
     @property
     def status(self) -> int:

@@ -83,7 +83,7 @@ class Site1Node(ManagedNode):
     def __init__(self) -> None:
         super().__init__('site1')
         self.safety = SiteSafety(self, 'site1', 'torque demand and bus load ramped to zero, '
-                                 'fuel cell to idle', self._on_estop)
+                                 'fuel cell to idle')
 
     def configure(self) -> None:
         """Read and check the parameters; build the model, the input and the publishers."""
@@ -146,10 +146,6 @@ class Site1Node(ManagedNode):
         if not self.started:
             self._stepper.ready()
 
-    def _on_estop(self) -> None:
-        if self.started:
-            self._publish_diagnostics()
-
     def _check_parameters(self, changes: dict, values: dict) -> None:
         """Refuse link timing the link monitor cannot take (the reason in the error)."""
         if {'link.timeout_s', 'link.resume_s'} & set(changes):
@@ -176,19 +172,14 @@ class Site1Node(ManagedNode):
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
         if k == 0:
             self._input.start(t_ns)
-        values, changed = self._input.step(t_ns, released)
+        values, link_changed = self._input.step(t_ns, released)
         kk = min(k, self.n_steps)
         self._vnow[0] = self._v_ref[kk]
         self._vnext[0] = self._v_ref[kk + 1]
         self._rx_speed[0], self._rx_preq[0] = values
-        if changed:
-            if self._input.link_up:
-                self.get_logger().info('link up again')
-            else:
-                self.get_logger().error('link down')
-        if self.safety.update(t_ns, self._input.link_up, self._input.remote_status,
-                              self.active):
-            changed = True
+        safety_changed = self.safety.update(t_ns, self._input.link_up,
+                                            self._input.remote_status, self.active)
+        if safety_changed:
             if self.safety.supervisor.safe:
                 self._safe.enter(t_ns, float(self._out[0, s1.Y1_TORQUE_DEMAND]),
                                  float(self._out[0, s1.Y1_POWER_REQUEST]))
@@ -202,7 +193,14 @@ class Site1Node(ManagedNode):
             s1.site1_step(self._kernel, self._state, self._vnow, self._vnext, self._rx_speed,
                           self._rx_preq, self._dt, self._out)
         self._publish(k, ns_to_time(t_ns), self._out[0])
-        if changed:
+        # a log line costs milliseconds (rclpy finds its caller): after the samples are out
+        if link_changed:
+            if self._input.link_up:
+                self.get_logger().info('link up again')
+            else:
+                self.get_logger().error('link down')
+        self.safety.log_change()
+        if link_changed or safety_changed:
             self._publish_diagnostics()
 
     def _publish(self, k: int, stamp, y: np.ndarray) -> None:

@@ -76,7 +76,7 @@ class Site2Node(ManagedNode):
 
     def __init__(self) -> None:
         super().__init__('site2')
-        self.safety = SiteSafety(self, 'site2', 'brake to a stop', self._on_estop)
+        self.safety = SiteSafety(self, 'site2', 'brake to a stop')
 
     def configure(self) -> None:
         """Read and check the parameters; build the model, the input and the publishers."""
@@ -128,10 +128,6 @@ class Site2Node(ManagedNode):
         if not self.started:
             self._stepper.ready()
 
-    def _on_estop(self) -> None:
-        if self.started:
-            self._publish_diagnostics()
-
     def _check_parameters(self, changes: dict, values: dict) -> None:
         """Refuse link timing the link monitor cannot take (the reason in the error)."""
         if {'link.timeout_s', 'link.resume_s'} & set(changes):
@@ -149,16 +145,10 @@ class Site2Node(ManagedNode):
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
         if k == 0:
             self._input.start(t_ns)
-        values, changed = self._input.step(t_ns, released)
+        values, link_changed = self._input.step(t_ns, released)
         self._rx_torque[0], self._rx_power[0] = values
-        if changed:
-            if self._input.link_up:
-                self.get_logger().info('link up again')
-            else:
-                self.get_logger().error('link down')
-        if self.safety.update(t_ns, self._input.link_up, self._input.remote_status,
-                              self.active):
-            changed = True
+        safety_changed = self.safety.update(t_ns, self._input.link_up,
+                                            self._input.remote_status, self.active)
         if self.safety.supervisor.safe:
             self._rx_torque[0] = self._safe_torque_nm
         s2.site2_step(self._kernel, self._state, self._rx_torque, self._rx_power, self._dt,
@@ -183,7 +173,14 @@ class Site2Node(ManagedNode):
                                brake_force=float(y[s2.OUT_BRAKE_FORCE]))
         vehicle.header.stamp = stamp
         self._pub_vehicle(vehicle)
-        if changed:
+        # a log line costs milliseconds (rclpy finds its caller): after the samples are out
+        if link_changed:
+            if self._input.link_up:
+                self.get_logger().info('link up again')
+            else:
+                self.get_logger().error('link down')
+        self.safety.log_change()
+        if link_changed or safety_changed:
             self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
