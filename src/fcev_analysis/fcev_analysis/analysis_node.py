@@ -20,6 +20,7 @@ from fcev_msgs.srv import Analyze
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
+from .defaults import STUDY_LAMBDA_PER_S
 from .errors import FcevAnalysisError
 from .report import analyze
 
@@ -38,8 +39,8 @@ PARAMETERS = (
           '/analysis/analyze [path].'),
     Param('window_s', [600.0, 800.0], 'Time window [start, stop] of the time-series figures, '
           '0 <= start < stop, floats [s].'),
-    Param('study_lambda', 1.0, 'Gain of the observer runs in the study transparency group set '
-          '[1/s].', low=0.0, high=1e3),
+    Param('study_lambda', STUDY_LAMBDA_PER_S, 'Gain of the observer runs in the study '
+          "transparency group set (the study's 0.5 by default) [1/s].", low=0.0, high=1e3),
     Param('groups', [''], 'Extra transparency group set: run ids or DELAY_MS/COMPENSATOR[/LAMBDA] '
           '(at least two); [""] for none; applies to every analysis [-].'),
     Param('shutdown_after_analysis', False, 'Exit after the analysis of directory at start '

@@ -1,4 +1,5 @@
-"""Command line: ``fcev-analyze analyze DIR [--out OUT] [--groups ...] [--window 600 800] [--compare OTHER_DIR]``.
+"""Command line: ``fcev-analyze analyze DIR [--out OUT] [--groups ...] [--window 600 800]
+[--compare OTHER_DIR] [--study FILE | --no-study]``.
 
 Exit codes: 0 success, 2 bad input (message on one line on stderr).
 """
@@ -9,6 +10,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
+from .defaults import STUDY_LAMBDA_PER_S, STUDY_RELATIVE_PATH, default_study_path
 from .errors import FcevAnalysisError
 
 if TYPE_CHECKING:
@@ -29,11 +31,20 @@ def build_parser() -> argparse.ArgumentParser:
                              'whole run where the runs are shorter)')
     parser.add_argument('--runs', metavar='FILE', default=None,
                         help='run description (YAML/JSON) to use instead of manifest.json')
-    parser.add_argument('--study-lambda', type=float, default=1.0,
-                        help='observer gain of the study group set [1/s] (default 1)')
+    parser.add_argument('--study-lambda', type=float, default=STUDY_LAMBDA_PER_S,
+                        help='observer gain of the study group set [1/s] (default '
+                             f"{STUDY_LAMBDA_PER_S:g}, the study's)")
     parser.add_argument('--compare', metavar='OTHER_DIR', default=None,
                         help='results directory of the same experiment from the other engine (e.g. the live '
                              'graph beside the offline engine): compare every run id present in both')
+    default = default_study_path()
+    study = parser.add_mutually_exclusive_group()
+    study.add_argument('--study', metavar='FILE', default=None,
+                       help="the study's published Tables 5-15 (YAML), set beside ours in the "
+                            f'report (default {STUDY_RELATIVE_PATH} from the repository, here '
+                            f'{default}, when it exists)')
+    study.add_argument('--no-study', action='store_true',
+                       help='no side-by-side comparison with the study')
     return parser
 
 
@@ -57,8 +68,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         window = None if args.window is None else tuple(args.window)
+        study = False if args.no_study else args.study
         result = analyze(args.directory, args.out, args.groups, window, args.runs, args.study_lambda,
-                         args.compare)
+                         args.compare, study)
     except FcevAnalysisError as err:
         print(f'fcev-analyze: error: {err}'.replace('\n', ' '), file=sys.stderr)
         return 2

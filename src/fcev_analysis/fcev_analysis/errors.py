@@ -14,6 +14,7 @@ __all__ = [
     'FcevAnalysisError',
     'ParameterError',
     'RunSetError',
+    'StudyFileError',
     'TopicError',
 ]
 
@@ -55,3 +56,14 @@ class TopicError(BagError):
 
 class RunSetError(FcevAnalysisError):
     """Runs that do not belong together, or a study matrix with a missing run."""
+
+
+class StudyFileError(FcevAnalysisError, errors.InputFileError):
+    """The study's published tables cannot be read or have the wrong shape:
+    ``StudyFileError(path, reason)``.
+
+    The message reads ``study file <path>: <reason>``; the reason starts with the key at
+    fault, e.g. ``p_n.battery_power: must be a list of 3 rows ...``.
+    """
+
+    what = 'study file'

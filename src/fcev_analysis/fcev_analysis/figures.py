@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from .compare import Comparison
+    from .coupling_fidelity import RankCorrelation
     from .energy import EnergyRow
     from .indicators import IndicatorRow
     from .runs import RunSet
@@ -27,6 +28,7 @@ if TYPE_CHECKING:
 __all__ = [
     'comparison_speed',
     'energy_bars',
+    'fidelity_correlation',
     'indicator_heatmap',
     'stability_map',
     'time_series',
@@ -172,6 +174,39 @@ def energy_bars(rows: Sequence[EnergyRow], out_dir: Path, stem: str = 'energy') 
         ax.set_xticks(x, ids, rotation=90, fontsize=6)
         ax.grid(axis='y', alpha=0.3)
     fig.tight_layout()
+    return _save(fig, out_dir, stem)
+
+
+def fidelity_correlation(rows: Sequence[RankCorrelation], out_dir: Path,
+                         stem: str = 'fidelity_correlation') -> bytes:
+    """Spearman's rho of each reference-free figure (rows) with p_n of each signal (columns).
+
+    One panel per variant (the figure itself, and over the uncompensated run's at the same
+    delay); each cell shows rho and its p value, the number of runs in the title.
+    """
+    plt = _plt()
+    variants = list(dict.fromkeys(r.variant for r in rows))
+    names = list(dict.fromkeys(r.figure for r in rows))
+    labels = {r.figure: r.label for r in rows}
+    signals = list(dict.fromkeys(r.signal for r in rows))
+    fig, axes = plt.subplots(1, len(variants), figsize=(5.2 * len(variants) + 1.5, 4.2),
+                             sharey=True, squeeze=False, layout='constrained')
+    img = None
+    for ax, variant in zip(axes[0], variants, strict=True):
+        mine = {(r.figure, r.signal): r for r in rows if r.variant == variant}
+        mat = np.array([[mine[(f, s)].rho for s in signals] for f in names])
+        img = ax.imshow(mat, cmap='RdBu_r', vmin=-1, vmax=1, aspect='auto')
+        for (i, j), val in np.ndenumerate(mat):
+            r = mine[(names[i], signals[j])]
+            text = 'n/a' if not np.isfinite(val) else f'{val:.2f}\n(p {r.p:.1g})'
+            ax.text(j, i, text, ha='center', va='center', fontsize=7,
+                    color='w' if np.isfinite(val) and abs(val) > 0.6 else 'k')
+        ax.set_xticks(range(len(signals)), [f'p_n {s}' for s in signals], rotation=20,
+                      ha='right', fontsize=8)
+        ax.set_yticks(range(len(names)), [labels[f] for f in names], fontsize=8)
+        n = max((r.n for r in mine.values()), default=0)
+        ax.set_title(f'{variant} ({n} compensated runs)', fontsize=9)
+    fig.colorbar(img, ax=axes, shrink=0.9, label="Spearman's rho [-]")
     return _save(fig, out_dir, stem)
 
 

@@ -13,6 +13,12 @@ energy figures, draws the figures and writes under ``<out>/report/``:
   its flags) and ``best_compensator`` (lowest p_n per delay and signal);
 - figures as PNG and SVG: ``timeseries_<delay>``, ``pn_heatmap``, ``transparency``,
   ``energy``, ``stability``;
+- reference-free coupling fidelity of every run (:mod:`fcev_analysis.coupling_fidelity`):
+  the tables ``coupling_fidelity`` and ``fidelity_correlation`` (Spearman's rho with p_n)
+  and the figure ``fidelity_correlation``;
+- the section "The study side by side" (:mod:`fcev_analysis.study`): every cell of the
+  study's published Tables 5-15 beside ours, table ``study_comparison``; when the study
+  file is absent the section says where it was looked for;
 - with ``compare``: the table ``comparison`` (section "Live graph vs offline engine",
   see :mod:`fcev_analysis.compare`) and the figure ``comparison_speed``.
 """
@@ -32,17 +38,30 @@ from typing import TYPE_CHECKING
 
 from . import figures
 from .compare import DIFFERS, IDENTICAL, REL_TOL, SPEED_TOL_M_S, WITHIN, Comparison, compare_directories
+from .coupling_fidelity import (
+    METHOD_NOTE,
+    FidelityRow,
+    RankCorrelation,
+    correlation_lines,
+    correlation_table,
+    fidelity_table,
+    rank_correlations,
+    read_fidelity,
+    unavailable,
+)
+from .defaults import STUDY_LAMBDA_PER_S, STUDY_RELATIVE_PATH, default_study_path
 from .energy import EnergyRow, compute_energy
-from .errors import ParameterError, RunSetError
+from .errors import ParameterError, RunSetError, TopicError
 from .findings import Findings, oscillations, summarize
 from .indicators import IndicatorRow, compute_indicators
 from .runs import SIGNALS, load_run_specs, load_runs
+from .study import StudyComparison, StudyTables, compare_study, load_study
 from .transparency import TransparencyResult, transparency_test
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from .runs import Run, RunSet
+    from .runs import Run, RunSet, RunSpec
 
 __all__ = ['AnalysisResult', 'analyze', 'resolve_groups', 'study_groups']
 
@@ -70,6 +89,9 @@ class AnalysisResult:
     transparency: tuple[TransparencyResult, ...]
     comparison: Comparison | None = None
     findings: Findings | None = None
+    fidelity: tuple[FidelityRow, ...] = ()
+    correlations: tuple[RankCorrelation, ...] = ()
+    study: StudyComparison | None = None
 
     @property
     def html(self) -> Path:
@@ -77,7 +99,7 @@ class AnalysisResult:
         return self.report_dir / REPORT_HTML
 
 
-def study_groups(runset: RunSet, lam: float = 1.0) -> list[Run]:
+def study_groups(runset: RunSet, lam: float = STUDY_LAMBDA_PER_S) -> list[Run]:
     """The study's group set: 0 ms, the smallest delay without observer, every delay with observer.
 
     The observer run of a delay is the sliding run with gain ``lam`` when present, else
@@ -228,6 +250,7 @@ _STYLE = (
     'td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}th{background:#eee}'
     'img{max-width:100%}details{margin:0.8em 0}summary{cursor:pointer;font-weight:bold}'
     '.flags li{color:#a00}p.files{font-size:11px;color:#555}'
+    'table.study td.text{text-align:left;min-width:30em}'
 )
 
 
@@ -248,22 +271,27 @@ def _html_list(items: Sequence[str], cls: str = '') -> str:
     return f'<ul{attr}>' + ''.join(f'<li>{html.escape(n)}</li>' for n in items) + '</ul>'
 
 
-def _summary_sections(summary: Findings) -> list[tuple[str, list[str], str]]:
+def _summary_sections(summary: Findings, groups_line: str,
+                      extra: Sequence[tuple[str, list[str]]]) -> list[tuple[str, list[str], str]]:
     """The summary's sub-sections as (heading, sentences, HTML list class); the best table aside."""
     flagged = summary.flag_lines() or ['No run is flagged: none oscillates, none has a large p_n, '
                                        'none is far off in energy or SOC.']
     return [
         ('Runs flagged unstable or far off in energy or SOC', flagged,
          'flags' if summary.flagged else ''),
-        ('Transparency (Kruskal-Wallis, Dunn)', summary.verdict_lines(), ''),
+        ('Transparency (Kruskal-Wallis, Dunn)', [groups_line, *summary.verdict_lines()], ''),
+        *((heading, lines, '') for heading, lines in extra),
         ('Rules and thresholds', summary.rule_lines(), ''),
     ]
 
 
 def _render(title: str, intro: str, summary: Findings, figs: Sequence[tuple[str, str, bytes]],
             tables: Sequence[_Table], comparison: Comparison | None,
-            notes: Sequence[str]) -> tuple[str, str]:
-    """HTML page and Markdown text, read top-down: summary, figures, tables, comparison, method."""
+            notes: Sequence[str], groups_line: str = '',
+            extra_summary: Sequence[tuple[str, list[str]]] = (),
+            sections: Sequence[tuple[str, list[str]]] = ()) -> tuple[str, str]:
+    """HTML page and Markdown text, read top-down: summary, figures, tables, further sections
+    (HTML, Markdown lines), comparison, method."""
     best_header, best_body = summary.best_table()
     best_caption = 'Best compensator per delay: lowest p_n per signal ("none": p_n = 1)'
     parts = ['<!DOCTYPE html><html><head><meta charset="utf-8">',
@@ -275,7 +303,7 @@ def _render(title: str, intro: str, summary: Findings, figs: Sequence[tuple[str,
     md = [f'# {title}', '', intro, '', '## Summary of findings', '', f'### {best_caption}', '',
           *_md_table(best_header, best_body), '',
           f'CSV: `{BEST_STEM}.csv`, JSON: `{BEST_STEM}.json`', '']
-    for heading, lines, cls in _summary_sections(summary):
+    for heading, lines, cls in _summary_sections(summary, groups_line, extra_summary):
         parts += [f'<h3>{html.escape(heading)}</h3>', _html_list(lines, cls)]
         md += [f'### {heading}', '', *[f'- {n}' for n in lines], '']
     parts.append('</section><section id="figures"><h2>Figures</h2>')
@@ -297,6 +325,9 @@ def _render(title: str, intro: str, summary: Findings, figs: Sequence[tuple[str,
         md += [f'### {t.caption}', '', *_md_table(t.header, t.body), '',
                f'CSV: `{t.stem}.csv`, JSON: `{t.stem}.json`', '']
     parts.append('</section>')
+    for section_html, section_md in sections:
+        parts.append(section_html)
+        md += section_md
     if comparison is not None:
         header, body = comparison.table()
         lines = _comparison_notes(comparison)
@@ -311,6 +342,29 @@ def _render(title: str, intro: str, summary: Findings, figs: Sequence[tuple[str,
     return '\n'.join(parts), '\n'.join(md)
 
 
+def _fidelity(spec: RunSpec) -> FidelityRow:
+    """The run's reference-free figures; NaN, with the reason, when its bag lacks a topic."""
+    try:
+        return read_fidelity(spec)
+    except TopicError as err:
+        return unavailable(spec, str(err))
+
+
+def _study_file(study: str | os.PathLike[str] | bool | None) -> tuple[StudyTables | None, str]:
+    """The study's tables to compare with, or None and the sentence the report says instead."""
+    if study is False:
+        return None, 'No study file requested (--no-study): no side-by-side comparison.'
+    if study is not None and study is not True:
+        return load_study(study), ''
+    path = default_study_path()
+    if path is None or not path.is_file():
+        where = str(path) if path is not None else f'<repository>/{STUDY_RELATIVE_PATH}'
+        return None, (f"The study's published tables were not found at {where} (the default "
+                      f'location, {STUDY_RELATIVE_PATH} from the repository), so there is no '
+                      'side-by-side comparison; give the file with --study FILE.')
+    return load_study(path), ''
+
+
 #: Time window of the time-series figures [s] unless one is given: 200 s of the WLTC's
 #: medium and high phases, where the delay effects on speed and power are easy to see.
 DEFAULT_WINDOW_S = (600.0, 800.0)
@@ -318,7 +372,8 @@ DEFAULT_WINDOW_S = (600.0, 800.0)
 
 def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequence[str] | None = None,
             window_s: tuple[float, float] | None = None, runs_file: str | Path | None = None,
-            study_lambda: float = 1.0, compare: str | Path | None = None) -> AnalysisResult:
+            study_lambda: float = STUDY_LAMBDA_PER_S, compare: str | Path | None = None,
+            study: str | os.PathLike[str] | bool | None = None) -> AnalysisResult:
     """Analyse a results directory and write its report.
 
     Parameters
@@ -335,11 +390,17 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
     runs_file : str or pathlib.Path or None
         Run description to use instead of the manifest.
     study_lambda : float
-        Gain of the observer runs in the study's group set [1/s].
+        Gain of the observer runs in the study's group set [1/s] (default
+        :data:`fcev_analysis.defaults.STUDY_LAMBDA_PER_S`, the study's).
     compare : str or pathlib.Path or None
         Another results directory of the same experiment (e.g. the live graph's beside
         the offline engine's): every run id present in both is compared (energy figures,
         maximum signal differences, verdict), see :mod:`fcev_analysis.compare`.
+    study : str or os.PathLike or bool or None
+        The study's published tables (:func:`fcev_analysis.study.load_study`) for the
+        section "The study side by side": a file, which must exist; None (default) or True
+        for :func:`fcev_analysis.defaults.default_study_path` when that file exists (the
+        section says where it looked when it does not); False for no comparison.
 
     Returns
     -------
@@ -350,9 +411,11 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
     ------
     FcevAnalysisError
         Bad bags, missing topics, runs that do not belong together, bad parameters,
-        a ``compare`` directory recorded differently (period, duration).
+        a ``compare`` directory recorded differently (period, duration), a study file that
+        is missing (when given) or malformed.
     """
     directory = Path(directory)
+    study_tables, study_missing = _study_file(study)
     specs = load_run_specs(directory, runs_file)
     runset = load_runs(specs)
     if window_s is None:
@@ -372,6 +435,10 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
         msg = 'the study group set needs at least one delayed run'
         raise RunSetError(msg)
     transparency = _transparency(runset, sets)
+    fidelity = [_fidelity(r.spec) for r in runset.runs]
+    plain = {r.spec.run_id: runset.uncompensated(r.spec.delay_s).spec.run_id
+             for r in runset.runs if not r.spec.is_reference}
+    correlations = rank_correlations(fidelity, indicators, plain)
 
     report = Path(out if out is not None else directory) / 'report'
     report.mkdir(parents=True, exist_ok=True)
@@ -382,6 +449,8 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
         ('Transparency overview', 'transparency',
          figures.transparency_overview(transparency, report)),
         ('Observer stability map', 'stability', figures.stability_map(runset, report)),
+        ("Reference-free coupling fidelity against p_n (Spearman's rho)", 'fidelity_correlation',
+         figures.fidelity_correlation(correlations, report)),
     ]
     for delay in runset.delays:
         label = next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == delay)
@@ -396,6 +465,10 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
 
     summary = summarize(indicators, energy, oscillations(runset), transparency,
                         runset.reference.spec.run_id)
+    side = None if study_tables is None else compare_study(
+        study_tables, runset, indicators, energy, summary, fidelity,
+        source=str(study_tables.path) if study not in (None, True) else
+        f'{study_tables.path} (the default, {STUDY_RELATIVE_PATH} from the repository)')
     root = directory.resolve()
     tables: list[_Table] = []
     tables.append(_Table('Runs', 'runs', ['run_id', 'delay', 'config', 'bag'],
@@ -408,6 +481,12 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
     en_fields = [f.name for f in dataclasses.fields(EnergyRow)]
     tables.append(_Table('Energy', 'energy', en_fields,
                          [list(dataclasses.astuple(r)) for r in energy]))
+    tables.append(_Table('Reference-free coupling fidelity (normalised RMS coupling error per '
+                         'coupling signal, DC bus energy mismatch)', 'coupling_fidelity',
+                         *fidelity_table(fidelity)))
+    tables.append(_Table("Rank correlation of the reference-free figures with p_n (Spearman's "
+                         'rho, compensated delayed runs)', 'fidelity_correlation',
+                         *correlation_table(correlations)))
     tables += [_Table(f'p {signal} [{unit}·√s]', f'p_{signal}', *_pivot(indicators, signal, 'p'),
                       collapsed=True) for signal, (_, _, unit) in SIGNALS.items()]
     ind_fields = [f.name for f in dataclasses.fields(IndicatorRow)]
@@ -430,8 +509,22 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
     _write_table(report, BEST_STEM, *summary.best_table())
     if comparison is not None:
         _write_table(report, 'comparison', *comparison.table())
+    if side is not None:
+        _write_table(report, 'study_comparison', *side.table())
+        sections = [side.render()]
+        study_lines = side.summary_lines()
+    else:
+        sections = [(f'<section id="study"><h2>The study side by side</h2><p>'
+                     f'{html.escape(study_missing)}</p></section>',
+                     ['## The study side by side', '', study_missing, ''])]
+        study_lines = [study_missing]
 
     title = f'FCEV distributed test analysis: {root.name}'
+    groups_line = (f'Study group set ({", ".join(r.spec.run_id for r in sets["study"])}): 0 ms, '
+                   'the smallest delay without observer and every delay with the sliding '
+                   f'observer at λ = {study_lambda:g} 1/s (--study-lambda; default '
+                   f"{STUDY_LAMBDA_PER_S:g}, the gain of the study's Tables 9-12; the first "
+                   'compensated run of a delay without that gain).')
     delays = [next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == d)
               for d in runset.delays]
     intro = (f'{len(runset.runs)} runs, reference {runset.reference.spec.run_id}, delays '
@@ -447,10 +540,16 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
         'Energy: fuel cell and battery output energies are trapezoidal integrals of the recorded powers; '
         'hydrogen is the final cumulative consumption.',
         INDEPENDENCE_CAVEAT,
+        groups_line,
+        METHOD_NOTE,
     ]
-    page, md = _render(title, intro, summary, figs, tables, comparison, notes)
+    extra = [("Fidelity without a reference (Spearman's rho with p_n)",
+              correlation_lines(correlations)),
+             ('The study side by side (Tables 5-15)', study_lines)]
+    page, md = _render(title, intro, summary, figs, tables, comparison, notes, groups_line,
+                       extra, sections)
     result = AnalysisResult(directory, report, tuple(indicators), tuple(energy), tuple(transparency),
-                            comparison, summary)
+                            comparison, summary, tuple(fidelity), tuple(correlations), side)
     result.html.write_text(page)
     (report / 'report.md').write_text(md)
     return result
