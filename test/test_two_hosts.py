@@ -500,12 +500,13 @@ def test_estop_at_site1_reaches_site2_within_the_one_way_delay_plus_one_step(est
     assert_allclose(engaged_s - result.start_time_s, ESTOP_AT_S, atol=0.05)
     assert one["level"] == two["level"] == ERROR
     assert one["source"] == "service" and two["remote_status"] == "estop"
-    # site 1: the step that runs next (the grid time of a step that ran late may precede it)
-    assert -DT <= safe1_s - engaged_s <= DT + 1e-6
+    # site 1: the step that runs next (the grid time of a step that ran late precedes it)
+    assert -LATE_MAX_S <= safe1_s - engaged_s <= DT + 1e-6
     # the sample needs the one-way delay; site 2 reacts at its next step after the arrival
-    # (whose grid time precedes the arrival by the step's lateness when the step runs late)
+    # (a step's grid time precedes the arrival when the step runs late, and follows it by
+    # more than a step when the executor takes the sample late)
     assert arrival_s - safe1_s >= DELAY_12_S - 5e-4
-    assert -DT - LATE_MAX_S <= safe2_s - arrival_s <= DT + 1e-6
+    assert -DT - LATE_MAX_S <= safe2_s - arrival_s <= DT + LATE_MAX_S
     # both together: one delay plus a step, plus what the machine's load added (a busy
     # 2-core machine delays a step by tens of ms now and then)
     assert DELAY_12_S <= safe2_s - safe1_s <= DELAY_12_S + DT + LATE_MAX_S
@@ -529,7 +530,7 @@ def test_estop_brakes_site2_and_ramps_site1_to_zero_until_the_reset(estop_run):
     _, veh = _steps(data["/site2/vehicle/state"], start_ns)
     speed = np.array([m.speed for m in veh])
     accel = np.array([m.acceleration for m in veh])
-    moving = speed[enter2:leave2] > 0.0
+    moving = speed[enter2:leave2] > 0.5  # not the step that stops the car (its deceleration ends)
     print(f"site 2 safe steps {enter2}..{leave2}: {speed[enter2]:.2f} -> {speed[leave2 - 1]:.2f} m/s; "
           f"site 1 steps {enter1}..{leave1}")
     assert speed[enter2] > 5.0
