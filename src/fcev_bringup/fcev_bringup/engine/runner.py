@@ -56,6 +56,8 @@ def _batch_runs(experiment: Experiment, runs: Sequence[RunConfig], out_dir: Path
 
 
 _QUEUE: Any = None
+#: How long the parent waits for a finished worker's last progress events [s].
+_LAST_EVENTS_S = 30.0
 
 
 def _init_worker(queue: Any) -> None:
@@ -181,17 +183,32 @@ def _run_pool(experiment: Experiment, batches: Sequence[Sequence[RunConfig]], ou
     """One worker process (forked) per batch; their progress events go to ``handle``."""
     ctx = multiprocessing.get_context('fork')
     queue = ctx.Queue()
+    expected = sum(len(b) for b in batches)
+    finished = []
+
+    def counted(event: tuple[Any, ...]) -> None:
+        if event[0] == 'done':
+            finished.append(event[1])
+        handle(event)
+
     with ProcessPoolExecutor(len(batches), mp_context=ctx, initializer=_init_worker,
                              initargs=(queue,)) as pool:
         futures = {pool.submit(_worker, experiment, [r.id for r in b], str(out)) for b in batches}
         try:
             pending = set(futures)
             while pending:
-                _drain(queue, handle)
+                _drain(queue, counted)
                 _, pending = wait(pending, timeout=0.05, return_when=FIRST_COMPLETED)
-            _drain(queue, handle)
             for future in futures:
                 future.result()
+            # A worker's last events can still be in its queue's feeder thread when its
+            # future completes: wait for every run's 'done' before the bags are judged.
+            while len(finished) < expected:
+                try:
+                    counted(queue.get(timeout=_LAST_EVENTS_S))
+                except queue_module.Empty:
+                    break
+            _drain(queue, counted)
         except BaseException:
             _drain(queue, handle)
             pool.shutdown(wait=True, cancel_futures=True)
