@@ -663,12 +663,17 @@ def _pair_stats(study: StudyTables, ours: _Ours) -> dict[str, _PairStats]:
     return out
 
 
+def _change_percent(value: float, base: float) -> float:
+    """``100 (value / base - 1)`` [%], NaN where the base is 0 (a run that did not move)."""
+    return 100.0 * (value / base - 1.0) if base != 0 else float('nan')
+
+
 def _implied_samples(study: StudyTables, stats_: Mapping[str, _PairStats]) -> float:
     """The study's samples per group from its speed SE and our speed spread (module notes)."""
     speed = stats_.get('vehicle_speed')
     ses = [c[1] for c in study.transparency['vehicle_speed'].values()]
-    if speed is None or not ses or min(ses) <= 0:
-        return float('nan')
+    if speed is None or not ses or min(ses) <= 0 or not speed.mse > 0:
+        return float('nan')  # no speed spread (a car at rest): nothing to infer
     return 2.0 * speed.mse / float(np.median(ses)) ** 2
 
 
@@ -705,6 +710,11 @@ def _pair_cells(study: StudyTables, ours: _Ours, st: _PairStats, signal: str, pa
     s_p_ours = math.sqrt(st.mse)
     runs = f'{st.runs[a]} vs {st.runs[b]}'
     flags = [f for f in (ours.flagged(st.runs[g]) for g in (a, b)) if f]
+    if not se > 0:
+        why = f'our {signal} has no spread in {runs} (e.g. a car at rest): no test to compare'
+        return [_cell(table, label.format(col), pair, col, '-' if col == 'p' else unit,
+                      float('nan'), value, None, '', why, runs, span_ok)
+                for col, value in zip(_PAIR_COLUMNS, (s_diff, s_se, s_p), strict=True)]
     cells = []
 
     # mean difference
@@ -852,8 +862,8 @@ def _energy_cells(study: StudyTables, ours: _Ours, span_ok: bool) -> list[StudyC
                     reason = 'our closed loop oscillates' if 'oscillates' in flag else \
                         'our run far off'
                 parts.append(f'change from {base_delay:g} ms without observer: ours '
-                             f"{100 * (mine / base_ours - 1):+.2f} %, the study's "
-                             f'{100 * (value / base_study - 1):+.2f} %')
+                             f"{_change_percent(mine, base_ours):+.2f} %, the study's "
+                             f'{_change_percent(value, base_study):+.2f} %')
                 if key == 'hydrogen':
                     parts.append(_hydrogen_reading(study, row_e, i, j, g_per_unit))
                     if reason == 'model difference':
@@ -861,7 +871,7 @@ def _energy_cells(study: StudyTables, ours: _Ours, span_ok: bool) -> list[StudyC
                 else:
                     s_fc = float(study.energy['fuel_cell_energy_kj'][i, j])
                     s_bat = float(study.energy['battery_energy_kj'][i, j])
-                    share = 100 * row_e.battery_energy_kj / row_e.source_energy_kj
+                    share = _change_percent(row_e.battery_energy_kj, row_e.source_energy_kj) + 100
                     parts.append(f'our sources deliver {row_e.source_energy_kj:.0f} kJ (at 0 ms '
                                  f'{ref.source_energy_kj:.0f} kJ), {share:.0f} % of it from the '
                                  f"battery; the study's {s_fc + s_bat:.0f} kJ, "
