@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 # FCEV distributed test platform: one-command setup, build, test and demo.
 #
 #   make test   set up (if needed) and run every unit and system test

@@ -1,4 +1,6 @@
+# SPDX-License-Identifier: Apache-2.0
 """Shared pytest fixtures: DDS isolation for every test that starts ROS processes."""
+
 from __future__ import annotations
 
 import itertools

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Benchmark of the analysis: the study's 16-run matrix, 1800 s at 0.1 s, report included.
 
 Usage::
@@ -29,8 +30,9 @@ from fcev_bringup.experiment import load_experiment
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--results', type=Path, default=None, help='results directory to analyse')
-    parser.add_argument('--keep', type=Path, default=None,
-                        help='run the study into this directory and keep it')
+    parser.add_argument(
+        '--keep', type=Path, default=None, help='run the study into this directory and keep it'
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         results = args.results
@@ -40,14 +42,18 @@ def main() -> int:
                 start = time.perf_counter()
                 jobs = min(2, os.cpu_count() or 1)
                 entries = run_experiment(load_experiment(), results, jobs=jobs)
-                print(f'offline engine: {len(entries)} runs of the study with their bags in '
-                      f'{time.perf_counter() - start:.1f} s')
+                print(
+                    f'offline engine: {len(entries)} runs of the study with their bags in '
+                    f'{time.perf_counter() - start:.1f} s'
+                )
         start = time.perf_counter()
         out = report.analyze(results, out=Path(tmp) / 'out')
         elapsed = time.perf_counter() - start
         n_files = len(list(out.report_dir.iterdir()))
-        print(f'analysis of {len(out.energy)} runs (report with {n_files} files): '
-              f'{elapsed:.2f} s (target <= 10 s)')
+        print(
+            f'analysis of {len(out.energy)} runs (report with {n_files} files): '
+            f'{elapsed:.2f} s (target <= 10 s)'
+        )
     return 0
 
 

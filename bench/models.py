@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Benchmark of the model kernels and the directly coupled loop.
 
 Usage::
@@ -21,8 +22,8 @@ import time
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parents[1]
-for _pkg in ("fcev_site1", "fcev_site2", "fcev_bringup"):
-    sys.path.insert(0, str(_ROOT / "src" / _pkg))
+for _pkg in ('fcev_site1', 'fcev_site2', 'fcev_bringup'):
+    sys.path.insert(0, str(_ROOT / 'src' / _pkg))
 
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
@@ -73,7 +74,7 @@ def _best_of(fn, repeats):
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3, help="best of this many timings")
+    parser.add_argument('--repeats', type=int, default=3, help='best of this many timings')
     args = parser.parse_args()
 
     cycle = wltc_class3b()
@@ -97,16 +98,19 @@ def main() -> int:
             s1, s2 = p1.initial_state(batch), p2.initial_state(batch)
             rec1, rec2 = np.zeros((n // 10, batch, NO1)), np.zeros((n // 10, batch, NO2))
             direct_loop(k1, k2, s1, s2, v_ref, DT_S, 10, rec1, rec2)
+
         return run
 
-    print(f"{n} steps of {DT_S * 1e3:g} ms (WLTC class 3b), best of {args.repeats}")
-    print(f"{'kernel':<14}{'batch':>6}{'us/step':>12}{'us/step/run':>14}{'ratio':>8}")
-    for name, make in (("site1_step", site1), ("site2_step", site2), ("direct loop", loop)):
-        make(1)()                               # compile or load from cache
+    print(f'{n} steps of {DT_S * 1e3:g} ms (WLTC class 3b), best of {args.repeats}')
+    print(f'{"kernel":<14}{"batch":>6}{"us/step":>12}{"us/step/run":>14}{"ratio":>8}')
+    for name, make in (('site1_step', site1), ('site2_step', site2), ('direct loop', loop)):
+        make(1)()  # compile or load from cache
         single = _best_of(make(1), args.repeats) / n * 1e6
         batch16 = _best_of(make(16), args.repeats) / n * 1e6
-        print(f"{name:<14}{1:>6}{single:>12.3f}{single:>14.3f}{1.0:>8.3f}")
-        print(f"{name:<14}{16:>6}{batch16:>12.3f}{batch16 / 16:>14.3f}{batch16 / 16 / single:>8.3f}")
+        print(f'{name:<14}{1:>6}{single:>12.3f}{single:>14.3f}{1.0:>8.3f}')
+        print(
+            f'{name:<14}{16:>6}{batch16:>12.3f}{batch16 / 16:>14.3f}{batch16 / 16 / single:>8.3f}'
+        )
 
     state, out = p2.initial_state(1), np.zeros((1, NO2))
     torque, source = np.array([300.0]), np.array([0.0])
@@ -115,11 +119,13 @@ def main() -> int:
     for _ in range(calls):
         site2_step(k2, state, torque, source, DT_S, out)
     per_call = (time.perf_counter() - start) / calls * 1e6
-    print(f"site2_step called from Python (node tick), batch 1: {per_call:.2f} us/call")
+    print(f'site2_step called from Python (node tick), batch 1: {per_call:.2f} us/call')
     wltc = _best_of(loop(1), 1)
-    print(f"direct loop, WLTC 1800 s, batch 1: {wltc * 1e3:.1f} ms ({1800.0 / wltc:.0f}x real time)")
+    print(
+        f'direct loop, WLTC 1800 s, batch 1: {wltc * 1e3:.1f} ms ({1800.0 / wltc:.0f}x real time)'
+    )
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Speed of the offline co-simulation engine and of its bag writing.
 
 Prints, for WLTC class 3b (1800 s) at a 10 ms step:
@@ -35,7 +36,7 @@ def _bag_comparison(result, index: int, root: Path) -> dict[str, float]:
     from fcev_bringup.engine import write_bag
 
     start = time.perf_counter()
-    write_bag(result, index, root / "bulk")
+    write_bag(result, index, root / 'bulk')
     bulk = time.perf_counter() - start
 
     # the same messages, read back from the bulk bag, through rosbags' Writer
@@ -44,12 +45,15 @@ def _bag_comparison(result, index: int, root: Path) -> dict[str, float]:
     from fcev_bringup.bagwriter import fcev_typestore
 
     ts = fcev_typestore()
-    with AnyReader([root / "bulk"], default_typestore=ts) as reader:
+    with AnyReader([root / 'bulk'], default_typestore=ts) as reader:
         messages = [(c.topic, c.msgtype, t, bytes(raw)) for c, t, raw in reader.messages()]
-        decoded = [(topic, msgtype, t, reader.deserialize(raw, msgtype)) for topic, msgtype, t, raw in messages]
+        decoded = [
+            (topic, msgtype, t, reader.deserialize(raw, msgtype))
+            for topic, msgtype, t, raw in messages
+        ]
     topics = {}
     start = time.perf_counter()
-    with Writer(root / "rosbags_raw", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+    with Writer(root / 'rosbags_raw', version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         for topic, msgtype, t, raw in messages:
             if topic not in topics:
                 topics[topic] = writer.add_connection(topic, msgtype, typestore=ts)
@@ -57,19 +61,25 @@ def _bag_comparison(result, index: int, root: Path) -> dict[str, float]:
     raw_writer = time.perf_counter() - start
     topics = {}
     start = time.perf_counter()
-    with Writer(root / "rosbags_serialize", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+    with Writer(root / 'rosbags_serialize', version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         for topic, msgtype, t, msg in decoded:
             if topic not in topics:
                 topics[topic] = writer.add_connection(topic, msgtype, typestore=ts)
             writer.write(topics[topic], t, ts.serialize_cdr(msg, msgtype))
     serialize_writer = time.perf_counter() - start
-    return {"messages": len(messages), "bulk": bulk, "rosbags_writer": raw_writer,
-            "rosbags_serialize_writer": serialize_writer}
+    return {
+        'messages': len(messages),
+        'bulk': bulk,
+        'rosbags_writer': raw_writer,
+        'rosbags_serialize_writer': serialize_writer,
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--jobs", type=int, default=2, help="worker processes for the matrix (default 2)")
+    parser.add_argument(
+        '--jobs', type=int, default=2, help='worker processes for the matrix (default 2)'
+    )
     args = parser.parse_args()
 
     from fcev_bringup.engine import run_experiment, simulate
@@ -78,47 +88,63 @@ def main() -> None:
     paper = load_experiment()
 
     # compile (or load from the numba cache) on a tiny batch first
-    single = [paper.run("d400_sliding_l1")]
+    single = [paper.run('d400_sliding_l1')]
     start = time.perf_counter()
     first = simulate(paper, single, segments=1)
     first_wall = time.perf_counter() - start
     compile_s = first.compile_wall_s
 
-    print("offline engine, WLTC class 3b (1800 s) at dt = 10 ms, 180,000 steps per run")
-    print(f"  numba compile / cache load of the time loop: {compile_s:.2f} s "
-          f"(first simulate call {first_wall:.2f} s in total)")
-    for run_id in ("d400_sliding_l1", "d400_none"):
+    print('offline engine, WLTC class 3b (1800 s) at dt = 10 ms, 180,000 steps per run')
+    print(
+        f'  numba compile / cache load of the time loop: {compile_s:.2f} s '
+        f'(first simulate call {first_wall:.2f} s in total)'
+    )
+    for run_id in ('d400_sliding_l1', 'd400_none'):
         result = simulate(paper, [paper.run(run_id)], segments=1)
         wall = result.simulation_wall_s
         steps = result.n_steps
-        print(f"  one run {run_id:<16}: {wall:.3f} s time loop (target <= 1.0 s), "
-              f"{1e6 * wall / steps:.3f} us/step, real-time ratio {steps * result.dt_s / wall:,.0f}x")
+        print(
+            f'  one run {run_id:<16}: {wall:.3f} s time loop (target <= 1.0 s), '
+            f'{1e6 * wall / steps:.3f} us/step, real-time ratio {steps * result.dt_s / wall:,.0f}x'
+        )
 
     batch = simulate(paper, segments=1)
     steps = batch.n_steps * len(batch.runs)
-    print(f"  16 runs batched in one process, no bags: {batch.simulation_wall_s:.3f} s time loop, "
-          f"{1e6 * batch.simulation_wall_s / steps:.3f} us per run-step")
+    print(
+        f'  16 runs batched in one process, no bags: {batch.simulation_wall_s:.3f} s time loop, '
+        f'{1e6 * batch.simulation_wall_s / steps:.3f} us per run-step'
+    )
 
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        entries = run_experiment(paper, Path(tmp) / "paper", jobs=args.jobs)
+        entries = run_experiment(paper, Path(tmp) / 'paper', jobs=args.jobs)
         wall = time.perf_counter() - start
-        size = sum(p.stat().st_size for p in (Path(tmp) / "paper").rglob("*") if p.is_file())
+        size = sum(p.stat().st_size for p in (Path(tmp) / 'paper').rglob('*') if p.is_file())
         simulated = len(entries) * batch.n_steps * batch.dt_s
-        print(f"  default matrix ({len(entries)} runs) with bags, --jobs {args.jobs}: {wall:.2f} s wall "
-              f"(target <= 10 s), {1e6 * wall / steps:.3f} us per run-step, "
-              f"real-time ratio {simulated / wall:,.0f}x, {size / 2**20:.0f} MiB of bags")
+        print(
+            f'  default matrix ({len(entries)} runs) with bags, --jobs {args.jobs}: {wall:.2f} s wall '
+            f'(target <= 10 s), {1e6 * wall / steps:.3f} us per run-step, '
+            f'real-time ratio {simulated / wall:,.0f}x, {size / 2**20:.0f} MiB of bags'
+        )
 
-        cmp = _bag_comparison(batch, batch.runs.index(paper.run("d400_sliding_l1")), Path(tmp) / "cmp")
-        n = cmp["messages"]
-        print(f"  bag of one run ({n:,} messages, 14 topics):")
-        print(f"    fcev_bringup.bagwriter (bulk CDR + MCAP chunks): {cmp['bulk']:.3f} s "
-              f"({1e6 * cmp['bulk'] / n:.2f} us/message)")
-        print(f"    rosbags Writer, pre-serialized messages:         {cmp['rosbags_writer']:.3f} s "
-              f"({1e6 * cmp['rosbags_writer'] / n:.2f} us/message)")
-        print(f"    rosbags serialize_cdr + Writer:                  {cmp['rosbags_serialize_writer']:.3f} s "
-              f"({1e6 * cmp['rosbags_serialize_writer'] / n:.2f} us/message)")
+        cmp = _bag_comparison(
+            batch, batch.runs.index(paper.run('d400_sliding_l1')), Path(tmp) / 'cmp'
+        )
+        n = cmp['messages']
+        print(f'  bag of one run ({n:,} messages, 14 topics):')
+        print(
+            f'    fcev_bringup.bagwriter (bulk CDR + MCAP chunks): {cmp["bulk"]:.3f} s '
+            f'({1e6 * cmp["bulk"] / n:.2f} us/message)'
+        )
+        print(
+            f'    rosbags Writer, pre-serialized messages:         {cmp["rosbags_writer"]:.3f} s '
+            f'({1e6 * cmp["rosbags_writer"] / n:.2f} us/message)'
+        )
+        print(
+            f'    rosbags serialize_cdr + Writer:                  {cmp["rosbags_serialize_writer"]:.3f} s '
+            f'({1e6 * cmp["rosbags_serialize_writer"] / n:.2f} us/message)'
+        )
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Timing error of the wall-clock relay: p50/p90/p99/max of |delay - 250 ms| per direction.
 
 Runs site1, site2, the delay relay (0.25 s constant both ways) and one observer per site
@@ -10,6 +11,7 @@ test (``test/test_paced_delay.py`` asserts order, completeness and generous boun
 
     tools/run python bench/paced_delay.py [--measure-s 30]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,8 +35,12 @@ def _relay_module():
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--measure-s', type=float, default=30.0,
-                        help='measured time once samples flow both ways [s]')
+    parser.add_argument(
+        '--measure-s',
+        type=float,
+        default=30.0,
+        help='measured time once samples flow both ways [s]',
+    )
     args = parser.parse_args()
     relay = _relay_module()
     env = dict(os.environ)  # tools/run gives the DDS domain
@@ -48,16 +54,20 @@ def main() -> int:
         for label, delay in (('callback', d.delay_s), ('middleware', d.middleware_delay_s)):
             error_ms = np.abs(delay[window] - relay.DELAY_S) * 1e3
             p50, p90, p99 = np.percentile(error_ms, [50, 90, 99])
-            print(f'{d.topic} {label:>10}: n={error_ms.size} |delay - {relay.DELAY_S * 1e3:g} ms| '
-                  f'p50 {p50:.3f}  p90 {p90:.3f}  p99 {p99:.3f}  max {error_ms.max():.3f} ms')
+            print(
+                f'{d.topic} {label:>10}: n={error_ms.size} |delay - {relay.DELAY_S * 1e3:g} ms| '
+                f'p50 {p50:.3f}  p90 {p90:.3f}  p99 {p99:.3f}  max {error_ms.max():.3f} ms'
+            )
         early_ms = (relay.DELAY_S - d.delay_s.min()) * 1e3
-        print(f'{d.topic}: start-up samples {int(d.startup.sum())}, '
-              f'max start-up delay {d.delay_s[d.startup].max(initial=0.0) * 1e3:.1f} ms, '
-              f'earliest arrival {early_ms:+.3f} ms before 250 ms, '
-              f'seq contiguous {bool(np.all(np.diff(d.seq) == 1))}, '
-              f'stamps on the 10 ms grid {bool(np.all(np.diff(d.stamp) == 10_000_000))}, '
-              f'in order {bool(np.all(np.diff(d.arrival) >= 0))}, '
-              f'median {np.median(d.delay_s[window]) * 1e3:.3f} ms')
+        print(
+            f'{d.topic}: start-up samples {int(d.startup.sum())}, '
+            f'max start-up delay {d.delay_s[d.startup].max(initial=0.0) * 1e3:.1f} ms, '
+            f'earliest arrival {early_ms:+.3f} ms before 250 ms, '
+            f'seq contiguous {bool(np.all(np.diff(d.seq) == 1))}, '
+            f'stamps on the 10 ms grid {bool(np.all(np.diff(d.stamp) == 10_000_000))}, '
+            f'in order {bool(np.all(np.diff(d.arrival) >= 0))}, '
+            f'median {np.median(d.delay_s[window]) * 1e3:.3f} ms'
+        )
     print(f'CPU of one core: {cpu}')
     return 0
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Publish coupling samples at a fixed rate on the wall clock, for the system tests.
 
 usage: coupling_publisher.py --log FILE [--rate-hz 100] [--invalid-every N]
@@ -10,6 +11,7 @@ sample (seq % N == N - 1) carries NaN in the first field and +inf in the second.
 published sample appends ``seq stamp_ns`` to the log file (flushed per line), so a test
 knows exactly what was sent before it signalled a receiver. Runs until SIGINT/SIGTERM.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -17,15 +19,18 @@ import math
 import signal
 
 import rclpy
-from fcev_common import qos
-from fcev_msgs.msg import Site1Coupling, Site2Coupling
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-TYPES = {'Site1Coupling': (Site1Coupling, ('torque_demand', 'source_power')),
-         'Site2Coupling': (Site2Coupling, ('vehicle_speed', 'power_request'))}
+from fcev_common import qos
+from fcev_msgs.msg import Site1Coupling, Site2Coupling
+
+TYPES = {
+    'Site1Coupling': (Site1Coupling, ('torque_demand', 'source_power')),
+    'Site2Coupling': (Site2Coupling, ('vehicle_speed', 'power_request')),
+}
 
 
 def main() -> int:

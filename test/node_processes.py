@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Start and stop ROS node processes for the system tests (loaded by path by the tests).
 
 Processes are started as ``ros2 run`` would start them (the executable under
@@ -5,6 +6,7 @@ Processes are started as ``ros2 run`` would start them (the executable under
 ``ros_env`` fixtures; every process gets its own log file. :class:`Processes` stops
 whatever is still running when the test ends, one process at a time by its id.
 """
+
 from __future__ import annotations
 
 import json
@@ -85,7 +87,9 @@ class Processes:
         for name, proc in self.procs.items():
             if name in self.stopped:
                 continue
-            assert proc.poll() is None, f'{name} stopped (exit {proc.returncode}): {self.log(name)[-2000:]}'
+            assert proc.poll() is None, (
+                f'{name} stopped (exit {proc.returncode}): {self.log(name)[-2000:]}'
+            )
 
     def wait_for(self, path: Path, timeout_s: float) -> None:
         """Wait until ``path`` exists, checking that every process still runs."""

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Published physical constants the physics tests check the models against.
 
 They are restated here on purpose, independent of the constants in the model code, so

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Wall-clock run of the sites and a 250 ms relay, measured by a probe (test and bench helper).
 
 site1, site2, delay_relay (constant delay both ways) and one observer per site
@@ -8,6 +9,7 @@ time (the probe's callback, on its wall clock) and its reception time at the mid
 ``test/test_paced_delay.py`` asserts on the samples, ``bench/paced_delay.py`` prints the
 distribution of the timing error.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -22,15 +24,18 @@ import numpy as np
 from fcev_bringup.experiment import parse_experiment
 from fcev_bringup.graph import node_parameters
 
-_spec = importlib.util.spec_from_file_location('node_processes',
-                                               Path(__file__).with_name('node_processes.py'))
+_spec = importlib.util.spec_from_file_location(
+    'node_processes', Path(__file__).with_name('node_processes.py')
+)
 np_ = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(np_)
 
 DELAY_S = 0.25
 STATS_PERIOD_S = 0.5
-IN_TOPICS = {'/site2/coupling/in': ('fcev_msgs/msg/Site1Coupling', 'site1_to_site2'),
-             '/site1/coupling/in': ('fcev_msgs/msg/Site2Coupling', 'site2_to_site1')}
+IN_TOPICS = {
+    '/site2/coupling/in': ('fcev_msgs/msg/Site1Coupling', 'site1_to_site2'),
+    '/site1/coupling/in': ('fcev_msgs/msg/Site2Coupling', 'site2_to_site1'),
+}
 NODES = {  # node name -> (package, executable), in start order
     'delay_relay': ('fcev_observer', 'delay_relay'),
     'observer_site1': ('fcev_observer', 'observer'),
@@ -70,12 +75,18 @@ class Direction:
 
 
 def _wall_clock_parameters(tmp_path: Path) -> dict[str, dict]:
-    experiment = parse_experiment({
-        'name': 'paced_delay', 'cycle': {'name': 'wltc_class3b', 'end_s': 120.0},
-        'step_s': 0.01, 'link': {'model': 'constant', 'delay_s': [DELAY_S]},
-        'compensation': [{'compensator': 'none'}]})
-    params = node_parameters(experiment, experiment.runs[0], mode='paced',
-                             bag_path=tmp_path / 'bag')
+    experiment = parse_experiment(
+        {
+            'name': 'paced_delay',
+            'cycle': {'name': 'wltc_class3b', 'end_s': 120.0},
+            'step_s': 0.01,
+            'link': {'model': 'constant', 'delay_s': [DELAY_S]},
+            'compensation': [{'compensator': 'none'}],
+        }
+    )
+    params = node_parameters(
+        experiment, experiment.runs[0], mode='paced', bag_path=tmp_path / 'bag'
+    )
     for values in params.values():
         if 'use_sim_time' in values:
             values['use_sim_time'] = False
@@ -85,8 +96,9 @@ def _wall_clock_parameters(tmp_path: Path) -> dict[str, dict]:
     return params
 
 
-def run_relay(tmp_path: Path, env: Mapping[str, str], measure_s: float
-              ) -> tuple[dict[str, Direction], str]:
+def run_relay(
+    tmp_path: Path, env: Mapping[str, str], measure_s: float
+) -> tuple[dict[str, Direction], str]:
     """Run the wall-clock graph for ``measure_s`` once samples flow both ways.
 
     Returns
@@ -99,9 +111,16 @@ def run_relay(tmp_path: Path, env: Mapping[str, str], measure_s: float
     out = tmp_path / 'probe.jsonl'
     ready = tmp_path / 'ready'
     with np_.Processes(env, tmp_path / 'logs') as procs:
-        procs.script('probe', np_.PROBE, '--out', str(out), '--ready', str(ready),
-                     *(f'{t}:{k}' for t, (k, _) in IN_TOPICS.items()),
-                     '/link/statistics:fcev_msgs/msg/LinkStatistics')
+        procs.script(
+            'probe',
+            np_.PROBE,
+            '--out',
+            str(out),
+            '--ready',
+            str(ready),
+            *(f'{t}:{k}' for t, (k, _) in IN_TOPICS.items()),
+            '/link/statistics:fcev_msgs/msg/LinkStatistics',
+        )
         for node, (package, exe) in NODES.items():
             file = np_.write_params(tmp_path / f'{node}.yaml', node, params[node])
             args = ['-r', f'__node:={node}', '--params-file', str(file)]
@@ -117,8 +136,9 @@ def run_relay(tmp_path: Path, env: Mapping[str, str], measure_s: float
         cpu_s = {node: procs.cpu_seconds(node) for node in NODES}
         time.sleep(measure_s)
         procs.check_running()
-        cpu = ', '.join(f'{node} {(procs.cpu_seconds(node) - cpu_s[node]) / measure_s:.0%}'
-                        for node in NODES)
+        cpu = ', '.join(
+            f'{node} {(procs.cpu_seconds(node) - cpu_s[node]) / measure_s:.0%}' for node in NODES
+        )
         cpu += ' (load average {:.1f} {:.1f} {:.1f})'.format(*os.getloadavg())
         for node in NODES:
             assert 'Traceback' not in procs.log(node), procs.log(node)
@@ -132,8 +152,11 @@ def run_relay(tmp_path: Path, env: Mapping[str, str], measure_s: float
     directions = {}
     for topic, (_, direction) in IN_TOPICS.items():
         items = [m for m in lines if m['topic'] == topic]
-        stats = [m['msg'] for m in lines
-                 if m['topic'] == '/link/statistics' and m['msg']['direction'] == direction]
+        stats = [
+            m['msg']
+            for m in lines
+            if m['topic'] == '/link/statistics' and m['msg']['direction'] == direction
+        ]
         stamp = np.array([m['msg']['header']['stamp'] for m in items], dtype=np.int64)
         directions[topic] = Direction(
             topic=topic,
@@ -142,5 +165,6 @@ def run_relay(tmp_path: Path, env: Mapping[str, str], measure_s: float
             arrival=np.array([m['arrival_ns'] for m in items], dtype=np.int64),
             received=np.array([m['received_ns'] for m in items], dtype=np.int64),
             startup=stamp < flowing_ns,
-            statistics=stats[-1] if stats else {})
+            statistics=stats[-1] if stats else {},
+        )
     return directions, cpu

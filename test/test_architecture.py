@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The packages import each other only in the direction docs/design.md allows.
 
 The "Package map and import direction" section of ``docs/design.md`` is the contract: its
@@ -5,6 +6,7 @@ table lists, per package, the packages it may import, and its paragraph below li
 only modules that may import ``rclpy`` and ``launch``. Every ``import`` statement of every
 library module, inside functions too, is checked against it.
 """
+
 from __future__ import annotations
 
 import ast
@@ -77,8 +79,9 @@ def test_the_map_names_every_package_and_only_lower_layers():
     assert 'fcev_site2' not in allowed['fcev_site1'] and 'fcev_site1' not in allowed['fcev_site2']
 
 
-@pytest.mark.parametrize('pkg,path', MODULES,
-                         ids=[str(p.relative_to(ROOT / 'src')) for _, p in MODULES])
+@pytest.mark.parametrize(
+    'pkg,path', MODULES, ids=[str(p.relative_to(ROOT / 'src')) for _, p in MODULES]
+)
 def test_module_imports_only_what_its_package_may(pkg, path):
     allowed = _allowed()
     used = {name for name in _imports(path) if name.startswith('fcev_')}
@@ -86,8 +89,10 @@ def test_module_imports_only_what_its_package_may(pkg, path):
     relative = f'{pkg}/{path.name}'
     for library in ('rclpy', 'launch'):
         if library in _imports(path):
-            assert any(fnmatch.fnmatch(relative, pattern) or fnmatch.fnmatch(path.name, pattern)
-                       for pattern in _only(library)), f'{relative} imports {library}'
+            assert any(
+                fnmatch.fnmatch(relative, pattern) or fnmatch.fnmatch(path.name, pattern)
+                for pattern in _only(library)
+            ), f'{relative} imports {library}'
 
 
 def test_the_checker_catches_an_upward_import(tmp_path):

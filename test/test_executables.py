@@ -1,4 +1,6 @@
+# SPDX-License-Identifier: Apache-2.0
 """Every declared executable is where `ros2 run` looks for it, and starts."""
+
 from __future__ import annotations
 
 import configparser
@@ -54,7 +56,8 @@ def test_executable_resolves_like_ros2_run_and_starts(pkg, exe, ros_env):
     path = Path(get_package_prefix(pkg)) / 'lib' / pkg / exe
     assert path.is_file(), f'{path} missing: ros2 run {pkg} {exe} would fail'
     assert os.access(path, os.X_OK)
-    done = subprocess.run([str(path), '--help'], env=ros_env, capture_output=True, text=True,
-                          timeout=120)
+    done = subprocess.run(
+        [str(path), '--help'], env=ros_env, capture_output=True, text=True, timeout=120
+    )
     assert done.returncode == 0, done.stderr
     assert 'usage' in done.stdout.lower()

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The lock-step ROS graph computes exactly what the offline engine computes.
 
 Both engines run the same experiment (a WLTC segment with the car starting from rest):
@@ -7,6 +8,7 @@ the in-process compiled engine: every field of every state message the engine re
 equals the graph's message of the same stamp, bit for bit, so energies, hydrogen and
 speed agree exactly (a tolerance of 0.1 % / 0.01 m/s would also be met).
 """
+
 from __future__ import annotations
 
 import math
@@ -16,21 +18,30 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-STATE_TOPICS = ('/site1/fuel_cell/state', '/site1/battery/power', '/site1/battery/state',
-                '/site1/driver/state', '/site2/motor/state', '/site2/vehicle/state',
-                '/site1/coupling/out', '/site2/coupling/out')
+STATE_TOPICS = (
+    '/site1/fuel_cell/state',
+    '/site1/battery/power',
+    '/site1/battery/state',
+    '/site1/driver/state',
+    '/site2/motor/state',
+    '/site2/vehicle/state',
+    '/site1/coupling/out',
+    '/site2/coupling/out',
+)
 
 
 def _experiment():
     from fcev_bringup.experiment import parse_experiment
 
-    return parse_experiment({
-        'name': 'graph_vs_engine',
-        'cycle': {'name': 'wltc_class3b', 'start_s': 589.0, 'end_s': 629.0},
-        'step_s': 0.01,
-        'link': {'delay_s': [0.0, 0.4]},
-        'compensation': [{'compensator': 'none'}, {'compensator': 'sliding', 'lambda': 0.5}],
-    })
+    return parse_experiment(
+        {
+            'name': 'graph_vs_engine',
+            'cycle': {'name': 'wltc_class3b', 'start_s': 589.0, 'end_s': 629.0},
+            'step_s': 0.01,
+            'link': {'delay_s': [0.0, 0.4]},
+            'compensation': [{'compensator': 'none'}, {'compensator': 'sliding', 'lambda': 0.5}],
+        }
+    )
 
 
 def _numbers(msg, prefix=''):
@@ -69,8 +80,9 @@ def both(tmp_path_factory, ros_env_factory):
     results = {}
     for run in wanted:
         env = ros_env_factory(live / f'{run.id}_log')
-        results[run.id] = run_graph(experiment, run, live / 'bags' / run.id, mode='lockstep',
-                                    env=env, timeout_s=600)
+        results[run.id] = run_graph(
+            experiment, run, live / 'bags' / run.id, mode='lockstep', env=env, timeout_s=600
+        )
     return offline, live, results
 
 

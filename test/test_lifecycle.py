@@ -12,6 +12,7 @@ not running is named in the error. The e-stop of a running site latches from the
 ``/diagnostics``, and is released by the reset service, which is refused while the link
 is down.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -24,8 +25,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-_spec = importlib.util.spec_from_file_location('node_processes',
-                                               Path(__file__).with_name('node_processes.py'))
+_spec = importlib.util.spec_from_file_location(
+    'node_processes', Path(__file__).with_name('node_processes.py')
+)
 np_ = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(np_)
 
@@ -33,13 +35,28 @@ DT_NS = 10_000_000
 RAMP_S = 0.5
 RUNNING, SAFE_STATE, ESTOP = 0, 1, 2
 #: WLTC class 3b from 600 s: the car pulls away within a second, so the driver demands torque.
-SITE1 = ('-p', 'use_sim_time:=false', '-p', 'lockstep:=false', '-p', 'cycle_start_s:=600.0',
-         '-p', f'safe_state.ramp_s:={RAMP_S}', '-p', 'diagnostics_period_s:=0.2')
+SITE1 = (
+    '-p',
+    'use_sim_time:=false',
+    '-p',
+    'lockstep:=false',
+    '-p',
+    'cycle_start_s:=600.0',
+    '-p',
+    f'safe_state.ramp_s:={RAMP_S}',
+    '-p',
+    'diagnostics_period_s:=0.2',
+)
 
 
 def fcev(ros_env, *args: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess:
-    return subprocess.run([np_.executable('fcev_bringup', 'fcev'), *args], env=ros_env,
-                          capture_output=True, text=True, timeout=timeout_s)
+    return subprocess.run(
+        [np_.executable('fcev_bringup', 'fcev'), *args],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
 
 
 def _samples(out: Path) -> list[dict]:
@@ -55,11 +72,20 @@ def _wait_for(procs, what: str, cond, timeout_s: float = 30.0) -> None:
 
 
 def test_fcev_lifecycle_configures_activates_deactivates_into_the_safe_state_and_shuts_down(
-        tmp_path, ros_env):
+    tmp_path, ros_env
+):
     out, ready = tmp_path / 'probe.jsonl', tmp_path / 'ready'
     with np_.Processes(ros_env, tmp_path / 'logs') as procs:
-        procs.node('site1', 'fcev_site1', 'site1', *SITE1, '-p', 'autostart:=false',
-                   '-p', 'link.timeout_s:=0.0')
+        procs.node(
+            'site1',
+            'fcev_site1',
+            'site1',
+            *SITE1,
+            '-p',
+            'autostart:=false',
+            '-p',
+            'link.timeout_s:=0.0',
+        )
         done = fcev(ros_env, 'lifecycle', 'state', '--site', 'site1')
         assert done.returncode == 0, done.stderr
         assert done.stdout.strip() == '/site1: unconfigured (state)'
@@ -67,9 +93,16 @@ def test_fcev_lifecycle_configures_activates_deactivates_into_the_safe_state_and
         done = fcev(ros_env, 'lifecycle', 'configure', '--site', 'site1')
         assert done.returncode == 0, done.stderr
         assert done.stdout.startswith('/site1: unconfigured -> inactive (configure done in')
-        procs.script('probe', np_.PROBE, '--out', str(out), '--ready', str(ready),
-                     '/site1/coupling/out:fcev_msgs/msg/Site1Coupling',
-                     '/diagnostics:diagnostic_msgs/msg/DiagnosticArray')
+        procs.script(
+            'probe',
+            np_.PROBE,
+            '--out',
+            str(out),
+            '--ready',
+            str(ready),
+            '/site1/coupling/out:fcev_msgs/msg/Site1Coupling',
+            '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
+        )
         procs.wait_for(ready, timeout_s=60.0)
         time.sleep(1.0)
         assert _samples(out) == []  # configured, not stepping
@@ -77,13 +110,17 @@ def test_fcev_lifecycle_configures_activates_deactivates_into_the_safe_state_and
         done = fcev(ros_env, 'lifecycle', 'activate', '--site', 'site1')
         assert done.returncode == 0, done.stderr
         assert '/site1: inactive -> active' in done.stdout
-        _wait_for(procs, 'torque demand', lambda: any(
-            m['torque_demand'] > 100.0 for m in _samples(out)))
+        _wait_for(
+            procs, 'torque demand', lambda: any(m['torque_demand'] > 100.0 for m in _samples(out))
+        )
         done = fcev(ros_env, 'lifecycle', 'deactivate', '--site', 'site1')
         assert done.returncode == 0, done.stderr
         assert '/site1: active -> inactive' in done.stdout
-        _wait_for(procs, 'the ramp', lambda: sum(
-            m['status'] == SAFE_STATE for m in _samples(out)) > 2 * RAMP_S / 0.01)
+        _wait_for(
+            procs,
+            'the ramp',
+            lambda: sum(m['status'] == SAFE_STATE for m in _samples(out)) > 2 * RAMP_S / 0.01,
+        )
 
         done = fcev(ros_env, 'lifecycle', 'shutdown', '--site', 'site1')
         assert done.returncode == 0, done.stderr
@@ -99,18 +136,27 @@ def test_fcev_lifecycle_configures_activates_deactivates_into_the_safe_state_and
     enter = int(np.argmax(status == SAFE_STATE))
     assert enter > 0 and np.all(status[:enter] == RUNNING) and np.all(status[enter:] == SAFE_STATE)
     t0 = torque[enter - 1]
-    print(f'safe state from step {enter}: torque demand {t0:.1f} N m ramped to zero over '
-          f'{RAMP_S} s')
+    print(
+        f'safe state from step {enter}: torque demand {t0:.1f} N m ramped to zero over {RAMP_S} s'
+    )
     assert t0 > 100.0
     expected = t0 * np.clip(1.0 - (seq[enter:] - enter) * DT_NS * 1e-9 / RAMP_S, 0.0, None)
     assert_allclose(torque[enter:], expected, atol=1e-6)
-    assert np.all(torque[enter + round(RAMP_S / 0.01):] == 0.0)
+    assert np.all(torque[enter + round(RAMP_S / 0.01) :] == 0.0)
 
 
 def test_a_configure_with_a_bad_parameter_fails_with_the_node_s_message(tmp_path, ros_env):
     with np_.Processes(ros_env, tmp_path / 'logs') as procs:
-        procs.node('site1', 'fcev_site1', 'site1', *SITE1, '-p', 'autostart:=false',
-                   '-p', 'fuel_cell.n_cells:=-3')
+        procs.node(
+            'site1',
+            'fcev_site1',
+            'site1',
+            *SITE1,
+            '-p',
+            'autostart:=false',
+            '-p',
+            'fuel_cell.n_cells:=-3',
+        )
         done = fcev(ros_env, 'lifecycle', 'configure', '--site', 'site1')
         print(done.stdout)
         assert done.returncode == 1, done.stdout + done.stderr
@@ -124,30 +170,43 @@ def test_a_configure_with_a_bad_parameter_fails_with_the_node_s_message(tmp_path
 
 def _diag(out: Path, key: str) -> list[dict]:
     """Values of the last ``site1: e-stop`` statuses, as dicts."""
-    return [{kv['key']: kv['value'] for kv in s['values']} | {'level': s['level']}
-            for m in np_.read_lines(out) if m['topic'] == '/diagnostics'
-            for s in m['msg']['status'] if s['name'] == key]
+    return [
+        {kv['key']: kv['value'] for kv in s['values']} | {'level': s['level']}
+        for m in np_.read_lines(out)
+        if m['topic'] == '/diagnostics'
+        for s in m['msg']['status']
+        if s['name'] == key
+    ]
 
 
 @pytest.mark.parametrize('link', ['monitor_off', 'link_down'])
 def test_the_e_stop_latches_from_the_topic_and_only_the_reset_service_releases_it(
-        tmp_path, ros_env, link):
+    tmp_path, ros_env, link
+):
     out, ready = tmp_path / 'probe.jsonl', tmp_path / 'ready'
     # no site 2: with the monitor on, the link is down 0.5 s after the start
     timeout = '0.0' if link == 'monitor_off' else '0.5'
     with np_.Processes(ros_env, tmp_path / 'logs') as procs:
         procs.node('site1', 'fcev_site1', 'site1', *SITE1, '-p', f'link.timeout_s:={timeout}')
-        procs.script('probe', np_.PROBE, '--out', str(out), '--ready', str(ready),
-                     '/site1/coupling/out:fcev_msgs/msg/Site1Coupling',
-                     '/diagnostics:diagnostic_msgs/msg/DiagnosticArray')
+        procs.script(
+            'probe',
+            np_.PROBE,
+            '--out',
+            str(out),
+            '--ready',
+            str(ready),
+            '/site1/coupling/out:fcev_msgs/msg/Site1Coupling',
+            '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
+        )
         procs.wait_for(ready, timeout_s=60.0)
         estop = subprocess.Popen(
-            [sys.executable, '-c', ESTOP_PUBLISHER], env=ros_env, stdout=subprocess.PIPE,
-            text=True)
+            [sys.executable, '-c', ESTOP_PUBLISHER], env=ros_env, stdout=subprocess.PIPE, text=True
+        )
         try:
             assert estop.stdout.readline().strip() == 'true sent'
-            _wait_for(procs, 'e-stop samples', lambda: any(
-                m['status'] == ESTOP for m in _samples(out)))
+            _wait_for(
+                procs, 'e-stop samples', lambda: any(m['status'] == ESTOP for m in _samples(out))
+            )
             assert estop.stdout.readline().strip() == 'false sent'
         finally:
             estop.wait(timeout=30)

@@ -18,6 +18,7 @@ the test (rclpy's ``AsyncParameterClient``, the calls ``ros2 param`` makes) then
 Every accepted change, and none of the refused ones, is in the bag on
 ``/parameter_changes``.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -42,8 +43,9 @@ from fcev_common.typestore import fcev_typestore
 from fcev_msgs.msg import ObserverStatus
 from fcev_site2.params import load_site2_params
 
-_spec = importlib.util.spec_from_file_location('node_processes',
-                                               Path(__file__).with_name('node_processes.py'))
+_spec = importlib.util.spec_from_file_location(
+    'node_processes', Path(__file__).with_name('node_processes.py')
+)
 np_ = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(np_)
 
@@ -61,11 +63,13 @@ class Client:
         self.node = Node('live_parameter_client', context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
-        self.params = {name: AsyncParameterClient(self.node, name)
-                       for name in ('/site2', '/observer_site2')}
+        self.params = {
+            name: AsyncParameterClient(self.node, name) for name in ('/site2', '/observer_site2')
+        }
         self.status: list[tuple[float, ObserverStatus]] = []
-        self.node.create_subscription(ObserverStatus, STATUS, lambda m: self.status.append(
-            (time.monotonic(), m)), qos.STATE)
+        self.node.create_subscription(
+            ObserverStatus, STATUS, lambda m: self.status.append((time.monotonic(), m)), qos.STATE
+        )
 
     def spin_until(self, cond, timeout_s: float, what: str, procs) -> None:
         deadline = time.monotonic() + timeout_s
@@ -113,55 +117,130 @@ def session(tmp_path_factory, ros_env_factory):
     wall = ('-p', 'use_sim_time:=false', '-p', 'lockstep:=false')
     try:
         with np_.Processes(env, tmp / 'logs') as procs:
-            procs.node('recorder', 'fcev_bringup', 'recorder', *wall, '-p', f'bag_path:={bag}',
-                       '-p', f"topics:=['{STATUS}', '{relative(PARAMETER_CHANGES_TOPIC)}']",
-                       '-p', 'flush_period_s:=0.2')
-            procs.node('site2', 'fcev_site2', 'site2', *wall, '-p', 'preset:=paper_literal',
-                       '-p', 'vehicle.mass_kg:=1700.0', '-p', 'link.timeout_s:=1.0')
-            procs.node('observer', 'fcev_observer', 'observer', '-r', '__node:=observer_site2',
-                       *wall, '-p', 'site:=site2', '-p', 'compensator.type:=sliding', '-p',
-                       'compensator.lambda:=0.5', '-p', 'compensator.delay_s:=0.25', '-p',
-                       'compensator.delay_filter_s:=0.2', '-p', 'status_period_s:=0.2')
-            procs.node('delay_relay', 'fcev_observer', 'delay_relay', *wall, '-p',
-                       f'site1_to_site2.delay_s:={DELAY_S}')
-            procs.script('publisher', np_.PUBLISHER, '--log', str(tmp / 'sent.txt'),
-                         f"{site_topics('site1').out}:Site1Coupling")
+            procs.node(
+                'recorder',
+                'fcev_bringup',
+                'recorder',
+                *wall,
+                '-p',
+                f'bag_path:={bag}',
+                '-p',
+                f"topics:=['{STATUS}', '{relative(PARAMETER_CHANGES_TOPIC)}']",
+                '-p',
+                'flush_period_s:=0.2',
+            )
+            procs.node(
+                'site2',
+                'fcev_site2',
+                'site2',
+                *wall,
+                '-p',
+                'preset:=paper_literal',
+                '-p',
+                'vehicle.mass_kg:=1700.0',
+                '-p',
+                'link.timeout_s:=1.0',
+            )
+            procs.node(
+                'observer',
+                'fcev_observer',
+                'observer',
+                '-r',
+                '__node:=observer_site2',
+                *wall,
+                '-p',
+                'site:=site2',
+                '-p',
+                'compensator.type:=sliding',
+                '-p',
+                'compensator.lambda:=0.5',
+                '-p',
+                'compensator.delay_s:=0.25',
+                '-p',
+                'compensator.delay_filter_s:=0.2',
+                '-p',
+                'status_period_s:=0.2',
+            )
+            procs.node(
+                'delay_relay',
+                'fcev_observer',
+                'delay_relay',
+                *wall,
+                '-p',
+                f'site1_to_site2.delay_s:={DELAY_S}',
+            )
+            procs.script(
+                'publisher',
+                np_.PUBLISHER,
+                '--log',
+                str(tmp / 'sent.txt'),
+                f'{site_topics("site1").out}:Site1Coupling',
+            )
             for name, params in client.params.items():
-                client.spin_until(lambda p=params: p.services_are_ready(), 120.0,
-                                  f'parameter services of {name}', procs)
+                client.spin_until(
+                    lambda p=params: p.services_are_ready(),
+                    120.0,
+                    f'parameter services of {name}',
+                    procs,
+                )
             # the observer has measured the relay's delay
-            client.spin_until(lambda: client.status and client.status[-1][1].delay > 0.39,
-                              120.0, 'a status with the measured delay', procs)
-            out['model'] = client.get('/site2', ['motor.peak_power_w', 'motor.rated_power_w',
-                                                 'vehicle.mass_kg', 'vehicle.tyre_radius_m'],
-                                      procs)
+            client.spin_until(
+                lambda: client.status and client.status[-1][1].delay > 0.39,
+                120.0,
+                'a status with the measured delay',
+                procs,
+            )
+            out['model'] = client.get(
+                '/site2',
+                [
+                    'motor.peak_power_w',
+                    'motor.rated_power_w',
+                    'vehicle.mass_kg',
+                    'vehicle.tyre_radius_m',
+                ],
+                procs,
+            )
             out['descriptors'] = {
                 **client.describe('/site2', ['motor.peak_power_w', 'link.timeout_s'], procs),
-                **client.describe('/observer_site2', ['compensator.lambda'], procs)}
+                **client.describe('/observer_site2', ['compensator.lambda'], procs),
+            }
             out['gain'] = client.set('/observer_site2', procs, compensator__lambda=0.3)
             changed_at = time.monotonic()
-            client.spin_until(lambda: {m.signal for t, m in client.status
-                                       if t > changed_at and m.gain == 0.3} == set(SIGNALS),
-                              30.0, 'both statuses with the new gain', procs)
+            client.spin_until(
+                lambda: (
+                    {m.signal for t, m in client.status if t > changed_at and m.gain == 0.3}
+                    == set(SIGNALS)
+                ),
+                30.0,
+                'both statuses with the new gain',
+                procs,
+            )
             out['gain_seen_s'] = time.monotonic() - changed_at
             out['unstable'] = client.set('/observer_site2', procs, compensator__lambda=5.0)
             out['read_only'] = client.set('/observer_site2', procs, compensator__delay_s=0.5)
             out['model_read_only'] = client.set('/site2', procs, vehicle__mass_kg=1500.0)
-            out['to_extrapolation'] = client.set('/observer_site2', procs,
-                                                 compensator__type='extrapolation')
-            out['to_model_based'] = client.set('/observer_site2', procs,
-                                               compensator__type='model_based')
+            out['to_extrapolation'] = client.set(
+                '/observer_site2', procs, compensator__type='extrapolation'
+            )
+            out['to_model_based'] = client.set(
+                '/observer_site2', procs, compensator__type='model_based'
+            )
             out['deceleration'] = client.set('/site2', procs, safe_state__deceleration_mps2=3)
             out['timeout'] = client.set('/site2', procs, link__timeout_s=1.5)
             out['short_timeout'] = client.set('/site2', procs, link__timeout_s=0.3)
             switched_at = time.monotonic()
-            client.spin_until(lambda: any(t > switched_at and m.compensator == 'extrapolation'
-                                          for t, m in client.status),
-                              30.0, 'a status of the new compensator', procs)
-            out['values'] = {**client.get('/observer_site2', ['compensator.lambda',
-                                                              'compensator.type'], procs),
-                             **client.get('/site2', ['safe_state.deceleration_mps2',
-                                                     'link.timeout_s'], procs)}
+            client.spin_until(
+                lambda: any(
+                    t > switched_at and m.compensator == 'extrapolation' for t, m in client.status
+                ),
+                30.0,
+                'a status of the new compensator',
+                procs,
+            )
+            out['values'] = {
+                **client.get('/observer_site2', ['compensator.lambda', 'compensator.type'], procs),
+                **client.get('/site2', ['safe_state.deceleration_mps2', 'link.timeout_s'], procs),
+            }
             client.spin_for(0.5)  # a last status period
             procs.check_running()
             for name in ('recorder', 'publisher', 'delay_relay', 'observer', 'site2'):
@@ -174,16 +253,19 @@ def session(tmp_path_factory, ros_env_factory):
         out['bag'] = {}
         for conn, log_time, raw in reader.messages():
             out['bag'].setdefault(conn.topic, []).append(
-                (log_time, reader.deserialize(raw, conn.msgtype)))
+                (log_time, reader.deserialize(raw, conn.msgtype))
+            )
     return out
 
 
 def test_model_parameters_return_the_values_in_force(session):
     preset = load_site2_params(preset='paper_literal').to_flat()
     assert session['model'] == {
-        'motor.peak_power_w': 2500.0, 'motor.rated_power_w': 800.0,  # the preset's
+        'motor.peak_power_w': 2500.0,
+        'motor.rated_power_w': 800.0,  # the preset's
         'vehicle.mass_kg': 1700.0,  # the user's
-        'vehicle.tyre_radius_m': preset['vehicle.tyre_radius_m']}  # the dataclass default
+        'vehicle.tyre_radius_m': preset['vehicle.tyre_radius_m'],
+    }  # the dataclass default
 
 
 def test_fixed_parameters_are_read_only_and_say_so_dynamic_ones_say_they_may_change(session):
@@ -197,15 +279,20 @@ def test_fixed_parameters_are_read_only_and_say_so_dynamic_ones_say_they_may_cha
 def test_a_stable_gain_is_accepted_and_the_observer_status_shows_it(session):
     assert session['gain'].successful, session['gain'].reason
     assert session['gain_seen_s'] < 2.0  # status period 0.2 s
-    assert re.search(r'parameter compensator\.lambda = 0\.3 \(was 0\.5\) from t = \d+\.\d{3} s',
-                     session['logs']['observer'])
+    assert re.search(
+        r'parameter compensator\.lambda = 0\.3 \(was 0\.5\) from t = \d+\.\d{3} s',
+        session['logs']['observer'],
+    )
 
 
 def test_a_gain_unstable_for_the_measured_delay_is_refused_with_the_stable_range(session):
     result = session['unstable']
     assert not result.successful
-    match = re.search(r'compensator\.lambda = 5\.0: must be in the stable range 0 < lambda < '
-                      r'pi/\(2\*t_d\) = ([\d.]+) for the delay t_d = ([\d.]+) s', result.reason)
+    match = re.search(
+        r'compensator\.lambda = 5\.0: must be in the stable range 0 < lambda < '
+        r'pi/\(2\*t_d\) = ([\d.]+) for the delay t_d = ([\d.]+) s',
+        result.reason,
+    )
     assert match, result.reason
     lambda_max, delay = float(match[1]), float(match[2])
     # the measured delay (the relay's 0.4 s, plus the observer's callback latency on a
@@ -237,22 +324,33 @@ def test_site_safe_state_and_link_timing_change_within_their_limits(session):
     refused = session['short_timeout']
     assert not refused.successful
     assert 'must exceed the measured one-way delay 0.4' in refused.reason
-    assert session['values'] == {'compensator.lambda': 0.3, 'compensator.type': 'extrapolation',
-                                 'safe_state.deceleration_mps2': 3.0, 'link.timeout_s': 1.5}
+    assert session['values'] == {
+        'compensator.lambda': 0.3,
+        'compensator.type': 'extrapolation',
+        'safe_state.deceleration_mps2': 3.0,
+        'link.timeout_s': 1.5,
+    }
 
 
 def test_every_accepted_change_and_no_refused_one_is_in_the_bag(session):
     events: list[ParameterEvent] = [m for _, m in session['bag'][PARAMETER_CHANGES_TOPIC]]
-    changes = [(e.node, p.name, Parameter.from_parameter_msg(p).value)
-               for e in events for p in e.changed_parameters]
-    assert changes == [('/observer_site2', 'compensator.lambda', 0.3),
-                       ('/observer_site2', 'compensator.type', 'extrapolation'),
-                       ('/site2', 'safe_state.deceleration_mps2', 3.0),
-                       ('/site2', 'link.timeout_s', 1.5)]
+    changes = [
+        (e.node, p.name, Parameter.from_parameter_msg(p).value)
+        for e in events
+        for p in e.changed_parameters
+    ]
+    assert changes == [
+        ('/observer_site2', 'compensator.lambda', 0.3),
+        ('/observer_site2', 'compensator.type', 'extrapolation'),
+        ('/site2', 'safe_state.deceleration_mps2', 3.0),
+        ('/site2', 'link.timeout_s', 1.5),
+    ]
     # the status in the bag: 0.5 before the change, 0.3 from it to the switch of compensator
     stamp = [e.stamp.sec * 1_000_000_000 + e.stamp.nanosec for e in events]
-    status = [(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m)
-              for _, m in session['bag'][site_topics('site2').observer_status]]
+    status = [
+        (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m)
+        for _, m in session['bag'][site_topics('site2').observer_status]
+    ]
     before = {m.gain for t, m in status if t < stamp[0]}
     between = {m.gain for t, m in status if stamp[0] < t < stamp[1]}
     assert before == {0.5} and between == {0.3}

@@ -18,6 +18,7 @@ start, naming the parameter; the pure parts (JSON of every message type of the g
 gate) and the shipped Foxglove layout (every plotted path names an exposed channel and a
 numeric field of its schema) are checked without processes.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -46,8 +47,9 @@ from fcev_bringup.live_channels import (
 from fcev_common.contract import BAG_TOPICS, DIRECTIONS
 from fcev_msgs.msg import VehicleState
 
-_spec = importlib.util.spec_from_file_location('node_processes',
-                                               Path(__file__).with_name('node_processes.py'))
+_spec = importlib.util.spec_from_file_location(
+    'node_processes', Path(__file__).with_name('node_processes.py')
+)
 np_ = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(np_)
 
@@ -56,8 +58,11 @@ LAYOUT = ROOT / 'src' / 'fcev_bringup' / 'config' / 'foxglove_layout.json'
 SUBPROTOCOL = 'foxglove.sdk.v1'
 #: The coupling topics of the graph (sent, received, estimated per direction) and the
 #: short name of their message type, as the publisher script takes it.
-COUPLING = {topic: d.message_type.rsplit('/', 1)[1] for d in DIRECTIONS
-            for topic in (d.topic_out, d.topic_in, d.topic_estimate)}
+COUPLING = {
+    topic: d.message_type.rsplit('/', 1)[1]
+    for d in DIRECTIONS
+    for topic in (d.topic_out, d.topic_in, d.topic_estimate)
+}
 #: Coupling fields per message type.
 FIELDS = {d.message_type.rsplit('/', 1)[1]: d.fields for d in DIRECTIONS}
 PUBLISH_HZ = 100.0
@@ -126,14 +131,32 @@ def live(tmp_path_factory, ros_env_factory):
     tmp = tmp_path_factory.mktemp('live_view')
     sent_log = tmp / 'sent.txt'
     with np_.Processes(ros_env_factory(tmp / 'ros_log'), tmp / 'logs') as procs:
-        procs.script('publisher', np_.PUBLISHER, '--log', str(sent_log), '--rate-hz',
-                     str(PUBLISH_HZ), *(f'{t}:{k}' for t, k in COUPLING.items()))
+        procs.script(
+            'publisher',
+            np_.PUBLISHER,
+            '--log',
+            str(sent_log),
+            '--rate-hz',
+            str(PUBLISH_HZ),
+            *(f'{t}:{k}' for t, k in COUPLING.items()),
+        )
         topics = ','.join(f'"{t}"' for t in COUPLING)
-        procs.node('live_view', 'fcev_bringup', 'live_view', '-p', 'port:=0',
-                   '-p', f'topics:=[{topics}]', '-p', f'max_rate_hz:={MAX_RATE_HZ}',
-                   '-p', 'discovery_period_s:=0.1')
-        url = _wait_for_log(procs, 'live_view', r'live view on (ws://127\.0\.0\.1:\d+)',
-                            60.0).group(1)
+        procs.node(
+            'live_view',
+            'fcev_bringup',
+            'live_view',
+            '-p',
+            'port:=0',
+            '-p',
+            f'topics:=[{topics}]',
+            '-p',
+            f'max_rate_hz:={MAX_RATE_HZ}',
+            '-p',
+            'discovery_period_s:=0.1',
+        )
+        url = _wait_for_log(
+            procs, 'live_view', r'live view on (ws://127\.0\.0\.1:\d+)', 60.0
+        ).group(1)
         _wait_for_log(procs, 'live_view', 'exposing all 6 topics', 60.0)
         started = time.monotonic()
         cpu_before = procs.cpu_seconds('live_view')
@@ -148,8 +171,14 @@ def live(tmp_path_factory, ros_env_factory):
         log = procs.log('live_view')
         procs.stop('publisher')
     sent = np.loadtxt(sent_log, dtype=np.int64, ndmin=2)
-    return {'client': client, 'url': url, 'code': code, 'log': log, 'cpu_share': cpu_share,
-            'sent_stamp': dict(zip(sent[:, 0].tolist(), sent[:, 1].tolist()))}
+    return {
+        'client': client,
+        'url': url,
+        'code': code,
+        'log': log,
+        'cpu_share': cpu_share,
+        'sent_stamp': dict(zip(sent[:, 0].tolist(), sent[:, 1].tolist())),
+    }
 
 
 def test_the_server_introduces_itself_on_the_foxglove_subprotocol(live):
@@ -213,23 +242,42 @@ def test_the_view_costs_little_cpu_and_stops_cleanly(live):
     assert live['code'] == 0, live['log'][-2000:]
 
 
-@pytest.mark.parametrize('host,allowed', [('0.0.0.0', 'loopback address'),
-                                          ('192.0.2.1', 'loopback address'),
-                                          ('', 'is empty')],
-                         ids=['any-address', 'remote-address', 'empty'])
+@pytest.mark.parametrize(
+    'host,allowed',
+    [('0.0.0.0', 'loopback address'), ('192.0.2.1', 'loopback address'), ('', 'is empty')],
+    ids=['any-address', 'remote-address', 'empty'],
+)
 def test_a_host_that_is_not_loopback_is_refused_naming_the_parameter(ros_env, host, allowed):
-    done = subprocess.run([np_.executable('fcev_bringup', 'live_view'), '--ros-args', '-p',
-                           f'host:={host}' if host else 'host:=""'], env=ros_env,
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [
+            np_.executable('fcev_bringup', 'live_view'),
+            '--ros-args',
+            '-p',
+            f'host:={host}' if host else 'host:=""',
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 2, done.stderr
     assert 'parameter host' in done.stderr and allowed in done.stderr
     assert 'allow_remote' in done.stderr or not host
 
 
 def test_an_invalid_topic_is_refused_naming_the_parameter(ros_env):
-    done = subprocess.run([np_.executable('fcev_bringup', 'live_view'), '--ros-args', '-p',
-                           'topics:=["/site1/coupling/out", "/bad name"]'], env=ros_env,
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [
+            np_.executable('fcev_bringup', 'live_view'),
+            '--ros-args',
+            '-p',
+            'topics:=["/site1/coupling/out", "/bad name"]',
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 2, done.stderr
     assert "parameter topics: '/bad name'" in done.stderr
 
@@ -239,14 +287,19 @@ def test_a_busy_port_is_refused_naming_the_parameter(ros_env):
         busy.bind(('127.0.0.1', 0))
         busy.listen()
         port = busy.getsockname()[1]
-        done = subprocess.run([np_.executable('fcev_bringup', 'live_view'), '--ros-args',
-                               '-p', f'port:={port}'], env=ros_env, capture_output=True,
-                              text=True, timeout=60)
+        done = subprocess.run(
+            [np_.executable('fcev_bringup', 'live_view'), '--ros-args', '-p', f'port:={port}'],
+            env=ros_env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     assert done.returncode == 2, done.stderr
     assert f'parameter port = {port}' in done.stderr
 
 
 # --- without processes -----------------------------------------------------------------
+
 
 def _message_classes() -> dict[str, type]:
     return {topic: message_class(kind) for topic, kind in DEFAULT_TOPICS}
@@ -254,8 +307,10 @@ def _message_classes() -> dict[str, type]:
 
 def test_the_default_topics_are_every_bag_topic_and_both_observer_statuses():
     topics = set(_message_classes())
-    assert topics == {t for t, _ in BAG_TOPICS} | {'/site1/observer/status',
-                                                    '/site2/observer/status'}
+    assert topics == {t for t, _ in BAG_TOPICS} | {
+        '/site1/observer/status',
+        '/site2/observer/status',
+    }
 
 
 def _leaves(schema: dict, prefix: str = '') -> dict[str, str]:
@@ -279,8 +334,13 @@ def test_every_message_of_the_graph_becomes_json_matching_its_schema():
             value = obj
             for part in path.split('.'):
                 value = value[part]
-            expected = {'number': (int, float), 'integer': int, 'boolean': bool,
-                        'string': str, 'array': list}[kind]
+            expected = {
+                'number': (int, float),
+                'integer': int,
+                'boolean': bool,
+                'string': str,
+                'array': list,
+            }[kind]
             assert isinstance(value, expected), (topic, path, value)
 
 
@@ -292,14 +352,33 @@ def test_stamps_become_seconds_and_non_finite_floats_become_null():
     assert (obj['speed'], obj['acceleration'], obj['distance']) == (12.25, None, None)
     battery = message_json(BatteryState(cell_voltage=[3.5, 3.75], present=True))
     assert battery['cell_voltage'] == [3.5, 3.75] and battery['present'] is True
-    diag = message_json(DiagnosticArray(status=[DiagnosticStatus(
-        level=DiagnosticStatus.ERROR, name='/site1: link', values=[KeyValue(key='k', value='v')])]))
-    assert diag['status'] == [{'level': 2, 'name': '/site1: link', 'message': '',
-                               'hardware_id': '', 'values': [{'key': 'k', 'value': 'v'}]}]
+    diag = message_json(
+        DiagnosticArray(
+            status=[
+                DiagnosticStatus(
+                    level=DiagnosticStatus.ERROR,
+                    name='/site1: link',
+                    values=[KeyValue(key='k', value='v')],
+                )
+            ]
+        )
+    )
+    assert diag['status'] == [
+        {
+            'level': 2,
+            'name': '/site1: link',
+            'message': '',
+            'hardware_id': '',
+            'values': [{'key': 'k', 'value': 'v'}],
+        }
+    ]
 
 
-@pytest.mark.parametrize('arrival_hz,expected', [(100.0, 200), (20.0, 200), (10.0, 100)],
-                         ids=['faster-thinned', 'equal-all', 'slower-all'])
+@pytest.mark.parametrize(
+    'arrival_hz,expected',
+    [(100.0, 200), (20.0, 200), (10.0, 100)],
+    ids=['faster-thinned', 'equal-all', 'slower-all'],
+)
 def test_the_rate_gate_passes_at_most_its_rate_over_ten_seconds(arrival_hz, expected):
     gate = RateGate(20.0)
     rng = np.random.default_rng(7)
@@ -322,8 +401,11 @@ def test_the_rate_gate_lets_no_burst_through_after_a_pause():
 
 
 def _plot_paths(layout: dict) -> list[str]:
-    return [series['value'] for config in layout['configById'].values()
-            for series in config.get('paths', [])]
+    return [
+        series['value']
+        for config in layout['configById'].values()
+        for series in config.get('paths', [])
+    ]
 
 
 def _panel_ids(node) -> list[str]:
@@ -367,12 +449,21 @@ def test_the_layout_shows_each_estimate_beside_the_delayed_and_the_sent_signal()
 def test_the_layout_shows_speed_reference_powers_torque_link_and_health():
     layout = json.loads(LAYOUT.read_text())
     paths = set(_plot_paths(layout))
-    for path in ('/site2/vehicle/state.speed', '/site1/driver/state.reference_speed',
-                 '/site1/fuel_cell/state.power', '/site1/battery/power.power',
-                 '/site2/motor/state.torque', '/site2/motor/state.electrical_power'):
+    for path in (
+        '/site2/vehicle/state.speed',
+        '/site1/driver/state.reference_speed',
+        '/site1/fuel_cell/state.power',
+        '/site1/battery/power.power',
+        '/site2/motor/state.torque',
+        '/site2/motor/state.electrical_power',
+    ):
         assert path in paths, path
     assert any(p.startswith('/link/statistics') and p.endswith('.delay_last') for p in paths)
     shown = {c.get('topicPath', '').split('.')[0] for c in layout['configById'].values()}
-    for topic in ('/diagnostics', '/link/statistics', '/site1/observer/status',
-                  '/site2/observer/status'):
+    for topic in (
+        '/diagnostics',
+        '/link/statistics',
+        '/site1/observer/status',
+        '/site2/observer/status',
+    ):
         assert topic in shown, topic

@@ -41,15 +41,33 @@ COHERENCE_MIN = 0.25
 PERIOD_S = 0.1
 
 EXTRA = [
-    *({'delay_s': 0.5, SITE1_TO_SITE2: {'delay_s': 0.3}, SITE2_TO_SITE1: {'delay_s': 0.5},
-       'compensator': 'sliding', 'lambda': lam} for lam in (1.0, 1.5)),
+    *(
+        {
+            'delay_s': 0.5,
+            SITE1_TO_SITE2: {'delay_s': 0.3},
+            SITE2_TO_SITE1: {'delay_s': 0.5},
+            'compensator': 'sliding',
+            'lambda': lam,
+        }
+        for lam in (1.0, 1.5)
+    ),
     *({'delay_s': 0.5, 'compensator': 'sliding', 'lambda': lam} for lam in (0.75, 0.9)),
     *({'delay_s': 0.25, 'compensator': 'sliding', 'lambda': lam} for lam in (3.0, 3.5)),
 ]
-PAPER = [f'd{d}_{c}' for d in (250, 400, 500)
-         for c in ('none', 'sliding_l0.5', 'sliding_l1', 'sliding_l1.5')]
-RUNS = [*PAPER, 'd300-500_sliding_l1', 'd300-500_sliding_l1.5', 'd500_sliding_l0.75',
-        'd500_sliding_l0.9', 'd250_sliding_l3', 'd250_sliding_l3.5']
+PAPER = [
+    f'd{d}_{c}'
+    for d in (250, 400, 500)
+    for c in ('none', 'sliding_l0.5', 'sliding_l1', 'sliding_l1.5')
+]
+RUNS = [
+    *PAPER,
+    'd300-500_sliding_l1',
+    'd300-500_sliding_l1.5',
+    'd500_sliding_l0.75',
+    'd500_sliding_l0.9',
+    'd250_sliding_l3',
+    'd250_sliding_l3.5',
+]
 
 
 def _coherence(error: np.ndarray, f0: float) -> float:
@@ -65,15 +83,19 @@ def _coherence(error: np.ndarray, f0: float) -> float:
 @pytest.fixture(scope='module')
 def runs():
     """Per run id: engine data (f_0, coherence, envelope share) and the model's verdict."""
-    exp = parse_experiment({
-        'cycle': {'name': 'wltc_class3b', 'end_s': 600.0},
-        'step_s': 0.01,
-        'recording_period_s': PERIOD_S,
-        'link': {'model': 'constant', 'delay_s': [0.25, 0.4, 0.5]},
-        'compensation': [{'compensator': 'none'},
-                         {'compensator': 'sliding', 'lambda': [0.5, 1.0, 1.5]}],
-        'extra': EXTRA,
-    })
+    exp = parse_experiment(
+        {
+            'cycle': {'name': 'wltc_class3b', 'end_s': 600.0},
+            'step_s': 0.01,
+            'recording_period_s': PERIOD_S,
+            'link': {'model': 'constant', 'delay_s': [0.25, 0.4, 0.5]},
+            'compensation': [
+                {'compensator': 'none'},
+                {'compensator': 'sliding', 'lambda': [0.5, 1.0, 1.5]},
+            ],
+            'extra': EXTRA,
+        }
+    )
     result = simulate(exp)
     sent = result.site1[:, :, SITE1_OUTPUTS.index('torque_demand')]
     used = result.site2[:, :, SITE2_OUTPUTS.index('torque_demand')]
@@ -102,16 +124,19 @@ def test_the_engine_oscillates_exactly_when_the_closed_loop_is_unstable(runs, ru
     run = runs[run_id]
     oscillates = run['coherence'] >= COHERENCE_MIN
     assert oscillates == (not run['loop'].stable), (
-        f"{run_id}: coherence {run['coherence']:.2f} at {run['f0']:.3f} Hz, loop "
-        f"max |z| {run['loop'].worst.spectral_radius:.5f}")
+        f'{run_id}: coherence {run["coherence"]:.2f} at {run["f0"]:.3f} Hz, loop '
+        f'max |z| {run["loop"].worst.spectral_radius:.5f}'
+    )
 
 
 def test_an_unstable_loop_oscillates_at_the_frequency_of_its_rightmost_root(runs):
     unstable = {r: v for r, v in runs.items() if not v['loop'].stable}
     assert len(unstable) >= 6
-    off = {r: (round(v['f0'], 3), round(v['loop'].worst.frequency_hz, 3))
-           for r, v in unstable.items()
-           if abs(v['f0'] - v['loop'].worst.frequency_hz) > 0.05 * v['loop'].worst.frequency_hz}
+    off = {
+        r: (round(v['f0'], 3), round(v['loop'].worst.frequency_hz, 3))
+        for r, v in unstable.items()
+        if abs(v['f0'] - v['loop'].worst.frequency_hz) > 0.05 * v['loop'].worst.frequency_hz
+    }
     assert not off, f'(engine f_0, predicted) [Hz] more than 5 % apart: {off}'
 
 

@@ -9,6 +9,7 @@ one graph heard the other's coupling samples, step reports or clock, its results
 differ: each bag must equal the offline engine's run of its own configuration bit for bit
 (as in ``test_graph_vs_engine.py``), and both bags have the un-namespaced layout.
 """
+
 from __future__ import annotations
 
 import time
@@ -29,13 +30,15 @@ COMPARED = (*STATES, site_topics('site1').out, site_topics('site2').out)
 
 
 def _experiment():
-    return parse_experiment({
-        'name': 'side_by_side',
-        'cycle': {'name': 'wltc_class3b', 'start_s': 599.0, 'end_s': 604.0},  # drives off
-        'step_s': 0.01,
-        'link': {'delay_s': [0.0, 0.4]},
-        'compensation': [{'compensator': 'none'}, {'compensator': 'sliding', 'lambda': 0.5}],
-    })
+    return parse_experiment(
+        {
+            'name': 'side_by_side',
+            'cycle': {'name': 'wltc_class3b', 'start_s': 599.0, 'end_s': 604.0},  # drives off
+            'step_s': 0.01,
+            'link': {'delay_s': [0.0, 0.4]},
+            'compensation': [{'compensator': 'none'}, {'compensator': 'sliding', 'lambda': 0.5}],
+        }
+    )
 
 
 def _by_stamp(bag: Path, topic: str) -> dict[int, tuple]:
@@ -47,8 +50,11 @@ def _by_stamp(bag: Path, topic: str) -> dict[int, tuple]:
         for conn, _, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            out[stamp] = tuple((name, getattr(msg, name)) for name in msg.__dataclass_fields__
-                               if isinstance(getattr(msg, name), float))
+            out[stamp] = tuple(
+                (name, getattr(msg, name))
+                for name in msg.__dataclass_fields__
+                if isinstance(getattr(msg, name), float)
+            )
     return out
 
 
@@ -70,8 +76,15 @@ def side_by_side(tmp_path_factory, ros_env_factory):
 
     def run(run_id: str):
         start = time.monotonic()
-        result = run_graph(experiment, runs[run_id], live / 'bags' / run_id, mode='lockstep',
-                           env=env, timeout_s=900, namespace=NAMESPACES[run_id])
+        result = run_graph(
+            experiment,
+            runs[run_id],
+            live / 'bags' / run_id,
+            mode='lockstep',
+            env=env,
+            timeout_s=900,
+            namespace=NAMESPACES[run_id],
+        )
         spans[run_id] = (start, time.monotonic())
         return result
 
@@ -116,6 +129,7 @@ def test_the_two_platforms_differ_so_crosstalk_would_show(side_by_side):
 
 @pytest.mark.parametrize('run_id', list(NAMESPACES))
 def test_a_namespaced_bag_has_the_layout_of_the_contract_without_the_namespace(
-        side_by_side, run_id):
+    side_by_side, run_id
+):
     _, live, _, _ = side_by_side
     assert _topics(live / 'bags' / run_id) == {t for t, _ in BAG_TOPICS}

@@ -1,7 +1,9 @@
+# SPDX-License-Identifier: Apache-2.0
 """Nodes guard their inputs: NaN/inf coupling samples are dropped, counted and reported;
 invalid parameters stop a node at start with one line naming the parameter and the
 allowed range, exit code 2 and no traceback.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -13,8 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-_spec = importlib.util.spec_from_file_location('node_processes',
-                                               Path(__file__).with_name('node_processes.py'))
+_spec = importlib.util.spec_from_file_location(
+    'node_processes', Path(__file__).with_name('node_processes.py')
+)
 np_ = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(np_)
 
@@ -25,8 +28,15 @@ REPORT_PERIOD_S = 0.5
 
 def _publish_invalid_samples(procs, sent_log: Path, topic: str, kind: str) -> np.ndarray:
     """Publish for SEND_S at 100 Hz, then let one more report period pass; sent seq."""
-    procs.script('publisher', np_.PUBLISHER, '--log', str(sent_log), '--invalid-every',
-                 str(INVALID_EVERY), f'{topic}:{kind}')
+    procs.script(
+        'publisher',
+        np_.PUBLISHER,
+        '--log',
+        str(sent_log),
+        '--invalid-every',
+        str(INVALID_EVERY),
+        f'{topic}:{kind}',
+    )
     time.sleep(SEND_S)
     procs.check_running()
     assert procs.stop('publisher') == 0
@@ -45,15 +55,33 @@ def test_site2_drops_counts_and_reports_invalid_coupling_samples(tmp_path, ros_e
     with np_.Processes(ros_env, tmp_path / 'logs') as procs:
         # link health off: the test publisher starts well after the site (the safe
         # state is test_two_hosts.py's subject)
-        procs.node('site2', 'fcev_site2', 'site2', '-p', 'use_sim_time:=false', '-p',
-                   'lockstep:=false', '-p', f'diagnostics_period_s:={REPORT_PERIOD_S}',
-                   '-p', 'link.timeout_s:=0.0')
-        procs.script('probe', np_.PROBE, '--out', str(out), '--ready', str(ready),
-                     '/site2/motor/state:fcev_msgs/msg/MotorState',
-                     '/diagnostics:diagnostic_msgs/msg/DiagnosticArray')
+        procs.node(
+            'site2',
+            'fcev_site2',
+            'site2',
+            '-p',
+            'use_sim_time:=false',
+            '-p',
+            'lockstep:=false',
+            '-p',
+            f'diagnostics_period_s:={REPORT_PERIOD_S}',
+            '-p',
+            'link.timeout_s:=0.0',
+        )
+        procs.script(
+            'probe',
+            np_.PROBE,
+            '--out',
+            str(out),
+            '--ready',
+            str(ready),
+            '/site2/motor/state:fcev_msgs/msg/MotorState',
+            '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
+        )
         procs.wait_for(ready, timeout_s=60.0)
-        sent = _publish_invalid_samples(procs, tmp_path / 'sent.txt', '/site2/coupling/in',
-                                        'Site1Coupling')
+        sent = _publish_invalid_samples(
+            procs, tmp_path / 'sent.txt', '/site2/coupling/in', 'Site1Coupling'
+        )
         procs.stop('probe')
         assert procs.stop('site2') == 0
         log = procs.log('site2')
@@ -61,14 +89,25 @@ def test_site2_drops_counts_and_reports_invalid_coupling_samples(tmp_path, ros_e
     lines = np_.read_lines(out)
     motor = [m['msg'] for m in lines if m['topic'] == '/site2/motor/state']
     assert len(motor) > 100
-    for field in ('torque', 'speed', 'electrical_power', 'efficiency', 'supply_power',
-                  'bus_energy_error'):
+    for field in (
+        'torque',
+        'speed',
+        'electrical_power',
+        'efficiency',
+        'supply_power',
+        'bus_energy_error',
+    ):
         values = np.array([m[field] for m in motor])
         assert np.all(np.isfinite(values)), f'/site2/motor/state.{field} carries NaN/inf'
     # The valid samples were used: the torque demand ramps up (seq * 0.5 N*m).
     assert max(abs(m['torque']) for m in motor) > 10.0
-    statuses = [s for m in lines if m['topic'] == '/diagnostics' for s in m['msg']['status']
-                if s['name'] == 'site2: coupling input']
+    statuses = [
+        s
+        for m in lines
+        if m['topic'] == '/diagnostics'
+        for s in m['msg']['status']
+        if s['name'] == 'site2: coupling input'
+    ]
     assert statuses, 'no "site2: coupling input" status on /diagnostics'
     last = {kv['key']: kv['value'] for kv in statuses[-1]['values']}
     assert int(last['received']) == sent.size
@@ -82,15 +121,33 @@ def test_relay_drops_counts_and_reports_invalid_coupling_samples(tmp_path, ros_e
     out = tmp_path / 'probe.jsonl'
     ready = tmp_path / 'ready'
     with np_.Processes(ros_env, tmp_path / 'logs') as procs:
-        procs.node('delay_relay', 'fcev_observer', 'delay_relay', '-p', 'use_sim_time:=false',
-                   '-p', 'lockstep:=false', '-p', 'site1_to_site2.delay_s:=0.05', '-p',
-                   f'statistics_period_s:={REPORT_PERIOD_S}')
-        procs.script('probe', np_.PROBE, '--out', str(out), '--ready', str(ready),
-                     '/site2/coupling/in:fcev_msgs/msg/Site1Coupling',
-                     '/link/statistics:fcev_msgs/msg/LinkStatistics')
+        procs.node(
+            'delay_relay',
+            'fcev_observer',
+            'delay_relay',
+            '-p',
+            'use_sim_time:=false',
+            '-p',
+            'lockstep:=false',
+            '-p',
+            'site1_to_site2.delay_s:=0.05',
+            '-p',
+            f'statistics_period_s:={REPORT_PERIOD_S}',
+        )
+        procs.script(
+            'probe',
+            np_.PROBE,
+            '--out',
+            str(out),
+            '--ready',
+            str(ready),
+            '/site2/coupling/in:fcev_msgs/msg/Site1Coupling',
+            '/link/statistics:fcev_msgs/msg/LinkStatistics',
+        )
         procs.wait_for(ready, timeout_s=60.0)
-        sent = _publish_invalid_samples(procs, tmp_path / 'sent.txt', '/site1/coupling/out',
-                                        'Site1Coupling')
+        sent = _publish_invalid_samples(
+            procs, tmp_path / 'sent.txt', '/site1/coupling/out', 'Site1Coupling'
+        )
         procs.stop('probe')
         assert procs.stop('delay_relay') == 0
         log = procs.log('delay_relay')
@@ -101,8 +158,11 @@ def test_relay_drops_counts_and_reports_invalid_coupling_samples(tmp_path, ros_e
         assert math.isfinite(m['torque_demand']) and math.isfinite(m['source_power']), m
     valid = sent[sent % INVALID_EVERY != INVALID_EVERY - 1]
     np.testing.assert_array_equal([m['seq'] for m in relayed], valid)
-    stats = [m['msg'] for m in lines if m['topic'] == '/link/statistics'
-             and m['msg']['direction'] == 'site1_to_site2']
+    stats = [
+        m['msg']
+        for m in lines
+        if m['topic'] == '/link/statistics' and m['msg']['direction'] == 'site1_to_site2'
+    ]
     assert stats, 'no site1_to_site2 /link/statistics'
     last = stats[-1]
     assert last['received'] == sent.size
@@ -114,8 +174,13 @@ def test_relay_drops_counts_and_reports_invalid_coupling_samples(tmp_path, ros_e
 def _start_fails(ros_env, package: str, exe: str, *params: str) -> str:
     """Run the node with ``params``; assert exit 2 and one clean line; return it."""
     args = [a for p in params for a in ('-p', p)]
-    done = subprocess.run([np_.executable(package, exe), '--ros-args', *args], env=ros_env,
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [np_.executable(package, exe), '--ros-args', *args],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     output = done.stdout + done.stderr
     assert done.returncode == 2, output
     assert 'Traceback' not in output, output
@@ -126,22 +191,59 @@ def _start_fails(ros_env, package: str, exe: str, *params: str) -> str:
     return lines[0]
 
 
-@pytest.mark.parametrize(('package', 'exe', 'params', 'expected'), [
-    ('fcev_site1', 'site1', ('fuel_cell.n_cells:=-3',), ('fuel_cell.n_cells', '-3', '[1, 1000]')),
-    ('fcev_site2', 'site2', ('step_period_s:=0.0',), ('step_period_s', '[0.0001, 1]')),
-    ('fcev_observer', 'observer',
-     ('compensator.type:=sliding', 'compensator.lambda:=5.0', 'compensator.delay_s:=0.4'),
-     ('compensator.lambda', '5', 'pi/2', 'allow_unstable')),
-    ('fcev_observer', 'delay_relay', ('site1_to_site2.delay_s:=-0.1',),
-     ('site1_to_site2.delay_s', '[0, 3600]', '[s]')),
-    ('fcev_observer', 'delay_relay', ('site2_to_site1.model:=wormhole',),
-     ('site2_to_site1.model', "'constant', 'jitter', 'trace'")),
-    ('fcev_site1', 'site1', ('start_time_s:=1000.0',), ('start_time_s', '1000.000', 'has passed')),
-    ('fcev_site1', 'site1', ('link.timeout_s:=-1.0',), ('link.timeout_s', '[0, 60]', '[s]')),
-    ('fcev_site2', 'site2', ('safe_state.deceleration_mps2:=0.0',),
-     ('safe_state.deceleration_mps2', '[0.1, 10]')),
-], ids=['site1-n_cells', 'site2-step', 'observer-unstable-lambda', 'relay-negative-delay',
-        'relay-model', 'site1-start-in-the-past', 'site1-negative-timeout', 'site2-no-brake'])
+@pytest.mark.parametrize(
+    ('package', 'exe', 'params', 'expected'),
+    [
+        (
+            'fcev_site1',
+            'site1',
+            ('fuel_cell.n_cells:=-3',),
+            ('fuel_cell.n_cells', '-3', '[1, 1000]'),
+        ),
+        ('fcev_site2', 'site2', ('step_period_s:=0.0',), ('step_period_s', '[0.0001, 1]')),
+        (
+            'fcev_observer',
+            'observer',
+            ('compensator.type:=sliding', 'compensator.lambda:=5.0', 'compensator.delay_s:=0.4'),
+            ('compensator.lambda', '5', 'pi/2', 'allow_unstable'),
+        ),
+        (
+            'fcev_observer',
+            'delay_relay',
+            ('site1_to_site2.delay_s:=-0.1',),
+            ('site1_to_site2.delay_s', '[0, 3600]', '[s]'),
+        ),
+        (
+            'fcev_observer',
+            'delay_relay',
+            ('site2_to_site1.model:=wormhole',),
+            ('site2_to_site1.model', "'constant', 'jitter', 'trace'"),
+        ),
+        (
+            'fcev_site1',
+            'site1',
+            ('start_time_s:=1000.0',),
+            ('start_time_s', '1000.000', 'has passed'),
+        ),
+        ('fcev_site1', 'site1', ('link.timeout_s:=-1.0',), ('link.timeout_s', '[0, 60]', '[s]')),
+        (
+            'fcev_site2',
+            'site2',
+            ('safe_state.deceleration_mps2:=0.0',),
+            ('safe_state.deceleration_mps2', '[0.1, 10]'),
+        ),
+    ],
+    ids=[
+        'site1-n_cells',
+        'site2-step',
+        'observer-unstable-lambda',
+        'relay-negative-delay',
+        'relay-model',
+        'site1-start-in-the-past',
+        'site1-negative-timeout',
+        'site2-no-brake',
+    ],
+)
 def test_invalid_parameter_stops_the_node_with_one_line(ros_env, package, exe, params, expected):
     line = _start_fails(ros_env, package, exe, *params)
     for text in expected:
@@ -153,19 +255,48 @@ def test_unstable_gain_runs_when_allowed_and_is_reported(tmp_path, ros_env):
     once the measured delay (samples through a 0.4 s relay) confirms it."""
     out = tmp_path / 'probe.jsonl'
     with np_.Processes(ros_env, tmp_path / 'logs') as procs:
-        procs.script('probe', np_.PROBE, '--out', str(out),
-                     '/site2/observer/status:fcev_msgs/msg/ObserverStatus')
-        procs.node('observer', 'fcev_observer', 'observer', '-r', '__node:=observer_site2',
-                   '-p', 'site:=site2', '-p', 'compensator.type:=sliding', '-p',
-                   'compensator.lambda:=5.0', '-p', 'compensator.delay_s:=0.4', '-p',
-                   'compensator.allow_unstable:=true', '-p', 'compensator.delay_filter_s:=0.2',
-                   '-p', 'status_period_s:=0.2')
-        procs.node('delay_relay', 'fcev_observer', 'delay_relay', '-p',
-                   'site1_to_site2.delay_s:=0.4')
-        procs.script('publisher', np_.PUBLISHER, '--log', str(tmp_path / 'sent.txt'),
-                     '/site1/coupling/out:Site1Coupling')
+        procs.script(
+            'probe',
+            np_.PROBE,
+            '--out',
+            str(out),
+            '/site2/observer/status:fcev_msgs/msg/ObserverStatus',
+        )
+        procs.node(
+            'observer',
+            'fcev_observer',
+            'observer',
+            '-r',
+            '__node:=observer_site2',
+            '-p',
+            'site:=site2',
+            '-p',
+            'compensator.type:=sliding',
+            '-p',
+            'compensator.lambda:=5.0',
+            '-p',
+            'compensator.delay_s:=0.4',
+            '-p',
+            'compensator.allow_unstable:=true',
+            '-p',
+            'compensator.delay_filter_s:=0.2',
+            '-p',
+            'status_period_s:=0.2',
+        )
+        procs.node(
+            'delay_relay', 'fcev_observer', 'delay_relay', '-p', 'site1_to_site2.delay_s:=0.4'
+        )
+        procs.script(
+            'publisher',
+            np_.PUBLISHER,
+            '--log',
+            str(tmp_path / 'sent.txt'),
+            '/site1/coupling/out:Site1Coupling',
+        )
         deadline = time.monotonic() + 60.0
-        while not any(not m['msg']['stable'] for m in (np_.read_lines(out) if out.exists() else [])):
+        while not any(
+            not m['msg']['stable'] for m in (np_.read_lines(out) if out.exists() else [])
+        ):
             procs.check_running()
             assert time.monotonic() < deadline, procs.log('observer')
             time.sleep(0.1)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Wall-clock run with a 250 ms relay: every sample arrives, in order, none early, ~250 ms.
 
 site1, site2, delay_relay (0.25 s constant both ways) and one observer per site run on
@@ -14,6 +15,7 @@ p99 of |delay - 250 ms| is 1.5-2.1 ms at the middleware and 2.4-3.5 ms in the pr
 callback; under load 5-8 ms, and 20-57 ms were seen). ``bench/paced_delay.py`` prints
 p50/p90/p99/max; this test prints the same figures (``pytest -s``).
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -23,16 +25,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-_spec = importlib.util.spec_from_file_location('relay_delay',
-                                               Path(__file__).with_name('relay_delay.py'))
+_spec = importlib.util.spec_from_file_location(
+    'relay_delay', Path(__file__).with_name('relay_delay.py')
+)
 relay = sys.modules.setdefault('relay_delay', importlib.util.module_from_spec(_spec))
 _spec.loader.exec_module(relay)  # registered first: its dataclass looks its module up
 
 MEASURE_S = 20.0
 STEP_NS = 10_000_000
-EARLY_S = 0.002         # the relay starts a publish at most this early (its lead cap)
-MEDIAN_S = 0.005        # |median delay - 0.25 s|
-LATEST_S = 1.0          # delay - 0.25 s, any sample once the link is up
+EARLY_S = 0.002  # the relay starts a publish at most this early (its lead cap)
+MEDIAN_S = 0.005  # |median delay - 0.25 s|
+LATEST_S = 1.0  # delay - 0.25 s, any sample once the link is up
 
 
 @pytest.fixture(scope='module')
@@ -43,8 +46,10 @@ def relayed(tmp_path_factory, ros_env_factory):
     for d in directions.values():
         error = np.abs(d.delay_s[~d.startup] - relay.DELAY_S) * 1e3
         p50, p90, p99 = np.percentile(error, [50, 90, 99])
-        lines.append(f'{d.topic}: n={error.size} |delay - {relay.DELAY_S:g} s| p50={p50:.3f} '
-                     f'p90={p90:.3f} p99={p99:.3f} max={error.max():.3f} ms')
+        lines.append(
+            f'{d.topic}: n={error.size} |delay - {relay.DELAY_S:g} s| p50={p50:.3f} '
+            f'p90={p90:.3f} p99={p99:.3f} max={error.max():.3f} ms'
+        )
     print('\n' + '\n'.join(lines) + f'\nCPU of one core: {cpu}')
     return directions
 

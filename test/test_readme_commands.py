@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Every command the README and the docs show runs, as written, on the built workspace.
 
 The shell blocks of ``README.md`` and ``docs/*.md`` are read; each command line in them
@@ -10,6 +11,7 @@ changes only: ``results/`` points into the test's temporary directory, and the o
 live experiments get ``--duration`` (a short segment of the same files). Each run must
 exit 0 and leave what the README says it writes.
 """
+
 from __future__ import annotations
 
 import json
@@ -36,8 +38,7 @@ NOT_HERE = {
     'make demo': 'the demonstration itself (minutes); run by users, not by the suite',
     'make test': 'the test command that runs this test',
     'source /opt/ros/jazzy/setup.bash': 'a full ROS install, not this venv-based workspace',
-    'mkdir -p ~/fcev_ws/src && cd ~/fcev_ws/src && git clone <this repository> fcev':
-        'a full ROS install',
+    'mkdir -p ~/fcev_ws/src && cd ~/fcev_ws/src && git clone <this repository> fcev': 'a full ROS install',
     'cd ~/fcev_ws': 'a full ROS install',
     'pip install --user numba scikit-posthocs rosbags tqdm': 'a full ROS install',
     'colcon build --symlink-install --base-paths src/fcev/src': 'a full ROS install',
@@ -65,14 +66,14 @@ def _documented(docs=DOCS) -> list[str]:
 
 def _two_sites_commands() -> set[str]:
     """The per-host commands of docs/two_sites.md (see :data:`TWO_HOSTS`)."""
-    return {c for c in _documented([ROOT / 'docs' / 'two_sites.md'])
-            if not c.startswith('tools/run')}
+    return {
+        c for c in _documented([ROOT / 'docs' / 'two_sites.md']) if not c.startswith('tools/run')
+    }
 
 
 def _run(command: str, results: Path, env: dict[str, str], timeout: float) -> str:
     argv = shlex.split(command.replace('results/', f'{results}/'))
-    done = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=timeout)
+    done = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
     assert done.returncode == 0, f'{command}: exit {done.returncode}\n{done.stderr[-3000:]}'
     return done.stdout
 
@@ -90,11 +91,18 @@ def workspace(tmp_path_factory, ros_env_factory):
     tmp = tmp_path_factory.mktemp('readme')
     env = ros_env_factory(tmp / 'ros_log')
     # A plain shell environment: tools/run must find everything itself.
-    for key in ('AMENT_PREFIX_PATH', 'CMAKE_PREFIX_PATH', 'PYTHONPATH', 'VIRTUAL_ENV',
-                'COLCON_PREFIX_PATH', 'NUMBA_CACHE_DIR'):
+    for key in (
+        'AMENT_PREFIX_PATH',
+        'CMAKE_PREFIX_PATH',
+        'PYTHONPATH',
+        'VIRTUAL_ENV',
+        'COLCON_PREFIX_PATH',
+        'NUMBA_CACHE_DIR',
+    ):
         env.pop(key, None)
-    env['PATH'] = os.pathsep.join(p for p in env['PATH'].split(os.pathsep)
-                                  if not p.startswith(str(ROOT)))
+    env['PATH'] = os.pathsep.join(
+        p for p in env['PATH'].split(os.pathsep) if not p.startswith(str(ROOT))
+    )
     return tmp / 'results', env
 
 
@@ -121,8 +129,9 @@ def test_stability_commands_print_the_verdict(workspace):
     results, env = workspace
     text = _run('tools/run fcev-lambda --delay 0.4 --lambda 1.5', results, env, 120)
     assert 'STABLE' in text and 'lambda*t_d = 0.6' in text
-    verdict = json.loads(_run('tools/run fcev-lambda --delay 0.4 --lambda 1.5 --json',
-                              results, env, 120))
+    verdict = json.loads(
+        _run('tools/run fcev-lambda --delay 0.4 --lambda 1.5 --json', results, env, 120)
+    )
     # the observer's error system is stable, the closed loop around it is not
     assert verdict['error_system']['site2_to_site1']['stable'] is True
     assert verdict['closed_loop']['stable'] is False
@@ -144,10 +153,16 @@ def experiments(workspace):
     return results
 
 
-@pytest.mark.parametrize('name,runs', [('paper', PAPER_RUNS), ('headline', len(HEADLINE_RUNS)),
-                                       ('live', len(HEADLINE_RUNS)),
-                                       ('paced', len(HEADLINE_RUNS))],
-                         ids=['offline-paper', 'offline-headline', 'live-lockstep', 'live-paced'])
+@pytest.mark.parametrize(
+    'name,runs',
+    [
+        ('paper', PAPER_RUNS),
+        ('headline', len(HEADLINE_RUNS)),
+        ('live', len(HEADLINE_RUNS)),
+        ('paced', len(HEADLINE_RUNS)),
+    ],
+    ids=['offline-paper', 'offline-headline', 'live-lockstep', 'live-paced'],
+)
 def test_experiment_commands_write_manifest_and_bags(experiments, name, runs):
     manifest = json.loads((experiments / name / 'manifest.json').read_text())
     assert len(manifest['runs']) == runs
@@ -165,8 +180,10 @@ def test_live_bags_hold_every_recorded_step_of_the_segment(experiments, mode):
     period_s = 0.1  # headline.yaml recording_period_s
     expected = round(LIVE_S / period_s)
     for run_id in HEADLINE_RUNS:
-        topics = read_topics(experiments / mode / 'bags' / run_id, {
-            '/site1/battery/state': ['voltage'], '/site2/vehicle/state': ['speed']})
+        topics = read_topics(
+            experiments / mode / 'bags' / run_id,
+            {'/site1/battery/state': ['voltage'], '/site2/vehicle/state': ['speed']},
+        )
         for topic, data in topics.items():
             stamps = np.asarray(data.stamp_ns)
             assert len(stamps) == expected, f'{mode}/{run_id} {topic}: {len(stamps)} of {expected}'

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The recorder keeps every message on SIGINT/SIGTERM and all but the last flush on SIGKILL.
 
 A publisher process sends two coupling topics at 100 Hz (wall clock, seq numbers, a log
@@ -7,6 +8,7 @@ topic up to what was published before the signal (SIGINT, SIGTERM: all but the l
 ~0.1 s in flight; SIGKILL: all but at most one flush period), and its metadata.yaml
 must describe exactly the MCAP files and messages in the directory.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -18,8 +20,9 @@ import numpy as np
 import pytest
 import yaml
 
-_spec = importlib.util.spec_from_file_location('node_processes',
-                                               Path(__file__).with_name('node_processes.py'))
+_spec = importlib.util.spec_from_file_location(
+    'node_processes', Path(__file__).with_name('node_processes.py')
+)
 np_ = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(np_)
 
@@ -35,12 +38,27 @@ def _record(tmp_path: Path, ros_env: dict, sig: int) -> dict:
     bag = tmp_path / 'bag'
     sent_log = tmp_path / 'sent.txt'
     with np_.Processes(ros_env, tmp_path / 'logs') as procs:
-        procs.script('publisher', np_.PUBLISHER, '--log', str(sent_log), '--rate-hz',
-                     str(RATE_HZ), *(f'{t}:{k}' for t, k in TOPICS.items()))
+        procs.script(
+            'publisher',
+            np_.PUBLISHER,
+            '--log',
+            str(sent_log),
+            '--rate-hz',
+            str(RATE_HZ),
+            *(f'{t}:{k}' for t, k in TOPICS.items()),
+        )
         topics = ','.join(f'"{t}"' for t in TOPICS)
-        recorder = procs.node('recorder', 'fcev_bringup', 'recorder', '-p', f'bag_path:={bag}',
-                              '-p', f'topics:=[{topics}]', '-p',
-                              f'flush_period_s:={FLUSH_PERIOD_S}')
+        recorder = procs.node(
+            'recorder',
+            'fcev_bringup',
+            'recorder',
+            '-p',
+            f'bag_path:={bag}',
+            '-p',
+            f'topics:=[{topics}]',
+            '-p',
+            f'flush_period_s:={FLUSH_PERIOD_S}',
+        )
         deadline = time.monotonic() + 60.0
         while 'recording 2 topics' not in procs.log('recorder'):
             procs.check_running()
@@ -54,8 +72,14 @@ def _record(tmp_path: Path, ros_env: dict, sig: int) -> dict:
         log = procs.log('recorder')
         procs.stop('publisher')
     sent = np.loadtxt(sent_log, dtype=np.int64, ndmin=2)
-    return {'bag': bag, 'code': code, 'log': log, 'signalled_ns': signalled_ns,
-            'sent_seq': sent[:, 0], 'sent_stamp': sent[:, 1]}
+    return {
+        'bag': bag,
+        'code': code,
+        'log': log,
+        'signalled_ns': signalled_ns,
+        'sent_seq': sent[:, 0],
+        'sent_stamp': sent[:, 1],
+    }
 
 
 def _read_bag(bag: Path) -> dict[str, list[tuple[int, int, int]]]:
@@ -79,16 +103,19 @@ def _check_metadata(bag: Path, messages: dict[str, list]) -> dict:
     assert sorted(info['relative_file_paths']) == files
     assert [f['path'] for f in info['files']] == info['relative_file_paths']
     assert info['storage_identifier'] == 'mcap'
-    counts = {t['topic_metadata']['name']: t['message_count']
-              for t in info['topics_with_message_count']}
+    counts = {
+        t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']
+    }
     assert counts == {t: len(m) for t, m in messages.items()}
     assert info['message_count'] == sum(counts.values())
     assert sum(f['message_count'] for f in info['files']) == info['message_count']
     log_times = np.array([m[0] for ms in messages.values() for m in ms])
     assert info['starting_time']['nanoseconds_since_epoch'] == log_times.min()
     assert info['duration']['nanoseconds'] == log_times.max() - log_times.min()
-    types = {t['topic_metadata']['name']: t['topic_metadata']['type']
-             for t in info['topics_with_message_count']}
+    types = {
+        t['topic_metadata']['name']: t['topic_metadata']['type']
+        for t in info['topics_with_message_count']
+    }
     assert types == {t: f'fcev_msgs/msg/{k}' for t, k in TOPICS.items()}
     return info
 

@@ -7,6 +7,7 @@ gets a value just below and just above the range its declaration states, and a s
 through the sites' loaders. The error must be the site's own ``ParameterError`` and
 name the parameter, the value, the declared range and the unit.
 """
+
 from __future__ import annotations
 
 import re
@@ -49,10 +50,14 @@ def _cases() -> list[tuple[str, str, str, str, object]]:
 CASES = _cases()
 
 
-@pytest.mark.parametrize(('site', 'name', 'unit', 'allowed', 'value'), CASES,
-                         ids=[f'{c[0]}:{c[1]}={c[4]!r}' for c in CASES])
+@pytest.mark.parametrize(
+    ('site', 'name', 'unit', 'allowed', 'value'),
+    CASES,
+    ids=[f'{c[0]}:{c[1]}={c[4]!r}' for c in CASES],
+)
 def test_a_value_outside_the_declared_range_is_refused_naming_parameter_range_and_unit(
-        site, name, unit, allowed, value):
+    site, name, unit, allowed, value
+):
     load, _, error = SITES[site]
     with pytest.raises(error) as info:
         load(overrides={name: value})

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Record what arrives on ROS topics, with arrival times, for the system tests.
 
 usage: topic_probe.py --out FILE [--ready FILE] TOPIC:PKG/msg/TYPE [...]
@@ -10,6 +11,7 @@ are RELIABLE and VOLATILE (no replay of a transient-local history on match), dep
 1000. ``--ready`` is created once every topic has at least one publisher. Runs until
 SIGINT/SIGTERM.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,8 +25,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 
-PROFILE = QoSProfile(depth=1000, reliability=QoSReliabilityPolicy.RELIABLE,
-                     durability=QoSDurabilityPolicy.VOLATILE)
+PROFILE = QoSProfile(
+    depth=1000, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE
+)
 
 
 def _message_class(msgtype: str):
@@ -34,7 +37,11 @@ def _message_class(msgtype: str):
 
 def to_plain(msg):
     """Nested dicts/lists of a ROS message; Time fields become integer ns."""
-    if hasattr(msg, 'sec') and hasattr(msg, 'nanosec') and len(msg.get_fields_and_field_types()) == 2:
+    if (
+        hasattr(msg, 'sec')
+        and hasattr(msg, 'nanosec')
+        and len(msg.get_fields_and_field_types()) == 2
+    ):
         return msg.sec * 1_000_000_000 + msg.nanosec
     if hasattr(msg, 'get_fields_and_field_types'):
         return {name: to_plain(getattr(msg, name)) for name in msg.get_fields_and_field_types()}
@@ -63,9 +70,17 @@ def main() -> int:
 
         def callback(msg, info, topic=topic) -> None:
             arrival = time.time_ns()
-            out.write(json.dumps({'topic': topic, 'arrival_ns': arrival,
-                                  'received_ns': info['received_timestamp'],
-                                  'msg': to_plain(msg)}) + '\n')
+            out.write(
+                json.dumps(
+                    {
+                        'topic': topic,
+                        'arrival_ns': arrival,
+                        'received_ns': info['received_timestamp'],
+                        'msg': to_plain(msg),
+                    }
+                )
+                + '\n'
+            )
 
         node.create_subscription(_message_class(msgtype), topic, callback, PROFILE)
 

@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
+# SPDX-License-Identifier: Apache-2.0
 # Build every package of the workspace into install/ with colcon.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The demonstration behind ``make demo``.
 
 1. The study's matrix (16 runs: one-way delay 0/250/400/500 ms x no compensation and
@@ -10,6 +11,7 @@
 
 Finished steps are skipped on a second run (delete ``results/`` to start over).
 """
+
 from __future__ import annotations
 
 import json
@@ -24,8 +26,12 @@ RESULTS = ROOT / 'results'
 def _experiment_file(name: str) -> str:
     from ament_index_python.packages import get_package_share_directory
 
-    return str(Path(get_package_share_directory('fcev_bringup')) / 'config' / 'experiments'
-               / f'{name}.yaml')
+    return str(
+        Path(get_package_share_directory('fcev_bringup'))
+        / 'config'
+        / 'experiments'
+        / f'{name}.yaml'
+    )
 
 
 def _complete(out: Path, experiment: str) -> bool:
@@ -58,6 +64,7 @@ def main() -> int:
     if not _complete(graph, headline):
         if graph.exists():
             import shutil
+
             shutil.rmtree(graph)  # an interrupted live run starts over
         _fcev('run', headline, '--out', str(graph), '--mode', 'lockstep')
     _fcev('analyze', str(offline), '--window', '0', '200', '--compare', str(graph))

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Repair the build-farm paths that the ROS 2 Jazzy wheels hard-code.
 
 The wheels are built under ``/opt/python/cp311-cp311``; their CMake export files
@@ -8,6 +9,7 @@ script rewrites those paths inside the virtual environment only.
 
 Usage: ``python tools/repair_ros_wheels.py VENV`` (idempotent).
 """
+
 from __future__ import annotations
 
 import sys
@@ -23,8 +25,7 @@ def repair(venv: Path) -> int:
 
     replacements = [
         (f'{BUILD_PREFIX}/include/python3.11', sysconfig.get_paths()['include']),
-        (f'{BUILD_PREFIX}/lib/python3.11/site-packages/numpy/_core/include',
-         numpy.get_include()),
+        (f'{BUILD_PREFIX}/lib/python3.11/site-packages/numpy/_core/include', numpy.get_include()),
     ]
     changed = 0
     for path in (venv / 'share').glob('*/cmake/*.cmake'):
@@ -41,8 +42,9 @@ def repair(venv: Path) -> int:
         if BUILD_PREFIX in text:
             path.write_text(text.replace(BUILD_PREFIX, str(venv)))
             changed += 1
-    leftovers = [str(p) for p in (venv / 'share').glob('*/cmake/*.cmake')
-                 if BUILD_PREFIX in p.read_text()]
+    leftovers = [
+        str(p) for p in (venv / 'share').glob('*/cmake/*.cmake') if BUILD_PREFIX in p.read_text()
+    ]
     if leftovers:
         raise SystemExit(f'repair_ros_wheels: {BUILD_PREFIX} still named in {leftovers[0]}')
     return changed

@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
+# SPDX-License-Identifier: Apache-2.0
 # System packages the tests need beyond the venv: Debian's chromium, for the headless
 # browser check of the HTML report (src/fcev_analysis/test/test_report_browser.py).
 #

@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
+# SPDX-License-Identifier: Apache-2.0
 # Create the project's virtual environment with the pinned ROS 2 Jazzy wheels and
 # Python dependencies, and repair the wheels' build-farm CMake paths inside it.
 # Writes nothing outside the repository (pip's cache aside).

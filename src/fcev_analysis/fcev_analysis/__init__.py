@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Analysis of FCEV test bags: fidelity indicators, transparency statistics, energy tables, figures and reports."""
 
 from __future__ import annotations

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Analysis node: analyses results directories on request and publishes their summary.
 
 The node wraps :func:`fcev_analysis.report.analyze`. With ``directory`` set it analyses
@@ -8,17 +9,19 @@ analyses any directory on request. Every successful analysis writes the report u
 last summary). An analysis error gives ``success: false`` and its one-line message; at
 start it is logged, and with ``shutdown_after_analysis`` the process exits with code 2.
 """
+
 from __future__ import annotations
 
 import math
 from typing import TYPE_CHECKING
 
+from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
+
 from fcev_common.entry import run_nodes
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_msgs.msg import AnalysisSummary, EnergyRow, IndicatorRow
 from fcev_msgs.srv import Analyze
-from rclpy.node import Node
-from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
 from .defaults import STUDY_LAMBDA_PER_S
 from .errors import FcevAnalysisError
@@ -35,42 +38,77 @@ SERVICE = '/analysis/analyze'
 SUMMARY_TOPIC = '/analysis/summary'
 
 PARAMETERS = (
-    Param('directory', '', 'Results directory to analyse at start; empty waits for calls of '
-          '/analysis/analyze [path].'),
-    Param('window_s', [600.0, 800.0], 'Time window [start, stop] of the time-series figures, '
-          '0 <= start < stop, floats [s].'),
-    Param('study_lambda', STUDY_LAMBDA_PER_S, 'Gain of the observer runs in the study '
-          "transparency group set (the study's 0.5 by default) [1/s].", low=0.0, high=1e3),
-    Param('groups', [''], 'Extra transparency group set: run ids or DELAY_MS/COMPENSATOR[/LAMBDA] '
-          '(at least two); [""] for none; applies to every analysis [-].'),
-    Param('shutdown_after_analysis', False, 'Exit after the analysis of directory at start '
-          '(code 0 on success, 2 on an analysis error) [-].'),
+    Param(
+        'directory',
+        '',
+        'Results directory to analyse at start; empty waits for calls of /analysis/analyze [path].',
+    ),
+    Param(
+        'window_s',
+        [600.0, 800.0],
+        'Time window [start, stop] of the time-series figures, 0 <= start < stop, floats [s].',
+    ),
+    Param(
+        'study_lambda',
+        STUDY_LAMBDA_PER_S,
+        'Gain of the observer runs in the study '
+        "transparency group set (the study's 0.5 by default) [1/s].",
+        low=0.0,
+        high=1e3,
+    ),
+    Param(
+        'groups',
+        [''],
+        'Extra transparency group set: run ids or DELAY_MS/COMPENSATOR[/LAMBDA] '
+        '(at least two); [""] for none; applies to every analysis [-].',
+    ),
+    Param(
+        'shutdown_after_analysis',
+        False,
+        'Exit after the analysis of directory at start '
+        '(code 0 on success, 2 on an analysis error) [-].',
+    ),
 )
 
 # The last summary stays available to subscribers that join later.
 SUMMARY_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST, depth=1,
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=1,
     reliability=QoSReliabilityPolicy.RELIABLE,
     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
 )
 
 
 def _window(value: Sequence[float]) -> tuple[float, float]:
-    if not (len(value) == 2 and all(math.isfinite(x) for x in value) and 0.0 <= value[0] < value[1]):
-        raise ConfigError(f'parameter window_s = {list(value)!r}: must be a pair [start, stop] '
-                          'with 0 <= start < stop [s]')
+    if not (
+        len(value) == 2 and all(math.isfinite(x) for x in value) and 0.0 <= value[0] < value[1]
+    ):
+        raise ConfigError(
+            f'parameter window_s = {list(value)!r}: must be a pair [start, stop] '
+            'with 0 <= start < stop [s]'
+        )
     return float(value[0]), float(value[1])
 
 
 def summary_message(result: AnalysisResult) -> AnalysisSummary:
     """The summary message of an analysis (header stamp left for the publisher)."""
     msg = AnalysisSummary(directory=str(result.directory), report=str(result.html))
-    msg.indicators = [IndicatorRow(run_id=r.run_id, signal=r.signal, p=float(r.p), p_n=float(r.p_n))
-                      for r in result.indicators]
-    msg.energy = [EnergyRow(run_id=r.run_id, hydrogen=r.hydrogen_g, fuel_cell_energy=r.fuel_cell_energy_kj,
-                            battery_energy=r.battery_energy_kj, source_energy=r.source_energy_kj,
-                            final_soc=r.final_soc, distance=r.distance_m)
-                  for r in result.energy]
+    msg.indicators = [
+        IndicatorRow(run_id=r.run_id, signal=r.signal, p=float(r.p), p_n=float(r.p_n))
+        for r in result.indicators
+    ]
+    msg.energy = [
+        EnergyRow(
+            run_id=r.run_id,
+            hydrogen=r.hydrogen_g,
+            fuel_cell_energy=r.fuel_cell_energy_kj,
+            battery_energy=r.battery_energy_kj,
+            source_energy=r.source_energy_kj,
+            final_soc=r.final_soc,
+            distance=r.distance_m,
+        )
+        for r in result.energy
+    ]
     return msg
 
 
@@ -90,8 +128,10 @@ class AnalysisNode(Node):
         self._study_lambda = p['study_lambda']
         self._groups = [g for g in p['groups'] if g] or None
         if self._groups is not None and len(self._groups) < 2:
-            raise ConfigError(f'parameter groups = {p["groups"]!r}: must name at least two runs '
-                              '(run ids or DELAY_MS/COMPENSATOR[/LAMBDA]), or be [""] for none')
+            raise ConfigError(
+                f'parameter groups = {p["groups"]!r}: must name at least two runs '
+                '(run ids or DELAY_MS/COMPENSATOR[/LAMBDA]), or be [""] for none'
+            )
         self._directory = p['directory']
         self._shutdown_after = p['shutdown_after_analysis']
         if self._shutdown_after and not self._directory:
@@ -99,7 +139,9 @@ class AnalysisNode(Node):
         self.exit_code = 0
         self._pub = self.create_publisher(AnalysisSummary, SUMMARY_TOPIC, SUMMARY_QOS)
         self.create_service(Analyze, SERVICE, self._on_analyze)
-        self._start_timer = self.create_timer(0.0, self._analyze_at_start) if self._directory else None
+        self._start_timer = (
+            self.create_timer(0.0, self._analyze_at_start) if self._directory else None
+        )
 
     def analyze(self, directory: str) -> tuple[bool, str, str]:
         """Analyse ``directory``, publish its summary; return ``(success, message, report)``."""
@@ -108,8 +150,12 @@ class AnalysisNode(Node):
             return False, 'directory: must name a results directory', ''
         log.info(f'analysing {directory}')
         try:
-            result = analyze(directory, groups=self._groups, window_s=self._window_s,
-                             study_lambda=self._study_lambda)
+            result = analyze(
+                directory,
+                groups=self._groups,
+                window_s=self._window_s,
+                study_lambda=self._study_lambda,
+            )
         except FcevAnalysisError as err:
             message = str(err).replace('\n', ' ')
             log.error(f'analysis of {directory} failed: {message}')
@@ -117,8 +163,10 @@ class AnalysisNode(Node):
         msg = summary_message(result)
         msg.header.stamp = self.get_clock().now().to_msg()
         self._pub.publish(msg)
-        message = (f'analysed {len(result.energy)} runs of {result.directory}: '
-                   f'{len(result.indicators)} indicators, report {result.html}')
+        message = (
+            f'analysed {len(result.energy)} runs of {result.directory}: '
+            f'{len(result.indicators)} indicators, report {result.html}'
+        )
         log.info(message)
         return True, message, str(result.html)
 

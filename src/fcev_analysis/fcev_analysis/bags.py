@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Reading rosbag2 bags (MCAP and sqlite3) into numpy arrays.
 
 The bag is opened with :class:`rosbags.highlevel.AnyReader`, which validates it and
@@ -23,7 +24,6 @@ re-exported here).
 
 from __future__ import annotations
 
-import functools
 import mmap
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +42,7 @@ from fcev_common.codec import (
     wire_fields,
 )
 from fcev_common.typestore import fcev_msg_dir, fcev_typestore
+
 from .errors import BagError, TopicError
 
 if TYPE_CHECKING:
@@ -57,6 +58,7 @@ __all__ = [
     'fcev_typestore',
     'read_topics',
 ]
+
 
 @dataclass(frozen=True)
 class TopicData:
@@ -218,7 +220,9 @@ def _fill_records(
         i += 9 + size
 
 
-def _walk(buf: np.ndarray, begin: int, end: int, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _walk(
+    buf: np.ndarray, begin: int, end: int, what: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     count, stop = _count_records(buf, begin, end)
     if stop != end:
         msg = f'{what} is truncated or corrupt at byte {stop}'
@@ -258,7 +262,9 @@ def _decompress(data: bytes, compression: str, size: int) -> bytes:
     return raw
 
 
-def _mcap_messages(path: Path, topics: Sequence[str]) -> dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]]:
+def _mcap_messages(
+    path: Path, topics: Sequence[str]
+) -> dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]]:
     """Message records of the given topics in one MCAP file.
 
     Returns, per topic, a list of segments ``(buf, log_time_ns, data_start, data_size)``.
@@ -291,7 +297,9 @@ def _mcap_messages(path: Path, topics: Sequence[str]) -> dict[str, list[tuple[np
             msg = 'chunk records exceed the chunk'
             raise ValueError(msg)
         if compression:
-            raw = _decompress(bytes(filebuf[data_at : data_at + rec_len]), compression, uncompressed)
+            raw = _decompress(
+                bytes(filebuf[data_at : data_at + rec_len]), compression, uncompressed
+            )
             cbuf = np.frombuffer(raw, dtype=np.uint8)
             cops, cstarts, csizes = _walk(cbuf, 0, len(cbuf), 'chunk')
             segments.append((cbuf, cops, cstarts, csizes))
@@ -365,7 +373,12 @@ def _open_reader(bag: Path):  # noqa: ANN202
 
 
 def _finish(
-    bag: Path, topic: str, msgtype: str, stamp_ns: np.ndarray, log_ns: np.ndarray, fields: dict[str, np.ndarray]
+    bag: Path,
+    topic: str,
+    msgtype: str,
+    stamp_ns: np.ndarray,
+    log_ns: np.ndarray,
+    fields: dict[str, np.ndarray],
 ) -> TopicData:
     if len(stamp_ns) == 0:
         raise TopicError(str(bag), topic, 'has no messages')
@@ -429,7 +442,9 @@ def _read(reader, bag: Path, request: Mapping[str, Sequence[str]]) -> dict[str, 
     result: dict[str, TopicData] = {}
     pending = list(request)
 
-    storages = [st for r in reader.readers for st in getattr(getattr(r, 'storage', None), 'storages', [])]
+    storages = [
+        st for r in reader.readers for st in getattr(getattr(r, 'storage', None), 'storages', [])
+    ]
     storage_paths = [Path(st.path) for st in storages if hasattr(st, 'path')]
     is_mcap = bool(storages) and all(type(st).__name__ == 'McapReader' for st in storages)
     is_mcap = is_mcap and len(storage_paths) == len(storages)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Command line: ``fcev-analyze analyze DIR [--out OUT] [--groups ...] [--window 600 800]
 [--compare OTHER_DIR] [--study FILE | --no-study]``.
 
@@ -21,30 +22,67 @@ __all__ = ['build_parser', 'main']
 
 def build_parser() -> argparse.ArgumentParser:
     """Argument parser of the ``analyze`` command."""
-    parser = argparse.ArgumentParser(prog='fcev-analyze', description='Analyse a results directory of FCEV runs.')
-    parser.add_argument('directory', metavar='DIR', help='results directory (manifest.json + bags/)')
-    parser.add_argument('--out', metavar='OUT', default=None, help='output directory, report in OUT/report (default DIR)')
-    parser.add_argument('--groups', nargs='+', metavar='RUN', default=None,
-                        help='extra transparency group set: run ids or DELAY_MS/COMPENSATOR[/LAMBDA]')
-    parser.add_argument('--window', nargs=2, type=float, metavar=('START', 'STOP'), default=None,
-                        help='time window of the time-series figures [s] (default 600 800, or the '
-                             'whole run where the runs are shorter)')
-    parser.add_argument('--runs', metavar='FILE', default=None,
-                        help='run description (YAML/JSON) to use instead of manifest.json')
-    parser.add_argument('--study-lambda', type=float, default=STUDY_LAMBDA_PER_S,
-                        help='observer gain of the study group set [1/s] (default '
-                             f"{STUDY_LAMBDA_PER_S:g}, the study's)")
-    parser.add_argument('--compare', metavar='OTHER_DIR', default=None,
-                        help='results directory of the same experiment from the other engine (e.g. the live '
-                             'graph beside the offline engine): compare every run id present in both')
+    parser = argparse.ArgumentParser(
+        prog='fcev-analyze', description='Analyse a results directory of FCEV runs.'
+    )
+    parser.add_argument(
+        'directory', metavar='DIR', help='results directory (manifest.json + bags/)'
+    )
+    parser.add_argument(
+        '--out',
+        metavar='OUT',
+        default=None,
+        help='output directory, report in OUT/report (default DIR)',
+    )
+    parser.add_argument(
+        '--groups',
+        nargs='+',
+        metavar='RUN',
+        default=None,
+        help='extra transparency group set: run ids or DELAY_MS/COMPENSATOR[/LAMBDA]',
+    )
+    parser.add_argument(
+        '--window',
+        nargs=2,
+        type=float,
+        metavar=('START', 'STOP'),
+        default=None,
+        help='time window of the time-series figures [s] (default 600 800, or the '
+        'whole run where the runs are shorter)',
+    )
+    parser.add_argument(
+        '--runs',
+        metavar='FILE',
+        default=None,
+        help='run description (YAML/JSON) to use instead of manifest.json',
+    )
+    parser.add_argument(
+        '--study-lambda',
+        type=float,
+        default=STUDY_LAMBDA_PER_S,
+        help='observer gain of the study group set [1/s] (default '
+        f"{STUDY_LAMBDA_PER_S:g}, the study's)",
+    )
+    parser.add_argument(
+        '--compare',
+        metavar='OTHER_DIR',
+        default=None,
+        help='results directory of the same experiment from the other engine (e.g. the live '
+        'graph beside the offline engine): compare every run id present in both',
+    )
     default = default_study_path()
     study = parser.add_mutually_exclusive_group()
-    study.add_argument('--study', metavar='FILE', default=None,
-                       help="the study's published Tables 5-15 (YAML), set beside ours in the "
-                            f'report (default {STUDY_RELATIVE_PATH} from the repository, here '
-                            f'{default}, when it exists)')
-    study.add_argument('--no-study', action='store_true',
-                       help='no side-by-side comparison with the study')
+    study.add_argument(
+        '--study',
+        metavar='FILE',
+        default=None,
+        help="the study's published Tables 5-15 (YAML), set beside ours in the "
+        f'report (default {STUDY_RELATIVE_PATH} from the repository, here '
+        f'{default}, when it exists)',
+    )
+    study.add_argument(
+        '--no-study', action='store_true', help='no side-by-side comparison with the study'
+    )
     return parser
 
 
@@ -69,8 +107,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         window = None if args.window is None else tuple(args.window)
         study = False if args.no_study else args.study
-        result = analyze(args.directory, args.out, args.groups, window, args.runs, args.study_lambda,
-                         args.compare, study)
+        result = analyze(
+            args.directory,
+            args.out,
+            args.groups,
+            window,
+            args.runs,
+            args.study_lambda,
+            args.compare,
+            study,
+        )
     except FcevAnalysisError as err:
         print(f'fcev-analyze: error: {err}'.replace('\n', ' '), file=sys.stderr)
         return 2

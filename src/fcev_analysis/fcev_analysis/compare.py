@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Comparison of two results directories of the same experiment, run by run.
 
 Made to set a directory written by the live ROS graph (``fcev run``, manifest entries
@@ -165,9 +166,11 @@ class Comparison:
         for row in self.rows:
             line: list[object] = [row.run_id, row.delay, row.config]
             for field in ENERGY_QUANTITIES:
-                line += [nan if row.energy_a is None else getattr(row.energy_a, field),
-                         nan if row.energy_b is None else getattr(row.energy_b, field),
-                         row.rel_diff.get(field, nan)]
+                line += [
+                    nan if row.energy_a is None else getattr(row.energy_a, field),
+                    nan if row.energy_b is None else getattr(row.energy_b, field),
+                    row.rel_diff.get(field, nan),
+                ]
             line += [row.max_abs_diff.get(s, nan) for s in SIGNALS]
             line.append(row.verdict)
             body.append(line)
@@ -196,19 +199,25 @@ def _span_end(run: Run) -> float:
 def _check_compatible(dir_a: Path, dir_b: Path, a: RunSet, b: RunSet) -> None:
     where = f'{dir_a} and {dir_b} cannot be compared'
     if abs(a.period_s - b.period_s) > 1e-6 * a.period_s:
-        msg = (f'{where}: recording period {a.period_s:g} s in {dir_a}, {b.period_s:g} s in {dir_b} '
-               '(both must be recorded at the same period)')
+        msg = (
+            f'{where}: recording period {a.period_s:g} s in {dir_a}, {b.period_s:g} s in {dir_b} '
+            '(both must be recorded at the same period)'
+        )
         raise RunSetError(msg)
     for run_a in a.runs:
         run_b = b.by_id[run_a.spec.run_id]
         end_a, end_b = _span_end(run_a), _span_end(run_b)
         if abs(end_a - end_b) > 1.5 * a.period_s:
-            msg = (f'{where}: run {run_a.spec.run_id} lasts {end_a:g} s in {dir_a}, {end_b:g} s in {dir_b} '
-                   '(runs must cover the same cycle)')
+            msg = (
+                f'{where}: run {run_a.spec.run_id} lasts {end_a:g} s in {dir_a}, {end_b:g} s in {dir_b} '
+                '(runs must cover the same cycle)'
+            )
             raise RunSetError(msg)
 
 
-def _verdict(rel: Mapping[str, float], dmax: Mapping[str, float], peak_a: Mapping[str, float]) -> str:
+def _verdict(
+    rel: Mapping[str, float], dmax: Mapping[str, float], peak_a: Mapping[str, float]
+) -> str:
     if all(v == 0.0 for v in rel.values()) and all(v == 0.0 for v in dmax.values()):
         return IDENTICAL
     ok = all(abs(v) <= REL_TOL for v in rel.values())
@@ -218,8 +227,12 @@ def _verdict(rel: Mapping[str, float], dmax: Mapping[str, float], peak_a: Mappin
     return WITHIN if ok else DIFFERS
 
 
-def compare_directories(runset_a: RunSet, directory_a: str | Path, directory_b: str | Path,
-                        specs_a: Sequence[RunSpec] | None = None) -> Comparison:
+def compare_directories(
+    runset_a: RunSet,
+    directory_a: str | Path,
+    directory_b: str | Path,
+    specs_a: Sequence[RunSpec] | None = None,
+) -> Comparison:
     """Compare the runs of an analysed run set with those of the same ids in another directory.
 
     Parameters
@@ -250,22 +263,33 @@ def compare_directories(runset_a: RunSet, directory_a: str | Path, directory_b: 
     specs_a = list(specs_a) if specs_a is not None else [r.spec for r in runset_a.runs]
     specs_b = load_run_specs(dir_b)
     (engine_a, mode_a), (engine_b, mode_b) = directory_label(specs_a), directory_label(specs_b)
-    label_a, label_b = (engine_a, engine_b) if engine_a != engine_b else (f'{engine_a}1', f'{engine_b}2')
+    label_a, label_b = (
+        (engine_a, engine_b) if engine_a != engine_b else (f'{engine_a}1', f'{engine_b}2')
+    )
     by_b = {s.run_id: s for s in specs_b}
     common = [s for s in specs_a if s.run_id in by_b]
     for spec in common:
         other = by_b[spec.run_id]
-        if (spec.delay_s, spec.compensator, spec.lam) != (other.delay_s, other.compensator, other.lam):
-            msg = (f'{dir_a} and {dir_b} cannot be compared: run {spec.run_id} is {spec.delay_label} '
-                   f'{spec.config_label} in {dir_a}, {other.delay_label} {other.config_label} in {dir_b}')
+        if (spec.delay_s, spec.compensator, spec.lam) != (
+            other.delay_s,
+            other.compensator,
+            other.lam,
+        ):
+            msg = (
+                f'{dir_a} and {dir_b} cannot be compared: run {spec.run_id} is {spec.delay_label} '
+                f'{spec.config_label} in {dir_a}, {other.delay_label} {other.config_label} in {dir_b}'
+            )
             raise RunSetError(msg)
     rows: list[ComparisonRow] = []
     runs_a = runs_b = None
     grid = np.zeros(0)
     if common:
         ids = {s.run_id for s in common}
-        runs_a = RunSet(tuple(r for r in runset_a.runs if r.spec.run_id in ids), runset_a.period_s,
-                        runset_a.span_s)
+        runs_a = RunSet(
+            tuple(r for r in runset_a.runs if r.spec.run_id in ids),
+            runset_a.period_s,
+            runset_a.span_s,
+        )
         runs_b = load_runs([by_b[s.run_id] for s in common], require_matrix=False)
         _check_compatible(dir_a, dir_b, runs_a, runs_b)
         start = max(runs_a.span_s[0], runs_b.span_s[0])
@@ -276,8 +300,18 @@ def compare_directories(runset_a: RunSet, directory_a: str | Path, directory_b: 
     nan_rel: dict[str, float] = {}
     for spec in specs_a:
         if spec.run_id not in common_ids:
-            rows.append(ComparisonRow(spec.run_id, spec.delay_label, spec.config_label, None, None, nan_rel, {},
-                                      f'only in {label_a}'))
+            rows.append(
+                ComparisonRow(
+                    spec.run_id,
+                    spec.delay_label,
+                    spec.config_label,
+                    None,
+                    None,
+                    nan_rel,
+                    {},
+                    f'only in {label_a}',
+                )
+            )
             continue
         run_a, run_b = runs_a.by_id[spec.run_id], runs_b.by_id[spec.run_id]  # type: ignore[union-attr]
         en_a, en_b = run_energy(run_a), run_energy(run_b)
@@ -288,10 +322,37 @@ def compare_directories(runset_a: RunSet, directory_a: str | Path, directory_b: 
             sig_b = runs_b.resampled(run_b, signal, grid)  # type: ignore[union-attr]
             dmax[signal] = float(np.max(np.abs(sig_b - sig_a)))
             peak_a[signal] = float(np.max(np.abs(sig_a)))
-        rows.append(ComparisonRow(spec.run_id, spec.delay_label, spec.config_label, en_a, en_b, rel, dmax,
-                                  _verdict(rel, dmax, peak_a)))
+        rows.append(
+            ComparisonRow(
+                spec.run_id,
+                spec.delay_label,
+                spec.config_label,
+                en_a,
+                en_b,
+                rel,
+                dmax,
+                _verdict(rel, dmax, peak_a),
+            )
+        )
     ids_a = {s.run_id for s in specs_a}
-    rows += [ComparisonRow(s.run_id, s.delay_label, s.config_label, None, None, nan_rel, {}, f'only in {label_b}')
-             for s in specs_b if s.run_id not in ids_a]
-    return Comparison(dir_a, dir_b, engine_a, engine_b, label_a, label_b, mode_a, mode_b, tuple(rows),
-                      runs_a, runs_b, grid)
+    rows += [
+        ComparisonRow(
+            s.run_id, s.delay_label, s.config_label, None, None, nan_rel, {}, f'only in {label_b}'
+        )
+        for s in specs_b
+        if s.run_id not in ids_a
+    ]
+    return Comparison(
+        dir_a,
+        dir_b,
+        engine_a,
+        engine_b,
+        label_a,
+        label_b,
+        mode_a,
+        mode_b,
+        tuple(rows),
+        runs_a,
+        runs_b,
+        grid,
+    )

@@ -163,7 +163,8 @@ class CouplingSignal(NamedTuple):
 #: Every coupling field, in contract order (site 1's two, then site 2's two).
 COUPLING_SIGNALS: tuple[CouplingSignal, ...] = tuple(
     CouplingSignal(f, d.name, d.sender, d.receiver, d.topic_out, d.topic_in, d.topic_estimate)
-    for d in DIRECTIONS for f in d.fields
+    for d in DIRECTIONS
+    for f in d.fields
 )
 
 
@@ -293,8 +294,9 @@ def _fidelity_request() -> tuple[dict[str, tuple[str, ...]], tuple[str, ...]]:
     return {k: tuple(v) for k, v in request.items()}, optional
 
 
-def run_fidelity(run_id: str, delay: str, config: str,
-                 topics: Mapping[str, TopicData]) -> FidelityRow:
+def run_fidelity(
+    run_id: str, delay: str, config: str, topics: Mapping[str, TopicData]
+) -> FidelityRow:
     """Reference-free figures of one run from its decoded topics (module notes).
 
     Parameters
@@ -329,8 +331,12 @@ def run_fidelity(run_id: str, delay: str, config: str,
     out = topics[source.topic_out]
     motor = topics[STATES.motor]
     t0 = min(int(out.stamp_ns[0]), int(motor.stamp_ns[0]))
-    mismatch = energy_mismatch((out.stamp_ns - t0) * 1e-9, out.fields[_SOURCE_FIELD],
-                               (motor.stamp_ns - t0) * 1e-9, motor.fields[_SUPPLY_FIELD])
+    mismatch = energy_mismatch(
+        (out.stamp_ns - t0) * 1e-9,
+        out.fields[_SOURCE_FIELD],
+        (motor.stamp_ns - t0) * 1e-9,
+        motor.fields[_SUPPLY_FIELD],
+    )
     return FidelityRow(run_id, delay, config, nrms, used, mismatch)
 
 
@@ -367,9 +373,14 @@ def figure_label(name: str) -> str:
 def unavailable(spec: RunSpec, reason: str) -> FidelityRow:
     """The row of a run whose bag cannot give the figures: NaN, ``reason`` as the source."""
     names = [s.name for s in COUPLING_SIGNALS]
-    return FidelityRow(spec.run_id, spec.delay_label, spec.config_label,
-                       dict.fromkeys(names, float('nan')), dict.fromkeys(names, reason),
-                       float('nan'))
+    return FidelityRow(
+        spec.run_id,
+        spec.delay_label,
+        spec.config_label,
+        dict.fromkeys(names, float('nan')),
+        dict.fromkeys(names, reason),
+        float('nan'),
+    )
 
 
 def fidelity_figures() -> tuple[str, ...]:
@@ -420,8 +431,11 @@ def spearman(x: Sequence[float], y: Sequence[float]) -> tuple[int, float, float]
     return n, rho, float(len(null) - np.searchsorted(null, abs(rho) - 1e-12)) / len(null)
 
 
-def rank_correlations(rows: Sequence[FidelityRow], indicators: Sequence[IndicatorRow],
-                      uncompensated: Mapping[str, str]) -> list[RankCorrelation]:
+def rank_correlations(
+    rows: Sequence[FidelityRow],
+    indicators: Sequence[IndicatorRow],
+    uncompensated: Mapping[str, str],
+) -> list[RankCorrelation]:
     """Spearman's rho of every figure against ``p_n`` of every signal (module notes).
 
     Parameters
@@ -441,8 +455,11 @@ def rank_correlations(rows: Sequence[FidelityRow], indicators: Sequence[Indicato
     """
     by_id = {r.run_id: r for r in rows}
     p_n = {(r.run_id, r.signal): r.p_n for r in indicators}
-    runs = [rid for rid, plain in uncompensated.items()
-            if rid != plain and rid in by_id and plain in by_id]
+    runs = [
+        rid
+        for rid, plain in uncompensated.items()
+        if rid != plain and rid in by_id and plain in by_id
+    ]
     out = []
     for name in fidelity_figures():
         for variant in (ABSOLUTE, RELATIVE):
@@ -461,13 +478,27 @@ def rank_correlations(rows: Sequence[FidelityRow], indicators: Sequence[Indicato
 
 def fidelity_table(rows: Sequence[FidelityRow]) -> tuple[list[str], list[list[object]]]:
     """Header and rows of the per-run table: ``eps`` per coupling signal, ``eps_E``, sources."""
-    header = ['run_id', 'delay', 'config', *(f'nrms_{s.name}' for s in COUPLING_SIGNALS),
-              ENERGY_MISMATCH, 'receiver_values']
+    header = [
+        'run_id',
+        'delay',
+        'config',
+        *(f'nrms_{s.name}' for s in COUPLING_SIGNALS),
+        ENERGY_MISMATCH,
+        'receiver_values',
+    ]
     body = []
     for r in rows:
         used = sorted(set(r.used.values()))
-        body.append([r.run_id, r.delay, r.config, *(r.nrms[s.name] for s in COUPLING_SIGNALS),
-                     r.energy_mismatch, ', '.join(used)])
+        body.append(
+            [
+                r.run_id,
+                r.delay,
+                r.config,
+                *(r.nrms[s.name] for s in COUPLING_SIGNALS),
+                r.energy_mismatch,
+                ', '.join(used),
+            ]
+        )
     return header, body
 
 
@@ -479,8 +510,9 @@ def correlation_table(rows: Sequence[RankCorrelation]) -> tuple[list[str], list[
     body = []
     for figure, variant in keys:
         cells = [by[(figure, variant, s)] for s in SIGNALS]
-        body.append([figure, variant, max(c.n for c in cells),
-                     *(v for c in cells for v in (c.rho, c.p))])
+        body.append(
+            [figure, variant, max(c.n for c in cells), *(v for c in cells for v in (c.rho, c.p))]
+        )
     return header, body
 
 
@@ -490,13 +522,20 @@ def correlation_lines(rows: Sequence[RankCorrelation]) -> list[str]:
     for signal in SIGNALS:
         mine = [r for r in rows if r.signal == signal and math.isfinite(r.rho)]
         if not mine:
-            lines.append(f'p_n {signal}: no correlation (fewer than three compensated runs, or '
-                         'constant values).')
+            lines.append(
+                f'p_n {signal}: no correlation (fewer than three compensated runs, or '
+                'constant values).'
+            )
             continue
         best = max(mine, key=lambda r: r.rho)
         energy = [r for r in mine if r.figure == ENERGY_MISMATCH and r.variant == ABSOLUTE]
-        tail = (f'; energy mismatch: rho = {energy[0].rho:.2f} (p = {energy[0].p:.2g})'
-                if energy else '')
-        lines.append(f'p_n {signal}: best predicted by {best.label} ({best.variant}), rho = '
-                     f'{best.rho:.2f} (p = {best.p:.2g}, {best.n} runs){tail}.')
+        tail = (
+            f'; energy mismatch: rho = {energy[0].rho:.2f} (p = {energy[0].p:.2g})'
+            if energy
+            else ''
+        )
+        lines.append(
+            f'p_n {signal}: best predicted by {best.label} ({best.variant}), rho = '
+            f'{best.rho:.2f} (p = {best.p:.2g}, {best.n} runs){tail}.'
+        )
     return lines

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Energy figures per run (docs/models.md, Analysis indicators).
 
 Notes
@@ -50,8 +51,18 @@ def run_energy(run: Run) -> EnergyRow:
     h2_g = float(run.topics['/site1/fuel_cell/state'].fields['h2_consumed'][-1]) * 1000.0
     dist = float(run.topics['/site2/vehicle/state'].fields['distance'][-1])
     per100 = h2_g / 1000.0 / (dist / 100e3) if dist > 0 else float('nan')
-    return EnergyRow(run.spec.run_id, run.spec.delay_label, run.spec.config_label, h2_g, e_fc, e_b,
-                     e_fc + e_b, float(run.topics['/site1/battery/state'].fields['percentage'][-1]), dist, per100)
+    return EnergyRow(
+        run.spec.run_id,
+        run.spec.delay_label,
+        run.spec.config_label,
+        h2_g,
+        e_fc,
+        e_b,
+        e_fc + e_b,
+        float(run.topics['/site1/battery/state'].fields['percentage'][-1]),
+        dist,
+        per100,
+    )
 
 
 def compute_energy(runset: RunSet) -> list[EnergyRow]:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Errors of the analysis package.
 
 Every error the analysis raises for bad input derives from :class:`FcevAnalysisError`,

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Figures of the analysis (matplotlib, Agg backend, PNG and SVG).
 
 Every function draws one figure, writes ``<stem>.png`` and ``<stem>.svg`` into the
@@ -62,8 +63,13 @@ def _save(fig, out_dir: Path, stem: str) -> bytes:  # noqa: ANN001
     return buf.getvalue()
 
 
-def time_series(runset: RunSet, delay_s: tuple[float, float], window_s: tuple[float, float],
-                out_dir: Path, stem: str) -> bytes:
+def time_series(
+    runset: RunSet,
+    delay_s: tuple[float, float],
+    window_s: tuple[float, float],
+    out_dir: Path,
+    stem: str,
+) -> bytes:
     """The four signals over ``window_s`` for one delay: reference, uncompensated, each compensator."""
     plt = _plt()
     fig, axes = plt.subplots(4, 1, figsize=(9, 9.5), sharex=True, layout='constrained')
@@ -80,28 +86,36 @@ def time_series(runset: RunSet, delay_s: tuple[float, float], window_s: tuple[fl
         ax.set_ylabel(_LABELS[signal])
         ax.grid(alpha=0.3)
     # Legend and title above the panels, so that they cover no curve.
-    fig.legend(*axes[0].get_legend_handles_labels(), loc='outside upper center', fontsize=8,
-               ncol=min(len(runs), 5), title=f'delay {runs[-1].spec.delay_label}, '
-               f'{window_s[0]:g}–{window_s[1]:g} s', title_fontsize=9)
+    fig.legend(
+        *axes[0].get_legend_handles_labels(),
+        loc='outside upper center',
+        fontsize=8,
+        ncol=min(len(runs), 5),
+        title=f'delay {runs[-1].spec.delay_label}, {window_s[0]:g}–{window_s[1]:g} s',
+        title_fontsize=9,
+    )
     axes[-1].set_xlabel('time [s]')
     return _save(fig, out_dir, stem)
 
 
-def indicator_heatmap(rows: Sequence[IndicatorRow], out_dir: Path, stem: str = 'pn_heatmap') -> bytes:
+def indicator_heatmap(
+    rows: Sequence[IndicatorRow], out_dir: Path, stem: str = 'pn_heatmap'
+) -> bytes:
     """p_n per signal: rows compensator/lambda, columns delay (log colour scale around 1).
 
     The panels share their axes: row labels only on the left column, delays only on the
     bottom row, so that no label runs into a neighbouring panel.
     """
     plt = _plt()
-    from matplotlib.colors import LogNorm  # noqa: PLC0415
     from matplotlib import ticker  # noqa: PLC0415 -- cold start: matplotlib on first use
+    from matplotlib.colors import LogNorm  # noqa: PLC0415
 
     delays = list(dict.fromkeys(r.delay for r in rows))
     configs = list(dict.fromkeys(r.config for r in rows if r.config != 'none'))
     height = 2.2 + 0.55 * 2 * max(1, len(configs))
-    fig, axes = plt.subplots(2, 2, figsize=(10, height), sharex=True, sharey=True,
-                             layout='constrained')
+    fig, axes = plt.subplots(
+        2, 2, figsize=(10, height), sharex=True, sharey=True, layout='constrained'
+    )
     vals = [r.p_n for r in rows if r.config != 'none' and np.isfinite(r.p_n) and r.p_n > 0]
     span = max(2.0, max((max(v, 1 / v) for v in vals), default=2.0))
     norm = LogNorm(1 / span, span)
@@ -115,8 +129,9 @@ def indicator_heatmap(rows: Sequence[IndicatorRow], out_dir: Path, stem: str = '
         for (i, j), val in np.ndenumerate(mat):
             # White on the dark ends of the colour map, black in its light middle.
             dark = np.isfinite(val) and val > 0 and abs(math.log(val)) > 0.6 * math.log(span)
-            ax.text(j, i, f'{val:.3g}', ha='center', va='center', fontsize=8,
-                    color='w' if dark else 'k')
+            ax.text(
+                j, i, f'{val:.3g}', ha='center', va='center', fontsize=8, color='w' if dark else 'k'
+            )
         ax.set_xticks(range(len(delays)), delays)
         ax.set_yticks(range(len(configs)), configs)
         ax.set_title(f'p_n {signal}', fontsize=10)
@@ -129,8 +144,9 @@ def indicator_heatmap(rows: Sequence[IndicatorRow], out_dir: Path, stem: str = '
     return _save(fig, out_dir, stem)
 
 
-def transparency_overview(results: Sequence[TransparencyResult], out_dir: Path,
-                          stem: str = 'transparency') -> bytes:
+def transparency_overview(
+    results: Sequence[TransparencyResult], out_dir: Path, stem: str = 'transparency'
+) -> bytes:
     """Adjusted Dunn p values per pair (rows) and signal/variant (columns); 0.05 marked."""
     plt = _plt()
     cols = [f'{r.signal}\n{r.group_set}, {r.variant}' for r in results]
@@ -139,14 +155,22 @@ def transparency_overview(results: Sequence[TransparencyResult], out_dir: Path,
     for j, res in enumerate(results):
         for p in res.pairs:
             mat[pairs.index(f'{p.group_a} vs {p.group_b}'), j] = p.p_adjusted
-    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(cols) + 3), max(3, 0.35 * len(pairs) + 2)),
-                           layout='constrained')
+    fig, ax = plt.subplots(
+        figsize=(max(6, 1.1 * len(cols) + 3), max(3, 0.35 * len(pairs) + 2)), layout='constrained'
+    )
     logp = np.log10(np.clip(mat, 1e-300, 1))
     img = ax.imshow(logp, cmap='viridis', aspect='auto', vmin=-10, vmax=0)
     for (i, j), val in np.ndenumerate(mat):
         if np.isfinite(val):
-            ax.text(j, i, 'same' if val > 0.05 else f'{val:.0e}', ha='center', va='center', fontsize=6,
-                    color='k' if val > 0.05 else 'w')
+            ax.text(
+                j,
+                i,
+                'same' if val > 0.05 else f'{val:.0e}',
+                ha='center',
+                va='center',
+                fontsize=6,
+                color='k' if val > 0.05 else 'w',
+            )
     ax.set_xticks(range(len(cols)), cols, fontsize=6, rotation=45, ha='right')
     ax.set_yticks(range(len(pairs)), pairs, fontsize=7)
     fig.colorbar(img, ax=ax, label='log10 adjusted p (Dunn, Bonferroni)')
@@ -177,8 +201,9 @@ def energy_bars(rows: Sequence[EnergyRow], out_dir: Path, stem: str = 'energy') 
     return _save(fig, out_dir, stem)
 
 
-def fidelity_correlation(rows: Sequence[RankCorrelation], out_dir: Path,
-                         stem: str = 'fidelity_correlation') -> bytes:
+def fidelity_correlation(
+    rows: Sequence[RankCorrelation], out_dir: Path, stem: str = 'fidelity_correlation'
+) -> bytes:
     """Spearman's rho of each reference-free figure (rows) with p_n of each signal (columns).
 
     One panel per variant (the figure itself, and over the uncompensated run's at the same
@@ -189,8 +214,14 @@ def fidelity_correlation(rows: Sequence[RankCorrelation], out_dir: Path,
     names = list(dict.fromkeys(r.figure for r in rows))
     labels = {r.figure: r.label for r in rows}
     signals = list(dict.fromkeys(r.signal for r in rows))
-    fig, axes = plt.subplots(1, len(variants), figsize=(5.2 * len(variants) + 1.5, 4.2),
-                             sharey=True, squeeze=False, layout='constrained')
+    fig, axes = plt.subplots(
+        1,
+        len(variants),
+        figsize=(5.2 * len(variants) + 1.5, 4.2),
+        sharey=True,
+        squeeze=False,
+        layout='constrained',
+    )
     img = None
     for ax, variant in zip(axes[0], variants, strict=True):
         mine = {(r.figure, r.signal): r for r in rows if r.variant == variant}
@@ -199,10 +230,18 @@ def fidelity_correlation(rows: Sequence[RankCorrelation], out_dir: Path,
         for (i, j), val in np.ndenumerate(mat):
             r = mine[(names[i], signals[j])]
             text = 'n/a' if not np.isfinite(val) else f'{val:.2f}\n(p {r.p:.1g})'
-            ax.text(j, i, text, ha='center', va='center', fontsize=7,
-                    color='w' if np.isfinite(val) and abs(val) > 0.6 else 'k')
-        ax.set_xticks(range(len(signals)), [f'p_n {s}' for s in signals], rotation=20,
-                      ha='right', fontsize=8)
+            ax.text(
+                j,
+                i,
+                text,
+                ha='center',
+                va='center',
+                fontsize=7,
+                color='w' if np.isfinite(val) and abs(val) > 0.6 else 'k',
+            )
+        ax.set_xticks(
+            range(len(signals)), [f'p_n {s}' for s in signals], rotation=20, ha='right', fontsize=8
+        )
         ax.set_yticks(range(len(names)), [labels[f] for f in names], fontsize=8)
         n = max((r.n for r in mine.values()), default=0)
         ax.set_title(f'{variant} ({n} compensated runs)', fontsize=9)
@@ -268,17 +307,36 @@ def stability_map(runset: RunSet, out_dir: Path, stem: str = 'stability') -> byt
         gains = [stable_gains((td, td)) for td in cols]
         for k in range(max(len(g) for g in gains)):
             band = np.array([g[k] if len(g) > k else (np.nan, np.nan) for g in gains])
-            ax.fill_between(cols, band[:, 0], np.minimum(band[:, 1], lam_max), hatch='//',
-                            facecolor='none', edgecolor='tab:green', linewidth=0.0)
-            ax.plot(cols, band[:, 1], color='tab:green', lw=1.8, label=None if k else
-                    'closed-loop limit, t_12 = t_21 (driver PI, vehicle; hatched: stable)')
+            ax.fill_between(
+                cols,
+                band[:, 0],
+                np.minimum(band[:, 1], lam_max),
+                hatch='//',
+                facecolor='none',
+                edgecolor='tab:green',
+                linewidth=0.0,
+            )
+            ax.plot(
+                cols,
+                band[:, 1],
+                color='tab:green',
+                lw=1.8,
+                label=None
+                if k
+                else 'closed-loop limit, t_12 = t_21 (driver PI, vehicle; hatched: stable)',
+            )
     # The runs are their (t_d, lambda) points; no run-id labels, which collide where delays
     # or gains lie close together.
     verdict = 'λ t_d' if loop is None else 'closed loop'
-    for marker, label, inside_loop in (('o', f'run, {verdict} stable', True),
-                                       ('x', f'run, {verdict} unstable', False)):
-        pts = [(max(r.spec.delay_s), r.spec.lam) for r in runs
-               if stable(r.spec.delay_s, r.spec.lam) == inside_loop]  # type: ignore[arg-type]
+    for marker, label, inside_loop in (
+        ('o', f'run, {verdict} stable', True),
+        ('x', f'run, {verdict} unstable', False),
+    ):
+        pts = [
+            (max(r.spec.delay_s), r.spec.lam)
+            for r in runs
+            if stable(r.spec.delay_s, r.spec.lam) == inside_loop
+        ]  # type: ignore[arg-type]
         if pts:
             ax.plot(*zip(*pts, strict=True), marker, color='k', ms=7, ls='none', label=label)
     ax.set_ylim(0, lam_max)
@@ -289,21 +347,34 @@ def stability_map(runset: RunSet, out_dir: Path, stem: str = 'stability') -> byt
     return _save(fig, out_dir, stem)
 
 
-def comparison_speed(comparison: Comparison, run_ids: Sequence[str], window_s: tuple[float, float],
-                     out_dir: Path, stem: str = 'comparison_speed') -> bytes:
+def comparison_speed(
+    comparison: Comparison,
+    run_ids: Sequence[str],
+    window_s: tuple[float, float],
+    out_dir: Path,
+    stem: str = 'comparison_speed',
+) -> bytes:
     """Vehicle speed of both directories over ``window_s``, one panel per run, difference on a twin axis."""
     plt = _plt()
     grid = comparison.grid_s
     grid = grid[(grid >= window_s[0]) & (grid <= window_s[1])]
     sets = comparison.runset_a, comparison.runset_b
-    fig, axes = plt.subplots(len(run_ids), 1, figsize=(9, 1.2 + 2.2 * len(run_ids)), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(
+        len(run_ids), 1, figsize=(9, 1.2 + 2.2 * len(run_ids)), sharex=True, squeeze=False
+    )
     for ax, run_id in zip(axes[:, 0], run_ids, strict=True):
         v_a, v_b = (s.resampled(s.by_id[run_id], 'vehicle_speed', grid) for s in sets)  # type: ignore[union-attr]
         ax.plot(grid, v_a, color='tab:blue', lw=1.4, label=comparison.label_a)
         ax.plot(grid, v_b, color='tab:orange', lw=1.0, ls='--', label=comparison.label_b)
         twin = ax.twinx()
-        twin.plot(grid, v_b - v_a, color='tab:red', lw=0.8, ls=':',
-                  label=f'{comparison.label_b} − {comparison.label_a}')
+        twin.plot(
+            grid,
+            v_b - v_a,
+            color='tab:red',
+            lw=0.8,
+            ls=':',
+            label=f'{comparison.label_b} − {comparison.label_a}',
+        )
         twin.set_ylabel('difference [m/s]', fontsize=8)
         ax.set_ylabel(_LABELS['vehicle_speed'], fontsize=8)
         spec = sets[0].by_id[run_id].spec  # type: ignore[union-attr]

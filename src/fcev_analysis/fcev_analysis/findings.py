@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Summary of findings: what an engineer reads first in the report.
 
 Computed from the analysis results (indicators, energy, transparency tests and the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Fidelity indicators p and p_n (docs/models.md, Analysis indicators).
 
 For a signal ``v`` of a delayed, compensated run, the no-delay reference ``v_i`` and the
@@ -91,8 +92,9 @@ class IndicatorRow:
     unit: str
 
 
-def compute_indicators(runset: RunSet, grid_period_s: float | None = None,
-                       window_s: tuple[float, float] | None = None) -> list[IndicatorRow]:
+def compute_indicators(
+    runset: RunSet, grid_period_s: float | None = None, window_s: tuple[float, float] | None = None
+) -> list[IndicatorRow]:
     """Indicators of every delayed run and signal.
 
     Parameters
@@ -124,6 +126,15 @@ def compute_indicators(runset: RunSet, grid_period_s: float | None = None,
                 v_d = runset.resampled(plain, signal, grid)
                 v = runset.resampled(run, signal, grid)
                 p, p_n = normalized_indicator(v, v_i, v_d, grid)
-                rows.append(IndicatorRow(run.spec.run_id, run.spec.delay_label, run.spec.config_label,
-                                         signal, p, p_n, f'{unit}*sqrt(s)'))
+                rows.append(
+                    IndicatorRow(
+                        run.spec.run_id,
+                        run.spec.delay_label,
+                        run.spec.config_label,
+                        signal,
+                        p,
+                        p_n,
+                        f'{unit}*sqrt(s)',
+                    )
+                )
     return rows

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The analysis of a results directory and its report.
 
 :func:`analyze` reads the runs, computes indicators, transparency statistics and
@@ -37,7 +38,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from . import figures
-from .compare import DIFFERS, IDENTICAL, REL_TOL, SPEED_TOL_M_S, WITHIN, Comparison, compare_directories
+from .compare import (
+    DIFFERS,
+    IDENTICAL,
+    REL_TOL,
+    SPEED_TOL_M_S,
+    WITHIN,
+    Comparison,
+    compare_directories,
+)
 from .coupling_fidelity import (
     METHOD_NOTE,
     FidelityRow,
@@ -112,8 +121,13 @@ def study_groups(runset: RunSet, lam: float = STUDY_LAMBDA_PER_S) -> list[Run]:
     groups.append(runset.uncompensated(delays[0]))
     for delay in delays:
         comp = [r for r in runset.runs if r.spec.delay_s == delay and r.spec.compensator != 'none']
-        pick = [r for r in comp if r.spec.compensator == 'sliding' and r.spec.lam is not None
-                and math.isclose(r.spec.lam, lam)]
+        pick = [
+            r
+            for r in comp
+            if r.spec.compensator == 'sliding'
+            and r.spec.lam is not None
+            and math.isclose(r.spec.lam, lam)
+        ]
         if pick or comp:
             groups.append((pick or comp)[0])
     return groups
@@ -132,16 +146,24 @@ def resolve_groups(runset: RunSet, tokens: Sequence[str]) -> list[Run]:
             if len(parts) in (2, 3):
                 delay = float(parts[0].removesuffix('ms')) / 1000
                 lam = float(parts[2]) if len(parts) == 3 else None
-                match = [r for r in runset.runs
-                         if math.isclose(max(r.spec.delay_s), delay, abs_tol=1e-9)
-                         and math.isclose(min(r.spec.delay_s), delay, abs_tol=1e-9)
-                         and r.spec.compensator == parts[1]
-                         and (lam is None or (r.spec.lam is not None and math.isclose(r.spec.lam, lam)))]
+                match = [
+                    r
+                    for r in runset.runs
+                    if math.isclose(max(r.spec.delay_s), delay, abs_tol=1e-9)
+                    and math.isclose(min(r.spec.delay_s), delay, abs_tol=1e-9)
+                    and r.spec.compensator == parts[1]
+                    and (lam is None or (r.spec.lam is not None and math.isclose(r.spec.lam, lam)))
+                ]
         except ValueError:
             match = []
         if len(match) != 1:
-            raise ParameterError('groups', token, '-', 'a run id or DELAY_MS/COMPENSATOR[/LAMBDA] naming one run '
-                                 f'(run ids: {", ".join(runset.by_id)})')
+            raise ParameterError(
+                'groups',
+                token,
+                '-',
+                'a run id or DELAY_MS/COMPENSATOR[/LAMBDA] naming one run '
+                f'(run ids: {", ".join(runset.by_id)})',
+            )
         out.append(match[0])
     if len(out) < 2 or len({r.spec.run_id for r in out}) != len(out):
         raise ParameterError('groups', list(tokens), '-', 'at least two different runs')
@@ -156,11 +178,15 @@ def _transparency(runset: RunSet, sets: dict[str, list[Run]]) -> list[Transparen
         for signal in SIGNALS:
             samples = [runset.resampled(r, signal, grid) for r in runs]
             for thin in (False, True):
-                results.append(transparency_test(samples, names, signal, set_name, runset.period_s, thin))
+                results.append(
+                    transparency_test(samples, names, signal, set_name, runset.period_s, thin)
+                )
     return results
 
 
-def _pivot(rows: Sequence[IndicatorRow], signal: str, key: str) -> tuple[list[str], list[list[object]]]:
+def _pivot(
+    rows: Sequence[IndicatorRow], signal: str, key: str
+) -> tuple[list[str], list[list[object]]]:
     delays = list(dict.fromkeys(r.delay for r in rows))
     configs = list(dict.fromkeys(r.config for r in rows))
     table = {(r.config, r.delay): getattr(r, key) for r in rows if r.signal == signal}
@@ -174,8 +200,9 @@ def _write_table(out: Path, stem: str, header: list[str], body: list[list[object
         writer = csv.writer(fobj)
         writer.writerow(header)
         writer.writerows(body)
-    (out / f'{stem}.json').write_text(json.dumps([dict(zip(header, row, strict=True)) for row in body],
-                                                 indent=1, allow_nan=True))
+    (out / f'{stem}.json').write_text(
+        json.dumps([dict(zip(header, row, strict=True)) for row in body], indent=1, allow_nan=True)
+    )
 
 
 def _fmt(val: object) -> str:
@@ -207,25 +234,35 @@ def _describe(label: str, directory: Path, engine: str, mode: str | None) -> str
 def _comparison_notes(comparison: Comparison) -> list[str]:
     verdicts = [r.verdict for r in comparison.rows]
     counts = ', '.join(f'{verdicts.count(v)} {v}' for v in (IDENTICAL, WITHIN, DIFFERS))
-    only = {lab: [r.run_id for r in comparison.rows if r.verdict == f'only in {lab}']
-            for lab in (comparison.label_a, comparison.label_b)}
+    only = {
+        lab: [r.run_id for r in comparison.rows if r.verdict == f'only in {lab}']
+        for lab in (comparison.label_a, comparison.label_b)
+    }
     notes = [
-        _describe(comparison.label_a, comparison.directory_a, comparison.engine_a, comparison.mode_a),
-        _describe(comparison.label_b, comparison.directory_b, comparison.engine_b, comparison.mode_b),
+        _describe(
+            comparison.label_a, comparison.directory_a, comparison.engine_a, comparison.mode_a
+        ),
+        _describe(
+            comparison.label_b, comparison.directory_b, comparison.engine_b, comparison.mode_b
+        ),
         f'{len(comparison.common)} run(s) in both directories: {counts}.',
     ]
     notes += [f'Only in {lab}: {", ".join(ids)}.' for lab, ids in only.items() if ids]
     if comparison.common:
         grid = comparison.grid_s
-        notes.append(f'Signals compared on the common grid {grid[0]:g}–{grid[-1]:g} s every '
-                     f'{comparison.runset_a.period_s:g} s (linear interpolation); '  # type: ignore[union-attr]
-                     f'relative difference = ({comparison.label_b} − {comparison.label_a}) / '
-                     f'|{comparison.label_a}|; max_abs_diff = max |{comparison.label_b} − {comparison.label_a}| '
-                     'in the signal unit.')
-    notes.append(f'Verdict: "{IDENTICAL}" when every difference is exactly 0; "{WITHIN}" when every relative '
-                 f'difference is at most {REL_TOL:g} in magnitude, the speed differs by at most '
-                 f'{SPEED_TOL_M_S:g} m/s and each power and torque by at most {REL_TOL:g} × its peak magnitude '
-                 f'in {comparison.label_a}; else "{DIFFERS}".')
+        notes.append(
+            f'Signals compared on the common grid {grid[0]:g}–{grid[-1]:g} s every '
+            f'{comparison.runset_a.period_s:g} s (linear interpolation); '  # type: ignore[union-attr]
+            f'relative difference = ({comparison.label_b} − {comparison.label_a}) / '
+            f'|{comparison.label_a}|; max_abs_diff = max |{comparison.label_b} − {comparison.label_a}| '
+            'in the signal unit.'
+        )
+    notes.append(
+        f'Verdict: "{IDENTICAL}" when every difference is exactly 0; "{WITHIN}" when every relative '
+        f'difference is at most {REL_TOL:g} in magnitude, the speed differs by at most '
+        f'{SPEED_TOL_M_S:g} m/s and each power and torque by at most {REL_TOL:g} × its peak magnitude '
+        f'in {comparison.label_a}; else "{DIFFERS}".'
+    )
     return notes
 
 
@@ -256,14 +293,16 @@ _STYLE = (
 
 def _html_table(header: Sequence[str], body: Sequence[Sequence[object]]) -> str:
     head = ''.join(f'<th>{html.escape(h)}</th>' for h in header)
-    rows = ''.join('<tr>' + ''.join(f'<td>{html.escape(_fmt(v))}</td>' for v in row) + '</tr>'
-                   for row in body)
+    rows = ''.join(
+        '<tr>' + ''.join(f'<td>{html.escape(_fmt(v))}</td>' for v in row) + '</tr>' for row in body
+    )
     return f'<table><tr>{head}</tr>{rows}</table>'
 
 
 def _md_table(header: Sequence[str], body: Sequence[Sequence[object]]) -> list[str]:
-    return (['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
-            + ['| ' + ' | '.join(_fmt(v) for v in row) + ' |' for row in body])
+    return ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)] + [
+        '| ' + ' | '.join(_fmt(v) for v in row) + ' |' for row in body
+    ]
 
 
 def _html_list(items: Sequence[str], cls: str = '') -> str:
@@ -271,38 +310,66 @@ def _html_list(items: Sequence[str], cls: str = '') -> str:
     return f'<ul{attr}>' + ''.join(f'<li>{html.escape(n)}</li>' for n in items) + '</ul>'
 
 
-def _summary_sections(summary: Findings, groups_line: str,
-                      extra: Sequence[tuple[str, list[str]]]) -> list[tuple[str, list[str], str]]:
+def _summary_sections(
+    summary: Findings, groups_line: str, extra: Sequence[tuple[str, list[str]]]
+) -> list[tuple[str, list[str], str]]:
     """The summary's sub-sections as (heading, sentences, HTML list class); the best table aside."""
-    flagged = summary.flag_lines() or ['No run is flagged: none oscillates, none has a large p_n, '
-                                       'none is far off in energy or SOC.']
+    flagged = summary.flag_lines() or [
+        'No run is flagged: none oscillates, none has a large p_n, '
+        'none is far off in energy or SOC.'
+    ]
     return [
-        ('Runs flagged unstable or far off in energy or SOC', flagged,
-         'flags' if summary.flagged else ''),
+        (
+            'Runs flagged unstable or far off in energy or SOC',
+            flagged,
+            'flags' if summary.flagged else '',
+        ),
         ('Transparency (Kruskal-Wallis, Dunn)', [groups_line, *summary.verdict_lines()], ''),
         *((heading, lines, '') for heading, lines in extra),
         ('Rules and thresholds', summary.rule_lines(), ''),
     ]
 
 
-def _render(title: str, intro: str, summary: Findings, figs: Sequence[tuple[str, str, bytes]],
-            tables: Sequence[_Table], comparison: Comparison | None,
-            notes: Sequence[str], groups_line: str = '',
-            extra_summary: Sequence[tuple[str, list[str]]] = (),
-            sections: Sequence[tuple[str, list[str]]] = ()) -> tuple[str, str]:
+def _render(
+    title: str,
+    intro: str,
+    summary: Findings,
+    figs: Sequence[tuple[str, str, bytes]],
+    tables: Sequence[_Table],
+    comparison: Comparison | None,
+    notes: Sequence[str],
+    groups_line: str = '',
+    extra_summary: Sequence[tuple[str, list[str]]] = (),
+    sections: Sequence[tuple[str, list[str]]] = (),
+) -> tuple[str, str]:
     """HTML page and Markdown text, read top-down: summary, figures, tables, further sections
     (HTML, Markdown lines), comparison, method."""
     best_header, best_body = summary.best_table()
     best_caption = 'Best compensator per delay: lowest p_n per signal ("none": p_n = 1)'
-    parts = ['<!DOCTYPE html><html><head><meta charset="utf-8">',
-             f'<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>',
-             f'<h1>{html.escape(title)}</h1>',
-             f'<p>{html.escape(intro)}</p>', '<section id="summary"><h2>Summary of findings</h2>',
-             f'<h3>{html.escape(best_caption)}</h3>', _html_table(best_header, best_body),
-             f'<p class="files">CSV: {BEST_STEM}.csv, JSON: {BEST_STEM}.json</p>']
-    md = [f'# {title}', '', intro, '', '## Summary of findings', '', f'### {best_caption}', '',
-          *_md_table(best_header, best_body), '',
-          f'CSV: `{BEST_STEM}.csv`, JSON: `{BEST_STEM}.json`', '']
+    parts = [
+        '<!DOCTYPE html><html><head><meta charset="utf-8">',
+        f'<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>',
+        f'<h1>{html.escape(title)}</h1>',
+        f'<p>{html.escape(intro)}</p>',
+        '<section id="summary"><h2>Summary of findings</h2>',
+        f'<h3>{html.escape(best_caption)}</h3>',
+        _html_table(best_header, best_body),
+        f'<p class="files">CSV: {BEST_STEM}.csv, JSON: {BEST_STEM}.json</p>',
+    ]
+    md = [
+        f'# {title}',
+        '',
+        intro,
+        '',
+        '## Summary of findings',
+        '',
+        f'### {best_caption}',
+        '',
+        *_md_table(best_header, best_body),
+        '',
+        f'CSV: `{BEST_STEM}.csv`, JSON: `{BEST_STEM}.json`',
+        '',
+    ]
     for heading, lines, cls in _summary_sections(summary, groups_line, extra_summary):
         parts += [f'<h3>{html.escape(heading)}</h3>', _html_list(lines, cls)]
         md += [f'### {heading}', '', *[f'- {n}' for n in lines], '']
@@ -310,20 +377,30 @@ def _render(title: str, intro: str, summary: Findings, figs: Sequence[tuple[str,
     md += ['## Figures', '']
     for caption, stem, png in figs:
         data = base64.b64encode(png).decode()
-        parts.append(f'<figure><h3>{html.escape(caption)}</h3>'
-                     f'<img alt="{stem}" src="data:image/png;base64,{data}"></figure>')
+        parts.append(
+            f'<figure><h3>{html.escape(caption)}</h3>'
+            f'<img alt="{stem}" src="data:image/png;base64,{data}"></figure>'
+        )
         md += [f'### {caption}', '', f'![{stem}]({stem}.png)', '']
     parts.append('</section><section id="tables"><h2>Tables</h2>')
     md += ['## Tables', '']
     for t in tables:
         files = f'<p class="files">CSV: {t.stem}.csv, JSON: {t.stem}.json</p>'
         if t.collapsed:
-            parts.append(f'<details><summary>{html.escape(t.caption)} ({len(t.body)} rows)'
-                         f'</summary>{_html_table(t.header, t.body)}{files}</details>')
+            parts.append(
+                f'<details><summary>{html.escape(t.caption)} ({len(t.body)} rows)'
+                f'</summary>{_html_table(t.header, t.body)}{files}</details>'
+            )
         else:
             parts.append(f'<h3>{html.escape(t.caption)}</h3>{_html_table(t.header, t.body)}{files}')
-        md += [f'### {t.caption}', '', *_md_table(t.header, t.body), '',
-               f'CSV: `{t.stem}.csv`, JSON: `{t.stem}.json`', '']
+        md += [
+            f'### {t.caption}',
+            '',
+            *_md_table(t.header, t.body),
+            '',
+            f'CSV: `{t.stem}.csv`, JSON: `{t.stem}.json`',
+            '',
+        ]
     parts.append('</section>')
     for section_html, section_md in sections:
         parts.append(section_html)
@@ -331,13 +408,28 @@ def _render(title: str, intro: str, summary: Findings, figs: Sequence[tuple[str,
     if comparison is not None:
         header, body = comparison.table()
         lines = _comparison_notes(comparison)
-        parts.append(f'<section id="comparison"><h2>{COMPARISON_CAPTION}</h2>' + _html_list(lines)
-                     + _html_table(header, body)
-                     + '<p class="files">CSV: comparison.csv, JSON: comparison.json</p></section>')
-        md += [f'## {COMPARISON_CAPTION}', '', *[f'- {n}' for n in lines], '',
-               *_md_table(header, body), '', 'CSV: `comparison.csv`, JSON: `comparison.json`', '']
-    parts += ['<section id="method"><h2>Method and caveats</h2>', _html_list(notes), '</section>',
-              '</body></html>']
+        parts.append(
+            f'<section id="comparison"><h2>{COMPARISON_CAPTION}</h2>'
+            + _html_list(lines)
+            + _html_table(header, body)
+            + '<p class="files">CSV: comparison.csv, JSON: comparison.json</p></section>'
+        )
+        md += [
+            f'## {COMPARISON_CAPTION}',
+            '',
+            *[f'- {n}' for n in lines],
+            '',
+            *_md_table(header, body),
+            '',
+            'CSV: `comparison.csv`, JSON: `comparison.json`',
+            '',
+        ]
+    parts += [
+        '<section id="method"><h2>Method and caveats</h2>',
+        _html_list(notes),
+        '</section>',
+        '</body></html>',
+    ]
     md += ['## Method and caveats', '', *[f'- {n}' for n in notes], '']
     return '\n'.join(parts), '\n'.join(md)
 
@@ -359,9 +451,11 @@ def _study_file(study: str | os.PathLike[str] | bool | None) -> tuple[StudyTable
     path = default_study_path()
     if path is None or not path.is_file():
         where = str(path) if path is not None else f'<repository>/{STUDY_RELATIVE_PATH}'
-        return None, (f"The study's published tables were not found at {where} (the default "
-                      f'location, {STUDY_RELATIVE_PATH} from the repository), so there is no '
-                      'side-by-side comparison; give the file with --study FILE.')
+        return None, (
+            f"The study's published tables were not found at {where} (the default "
+            f'location, {STUDY_RELATIVE_PATH} from the repository), so there is no '
+            'side-by-side comparison; give the file with --study FILE.'
+        )
     return load_study(path), ''
 
 
@@ -370,10 +464,16 @@ def _study_file(study: str | os.PathLike[str] | bool | None) -> tuple[StudyTable
 DEFAULT_WINDOW_S = (600.0, 800.0)
 
 
-def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequence[str] | None = None,
-            window_s: tuple[float, float] | None = None, runs_file: str | Path | None = None,
-            study_lambda: float = STUDY_LAMBDA_PER_S, compare: str | Path | None = None,
-            study: str | os.PathLike[str] | bool | None = None) -> AnalysisResult:
+def analyze(
+    directory: str | Path,
+    out: str | Path | None = None,
+    groups: Sequence[str] | None = None,
+    window_s: tuple[float, float] | None = None,
+    runs_file: str | Path | None = None,
+    study_lambda: float = STUDY_LAMBDA_PER_S,
+    compare: str | Path | None = None,
+    study: str | os.PathLike[str] | bool | None = None,
+) -> AnalysisResult:
     """Analyse a results directory and write its report.
 
     Parameters
@@ -420,12 +520,24 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
     runset = load_runs(specs)
     if window_s is None:
         window_s = DEFAULT_WINDOW_S if DEFAULT_WINDOW_S[0] < runset.span_s[1] else runset.span_s
-    if not (len(window_s) == 2 and all(math.isfinite(x) for x in window_s) and 0 <= window_s[0] < window_s[1]):
-        raise ParameterError('window_s', tuple(window_s), 's', 'a pair (start, stop) with 0 <= start < stop')
+    if not (
+        len(window_s) == 2
+        and all(math.isfinite(x) for x in window_s)
+        and 0 <= window_s[0] < window_s[1]
+    ):
+        raise ParameterError(
+            'window_s', tuple(window_s), 's', 'a pair (start, stop) with 0 <= start < stop'
+        )
     if window_s[0] >= runset.span_s[1]:
-        raise ParameterError('window_s', tuple(window_s), 's',
-                             f'inside the common span of the runs [{runset.span_s[0]:g}, {runset.span_s[1]:g}]')
-    comparison = compare_directories(runset, directory, compare, specs) if compare is not None else None
+        raise ParameterError(
+            'window_s',
+            tuple(window_s),
+            's',
+            f'inside the common span of the runs [{runset.span_s[0]:g}, {runset.span_s[1]:g}]',
+        )
+    comparison = (
+        compare_directories(runset, directory, compare, specs) if compare is not None else None
+    )
     indicators = compute_indicators(runset)
     energy = compute_energy(runset)
     sets = {'study': study_groups(runset, study_lambda)}
@@ -436,8 +548,11 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
         raise RunSetError(msg)
     transparency = _transparency(runset, sets)
     fidelity = [_fidelity(r.spec) for r in runset.runs]
-    plain = {r.spec.run_id: runset.uncompensated(r.spec.delay_s).spec.run_id
-             for r in runset.runs if not r.spec.is_reference}
+    plain = {
+        r.spec.run_id: runset.uncompensated(r.spec.delay_s).spec.run_id
+        for r in runset.runs
+        if not r.spec.is_reference
+    }
     correlations = rank_correlations(fidelity, indicators, plain)
 
     report = Path(out if out is not None else directory) / 'report'
@@ -446,64 +561,167 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
     figs: list[tuple[str, str, bytes]] = [
         ('p_n heatmap', 'pn_heatmap', figures.indicator_heatmap(indicators, report)),
         ('Energy', 'energy', figures.energy_bars(energy, report)),
-        ('Transparency overview', 'transparency',
-         figures.transparency_overview(transparency, report)),
+        (
+            'Transparency overview',
+            'transparency',
+            figures.transparency_overview(transparency, report),
+        ),
         ('Observer stability map', 'stability', figures.stability_map(runset, report)),
-        ("Reference-free coupling fidelity against p_n (Spearman's rho)", 'fidelity_correlation',
-         figures.fidelity_correlation(correlations, report)),
+        (
+            "Reference-free coupling fidelity against p_n (Spearman's rho)",
+            'fidelity_correlation',
+            figures.fidelity_correlation(correlations, report),
+        ),
     ]
     for delay in runset.delays:
         label = next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == delay)
         stem = 'timeseries_' + label.replace(' ', '').replace('/', '_')
-        figs.append((f'Signals at {label}, {window_s[0]:g}–{window_s[1]:g} s', stem,
-                     figures.time_series(runset, delay, window_s, report, stem)))
+        figs.append(
+            (
+                f'Signals at {label}, {window_s[0]:g}–{window_s[1]:g} s',
+                stem,
+                figures.time_series(runset, delay, window_s, report, stem),
+            )
+        )
     if comparison is not None and comparison.common:
         shown = _comparison_runs(comparison, sets['study'])
-        figs.append((f'Vehicle speed, {comparison.label_a} vs {comparison.label_b}, '
-                     f'{window_s[0]:g}–{window_s[1]:g} s', 'comparison_speed',
-                     figures.comparison_speed(comparison, shown, window_s, report)))
+        figs.append(
+            (
+                f'Vehicle speed, {comparison.label_a} vs {comparison.label_b}, '
+                f'{window_s[0]:g}–{window_s[1]:g} s',
+                'comparison_speed',
+                figures.comparison_speed(comparison, shown, window_s, report),
+            )
+        )
 
-    summary = summarize(indicators, energy, oscillations(runset), transparency,
-                        runset.reference.spec.run_id)
-    side = None if study_tables is None else compare_study(
-        study_tables, runset, indicators, energy, summary, fidelity,
-        source=str(study_tables.path) if study not in (None, True) else
-        f'{study_tables.path} (the default, {STUDY_RELATIVE_PATH} from the repository)')
+    summary = summarize(
+        indicators, energy, oscillations(runset), transparency, runset.reference.spec.run_id
+    )
+    side = (
+        None
+        if study_tables is None
+        else compare_study(
+            study_tables,
+            runset,
+            indicators,
+            energy,
+            summary,
+            fidelity,
+            source=str(study_tables.path)
+            if study not in (None, True)
+            else f'{study_tables.path} (the default, {STUDY_RELATIVE_PATH} from the repository)',
+        )
+    )
     root = directory.resolve()
     tables: list[_Table] = []
-    tables.append(_Table('Runs', 'runs', ['run_id', 'delay', 'config', 'bag'],
-                         [[r.spec.run_id, r.spec.delay_label, r.spec.config_label,
-                           os.path.relpath(r.spec.bag, root)] for r in runset.runs]))
-    tables.append(_Table('Run checks against the 0 ms reference', 'checks',
-                         *summary.checks_table()))
-    tables += [_Table(f'p_n {signal} [-]', f'p_n_{signal}', *_pivot(indicators, signal, 'p_n'))
-               for signal in SIGNALS]
+    tables.append(
+        _Table(
+            'Runs',
+            'runs',
+            ['run_id', 'delay', 'config', 'bag'],
+            [
+                [
+                    r.spec.run_id,
+                    r.spec.delay_label,
+                    r.spec.config_label,
+                    os.path.relpath(r.spec.bag, root),
+                ]
+                for r in runset.runs
+            ],
+        )
+    )
+    tables.append(
+        _Table('Run checks against the 0 ms reference', 'checks', *summary.checks_table())
+    )
+    tables += [
+        _Table(f'p_n {signal} [-]', f'p_n_{signal}', *_pivot(indicators, signal, 'p_n'))
+        for signal in SIGNALS
+    ]
     en_fields = [f.name for f in dataclasses.fields(EnergyRow)]
-    tables.append(_Table('Energy', 'energy', en_fields,
-                         [list(dataclasses.astuple(r)) for r in energy]))
-    tables.append(_Table('Reference-free coupling fidelity (normalised RMS coupling error per '
-                         'coupling signal, DC bus energy mismatch)', 'coupling_fidelity',
-                         *fidelity_table(fidelity)))
-    tables.append(_Table("Rank correlation of the reference-free figures with p_n (Spearman's "
-                         'rho, compensated delayed runs)', 'fidelity_correlation',
-                         *correlation_table(correlations)))
-    tables += [_Table(f'p {signal} [{unit}·√s]', f'p_{signal}', *_pivot(indicators, signal, 'p'),
-                      collapsed=True) for signal, (_, _, unit) in SIGNALS.items()]
+    tables.append(
+        _Table('Energy', 'energy', en_fields, [list(dataclasses.astuple(r)) for r in energy])
+    )
+    tables.append(
+        _Table(
+            'Reference-free coupling fidelity (normalised RMS coupling error per '
+            'coupling signal, DC bus energy mismatch)',
+            'coupling_fidelity',
+            *fidelity_table(fidelity),
+        )
+    )
+    tables.append(
+        _Table(
+            "Rank correlation of the reference-free figures with p_n (Spearman's "
+            'rho, compensated delayed runs)',
+            'fidelity_correlation',
+            *correlation_table(correlations),
+        )
+    )
+    tables += [
+        _Table(
+            f'p {signal} [{unit}·√s]',
+            f'p_{signal}',
+            *_pivot(indicators, signal, 'p'),
+            collapsed=True,
+        )
+        for signal, (_, _, unit) in SIGNALS.items()
+    ]
     ind_fields = [f.name for f in dataclasses.fields(IndicatorRow)]
-    tables.append(_Table('Indicators (long form)', 'indicators', ind_fields,
-                         [list(dataclasses.astuple(r)) for r in indicators], collapsed=True))
-    tables.append(_Table('Kruskal-Wallis', 'kruskal_wallis',
-                         ['signal', 'group_set', 'variant', 'groups', 'n', 'thinning_step', 'H',
-                          'p', 'epsilon_squared'],
-                         [[t.signal, t.group_set, t.variant, ' | '.join(t.groups),
-                           ' | '.join(map(str, t.n)), t.thinning_step, t.h, t.p, t.epsilon_squared]
-                          for t in transparency],
-                         collapsed=True))
+    tables.append(
+        _Table(
+            'Indicators (long form)',
+            'indicators',
+            ind_fields,
+            [list(dataclasses.astuple(r)) for r in indicators],
+            collapsed=True,
+        )
+    )
+    tables.append(
+        _Table(
+            'Kruskal-Wallis',
+            'kruskal_wallis',
+            [
+                'signal',
+                'group_set',
+                'variant',
+                'groups',
+                'n',
+                'thinning_step',
+                'H',
+                'p',
+                'epsilon_squared',
+            ],
+            [
+                [
+                    t.signal,
+                    t.group_set,
+                    t.variant,
+                    ' | '.join(t.groups),
+                    ' | '.join(map(str, t.n)),
+                    t.thinning_step,
+                    t.h,
+                    t.p,
+                    t.epsilon_squared,
+                ]
+                for t in transparency
+            ],
+            collapsed=True,
+        )
+    )
     dunn_fields = [f.name for f in dataclasses.fields(transparency[0].pairs[0])]
-    tables.append(_Table('Dunn pairwise comparisons (Bonferroni)', 'dunn',
-                         ['signal', 'group_set', 'variant', *dunn_fields],
-                         [[t.signal, t.group_set, t.variant, *dataclasses.astuple(p)]
-                          for t in transparency for p in t.pairs], collapsed=True))
+    tables.append(
+        _Table(
+            'Dunn pairwise comparisons (Bonferroni)',
+            'dunn',
+            ['signal', 'group_set', 'variant', *dunn_fields],
+            [
+                [t.signal, t.group_set, t.variant, *dataclasses.astuple(p)]
+                for t in transparency
+                for p in t.pairs
+            ],
+            collapsed=True,
+        )
+    )
     for table in tables:
         _write_table(report, table.stem, table.header, table.body)
     _write_table(report, BEST_STEM, *summary.best_table())
@@ -514,23 +732,32 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
         sections = [side.render()]
         study_lines = side.summary_lines()
     else:
-        sections = [(f'<section id="study"><h2>The study side by side</h2><p>'
-                     f'{html.escape(study_missing)}</p></section>',
-                     ['## The study side by side', '', study_missing, ''])]
+        sections = [
+            (
+                f'<section id="study"><h2>The study side by side</h2><p>'
+                f'{html.escape(study_missing)}</p></section>',
+                ['## The study side by side', '', study_missing, ''],
+            )
+        ]
         study_lines = [study_missing]
 
     title = f'FCEV distributed test analysis: {root.name}'
-    groups_line = (f'Study group set ({", ".join(r.spec.run_id for r in sets["study"])}): 0 ms, '
-                   'the smallest delay without observer and every delay with the sliding '
-                   f'observer at λ = {study_lambda:g} 1/s (--study-lambda; default '
-                   f"{STUDY_LAMBDA_PER_S:g}, the gain of the study's Tables 9-12; the first "
-                   'compensated run of a delay without that gain).')
-    delays = [next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == d)
-              for d in runset.delays]
-    intro = (f'{len(runset.runs)} runs, reference {runset.reference.spec.run_id}, delays '
-             f'{", ".join(delays)}; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s every '
-             f'{runset.period_s:g} s. Paths are relative to the results directory; every table is '
-             'also a CSV and a JSON file beside this report.')
+    groups_line = (
+        f'Study group set ({", ".join(r.spec.run_id for r in sets["study"])}): 0 ms, '
+        'the smallest delay without observer and every delay with the sliding '
+        f'observer at λ = {study_lambda:g} 1/s (--study-lambda; default '
+        f"{STUDY_LAMBDA_PER_S:g}, the gain of the study's Tables 9-12; the first "
+        'compensated run of a delay without that gain).'
+    )
+    delays = [
+        next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == d) for d in runset.delays
+    ]
+    intro = (
+        f'{len(runset.runs)} runs, reference {runset.reference.spec.run_id}, delays '
+        f'{", ".join(delays)}; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s every '
+        f'{runset.period_s:g} s. Paths are relative to the results directory; every table is '
+        'also a CSV and a JSON file beside this report.'
+    )
     notes = [
         'Time base: header.stamp of the state topics (sample time), relative to the first vehicle state '
         f'sample; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s every {runset.period_s:g} s '
@@ -543,13 +770,25 @@ def analyze(directory: str | Path, out: str | Path | None = None, groups: Sequen
         groups_line,
         METHOD_NOTE,
     ]
-    extra = [("Fidelity without a reference (Spearman's rho with p_n)",
-              correlation_lines(correlations)),
-             ('The study side by side (Tables 5-15)', study_lines)]
-    page, md = _render(title, intro, summary, figs, tables, comparison, notes, groups_line,
-                       extra, sections)
-    result = AnalysisResult(directory, report, tuple(indicators), tuple(energy), tuple(transparency),
-                            comparison, summary, tuple(fidelity), tuple(correlations), side)
+    extra = [
+        ("Fidelity without a reference (Spearman's rho with p_n)", correlation_lines(correlations)),
+        ('The study side by side (Tables 5-15)', study_lines),
+    ]
+    page, md = _render(
+        title, intro, summary, figs, tables, comparison, notes, groups_line, extra, sections
+    )
+    result = AnalysisResult(
+        directory,
+        report,
+        tuple(indicators),
+        tuple(energy),
+        tuple(transparency),
+        comparison,
+        summary,
+        tuple(fidelity),
+        tuple(correlations),
+        side,
+    )
     result.html.write_text(page)
     (report / 'report.md').write_text(md)
     return result

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Run descriptions, the study matrix and the common time grid.
 
 A results directory is described either by the manifest written by the engines
@@ -287,15 +288,17 @@ def load_run_specs(directory: str | Path, runs_file: str | Path | None = None) -
                 raise RunSetError(msg)
         lam = entry.get('lambda')
         comp = str(entry['compensator'])
-        specs.append(RunSpec(
-            run_id=run_id,
-            bag=(path.parent / str(entry.get('bag', f'bags/{run_id}'))).resolve(),
-            delay_s=_delay_pair(entry['delay_s'], where),
-            compensator=comp,
-            lam=None if lam is None or comp == 'none' else float(lam),
-            engine=str(entry.get('engine') or 'offline'),
-            mode=None if entry.get('mode') is None else str(entry['mode']),
-        ))
+        specs.append(
+            RunSpec(
+                run_id=run_id,
+                bag=(path.parent / str(entry.get('bag', f'bags/{run_id}'))).resolve(),
+                delay_s=_delay_pair(entry['delay_s'], where),
+                compensator=comp,
+                lam=None if lam is None or comp == 'none' else float(lam),
+                engine=str(entry.get('engine') or 'offline'),
+                mode=None if entry.get('mode') is None else str(entry['mode']),
+            )
+        )
     ids = [s.run_id for s in specs]
     if len(set(ids)) != len(ids):
         msg = f'{path}: duplicate run ids {sorted({x for x in ids if ids.count(x) > 1})}'
@@ -303,8 +306,11 @@ def load_run_specs(directory: str | Path, runs_file: str | Path | None = None) -
     return specs
 
 
-def load_runs(specs: Sequence[RunSpec], request: Mapping[str, Sequence[str]] | None = None,
-              require_matrix: bool = True) -> RunSet:
+def load_runs(
+    specs: Sequence[RunSpec],
+    request: Mapping[str, Sequence[str]] | None = None,
+    require_matrix: bool = True,
+) -> RunSet:
     """Read the bags of the runs and check that they belong together.
 
     Checks: a no-delay reference exists; every delay has an uncompensated run; all runs
@@ -358,7 +364,9 @@ def load_runs(specs: Sequence[RunSpec], request: Mapping[str, Sequence[str]] | N
     for run in runs:
         t = run.time_s(_TIME_TOPIC)
         if len(t) < 3:
-            raise BagError(str(run.spec.bag), f'topic {_TIME_TOPIC}: fewer than 3 samples') from None
+            raise BagError(
+                str(run.spec.bag), f'topic {_TIME_TOPIC}: fewer than 3 samples'
+            ) from None
         periods[run.spec.run_id] = float(np.median(np.diff(t)))
     ref = next((r for r in runs if r.spec.is_reference), runs[0])
     period = periods[ref.spec.run_id]
@@ -370,8 +378,10 @@ def load_runs(specs: Sequence[RunSpec], request: Mapping[str, Sequence[str]] | N
     starts = {r.spec.run_id: float(max(r.time_s(t)[0] for t in request)) for r in runs}
     for rid, end in ends.items():
         if abs(end - ends[ref.spec.run_id]) > period * 1.5:
-            msg = (f'run {rid} lasts {end:g} s, reference {ref.spec.run_id} lasts '
-                   f'{ends[ref.spec.run_id]:g} s (runs must cover the same cycle)')
+            msg = (
+                f'run {rid} lasts {end:g} s, reference {ref.spec.run_id} lasts '
+                f'{ends[ref.spec.run_id]:g} s (runs must cover the same cycle)'
+            )
             raise RunSetError(msg)
     span = (max(starts.values()), min(ends.values()))
     runset = RunSet(tuple(runs), period, span)
@@ -383,7 +393,9 @@ def load_runs(specs: Sequence[RunSpec], request: Mapping[str, Sequence[str]] | N
             t, v = run.series('/site1/driver/state', 'reference_speed')
             dev = float(np.max(np.abs(np.interp(grid, t, v) - base)))
             if dev > 1e-6:
-                msg = (f'run {run.spec.run_id} follows a different drive cycle than {ref.spec.run_id} '
-                       f'(reference speed differs by up to {dev:.3g} m/s)')
+                msg = (
+                    f'run {run.spec.run_id} follows a different drive cycle than {ref.spec.run_id} '
+                    f'(reference speed differs by up to {dev:.3g} m/s)'
+                )
                 raise RunSetError(msg)
     return runset

@@ -166,8 +166,15 @@ _TABLE_GROUPS = (
 )
 #: Columns of Tables 9-12, in the file's order.
 _PAIR_COLUMNS = ('mean difference', 'standard error', 'p')
-_TOP_KEYS = ('delays_ms', 'lambdas_per_s', 'p_n', 'transparency_lambda_per_s', 'transparency',
-             'hydrogen_published_unit', *ENERGY_QUANTITIES)
+_TOP_KEYS = (
+    'delays_ms',
+    'lambdas_per_s',
+    'p_n',
+    'transparency_lambda_per_s',
+    'transparency',
+    'hydrogen_published_unit',
+    *ENERGY_QUANTITIES,
+)
 _GROUP = re.compile(r'^(\d+(?:\.\d+)?)ms(_obs)?$')
 
 
@@ -193,8 +200,9 @@ class StudyTables:
     @property
     def groups(self) -> tuple[str, ...]:
         """The group names of Tables 9-12, in order of first appearance."""
-        names = [g for pairs in self.transparency.values() for pair in pairs
-                 for g in pair.split('-')]
+        names = [
+            g for pairs in self.transparency.values() for pair in pairs for g in pair.split('-')
+        ]
         return tuple(dict.fromkeys(names))
 
     @property
@@ -251,10 +259,39 @@ class StudyComparison:
 
     def table(self) -> tuple[list[str], list[list[object]]]:
         """Header and rows (every :class:`StudyCell` field)."""
-        header = ['table', 'quantity', 'row', 'column', 'unit', 'ours', 'study', 'difference',
-                  'relative', 'verdict', 'reason', 'explanation', 'runs']
-        body = [[c.table, c.quantity, c.row, c.column, c.unit, c.ours, c.study, c.difference,
-                 c.relative, c.verdict, c.reason, c.explanation, c.runs] for c in self.cells]
+        header = [
+            'table',
+            'quantity',
+            'row',
+            'column',
+            'unit',
+            'ours',
+            'study',
+            'difference',
+            'relative',
+            'verdict',
+            'reason',
+            'explanation',
+            'runs',
+        ]
+        body = [
+            [
+                c.table,
+                c.quantity,
+                c.row,
+                c.column,
+                c.unit,
+                c.ours,
+                c.study,
+                c.difference,
+                c.relative,
+                c.verdict,
+                c.reason,
+                c.explanation,
+                c.runs,
+            ]
+            for c in self.cells
+        ]
         return header, body
 
     def summary_lines(self) -> list[str]:
@@ -262,49 +299,75 @@ class StudyComparison:
         lines = []
         for name, numbers in _TABLE_GROUPS:
             cells = [c for c in self.cells if _table_number(c.table) in numbers]
-            counts = {v: sum(c.verdict == v for c in cells)
-                      for v in (AGREES, DIFFERS, NO_RUN, OTHER_SPAN)}
-            words = {AGREES: 'agree', DIFFERS: 'differ', NO_RUN: 'without a run',
-                     OTHER_SPAN: 'over another span'}
+            counts = {
+                v: sum(c.verdict == v for c in cells) for v in (AGREES, DIFFERS, NO_RUN, OTHER_SPAN)
+            }
+            words = {
+                AGREES: 'agree',
+                DIFFERS: 'differ',
+                NO_RUN: 'without a run',
+                OTHER_SPAN: 'over another span',
+            }
             text = ', '.join(f'{n} {words[v]}' for v, n in counts.items() if n)
             reasons: dict[str, int] = {}
             for c in cells:
                 if c.verdict == DIFFERS:
                     reasons[c.reason] = reasons.get(c.reason, 0) + 1
             why = '; '.join(f'{r} ({n})' for r, n in sorted(reasons.items(), key=lambda x: -x[1]))
-            lines.append(f'{name}: {len(cells)} cells, {text}' + (f'. Disagreements: {why}.'
-                                                                 if why else '.'))
+            lines.append(
+                f'{name}: {len(cells)} cells, {text}' + (f'. Disagreements: {why}.' if why else '.')
+            )
         return lines
 
     def render(self) -> tuple[str, list[str]]:
         """The report section as HTML and as Markdown lines (tables per group of tables)."""
         header, body = self.table()
         show = [i for i, h in enumerate(header) if h not in ('reason', 'runs')]
-        parts = ['<section id="study"><h2>The study side by side</h2>',
-                 '<ul>' + ''.join(f'<li>{html.escape(n)}</li>' for n in self.notes) + '</ul>',
-                 '<ul>' + ''.join(f'<li>{html.escape(n)}</li>' for n in self.summary_lines())
-                 + '</ul>']
-        md = ['## The study side by side', '', *[f'- {n}' for n in self.notes], '',
-              *[f'- {n}' for n in self.summary_lines()], '']
+        parts = [
+            '<section id="study"><h2>The study side by side</h2>',
+            '<ul>' + ''.join(f'<li>{html.escape(n)}</li>' for n in self.notes) + '</ul>',
+            '<ul>' + ''.join(f'<li>{html.escape(n)}</li>' for n in self.summary_lines()) + '</ul>',
+        ]
+        md = [
+            '## The study side by side',
+            '',
+            *[f'- {n}' for n in self.notes],
+            '',
+            *[f'- {n}' for n in self.summary_lines()],
+            '',
+        ]
         for title, numbers in _TABLE_GROUPS:
             rows = [r for r in body if _table_number(str(r[0])) in numbers]
             if not rows:
                 continue
             head = ''.join(f'<th>{html.escape(header[i])}</th>' for i in show)
             cells = ''.join(
-                '<tr>' + ''.join(
+                '<tr>'
+                + ''.join(
                     f'<td class="text">{html.escape(_fmt(r[i]))}</td>'
-                    if header[i] == 'explanation' else f'<td>{html.escape(_fmt(r[i]))}</td>'
-                    for i in show) + '</tr>' for r in rows)
-            parts.append(f'<h3>{html.escape(title)}</h3><table class="study"><tr>{head}</tr>'
-                         f'{cells}</table>')
-            md += [f'### {title}', '', '| ' + ' | '.join(header[i] for i in show) + ' |',
-                   '|' + '---|' * len(show)]
-            md += ['| ' + ' | '.join(_fmt(r[i]).replace('|', '/') for i in show) + ' |'
-                   for r in rows]
+                    if header[i] == 'explanation'
+                    else f'<td>{html.escape(_fmt(r[i]))}</td>'
+                    for i in show
+                )
+                + '</tr>'
+                for r in rows
+            )
+            parts.append(
+                f'<h3>{html.escape(title)}</h3><table class="study"><tr>{head}</tr>{cells}</table>'
+            )
+            md += [
+                f'### {title}',
+                '',
+                '| ' + ' | '.join(header[i] for i in show) + ' |',
+                '|' + '---|' * len(show),
+            ]
+            md += [
+                '| ' + ' | '.join(_fmt(r[i]).replace('|', '/') for i in show) + ' |' for r in rows
+            ]
             md.append('')
-        parts.append('<p class="files">CSV: study_comparison.csv, JSON: study_comparison.json'
-                     '</p></section>')
+        parts.append(
+            '<p class="files">CSV: study_comparison.csv, JSON: study_comparison.json</p></section>'
+        )
         md += ['CSV: `study_comparison.csv`, JSON: `study_comparison.json`', '']
         return '\n'.join(parts), md
 
@@ -313,8 +376,12 @@ class StudyComparison:
 
 
 def _number(path: Path, key: str, value: object, low: float = -math.inf) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-            or value < low:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or value < low
+    ):
         bound = '' if low == -math.inf else f' >= {low:g}'
         raise StudyFileError(str(path), f'{key} = {value!r}: must be a finite number{bound}')
     return float(value)
@@ -327,8 +394,10 @@ def _matrix(path: Path, key: str, value: object, rows: int, cols: int, what: str
     out = np.empty((rows, cols))
     for i, row in enumerate(value):
         if not isinstance(row, list) or len(row) != cols:
-            raise StudyFileError(str(path), f'{key}[{i}]: must be a list of {cols} numbers '
-                                 f'(one per delay), got {row!r}')
+            raise StudyFileError(
+                str(path),
+                f'{key}[{i}]: must be a list of {cols} numbers (one per delay), got {row!r}',
+            )
         for j, x in enumerate(row):
             out[i, j] = _number(path, f'{key}[{i}][{j}]', x, 0.0)
     return out
@@ -337,8 +406,9 @@ def _matrix(path: Path, key: str, value: object, rows: int, cols: int, what: str
 def _signals(path: Path, key: str, value: object) -> dict[str, object]:
     if not isinstance(value, dict) or set(value) != set(SIGNALS):
         got = sorted(value) if isinstance(value, dict) else value
-        raise StudyFileError(str(path), f'{key}: must map each of {", ".join(SIGNALS)} to its '
-                             f'table, got {got!r}')
+        raise StudyFileError(
+            str(path), f'{key}: must map each of {", ".join(SIGNALS)} to its table, got {got!r}'
+        )
     return {s: value[s] for s in SIGNALS}
 
 
@@ -393,40 +463,58 @@ def load_study(path: str | Path) -> StudyTables:
             raise StudyFileError(str(path), f'{key} = {value!r}: must be increasing numbers > 0')
         axes[key] = tuple(nums)
     delays, lambdas = axes['delays_ms'], axes['lambdas_per_s']
-    p_n = {s: _matrix(path, f'p_n.{s}', m, len(lambdas), len(delays), 'one per lambda')
-           for s, m in _signals(path, 'p_n', data['p_n']).items()}
+    p_n = {
+        s: _matrix(path, f'p_n.{s}', m, len(lambdas), len(delays), 'one per lambda')
+        for s, m in _signals(path, 'p_n', data['p_n']).items()
+    }
     lam_t = _number(path, 'transparency_lambda_per_s', data['transparency_lambda_per_s'], 0.0)
     transparency: dict[str, dict[str, tuple[float, float, float]]] = {}
     for signal, pairs in _signals(path, 'transparency', data['transparency']).items():
         key = f'transparency.{signal}'
         if not isinstance(pairs, dict) or not pairs:
-            raise StudyFileError(str(path), f'{key}: must map pairs "A-B" to [mean difference, '
-                                 'standard error, p]')
+            raise StudyFileError(
+                str(path), f'{key}: must map pairs "A-B" to [mean difference, standard error, p]'
+            )
         transparency[signal] = {}
         for pair, cells in pairs.items():
             names = str(pair).split('-')
             parsed = [_parse_group(g) for g in names]
-            bad = [g for g, x in zip(names, parsed, strict=True)
-                   if x is None or x[0] not in (0.0, *delays)]
+            bad = [
+                g
+                for g, x in zip(names, parsed, strict=True)
+                if x is None or x[0] not in (0.0, *delays)
+            ]
             if len(names) != 2 or bad or names[0] == names[1]:
-                raise StudyFileError(str(path), f'{key}.{pair}: must name two different groups '
-                                     '"0ms", "Nms" or "Nms_obs" with N in delays_ms')
+                raise StudyFileError(
+                    str(path),
+                    f'{key}.{pair}: must name two different groups '
+                    '"0ms", "Nms" or "Nms_obs" with N in delays_ms',
+                )
             if not isinstance(cells, list) or len(cells) != len(_PAIR_COLUMNS):
-                raise StudyFileError(str(path), f'{key}.{pair}: must be [mean difference, '
-                                     f'standard error, p], got {cells!r}')
+                raise StudyFileError(
+                    str(path),
+                    f'{key}.{pair}: must be [mean difference, standard error, p], got {cells!r}',
+                )
             diff = _number(path, f'{key}.{pair}[0]', cells[0])
             se = _number(path, f'{key}.{pair}[1]', cells[1], 0.0)
             p = _number(path, f'{key}.{pair}[2]', cells[2], 0.0)
             if p > 1:
-                raise StudyFileError(str(path), f'{key}.{pair}[2] = {p!r}: must be a p value in '
-                                     '[0, 1]')
+                raise StudyFileError(
+                    str(path), f'{key}.{pair}[2] = {p!r}: must be a p value in [0, 1]'
+                )
             transparency[signal][str(pair)] = (diff, se, p)
     unit = data['hydrogen_published_unit']
     if unit not in _HYDROGEN_G_PER_UNIT:
-        raise StudyFileError(str(path), f'hydrogen_published_unit = {unit!r}: must be one of '
-                             f'{", ".join(_HYDROGEN_G_PER_UNIT)}')
-    energy = {key: _matrix(path, key, data[key], 1 + len(lambdas), len(delays),
-                           'no observer, then one per lambda') for key in ENERGY_QUANTITIES}
+        raise StudyFileError(
+            str(path),
+            f'hydrogen_published_unit = {unit!r}: must be one of {", ".join(_HYDROGEN_G_PER_UNIT)}',
+        )
+    energy = {
+        key: _matrix(
+            path, key, data[key], 1 + len(lambdas), len(delays), 'no observer, then one per lambda'
+        )
+        for key in ENERGY_QUANTITIES
+    }
     return StudyTables(path, delays, lambdas, p_n, lam_t, transparency, unit, energy)
 
 
@@ -492,10 +580,12 @@ class _Ours:
         delay = delay_ms / 1000.0
         for run in self.runset.runs:
             spec = run.spec
-            if (math.isclose(spec.delay_s[0], delay, abs_tol=1e-9)
-                    and math.isclose(spec.delay_s[1], delay, abs_tol=1e-9)
-                    and spec.compensator == compensator
-                    and (lam is None or (spec.lam is not None and math.isclose(spec.lam, lam)))):
+            if (
+                math.isclose(spec.delay_s[0], delay, abs_tol=1e-9)
+                and math.isclose(spec.delay_s[1], delay, abs_tol=1e-9)
+                and spec.compensator == compensator
+                and (lam is None or (spec.lam is not None and math.isclose(spec.lam, lam)))
+            ):
                 return run
         return None
 
@@ -513,13 +603,16 @@ class _Ours:
         ref = self.energy[self.runset.reference.spec.run_id]
         parts = []
         if 'oscillating' in check.flags:
-            parts.append(f'oscillates at {check.oscillation_hz:.2f} Hz (RMS '
-                         f'{check.oscillation_fraction:.2f} × the reference battery power RMS)')
+            parts.append(
+                f'oscillates at {check.oscillation_hz:.2f} Hz (RMS '
+                f'{check.oscillation_fraction:.2f} × the reference battery power RMS)'
+            )
         if 'energy' in check.flags:
             parts.append(f'source energy {100 * check.source_energy_rel:+.0f} %')
         if 'SOC' in check.flags:
-            parts.append(f'final SOC {self.energy[run_id].final_soc:.2f} against '
-                         f'{ref.final_soc:.2f} at 0 ms')
+            parts.append(
+                f'final SOC {self.energy[run_id].final_soc:.2f} against {ref.final_soc:.2f} at 0 ms'
+            )
         if 'p_n large' in check.flags:
             parts.append(f'p_n {check.max_p_n:.2f} on {check.max_p_n_signal}')
         return f'our run {run_id} ' + ', '.join(parts)
@@ -529,9 +622,20 @@ def _rel(diff: float, study: float) -> float:
     return diff / abs(study) if study != 0 else float('nan')
 
 
-def _cell(table: str, quantity: str, row: str, column: str, unit: str, ours: float,
-          study: float, agree: bool | None, reason: str, why: str, runs: str,
-          span_ok: bool) -> StudyCell:
+def _cell(
+    table: str,
+    quantity: str,
+    row: str,
+    column: str,
+    unit: str,
+    ours: float,
+    study: float,
+    agree: bool | None,
+    reason: str,
+    why: str,
+    runs: str,
+    span_ok: bool,
+) -> StudyCell:
     if math.isnan(ours):
         verdict = NO_RUN
     elif not span_ok:
@@ -541,8 +645,21 @@ def _cell(table: str, quantity: str, row: str, column: str, unit: str, ours: flo
     if verdict == AGREES:
         reason = ''
     diff = ours - study
-    return StudyCell(table, quantity, row, column, unit, ours, study, diff, _rel(diff, study),
-                     verdict, reason, why, runs)
+    return StudyCell(
+        table,
+        quantity,
+        row,
+        column,
+        unit,
+        ours,
+        study,
+        diff,
+        _rel(diff, study),
+        verdict,
+        reason,
+        why,
+        runs,
+    )
 
 
 def _p_n_cells(study: StudyTables, ours: _Ours, span_ok: bool) -> list[StudyCell]:
@@ -556,8 +673,22 @@ def _p_n_cells(study: StudyTables, ours: _Ours, span_ok: bool) -> list[StudyCell
                 row, column = f'sliding λ={lam:g}', f'{delay:g} ms'
                 if run is None:
                     why = f'no sliding run with λ = {lam:g} at {delay:g} ms in this directory'
-                    cells.append(_cell(table, f'p_n {signal}', row, column, '-', float('nan'),
-                                       value, None, '', why, '', span_ok))
+                    cells.append(
+                        _cell(
+                            table,
+                            f'p_n {signal}',
+                            row,
+                            column,
+                            '-',
+                            float('nan'),
+                            value,
+                            None,
+                            '',
+                            why,
+                            '',
+                            span_ok,
+                        )
+                    )
                     continue
                 rid = run.spec.run_id
                 mine = ours.p_n.get((rid, signal), float('nan'))
@@ -565,25 +696,51 @@ def _p_n_cells(study: StudyTables, ours: _Ours, span_ok: bool) -> list[StudyCell
                 reason, why = _p_n_reason(study, ours, signal, rid, mine, value, lam, j)
                 if agree and span_ok:
                     why = f'within ±{P_N_AGREE_ABS:g}; {why}'
-                cells.append(_cell(table, f'p_n {signal}', row, column, '-', mine, value, agree,
-                                   reason, why, rid, span_ok))
+                cells.append(
+                    _cell(
+                        table,
+                        f'p_n {signal}',
+                        row,
+                        column,
+                        '-',
+                        mine,
+                        value,
+                        agree,
+                        reason,
+                        why,
+                        rid,
+                        span_ok,
+                    )
+                )
     return cells
 
 
-def _p_n_reason(study: StudyTables, ours: _Ours, signal: str, rid: str, mine: float,
-                value: float, lam: float, j: int) -> tuple[str, str]:
+def _p_n_reason(
+    study: StudyTables,
+    ours: _Ours,
+    signal: str,
+    rid: str,
+    mine: float,
+    value: float,
+    lam: float,
+    j: int,
+) -> tuple[str, str]:
     """Category and evidence of one p_n cell (rules in the order they are tried)."""
     delay = study.delays_ms[j]
     parts = []
     flag = ours.flagged(rid)
     oscillates = 'oscillates' in flag
     if oscillates:
-        parts.append(f'{flag}, although λ·t_d = {lam * delay / 1000:.2f} lies in the observer '
-                     "error system's stable range (below π/2): the loop around the observer is "
-                     'unstable, not the observer alone')
+        parts.append(
+            f'{flag}, although λ·t_d = {lam * delay / 1000:.2f} lies in the observer '
+            "error system's stable range (below π/2): the loop around the observer is "
+            'unstable, not the observer alone'
+        )
     elif mine > 1 >= value:
-        parts.append("our observer makes this signal worse than no compensation (p_n > 1), the "
-                     "study's does not")
+        parts.append(
+            'our observer makes this signal worse than no compensation (p_n > 1), the '
+            "study's does not"
+        )
     elif mine < value:
         parts.append("our observer brings the signal closer to the reference than the study's")
     else:
@@ -593,21 +750,29 @@ def _p_n_reason(study: StudyTables, ours: _Ours, signal: str, rid: str, mine: fl
     fid = ours.fidelity.get(rid)
     fid0 = ours.fidelity.get(plain.spec.run_id) if plain is not None else None
     if fid is not None and fid0 is not None:
-        parts.append(f'reference-free coupling error of {coupling} (normalised RMS): '
-                     f'{fid.nrms[coupling]:.3f} with the observer, {fid0.nrms[coupling]:.3f} '
-                     'without')
+        parts.append(
+            f'reference-free coupling error of {coupling} (normalised RMS): '
+            f'{fid.nrms[coupling]:.3f} with the observer, {fid0.nrms[coupling]:.3f} '
+            'without'
+        )
     column = study.p_n[signal][:, j]
     constant = len(column) > 1 and np.ptp(column) == 0
     if constant:
-        mine_col = [ours.p_n.get((r.spec.run_id, signal), float('nan'))
-                    for r in (ours.run(delay, 'sliding', x) for x in study.lambdas)
-                    if r is not None]
-        parts.append(f"the study's p_n is {value:.2f} for every λ at {delay:g} ms, although the "
-                     f'gain shapes the estimate; ours spans {min(mine_col):.2f} to '
-                     f'{max(mine_col):.2f}')
+        mine_col = [
+            ours.p_n.get((r.spec.run_id, signal), float('nan'))
+            for r in (ours.run(delay, 'sliding', x) for x in study.lambdas)
+            if r is not None
+        ]
+        parts.append(
+            f"the study's p_n is {value:.2f} for every λ at {delay:g} ms, although the "
+            f'gain shapes the estimate; ours spans {min(mine_col):.2f} to '
+            f'{max(mine_col):.2f}'
+        )
     elif abs(value - 1.0) <= 0.01:
-        parts.append(f"the study's {value:.2f} says its observer left the signal as it was "
-                     'without compensation')
+        parts.append(
+            f"the study's {value:.2f} says its observer left the signal as it was "
+            'without compensation'
+        )
     if oscillates:
         reason = 'our closed loop oscillates'
     elif constant:
@@ -655,11 +820,19 @@ def _pair_stats(study: StudyTables, ours: _Ours) -> dict[str, _PairStats]:
             res = transparency_test(samples, names, signal, 'study', ours.runset.period_s, thin)
             for p in res.pairs:
                 prev = dunn.get((p.group_a, p.group_b), (float('nan'), float('nan')))
-                dunn[(p.group_a, p.group_b)] = (prev[0], p.p_adjusted) if thin else \
-                    (p.p_adjusted, prev[1])
-        out[signal] = _PairStats(names, ids, dict(zip(names, means.tolist(), strict=True)),
-                                 dict(zip(names, sizes.tolist(), strict=True)), mse,
-                                 float(sizes.sum() - len(names)), len(names), dunn)
+                dunn[(p.group_a, p.group_b)] = (
+                    (prev[0], p.p_adjusted) if thin else (p.p_adjusted, prev[1])
+                )
+        out[signal] = _PairStats(
+            names,
+            ids,
+            dict(zip(names, means.tolist(), strict=True)),
+            dict(zip(names, sizes.tolist(), strict=True)),
+            mse,
+            float(sizes.sum() - len(names)),
+            len(names),
+            dunn,
+        )
     return out
 
 
@@ -689,18 +862,39 @@ def _transparency_cells(study: StudyTables, ours: _Ours, span_ok: bool) -> list[
             missing = [g for g in pair.split('-') if st is None or g not in st.means]
             if missing:
                 why = f'no run for group {missing[0]} in this directory'
-                cells += [_cell(table, label.format(col), pair, col,
-                                '-' if col == 'p' else SIGNALS[signal][2], float('nan'), value,
-                                None, '', why, '', span_ok)
-                          for col, value in zip(_PAIR_COLUMNS, published, strict=True)]
+                cells += [
+                    _cell(
+                        table,
+                        label.format(col),
+                        pair,
+                        col,
+                        '-' if col == 'p' else SIGNALS[signal][2],
+                        float('nan'),
+                        value,
+                        None,
+                        '',
+                        why,
+                        '',
+                        span_ok,
+                    )
+                    for col, value in zip(_PAIR_COLUMNS, published, strict=True)
+                ]
                 continue
-            cells += _pair_cells(study, ours, st, signal, pair, n_study, span_ok,
-                                 table, label)
+            cells += _pair_cells(study, ours, st, signal, pair, n_study, span_ok, table, label)
     return cells
 
 
-def _pair_cells(study: StudyTables, ours: _Ours, st: _PairStats, signal: str, pair: str,
-                n_study: float, span_ok: bool, table: str, label: str) -> list[StudyCell]:
+def _pair_cells(
+    study: StudyTables,
+    ours: _Ours,
+    st: _PairStats,
+    signal: str,
+    pair: str,
+    n_study: float,
+    span_ok: bool,
+    table: str,
+    label: str,
+) -> list[StudyCell]:
     """The three cells of one pair: mean difference, standard error, p (module notes)."""
     s_diff, s_se, s_p = study.transparency[signal][pair]
     unit = SIGNALS[signal][2]
@@ -712,9 +906,23 @@ def _pair_cells(study: StudyTables, ours: _Ours, st: _PairStats, signal: str, pa
     flags = [f for f in (ours.flagged(st.runs[g]) for g in (a, b)) if f]
     if not se > 0:
         why = f'our {signal} has no spread in {runs} (e.g. a car at rest): no test to compare'
-        return [_cell(table, label.format(col), pair, col, '-' if col == 'p' else unit,
-                      float('nan'), value, None, '', why, runs, span_ok)
-                for col, value in zip(_PAIR_COLUMNS, (s_diff, s_se, s_p), strict=True)]
+        return [
+            _cell(
+                table,
+                label.format(col),
+                pair,
+                col,
+                '-' if col == 'p' else unit,
+                float('nan'),
+                value,
+                None,
+                '',
+                why,
+                runs,
+                span_ok,
+            )
+            for col, value in zip(_PAIR_COLUMNS, (s_diff, s_se, s_p), strict=True)
+        ]
     cells = []
 
     # mean difference
@@ -722,9 +930,11 @@ def _pair_cells(study: StudyTables, ours: _Ours, st: _PairStats, signal: str, pa
     parts = [f'our group means {st.means[a]:.4g} ({a}) and {st.means[b]:.4g} ({b}) {unit}']
     reason = 'model difference'
     if unit == 'W':
-        parts.append(f'a mean power difference is an energy difference over the cycle: ours × '
-                     f"{span:.0f} s = {diff * span / 1000:.4g} kJ, the study's × "
-                     f'{STUDY_CYCLE_S:g} s = {s_diff * STUDY_CYCLE_S / 1000:.4g} kJ')
+        parts.append(
+            f'a mean power difference is an energy difference over the cycle: ours × '
+            f"{span:.0f} s = {diff * span / 1000:.4g} kJ, the study's × "
+            f'{STUDY_CYCLE_S:g} s = {s_diff * STUDY_CYCLE_S / 1000:.4g} kJ'
+        )
         check = _study_energy_check(study, signal, a, b, s_diff)
         if check is not None:
             parts.append(check[1])
@@ -737,57 +947,106 @@ def _pair_cells(study: StudyTables, ours: _Ours, st: _PairStats, signal: str, pa
     parts += flags
     if any('oscillates' in f for f in flags):
         reason = 'our closed loop oscillates'
-    why = (f'within {MEAN_DIFF_AGREE_SE:g} standard errors of the difference '
-           f'({MEAN_DIFF_AGREE_SE * math.hypot(se, s_se):.3g} {unit}); ' if agree and span_ok
-           else '') + '; '.join(parts) + '.'
-    cells.append(_cell(table, label.format('mean difference'), pair, 'mean difference', unit,
-                       diff, s_diff, agree, reason, why, runs, span_ok))
+    why = (
+        (
+            f'within {MEAN_DIFF_AGREE_SE:g} standard errors of the difference '
+            f'({MEAN_DIFF_AGREE_SE * math.hypot(se, s_se):.3g} {unit}); '
+            if agree and span_ok
+            else ''
+        )
+        + '; '.join(parts)
+        + '.'
+    )
+    cells.append(
+        _cell(
+            table,
+            label.format('mean difference'),
+            pair,
+            'mean difference',
+            unit,
+            diff,
+            s_diff,
+            agree,
+            reason,
+            why,
+            runs,
+            span_ok,
+        )
+    )
 
     # standard error
     agree = abs(se - s_se) <= SE_AGREE_REL * s_se
-    parts = [f'SE = s_p·sqrt(1/n_a + 1/n_b): ours s_p = {s_p_ours:.4g} {unit}, n = '
-             f'{st.sizes[a]} samples per group on our {ours.runset.period_s:g} s grid']
+    parts = [
+        f'SE = s_p·sqrt(1/n_a + 1/n_b): ours s_p = {s_p_ours:.4g} {unit}, n = '
+        f'{st.sizes[a]} samples per group on our {ours.runset.period_s:g} s grid'
+    ]
     reason = 'model difference'
     if math.isfinite(n_study):
         if signal == 'vehicle_speed':
             reason = 'sampling step'
-            parts.append(f"the drive cycle fixes the speed's spread, so the study's SE means "
-                         f'n ≈ {n_study:.0f} samples per group, a step of '
-                         f'{STUDY_CYCLE_S / n_study:.3g} s over {STUDY_CYCLE_S:g} s')
+            parts.append(
+                f"the drive cycle fixes the speed's spread, so the study's SE means "
+                f'n ≈ {n_study:.0f} samples per group, a step of '
+                f'{STUDY_CYCLE_S / n_study:.3g} s over {STUDY_CYCLE_S:g} s'
+            )
         else:
             s_study = s_se * math.sqrt(n_study / 2.0)
             reason = 'sampling step and signal spread'
-            parts.append(f"at the study's n ≈ {n_study:.0f} (from its speed SE) its SE means "
-                         f's_p = {s_study:.4g} {unit}, ours is {s_p_ours:.4g} {unit} '
-                         f'({100 * (s_p_ours / s_study - 1):+.0f} %): the signal spreads '
-                         'differently in the two models')
-    why = (f'within {100 * SE_AGREE_REL:g} %; ' if agree and span_ok else '') + \
-        '; '.join(parts) + '.'
-    cells.append(_cell(table, label.format('standard error'), pair, 'standard error', unit, se,
-                       s_se, agree, reason, why, runs, span_ok))
+            parts.append(
+                f"at the study's n ≈ {n_study:.0f} (from its speed SE) its SE means "
+                f's_p = {s_study:.4g} {unit}, ours is {s_p_ours:.4g} {unit} '
+                f'({100 * (s_p_ours / s_study - 1):+.0f} %): the signal spreads '
+                'differently in the two models'
+            )
+    why = (
+        (f'within {100 * SE_AGREE_REL:g} %; ' if agree and span_ok else '') + '; '.join(parts) + '.'
+    )
+    cells.append(
+        _cell(
+            table,
+            label.format('standard error'),
+            pair,
+            'standard error',
+            unit,
+            se,
+            s_se,
+            agree,
+            reason,
+            why,
+            runs,
+            span_ok,
+        )
+    )
 
     # p
     p = tukey_p(diff, se, st.k, st.df)
     agree = (p < ALPHA) == (s_p < ALPHA)
     k_study = len(study.groups)
     ratio = abs(s_diff) / s_se if s_se else math.inf
-    parts = [f"Tukey's HSD on the study's own mean difference and SE (k = {k_study}) gives "
-             f'p = {tukey_p(s_diff, s_se, k_study, math.inf):.4f}, the published {s_p:.3f}',
-             f"|difference|/SE: ours {abs(diff) / se:.2f}, the study's {ratio:.2f}"]
+    parts = [
+        f"Tukey's HSD on the study's own mean difference and SE (k = {k_study}) gives "
+        f'p = {tukey_p(s_diff, s_se, k_study, math.inf):.4f}, the published {s_p:.3f}',
+        f"|difference|/SE: ours {abs(diff) / se:.2f}, the study's {ratio:.2f}",
+    ]
     reason = 'model difference'
     if math.isfinite(n_study):
         p_at_n = tukey_p(diff, se * math.sqrt(st.sizes[a] / n_study), st.k, math.inf)
-        parts.append(f"our difference and spread at the study's n ≈ {n_study:.0f} would give "
-                     f'p = {p_at_n:.3g}')
+        parts.append(
+            f"our difference and spread at the study's n ≈ {n_study:.0f} would give "
+            f'p = {p_at_n:.3g}'
+        )
         if (p_at_n < ALPHA) == (s_p < ALPHA):
             reason = 'sample count'
     d_all, d_thin = st.dunn.get((a, b), (float('nan'), float('nan')))
-    parts.append(f'Dunn (Bonferroni, ranks): p = {_fmt(d_all, 3)} on all samples, '
-                 f'{_fmt(d_thin, 3)} on one sample per decorrelation time')
+    parts.append(
+        f'Dunn (Bonferroni, ranks): p = {_fmt(d_all, 3)} on all samples, '
+        f'{_fmt(d_thin, 3)} on one sample per decorrelation time'
+    )
     side = 'below' if p < ALPHA else 'at or above'
     why = (f'both {side} {ALPHA:g}; ' if agree and span_ok else '') + '; '.join(parts) + '.'
-    cells.append(_cell(table, label.format('p'), pair, 'p', '-', p, s_p, agree, reason, why,
-                       runs, span_ok))
+    cells.append(
+        _cell(table, label.format('p'), pair, 'p', '-', p, s_p, agree, reason, why, runs, span_ok)
+    )
     return cells
 
 
@@ -798,15 +1057,17 @@ def _repeated_in_study(study: StudyTables, signal: str, pair: str, column: int) 
         if other == signal or pair not in study.transparency[other] or value == 0:
             continue
         if study.transparency[other][pair][column] == value:
-            return (f"the study's value repeats Table {9 + t}'s ({other}) to every printed digit")
+            return f"the study's value repeats Table {9 + t}'s ({other}) to every printed digit"
     return ''
 
 
-def _study_energy_check(study: StudyTables, signal: str, a: str, b: str,
-                        s_diff: float) -> tuple[bool, str] | None:
+def _study_energy_check(
+    study: StudyTables, signal: str, a: str, b: str, s_diff: float
+) -> tuple[bool, str] | None:
     """Compare the study's mean power difference x cycle with its own energy tables."""
     key = {'fuel_cell_power': 'fuel_cell_energy_kj', 'battery_power': 'battery_energy_kj'}.get(
-        signal)
+        signal
+    )
     cells = []
     for g in (a, b):
         delay, observed = _parse_group(g) or (math.nan, False)
@@ -821,24 +1082,28 @@ def _study_energy_check(study: StudyTables, signal: str, a: str, b: str,
     from_means = s_diff * STUDY_CYCLE_S / 1000.0
     off = abs(from_means - table_diff) > max(0.05 * abs(table_diff), 5.0)
     name = 'Table 14' if key == 'fuel_cell_energy_kj' else 'Table 15'
-    return off, (f"the study's own {name} gives {table_diff:.4g} kJ for this pair"
-                 + (' (inconsistent)' if off else ' (consistent)'))
+    return off, (
+        f"the study's own {name} gives {table_diff:.4g} kJ for this pair"
+        + (' (inconsistent)' if off else ' (consistent)')
+    )
 
 
 def _energy_cells(study: StudyTables, ours: _Ours, span_ok: bool) -> list[StudyCell]:
     cells = []
     ref = ours.energy[ours.runset.reference.spec.run_id]
     g_per_unit = _HYDROGEN_G_PER_UNIT[study.hydrogen_unit]
-    rows = [('no observer', 'none', None)] + [(f'sliding λ={lam:g}', 'sliding', lam)
-                                               for lam in study.lambdas]
+    rows = [('no observer', 'none', None)] + [
+        (f'sliding λ={lam:g}', 'sliding', lam) for lam in study.lambdas
+    ]
     base_delay = study.delays_ms[0]
     for t, (key, (quantity, field)) in enumerate(ENERGY_QUANTITIES.items()):
         table = f'Table {13 + t}'
         unit = study.hydrogen_unit if key == 'hydrogen' else 'kJ'
         scale = 1.0 / g_per_unit if key == 'hydrogen' else 1.0
         base_run = ours.run(base_delay, 'none')
-        base_ours = getattr(ours.energy[base_run.spec.run_id], field) * scale if base_run \
-            else float('nan')
+        base_ours = (
+            getattr(ours.energy[base_run.spec.run_id], field) * scale if base_run else float('nan')
+        )
         base_study = float(study.energy[key][0, 0])
         for i, (row, comp, lam) in enumerate(rows):
             for j, delay in enumerate(study.delays_ms):
@@ -846,9 +1111,22 @@ def _energy_cells(study: StudyTables, ours: _Ours, span_ok: bool) -> list[StudyC
                 run = ours.run(delay, comp, lam)
                 column = f'{delay:g} ms'
                 if run is None:
-                    cells.append(_cell(table, quantity, row, column, unit, float('nan'), value,
-                                       None, '', f'no {row} run at {delay:g} ms in this '
-                                       'directory', '', span_ok))
+                    cells.append(
+                        _cell(
+                            table,
+                            quantity,
+                            row,
+                            column,
+                            unit,
+                            float('nan'),
+                            value,
+                            None,
+                            '',
+                            f'no {row} run at {delay:g} ms in this directory',
+                            '',
+                            span_ok,
+                        )
+                    )
                     continue
                 rid = run.spec.run_id
                 row_e = ours.energy[rid]
@@ -859,11 +1137,14 @@ def _energy_cells(study: StudyTables, ours: _Ours, span_ok: bool) -> list[StudyC
                 flag = ours.flagged(rid)
                 if flag and ('oscillates' in flag or 'SOC' in flag):
                     parts.append(flag)
-                    reason = 'our closed loop oscillates' if 'oscillates' in flag else \
-                        'our run far off'
-                parts.append(f'change from {base_delay:g} ms without observer: ours '
-                             f"{_change_percent(mine, base_ours):+.2f} %, the study's "
-                             f'{_change_percent(value, base_study):+.2f} %')
+                    reason = (
+                        'our closed loop oscillates' if 'oscillates' in flag else 'our run far off'
+                    )
+                parts.append(
+                    f'change from {base_delay:g} ms without observer: ours '
+                    f"{_change_percent(mine, base_ours):+.2f} %, the study's "
+                    f'{_change_percent(value, base_study):+.2f} %'
+                )
                 if key == 'hydrogen':
                     parts.append(_hydrogen_reading(study, row_e, i, j, g_per_unit))
                     if reason == 'model difference':
@@ -872,25 +1153,47 @@ def _energy_cells(study: StudyTables, ours: _Ours, span_ok: bool) -> list[StudyC
                     s_fc = float(study.energy['fuel_cell_energy_kj'][i, j])
                     s_bat = float(study.energy['battery_energy_kj'][i, j])
                     share = _change_percent(row_e.battery_energy_kj, row_e.source_energy_kj) + 100
-                    parts.append(f'our sources deliver {row_e.source_energy_kj:.0f} kJ (at 0 ms '
-                                 f'{ref.source_energy_kj:.0f} kJ), {share:.0f} % of it from the '
-                                 f"battery; the study's {s_fc + s_bat:.0f} kJ, "
-                                 f'{100 * s_bat / (s_fc + s_bat):.0f} %: the vehicles demand '
-                                 'different energies and the models split it differently')
+                    parts.append(
+                        f'our sources deliver {row_e.source_energy_kj:.0f} kJ (at 0 ms '
+                        f'{ref.source_energy_kj:.0f} kJ), {share:.0f} % of it from the '
+                        f"battery; the study's {s_fc + s_bat:.0f} kJ, "
+                        f'{100 * s_bat / (s_fc + s_bat):.0f} %: the vehicles demand '
+                        'different energies and the models split it differently'
+                    )
                 study_row = study.energy[key][i]
                 if np.ptp(study_row) == 0 and len(study_row) > 1:
                     parts.append(f"the study's row is {value:g} at every delay")
-                why = (f'within {100 * ENERGY_AGREE_REL:g} %; ' if agree and span_ok else '') + \
-                    '; '.join(parts) + '.'
-                cells.append(_cell(table, quantity, row, column, unit, mine, value, agree,
-                                   reason, why, rid, span_ok))
+                why = (
+                    (f'within {100 * ENERGY_AGREE_REL:g} %; ' if agree and span_ok else '')
+                    + '; '.join(parts)
+                    + '.'
+                )
+                cells.append(
+                    _cell(
+                        table,
+                        quantity,
+                        row,
+                        column,
+                        unit,
+                        mine,
+                        value,
+                        agree,
+                        reason,
+                        why,
+                        rid,
+                        span_ok,
+                    )
+                )
     return cells
 
 
 def _efficiency(fuel_cell_kj: float, hydrogen_g: float) -> float:
     """Mean stack efficiency [-] of a fuel cell energy [kJ] from a hydrogen mass [g] (LHV)."""
-    return fuel_cell_kj * 1e3 / (hydrogen_g * 1e-3 * H2_LHV_J_PER_KG) if hydrogen_g > 0 \
+    return (
+        fuel_cell_kj * 1e3 / (hydrogen_g * 1e-3 * H2_LHV_J_PER_KG)
+        if hydrogen_g > 0
         else float('nan')
+    )
 
 
 def _hydrogen_note(study: StudyTables) -> str:
@@ -899,34 +1202,48 @@ def _hydrogen_note(study: StudyTables) -> str:
     fc = float(study.energy['fuel_cell_energy_kj'][0, 0])
     eta = {u: _efficiency(fc, amount * g) for u, g in _HYDROGEN_G_PER_UNIT.items()}
     others = ' or '.join(f'{100 * e:.3g} % in {u}' for u, e in eta.items() if u != 'gal')
-    return (f'Table 13 prints hydrogen in "{study.hydrogen_unit}". Read as US gallons of '
-            f'hydrogen at 35 MPa and 15 °C ({H2_DENSITY_35MPA_KG_PER_M3:g} kg/m³, 1 gal = '
-            f"{_HYDROGEN_G_PER_UNIT['gal']:.1f} g), the study's {amount:g} gal with its "
-            f'{fc:g} kJ of fuel cell energy at {study.delays_ms[0]:g} ms mean a stack '
-            f"efficiency of {100 * eta['gal']:.0f} % (LHV), a usual figure for a PEM stack, "
-            f'where the same numbers would mean {others}. Our hydrogen is converted to that '
-            'unit.')
+    return (
+        f'Table 13 prints hydrogen in "{study.hydrogen_unit}". Read as US gallons of '
+        f'hydrogen at 35 MPa and 15 °C ({H2_DENSITY_35MPA_KG_PER_M3:g} kg/m³, 1 gal = '
+        f"{_HYDROGEN_G_PER_UNIT['gal']:.1f} g), the study's {amount:g} gal with its "
+        f'{fc:g} kJ of fuel cell energy at {study.delays_ms[0]:g} ms mean a stack '
+        f'efficiency of {100 * eta["gal"]:.0f} % (LHV), a usual figure for a PEM stack, '
+        f'where the same numbers would mean {others}. Our hydrogen is converted to that '
+        'unit.'
+    )
 
 
-def _hydrogen_reading(study: StudyTables, row_e: EnergyRow, i: int, j: int,
-                      g_per_unit: float) -> str:
+def _hydrogen_reading(
+    study: StudyTables, row_e: EnergyRow, i: int, j: int, g_per_unit: float
+) -> str:
     grams = float(study.energy['hydrogen'][i, j]) * g_per_unit
     eta_s = _efficiency(float(study.energy['fuel_cell_energy_kj'][i, j]), grams)
     eta_o = _efficiency(row_e.fuel_cell_energy_kj, row_e.hydrogen_g)
     if study.hydrogen_unit == 'gal':
-        head = (f'the study prints "gal"; read as US gallons of H2 at 35 MPa and 15 °C '
-                f'({H2_DENSITY_35MPA_KG_PER_M3:g} kg/m³), {study.energy["hydrogen"][i, j]:g} gal '
-                f'= {grams:.1f} g')
+        head = (
+            f'the study prints "gal"; read as US gallons of H2 at 35 MPa and 15 °C '
+            f'({H2_DENSITY_35MPA_KG_PER_M3:g} kg/m³), {study.energy["hydrogen"][i, j]:g} gal '
+            f'= {grams:.1f} g'
+        )
     else:
-        head = (f"the study's {study.energy['hydrogen'][i, j]:g} {study.hydrogen_unit} = "
-                f'{grams:.1f} g')
-    return (f'{head}, which with its own fuel cell energy means a mean stack efficiency of '
-            f'{100 * eta_s:.0f} % (LHV); ours {row_e.hydrogen_g:.1f} g, {100 * eta_o:.0f} %')
+        head = (
+            f"the study's {study.energy['hydrogen'][i, j]:g} {study.hydrogen_unit} = {grams:.1f} g"
+        )
+    return (
+        f'{head}, which with its own fuel cell energy means a mean stack efficiency of '
+        f'{100 * eta_s:.0f} % (LHV); ours {row_e.hydrogen_g:.1f} g, {100 * eta_o:.0f} %'
+    )
 
 
-def compare_study(study: StudyTables, runset: RunSet, indicators: Sequence[IndicatorRow],
-                  energy: Sequence[EnergyRow], findings: Findings,
-                  fidelity: Sequence[FidelityRow], source: str | None = None) -> StudyComparison:
+def compare_study(
+    study: StudyTables,
+    runset: RunSet,
+    indicators: Sequence[IndicatorRow],
+    energy: Sequence[EnergyRow],
+    findings: Findings,
+    fidelity: Sequence[FidelityRow],
+    source: str | None = None,
+) -> StudyComparison:
     """Every cell of the study's Tables 5-15 beside ours (module notes).
 
     Parameters
@@ -949,18 +1266,25 @@ def compare_study(study: StudyTables, runset: RunSet, indicators: Sequence[Indic
     StudyComparison
         One cell per cell of the study's tables, in table order.
     """
-    ours = _Ours(runset, {(r.run_id, r.signal): r.p_n for r in indicators},
-                 {e.run_id: e for e in energy}, {c.run_id: c for c in findings.checks},
-                 {f.run_id: f for f in fidelity})
+    ours = _Ours(
+        runset,
+        {(r.run_id, r.signal): r.p_n for r in indicators},
+        {e.run_id: e for e in energy},
+        {c.run_id: c for c in findings.checks},
+        {f.run_id: f for f in fidelity},
+    )
     span = runset.span_s[1] - runset.span_s[0]
     span_ok = abs(span - STUDY_CYCLE_S) <= max(1.0, 2 * runset.period_s)
-    cells = [*_p_n_cells(study, ours, span_ok), *_transparency_cells(study, ours, span_ok),
-             *_energy_cells(study, ours, span_ok)]
+    cells = [
+        *_p_n_cells(study, ours, span_ok),
+        *_transparency_cells(study, ours, span_ok),
+        *_energy_cells(study, ours, span_ok),
+    ]
     notes = [
         f"The study's published Tables 5-15, {study.n_cells} cells, beside ours; the study's "
         f'numbers are read from {source or study.path}. They are its results, not targets: '
         'nothing here is tuned toward them.',
-        f'Tables 9-12 use the study\'s group set {", ".join(study.groups)} with the observer at '
+        f"Tables 9-12 use the study's group set {', '.join(study.groups)} with the observer at "
         f"λ = {study.transparency_lambda:g} 1/s (the file's transparency_lambda_per_s); "
         "mean difference, standard error and p are computed as the study's numbers show it did: "
         "Tukey's HSD on the means (its own mean differences and standard errors reproduce its "
@@ -973,7 +1297,9 @@ def compare_study(study: StudyTables, runset: RunSet, indicators: Sequence[Indic
     if study.hydrogen_unit == 'gal':
         notes.append(_hydrogen_note(study))
     if not span_ok:
-        notes.append(f"Our runs cover {span:g} s, the study's tables the whole {STUDY_CYCLE_S:g} s "
-                     'cycle: the numbers stand side by side but are not comparable (verdict '
-                     f'"{OTHER_SPAN}").')
+        notes.append(
+            f"Our runs cover {span:g} s, the study's tables the whole {STUDY_CYCLE_S:g} s "
+            'cycle: the numbers stand side by side but are not comparable (verdict '
+            f'"{OTHER_SPAN}").'
+        )
     return StudyComparison(source or str(study.path), tuple(cells), tuple(notes))

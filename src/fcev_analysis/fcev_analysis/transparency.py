@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Transparency statistics: Kruskal-Wallis, Dunn with Bonferroni, effect sizes.
 
 Notes
@@ -142,10 +143,22 @@ def dunn(samples: Sequence[np.ndarray], names: Sequence[str]) -> list[DunnPair]:
             pair_ranks = stats.rankdata(np.concatenate([samples[i], samples[j]]))
             u_a = pair_ranks[: sizes[i]].sum() - sizes[i] * (sizes[i] + 1) / 2.0
             delta = 2.0 * u_a / (sizes[i] * sizes[j]) - 1.0
-            pairs.append(DunnPair(names[i], names[j], float(mean_ranks[i]), float(mean_ranks[j]), float(diff),
-                                  se, float(z), p, p_adj,
-                                  'same transparency' if p_adj > ALPHA else 'different',
-                                  float(abs(z) / np.sqrt(sizes[i] + sizes[j])), float(delta)))
+            pairs.append(
+                DunnPair(
+                    names[i],
+                    names[j],
+                    float(mean_ranks[i]),
+                    float(mean_ranks[j]),
+                    float(diff),
+                    se,
+                    float(z),
+                    p,
+                    p_adj,
+                    'same transparency' if p_adj > ALPHA else 'different',
+                    float(abs(z) / np.sqrt(sizes[i] + sizes[j])),
+                    float(delta),
+                )
+            )
     return pairs
 
 
@@ -178,8 +191,14 @@ def integral_time_scale(x: np.ndarray, step_s: float) -> float:
     return float(step_s * (np.sum(acf[:stop]) - 0.5))
 
 
-def transparency_test(samples: Sequence[np.ndarray], names: Sequence[str], signal: str, group_set: str,
-                      step_s: float, thin: bool = False) -> TransparencyResult:
+def transparency_test(
+    samples: Sequence[np.ndarray],
+    names: Sequence[str],
+    signal: str,
+    group_set: str,
+    step_s: float,
+    thin: bool = False,
+) -> TransparencyResult:
     """Kruskal-Wallis plus Dunn for one signal, optionally thinned to independent samples.
 
     Parameters
@@ -209,5 +228,15 @@ def transparency_test(samples: Sequence[np.ndarray], names: Sequence[str], signa
         step = max(1, int(np.ceil(2 * t_int / step_s)))
         samples = [np.asarray(s)[::step] for s in samples]
     h, p, eps2 = kruskal_wallis(samples)
-    return TransparencyResult(signal, group_set, 'thinned' if thin else 'all samples', tuple(names),
-                              tuple(len(s) for s in samples), step, h, p, eps2, tuple(dunn(samples, names)))
+    return TransparencyResult(
+        signal,
+        group_set,
+        'thinned' if thin else 'all samples',
+        tuple(names),
+        tuple(len(s) for s in samples),
+        step,
+        h,
+        p,
+        eps2,
+        tuple(dunn(samples, names)),
+    )

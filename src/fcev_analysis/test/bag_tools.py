@@ -1,9 +1,11 @@
+# SPDX-License-Identifier: Apache-2.0
 """Test helpers: results directories written by the offline engine and the lock-step graph,
 and copies of real bags with a topic dropped, a field changed or another storage.
 
 The analysis library does not import ``fcev_bringup``; its tests do, to read the bags the
 platform really writes.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -27,19 +29,32 @@ SEGMENT = {'name': 'wltc_class3b', 'start_s': 597.0, 'end_s': 637.0}
 RUN_IDS = ('d0_none', 'd250_none', 'd250_sliding_l1', 'd400_none', 'd400_sliding_l0.5')
 
 
-def experiment(cycle: Mapping[str, Any] = SEGMENT, *, delays: Sequence[float] = (0.0, 0.25, 0.4),
-               lambdas: Sequence[float] = (0.5, 1.0), recording_period_s: float = 0.1,
-               run_ids: Sequence[str] | None = RUN_IDS, name: str = 'analysis'):
+def experiment(
+    cycle: Mapping[str, Any] = SEGMENT,
+    *,
+    delays: Sequence[float] = (0.0, 0.25, 0.4),
+    lambdas: Sequence[float] = (0.5, 1.0),
+    recording_period_s: float = 0.1,
+    run_ids: Sequence[str] | None = RUN_IDS,
+    name: str = 'analysis',
+):
     """Experiment on a cycle segment: delays x {none, sliding(lambdas)}, constant link.
 
     ``run_ids`` keeps only those runs (in experiment order); ``None`` keeps all.
     """
-    exp = parse_experiment({
-        'name': name, 'cycle': dict(cycle), 'step_s': 0.01,
-        'recording_period_s': recording_period_s,
-        'link': {'model': 'constant', 'delay_s': list(delays)},
-        'compensation': [{'compensator': 'none'},
-                         {'compensator': 'sliding', 'lambda': list(lambdas)}]})
+    exp = parse_experiment(
+        {
+            'name': name,
+            'cycle': dict(cycle),
+            'step_s': 0.01,
+            'recording_period_s': recording_period_s,
+            'link': {'model': 'constant', 'delay_s': list(delays)},
+            'compensation': [
+                {'compensator': 'none'},
+                {'compensator': 'sliding', 'lambda': list(lambdas)},
+            ],
+        }
+    )
     if run_ids is None:
         return exp
     missing = set(run_ids) - {r.id for r in exp.runs}
@@ -53,8 +68,9 @@ def engine_results(out: Path, exp) -> Path:
     return out
 
 
-def graph_results(out: Path, exp, run_ids: Sequence[str], env: Mapping[str, str],
-                  offline: Path) -> Path:
+def graph_results(
+    out: Path, exp, run_ids: Sequence[str], env: Mapping[str, str], offline: Path
+) -> Path:
     """Run ``run_ids`` of ``exp`` through the lock-step ROS graph into ``out``.
 
     The manifest entries are those of the offline results ``offline`` of the same
@@ -63,8 +79,9 @@ def graph_results(out: Path, exp, run_ids: Sequence[str], env: Mapping[str, str]
     entries = {e['id']: e for e in json.loads((offline / 'manifest.json').read_text())['runs']}
     runs = []
     for run_id in run_ids:
-        result = run_graph(exp, exp.run(run_id), out / 'bags' / run_id, mode='lockstep',
-                           env=env, timeout_s=300)
+        result = run_graph(
+            exp, exp.run(run_id), out / 'bags' / run_id, mode='lockstep', env=env, timeout_s=300
+        )
         assert not result.interrupted, run_id
         entry = {k: v for k, v in entries[run_id].items() if k != 'summary'}
         runs.append(dict(entry, engine='graph', mode='lockstep', wall_time_s=result.wall_time_s))
@@ -79,9 +96,15 @@ def bag_file(bag: Path, suffix: str = '.mcap') -> Path:
     return files[0]
 
 
-def copy_bag(src: Path, dst: Path, *, drop: Sequence[str] = (),
-             edit: Mapping[str, Callable[[Any], Any]] | None = None, storage: str = 'mcap',
-             with_definitions: bool = True) -> Path:
+def copy_bag(
+    src: Path,
+    dst: Path,
+    *,
+    drop: Sequence[str] = (),
+    edit: Mapping[str, Callable[[Any], Any]] | None = None,
+    storage: str = 'mcap',
+    with_definitions: bool = True,
+) -> Path:
     """Copy a bag message by message, raw except for the edited topics.
 
     Parameters

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Results directories written by the offline engine and the lock-step graph, once per session.
 
 Every analysis test reads bags the platform really writes: the offline engine
@@ -14,8 +15,9 @@ from pathlib import Path
 
 import pytest
 
-_spec = importlib.util.spec_from_file_location('bag_tools',
-                                               Path(__file__).with_name('bag_tools.py'))
+_spec = importlib.util.spec_from_file_location(
+    'bag_tools', Path(__file__).with_name('bag_tools.py')
+)
 tools = sys.modules.setdefault('bag_tools', importlib.util.module_from_spec(_spec))
 _spec.loader.exec_module(tools)
 
@@ -39,8 +41,9 @@ def results(tmp_path_factory):
 @pytest.fixture(scope='session')
 def other_cycle(tmp_path_factory):
     """The reference run on another 40 s of the cycle (from 60 s)."""
-    exp = tools.experiment({'name': 'wltc_class3b', 'start_s': 60.0, 'end_s': 100.0},
-                           run_ids=['d0_none'])
+    exp = tools.experiment(
+        {'name': 'wltc_class3b', 'start_s': 60.0, 'end_s': 100.0}, run_ids=['d0_none']
+    )
     return tools.engine_results(tmp_path_factory.mktemp('res2') / 'results', exp)
 
 

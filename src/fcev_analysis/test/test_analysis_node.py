@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Analysis node over DDS: service, summary topic and exit codes of the real executable."""
 
 from __future__ import annotations
@@ -30,7 +31,9 @@ def _start(env, *params: str, params_file: Path | None = None) -> subprocess.Pop
         args += ['--params-file', str(params_file)]
     for p in params:
         args += ['-p', p]
-    return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
 
 
 def _wait(proc: subprocess.Popen, timeout_s: float) -> str:
@@ -51,8 +54,9 @@ def _csv(path: Path) -> list[dict[str, str]]:
 @pytest.fixture(scope='module')
 def small_results(bag_tools, tmp_path_factory):
     """Three engine runs (0 ms, 250 ms without and with the sliding observer), 40 s at 0.1 s."""
-    return bag_tools.engine_results(tmp_path_factory.mktemp('node') / 'results',
-                                    bag_tools.experiment(run_ids=RUNS))
+    return bag_tools.engine_results(
+        tmp_path_factory.mktemp('node') / 'results', bag_tools.experiment(run_ids=RUNS)
+    )
 
 
 class _Probe:
@@ -70,9 +74,8 @@ class _Probe:
         self.executor.add_node(self.node)
 
     def subscribe(self) -> list:
-        from fcev_msgs.msg import AnalysisSummary
-
         from fcev_analysis.analysis_node import SUMMARY_QOS, SUMMARY_TOPIC
+        from fcev_msgs.msg import AnalysisSummary
 
         got: list = []
         self.node.create_subscription(AnalysisSummary, SUMMARY_TOPIC, got.append, SUMMARY_QOS)
@@ -100,9 +103,8 @@ class _Probe:
 
 
 def test_service_and_summary(small_results, tmp_path, ros_env):
-    from fcev_msgs.srv import Analyze
-
     from fcev_analysis.analysis_node import SERVICE
+    from fcev_msgs.srv import Analyze
 
     proc = _start(ros_env, f'window_s:={WINDOW}')
     probe = _Probe(int(ros_env['ROS_DOMAIN_ID']))
@@ -127,11 +129,20 @@ def test_service_and_summary(small_results, tmp_path, ros_env):
         energy = _csv(report / 'energy.csv')
         assert [e.run_id for e in summary.energy] == [r['run_id'] for r in energy] == list(RUNS)
         for msg, row in zip(summary.energy, energy, strict=True):
-            for field, column in (('hydrogen', 'hydrogen_g'), ('fuel_cell_energy', 'fuel_cell_energy_kj'),
-                                  ('battery_energy', 'battery_energy_kj'), ('source_energy', 'source_energy_kj'),
-                                  ('final_soc', 'final_soc'), ('distance', 'distance_m')):
-                assert math.isclose(getattr(msg, field), float(row[column]), rel_tol=0, abs_tol=1e-9), (msg.run_id, field)
-            assert math.isclose(msg.source_energy, msg.fuel_cell_energy + msg.battery_energy, rel_tol=1e-12)
+            for field, column in (
+                ('hydrogen', 'hydrogen_g'),
+                ('fuel_cell_energy', 'fuel_cell_energy_kj'),
+                ('battery_energy', 'battery_energy_kj'),
+                ('source_energy', 'source_energy_kj'),
+                ('final_soc', 'final_soc'),
+                ('distance', 'distance_m'),
+            ):
+                assert math.isclose(
+                    getattr(msg, field), float(row[column]), rel_tol=0, abs_tol=1e-9
+                ), (msg.run_id, field)
+            assert math.isclose(
+                msg.source_energy, msg.fuel_cell_energy + msg.battery_energy, rel_tol=1e-12
+            )
             assert msg.hydrogen > 0 and 0 < msg.distance < 40.0 * 15.0  # 40 s below 15 m/s
         # Indicator rows equal the long-form indicator table: delayed runs x four signals.
         indicators = _csv(report / 'indicators.csv')
@@ -141,7 +152,12 @@ def test_service_and_summary(small_results, tmp_path, ros_env):
             assert math.isclose(msg.p, float(row['p']), rel_tol=0, abs_tol=1e-9)
             assert math.isclose(msg.p_n, float(row['p_n']), rel_tol=0, abs_tol=1e-9)
         plain = [m for m in summary.indicators if m.run_id == 'd250_none']
-        assert {m.signal for m in plain} == {'vehicle_speed', 'fuel_cell_power', 'battery_power', 'motor_torque'}
+        assert {m.signal for m in plain} == {
+            'vehicle_speed',
+            'fuel_cell_power',
+            'battery_power',
+            'motor_torque',
+        }
         assert all(m.p_n == 1.0 and m.p > 0 for m in plain)
 
         # A bad directory: success false, the message names it, no new summary.
@@ -171,7 +187,9 @@ def test_bad_directory_at_start_exits_2(tmp_path, ros_env):
 
     yaml_file = Path(get_package_share_directory('fcev_analysis')) / 'config' / 'analysis.yaml'
     missing = tmp_path / 'no_such_results'
-    proc = _start(ros_env, f'directory:={missing}', 'shutdown_after_analysis:=true', params_file=yaml_file)
+    proc = _start(
+        ros_env, f'directory:={missing}', 'shutdown_after_analysis:=true', params_file=yaml_file
+    )
     err = _wait(proc, 30.0)
     assert proc.returncode == 2, err
     assert f'analysis of {missing} failed' in err
@@ -181,7 +199,12 @@ def test_directory_at_start_then_shutdown(small_results, tmp_path, ros_env):
     """Start-up analysis with shutdown: exit code 0 and the report written to the directory."""
     report = small_results / 'report' / 'report.html'
     before = report.stat().st_mtime_ns if report.exists() else 0
-    proc = _start(ros_env, f'directory:={small_results}', f'window_s:={WINDOW}', 'shutdown_after_analysis:=true')
+    proc = _start(
+        ros_env,
+        f'directory:={small_results}',
+        f'window_s:={WINDOW}',
+        'shutdown_after_analysis:=true',
+    )
     err = _wait(proc, 60.0)
     assert proc.returncode == 0, err
     assert report.stat().st_mtime_ns > before
@@ -203,7 +226,9 @@ def test_launch_description():
     from ament_index_python.packages import get_package_share_directory
 
     share = Path(get_package_share_directory('fcev_analysis'))
-    spec = importlib.util.spec_from_file_location('analysis_launch', share / 'launch' / 'analysis.launch.py')
+    spec = importlib.util.spec_from_file_location(
+        'analysis_launch', share / 'launch' / 'analysis.launch.py'
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     desc = module.generate_launch_description()

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bag reading: bulk CDR decoding against rosbags, storages, corrupt input, engine bags."""
 
 from __future__ import annotations
@@ -7,7 +8,6 @@ import shutil
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
-
 from rosbags.highlevel import AnyReader
 
 from fcev_analysis import bags
@@ -30,8 +30,10 @@ def test_bulk_decode_equals_rosbags_deserializer(msgtype):
     raws = []
     for i in range(40):
         # frame_id lengths 0..7 move every later field across alignment boundaries.
-        header = cls['std_msgs/msg/Header'](stamp=cls['builtin_interfaces/msg/Time'](sec=i, nanosec=i * 1000),
-                                           frame_id='f' * (i % 8))
+        header = cls['std_msgs/msg/Header'](
+            stamp=cls['builtin_interfaces/msg/Time'](sec=i, nanosec=i * 1000),
+            frame_id='f' * (i % 8),
+        )
         kwargs = {}
         for name, (_, arg) in store.fielddefs[msgtype][1][1:]:
             typ = arg[0] if isinstance(arg, tuple) else None
@@ -68,9 +70,15 @@ def test_bulk_decode_equals_rosbags_deserializer(msgtype):
 
 def test_bulk_encode_roundtrip():
     store = bags.fcev_typestore()
-    vals = {'header.stamp.sec': np.arange(5, dtype=np.int32), 'header.stamp.nanosec': np.full(5, 7, np.uint32),
-            'percentage': np.linspace(0.2, 0.9, 5), 'voltage': np.full(5, 360.0)}
-    rows = bags.encode_fixed(store, 'sensor_msgs/msg/BatteryState', vals, 5, {'header.frame_id': 'bat'})
+    vals = {
+        'header.stamp.sec': np.arange(5, dtype=np.int32),
+        'header.stamp.nanosec': np.full(5, 7, np.uint32),
+        'percentage': np.linspace(0.2, 0.9, 5),
+        'voltage': np.full(5, 360.0),
+    }
+    rows = bags.encode_fixed(
+        store, 'sensor_msgs/msg/BatteryState', vals, 5, {'header.frame_id': 'bat'}
+    )
     for i, row in enumerate(rows):
         msg = store.deserialize_cdr(row.tobytes(), 'sensor_msgs/msg/BatteryState')
         assert msg.header.frame_id == 'bat'
@@ -94,8 +102,11 @@ def _rosbags_values(bag, topic, field):
 def test_engine_bag_reads_as_rosbags_decodes_it(results):
     """The fast path on a bag the offline engine wrote (40 s at 0.1 s) reads what rosbags does."""
     bag = results / 'bags' / 'd250_sliding_l1'
-    request = {'/site2/vehicle/state': ('speed', 'distance'),
-               '/site1/fuel_cell/state': ('h2_consumed',), '/site1/battery/state': ('percentage',)}
+    request = {
+        '/site2/vehicle/state': ('speed', 'distance'),
+        '/site1/fuel_cell/state': ('h2_consumed',),
+        '/site1/battery/state': ('percentage',),
+    }
     data = bags.read_topics(bag, request)
     for topic, fields in request.items():
         for name in fields:
@@ -111,7 +122,10 @@ def test_mcap_and_sqlite3_without_definitions_agree(results, bag_tools, tmp_path
     src = results / 'bags' / 'd250_none'
     mcap = bag_tools.copy_bag(src, tmp_path / 'mcap')
     sql = bag_tools.copy_bag(src, tmp_path / 'sql', storage='sqlite3', with_definitions=False)
-    request = {'/site2/vehicle/state': ('speed', 'distance'), '/site1/battery/state': ('percentage',)}
+    request = {
+        '/site2/vehicle/state': ('speed', 'distance'),
+        '/site1/battery/state': ('percentage',),
+    }
     original = bags.read_topics(src, request)
     a = bags.read_topics(mcap, request)
     b = bags.read_topics(sql, request)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Command line: report files, and exit code 2 with a clear message on bad input."""
 
 from __future__ import annotations
@@ -11,8 +12,21 @@ from fcev_analysis.cli import main
 
 
 def test_report_written(results, tmp_path, capsys):
-    rc = main(['analyze', str(results), '--out', str(tmp_path), '--groups', 'd0_none', '250/none', '400/sliding/0.5',
-               '--window', '5', '35'])
+    rc = main(
+        [
+            'analyze',
+            str(results),
+            '--out',
+            str(tmp_path),
+            '--groups',
+            'd0_none',
+            '250/none',
+            '400/sliding/0.5',
+            '--window',
+            '5',
+            '35',
+        ]
+    )
     assert rc == 0
     report = tmp_path / 'report'
     html = (report / 'report.html').read_text()
@@ -21,7 +35,14 @@ def test_report_written(results, tmp_path, capsys):
     for stem in ('indicators', 'energy', 'dunn', 'kruskal_wallis', 'p_n_vehicle_speed', 'runs'):
         assert (report / f'{stem}.csv').is_file()
         assert (report / f'{stem}.json').is_file()
-    for stem in ('timeseries_250ms', 'timeseries_400ms', 'pn_heatmap', 'transparency', 'energy', 'stability'):
+    for stem in (
+        'timeseries_250ms',
+        'timeseries_400ms',
+        'pn_heatmap',
+        'transparency',
+        'energy',
+        'stability',
+    ):
         assert (report / f'{stem}.png').stat().st_size > 1000
         assert (report / f'{stem}.svg').is_file()
     sets = {row['group_set'] for row in json.loads((report / 'kruskal_wallis.json').read_text())}
@@ -40,9 +61,11 @@ def _manifest(results, tmp_path, edit):
 
 def _second_bag(bag):
     """Manifest edit: the second run (d250_none) recorded in ``bag``."""
+
     def edit(runs):
         runs[1]['bag'] = str(bag)
         return runs
+
     return edit
 
 
@@ -61,14 +84,22 @@ def test_no_reference(results, tmp_path, capsys):
 
 def test_missing_uncompensated(results, tmp_path, capsys):
     d = _manifest(results, tmp_path, lambda runs: [r for r in runs if r['id'] != 'd400_none'])
-    assert 'no uncompensated run (compensator none) for delay 400 ms' in _err(capsys, ['analyze', str(d)])
+    assert 'no uncompensated run (compensator none) for delay 400 ms' in _err(
+        capsys, ['analyze', str(d)]
+    )
 
 
-@pytest.mark.parametrize(('source', 'bag', 'message'), [
-    ('other_cycle', 'd0_none', 'run d250_none follows a different drive cycle'),
-    ('shorter', 'd250_none', 'run d250_none lasts 29.9 s, reference d0_none lasts 39.9 s'),
-], ids=['different_cycle', 'different_duration'])
-def test_a_run_of_another_experiment_is_refused(results, tmp_path, capsys, request, source, bag, message):
+@pytest.mark.parametrize(
+    ('source', 'bag', 'message'),
+    [
+        ('other_cycle', 'd0_none', 'run d250_none follows a different drive cycle'),
+        ('shorter', 'd250_none', 'run d250_none lasts 29.9 s, reference d0_none lasts 39.9 s'),
+    ],
+    ids=['different_cycle', 'different_duration'],
+)
+def test_a_run_of_another_experiment_is_refused(
+    results, tmp_path, capsys, request, source, bag, message
+):
     other = request.getfixturevalue(source)
     d = _manifest(results, tmp_path, _second_bag(other / 'bags' / bag))
     assert message in _err(capsys, ['analyze', str(d)])
@@ -95,6 +126,9 @@ def test_bad_bag(results, bag_tools, tmp_path, capsys, damage):
 def test_bad_arguments(results, capsys):
     assert main(['analyze', str(results), '--window', '800', '600']) == 2
     assert 'window_s' in capsys.readouterr().err
-    assert main(['analyze', str(results), '--window', '10', '20', '--groups', 'd0_none', 'nonsense']) == 2
+    assert (
+        main(['analyze', str(results), '--window', '10', '20', '--groups', 'd0_none', 'nonsense'])
+        == 2
+    )
     assert 'groups' in capsys.readouterr().err
     assert main(['analyze']) == 2

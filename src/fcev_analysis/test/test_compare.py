@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Comparison of two results directories (live graph vs offline engine)."""
 
 from __future__ import annotations
@@ -14,8 +15,7 @@ from fcev_analysis.compare import DIFFERS, IDENTICAL, WITHIN, compare_directorie
 from fcev_analysis.errors import RunSetError
 from fcev_analysis.runs import load_run_specs, load_runs
 
-
-SPEED_SCALE = 1.001     # d250_sliding_l1: vehicle speed +0.1 % -> about 0.015 m/s -> differs
+SPEED_SCALE = 1.001  # d250_sliding_l1: vehicle speed +0.1 % -> about 0.015 m/s -> differs
 FC_POWER_SCALE = 1.00001  # d400_sliding_l0.5: fuel cell power +0.001 % -> within
 
 
@@ -23,7 +23,9 @@ def _as_graph(directory, drop=(), extra=None):
     """Mark every entry of a copied directory as recorded by the graph in lockstep."""
     path = directory / 'manifest.json'
     manifest = json.loads(path.read_text())
-    runs = [dict(r, engine='graph', mode='lockstep') for r in manifest['runs'] if r['id'] not in drop]
+    runs = [
+        dict(r, engine='graph', mode='lockstep') for r in manifest['runs'] if r['id'] not in drop
+    ]
     if extra:
         runs.append(dict(runs[0], id=extra, bag=f'bags/{runs[0]["id"]}'))
     path.write_text(json.dumps({'runs': runs}))
@@ -33,8 +35,11 @@ def _as_graph(directory, drop=(), extra=None):
 def _scaled_bag(bag_tools, results, directory, run_id, topic, field, scale):
     """Rewrite one run's bag with one field of one topic scaled (the rest copied raw)."""
     shutil.rmtree(directory / 'bags' / run_id)
-    bag_tools.copy_bag(results / 'bags' / run_id, directory / 'bags' / run_id,
-                       edit={topic: bag_tools.scaled(field, scale)})
+    bag_tools.copy_bag(
+        results / 'bags' / run_id,
+        directory / 'bags' / run_id,
+        edit={topic: bag_tools.scaled(field, scale)},
+    )
 
 
 @pytest.fixture(scope='module')
@@ -45,27 +50,49 @@ def runset(results):
 @pytest.fixture(scope='module')
 def graph_copy(results, bag_tools, tmp_path_factory):
     """Byte copy of the offline results, labelled graph; d400_none missing, an extra run d0_extra."""
-    return _as_graph(bag_tools.copy_results(results, tmp_path_factory.mktemp('graph') / 'results'),
-                     drop=('d400_none',), extra='d0_extra')
+    return _as_graph(
+        bag_tools.copy_results(results, tmp_path_factory.mktemp('graph') / 'results'),
+        drop=('d400_none',),
+        extra='d0_extra',
+    )
 
 
 @pytest.fixture(scope='module')
 def perturbed(results, bag_tools, tmp_path_factory):
     """Copy with the speed of d250_sliding_l1 and the fuel cell power of d400_sliding_l0.5 scaled."""
     out = bag_tools.copy_results(results, tmp_path_factory.mktemp('perturbed') / 'results')
-    _scaled_bag(bag_tools, results, out, 'd250_sliding_l1', '/site2/vehicle/state', 'speed',
-                SPEED_SCALE)
-    _scaled_bag(bag_tools, results, out, 'd400_sliding_l0.5', '/site1/fuel_cell/state', 'power',
-                FC_POWER_SCALE)
+    _scaled_bag(
+        bag_tools, results, out, 'd250_sliding_l1', '/site2/vehicle/state', 'speed', SPEED_SCALE
+    )
+    _scaled_bag(
+        bag_tools,
+        results,
+        out,
+        'd400_sliding_l0.5',
+        '/site1/fuel_cell/state',
+        'power',
+        FC_POWER_SCALE,
+    )
     return _as_graph(out)
 
 
 def test_identical_copy(results, runset, graph_copy):
     cmp = compare_directories(runset, results, graph_copy)
-    assert (cmp.label_a, cmp.label_b, cmp.mode_a, cmp.mode_b) == ('offline', 'graph', None, 'lockstep')
+    assert (cmp.label_a, cmp.label_b, cmp.mode_a, cmp.mode_b) == (
+        'offline',
+        'graph',
+        None,
+        'lockstep',
+    )
     verdicts = {r.run_id: r.verdict for r in cmp.rows}
-    assert verdicts == {'d0_none': IDENTICAL, 'd250_none': IDENTICAL, 'd250_sliding_l1': IDENTICAL,
-                        'd400_none': 'only in offline', 'd400_sliding_l0.5': IDENTICAL, 'd0_extra': 'only in graph'}
+    assert verdicts == {
+        'd0_none': IDENTICAL,
+        'd250_none': IDENTICAL,
+        'd250_sliding_l1': IDENTICAL,
+        'd400_none': 'only in offline',
+        'd400_sliding_l0.5': IDENTICAL,
+        'd0_extra': 'only in graph',
+    }
     for row in cmp.rows:
         if row.verdict == IDENTICAL:
             assert set(row.rel_diff.values()) == {0.0}
@@ -82,8 +109,11 @@ def test_lockstep_graph_bags_are_identical_to_the_engine_bags(graph_pair):
     cmp = compare_directories(runset, offline, live)
     assert (cmp.label_a, cmp.label_b, cmp.mode_b) == ('offline', 'graph', 'lockstep')
     verdicts = {r.run_id: r.verdict for r in cmp.rows}
-    assert verdicts == {'d0_none': 'only in offline', 'd250_none': 'only in offline',
-                        'd250_sliding_l1': IDENTICAL}
+    assert verdicts == {
+        'd0_none': 'only in offline',
+        'd250_none': 'only in offline',
+        'd250_sliding_l1': IDENTICAL,
+    }
     row = next(r for r in cmp.rows if r.run_id == 'd250_sliding_l1')
     assert set(row.max_abs_diff.values()) == {0.0} and row.energy_a == row.energy_b
     assert row.energy_a.distance_m > 10.0 and row.energy_a.hydrogen_g > 0.0  # the car drove (17 m)
@@ -125,8 +155,19 @@ def test_perturbed_runs(results, runset, perturbed):
 
 
 def test_cli_report(results, graph_copy, tmp_path):
-    rc = main(['analyze', str(results), '--compare', str(graph_copy), '--out', str(tmp_path),
-               '--window', '5', '35'])
+    rc = main(
+        [
+            'analyze',
+            str(results),
+            '--compare',
+            str(graph_copy),
+            '--out',
+            str(tmp_path),
+            '--window',
+            '5',
+            '35',
+        ]
+    )
     assert rc == 0
     report = tmp_path / 'report'
     with (report / 'comparison.csv').open() as fobj:
@@ -156,8 +197,10 @@ def coarse(bag_tools, tmp_path_factory):
     return bag_tools.engine_results(tmp_path_factory.mktemp('coarse') / 'results', exp)
 
 
-@pytest.mark.parametrize(('other', 'expect'), [('shorter', 'run d0_none lasts 39.9 s in'),
-                                               ('coarse', 'recording period 0.1 s in')])
+@pytest.mark.parametrize(
+    ('other', 'expect'),
+    [('shorter', 'run d0_none lasts 39.9 s in'), ('coarse', 'recording period 0.1 s in')],
+)
 def test_incompatible(results, runset, request, capsys, tmp_path, other, expect):
     other_dir = request.getfixturevalue(other)
     with pytest.raises(RunSetError) as info:
@@ -166,8 +209,19 @@ def test_incompatible(results, runset, request, capsys, tmp_path, other, expect)
     assert expect in msg
     assert str(results) in msg
     assert str(other_dir) in msg
-    rc = main(['analyze', str(results), '--compare', str(other_dir), '--out', str(tmp_path),
-               '--window', '5', '35'])
+    rc = main(
+        [
+            'analyze',
+            str(results),
+            '--compare',
+            str(other_dir),
+            '--out',
+            str(tmp_path),
+            '--window',
+            '5',
+            '35',
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count('\n') == 1
@@ -180,5 +234,7 @@ def test_config_mismatch(results, runset, bag_tools, tmp_path):
     manifest = json.loads((other / 'manifest.json').read_text())
     manifest['runs'][2]['lambda'] = 2.0
     (other / 'manifest.json').write_text(json.dumps(manifest))
-    with pytest.raises(RunSetError, match=r'run d250_sliding_l1 is 250 ms sliding λ=1 in .* sliding λ=2 in'):
+    with pytest.raises(
+        RunSetError, match=r'run d250_sliding_l1 is 250 ms sliding λ=1 in .* sliding λ=2 in'
+    ):
         compare_directories(runset, results, other)

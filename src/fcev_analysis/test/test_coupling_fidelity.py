@@ -43,8 +43,11 @@ OMEGA = 2 * math.pi / PERIOD_S
 TIME_S = np.arange(0, int(round(20 * PERIOD_S / STEP_S))) * STEP_S
 
 
-@pytest.mark.parametrize('delay_s', [0.01, 0.1, PERIOD_S / 6, PERIOD_S / 4, PERIOD_S / 2],
-                         ids=['one-step', '0.1s', 'sixth-period', 'quarter-period', 'half-period'])
+@pytest.mark.parametrize(
+    'delay_s',
+    [0.01, 0.1, PERIOD_S / 6, PERIOD_S / 4, PERIOD_S / 2],
+    ids=['one-step', '0.1s', 'sixth-period', 'quarter-period', 'half-period'],
+)
 def test_a_sine_received_late_has_the_rms_error_of_twice_the_sine_of_half_the_phase(delay_s):
     sent = 3.0 * np.sin(OMEGA * TIME_S)
     used = 3.0 * np.sin(OMEGA * (TIME_S - delay_s))
@@ -79,8 +82,9 @@ def test_a_delayed_pulse_moves_energy_in_time_but_creates_none():
     assert math.isnan(energy_mismatch(t, pulse, np.array([200.0, 300.0]), np.ones(2)))
 
 
-def _topic(name: str, stamp_ns: np.ndarray, fields: dict[str, np.ndarray],
-           log_ns: np.ndarray | None = None) -> TopicData:
+def _topic(
+    name: str, stamp_ns: np.ndarray, fields: dict[str, np.ndarray], log_ns: np.ndarray | None = None
+) -> TopicData:
     return TopicData(name, 'test', stamp_ns, stamp_ns if log_ns is None else log_ns, fields)
 
 
@@ -99,15 +103,18 @@ def test_run_fidelity_pairs_each_sent_sample_with_what_the_receiver_used(with_es
         wave = 2.0 + np.sin(OMEGA * TIME_S + k)
         topics.setdefault(sig.topic_out, _topic(sig.topic_out, stamp, {})).fields[sig.name] = wave
         late = 2.0 + np.sin(OMEGA * (TIME_S - delay_s) + k)
-        topics.setdefault(sig.topic_in, _topic(sig.topic_in, sent_before, {}, stamp)) \
-            .fields[sig.name] = late
+        topics.setdefault(sig.topic_in, _topic(sig.topic_in, sent_before, {}, stamp)).fields[
+            sig.name
+        ] = late
         if with_estimate:
-            topics.setdefault(sig.topic_estimate, _topic(sig.topic_estimate, stamp, {})) \
-                .fields[sig.name] = wave
+            topics.setdefault(sig.topic_estimate, _topic(sig.topic_estimate, stamp, {})).fields[
+                sig.name
+            ] = wave
     source = next(s for s in COUPLING_SIGNALS if s.name == 'source_power')
     wave = topics[source.topic_out].fields['source_power']
-    topics['/site2/motor/state'] = _topic('/site2/motor/state', stamp,
-                                          {'supply_power': 1.02 * wave + 1.0})
+    topics['/site2/motor/state'] = _topic(
+        '/site2/motor/state', stamp, {'supply_power': 1.02 * wave + 1.0}
+    )
     row = run_fidelity('r', '100 ms', 'none', topics)
     # RMS of the error 2 |sin(w d / 2)| sqrt(1/2), of the sent signal sqrt(2^2 + 1/2)
     expected = 0.0 if with_estimate else 2 * abs(math.sin(OMEGA * delay_s / 2)) / 3.0
@@ -120,8 +127,10 @@ def test_run_fidelity_pairs_each_sent_sample_with_what_the_receiver_used(with_es
 
 def _rows(values: dict[str, float]) -> list[FidelityRow]:
     names = [s.name for s in COUPLING_SIGNALS]
-    return [FidelityRow(rid, '', '', dict.fromkeys(names, v), dict.fromkeys(names, 'estimate'),
-                        -v / 10) for rid, v in values.items()]
+    return [
+        FidelityRow(rid, '', '', dict.fromkeys(names, v), dict.fromkeys(names, 'estimate'), -v / 10)
+        for rid, v in values.items()
+    ]
 
 
 def _p_n(values: dict[str, float]) -> list[IndicatorRow]:
@@ -130,13 +139,32 @@ def _p_n(values: dict[str, float]) -> list[IndicatorRow]:
 
 def test_rank_correlation_uses_the_compensated_runs_and_normalises_by_the_plain_run():
     """Two delays: the absolute figure ranks the runs by delay, the relative one by p_n."""
-    figure = {'a_none': 0.2, 'a1': 0.1, 'a2': 0.3, 'a3': 0.25,
-              'b_none': 1.0, 'b1': 0.6, 'b2': 1.4, 'b3': 1.2}
-    p_n = {'a1': 0.5, 'a2': 1.5, 'a3': 1.25, 'b1': 0.6, 'b2': 1.4, 'b3': 1.2,
-           'a_none': 1.0, 'b_none': 1.0}
+    figure = {
+        'a_none': 0.2,
+        'a1': 0.1,
+        'a2': 0.3,
+        'a3': 0.25,
+        'b_none': 1.0,
+        'b1': 0.6,
+        'b2': 1.4,
+        'b3': 1.2,
+    }
+    p_n = {
+        'a1': 0.5,
+        'a2': 1.5,
+        'a3': 1.25,
+        'b1': 0.6,
+        'b2': 1.4,
+        'b3': 1.2,
+        'a_none': 1.0,
+        'b_none': 1.0,
+    }
     plain = {rid: rid[0] + '_none' for rid in figure}
-    out = {(c.figure, c.variant): c for c in rank_correlations(_rows(figure), _p_n(p_n), plain)
-           if c.signal == 'battery_power'}
+    out = {
+        (c.figure, c.variant): c
+        for c in rank_correlations(_rows(figure), _p_n(p_n), plain)
+        if c.signal == 'battery_power'
+    }
     rel = out[('vehicle_speed', RELATIVE)]
     assert (rel.n, rel.rho) == (6, pytest.approx(1.0))
     absolute = out[('vehicle_speed', ABSOLUTE)]
@@ -144,17 +172,24 @@ def test_rank_correlation_uses_the_compensated_runs_and_normalises_by_the_plain_
     assert absolute.rho == pytest.approx(1 - 6 * (0 + 9 + 4 + 4 + 1 + 4) / (6 * 35))
     # |eps_E| = figure / 10 ranks like the figure
     assert out[(ENERGY_MISMATCH, ABSOLUTE)].rho == pytest.approx(absolute.rho)
-    few = rank_correlations(_rows({'a_none': 0.2, 'a1': 0.1, 'a2': 0.3}),
-                            _p_n({'a1': 0.5, 'a2': 1.5}), {'a1': 'a_none', 'a2': 'a_none'})
+    few = rank_correlations(
+        _rows({'a_none': 0.2, 'a1': 0.1, 'a2': 0.3}),
+        _p_n({'a1': 0.5, 'a2': 1.5}),
+        {'a1': 'a_none', 'a2': 'a_none'},
+    )
     assert all(c.n == 2 and math.isnan(c.rho) for c in few if c.signal == 'battery_power')
     assert all(c.n == 0 for c in few if c.signal != 'battery_power')  # no p_n of those
 
 
-@pytest.mark.parametrize(('x', 'y', 'p'), [
-    ([1, 2, 3, 4], [10, 20, 30, 40], 2 / 24),
-    ([1, 2, 3, 4, 5], [5, 4, 3, 2, 1], 2 / 120),
-    (list(range(9)), [0, 1, 2, 3, 4, 5, 6, 8, 7], 2 * 9 / math.factorial(9)),
-], ids=['four-in-order', 'five-reversed', 'nine-one-swap'])
+@pytest.mark.parametrize(
+    ('x', 'y', 'p'),
+    [
+        ([1, 2, 3, 4], [10, 20, 30, 40], 2 / 24),
+        ([1, 2, 3, 4, 5], [5, 4, 3, 2, 1], 2 / 120),
+        (list(range(9)), [0, 1, 2, 3, 4, 5, 6, 8, 7], 2 * 9 / math.factorial(9)),
+    ],
+    ids=['four-in-order', 'five-reversed', 'nine-one-swap'],
+)
 def test_the_p_value_of_few_runs_is_the_share_of_pairings_at_least_as_extreme(x, y, p):
     """Nine runs one swap from order: the identity and the 8 single swaps, either sign."""
     assert spearman(x, y)[2] == pytest.approx(p, rel=1e-12)
@@ -162,8 +197,9 @@ def test_the_p_value_of_few_runs_is_the_share_of_pairings_at_least_as_extreme(x,
 
 def test_the_exact_p_value_with_ties_is_scipys_permutation_test():
     x, y = [1, 2, 3, 4, 5, 6], [2, 1, 4, 4, 6, 5]
-    ref = stats.permutation_test((x,), lambda a: stats.spearmanr(a, y).statistic,
-                                 permutation_type='pairings')
+    ref = stats.permutation_test(
+        (x,), lambda a: stats.spearmanr(a, y).statistic, permutation_type='pairings'
+    )
     n, rho, p = spearman(x, y)
     assert (n, rho) == (6, pytest.approx(stats.spearmanr(x, y).statistic))
     assert p == pytest.approx(ref.pvalue, rel=1e-12)
@@ -184,8 +220,9 @@ def test_the_engine_bags_give_coupling_errors_that_grow_with_the_delay(engine_ro
     assert all(abs(r.energy_mismatch) < 0.05 for r in engine_rows.values())
 
 
-def test_without_estimates_the_held_received_samples_stand_in(results, bag_tools, tmp_path,
-                                                              engine_rows):
+def test_without_estimates_the_held_received_samples_stand_in(
+    results, bag_tools, tmp_path, engine_rows
+):
     """At 400 ms, four recording periods, the held samples lag by the delay; the receiver's
     zero-order hold by one step more (the loop's latency), so the errors of the slowly
     varying speed stand as 0.40 s to 0.41 s."""

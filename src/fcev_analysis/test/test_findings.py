@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Summary of findings: dominant oscillation, best compensator, run flags, transparency verdicts.
 
 Pure functions on hand-made rows and series: each rule is checked just inside and just

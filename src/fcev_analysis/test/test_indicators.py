@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Indicators p, p_n and energy figures, on analytic signals and on the engine's bags."""
 
 from __future__ import annotations
@@ -34,8 +35,15 @@ def _runs_file(results, tmp_path, same_as):
     runs = [r for r in manifest['runs'] if r['id'] in ('d0_none', 'd250_none')]
     for r in runs:
         r['bag'] = str(results / r['bag'])
-    runs.append({'id': 'd250_fake', 'delay_s': 0.25, 'compensator': 'sliding', 'lambda': 1.0,
-                 'bag': str(results / 'bags' / same_as)})
+    runs.append(
+        {
+            'id': 'd250_fake',
+            'delay_s': 0.25,
+            'compensator': 'sliding',
+            'lambda': 1.0,
+            'bag': str(results / 'bags' / same_as),
+        }
+    )
     path = tmp_path / 'runs.json'
     path.write_text(json.dumps({'runs': runs}))
     return path

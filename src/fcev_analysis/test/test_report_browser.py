@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The HTML report of a real results directory, read top-down and rendered in headless chromium.
 
 One module-scoped results directory: the paper matrix (16 runs) from the offline engine,

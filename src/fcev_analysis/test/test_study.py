@@ -47,12 +47,14 @@ def _valid() -> dict:
     """The smallest well-formed study file: one delay, one gain."""
     one = [[1.0], [1.0]]
     return {
-        'delays_ms': [250], 'lambdas_per_s': [0.5],
+        'delays_ms': [250],
+        'lambdas_per_s': [0.5],
         'p_n': {s: [[0.9]] for s in SIGNALS},
         'transparency_lambda_per_s': 0.5,
         'transparency': {s: {'0ms-250ms': [0.1, 0.2, 0.5]} for s in SIGNALS},
         'hydrogen_published_unit': 'g',
-        'hydrogen': one, 'fuel_cell_energy_kj': copy.deepcopy(one),
+        'hydrogen': one,
+        'fuel_cell_energy_kj': copy.deepcopy(one),
         'battery_energy_kj': copy.deepcopy(one),
     }
 
@@ -90,6 +92,7 @@ def _set(key: str, value: object):
             node = node[part]
         node[parts[-1]] = value
         return d
+
     return edit
 
 
@@ -97,30 +100,61 @@ def _drop(key: str):
     def edit(d: dict) -> dict:
         del d[key]
         return d
+
     return edit
 
 
-@pytest.mark.parametrize(('edit', 'message'), [
-    (_drop('p_n'), 'p_n: missing'),
-    (_set('table_16', [1]), 'table_16: unknown key'),
-    (_set('delays_ms', [400, 250]), 'delays_ms = [400, 250]: must be increasing numbers > 0'),
-    (_set('p_n.vehicle_speed', [[0.9], [0.8]]), 'p_n.vehicle_speed: must be a list of 1 rows'),
-    (_set('hydrogen', [[1.0, 2.0], [1.0]]), 'hydrogen[0]: must be a list of 1 numbers'),
-    (_set('battery_energy_kj', [[1.0], ['x']]), "battery_energy_kj[1][0] = 'x': must be a finite"),
-    (_set('transparency.motor_torque', {'0ms-300ms': [0.1, 0.2, 0.5]}),
-     'transparency.motor_torque.0ms-300ms: must name two different groups'),
-    (_set('transparency.vehicle_speed.0ms-250ms', [0.1, 0.2, 1.5]),
-     'transparency.vehicle_speed.0ms-250ms[2] = 1.5: must be a p value in [0, 1]'),
-    (_set('transparency.vehicle_speed.0ms-250ms', [0.1, 0.2]),
-     'transparency.vehicle_speed.0ms-250ms: must be [mean difference, standard error, p]'),
-    (_set('hydrogen_published_unit', 'litre'), "hydrogen_published_unit = 'litre': must be one of"),
-    (lambda d: {**d, 'p_n': {k: v for k, v in d['p_n'].items() if k != 'motor_torque'}},
-     'p_n: must map each of vehicle_speed, fuel_cell_power, battery_power, motor_torque'),
-    (lambda d: 'delays_ms: [250\n', 'cannot be parsed'),
-    (lambda d: [1, 2], 'must be a mapping with the keys'),
-], ids=['missing-key', 'unknown-key', 'delays-not-increasing', 'rows-per-lambda',
-        'values-per-delay', 'not-a-number', 'group-not-in-delays', 'p-above-1', 'pair-cells',
-        'hydrogen-unit', 'signal-missing', 'not-yaml', 'not-a-mapping'])
+@pytest.mark.parametrize(
+    ('edit', 'message'),
+    [
+        (_drop('p_n'), 'p_n: missing'),
+        (_set('table_16', [1]), 'table_16: unknown key'),
+        (_set('delays_ms', [400, 250]), 'delays_ms = [400, 250]: must be increasing numbers > 0'),
+        (_set('p_n.vehicle_speed', [[0.9], [0.8]]), 'p_n.vehicle_speed: must be a list of 1 rows'),
+        (_set('hydrogen', [[1.0, 2.0], [1.0]]), 'hydrogen[0]: must be a list of 1 numbers'),
+        (
+            _set('battery_energy_kj', [[1.0], ['x']]),
+            "battery_energy_kj[1][0] = 'x': must be a finite",
+        ),
+        (
+            _set('transparency.motor_torque', {'0ms-300ms': [0.1, 0.2, 0.5]}),
+            'transparency.motor_torque.0ms-300ms: must name two different groups',
+        ),
+        (
+            _set('transparency.vehicle_speed.0ms-250ms', [0.1, 0.2, 1.5]),
+            'transparency.vehicle_speed.0ms-250ms[2] = 1.5: must be a p value in [0, 1]',
+        ),
+        (
+            _set('transparency.vehicle_speed.0ms-250ms', [0.1, 0.2]),
+            'transparency.vehicle_speed.0ms-250ms: must be [mean difference, standard error, p]',
+        ),
+        (
+            _set('hydrogen_published_unit', 'litre'),
+            "hydrogen_published_unit = 'litre': must be one of",
+        ),
+        (
+            lambda d: {**d, 'p_n': {k: v for k, v in d['p_n'].items() if k != 'motor_torque'}},
+            'p_n: must map each of vehicle_speed, fuel_cell_power, battery_power, motor_torque',
+        ),
+        (lambda d: 'delays_ms: [250\n', 'cannot be parsed'),
+        (lambda d: [1, 2], 'must be a mapping with the keys'),
+    ],
+    ids=[
+        'missing-key',
+        'unknown-key',
+        'delays-not-increasing',
+        'rows-per-lambda',
+        'values-per-delay',
+        'not-a-number',
+        'group-not-in-delays',
+        'p-above-1',
+        'pair-cells',
+        'hydrogen-unit',
+        'signal-missing',
+        'not-yaml',
+        'not-a-mapping',
+    ],
+)
 def test_a_malformed_study_file_names_the_file_and_the_key(tmp_path, edit, message):
     path = _write(tmp_path, edit(_valid()))
     with pytest.raises(StudyFileError) as err:
@@ -143,8 +177,9 @@ def test_tukey_p_is_that_of_scipys_tukey_hsd_for_unequal_groups():
     for i in range(4):
         for j in range(i + 1, 4):
             se = math.sqrt(mse * (1 / sizes[i] + 1 / sizes[j]))
-            assert tukey_p(means[i] - means[j], se, 4, df) == pytest.approx(ref.pvalue[i, j],
-                                                                            rel=1e-6)
+            assert tukey_p(means[i] - means[j], se, 4, df) == pytest.approx(
+                ref.pvalue[i, j], rel=1e-6
+            )
     assert tukey_p(0.0, 1.0, 4, df) == 1.0
     assert tukey_p(1.0, 0.0, 4, df) == 0.0
 
@@ -160,14 +195,22 @@ def test_the_studys_p_values_are_tukeys_hsd_on_its_own_means_and_standard_errors
 
 
 def _runs(*configs: tuple[float, str, float | None]) -> RunSet:
-    runs = [Run(RunSpec(f'r{i}', Path('.'), (d, d), comp, lam), {}, 0)
-            for i, (d, comp, lam) in enumerate(configs)]
+    runs = [
+        Run(RunSpec(f'r{i}', Path('.'), (d, d), comp, lam), {}, 0)
+        for i, (d, comp, lam) in enumerate(configs)
+    ]
     return RunSet(tuple(runs), 0.1, (0.0, 1.0))
 
 
 def test_the_study_group_set_takes_the_observer_at_the_studys_gain_by_default():
-    runset = _runs((0.0, 'none', None), (0.25, 'none', None), (0.25, 'sliding', 1.0),
-                   (0.25, 'sliding', 0.5), (0.4, 'sliding', 1.5), (0.4, 'sliding', 0.5))
+    runset = _runs(
+        (0.0, 'none', None),
+        (0.25, 'none', None),
+        (0.25, 'sliding', 1.0),
+        (0.25, 'sliding', 0.5),
+        (0.4, 'sliding', 1.5),
+        (0.4, 'sliding', 0.5),
+    )
     assert STUDY_LAMBDA_PER_S == 0.5
     assert [r.spec.run_id for r in study_groups(runset)] == ['r0', 'r1', 'r3', 'r5']
     assert [r.spec.run_id for r in study_groups(runset, 1.0)] == ['r0', 'r1', 'r2', 'r4']
@@ -199,8 +242,9 @@ def test_every_cell_of_the_studys_tables_is_in_the_report(analysed):
                 cell = by[(f'Table {5 + t}', f'sliding λ={lam:g}', f'{delay:g} ms')]
                 assert cell['study'] == tables.p_n[signal][i, j]
         for pair, published in tables.transparency[signal].items():
-            for col, value in zip(('mean difference', 'standard error', 'p'), published,
-                                  strict=True):
+            for col, value in zip(
+                ('mean difference', 'standard error', 'p'), published, strict=True
+            ):
                 assert by[(f'Table {9 + t}', pair, col)]['study'] == value
     assert {c['verdict'] for c in cells} <= {AGREES, DIFFERS, NO_RUN, OTHER_SPAN}
 
@@ -229,8 +273,10 @@ def test_the_mean_difference_of_a_pair_is_that_of_our_two_runs_on_the_grid(resul
     _, report = analysed
     runset = load_runs(load_run_specs(results))
     grid = runset.grid()
-    a, b = (runset.resampled(runset.by_id[r], 'fuel_cell_power', grid)
-            for r in ('d0_none', 'd400_sliding_l0.5'))
+    a, b = (
+        runset.resampled(runset.by_id[r], 'fuel_cell_power', grid)
+        for r in ('d0_none', 'd400_sliding_l0.5')
+    )
     by = {(c['table'], c['row'], c['column']): c for c in _json(report, 'study_comparison')}
     cell = by[('Table 10', '0ms-400ms_obs', 'mean difference')]
     assert cell['ours'] == pytest.approx(a.mean() - b.mean(), rel=1e-9)
@@ -241,11 +287,11 @@ def test_the_report_has_the_study_section_and_the_reference_free_figures(analyse
     page = result.html.read_text()
     marks = [page.index(m) for m in ('id="summary"', 'id="tables"', 'id="study"', 'id="method"')]
     assert marks == sorted(marks)
-    summary = page[marks[0]:page.index('id="figures"')]
+    summary = page[marks[0] : page.index('id="figures"')]
     assert 'The study side by side (Tables 5-15)' in summary
     assert 'Fidelity without a reference' in summary
     assert 'at λ = 0.5 1/s' in summary
-    assert 'not comparable' in page[marks[2]:marks[3]]
+    assert 'not comparable' in page[marks[2] : marks[3]]
     assert '## The study side by side' in (report / 'report.md').read_text()
     fidelity = _json(report, 'coupling_fidelity')
     assert [r['run_id'] for r in fidelity] == [r.run_id for r in result.energy]
@@ -284,9 +330,15 @@ def test_a_bag_without_coupling_samples_gets_no_figures_and_says_why(degraded):
     assert math.isfinite(rows['d0_none']['nrms_source_power'])
 
 
-@pytest.mark.parametrize(('argv', 'study'), [
-    ([], None), (['--study', 'tables.yaml'], 'tables.yaml'), (['--no-study'], False),
-], ids=['default-location', 'given-file', 'none'])
+@pytest.mark.parametrize(
+    ('argv', 'study'),
+    [
+        ([], None),
+        (['--study', 'tables.yaml'], 'tables.yaml'),
+        (['--no-study'], False),
+    ],
+    ids=['default-location', 'given-file', 'none'],
+)
 def test_the_command_line_hands_the_study_choice_to_analyze(monkeypatch, argv, study):
     seen = {}
 
@@ -299,8 +351,7 @@ def test_the_command_line_hands_the_study_choice_to_analyze(monkeypatch, argv, s
     assert seen['study'] == study
 
 
-def test_a_bad_study_file_on_the_command_line_is_exit_2_naming_the_file(results, tmp_path,
-                                                                         capsys):
+def test_a_bad_study_file_on_the_command_line_is_exit_2_naming_the_file(results, tmp_path, capsys):
     bad = _write(tmp_path, _set('p_n.battery_power', [[1.0]] * 3)(_valid()))
     assert main(['analyze', str(results), '--out', str(tmp_path), '--study', str(bad)]) == 2
     err = capsys.readouterr().err

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Kruskal-Wallis and Dunn against scipy and a worked example."""
 
 from __future__ import annotations
@@ -18,12 +19,30 @@ H_HAND = (12 / 110 * (6.5**2 / 3 + 14.5**2 / 3 + 34**2 / 4) - 33) / (1 - 6 / 990
 # Dunn variance N(N+1)/12 - 6/(12*9) = 9.1111...; SE = sqrt(var*(1/na + 1/nb)).
 EXPECTED = {
     # pair: (mean-rank diff, SE, z, p, p_bonferroni (x3), verdict)
-    ('A', 'B'): (-8 / 3, 2.4645636680909813, -1.082003561600919, 0.27925094536873774, 0.8377528361062132,
-                 'same transparency'),
-    ('A', 'C'): (-19 / 3, 2.3053882134718253, -2.747187348457716, 0.006010878791456466, 0.018032636374369398,
-                 'different'),
-    ('B', 'C'): (-11 / 3, 2.3053882134718253, -1.5904768859492038, 0.1117273516812787, 0.33518205504383614,
-                 'same transparency'),
+    ('A', 'B'): (
+        -8 / 3,
+        2.4645636680909813,
+        -1.082003561600919,
+        0.27925094536873774,
+        0.8377528361062132,
+        'same transparency',
+    ),
+    ('A', 'C'): (
+        -19 / 3,
+        2.3053882134718253,
+        -2.747187348457716,
+        0.006010878791456466,
+        0.018032636374369398,
+        'different',
+    ),
+    ('B', 'C'): (
+        -11 / 3,
+        2.3053882134718253,
+        -1.5904768859492038,
+        0.1117273516812787,
+        0.33518205504383614,
+        'same transparency',
+    ),
 }
 
 
@@ -49,7 +68,9 @@ def test_dunn_worked_example():
         assert_allclose(pair.p, p, rtol=1e-9)
         assert_allclose(pair.p_adjusted, p_adj, rtol=1e-9)
         assert pair.verdict == verdict
-        assert_allclose(pair.r, abs(z) / np.sqrt(len(A) + (len(C) if pair.group_b == 'C' else len(B))))
+        assert_allclose(
+            pair.r, abs(z) / np.sqrt(len(A) + (len(C) if pair.group_b == 'C' else len(B)))
+        )
     assert_allclose([pairs[0].mean_rank_a, pairs[0].mean_rank_b, pairs[1].mean_rank_b], MEAN_RANKS)
     # A lies entirely below C: Cliff's delta -1. A vs B: 8 of 9 pairs a < b, one tie (3, 3):
     # delta = (#(a > b) - #(a < b)) / 9 = -8/9.
@@ -64,7 +85,9 @@ def test_dunn_bonferroni_matches_scikit_posthocs():
     frame = {'v': np.concatenate(groups), 'g': np.repeat(np.arange(4), 40)}
     import pandas as pd
 
-    adj = sp.posthoc_dunn(pd.DataFrame(frame), val_col='v', group_col='g', p_adjust='bonferroni').to_numpy()
+    adj = sp.posthoc_dunn(
+        pd.DataFrame(frame), val_col='v', group_col='g', p_adjust='bonferroni'
+    ).to_numpy()
     got = {(p.group_a, p.group_b): p.p_adjusted for p in pairs}
     for i, j in [(0, 1), (0, 2), (1, 3), (2, 3)]:
         assert_allclose(got['abcd'[i], 'abcd'[j]], adj[i, j], rtol=1e-10)

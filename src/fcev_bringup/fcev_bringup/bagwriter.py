@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bulk writer of rosbag2 bags with MCAP storage.
 
 The offline engine produces every message of a run at once, as numpy columns. Writing them
@@ -45,10 +46,10 @@ if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
 __all__ = [
-    "BagWriter",
-    "FixedLayout",
-    "fcev_msg_dir",
-    "fcev_typestore",
+    'BagWriter',
+    'FixedLayout',
+    'fcev_msg_dir',
+    'fcev_typestore',
 ]
 
 #: Bytes of a message record before its payload: opcode, length, channel id, sequence,
@@ -57,18 +58,18 @@ _MESSAGE_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8
 
 # Default QoS offered by the engine's publishers (rosbag2 v9 notation, rclpy defaults:
 # keep last 10, reliable, volatile, infinite durations).
-_INFINITE = {"sec": 9223372036, "nsec": 854775807}
+_INFINITE = {'sec': 9223372036, 'nsec': 854775807}
 _DEFAULT_QOS: list[dict[str, Any]] = [
     {
-        "history": "keep_last",
-        "depth": 10,
-        "reliability": "reliable",
-        "durability": "volatile",
-        "deadline": dict(_INFINITE),
-        "lifespan": dict(_INFINITE),
-        "liveliness": "automatic",
-        "liveliness_lease_duration": dict(_INFINITE),
-        "avoid_ros_namespace_conventions": False,
+        'history': 'keep_last',
+        'depth': 10,
+        'reliability': 'reliable',
+        'durability': 'volatile',
+        'deadline': dict(_INFINITE),
+        'lifespan': dict(_INFINITE),
+        'liveliness': 'automatic',
+        'liveliness_lease_duration': dict(_INFINITE),
+        'avoid_ros_namespace_conventions': False,
     },
 ]
 
@@ -84,15 +85,15 @@ class FixedLayout(codec.FixedLayout):
 
 
 def _u16(value: int) -> bytes:
-    return struct.pack("<H", value)
+    return struct.pack('<H', value)
 
 
 def _u32(value: int) -> bytes:
-    return struct.pack("<I", value)
+    return struct.pack('<I', value)
 
 
 def _u64(value: int) -> bytes:
-    return struct.pack("<Q", value)
+    return struct.pack('<Q', value)
 
 
 def _string(text: str) -> bytes:
@@ -155,7 +156,7 @@ class BagWriter:
     path: Path
     typestore: Typestore
     chunk_bytes: int = 1 << 20
-    compression: str = ""
+    compression: str = ''
     custom_data: Mapping[str, str] = field(default_factory=dict)
     _topics: dict[str, _Topic] = field(default_factory=dict, init=False)
     _schemas: dict[str, tuple[int, str]] = field(default_factory=dict, init=False)
@@ -166,17 +167,17 @@ class BagWriter:
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)
-        if self.compression not in ("", "zstd"):
+        if self.compression not in ('', 'zstd'):
             msg = f"compression = {self.compression!r}: must be '' or 'zstd'"
             raise BagWriterError(msg)
         if self.path.exists():
-            msg = f"{self.path} exists already; a bag is never overwritten"
+            msg = f'{self.path} exists already; a bag is never overwritten'
             raise BagWriterError(msg)
         self.path.mkdir(parents=True)
-        self.mcap_path = self.path / f"{self.path.name}_0.mcap"
-        self._file = self.mcap_path.open("xb")
+        self.mcap_path = self.path / f'{self.path.name}_0.mcap'
+        self._file = self.mcap_path.open('xb')
         self._emit(codec.MCAP_MAGIC)
-        self._emit(_record(codec.OP_HEADER, _string("ros2") + _string("fcev_bringup")))
+        self._emit(_record(codec.OP_HEADER, _string('ros2') + _string('fcev_bringup')))
 
     # -- low level -----------------------------------------------------------------------
     def _emit(self, data: bytes | memoryview) -> None:
@@ -186,18 +187,18 @@ class BagWriter:
     def _schema_record(self, schema_id: int, msgtype: str, definition: str) -> bytes:
         return _record(
             codec.OP_SCHEMA,
-            _u16(schema_id) + _string(msgtype) + _string("ros2msg") + _string(definition),
+            _u16(schema_id) + _string(msgtype) + _string('ros2msg') + _string(definition),
         )
 
     def _channel_record(self, topic: _Topic) -> bytes:
         qos = yaml.safe_dump(_DEFAULT_QOS, default_flow_style=False).strip()
-        metadata = _string("offered_qos_profiles") + _string(qos)
+        metadata = _string('offered_qos_profiles') + _string(qos)
         return _record(
             codec.OP_CHANNEL,
             _u16(topic.channel_id)
             + _u16(topic.schema_id)
             + _string(topic.name)
-            + _string("cdr")
+            + _string('cdr')
             + _u32(len(metadata))
             + metadata,
         )
@@ -219,13 +220,13 @@ class BagWriter:
             If the topic exists already, the type is unknown or messages were written.
         """
         if self._started:
-            msg = f"{topic}: topics must be added before the first message is written"
+            msg = f'{topic}: topics must be added before the first message is written'
             raise BagWriterError(msg)
         if topic in self._topics:
-            msg = f"{topic}: topic added twice"
+            msg = f'{topic}: topic added twice'
             raise BagWriterError(msg)
         if msgtype not in self.typestore.fielddefs:
-            msg = f"{topic}: unknown message type {msgtype!r}"
+            msg = f'{topic}: unknown message type {msgtype!r}'
             raise BagWriterError(msg)
         if msgtype not in self._schemas:
             definition, _ = self.typestore.generate_msgdef(msgtype, ros_version=2)
@@ -246,16 +247,17 @@ class BagWriter:
         try:
             entry = self._topics[topic]
         except KeyError:
-            msg = f"{topic}: topic was not added; topics: {sorted(self._topics)}"
+            msg = f'{topic}: topic was not added; topics: {sorted(self._topics)}'
             raise BagWriterError(msg) from None
         if log_time_ns.ndim != 1:
-            msg = f"{topic}: log times must be a 1-D array [ns]"
+            msg = f'{topic}: log times must be a 1-D array [ns]'
             raise BagWriterError(msg)
         if log_time_ns.size and (
-            np.any(np.diff(log_time_ns) < 0) or log_time_ns[0] < entry.last_time_ns
+            np.any(np.diff(log_time_ns) < 0)
+            or log_time_ns[0] < entry.last_time_ns
             or log_time_ns[0] < 0
         ):
-            msg = f"{topic}: log times must be non-negative and non-decreasing [ns]"
+            msg = f'{topic}: log times must be non-negative and non-decreasing [ns]'
             raise BagWriterError(msg)
         return entry
 
@@ -275,7 +277,7 @@ class BagWriter:
         times = np.asarray(log_time_ns, dtype=np.int64)
         entry = self._topic(topic, times)
         if payloads.ndim != 2 or payloads.shape[0] != times.size or payloads.dtype != np.uint8:
-            msg = f"{topic}: payloads must be uint8 of shape ({times.size}, size)"
+            msg = f'{topic}: payloads must be uint8 of shape ({times.size}, size)'
             raise BagWriterError(msg)
         self._start()
         n, size = payloads.shape
@@ -283,24 +285,24 @@ class BagWriter:
             return
         dtype = np.dtype(
             [
-                ("op", "u1"),
-                ("length", "<u8"),
-                ("channel", "<u2"),
-                ("sequence", "<u4"),
-                ("log_time", "<u8"),
-                ("publish_time", "<u8"),
-                ("data", "u1", (size,)),
+                ('op', 'u1'),
+                ('length', '<u8'),
+                ('channel', '<u2'),
+                ('sequence', '<u4'),
+                ('log_time', '<u8'),
+                ('publish_time', '<u8'),
+                ('data', 'u1', (size,)),
             ],
         )
         records = np.empty(n, dtype=dtype)
-        records["op"] = codec.OP_MESSAGE
-        records["length"] = _MESSAGE_OVERHEAD - 9 + size
-        records["channel"] = entry.channel_id
+        records['op'] = codec.OP_MESSAGE
+        records['length'] = _MESSAGE_OVERHEAD - 9 + size
+        records['channel'] = entry.channel_id
         sequence = np.arange(entry.count, entry.count + n, dtype=np.uint64)
-        records["sequence"] = sequence.astype(np.uint32)
-        records["log_time"] = times
-        records["publish_time"] = times
-        records["data"] = payloads
+        records['sequence'] = sequence.astype(np.uint32)
+        records['log_time'] = times
+        records['publish_time'] = times
+        records['data'] = payloads
         per_chunk = max(1, self.chunk_bytes // dtype.itemsize)
         for start in range(0, n, per_chunk):
             stop = min(n, start + per_chunk)
@@ -309,8 +311,9 @@ class BagWriter:
         entry.count += n
         entry.last_time_ns = int(times[-1])
 
-    def write_serialized(self, topic: str, log_time_ns: ArrayLike,
-                         payloads: Sequence[bytes]) -> None:
+    def write_serialized(
+        self, topic: str, log_time_ns: ArrayLike, payloads: Sequence[bytes]
+    ) -> None:
         """Write messages of any size (e.g. ``diagnostic_msgs/msg/DiagnosticArray``).
 
         Parameters
@@ -325,10 +328,10 @@ class BagWriter:
         times = np.asarray(log_time_ns, dtype=np.int64)
         entry = self._topic(topic, times)
         if len(payloads) != times.size:
-            msg = f"{topic}: {len(payloads)} payloads for {times.size} log times"
+            msg = f'{topic}: {len(payloads)} payloads for {times.size} log times'
             raise BagWriterError(msg)
         self._start()
-        head = struct.Struct("<BQHIQQ")
+        head = struct.Struct('<BQHIQQ')
         start = 0
         while start < times.size:
             parts: list[bytes] = []
@@ -340,14 +343,20 @@ class BagWriter:
                 offsets.append(size)
                 stamp = int(times[index])
                 parts.append(
-                    head.pack(codec.OP_MESSAGE, _MESSAGE_OVERHEAD - 9 + len(data), entry.channel_id,
-                              (entry.count + index) & 0xFFFFFFFF, stamp, stamp),
+                    head.pack(
+                        codec.OP_MESSAGE,
+                        _MESSAGE_OVERHEAD - 9 + len(data),
+                        entry.channel_id,
+                        (entry.count + index) & 0xFFFFFFFF,
+                        stamp,
+                        stamp,
+                    ),
                 )
                 parts.append(bytes(data))
                 size += _MESSAGE_OVERHEAD + len(data)
                 index += 1
             offsets_array = np.asarray(offsets, dtype=np.uint64)
-            self._write_chunk(entry, times[start:index], offsets_array, b"".join(parts))
+            self._write_chunk(entry, times[start:index], offsets_array, b''.join(parts))
             start = index
         entry.count += times.size
         if times.size:
@@ -360,7 +369,7 @@ class BagWriter:
         offsets: NDArray[np.uint64],
         records: bytes,
     ) -> None:
-        if self.compression == "zstd":
+        if self.compression == 'zstd':
             # optional dependency, only for compressed bags: Python 3.14's module or the backport
             try:
                 from compression import zstd  # type: ignore[import-not-found]  # noqa: PLC0415
@@ -371,14 +380,18 @@ class BagWriter:
             data = records
         start_ns, end_ns = int(times[0]), int(times[-1])
         body_head = (
-            _u64(start_ns) + _u64(end_ns) + _u64(len(records)) + _u32(0)
-            + _string(self.compression) + _u64(len(data))
+            _u64(start_ns)
+            + _u64(end_ns)
+            + _u64(len(records))
+            + _u32(0)
+            + _string(self.compression)
+            + _u64(len(data))
         )
         chunk_offset = self._position
         self._emit(bytes((codec.OP_CHUNK,)) + _u64(len(body_head) + len(data)) + body_head)
         self._emit(data)
         chunk_length = self._position - chunk_offset
-        pairs = np.empty((times.size, 2), dtype="<u8")
+        pairs = np.empty((times.size, 2), dtype='<u8')
         pairs[:, 0] = times
         pairs[:, 1] = offsets
         index_offset = self._position
@@ -405,37 +418,37 @@ class BagWriter:
         duration = (max(ends) - start) if ends else 0
         topics = [
             {
-                "topic_metadata": {
-                    "name": t.name,
-                    "type": t.msgtype,
-                    "serialization_format": "cdr",
-                    "offered_qos_profiles": copy.deepcopy(_DEFAULT_QOS),
-                    "type_description_hash": self.typestore.hash_rihs01(t.msgtype),
+                'topic_metadata': {
+                    'name': t.name,
+                    'type': t.msgtype,
+                    'serialization_format': 'cdr',
+                    'offered_qos_profiles': copy.deepcopy(_DEFAULT_QOS),
+                    'type_description_hash': self.typestore.hash_rihs01(t.msgtype),
                 },
-                "message_count": t.count,
+                'message_count': t.count,
             }
             for t in self._topics.values()
         ]
         return {
-            "version": 9,
-            "storage_identifier": "mcap",
-            "relative_file_paths": [self.mcap_path.name],
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": sum(counts),
-            "topics_with_message_count": topics,
-            "compression_format": "",
-            "compression_mode": "",
-            "files": [
+            'version': 9,
+            'storage_identifier': 'mcap',
+            'relative_file_paths': [self.mcap_path.name],
+            'duration': {'nanoseconds': duration},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': sum(counts),
+            'topics_with_message_count': topics,
+            'compression_format': '',
+            'compression_mode': '',
+            'files': [
                 {
-                    "path": self.mcap_path.name,
-                    "starting_time": {"nanoseconds_since_epoch": start},
-                    "duration": {"nanoseconds": duration},
-                    "message_count": sum(counts),
+                    'path': self.mcap_path.name,
+                    'starting_time': {'nanoseconds_since_epoch': start},
+                    'duration': {'nanoseconds': duration},
+                    'message_count': sum(counts),
                 },
             ],
-            "custom_data": dict(self.custom_data),
-            "ros_distro": "jazzy",
+            'custom_data': dict(self.custom_data),
+            'ros_distro': 'jazzy',
         }
 
     def close(self) -> None:
@@ -444,8 +457,8 @@ class BagWriter:
         info = self._metadata()
         serialized = yaml.safe_dump(info, default_flow_style=False, sort_keys=False).strip()
         metadata_offset = self._position
-        entries = _string("serialized_metadata") + _string(serialized)
-        self._emit(_record(codec.OP_METADATA, _string("rosbag2") + _u32(len(entries)) + entries))
+        entries = _string('serialized_metadata') + _string(serialized)
+        self._emit(_record(codec.OP_METADATA, _string('rosbag2') + _u32(len(entries)) + entries))
         metadata_length = self._position - metadata_offset
         self._emit(_record(codec.OP_DATA_END, _u32(0)))
 
@@ -458,7 +471,7 @@ class BagWriter:
             self._emit(self._channel_record(topic))
         chunk_index_start = self._position
         for chunk in self._chunks:
-            pairs = b"".join(_u16(cid) + _u64(offset) for cid, offset in chunk.index_offsets)
+            pairs = b''.join(_u16(cid) + _u64(offset) for cid, offset in chunk.index_offsets)
             self._emit(
                 _record(
                     codec.OP_CHUNK_INDEX,
@@ -476,11 +489,13 @@ class BagWriter:
             )
         metadata_index_start = self._position
         self._emit(
-            _record(codec.OP_METADATA_INDEX,
-                    _u64(metadata_offset) + _u64(metadata_length) + _string("rosbag2")),
+            _record(
+                codec.OP_METADATA_INDEX,
+                _u64(metadata_offset) + _u64(metadata_length) + _string('rosbag2'),
+            ),
         )
         statistics_start = self._position
-        channel_counts = b"".join(_u16(t.channel_id) + _u64(t.count) for t in self._topics.values())
+        channel_counts = b''.join(_u16(t.channel_id) + _u64(t.count) for t in self._topics.values())
         start_ns = min((c.start_ns for c in self._chunks), default=0)
         end_ns = max((c.end_ns for c in self._chunks), default=0)
         self._emit(
@@ -515,11 +530,12 @@ class BagWriter:
         self._file.close()
         self._file = None
 
-        text = yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False,
-                              sort_keys=False)
-        tmp = self.path / "metadata.yaml.tmp"
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, self.path / "metadata.yaml")
+        text = yaml.safe_dump(
+            {'rosbag2_bagfile_information': info}, default_flow_style=False, sort_keys=False
+        )
+        tmp = self.path / 'metadata.yaml.tmp'
+        tmp.write_text(text, encoding='utf-8')
+        os.replace(tmp, self.path / 'metadata.yaml')
 
     def abort(self) -> None:
         """Close the file and remove the bag directory."""

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The ``fcev`` command line.
 
 ``fcev experiment [FILE] --out DIR [--jobs N] [--resume] [--duration S]``
@@ -47,7 +48,7 @@ from typing import Any
 
 from fcev_common.contract import ESTOP_SERVICES, LIFECYCLE_TRANSITIONS, SITES
 
-__all__ = ["main"]
+__all__ = ['main']
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
@@ -65,59 +66,129 @@ def _error_types() -> tuple[type[BaseException], ...]:
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="fcev",
-        description="FCEV distributed test platform: offline experiments and analysis.",
+        prog='fcev',
+        description='FCEV distributed test platform: offline experiments and analysis.',
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    exp = sub.add_parser("experiment", help="run an experiment file with the offline engine")
-    exp.add_argument("file", nargs="?", type=Path, default=None,
-                     help="experiment YAML (default: config/experiments/paper.yaml)")
-    exp.add_argument("--out", required=True, type=Path, help="results directory")
-    exp.add_argument("--jobs", type=int, default=None,
-                     help="worker processes (default: number of CPUs, at most the number of runs)")
-    exp.add_argument("--resume", action="store_true",
-                     help="keep the finished runs of an existing manifest and run the others")
-    exp.add_argument("--no-progress", action="store_true", help="no progress bars")
-    exp.add_argument("--duration", type=float, default=None, metavar="S",
-                     help="run only the first S seconds of the cycle segment")
-    run = sub.add_parser("run", help="run an experiment file through the live ROS 2 graph")
-    run.add_argument("file", nargs="?", type=Path, default=None,
-                     help="experiment YAML (default: config/experiments/paper.yaml)")
-    run.add_argument("--out", required=True, type=Path, help="results directory")
-    run.add_argument("--mode", choices=("lockstep", "paced"), default="lockstep",
-                     help="lockstep: simulated time waits for every node (default); "
-                          "paced: simulated time at --real-time-factor x real time")
-    run.add_argument("--real-time-factor", type=float, default=1.0,
-                     help="paced mode: simulated seconds per wall second (default 1)")
-    run.add_argument("--runs", nargs="+", default=None, metavar="ID",
-                     help="only these run ids of the experiment")
-    run.add_argument("--no-progress", action="store_true", help="no progress line")
-    run.add_argument("--duration", type=float, default=None, metavar="S",
-                     help="run only the first S seconds of the cycle segment")
-    run.add_argument("--namespace", default=None, metavar="NS",
-                     help="run every node in namespace NS (with its own clock), so that "
-                          "two platforms share a ROS domain; bags keep the same topics")
-    ana = sub.add_parser("analyze", help="analyse a results directory (fcev_analysis)", add_help=False)
-    ana.add_argument("args", nargs=argparse.REMAINDER)
-    life = sub.add_parser("lifecycle",
-                          help="drive the lifecycle transitions of a site's managed nodes")
-    life.add_argument("action", choices=(*LIFECYCLE_TRANSITIONS, "state"),
-                      help="transition to run, or state to report")
-    life.add_argument("--site", choices=(*SITES, "both"), default="both",
-                      help="the nodes of one site, or of both with the relay (default: both)")
-    life.add_argument("--node", nargs="+", default=(), metavar="NAME",
-                      help="drive exactly these nodes instead (names as in ros2 node list)")
-    stop = sub.add_parser("estop", help="engage or reset the e-stop of a site")
-    stop.add_argument("action", choices=tuple(ESTOP_SERVICES),
-                      help="engage latches, reset releases")
-    stop.add_argument("--site", choices=SITES, required=True, help="the site whose e-stop it is")
-    stop.add_argument("--at", type=float, default=None, metavar="UNIX_S",
-                      help="call at this UNIX time (after the service is found)")
+    sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
+    exp = sub.add_parser('experiment', help='run an experiment file with the offline engine')
+    exp.add_argument(
+        'file',
+        nargs='?',
+        type=Path,
+        default=None,
+        help='experiment YAML (default: config/experiments/paper.yaml)',
+    )
+    exp.add_argument('--out', required=True, type=Path, help='results directory')
+    exp.add_argument(
+        '--jobs',
+        type=int,
+        default=None,
+        help='worker processes (default: number of CPUs, at most the number of runs)',
+    )
+    exp.add_argument(
+        '--resume',
+        action='store_true',
+        help='keep the finished runs of an existing manifest and run the others',
+    )
+    exp.add_argument('--no-progress', action='store_true', help='no progress bars')
+    exp.add_argument(
+        '--duration',
+        type=float,
+        default=None,
+        metavar='S',
+        help='run only the first S seconds of the cycle segment',
+    )
+    run = sub.add_parser('run', help='run an experiment file through the live ROS 2 graph')
+    run.add_argument(
+        'file',
+        nargs='?',
+        type=Path,
+        default=None,
+        help='experiment YAML (default: config/experiments/paper.yaml)',
+    )
+    run.add_argument('--out', required=True, type=Path, help='results directory')
+    run.add_argument(
+        '--mode',
+        choices=('lockstep', 'paced'),
+        default='lockstep',
+        help='lockstep: simulated time waits for every node (default); '
+        'paced: simulated time at --real-time-factor x real time',
+    )
+    run.add_argument(
+        '--real-time-factor',
+        type=float,
+        default=1.0,
+        help='paced mode: simulated seconds per wall second (default 1)',
+    )
+    run.add_argument(
+        '--runs', nargs='+', default=None, metavar='ID', help='only these run ids of the experiment'
+    )
+    run.add_argument('--no-progress', action='store_true', help='no progress line')
+    run.add_argument(
+        '--duration',
+        type=float,
+        default=None,
+        metavar='S',
+        help='run only the first S seconds of the cycle segment',
+    )
+    run.add_argument(
+        '--namespace',
+        default=None,
+        metavar='NS',
+        help='run every node in namespace NS (with its own clock), so that '
+        'two platforms share a ROS domain; bags keep the same topics',
+    )
+    ana = sub.add_parser(
+        'analyze', help='analyse a results directory (fcev_analysis)', add_help=False
+    )
+    ana.add_argument('args', nargs=argparse.REMAINDER)
+    life = sub.add_parser(
+        'lifecycle', help="drive the lifecycle transitions of a site's managed nodes"
+    )
+    life.add_argument(
+        'action',
+        choices=(*LIFECYCLE_TRANSITIONS, 'state'),
+        help='transition to run, or state to report',
+    )
+    life.add_argument(
+        '--site',
+        choices=(*SITES, 'both'),
+        default='both',
+        help='the nodes of one site, or of both with the relay (default: both)',
+    )
+    life.add_argument(
+        '--node',
+        nargs='+',
+        default=(),
+        metavar='NAME',
+        help='drive exactly these nodes instead (names as in ros2 node list)',
+    )
+    stop = sub.add_parser('estop', help='engage or reset the e-stop of a site')
+    stop.add_argument(
+        'action', choices=tuple(ESTOP_SERVICES), help='engage latches, reset releases'
+    )
+    stop.add_argument('--site', choices=SITES, required=True, help='the site whose e-stop it is')
+    stop.add_argument(
+        '--at',
+        type=float,
+        default=None,
+        metavar='UNIX_S',
+        help='call at this UNIX time (after the service is found)',
+    )
     for command in (life, stop):
-        command.add_argument("--namespace", default="/", metavar="NS",
-                             help="namespace of the platform's nodes (default: /)")
-        command.add_argument("--timeout", type=float, default=30.0, metavar="S",
-                             help="wait at most S seconds for each node and answer (default 30)")
+        command.add_argument(
+            '--namespace',
+            default='/',
+            metavar='NS',
+            help="namespace of the platform's nodes (default: /)",
+        )
+        command.add_argument(
+            '--timeout',
+            type=float,
+            default=30.0,
+            metavar='S',
+            help='wait at most S seconds for each node and answer (default 30)',
+        )
     return parser
 
 
@@ -130,31 +201,46 @@ class _Bars:
         self.enabled = enabled
         self.units = 100
         self.width = max((len(r) for r in run_ids), default=8)
-        self.overall = tqdm(total=len(run_ids), desc="overall".ljust(self.width + 15), unit="run", position=0,
-                            disable=not enabled, leave=True, bar_format="{desc} {percentage:3.0f}%|{bar:40}| "
-                            "{n_fmt}/{total_fmt} runs [{elapsed}<{remaining}]")
+        self.overall = tqdm(
+            total=len(run_ids),
+            desc='overall'.ljust(self.width + 15),
+            unit='run',
+            position=0,
+            disable=not enabled,
+            leave=True,
+            bar_format='{desc} {percentage:3.0f}%|{bar:40}| '
+            '{n_fmt}/{total_fmt} runs [{elapsed}<{remaining}]',
+        )
         self.bars = {
-            run_id: tqdm(total=self.units, desc=self._desc(run_id, "waiting"), position=i + 1,
-                         disable=not enabled, leave=True, bar_format="{desc} {percentage:3.0f}%|{bar:40}|")
+            run_id: tqdm(
+                total=self.units,
+                desc=self._desc(run_id, 'waiting'),
+                position=i + 1,
+                disable=not enabled,
+                leave=True,
+                bar_format='{desc} {percentage:3.0f}%|{bar:40}|',
+            )
             for i, run_id in enumerate(run_ids)
         }
 
     def _desc(self, run_id: str, stage: str) -> str:
-        return f"{run_id.ljust(self.width)}  {stage:<13}"
+        return f'{run_id.ljust(self.width)}  {stage:<13}'
 
     def __call__(self, event: str, run_id: str, done: Any, total: Any) -> None:
         bar = self.bars.get(run_id)
         if bar is None:
             return
-        if event == "simulate":
+        if event == 'simulate':
             value = int(80 * done / max(total, 1))
-            bar.set_description_str(self._desc(run_id, "simulate"), refresh=False)
-        elif event == "bag":
+            bar.set_description_str(self._desc(run_id, 'simulate'), refresh=False)
+        elif event == 'bag':
             value = 80 + int(20 * done / max(total, 1))
-            bar.set_description_str(self._desc(run_id, "bag"), refresh=False)
+            bar.set_description_str(self._desc(run_id, 'bag'), refresh=False)
         else:
             value = self.units
-            bar.set_description_str(self._desc(run_id, f"done {done['wall_time_s']:.2f} s"), refresh=False)
+            bar.set_description_str(
+                self._desc(run_id, f'done {done["wall_time_s"]:.2f} s'), refresh=False
+            )
             self.overall.update(1)
         bar.update(max(0, value - bar.n))
 
@@ -168,13 +254,22 @@ def _summary(entries: Sequence[dict[str, Any]], out: Path) -> str:
     from .engine import summary_rows  # noqa: PLC0415
 
     rows = summary_rows(entries)
-    header = ("run", "delay 1>2 [s]", "delay 2>1 [s]", "compensator", "lambda [1/s]", "distance [km]",
-              "H2 [g]", "final SOC [-]", "wall [s]")
+    header = (
+        'run',
+        'delay 1>2 [s]',
+        'delay 2>1 [s]',
+        'compensator',
+        'lambda [1/s]',
+        'distance [km]',
+        'H2 [g]',
+        'final SOC [-]',
+        'wall [s]',
+    )
     table = [header, *rows]
     widths = [max(len(str(r[i])) for r in table) for i in range(len(header))]
-    lines = ["  ".join(str(v).ljust(w) for v, w in zip(r, widths)) for r in table]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
+    lines = ['  '.join(str(v).ljust(w) for v, w in zip(r, widths)) for r in table]
+    lines.insert(1, '  '.join('-' * w for w in widths))
+    return '\n'.join(lines)
 
 
 def _shortened(experiment: Any, duration_s: float | None) -> Any:
@@ -188,7 +283,9 @@ def _shortened(experiment: Any, duration_s: float | None) -> Any:
     cycle = experiment.cycle
     start = cycle.start_s or 0.0
     if not (duration_s > 0.0 and duration_s >= experiment.step_s):
-        raise ParameterError("--duration", duration_s, "s", f"a number >= the step ({experiment.step_s:g} s)")
+        raise ParameterError(
+            '--duration', duration_s, 's', f'a number >= the step ({experiment.step_s:g} s)'
+        )
     end = start + duration_s
     if cycle.end_s is not None and end >= cycle.end_s:
         return experiment
@@ -202,24 +299,32 @@ def _experiment(args: argparse.Namespace) -> int:
     errors = _error_types()
     try:
         experiment = _shortened(load_experiment(args.file), args.duration)
-        jobs = args.jobs if args.jobs is not None else max(1, min(os.cpu_count() or 1, len(experiment.runs)))
+        jobs = (
+            args.jobs
+            if args.jobs is not None
+            else max(1, min(os.cpu_count() or 1, len(experiment.runs)))
+        )
         if jobs < 1:
             from .errors import ParameterError  # noqa: PLC0415
 
-            raise ParameterError("--jobs", jobs, "-", "an integer >= 1")
+            raise ParameterError('--jobs', jobs, '-', 'an integer >= 1')
         out: Path = args.out
-        if (out / "manifest.json").exists() and not args.resume:
+        if (out / 'manifest.json').exists() and not args.resume:
             from .errors import ExperimentError  # noqa: PLC0415
 
-            raise ExperimentError(f"{out / 'manifest.json'} exists: use another --out directory or --resume")
+            raise ExperimentError(
+                f'{out / "manifest.json"} exists: use another --out directory or --resume'
+            )
         if out.exists() and not out.is_dir():
             from .errors import ExperimentError  # noqa: PLC0415
 
-            raise ExperimentError(f"--out {out}: exists and is not a directory")
+            raise ExperimentError(f'--out {out}: exists and is not a directory')
     except errors as exc:
-        print(f"fcev experiment: error: {exc}", file=sys.stderr)
+        print(f'fcev experiment: error: {exc}', file=sys.stderr)
         return EXIT_USAGE
-    bars = _Bars([r.id for r in experiment.runs], enabled=not args.no_progress and sys.stderr.isatty())
+    bars = _Bars(
+        [r.id for r in experiment.runs], enabled=not args.no_progress and sys.stderr.isatty()
+    )
     try:
         entries = run_experiment(experiment, out, jobs=jobs, resume=args.resume, progress=bars)
     except KeyboardInterrupt:
@@ -227,16 +332,19 @@ def _experiment(args: argparse.Namespace) -> int:
         from .engine import read_manifest  # noqa: PLC0415
 
         kept = read_manifest(out)
-        print(f"\nfcev experiment: interrupted; {len(kept)} of {len(experiment.runs)} runs kept in "
-              f"{out / 'manifest.json'}", file=sys.stderr)
+        print(
+            f'\nfcev experiment: interrupted; {len(kept)} of {len(experiment.runs)} runs kept in '
+            f'{out / "manifest.json"}',
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     except errors as exc:
         bars.close()
-        print(f"fcev experiment: error: {exc}", file=sys.stderr)
+        print(f'fcev experiment: error: {exc}', file=sys.stderr)
         return EXIT_USAGE
     bars.close()
     print(_summary(entries, out))
-    print(f"\n{len(entries)} runs of {experiment.name!r} in {out} (manifest.json, bags/, report/)")
+    print(f'\n{len(entries)} runs of {experiment.name!r} in {out} (manifest.json, bags/, report/)')
     return 0
 
 
@@ -251,46 +359,67 @@ def _run(args: argparse.Namespace) -> int:
     try:
         experiment = _shortened(load_experiment(args.file), args.duration)
         if args.runs:
-            experiment = dataclasses.replace(experiment, runs=tuple(experiment.run(r) for r in args.runs))
+            experiment = dataclasses.replace(
+                experiment, runs=tuple(experiment.run(r) for r in args.runs)
+            )
         namespace = check_namespace(args.namespace)
         if not 1e-3 <= args.real_time_factor <= 1e3:
             from .errors import ParameterError  # noqa: PLC0415
 
-            raise ParameterError("--real-time-factor", args.real_time_factor, "-", "a number in [0.001, 1000]")
-        if (args.out / "manifest.json").exists():
+            raise ParameterError(
+                '--real-time-factor', args.real_time_factor, '-', 'a number in [0.001, 1000]'
+            )
+        if (args.out / 'manifest.json').exists():
             from .errors import ExperimentError  # noqa: PLC0415
 
-            raise ExperimentError(f"{args.out / 'manifest.json'} exists: use another --out directory")
+            raise ExperimentError(
+                f'{args.out / "manifest.json"} exists: use another --out directory'
+            )
     except errors as exc:
-        print(f"fcev run: error: {exc}", file=sys.stderr)
+        print(f'fcev run: error: {exc}', file=sys.stderr)
         return EXIT_USAGE
     show = not args.no_progress
 
     def progress(run_id: str, sim_s: float, end_s: float, rtf: float) -> None:
         if show:
-            print(f"\r{run_id}: simulated {sim_s:8.2f} / {end_s:.2f} s  real-time factor {rtf:6.2f}",
-                  end="", file=sys.stderr, flush=True)
+            print(
+                f'\r{run_id}: simulated {sim_s:8.2f} / {end_s:.2f} s  real-time factor {rtf:6.2f}',
+                end='',
+                file=sys.stderr,
+                flush=True,
+            )
 
     def terminate(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, terminate)
     try:
-        entries = run_live(experiment, args.out, mode=args.mode, real_time_factor=args.real_time_factor,
-                           progress=progress, namespace=namespace)
+        entries = run_live(
+            experiment,
+            args.out,
+            mode=args.mode,
+            real_time_factor=args.real_time_factor,
+            progress=progress,
+            namespace=namespace,
+        )
     except KeyboardInterrupt:
-        print(f"\nfcev run: interrupted; finished runs and the bag of the interrupted run are kept "
-              f"in {args.out}", file=sys.stderr)
+        print(
+            f'\nfcev run: interrupted; finished runs and the bag of the interrupted run are kept '
+            f'in {args.out}',
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     except (GraphError, *errors) as exc:
-        print(f"\nfcev run: error: {exc}", file=sys.stderr)
+        print(f'\nfcev run: error: {exc}', file=sys.stderr)
         return 1
     finally:
         signal.signal(signal.SIGTERM, previous)
     if show:
         print(file=sys.stderr)
     print(_summary(entries, args.out))
-    print(f"\n{len(entries)} runs of {experiment.name!r} through the ROS graph ({args.mode}) in {args.out}")
+    print(
+        f'\n{len(entries)} runs of {experiment.name!r} through the ROS graph ({args.mode}) in {args.out}'
+    )
     return 0
 
 
@@ -298,22 +427,27 @@ def _operate(args: argparse.Namespace) -> int:
     # rclpy is imported only here: the other subcommands start without it (cold start)
     from .operate import OperateError, call_estop, lifecycle  # noqa: PLC0415 -- cold start
 
-    name = f"fcev {args.command}"
+    name = f'fcev {args.command}'
     if not 0.1 <= args.timeout <= 3600.0:
-        print(f"{name}: error: --timeout = {args.timeout}: must be in [0.1, 3600] [s]",
-              file=sys.stderr)
+        print(
+            f'{name}: error: --timeout = {args.timeout}: must be in [0.1, 3600] [s]',
+            file=sys.stderr,
+        )
         return EXIT_USAGE
-    namespace = "/" + args.namespace.strip("/")
+    namespace = '/' + args.namespace.strip('/')
     try:
-        if args.command == "estop":
-            ok, message, called, answered = call_estop(args.action, args.site, namespace, args.at,
-                                                       args.timeout)
-            print(f"{args.site}: e-stop {args.action}: {message} (called at {called:.6f}, "
-                  f"answered in {(answered - called) * 1e3:.1f} ms)")
+        if args.command == 'estop':
+            ok, message, called, answered = call_estop(
+                args.action, args.site, namespace, args.at, args.timeout
+            )
+            print(
+                f'{args.site}: e-stop {args.action}: {message} (called at {called:.6f}, '
+                f'answered in {(answered - called) * 1e3:.1f} ms)'
+            )
             return 0 if ok else 1
         outcomes = lifecycle(args.action, args.site, args.node, namespace, args.timeout)
     except OperateError as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr)
+        print(f'{name}: error: {exc}', file=sys.stderr)
         return EXIT_USAGE
     for outcome in outcomes:
         print(outcome.line())
@@ -324,7 +458,9 @@ def _analyze(argv: Sequence[str]) -> int:
     try:
         from fcev_analysis.cli import main as analysis_main  # noqa: PLC0415
     except ImportError as exc:
-        print(f"fcev analyze: error: the analysis package is not available ({exc})", file=sys.stderr)
+        print(
+            f'fcev analyze: error: the analysis package is not available ({exc})', file=sys.stderr
+        )
         return EXIT_USAGE
     result = analysis_main(list(argv))
     return int(result or 0)
@@ -345,19 +481,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         e-stop reset refused), 2 bad input or a node not there, 130 interrupted.
     """
     args_list = list(sys.argv[1:] if argv is None else argv)
-    if args_list and args_list[0] == "analyze":
+    if args_list and args_list[0] == 'analyze':
         return _analyze(args_list[1:])
     parser = _parser()
     args = parser.parse_args(args_list)
-    if args.command == "experiment":
+    if args.command == 'experiment':
         return _experiment(args)
-    if args.command == "run":
+    if args.command == 'run':
         return _run(args)
-    if args.command in ("lifecycle", "estop"):
+    if args.command in ('lifecycle', 'estop'):
         return _operate(args)
-    parser.error(f"unknown command {args.command!r}")
+    parser.error(f'unknown command {args.command!r}')
     return EXIT_USAGE
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

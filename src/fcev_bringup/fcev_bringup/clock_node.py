@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Simulated time for the FCEV graph on one host: ``/clock`` in lock-step or paced mode.
 
 Lock-step (``mode: lockstep``): simulated time advances by one step only when every
@@ -12,7 +13,12 @@ Progress (simulated time, real-time factor) is logged every ``progress_period_s`
 wall time and printed as ``progress sim_time_s=<t> rtf=<x>`` lines on stdout for
 ``fcev run``.
 """
+
 from __future__ import annotations
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from fcev_common import qos
 from fcev_common.contract import CLOCK_TOPIC
@@ -20,29 +26,56 @@ from fcev_common.entry import run_nodes
 from fcev_common.lockstep import node_name, ns_to_time, step_topic
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_msgs.msg import StepDone
-from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
-from rosgraph_msgs.msg import Clock as ClockMsg
 
 __all__ = ['ClockNode', 'main']
 
 PARAMETERS = (
-    Param('mode', 'lockstep', 'Time mode: lockstep (wait for every stepping node) or paced '
-          '(real time x real_time_factor).', choices=('lockstep', 'paced')),
+    Param(
+        'mode',
+        'lockstep',
+        'Time mode: lockstep (wait for every stepping node) or paced '
+        '(real time x real_time_factor).',
+        choices=('lockstep', 'paced'),
+    ),
     Param('step_period_s', 0.01, 'Step period of the simulation [s].', low=1e-4, high=1.0),
-    Param('end_time_s', 1800.0, 'Simulated time at which the clock stops [s]; '
-          '0 runs until shut down.', low=0.0, high=1e7),
-    Param('real_time_factor', 1.0, 'Paced mode: simulated seconds per wall-clock second [-].',
-          low=1e-3, high=1e3),
-    Param('stepping_nodes', ['site1', 'site2'], 'Names of the nodes that must be ready '
-          'before step 0 (both modes) and report every step (lock-step); relative to the '
-          'node namespace unless they start with / [-].'),
-    Param('lagging_nodes', [''], 'Lock-step: stepping nodes the clock lets lag one step '
-          'behind (the recorder: off the critical path) [-].'),
-    Param('start_delay_s', 0.5, 'Wall time to wait after every stepping node is ready, '
-          'so that late subscriptions match [s].', low=0.0, high=60.0),
-    Param('progress_period_s', 1.0, 'Wall time between progress reports [s].',
-          low=0.05, high=3600.0),
+    Param(
+        'end_time_s',
+        1800.0,
+        'Simulated time at which the clock stops [s]; 0 runs until shut down.',
+        low=0.0,
+        high=1e7,
+    ),
+    Param(
+        'real_time_factor',
+        1.0,
+        'Paced mode: simulated seconds per wall-clock second [-].',
+        low=1e-3,
+        high=1e3,
+    ),
+    Param(
+        'stepping_nodes',
+        ['site1', 'site2'],
+        'Names of the nodes that must be ready '
+        'before step 0 (both modes) and report every step (lock-step); relative to the '
+        'node namespace unless they start with / [-].',
+    ),
+    Param(
+        'lagging_nodes',
+        [''],
+        'Lock-step: stepping nodes the clock lets lag one step '
+        'behind (the recorder: off the critical path) [-].',
+    ),
+    Param(
+        'start_delay_s',
+        0.5,
+        'Wall time to wait after every stepping node is ready, '
+        'so that late subscriptions match [s].',
+        low=0.0,
+        high=60.0,
+    ),
+    Param(
+        'progress_period_s', 1.0, 'Wall time between progress reports [s].', low=0.05, high=3600.0
+    ),
 )
 
 
@@ -55,14 +88,17 @@ class ClockNode(Node):
         self._dt_ns = round(p['step_period_s'] * 1e9)
         self._end_ns = round(p['end_time_s'] * 1e9)
         if self._end_ns and self._end_ns % self._dt_ns:
-            raise ConfigError(f'parameter end_time_s = {p["end_time_s"]}: must be a multiple '
-                              f'of step_period_s = {p["step_period_s"]}')
+            raise ConfigError(
+                f'parameter end_time_s = {p["end_time_s"]}: must be a multiple '
+                f'of step_period_s = {p["step_period_s"]}'
+            )
         self._mode = p['mode']
         self._steppers = {node_name(self, n) for n in p['stepping_nodes']}
         self._lagging = {node_name(self, n) for n in p['lagging_nodes'] if n}
         if not self._lagging <= self._steppers:
-            raise ConfigError(f'parameter lagging_nodes = {sorted(self._lagging)}: must be '
-                              'among stepping_nodes')
+            raise ConfigError(
+                f'parameter lagging_nodes = {sorted(self._lagging)}: must be among stepping_nodes'
+            )
         self._leading = self._steppers - self._lagging
         if self._mode == 'lockstep' and not self._steppers:
             raise ConfigError('parameter stepping_nodes = []: lockstep needs at least one node')
@@ -103,8 +139,9 @@ class ClockNode(Node):
             self._ready.add(msg.node)
             if self._ready == self._steppers and self._k < 0 and self._start_timer is None:
                 self.get_logger().info(f'all {len(self._steppers)} stepping nodes ready')
-                self._start_timer = self.create_timer(self._start_delay_s, self._start,
-                                                      clock=self._wall)
+                self._start_timer = self.create_timer(
+                    self._start_delay_s, self._start, clock=self._wall
+                )
             return
         if self._mode != 'lockstep':
             return
@@ -148,15 +185,17 @@ class ClockNode(Node):
         self.finished = True
         wall_s = (self._wall.now().nanoseconds - (self._started_wall_ns or 0)) * 1e-9
         sim_s = self._k * self._dt_ns * 1e-9
-        print(f'finished sim_time_s={sim_s:.3f} wall_time_s={wall_s:.3f} '
-              f'rtf={sim_s / wall_s if wall_s > 0 else float("nan"):.2f}', flush=True)
+        print(
+            f'finished sim_time_s={sim_s:.3f} wall_time_s={wall_s:.3f} '
+            f'rtf={sim_s / wall_s if wall_s > 0 else float("nan"):.2f}',
+            flush=True,
+        )
         self.get_logger().info(f'end time {sim_s:.3f} s reached')
         self.context.try_shutdown()
 
 
 def main(argv=None) -> int:
-    return run_nodes('clock', __doc__.split('\n\n')[0], PARAMETERS, lambda: [ClockNode()],
-                     argv)
+    return run_nodes('clock', __doc__.split('\n\n')[0], PARAMETERS, lambda: [ClockNode()], argv)
 
 
 if __name__ == '__main__':

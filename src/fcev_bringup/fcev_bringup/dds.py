@@ -79,8 +79,9 @@ def fastdds_profile(own: str, peer: str) -> str:
 """
 
 
-def dds_environment(base: Mapping[str, str], profile: Path, domain_id: int,
-                    log_dir: Path) -> dict[str, str]:
+def dds_environment(
+    base: Mapping[str, str], profile: Path, domain_id: int, log_dir: Path
+) -> dict[str, str]:
     """Environment of a DDS process on an emulated host.
 
     Parameters
@@ -95,16 +96,23 @@ def dds_environment(base: Mapping[str, str], profile: Path, domain_id: int,
         ``ROS_LOG_DIR``.
     """
     env = dict(base)
-    for key in ('ROS_STATIC_PEERS', 'ROS_LOCALHOST_ONLY', 'FASTRTPS_DEFAULT_PROFILES_FILE',
-                'RMW_FASTRTPS_USE_QOS_FROM_XML', 'ROS_DISCOVERY_SERVER'):
+    for key in (
+        'ROS_STATIC_PEERS',
+        'ROS_LOCALHOST_ONLY',
+        'FASTRTPS_DEFAULT_PROFILES_FILE',
+        'RMW_FASTRTPS_USE_QOS_FROM_XML',
+        'ROS_DISCOVERY_SERVER',
+    ):
         env.pop(key, None)
-    env.update({
-        'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',
-        'ROS_DOMAIN_ID': str(int(domain_id)),
-        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
-        'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4',
-        'FASTDDS_DEFAULT_PROFILES_FILE': str(profile),
-        'ROS_LOG_DIR': str(log_dir),
-        'PYTHONUNBUFFERED': '1',
-    })
+    env.update(
+        {
+            'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',
+            'ROS_DOMAIN_ID': str(int(domain_id)),
+            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+            'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4',
+            'FASTDDS_DEFAULT_PROFILES_FILE': str(profile),
+            'ROS_LOG_DIR': str(log_dir),
+            'PYTHONUNBUFFERED': '1',
+        }
+    )
     return env

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """User-space delay line: an Ethernet link between two TAP devices with a one-way delay.
 
 Each end of the link is a TAP device (``IFF_TAP | IFF_NO_PI``) opened by this process;
@@ -48,7 +49,7 @@ from dataclasses import dataclass, field
 
 from .errors import FcevBringupError, ParameterError
 
-__all__ = ["DelayLine", "DelayLineError", "DirectionStats", "main", "move_to_netns", "open_tap"]
+__all__ = ['DelayLine', 'DelayLineError', 'DirectionStats', 'main', 'move_to_netns', 'open_tap']
 
 _TUNSETIFF = 0x400454CA
 _IFF_TAP = 0x0002
@@ -75,25 +76,31 @@ def open_tap(name: str) -> int:
     int
         File descriptor; closing it removes the device.
     """
-    if not name or len(name) >= _IFNAMSIZ or "/" in name or " " in name:
-        raise ParameterError("tap name", name, "-", f"an interface name of 1 to {_IFNAMSIZ - 1} characters")
+    if not name or len(name) >= _IFNAMSIZ or '/' in name or ' ' in name:
+        raise ParameterError(
+            'tap name', name, '-', f'an interface name of 1 to {_IFNAMSIZ - 1} characters'
+        )
     try:
-        fd = os.open("/dev/net/tun", os.O_RDWR | os.O_NONBLOCK | os.O_CLOEXEC)
+        fd = os.open('/dev/net/tun', os.O_RDWR | os.O_NONBLOCK | os.O_CLOEXEC)
     except OSError as exc:
-        raise DelayLineError(f"cannot open /dev/net/tun ({exc.strerror}): root and the tun module are needed") from None
+        raise DelayLineError(
+            f'cannot open /dev/net/tun ({exc.strerror}): root and the tun module are needed'
+        ) from None
     try:
-        fcntl.ioctl(fd, _TUNSETIFF, struct.pack("16sH", name.encode(), _IFF_TAP | _IFF_NO_PI))
+        fcntl.ioctl(fd, _TUNSETIFF, struct.pack('16sH', name.encode(), _IFF_TAP | _IFF_NO_PI))
     except OSError as exc:
         os.close(fd)
-        raise DelayLineError(f"cannot create TAP device {name!r}: {exc.strerror}") from None
+        raise DelayLineError(f'cannot create TAP device {name!r}: {exc.strerror}') from None
     return fd
 
 
 def move_to_netns(name: str, netns: str) -> None:
     """Move interface ``name`` into the network namespace ``netns`` (``ip link set``)."""
-    done = subprocess.run(["ip", "link", "set", "dev", name, "netns", netns], capture_output=True, text=True)
+    done = subprocess.run(
+        ['ip', 'link', 'set', 'dev', name, 'netns', netns], capture_output=True, text=True
+    )
     if done.returncode != 0:
-        raise DelayLineError(f"cannot move {name} into netns {netns}: {done.stderr.strip()}")
+        raise DelayLineError(f'cannot move {name} into netns {netns}: {done.stderr.strip()}')
 
 
 @dataclass
@@ -123,8 +130,14 @@ class DirectionStats:
 
     def as_dict(self) -> dict[str, float]:
         mean = self.late_sum_ns / self.frames if self.frames else 0.0
-        return {"frames": self.frames, "bytes": self.bytes, "dropped": self.dropped, "cut": self.cut,
-                "late_mean_ms": mean / _NS_PER_MS, "late_max_ms": self.late_max_ns / _NS_PER_MS}
+        return {
+            'frames': self.frames,
+            'bytes': self.bytes,
+            'dropped': self.dropped,
+            'cut': self.cut,
+            'late_mean_ms': mean / _NS_PER_MS,
+            'late_max_ms': self.late_max_ns / _NS_PER_MS,
+        }
 
 
 @dataclass
@@ -149,12 +162,16 @@ class DelayLine:
         Frames held per direction at most; further frames are dropped and counted.
     """
 
-    def __init__(self, fd_a: int, fd_b: int, delay_ab_ns: int, delay_ba_ns: int, *,
-                 max_queued: int = 100_000) -> None:
-        for name, value in (("delay_ab_ns", delay_ab_ns), ("delay_ba_ns", delay_ba_ns)):
+    def __init__(
+        self, fd_a: int, fd_b: int, delay_ab_ns: int, delay_ba_ns: int, *, max_queued: int = 100_000
+    ) -> None:
+        for name, value in (('delay_ab_ns', delay_ab_ns), ('delay_ba_ns', delay_ba_ns)):
             if not isinstance(value, int) or not 0 <= value <= 3600 * 10**9:
-                raise ParameterError(name, value, "ns", "an integer in [0, 3.6e12]")
-        self._dirs = {fd_a: _Direction(fd_a, fd_b, delay_ab_ns), fd_b: _Direction(fd_b, fd_a, delay_ba_ns)}
+                raise ParameterError(name, value, 'ns', 'an integer in [0, 3.6e12]')
+        self._dirs = {
+            fd_a: _Direction(fd_a, fd_b, delay_ab_ns),
+            fd_b: _Direction(fd_b, fd_a, delay_ba_ns),
+        }
         self._max_queued = int(max_queued)
         self.overflow = 0
         #: While True every frame sent into the link is lost (:meth:`run`: SIGUSR1/SIGUSR2).
@@ -165,7 +182,7 @@ class DelayLine:
     def stats(self) -> dict[str, dict[str, float]]:
         """Statistics per direction (``a_to_b``, ``b_to_a``)."""
         a, b = self._dirs.values()
-        return {"a_to_b": a.stats.as_dict(), "b_to_a": b.stats.as_dict()}
+        return {'a_to_b': a.stats.as_dict(), 'b_to_a': b.stats.as_dict()}
 
     def run(self, stop_fd: int) -> None:
         """Relay until ``stop_fd`` delivers a byte other than SIGUSR1/SIGUSR2.
@@ -242,28 +259,43 @@ class DelayLine:
 
 
 def _end(text: str) -> tuple[str, str]:
-    name, sep, netns = text.partition(":")
+    name, sep, netns = text.partition(':')
     if not sep or not name or not netns:
-        raise ParameterError("--end", text, "-", "TAP:NETNS, e.g. fcevt1a:fcevt_ns1")
+        raise ParameterError('--end', text, '-', 'TAP:NETNS, e.g. fcevt1a:fcevt_ns1')
     return name, netns
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: create the two ends, relay until SIGINT/SIGTERM, print statistics."""
-    parser = argparse.ArgumentParser(prog="python -m fcev_bringup.delayline", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--end", action="append", required=True, type=_end, metavar="TAP:NETNS",
-                        help="a TAP device to create and the namespace to move it into (twice: a, then b)")
-    parser.add_argument("--delay-ms", type=float, required=True, help="one-way delay a -> b [ms]")
-    parser.add_argument("--delay-back-ms", type=float, default=None, help="one-way delay b -> a [ms] (default: --delay-ms)")
+    parser = argparse.ArgumentParser(
+        prog='python -m fcev_bringup.delayline', description=__doc__.split('\n\n')[0]
+    )
+    parser.add_argument(
+        '--end',
+        action='append',
+        required=True,
+        type=_end,
+        metavar='TAP:NETNS',
+        help='a TAP device to create and the namespace to move it into (twice: a, then b)',
+    )
+    parser.add_argument('--delay-ms', type=float, required=True, help='one-way delay a -> b [ms]')
+    parser.add_argument(
+        '--delay-back-ms',
+        type=float,
+        default=None,
+        help='one-way delay b -> a [ms] (default: --delay-ms)',
+    )
     try:
         args = parser.parse_args(argv)
         if len(args.end) != 2:
-            raise ParameterError("--end", [f"{n}:{s}" for n, s in args.end], "-", "given exactly twice")
+            raise ParameterError(
+                '--end', [f'{n}:{s}' for n, s in args.end], '-', 'given exactly twice'
+            )
         back = args.delay_ms if args.delay_back_ms is None else args.delay_back_ms
         delays = []
-        for name, value in (("--delay-ms", args.delay_ms), ("--delay-back-ms", back)):
+        for name, value in (('--delay-ms', args.delay_ms), ('--delay-back-ms', back)):
             if not 0.0 <= value <= 3.6e6:
-                raise ParameterError(name, value, "ms", "a number in [0, 3.6e6]")
+                raise ParameterError(name, value, 'ms', 'a number in [0, 3.6e6]')
             delays.append(round(value * _NS_PER_MS))
         fds = []
         try:
@@ -276,18 +308,26 @@ def main(argv: Sequence[str] | None = None) -> int:
             for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
                 signal.signal(sig, lambda *_: None)
             line = DelayLine(fds[0], fds[1], delays[0], delays[1])
-            print("ready", flush=True)
+            print('ready', flush=True)
             line.run(stop_r)
-            print(json.dumps({**line.stats, "overflow": line.overflow,
-                              "cuts_ns": [list(c) for c in line.cuts]}), flush=True)
+            print(
+                json.dumps(
+                    {
+                        **line.stats,
+                        'overflow': line.overflow,
+                        'cuts_ns': [list(c) for c in line.cuts],
+                    }
+                ),
+                flush=True,
+            )
         finally:
             for fd in fds:
                 os.close(fd)
     except FcevBringupError as exc:
-        print(f"delayline: error: {exc}", file=sys.stderr)
+        print(f'delayline: error: {exc}', file=sys.stderr)
         return 2
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

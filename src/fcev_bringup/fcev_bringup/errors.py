@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Exceptions of the ``fcev_bringup`` package.
 
 Every error raised on purpose by the engine, the experiment loader, the bag writer and the
@@ -13,11 +14,11 @@ from fcev_common import errors
 from fcev_common.checks import Checks
 
 __all__ = [
-    "BagWriterError",
-    "CHECKS",
-    "ExperimentError",
-    "FcevBringupError",
-    "ParameterError",
+    'BagWriterError',
+    'CHECKS',
+    'ExperimentError',
+    'FcevBringupError',
+    'ParameterError',
 ]
 
 

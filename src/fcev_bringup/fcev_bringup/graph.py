@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Run an experiment through the live ROS 2 graph on this host (``fcev run``).
 
 One run = one process per node, as ``ros2 run`` would start them: ``site1``, ``site2``,
@@ -19,6 +20,7 @@ domain without crosstalk. Every other name the nodes use is relative to the name
 (:mod:`fcev_common.contract`), and the recorder writes the topics without it: the bag has
 the same layout in every namespace.
 """
+
 from __future__ import annotations
 
 import os
@@ -34,21 +36,38 @@ from typing import Any, Callable, Mapping
 
 import yaml
 
-from fcev_common.contract import (BAG_TOPICS, CLOCK_TOPIC, DIRECTION_NAMES, SITES,
-                                  received_by, relative, site_topics)
+from fcev_common.contract import (
+    BAG_TOPICS,
+    CLOCK_TOPIC,
+    DIRECTION_NAMES,
+    SITES,
+    received_by,
+    relative,
+    site_topics,
+)
 
 from .errors import FcevBringupError, ParameterError
 
-__all__ = ['GRAPH_TOPICS', 'GraphRun', 'GraphError', 'check_namespace', 'node_parameters',
-           'ros_arguments', 'run_graph']
+__all__ = [
+    'GRAPH_TOPICS',
+    'GraphRun',
+    'GraphError',
+    'check_namespace',
+    'node_parameters',
+    'ros_arguments',
+    'run_graph',
+]
 
 #: Topics the recorder records: the bag layout of the contract, relative to the namespace.
 GRAPH_TOPICS = tuple(relative(topic) for topic, _ in BAG_TOPICS)
 #: Topics recorded on the recording grid only: the sites' coupling samples, estimates and
 #: states (not the observers' status, which has a period of its own).
 DECIMATED_TOPICS = tuple(
-    t for t in GRAPH_TOPICS if t.startswith(tuple(f'{s}/' for s in SITES))
-    and t not in {relative(site_topics(s).observer_status) for s in SITES})
+    t
+    for t in GRAPH_TOPICS
+    if t.startswith(tuple(f'{s}/' for s in SITES))
+    and t not in {relative(site_topics(s).observer_status) for s in SITES}
+)
 _NAMESPACE = re.compile(r'^/?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$')
 
 #: node name -> (package, executable)
@@ -81,8 +100,13 @@ def check_namespace(namespace: str | None) -> str:
     if not namespace or namespace == '/':
         return ''
     if not _NAMESPACE.match(namespace.rstrip('/')):
-        raise ParameterError('--namespace', namespace, '-', 'a ROS namespace: segments of '
-                             'letters, digits and _ (each starting with a letter) joined by /')
+        raise ParameterError(
+            '--namespace',
+            namespace,
+            '-',
+            'a ROS namespace: segments of '
+            'letters, digits and _ (each starting with a letter) joined by /',
+        )
     return '/' + namespace.strip('/')
 
 
@@ -110,8 +134,12 @@ class GraphRun:
 
 def _link_parameters(link: Any) -> dict[str, Any]:
     d = asdict(link)
-    out: dict[str, Any] = {'model': d['model'], 'delay_s': float(d['delay_s']),
-                           'reorder': bool(d['reorder']), 'seed': int(d['seed'])}
+    out: dict[str, Any] = {
+        'model': d['model'],
+        'delay_s': float(d['delay_s']),
+        'reorder': bool(d['reorder']),
+        'seed': int(d['seed']),
+    }
     if d.get('jitter'):
         for key, value in d['jitter'].items():
             out[f'jitter.{key}'] = value if key == 'distribution' else float(value)
@@ -124,15 +152,22 @@ def _link_parameters(link: Any) -> dict[str, Any]:
         out = {k: v for k, v in out.items() if not k.startswith('loss.') or k == 'loss.model'}
     if d.get('jitter'):
         dist = d['jitter']['distribution']
-        keep = {'uniform': ('low_s', 'high_s'), 'normal': ('mean_s', 'std_s'),
-                'shifted_gamma': ('shape', 'scale_s')}[dist]
-        out = {k: v for k, v in out.items()
-               if not k.startswith('jitter.') or k.split('.')[1] in keep + ('distribution',)}
+        keep = {
+            'uniform': ('low_s', 'high_s'),
+            'normal': ('mean_s', 'std_s'),
+            'shifted_gamma': ('shape', 'scale_s'),
+        }[dist]
+        out = {
+            k: v
+            for k, v in out.items()
+            if not k.startswith('jitter.') or k.split('.')[1] in keep + ('distribution',)
+        }
     return out
 
 
-def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
-                    real_time_factor: float = 1.0) -> dict[str, dict[str, Any]]:
+def node_parameters(
+    experiment: Any, run: Any, *, mode: str, bag_path: Path, real_time_factor: float = 1.0
+) -> dict[str, dict[str, Any]]:
     """Parameters of every node of ``run`` (node name -> parameters)."""
     from .experiment import load_site
 
@@ -142,28 +177,48 @@ def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
     site1 = load_site('site1', experiment.site1, experiment.cycle)
     site2 = load_site('site2', experiment.site2, experiment.cycle)
     cycle = experiment.cycle
-    segment = {'cycle_start_s': float(cycle.start_s or 0.0), 'cycle_end_s': float(cycle.end_s or 0.0)}
+    segment = {
+        'cycle_start_s': float(cycle.start_s or 0.0),
+        'cycle_end_s': float(cycle.end_s or 0.0),
+    }
     from .engine import reference_speed
+
     n_steps = reference_speed(experiment).size - 1
     delays = run.delay_s
     comp = run.compensator
     params: dict[str, dict[str, Any]] = {
-        'site1': {**common, 'input_upstream': 'observer_site1', **segment,
-                  'input_topic': relative(site_topics('site1').estimate),
-                  **{k: v for k, v in site1.to_flat().items()}},
-        'site2': {**common, 'input_upstream': 'observer_site2',
-                  'input_topic': relative(site_topics('site2').estimate),
-                  **{k: v for k, v in site2.to_flat().items()}},
+        'site1': {
+            **common,
+            'input_upstream': 'observer_site1',
+            **segment,
+            'input_topic': relative(site_topics('site1').estimate),
+            **{k: v for k, v in site1.to_flat().items()},
+        },
+        'site2': {
+            **common,
+            'input_upstream': 'observer_site2',
+            'input_topic': relative(site_topics('site2').estimate),
+            **{k: v for k, v in site2.to_flat().items()},
+        },
         'delay_relay': {**common, 'statistics_period_s': experiment.diagnostics_period_s},
-        'recorder': {'use_sim_time': True, 'bag_path': str(bag_path), 'topics': list(GRAPH_TOPICS),
-                     'lockstep': lockstep, 'step_period_s': dt,
-                     'decimate_period_s': experiment.recording_period_s,
-                     'decimated_topics': list(DECIMATED_TOPICS),
-                     'stepping_nodes': [n for n in STEPPING if n != 'recorder']},
-        'clock': {'mode': mode, 'step_period_s': dt, 'end_time_s': (n_steps - 1) * dt,
-                  'real_time_factor': float(real_time_factor),
-                  'stepping_nodes': list(STEPPING),
-                  'lagging_nodes': ['recorder']},
+        'recorder': {
+            'use_sim_time': True,
+            'bag_path': str(bag_path),
+            'topics': list(GRAPH_TOPICS),
+            'lockstep': lockstep,
+            'step_period_s': dt,
+            'decimate_period_s': experiment.recording_period_s,
+            'decimated_topics': list(DECIMATED_TOPICS),
+            'stepping_nodes': [n for n in STEPPING if n != 'recorder'],
+        },
+        'clock': {
+            'mode': mode,
+            'step_period_s': dt,
+            'end_time_s': (n_steps - 1) * dt,
+            'real_time_factor': float(real_time_factor),
+            'stepping_nodes': list(STEPPING),
+            'lagging_nodes': ['recorder'],
+        },
     }
     params['site2'].pop('preset', None)
     for direction in DIRECTION_NAMES:
@@ -172,10 +227,24 @@ def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
     for site in SITES:
         direction, other = received_by(site).name, received_by(site).sender
         config = comp.observer_config(f'{site}.compensator').as_dict()
-        p = {**common, 'site': site, 'status_period_s': experiment.diagnostics_period_s,
-             'compensator.delay_s': float(delays[direction])}
-        for key in ('type', 'lambda', 'adaptive', 'lambda_delay_product', 'order', 'window',
-                    'filter_s', 'delay_filter_s', 'history_s', 'allow_unstable'):
+        p = {
+            **common,
+            'site': site,
+            'status_period_s': experiment.diagnostics_period_s,
+            'compensator.delay_s': float(delays[direction]),
+        }
+        for key in (
+            'type',
+            'lambda',
+            'adaptive',
+            'lambda_delay_product',
+            'order',
+            'window',
+            'filter_s',
+            'delay_filter_s',
+            'history_s',
+            'allow_unstable',
+        ):
             value = config[key]
             p[f'compensator.{key}'] = float(value) if isinstance(value, float) else value
         if comp.kind == 'model_based':
@@ -188,8 +257,9 @@ def node_parameters(experiment: Any, run: Any, *, mode: str, bag_path: Path,
 
 def _write_params(path: Path, node: str, values: Mapping[str, Any]) -> None:
     """Parameter file of the node whose fully qualified name is ``node`` (or ``/node``)."""
-    path.write_text(yaml.safe_dump({f'/{node.lstrip("/")}': {'ros__parameters': dict(values)}},
-                                   sort_keys=True))
+    path.write_text(
+        yaml.safe_dump({f'/{node.lstrip("/")}': {'ros__parameters': dict(values)}}, sort_keys=True)
+    )
 
 
 def _executable(package: str, name: str) -> str:
@@ -201,11 +271,19 @@ def _executable(package: str, name: str) -> str:
     return str(path)
 
 
-def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockstep',
-              real_time_factor: float = 1.0, env: Mapping[str, str] | None = None,
-              progress: Callable[[float, float], None] | None = None,
-              stop: threading.Event | None = None, timeout_s: float | None = None,
-              namespace: str | None = None) -> GraphRun:
+def run_graph(
+    experiment: Any,
+    run: Any,
+    bag_path: Path,
+    *,
+    mode: str = 'lockstep',
+    real_time_factor: float = 1.0,
+    env: Mapping[str, str] | None = None,
+    progress: Callable[[float, float], None] | None = None,
+    stop: threading.Event | None = None,
+    timeout_s: float | None = None,
+    namespace: str | None = None,
+) -> GraphRun:
     """Run ``run`` through the graph and record it to ``bag_path``.
 
     Parameters
@@ -233,12 +311,14 @@ def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockste
     ns = check_namespace(namespace)
     bag_path = Path(bag_path)
     bag_path.parent.mkdir(parents=True, exist_ok=True)
-    params = node_parameters(experiment, run, mode=mode, bag_path=bag_path,
-                             real_time_factor=real_time_factor)
+    params = node_parameters(
+        experiment, run, mode=mode, bag_path=bag_path, real_time_factor=real_time_factor
+    )
     cfg_dir = bag_path.parent / f'.{run.id}_params'
     cfg_dir.mkdir(parents=True, exist_ok=True)
     if run.compensator.kind == 'model_based':
         from .experiment import load_site
+
         for other in ('site1', 'site2'):
             site = load_site(other, getattr(experiment, other), experiment.cycle)
             _write_params(bag_path.parent / f'.{run.id}_{other}.yaml', other, site.to_flat())
@@ -255,16 +335,23 @@ def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockste
         for node, (package, exe) in NODES.items():
             file = cfg_dir / f'{node}.yaml'
             _write_params(file, f'{ns}/{node}', params[node])
-            cmd = [_executable(package, exe), '--ros-args', *ros_arguments(node, ns),
-                   '--params-file', str(file)]
+            cmd = [
+                _executable(package, exe),
+                '--ros-args',
+                *ros_arguments(node, ns),
+                '--params-file',
+                str(file),
+            ]
             logs[node] = cfg_dir / f'{node}.log'
             if node == 'clock':
-                procs[node] = subprocess.Popen(cmd, env=environ, stdout=subprocess.PIPE,
-                                               stderr=subprocess.STDOUT, text=True)
+                procs[node] = subprocess.Popen(
+                    cmd, env=environ, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+                )
             else:
                 with logs[node].open('w') as log:
-                    procs[node] = subprocess.Popen(cmd, env=environ, stdout=log,
-                                                   stderr=subprocess.STDOUT)
+                    procs[node] = subprocess.Popen(
+                        cmd, env=environ, stdout=log, stderr=subprocess.STDOUT
+                    )
         clock = procs['clock']
         lines: list[str] = []
         reader = threading.Thread(target=lambda: lines.extend(clock.stdout), daemon=True)
@@ -282,14 +369,17 @@ def run_graph(experiment: Any, run: Any, bag_path: Path, *, mode: str = 'lockste
             seen = len(lines)
             for node, proc in procs.items():
                 if node != 'clock' and proc.poll() is not None:
-                    raise GraphError(f'node {node} stopped early (exit {proc.returncode}): '
-                                     f'{_tail(logs[node])}')
+                    raise GraphError(
+                        f'node {node} stopped early (exit {proc.returncode}): {_tail(logs[node])}'
+                    )
             if stop is not None and stop.is_set():
                 interrupted = True
                 break
             if timeout_s is not None and time.monotonic() - start > timeout_s:
-                raise GraphError(f'run {run.id} exceeded {timeout_s:g} s of wall time at '
-                                 f'simulated time {sim_time:.1f} s')
+                raise GraphError(
+                    f'run {run.id} exceeded {timeout_s:g} s of wall time at '
+                    f'simulated time {sim_time:.1f} s'
+                )
         if not interrupted and clock.wait() != 0:
             raise GraphError(f'clock stopped with exit {clock.returncode}: {"".join(lines[-5:])}')
     finally:
@@ -331,11 +421,16 @@ def _stop_all(procs: Mapping[str, subprocess.Popen]) -> None:
             proc.stdout.close()
 
 
-def run_live(experiment: Any, out_dir: Path, *, mode: str = 'lockstep',
-             real_time_factor: float = 1.0,
-             progress: Callable[[str, float, float, float], None] | None = None,
-             timeout_s: float | None = None,
-             namespace: str | None = None) -> list[dict[str, Any]]:
+def run_live(
+    experiment: Any,
+    out_dir: Path,
+    *,
+    mode: str = 'lockstep',
+    real_time_factor: float = 1.0,
+    progress: Callable[[str, float, float, float], None] | None = None,
+    timeout_s: float | None = None,
+    namespace: str | None = None,
+) -> list[dict[str, Any]]:
     """Run every run of ``experiment`` through the graph into ``out_dir``.
 
     Writes the layout of ``fcev experiment`` (``manifest.json``, ``bags/<id>/``), with
@@ -365,16 +460,25 @@ def run_live(experiment: Any, out_dir: Path, *, mode: str = 'lockstep',
             continue
         bag = out_dir / 'bags' / run.id
         if bag.exists():
-            raise GraphError(f'{bag} exists but is not in the manifest: remove it or use '
-                             'another --out directory')
+            raise GraphError(
+                f'{bag} exists but is not in the manifest: remove it or use another --out directory'
+            )
 
         def report(sim_s: float, rtf: float, run_id: str = run.id) -> None:
             if progress is not None:
                 progress(run_id, sim_s, end_s, rtf)
+
         try:
-            result = run_graph(experiment, run, bag, mode=mode,
-                               real_time_factor=real_time_factor, progress=report,
-                               timeout_s=timeout_s, namespace=ns)
+            result = run_graph(
+                experiment,
+                run,
+                bag,
+                mode=mode,
+                real_time_factor=real_time_factor,
+                progress=report,
+                timeout_s=timeout_s,
+                namespace=ns,
+            )
         except KeyboardInterrupt:
             _write_interrupted(out_dir, entries, run.id, write_manifest)
             raise

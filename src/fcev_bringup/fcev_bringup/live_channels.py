@@ -20,6 +20,7 @@ that needs no ``rclpy``:
   namespace, and :func:`check_host` keeps the server on the loopback interface unless
   told otherwise.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -49,8 +50,19 @@ DEFAULT_TOPICS: tuple[tuple[str, str], ...] = (
     *((site_topics(s).observer_status, 'fcev_msgs/msg/ObserverStatus') for s in SITES),
 )
 
-_INTEGERS = {'octet', 'char', 'byte', 'int8', 'uint8', 'int16', 'uint16', 'int32', 'uint32',
-             'int64', 'uint64'}
+_INTEGERS = {
+    'octet',
+    'char',
+    'byte',
+    'int8',
+    'uint8',
+    'int16',
+    'uint16',
+    'int32',
+    'uint32',
+    'int64',
+    'uint64',
+}
 _FLOATS = {'float', 'double', 'long double', 'float32', 'float64'}
 _TIMES = {'builtin_interfaces/Time', 'builtin_interfaces/Duration'}
 _SEQUENCE = re.compile(r'^sequence<(.+?)(?:, *\d+)?>$')
@@ -111,8 +123,7 @@ def _schema(type_str: str) -> dict[str, Any]:
 
 
 def _object_schema(cls: type) -> dict[str, Any]:
-    return {'type': 'object',
-            'properties': {name: _schema(t) for name, t in _fields(cls).items()}}
+    return {'type': 'object', 'properties': {name: _schema(t) for name, t in _fields(cls).items()}}
 
 
 def json_schema(cls: type) -> dict[str, Any]:
@@ -215,8 +226,9 @@ def check_host(host: str, allow_remote: bool) -> str:
     ``::1``, ``localhost``) unless ``allow_remote`` is set.
     """
     if not host:
-        raise ValueError('parameter host is empty: give the address to listen on '
-                         '(127.0.0.1 for this host only)')
+        raise ValueError(
+            'parameter host is empty: give the address to listen on (127.0.0.1 for this host only)'
+        )
     if allow_remote or host == 'localhost':
         return host
     try:
@@ -224,7 +236,9 @@ def check_host(host: str, allow_remote: bool) -> str:
     except ValueError:
         loopback = False
     if not loopback:
-        raise ValueError(f'parameter host = {host!r}: must be a loopback address (127.0.0.1, '
-                         '::1, localhost); the live view has no authentication, set '
-                         'allow_remote:=true to serve other hosts on a trusted network')
+        raise ValueError(
+            f'parameter host = {host!r}: must be a loopback address (127.0.0.1, '
+            '::1, localhost); the live view has no authentication, set '
+            'allow_remote:=true to serve other hosts on a trusted network'
+        )
     return host

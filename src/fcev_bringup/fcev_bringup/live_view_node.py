@@ -25,6 +25,7 @@ The server has no authentication and listens on ``127.0.0.1`` by default; anothe
 ``host`` than a loopback address needs ``allow_remote: true`` (a trusted network only).
 ``port: 0`` picks a free port; the node logs the address it serves on.
 """
+
 from __future__ import annotations
 
 import sys
@@ -57,22 +58,44 @@ __all__ = ['LiveViewNode', 'main']
 
 #: Subscriptions of the live view: best effort and volatile, so that no publisher (reliable
 #: or transient local) ever waits for it; a short history, since it shows the newest only.
-LIVE_VIEW_QOS = qos.keep_last(10, QoSReliabilityPolicy.BEST_EFFORT,
-                              QoSDurabilityPolicy.VOLATILE)
+LIVE_VIEW_QOS = qos.keep_last(10, QoSReliabilityPolicy.BEST_EFFORT, QoSDurabilityPolicy.VOLATILE)
 
 PARAMETERS = (
-    Param('host', '127.0.0.1', 'Address the WebSocket server listens on; a loopback address '
-          'unless allow_remote is set [-].'),
-    Param('port', 8765, 'TCP port of the WebSocket server; 0 picks a free one [-].',
-          low=0, high=65535),
-    Param('allow_remote', False, 'Allow a host that is not a loopback address (the server '
-          'has no authentication: trusted networks only) [-].'),
-    Param('topics', [t for t, _ in DEFAULT_TOPICS], 'Topics to expose, relative ones in the '
-          'node namespace; each channel is named after the topic without the namespace [-].'),
-    Param('max_rate_hz', 20.0, 'Maximum rate of the messages of one channel [Hz].',
-          low=0.1, high=1000.0),
-    Param('discovery_period_s', 0.5, 'Wall time between passes that look for the topics '
-          'not yet exposed [s].', low=0.01, high=60.0),
+    Param(
+        'host',
+        '127.0.0.1',
+        'Address the WebSocket server listens on; a loopback address '
+        'unless allow_remote is set [-].',
+    ),
+    Param(
+        'port', 8765, 'TCP port of the WebSocket server; 0 picks a free one [-].', low=0, high=65535
+    ),
+    Param(
+        'allow_remote',
+        False,
+        'Allow a host that is not a loopback address (the server '
+        'has no authentication: trusted networks only) [-].',
+    ),
+    Param(
+        'topics',
+        [t for t, _ in DEFAULT_TOPICS],
+        'Topics to expose, relative ones in the '
+        'node namespace; each channel is named after the topic without the namespace [-].',
+    ),
+    Param(
+        'max_rate_hz',
+        20.0,
+        'Maximum rate of the messages of one channel [Hz].',
+        low=0.1,
+        high=1000.0,
+    ),
+    Param(
+        'discovery_period_s',
+        0.5,
+        'Wall time between passes that look for the topics not yet exposed [s].',
+        low=0.01,
+        high=60.0,
+    ),
 )
 
 
@@ -106,22 +129,28 @@ class LiveViewNode(Node):
             try:
                 self._wanted[self.resolve_topic_name(topic)] = channel_topic(topic)
             except RuntimeError:  # rclpy's RCLError: not a valid topic name
-                raise ConfigError(f'parameter topics: {topic!r} is not a valid topic '
-                                  'name') from None
+                raise ConfigError(
+                    f'parameter topics: {topic!r} is not a valid topic name'
+                ) from None
         self._exposed: dict[str, _Exposed] = {}
         self._subs = []
         self._fox_context = foxglove.Context()
         try:
-            self._fox_server = foxglove.start_server(name='fcev live view', host=host,
-                                                 port=p['port'], context=self._fox_context)
+            self._fox_server = foxglove.start_server(
+                name='fcev live view', host=host, port=p['port'], context=self._fox_context
+            )
         except RuntimeError as err:
-            raise ConfigError(f'parameter port = {p["port"]}: cannot serve on '
-                              f'{host}:{p["port"]} ({err})') from None
+            raise ConfigError(
+                f'parameter port = {p["port"]}: cannot serve on {host}:{p["port"]} ({err})'
+            ) from None
         self.url = f'ws://{host}:{self._fox_server.port}'
-        self.get_logger().info(f'live view on {self.url}: {len(self._wanted)} topics at most '
-                               f'{self._max_rate_hz:g} Hz each')
-        self._discovery = self.create_timer(p['discovery_period_s'], self._discover,
-                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f'live view on {self.url}: {len(self._wanted)} topics at most '
+            f'{self._max_rate_hz:g} Hz each'
+        )
+        self._discovery = self.create_timer(
+            p['discovery_period_s'], self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self._discover()
 
     def _discover(self) -> None:
@@ -129,8 +158,7 @@ class LiveViewNode(Node):
             if name in self._exposed or name not in self._wanted or not types:
                 continue
             if len(types) > 1:
-                self.get_logger().warning(f'{name} has several types {types}; '
-                                          f'exposing {types[0]}')
+                self.get_logger().warning(f'{name} has several types {types}; exposing {types[0]}')
             self._expose(name, types[0])
         if len(self._exposed) == len(self._wanted):
             self._discovery.cancel()
@@ -143,15 +171,17 @@ class LiveViewNode(Node):
             self.get_logger().error(f'{name}: {err}; not exposed')
             self._wanted.pop(name)
             return
-        channel = foxglove.Channel(self._wanted[name], schema=json_schema(cls),
-                                   context=self._fox_context)
+        channel = foxglove.Channel(
+            self._wanted[name], schema=json_schema(cls), context=self._fox_context
+        )
         exposed = _Exposed(channel, cls, RateGate(self._max_rate_hz))
         self._exposed[name] = exposed
-        self._subs.append(self.create_subscription(
-            cls, name, lambda data, e=exposed: self._forward(e, data), LIVE_VIEW_QOS,
-            raw=True))
-        self.get_logger().info(f'exposing {name} ({type_name}) as channel '
-                               f'{self._wanted[name]}')
+        self._subs.append(
+            self.create_subscription(
+                cls, name, lambda data, e=exposed: self._forward(e, data), LIVE_VIEW_QOS, raw=True
+            )
+        )
+        self.get_logger().info(f'exposing {name} ({type_name}) as channel {self._wanted[name]}')
 
     def _forward(self, exposed: _Exposed, data: bytes) -> None:
         if not exposed.channel.has_sinks() or not exposed.gate.admit(time.monotonic_ns()):
@@ -168,11 +198,15 @@ class LiveViewNode(Node):
 
 def main(argv=None) -> int:
     if foxglove is None:
-        print('live_view: the Python package foxglove-sdk is not installed (pip install '
-              'foxglove-sdk; its version is pinned in requirements.lock)', file=sys.stderr)
+        print(
+            'live_view: the Python package foxglove-sdk is not installed (pip install '
+            'foxglove-sdk; its version is pinned in requirements.lock)',
+            file=sys.stderr,
+        )
         return 2
-    return run_nodes('live_view', __doc__.split('\n\n')[0], PARAMETERS,
-                     lambda: [LiveViewNode()], argv)
+    return run_nodes(
+        'live_view', __doc__.split('\n\n')[0], PARAMETERS, lambda: [LiveViewNode()], argv
+    )
 
 
 if __name__ == '__main__':

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Operate a running graph: lifecycle transitions and e-stops (``fcev lifecycle``, ``fcev estop``).
 
 The managed nodes of a site (:mod:`fcev_common.managed`) are driven through their
@@ -17,6 +18,7 @@ std_srvs/Trigger; :mod:`fcev_common.site_safety`) are called by :func:`call_esto
 optionally at a given UNIX time (the two-host harness uses this to engage at a known
 instant).
 """
+
 from __future__ import annotations
 
 import time
@@ -35,20 +37,38 @@ from fcev_common.contract import ESTOP_SERVICES, LIFECYCLE_TRANSITIONS, SITES
 
 from .errors import FcevBringupError
 
-__all__ = ['ACTIONS', 'SITE_NODES', 'Operator', 'OperateError', 'Outcome',
-           'call_estop', 'lifecycle', 'select_nodes']
+__all__ = [
+    'ACTIONS',
+    'SITE_NODES',
+    'Operator',
+    'OperateError',
+    'Outcome',
+    'call_estop',
+    'lifecycle',
+    'select_nodes',
+]
 
 #: Lifecycle transitions, and ``state`` (report only).
 ACTIONS = (*LIFECYCLE_TRANSITIONS, 'state')
 #: States a transition starts from, and the state it leads to.
-_FROM = {'configure': ('unconfigured',), 'activate': ('inactive',),
-         'deactivate': ('active',), 'cleanup': ('inactive',),
-         'shutdown': ('unconfigured', 'inactive', 'active')}
-_GOAL = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive',
-         'cleanup': 'unconfigured', 'shutdown': 'finalized'}
+_FROM = {
+    'configure': ('unconfigured',),
+    'activate': ('inactive',),
+    'deactivate': ('active',),
+    'cleanup': ('inactive',),
+    'shutdown': ('unconfigured', 'inactive', 'active'),
+}
+_GOAL = {
+    'configure': 'inactive',
+    'activate': 'active',
+    'deactivate': 'inactive',
+    'cleanup': 'unconfigured',
+    'shutdown': 'finalized',
+}
 #: site -> (the site node, which must run; its other managed nodes, taken where running)
 SITE_NODES: dict[str, tuple[str, tuple[str, ...]]] = {
-    site: (site, (f'observer_{site}', f'recorder_{site}')) for site in SITES}
+    site: (site, (f'observer_{site}', f'recorder_{site}')) for site in SITES
+}
 #: Managed nodes shared by both sites on one host.
 SHARED_NODES = ('delay_relay', 'recorder')
 #: Bring-up order by name prefix: recorders, the relay, observers, sites.
@@ -101,8 +121,9 @@ def _required(site: str, explicit: Sequence[str], namespace: str) -> list[str]:
     return [_qualified(namespace, SITE_NODES[s][0]) for s in (SITES if site == 'both' else (site,))]
 
 
-def select_nodes(site: str, explicit: Sequence[str], running: set[str],
-                 namespace: str = '/') -> list[str]:
+def select_nodes(
+    site: str, explicit: Sequence[str], running: set[str], namespace: str = '/'
+) -> list[str]:
     """Fully qualified names of the nodes to drive, in bring-up order.
 
     Parameters
@@ -133,8 +154,10 @@ def select_nodes(site: str, explicit: Sequence[str], running: set[str],
     missing = [n for n in required if n not in running]
     if missing:
         seen = ', '.join(sorted(running)) or 'none'
-        raise OperateError(f"node {', '.join(missing)} is not running (nodes seen: {seen}); "
-                           'start it, or name the nodes to drive with --node')
+        raise OperateError(
+            f'node {", ".join(missing)} is not running (nodes seen: {seen}); '
+            'start it, or name the nodes to drive with --node'
+        )
     return sorted(wanted, key=lambda n: _rank(n.rsplit('/', 1)[-1]))
 
 
@@ -155,8 +178,11 @@ class Operator:
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
         self._logs: list[Log] = []
-        rosout = QoSProfile(depth=1000, reliability=QoSReliabilityPolicy.RELIABLE,
-                            durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+        rosout = QoSProfile(
+            depth=1000,
+            reliability=QoSReliabilityPolicy.RELIABLE,
+            durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+        )
         self.node.create_subscription(Log, '/rosout', self._logs.append, rosout)
 
     def close(self) -> None:
@@ -179,8 +205,10 @@ class Operator:
 
     def running(self, wanted: Sequence[str] = ()) -> set[str]:
         """Fully qualified names of the nodes discovered (waits for ``wanted``)."""
+
         def names() -> set[str]:
             return {_qualified(ns, n) for n, ns in self.node.get_node_names_and_namespaces()}
+
         self.spin_until(lambda: set(wanted) <= names())
         return names()
 
@@ -188,8 +216,10 @@ class Operator:
         client = self.node.create_client(srv_type, name)
         try:
             if not client.wait_for_service(timeout_sec=self.timeout_s):
-                raise OperateError(f'{what}: no service {name} within {self.timeout_s:g} s '
-                                   '(is the node running, and a managed FCEV node?)')
+                raise OperateError(
+                    f'{what}: no service {name} within {self.timeout_s:g} s '
+                    '(is the node running, and a managed FCEV node?)'
+                )
             future = client.call_async(request)
             if not self.spin_until(future.done):
                 raise OperateError(f'{what}: {name} did not answer within {self.timeout_s:g} s')
@@ -199,13 +229,19 @@ class Operator:
 
     def state(self, node: str) -> str:
         """Lifecycle state label of ``node``."""
-        return self._call(GetState, f'{node}/get_state', GetState.Request(),
-                          node).current_state.label
+        return self._call(
+            GetState, f'{node}/get_state', GetState.Request(), node
+        ).current_state.label
 
     def _errors(self, node: str, since_ns: int) -> list[str]:
         logger = node.lstrip('/').replace('/', '.')
-        return [m.msg for m in self._logs if m.name == logger and m.level >= Log.ERROR
-                and m.stamp.sec * 1_000_000_000 + m.stamp.nanosec >= since_ns]
+        return [
+            m.msg
+            for m in self._logs
+            if m.name == logger
+            and m.level >= Log.ERROR
+            and m.stamp.sec * 1_000_000_000 + m.stamp.nanosec >= since_ns
+        ]
 
     def transition(self, node: str, action: str) -> Outcome:
         """Run lifecycle transition ``action`` on ``node`` (``state``: report only)."""
@@ -216,8 +252,9 @@ class Operator:
             return Outcome(node, before, before, True, f'already {before}')
         if before not in _FROM[action]:
             need = ' or '.join(_FROM[action])
-            return Outcome(node, before, before, False,
-                           f'{action} needs the node {need}, it is {before}')
+            return Outcome(
+                node, before, before, False, f'{action} needs the node {need}, it is {before}'
+            )
         since = time.time_ns() - 50_000_000
         start = time.monotonic()
         request = ChangeState.Request()
@@ -241,8 +278,9 @@ class Operator:
         try:
             wait = self.timeout_s if at_s is None else max(self.timeout_s, at_s - time.time())
             if not client.wait_for_service(timeout_sec=wait):
-                raise OperateError(f'no service {service} within {wait:g} s (is the site node '
-                                   'running?)')
+                raise OperateError(
+                    f'no service {service} within {wait:g} s (is the site node running?)'
+                )
             if at_s is not None:
                 time.sleep(max(0.0, at_s - time.time()))
             called = time.time()
@@ -256,8 +294,9 @@ class Operator:
             self.node.destroy_client(client)
 
 
-def lifecycle(action: str, site: str, nodes: Sequence[str] = (), namespace: str = '/',
-              timeout_s: float = 30.0) -> list[Outcome]:
+def lifecycle(
+    action: str, site: str, nodes: Sequence[str] = (), namespace: str = '/', timeout_s: float = 30.0
+) -> list[Outcome]:
     """Run ``action`` on the managed nodes of ``site`` (see the module documentation).
 
     Raises
@@ -266,7 +305,7 @@ def lifecycle(action: str, site: str, nodes: Sequence[str] = (), namespace: str 
         A node is missing or does not answer; nothing is changed when a node is missing.
     """
     if action not in ACTIONS:
-        raise OperateError(f"action {action!r}: must be one of {', '.join(ACTIONS)}")
+        raise OperateError(f'action {action!r}: must be one of {", ".join(ACTIONS)}')
     with Operator(timeout_s) as op:
         running = op.running(_required(site, nodes, namespace))
         chosen = select_nodes(site, nodes, running, namespace)
@@ -282,12 +321,12 @@ def lifecycle(action: str, site: str, nodes: Sequence[str] = (), namespace: str 
         return outcomes
 
 
-def call_estop(action: str, site: str, namespace: str = '/', at_s: float | None = None,
-               timeout_s: float = 30.0) -> tuple[bool, str, float, float]:
+def call_estop(
+    action: str, site: str, namespace: str = '/', at_s: float | None = None, timeout_s: float = 30.0
+) -> tuple[bool, str, float, float]:
     """Engage or reset the e-stop of ``site``; ``(success, message, called, answered)``."""
     if action not in ESTOP_SERVICES:
-        raise OperateError(f"e-stop action {action!r}: must be one of "
-                           f"{', '.join(ESTOP_SERVICES)}")
+        raise OperateError(f'e-stop action {action!r}: must be one of {", ".join(ESTOP_SERVICES)}')
     service = _qualified(namespace, site) + ESTOP_SERVICES[action].removeprefix('~')
     with Operator(timeout_s) as op:
         return op.trigger(service, at_s)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Recorder: writes topics of the FCEV graph to a rosbag2 MCAP bag.
 
 Messages are taken serialized (no decoding), written with their message definitions
@@ -27,6 +28,7 @@ creates the bag and starts discovering topics, activate starts writing (the node
 ready once it is active and every listed topic is found), deactivate stops writing and
 flushes, cleanup and shutdown close the bag.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -37,15 +39,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
-from fcev_common.entry import run_nodes
+from rclpy.clock import Clock, ClockType
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from rosbags.rosbag2 import StoragePlugin, Writer
+
 from fcev_common.contract import unnamespaced
+from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, announce_ready, is_step_topic, node_name
 from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_common.typestore import message_definition
-from rclpy.clock import Clock, ClockType
-from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
-from rosbags.rosbag2 import StoragePlugin, Writer
 
 __all__ = ['BagSink', 'RecorderNode', 'main']
 
@@ -55,22 +58,44 @@ _STAMP = {1: struct.Struct('<iI'), 0: struct.Struct('>iI')}
 PARAMETERS = (
     AUTOSTART,
     Param('bag_path', '', 'Directory of the bag to write; must not exist [path].'),
-    Param('topics', [''], 'Topics to record, relative to the node namespace; [""] records '
-          'every topic discovered (in a namespace: every topic inside it) [-].'),
-    Param('exclude', ['/parameter_events', '/rosout', '/clock'],
-          'Topics never recorded when recording all (names as in the bag) [-].'),
+    Param(
+        'topics',
+        [''],
+        'Topics to record, relative to the node namespace; [""] records '
+        'every topic discovered (in a namespace: every topic inside it) [-].',
+    ),
+    Param(
+        'exclude',
+        ['/parameter_events', '/rosout', '/clock'],
+        'Topics never recorded when recording all (names as in the bag) [-].',
+    ),
     Param('flush_period_s', 1.0, 'Wall time between flushes to disk [s].', low=0.05, high=60.0),
-    Param('discovery_period_s', 0.1, 'Wall time between topic discovery passes [s].',
-          low=0.01, high=10.0),
-    Param('decimate_period_s', 0.0, 'Record only the messages of decimated_topics whose '
-          'header stamp is a multiple of this period (the offline engine\'s recording '
-          'period); 0 records every message [s].', low=0.0, high=3600.0),
+    Param(
+        'discovery_period_s',
+        0.1,
+        'Wall time between topic discovery passes [s].',
+        low=0.01,
+        high=10.0,
+    ),
+    Param(
+        'decimate_period_s',
+        0.0,
+        'Record only the messages of decimated_topics whose '
+        "header stamp is a multiple of this period (the offline engine's recording "
+        'period); 0 records every message [s].',
+        low=0.0,
+        high=3600.0,
+    ),
     Param('decimated_topics', [''], 'Topics that decimate_period_s applies to [-].'),
     Param('lockstep', False, 'Step with the lock-step graph (exact log times) [-].'),
     Param('step_period_s', 0.01, 'Lock-step: step period [s].', low=1e-4, high=1.0),
-    Param('stepping_nodes', ['site1', 'site2'], 'Lock-step: nodes whose messages are '
-          'released step by step; relative to the node namespace unless they start with / '
-          '[-].'),
+    Param(
+        'stepping_nodes',
+        ['site1', 'site2'],
+        'Lock-step: nodes whose messages are '
+        'released step by step; relative to the node namespace unless they start with / '
+        '[-].',
+    ),
 )
 
 
@@ -94,8 +119,9 @@ class BagSink:
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
         if self.path.exists():
-            raise ConfigError(f'parameter bag_path = {str(self.path)!r}: exists already; '
-                              'choose a new directory')
+            raise ConfigError(
+                f'parameter bag_path = {str(self.path)!r}: exists already; choose a new directory'
+            )
         self.path.mkdir(parents=True)
         self._topics: dict[str, _Topic] = {}
         self._files: list[dict] = []
@@ -121,8 +147,9 @@ class BagSink:
         with Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
             for topic in sorted(self._topics.values(), key=lambda t: t.name):
                 msgdef, rihs01 = message_definition(topic.msgtype)
-                conn = writer.add_connection(topic.name, topic.msgtype, msgdef=msgdef,
-                                             rihs01=rihs01)
+                conn = writer.add_connection(
+                    topic.name, topic.msgtype, msgdef=msgdef, rihs01=rihs01
+                )
                 for log_time_ns, data in topic.pending:
                     writer.write(conn, log_time_ns, data)
         meta = yaml.safe_load((tmp / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
@@ -131,23 +158,30 @@ class BagSink:
         for topic in topics:
             topic.count += len(topic.pending)
             topic.pending.clear()
-        self._files.append({'path': f'{name}.mcap',
-                            'starting_time': meta['starting_time'],
-                            'duration': meta['duration'],
-                            'message_count': meta['message_count'],
-                            'topics': meta['topics_with_message_count']})
+        self._files.append(
+            {
+                'path': f'{name}.mcap',
+                'starting_time': meta['starting_time'],
+                'duration': meta['duration'],
+                'message_count': meta['message_count'],
+                'topics': meta['topics_with_message_count'],
+            }
+        )
         self._write_metadata()
 
     def _write_metadata(self) -> None:
         start = min(f['starting_time']['nanoseconds_since_epoch'] for f in self._files)
-        end = max(f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
-                  for f in self._files)
+        end = max(
+            f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
+            for f in self._files
+        )
         per_topic: dict[str, dict] = {}
         for f in self._files:
             for item in f['topics']:
                 name = item['topic_metadata']['name']
-                entry = per_topic.setdefault(name, {'topic_metadata': item['topic_metadata'],
-                                                    'message_count': 0})
+                entry = per_topic.setdefault(
+                    name, {'topic_metadata': item['topic_metadata'], 'message_count': 0}
+                )
                 entry['message_count'] += item['message_count']
         info = {
             'version': 9,
@@ -160,8 +194,10 @@ class BagSink:
             'compression_format': '',
             'compression_mode': '',
             'relative_file_paths_count': len(self._files),
-            'files': [{k: f[k] for k in ('path', 'starting_time', 'duration', 'message_count')}
-                      for f in self._files],
+            'files': [
+                {k: f[k] for k in ('path', 'starting_time', 'duration', 'message_count')}
+                for f in self._files
+            ],
             'custom_data': {},
             'ros_distro': 'jazzy',
         }
@@ -196,25 +232,35 @@ class RecorderNode(ManagedNode):
         self._sink = BagSink(Path(p['bag_path']))
         self._wanted = [self.resolve_topic_name(t) for t in p['topics'] if t]
         self._decimate_ns = round(p['decimate_period_s'] * 1e9)
-        self._decimated = ({self.resolve_topic_name(t) for t in p['decimated_topics'] if t}
-                           if self._decimate_ns else set())
+        self._decimated = (
+            {self.resolve_topic_name(t) for t in p['decimated_topics'] if t}
+            if self._decimate_ns
+            else set()
+        )
         self._exclude = set(p['exclude'])
         self._subs: dict[str, object] = {}
         self._bag_names: dict[str, str] = {}
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
-        self._steppers = ({node_name(self, n) for n in p['stepping_nodes']} if p['lockstep']
-                          else set())
+        self._steppers = (
+            {node_name(self, n) for n in p['stepping_nodes']} if p['lockstep'] else set()
+        )
         self._stepper = None
         if p['lockstep'] and not self._wanted:
-            raise ConfigError('parameter topics = [""]: lockstep recording needs the list of '
-                              'topics to record')
+            raise ConfigError(
+                'parameter topics = [""]: lockstep recording needs the list of topics to record'
+            )
         if p['lockstep']:
-            self._stepper = Stepper(self, step_period_ns=round(p['step_period_s'] * 1e9),
-                                    lockstep=True, step=self._on_step)
+            self._stepper = Stepper(
+                self,
+                step_period_ns=round(p['step_period_s'] * 1e9),
+                lockstep=True,
+                step=self._on_step,
+            )
         self.create_timer(p['flush_period_s'], self._sink.flush, clock=self._wall)
-        self._discovery = self.create_timer(p['discovery_period_s'], self._discover,
-                                            clock=self._wall)
+        self._discovery = self.create_timer(
+            p['discovery_period_s'], self._discover, clock=self._wall
+        )
         self._discovered = self._announced = False
         self._discover()
 
@@ -256,8 +302,9 @@ class RecorderNode(ManagedNode):
             bag_name = self.bag_name(name)
             if bag_name is None and name in self._wanted:
                 bag_name = name  # asked for by its absolute name outside the namespace
-            if not self._wanted and (bag_name is None or bag_name in self._exclude
-                                     or is_step_topic(name)):
+            if not self._wanted and (
+                bag_name is None or bag_name in self._exclude or is_step_topic(name)
+            ):
                 continue
             infos = self.get_publishers_info_by_topic(name)
             if not infos:
@@ -271,28 +318,35 @@ class RecorderNode(ManagedNode):
 
     def _subscribe(self, name: str, bag_name: str, msgtype: str, infos) -> None:
         reliable = all(i.qos_profile.reliability == QoSReliabilityPolicy.RELIABLE for i in infos)
-        durable = all(i.qos_profile.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
-                      for i in infos)
+        durable = all(
+            i.qos_profile.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL for i in infos
+        )
         profile = QoSProfile(
             depth=1000,
-            reliability=QoSReliabilityPolicy.RELIABLE if reliable
+            reliability=QoSReliabilityPolicy.RELIABLE
+            if reliable
             else QoSReliabilityPolicy.BEST_EFFORT,
-            durability=QoSDurabilityPolicy.TRANSIENT_LOCAL if durable
-            else QoSDurabilityPolicy.VOLATILE)
+            durability=QoSDurabilityPolicy.TRANSIENT_LOCAL
+            if durable
+            else QoSDurabilityPolicy.VOLATILE,
+        )
         self._sink.add_topic(bag_name, msgtype)
         self._bag_names[name] = bag_name
         publishers = tuple(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos))
         if self._stepper is not None and set(publishers) <= self._steppers:
             self._stepper.add_input(name, publishers, lag=0)
-            callback = (lambda data, name=name: self._stepper.receive(name, data))
+            callback = lambda data, name=name: self._stepper.receive(name, data)
         elif self._sim_time:
-            callback = (lambda data, name=name: self._write(
-                name, self.get_clock().now().nanoseconds, data))
+            callback = lambda data, name=name: self._write(
+                name, self.get_clock().now().nanoseconds, data
+            )
         else:  # wall clock: the middleware's reception time (same system clock)
-            callback = (lambda data, info, name=name: self._write(
-                name, info['received_timestamp'], data))
-        self._subs[name] = self.create_subscription(_message_class(msgtype), name, callback,
-                                                    profile, raw=True)
+            callback = lambda data, info, name=name: self._write(
+                name, info['received_timestamp'], data
+            )
+        self._subs[name] = self.create_subscription(
+            _message_class(msgtype), name, callback, profile, raw=True
+        )
 
     def _keep(self, name: str, data: bytes) -> bool:
         """Whether a serialized message of ``name`` is on the recording grid."""
@@ -313,8 +367,9 @@ class RecorderNode(ManagedNode):
 
 
 def main(argv=None) -> int:
-    return run_nodes('recorder', __doc__.split('\n\n')[0], PARAMETERS,
-                     lambda: [RecorderNode()], argv)
+    return run_nodes(
+        'recorder', __doc__.split('\n\n')[0], PARAMETERS, lambda: [RecorderNode()], argv
+    )
 
 
 if __name__ == '__main__':

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Two sites on two emulated hosts: network namespaces joined by a delayed Ethernet link.
 
 Site 1 and site 2 of the FCEV graph run in two Linux network namespaces, each with its
@@ -67,18 +68,18 @@ from .errors import FcevBringupError, ParameterError
 from .experiment import load_site
 
 __all__ = [
-    "LOCAL_TOPICS",
-    "SITES",
-    "SiteHost",
-    "TwoHostError",
-    "TwoHostRun",
-    "TwoHosts",
-    "dds_environment",
-    "fastdds_profile",
-    "merge_site_bags",
-    "preflight",
-    "run_two_hosts",
-    "site_parameters",
+    'LOCAL_TOPICS',
+    'SITES',
+    'SiteHost',
+    'TwoHostError',
+    'TwoHostRun',
+    'TwoHosts',
+    'dds_environment',
+    'fastdds_profile',
+    'merge_site_bags',
+    'preflight',
+    'run_two_hosts',
+    'site_parameters',
 ]
 
 _OTHER = {site: received_by(site).sender for site in SITES}
@@ -87,9 +88,15 @@ _OTHER = {site: received_by(site).sender for site in SITES}
 #: its site's outgoing samples, the remote ones, its estimate, its states, its observer's
 #: status, the diagnostics and the parameter changes.
 LOCAL_TOPICS = {
-    site: (site_topics(site).out, site_topics(_OTHER[site]).out, site_topics(site).estimate,
-           *(t for t in STATES if t.startswith(f"/{site}/")), site_topics(site).observer_status,
-           DIAGNOSTICS_TOPIC, PARAMETER_CHANGES_TOPIC)
+    site: (
+        site_topics(site).out,
+        site_topics(_OTHER[site]).out,
+        site_topics(site).estimate,
+        *(t for t in STATES if t.startswith(f'/{site}/')),
+        site_topics(site).observer_status,
+        DIAGNOSTICS_TOPIC,
+        PARAMETER_CHANGES_TOPIC,
+    )
     for site in SITES
 }
 _NS_PER_S = 1_000_000_000
@@ -108,14 +115,14 @@ def preflight() -> str | None:
         A one-line reason (not root, no ``ip netns``, no ``/dev/net/tun``).
     """
     if os.geteuid() != 0:
-        return "network namespaces and TAP devices need root"
-    if shutil.which("ip") is None:
-        return "the ip command (iproute2) is not installed"
-    if not os.path.exists("/dev/net/tun"):
-        return "/dev/net/tun is missing (no tun/tap support)"
-    done = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True)
+        return 'network namespaces and TAP devices need root'
+    if shutil.which('ip') is None:
+        return 'the ip command (iproute2) is not installed'
+    if not os.path.exists('/dev/net/tun'):
+        return '/dev/net/tun is missing (no tun/tap support)'
+    done = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True)
     if done.returncode != 0:
-        return f"ip netns is unavailable: {done.stderr.strip()}"
+        return f'ip netns is unavailable: {done.stderr.strip()}'
     return None
 
 
@@ -142,9 +149,9 @@ class SiteHost:
 
 
 def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    done = subprocess.run(["ip", *args], capture_output=True, text=True)
+    done = subprocess.run(['ip', *args], capture_output=True, text=True)
     if check and done.returncode != 0:
-        raise TwoHostError(f"ip {' '.join(args)}: {done.stderr.strip()}")
+        raise TwoHostError(f'ip {" ".join(args)}: {done.stderr.strip()}')
     return done
 
 
@@ -182,19 +189,29 @@ class TwoHosts:
     SIGTERM (its devices vanish with it), and the namespaces are deleted.
     """
 
-    def __init__(self, work_dir: Path, delay_s: Mapping[str, float], *, prefix: str | None = None,
-                 domain_id: int | None = None, subnet: str = "10.250.0", stop_timeout_s: float = 20.0) -> None:
-        prefix = prefix or f"fcevt{os.getpid() % 10000}"
+    def __init__(
+        self,
+        work_dir: Path,
+        delay_s: Mapping[str, float],
+        *,
+        prefix: str | None = None,
+        domain_id: int | None = None,
+        subnet: str = '10.250.0',
+        stop_timeout_s: float = 20.0,
+    ) -> None:
+        prefix = prefix or f'fcevt{os.getpid() % 10000}'
         if not prefix.isalnum() or len(prefix) > 9:
-            raise ParameterError("prefix", prefix, "-", "1 to 9 letters or digits")
+            raise ParameterError('prefix', prefix, '-', '1 to 9 letters or digits')
         self.delay_s = {d: float(delay_s[d]) for d in DIRECTION_NAMES}
         for d, value in self.delay_s.items():
             if not 0.0 <= value <= 10.0:
-                raise ParameterError(f"delay_s.{d}", value, "s", "a number in [0, 10]")
+                raise ParameterError(f'delay_s.{d}', value, 's', 'a number in [0, 10]')
         self.work_dir = Path(work_dir)
         self.domain_id = int(domain_id if domain_id is not None else 1 + os.getpid() % 100)
-        self.hosts = {site: SiteHost(site, f"{prefix}_{site}", f"{prefix}{site[-1]}", f"{subnet}.{i + 1}")
-                      for i, site in enumerate(SITES)}
+        self.hosts = {
+            site: SiteHost(site, f'{prefix}_{site}', f'{prefix}{site[-1]}', f'{subnet}.{i + 1}')
+            for i, site in enumerate(SITES)
+        }
         self.stop_timeout_s = float(stop_timeout_s)
         self.link_stats: dict[str, Any] = {}
         self._procs: list[_Proc] = []
@@ -219,28 +236,51 @@ class TwoHosts:
             raise TwoHostError(reason)
         self.work_dir.mkdir(parents=True, exist_ok=True)
         for host in self.hosts.values():
-            _ip("netns", "add", host.netns)
+            _ip('netns', 'add', host.netns)
             self._netns.append(host.netns)
-        h1, h2 = self.hosts["site1"], self.hosts["site2"]
-        cmd = [sys.executable, "-m", "fcev_bringup.delayline",
-               "--end", f"{h1.tap}:{h1.netns}", "--end", f"{h2.tap}:{h2.netns}",
-               "--delay-ms", repr(self.delay_s[SITE1_TO_SITE2] * 1e3),
-               "--delay-back-ms", repr(self.delay_s[SITE2_TO_SITE1] * 1e3)]
-        self._line_log = self.work_dir / "delayline.log"
-        self._line = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._line_log.open("w"), text=True,
-                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        first = self._line.stdout.readline().strip() if self._line.stdout else ""
-        if first != "ready":
+        h1, h2 = self.hosts['site1'], self.hosts['site2']
+        cmd = [
+            sys.executable,
+            '-m',
+            'fcev_bringup.delayline',
+            '--end',
+            f'{h1.tap}:{h1.netns}',
+            '--end',
+            f'{h2.tap}:{h2.netns}',
+            '--delay-ms',
+            repr(self.delay_s[SITE1_TO_SITE2] * 1e3),
+            '--delay-back-ms',
+            repr(self.delay_s[SITE2_TO_SITE1] * 1e3),
+        ]
+        self._line_log = self.work_dir / 'delayline.log'
+        self._line = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=self._line_log.open('w'),
+            text=True,
+            env={**os.environ, 'PYTHONUNBUFFERED': '1'},
+        )
+        first = self._line.stdout.readline().strip() if self._line.stdout else ''
+        if first != 'ready':
             self._line.wait(timeout=10)
-            raise TwoHostError(f"delay line did not start: {self._line_log.read_text().strip()}")
+            raise TwoHostError(f'delay line did not start: {self._line_log.read_text().strip()}')
         for host in self.hosts.values():
             n = host.netns
-            for key in ("all", "default", "lo", host.tap):
-                _ip("netns", "exec", n, "sysctl", "-q", "-w", f"net.ipv6.conf.{key}.disable_ipv6=1", check=False)
-            _ip("-n", n, "link", "set", "lo", "up")
-            _ip("-n", n, "addr", "add", f"{host.address}/30", "dev", host.tap)
-            _ip("-n", n, "link", "set", host.tap, "up")
-            profile = self.work_dir / f"fastdds_{host.site}.xml"
+            for key in ('all', 'default', 'lo', host.tap):
+                _ip(
+                    'netns',
+                    'exec',
+                    n,
+                    'sysctl',
+                    '-q',
+                    '-w',
+                    f'net.ipv6.conf.{key}.disable_ipv6=1',
+                    check=False,
+                )
+            _ip('-n', n, 'link', 'set', 'lo', 'up')
+            _ip('-n', n, 'addr', 'add', f'{host.address}/30', 'dev', host.tap)
+            _ip('-n', n, 'link', 'set', host.tap, 'up')
+            profile = self.work_dir / f'fastdds_{host.site}.xml'
             profile.write_text(fastdds_profile(host.address, self.hosts[_OTHER[host.site]].address))
 
     def close(self) -> None:
@@ -255,34 +295,47 @@ class TwoHosts:
                     text = self._line.stdout.read()
                     self._line.stdout.close()
                     for line in text.splitlines():
-                        if line.startswith("{"):
+                        if line.startswith('{'):
                             self.link_stats = json.loads(line)
                 self._line = None
             for n in self._netns:
                 _kill_netns_pids(n)
-                _ip("netns", "delete", n, check=False)
+                _ip('netns', 'delete', n, check=False)
             self._netns.clear()
 
     # -- processes ----------------------------------------------------------------
     def environment(self, site: str, base: Mapping[str, str] | None = None) -> dict[str, str]:
         """DDS environment of a process on host ``site`` (see :func:`dds_environment`)."""
-        log_dir = self.work_dir / f"ros_log_{site}"
-        return dds_environment(os.environ if base is None else base, self.work_dir / f"fastdds_{site}.xml",
-                               self.domain_id, log_dir)
+        log_dir = self.work_dir / f'ros_log_{site}'
+        return dds_environment(
+            os.environ if base is None else base,
+            self.work_dir / f'fastdds_{site}.xml',
+            self.domain_id,
+            log_dir,
+        )
 
-    def start(self, site: str, name: str, cmd: Sequence[str], env: Mapping[str, str] | None = None,
-              check: bool = True) -> subprocess.Popen:
+    def start(
+        self,
+        site: str,
+        name: str,
+        cmd: Sequence[str],
+        env: Mapping[str, str] | None = None,
+        check: bool = True,
+    ) -> subprocess.Popen:
         """Start ``cmd`` in the namespace of ``site``; output goes to ``<work_dir>/<name>.log``.
 
         ``check=False``: a command that ends by itself (an e-stop call), not watched by
         :meth:`check_running`.
         """
         host = self.hosts[site]
-        log = self.work_dir / f"{name}.log"
-        with log.open("w") as out:
-            popen = subprocess.Popen(["ip", "netns", "exec", host.netns, *cmd],
-                                     env=dict(env) if env is not None else self.environment(site),
-                                     stdout=out, stderr=subprocess.STDOUT)
+        log = self.work_dir / f'{name}.log'
+        with log.open('w') as out:
+            popen = subprocess.Popen(
+                ['ip', 'netns', 'exec', host.netns, *cmd],
+                env=dict(env) if env is not None else self.environment(site),
+                stdout=out,
+                stderr=subprocess.STDOUT,
+            )
         self._procs.append(_Proc(name, popen, log, check))
         return popen
 
@@ -290,9 +343,13 @@ class TwoHosts:
         """Raise :class:`TwoHostError` if a started process has stopped."""
         for p in self._procs:
             if p.check and p.popen.poll() is not None:
-                raise TwoHostError(f"{p.name} stopped early (exit {p.popen.returncode}): {_tail(p.log)}")
+                raise TwoHostError(
+                    f'{p.name} stopped early (exit {p.popen.returncode}): {_tail(p.log)}'
+                )
         if self._line is not None and self._line.poll() is not None:
-            raise TwoHostError(f"delay line stopped (exit {self._line.returncode}): {_tail(self._line_log)}")
+            raise TwoHostError(
+                f'delay line stopped (exit {self._line.returncode}): {_tail(self._line_log)}'
+            )
 
     def cut_link(self) -> None:
         """Cut the link: every packet sent into it from now on is lost, both ways."""
@@ -304,7 +361,7 @@ class TwoHosts:
 
     def _signal_line(self, sig: int) -> None:
         if self._line is None or self._line.poll() is not None:
-            raise TwoHostError("the delay line is not running")
+            raise TwoHostError('the delay line is not running')
         self._line.send_signal(sig)
 
     def stop_processes(self) -> None:
@@ -328,7 +385,7 @@ def _stop(procs: Sequence[subprocess.Popen], sig: int, timeout_s: float) -> None
 
 def _kill_netns_pids(netns: str) -> None:
     """SIGKILL whatever still runs in a namespace this harness created."""
-    done = _ip("netns", "pids", netns, check=False)
+    done = _ip('netns', 'pids', netns, check=False)
     for pid in done.stdout.split():
         try:
             os.kill(int(pid), signal.SIGKILL)
@@ -338,17 +395,23 @@ def _kill_netns_pids(netns: str) -> None:
 
 def _tail(path: Path, n: int = 5) -> str:
     try:
-        return " | ".join(path.read_text().strip().splitlines()[-n:])
+        return ' | '.join(path.read_text().strip().splitlines()[-n:])
     except OSError:
-        return ""
+        return ''
 
 
 # -- the FCEV graph on two hosts --------------------------------------------------------
 
 
-def site_parameters(experiment: Any, run: Any, site: str, bag_path: Path,
-                    delay_s: Mapping[str, float] | None = None, start_time_s: float = 0.0,
-                    site_overrides: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+def site_parameters(
+    experiment: Any,
+    run: Any,
+    site: str,
+    bag_path: Path,
+    delay_s: Mapping[str, float] | None = None,
+    start_time_s: float = 0.0,
+    site_overrides: Mapping[str, Any] | None = None,
+) -> dict[str, dict[str, Any]]:
     """Parameters of the nodes of one host: ``site<i>``, ``observer_site<i>``, ``recorder_site<i>``.
 
     The graph's parameters (:func:`fcev_bringup.graph.node_parameters`) on the wall clock
@@ -361,18 +424,24 @@ def site_parameters(experiment: Any, run: Any, site: str, bag_path: Path,
     from .graph import node_parameters  # noqa: PLC0415
 
     if site not in SITES:
-        raise ParameterError("site", site, "-", "site1 or site2")
-    graph = node_parameters(experiment, run, mode="paced", bag_path=Path(bag_path))
+        raise ParameterError('site', site, '-', 'site1 or site2')
+    graph = node_parameters(experiment, run, mode='paced', bag_path=Path(bag_path))
     delays = dict(run.delay_s if delay_s is None else delay_s)
-    start = {"use_sim_time": False, "lockstep": False, "start_time_s": float(start_time_s)}
+    start = {'use_sim_time': False, 'lockstep': False, 'start_time_s': float(start_time_s)}
     node = {**graph[site], **start, **dict(site_overrides or {})}
-    observer = {**graph[f"observer_{site}"], **start}
-    observer["compensator.delay_s"] = float(delays[received_by(site).name])
-    if "model.params_file" in observer:
-        observer["model.params_file"] = str(Path(bag_path).parent / f".{run.id}_{_OTHER[site]}.yaml")
-    recorder = {"use_sim_time": False, "lockstep": False, "bag_path": str(bag_path),
-                "topics": list(LOCAL_TOPICS[site])}
-    return {site: node, f"observer_{site}": observer, f"recorder_{site}": recorder}
+    observer = {**graph[f'observer_{site}'], **start}
+    observer['compensator.delay_s'] = float(delays[received_by(site).name])
+    if 'model.params_file' in observer:
+        observer['model.params_file'] = str(
+            Path(bag_path).parent / f'.{run.id}_{_OTHER[site]}.yaml'
+        )
+    recorder = {
+        'use_sim_time': False,
+        'lockstep': False,
+        'bag_path': str(bag_path),
+        'topics': list(LOCAL_TOPICS[site]),
+    }
+    return {site: node, f'observer_{site}': observer, f'recorder_{site}': recorder}
 
 
 @dataclass
@@ -414,16 +483,24 @@ class TwoHostRun:
 
 
 def _write_params(path: Path, node: str, values: Mapping[str, Any]) -> None:
-    path.write_text(yaml.safe_dump({f"/{node}": {"ros__parameters": dict(values)}}, sort_keys=True))
+    path.write_text(yaml.safe_dump({f'/{node}': {'ros__parameters': dict(values)}}, sort_keys=True))
 
 
-def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
-                  delay_s: float | Mapping[str, float] | None = None, duration_s: float | None = None, *,
-                  settle_s: float | None = None, start_lead_s: float = 20.0,
-                  link_cut: tuple[float, float] | None = None,
-                  estop: Sequence[tuple[float, str, str]] = (),
-                  site_overrides: Mapping[str, Mapping[str, Any]] | None = None,
-                  prefix: str | None = None, env: Mapping[str, str] | None = None) -> TwoHostRun:
+def run_two_hosts(
+    experiment: Any,
+    run: Any,
+    out_dir: str | os.PathLike[str],
+    delay_s: float | Mapping[str, float] | None = None,
+    duration_s: float | None = None,
+    *,
+    settle_s: float | None = None,
+    start_lead_s: float = 20.0,
+    link_cut: tuple[float, float] | None = None,
+    estop: Sequence[tuple[float, str, str]] = (),
+    site_overrides: Mapping[str, Mapping[str, Any]] | None = None,
+    prefix: str | None = None,
+    env: Mapping[str, str] | None = None,
+) -> TwoHostRun:
     """Run ``run`` with each site on its own emulated host, the link delaying the packets.
 
     Parameters
@@ -478,32 +555,42 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
     if duration_s is None:
         duration_s = n_steps * experiment.step_s
     if not 1.0 <= float(duration_s) <= 86400.0:
-        raise ParameterError("duration_s", duration_s, "s", "a number in [1, 86400]")
+        raise ParameterError('duration_s', duration_s, 's', 'a number in [1, 86400]')
     if not 2.0 <= float(start_lead_s) <= 600.0:
-        raise ParameterError("start_lead_s", start_lead_s, "s", "a number in [2, 600]")
+        raise ParameterError('start_lead_s', start_lead_s, 's', 'a number in [2, 600]')
     if link_cut is not None:
         at_s, length_s = (float(v) for v in link_cut)
         if not (0.0 < at_s and 0.0 < length_s and at_s + length_s < float(duration_s)):
-            raise ParameterError("link_cut", link_cut, "s", f"(at, length) > 0 with at + length < {duration_s}")
+            raise ParameterError(
+                'link_cut', link_cut, 's', f'(at, length) > 0 with at + length < {duration_s}'
+            )
     for at_s, site, action in estop:
-        if site not in SITES or action not in ESTOP_SERVICES or not 0.0 < float(at_s) < float(duration_s):
-            raise ParameterError("estop", (at_s, site, action), "s",
-                                 f"(at in (0, {duration_s}), site1|site2, engage|reset)")
+        if (
+            site not in SITES
+            or action not in ESTOP_SERVICES
+            or not 0.0 < float(at_s) < float(duration_s)
+        ):
+            raise ParameterError(
+                'estop',
+                (at_s, site, action),
+                's',
+                f'(at in (0, {duration_s}), site1|site2, engage|reset)',
+            )
     settle = max(delays.values()) + 1.0 if settle_s is None else float(settle_s)
     out = Path(out_dir)
-    hosts_dir = out / "hosts"
-    work = hosts_dir / f"{run.id}_work"
-    site_bags = {site: hosts_dir / f"{run.id}_{site}" for site in SITES}
-    merged = out / "bags" / run.id
+    hosts_dir = out / 'hosts'
+    work = hosts_dir / f'{run.id}_work'
+    site_bags = {site: hosts_dir / f'{run.id}_{site}' for site in SITES}
+    merged = out / 'bags' / run.id
     for path in (*site_bags.values(), merged):
         if path.exists():
-            raise TwoHostError(f"{path} exists already: choose another out_dir")
+            raise TwoHostError(f'{path} exists already: choose another out_dir')
     work.mkdir(parents=True, exist_ok=True)
     merged.parent.mkdir(parents=True, exist_ok=True)
-    if run.compensator.kind == "model_based":
+    if run.compensator.kind == 'model_based':
         for other in SITES:
             params = load_site(other, getattr(experiment, other), experiment.cycle)
-            _write_params(hosts_dir / f".{run.id}_{other}.yaml", other, params.to_flat())
+            _write_params(hosts_dir / f'.{run.id}_{other}.yaml', other, params.to_flat())
     base = dict(os.environ if env is None else env)
     overrides = dict(site_overrides or {})
     cut_times: list[float] = []
@@ -511,37 +598,78 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
         # The nodes share the wall clock of this machine (two hosts: NTP/PTP-synchronised).
         start_s = math.ceil(time.time() + float(start_lead_s))
 
-        def launch(site: str, node: str, package: str, exe: str, params: Mapping[str, Any],
-                   remaps: Sequence[str]) -> None:
-            file = work / f"{node}.yaml"
+        def launch(
+            site: str,
+            node: str,
+            package: str,
+            exe: str,
+            params: Mapping[str, Any],
+            remaps: Sequence[str],
+        ) -> None:
+            file = work / f'{node}.yaml'
             _write_params(file, node, params)
-            cmd = [_executable(package, exe), "--ros-args", "-r", f"__node:={node}", "--params-file", str(file)]
+            cmd = [
+                _executable(package, exe),
+                '--ros-args',
+                '-r',
+                f'__node:={node}',
+                '--params-file',
+                str(file),
+            ]
             for remap in remaps:
-                cmd += ["-r", remap]
+                cmd += ['-r', remap]
             hosts.start(site, node, cmd, hosts.environment(site, base))
 
-        params = {site: site_parameters(experiment, run, site, site_bags[site], delays, start_s,
-                                        overrides.get(site))
-                  for site in SITES}
+        params = {
+            site: site_parameters(
+                experiment, run, site, site_bags[site], delays, start_s, overrides.get(site)
+            )
+            for site in SITES
+        }
         for site in SITES:
-            remote = (f"{relative(site_topics(site).incoming)}:="
-                      f"{relative(site_topics(_OTHER[site]).out)}",)
-            launch(site, f"recorder_{site}", *NODES["recorder"], params[site][f"recorder_{site}"], ())
-            launch(site, f"observer_{site}", *NODES[f"observer_{site}"], params[site][f"observer_{site}"],
-                   remote)
+            remote = (
+                f'{relative(site_topics(site).incoming)}:='
+                f'{relative(site_topics(_OTHER[site]).out)}',
+            )
+            launch(
+                site, f'recorder_{site}', *NODES['recorder'], params[site][f'recorder_{site}'], ()
+            )
+            launch(
+                site,
+                f'observer_{site}',
+                *NODES[f'observer_{site}'],
+                params[site][f'observer_{site}'],
+                remote,
+            )
             launch(site, site, *NODES[site], params[site][site], remote)
         calls = []
         for i, (at_s, site, action) in enumerate(estop):
-            calls.append(work / f"estop_{i}_{action}_{site}.log")
-            hosts.start(site, calls[-1].stem, [
-                _executable("fcev_bringup", "fcev"), "estop", action, "--site", site,
-                "--at", repr(start_s + float(at_s)), "--timeout", repr(start_lead_s + float(at_s) + 30.0),
-            ], hosts.environment(site, base), check=False)
+            calls.append(work / f'estop_{i}_{action}_{site}.log')
+            hosts.start(
+                site,
+                calls[-1].stem,
+                [
+                    _executable('fcev_bringup', 'fcev'),
+                    'estop',
+                    action,
+                    '--site',
+                    site,
+                    '--at',
+                    repr(start_s + float(at_s)),
+                    '--timeout',
+                    repr(start_lead_s + float(at_s) + 30.0),
+                ],
+                hosts.environment(site, base),
+                check=False,
+            )
         _wait_for_recorders(hosts, work, start_s - time.time() - 0.5)
         end_s = start_s + float(duration_s) + settle
         events = []
         if link_cut is not None:
-            events = [(start_s + link_cut[0], hosts.cut_link), (start_s + link_cut[0] + link_cut[1], hosts.restore_link)]
+            events = [
+                (start_s + link_cut[0], hosts.cut_link),
+                (start_s + link_cut[0] + link_cut[1], hosts.restore_link),
+            ]
         while time.time() < end_s:
             hosts.check_running()
             if events and time.time() >= events[0][0] - 0.2:
@@ -553,24 +681,35 @@ def run_two_hosts(experiment: Any, run: Any, out_dir: str | os.PathLike[str],
             time.sleep(0.2 if not events else max(0.0, min(0.2, events[0][0] - 0.2 - time.time())))
         hosts.stop_processes()
     for site, bag in site_bags.items():
-        if not (bag / "metadata.yaml").is_file():
-            raise TwoHostError(f"the recorder of {site} left no bag at {bag}: see {work}/recorder_{site}.log")
+        if not (bag / 'metadata.yaml').is_file():
+            raise TwoHostError(
+                f'the recorder of {site} left no bag at {bag}: see {work}/recorder_{site}.log'
+            )
     target = min(round(float(duration_s) / experiment.step_s), n_steps)
-    complete = _recorded_count(site_bags["site1"], site_topics("site1").out) >= target
+    complete = _recorded_count(site_bags['site1'], site_topics('site1').out) >= target
     merge_site_bags(site_bags, merged)
-    return TwoHostRun(run.id, merged, site_bags, delays, float(start_s), complete, hosts.link_stats,
-                      tuple(cut_times), tuple(_tail(c, 1) for c in calls))
+    return TwoHostRun(
+        run.id,
+        merged,
+        site_bags,
+        delays,
+        float(start_s),
+        complete,
+        hosts.link_stats,
+        tuple(cut_times),
+        tuple(_tail(c, 1) for c in calls),
+    )
 
 
 def _recorded_count(bag: Path, topic: str) -> int:
     """Messages of ``topic`` the recorder has flushed to ``bag`` so far."""
     try:
-        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     except (OSError, KeyError, TypeError, yaml.YAMLError):
         return 0
-    for item in info.get("topics_with_message_count", []):
-        if item["topic_metadata"]["name"] == topic:
-            return int(item["message_count"])
+    for item in info.get('topics_with_message_count', []):
+        if item['topic_metadata']['name'] == topic:
+            return int(item['message_count'])
     return 0
 
 
@@ -581,12 +720,14 @@ def _wait_for_recorders(hosts: TwoHosts, work: Path, timeout_s: float) -> None:
     while pending:
         hosts.check_running()
         for site in list(pending):
-            log = work / f"recorder_{site}.log"
-            if log.is_file() and "recording" in log.read_text():
+            log = work / f'recorder_{site}.log'
+            if log.is_file() and 'recording' in log.read_text():
                 pending.discard(site)
         if pending and time.monotonic() > deadline:
-            raise TwoHostError(f"the recorders of {', '.join(sorted(pending))} did not see all their topics "
-                               f"within {timeout_s:g} s (discovery across the link failed?): see {work}")
+            raise TwoHostError(
+                f'the recorders of {", ".join(sorted(pending))} did not see all their topics '
+                f'within {timeout_s:g} s (discovery across the link failed?): see {work}'
+            )
         time.sleep(0.1)
 
 
@@ -613,28 +754,31 @@ def merge_site_bags(site_bags: Mapping[str, Path], out: Path) -> Path:
     Path
         ``out``.
     """
-    from fcev_common.typestore import message_definition  # noqa: PLC0415
     from rosbags.highlevel import AnyReader  # noqa: PLC0415
     from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: PLC0415
+
+    from fcev_common.typestore import message_definition  # noqa: PLC0415
 
     from .bagwriter import fcev_typestore  # noqa: PLC0415
 
     out = Path(out)
     if out.exists():
-        raise TwoHostError(f"{out} exists already: choose another directory")
+        raise TwoHostError(f'{out} exists already: choose another directory')
     rename = {site: {site_topics(_OTHER[site]).out: site_topics(site).incoming} for site in SITES}
     messages: list[tuple[int, str, bytes]] = []
     types: dict[str, str] = {}
     for site, bag in site_bags.items():
         with AnyReader([Path(bag)], default_typestore=fcev_typestore()) as reader:
-            own = (f"{site}:", f"observer {site}:")
+            own = (f'{site}:', f'observer {site}:')
             for conn, log_time, raw in reader.messages():
                 if conn.topic == DIAGNOSTICS_TOPIC and not any(
-                        status.name.startswith(own)
-                        for status in reader.deserialize(raw, conn.msgtype).status):
+                    status.name.startswith(own)
+                    for status in reader.deserialize(raw, conn.msgtype).status
+                ):
                     continue
-                if (conn.topic == PARAMETER_CHANGES_TOPIC and reader.deserialize(
-                        raw, conn.msgtype).node not in (f"/{site}", f"/observer_{site}")):
+                if conn.topic == PARAMETER_CHANGES_TOPIC and reader.deserialize(
+                    raw, conn.msgtype
+                ).node not in (f'/{site}', f'/observer_{site}'):
                     continue  # crosses the link too: each host gives its own nodes' changes
                 topic = rename[site].get(conn.topic, conn.topic)
                 types[topic] = conn.msgtype

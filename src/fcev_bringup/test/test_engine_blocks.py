@@ -23,12 +23,18 @@ from fcev_observer.model_copy import (
 DOC = {
     'cycle': {'name': 'wltc_class3b', 'start_s': 589.0, 'end_s': 600.0},
     'step_s': 0.01,
-    'link': {'model': 'jitter', 'delay_s': 0.25,
-             'jitter': {'distribution': 'normal', 'std_s': 0.02},
-             'loss': {'model': 'bernoulli', 'rate': 0.05}},
-    'compensation': [{'compensator': 'none'}, {'compensator': 'sliding', 'lambda': 1.0},
-                     {'compensator': 'extrapolation', 'window': 50},
-                     {'compensator': 'model_based'}],
+    'link': {
+        'model': 'jitter',
+        'delay_s': 0.25,
+        'jitter': {'distribution': 'normal', 'std_s': 0.02},
+        'loss': {'model': 'bernoulli', 'rate': 0.05},
+    },
+    'compensation': [
+        {'compensator': 'none'},
+        {'compensator': 'sliding', 'lambda': 1.0},
+        {'compensator': 'extrapolation', 'window': 50},
+        {'compensator': 'model_based'},
+    ],
 }
 
 

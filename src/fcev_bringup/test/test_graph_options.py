@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """What ``fcev run`` gives the graph: the namespace, the recorded topics, the clock remap;
 and the observer status the offline engine writes beside the graph's layout."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -20,10 +21,18 @@ from fcev_common.typestore import fcev_typestore
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
 
-@pytest.mark.parametrize(('given', 'namespace'), [
-    (None, ''), ('', ''), ('/', ''), ('fcev_a', '/fcev_a'), ('/lab/rig2', '/lab/rig2'),
-    ('lab/rig2/', '/lab/rig2'),
-], ids=['none', 'empty', 'root', 'relative', 'absolute', 'trailing-slash'])
+@pytest.mark.parametrize(
+    ('given', 'namespace'),
+    [
+        (None, ''),
+        ('', ''),
+        ('/', ''),
+        ('fcev_a', '/fcev_a'),
+        ('/lab/rig2', '/lab/rig2'),
+        ('lab/rig2/', '/lab/rig2'),
+    ],
+    ids=['none', 'empty', 'root', 'relative', 'absolute', 'trailing-slash'],
+)
 def test_a_namespace_is_fully_qualified(given, namespace):
     assert check_namespace(given) == namespace
 
@@ -36,7 +45,13 @@ def test_a_name_that_is_no_ros_namespace_is_refused_naming_the_option(given):
 
 def test_a_namespaced_node_gets_its_namespace_and_that_namespaces_clock():
     assert ros_arguments('site1', '/fcev_a') == [
-        '-r', '__node:=site1', '-r', '__ns:=/fcev_a', '-r', '/clock:=/fcev_a/clock']
+        '-r',
+        '__node:=site1',
+        '-r',
+        '__ns:=/fcev_a',
+        '-r',
+        '/clock:=/fcev_a/clock',
+    ]
     assert ros_arguments('site1') == ['-r', '__node:=site1']
 
 
@@ -50,8 +65,16 @@ def test_the_recorder_records_the_contract_layout_relative_to_its_namespace():
 
 
 def test_fcev_run_refuses_a_bad_namespace_before_starting_anything(tmp_path, capsys):
-    code = main(['run', str(CONFIG / 'experiments' / 'headline.yaml'), '--out',
-                 str(tmp_path / 'out'), '--namespace', 'a-b'])
+    code = main(
+        [
+            'run',
+            str(CONFIG / 'experiments' / 'headline.yaml'),
+            '--out',
+            str(tmp_path / 'out'),
+            '--namespace',
+            'a-b',
+        ]
+    )
     assert code == 2
     assert "--namespace = 'a-b': must be a ROS namespace" in capsys.readouterr().err
     assert not (tmp_path / 'out').exists()
@@ -60,10 +83,15 @@ def test_fcev_run_refuses_a_bad_namespace_before_starting_anything(tmp_path, cap
 @pytest.fixture(scope='module')
 def engine_bag(tmp_path_factory):
     """An offline run with 400 ms and the sliding observer (lambda 0.5 1/s), 4 s."""
-    experiment = parse_experiment({
-        'name': 'status', 'cycle': {'name': 'wltc_class3b', 'start_s': 599.0, 'end_s': 603.0},
-        'step_s': 0.01, 'link': {'delay_s': [0.4]},
-        'compensation': [{'compensator': 'sliding', 'lambda': 0.5}]})
+    experiment = parse_experiment(
+        {
+            'name': 'status',
+            'cycle': {'name': 'wltc_class3b', 'start_s': 599.0, 'end_s': 603.0},
+            'step_s': 0.01,
+            'link': {'delay_s': [0.4]},
+            'compensation': [{'compensator': 'sliding', 'lambda': 0.5}],
+        }
+    )
     out = tmp_path_factory.mktemp('engine')
     run_experiment(experiment, out, jobs=1)
     return out / 'bags' / experiment.runs[0].id
@@ -73,8 +101,10 @@ def engine_bag(tmp_path_factory):
 def test_the_engine_writes_one_observer_status_per_received_signal_and_period(engine_bag, site):
     with AnyReader([engine_bag], default_typestore=fcev_typestore()) as reader:
         conns = [c for c in reader.connections if c.topic == site_topics(site).observer_status]
-        msgs = [(t, reader.deserialize(raw, c.msgtype))
-                for c, t, raw in reader.messages(connections=conns)]
+        msgs = [
+            (t, reader.deserialize(raw, c.msgtype))
+            for c, t, raw in reader.messages(connections=conns)
+        ]
     fields = received_by(site).fields
     assert [m.signal for _, m in msgs] == list(fields) * 4  # report times 0, 1, 2, 3 s
     assert [t for t, _ in msgs] == [k * 1_000_000_000 for k in range(4) for _ in fields]

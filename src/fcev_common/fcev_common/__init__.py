@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Node-side utilities shared by the FCEV platform's nodes.
 
 QoS profiles (:mod:`fcev_common.qos`), the lock-step stepping protocol

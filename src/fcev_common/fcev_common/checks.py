@@ -22,6 +22,7 @@ Dataclass fields declared with :func:`param` / :func:`text_param` carry their un
 and description; :meth:`Checks.fields` validates them and :func:`field_rows` lists them
 (for generated parameter files, README tables and node parameter descriptions).
 """
+
 from __future__ import annotations
 
 import difflib
@@ -64,8 +65,14 @@ def _fmt(x: float) -> str:
     return f'{x:g}'
 
 
-def allowed_range(low: float = -math.inf, high: float = math.inf, *, low_open: bool = False,
-                  high_open: bool = False, integer: bool = False) -> str:
+def allowed_range(
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+    integer: bool = False,
+) -> str:
     """Allowed range in words, e.g. ``a number in (0, 1]`` or ``an integer in [1, 1000]``.
 
     An infinite bound is open; with both bounds infinite the text is ``a finite number``.
@@ -82,12 +89,26 @@ def allowed_text(meta: Mapping[str, Any]) -> str:
     """Allowed values of a field declared with :func:`param` or :func:`text_param`."""
     if meta.get('text'):
         return 'non-empty string'
-    return allowed_range(meta['low'], meta['high'], low_open=meta['low_open'],
-                         high_open=meta['high_open'], integer=meta['integer'])
+    return allowed_range(
+        meta['low'],
+        meta['high'],
+        low_open=meta['low_open'],
+        high_open=meta['high_open'],
+        integer=meta['integer'],
+    )
 
 
-def param(default: float | int, unit: str, low: float, high: float, doc: str = '', *,
-          integer: bool = False, low_open: bool = False, high_open: bool = False) -> Any:
+def param(
+    default: float | int,
+    unit: str,
+    low: float,
+    high: float,
+    doc: str = '',
+    *,
+    integer: bool = False,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> Any:
     """Declare a numeric, range-checked dataclass field (checked by :meth:`Checks.fields`).
 
     Parameters
@@ -106,8 +127,15 @@ def param(default: float | int, unit: str, low: float, high: float, doc: str = '
     low_open, high_open : bool
         Exclude the bound from the range.
     """
-    meta = {'unit': unit, 'low': low, 'high': high, 'doc': doc, 'integer': integer,
-            'low_open': low_open, 'high_open': high_open}
+    meta = {
+        'unit': unit,
+        'low': low,
+        'high': high,
+        'doc': doc,
+        'integer': integer,
+        'low_open': low_open,
+        'high_open': high_open,
+    }
     return field(default=default, metadata=meta)
 
 
@@ -185,9 +213,18 @@ class Checks:
     owner: str = ''
 
     # ------------------------------------------------------------------ single values
-    def number(self, value: object, name: str, unit: str, low: float = -math.inf,
-               high: float = math.inf, *, low_open: bool = False, high_open: bool = False,
-               integer: bool = False) -> Any:
+    def number(
+        self,
+        value: object,
+        name: str,
+        unit: str,
+        low: float = -math.inf,
+        high: float = math.inf,
+        *,
+        low_open: bool = False,
+        high_open: bool = False,
+        integer: bool = False,
+    ) -> Any:
         """``value`` as a ``float`` (``int`` if ``integer``), checked against the range.
 
         Raises
@@ -203,8 +240,9 @@ class Checks:
             too_high = x >= high if high_open else x > high
             bad = bad or too_low or too_high
         if bad:
-            allowed = allowed_range(low, high, low_open=low_open, high_open=high_open,
-                                    integer=integer)
+            allowed = allowed_range(
+                low, high, low_open=low_open, high_open=high_open, integer=integer
+            )
             raise self.parameter(name, value, unit, allowed)
         return int(x) if integer else x
 
@@ -245,8 +283,12 @@ class Checks:
                 where = f'{name}.{key}' if name else str(key)
                 close = difflib.get_close_matches(str(key), list(allowed), n=1)
                 hint = f'; did you mean {close[0]}?' if close else ''
-                raise self.parameter(where, section[key], '-',
-                                     f'one of the keys {listed} (unknown key {key!r}{hint})')
+                raise self.parameter(
+                    where,
+                    section[key],
+                    '-',
+                    f'one of the keys {listed} (unknown key {key!r}{hint})',
+                )
         return section
 
     # ------------------------------------------------------------------ dataclasses
@@ -269,9 +311,16 @@ class Checks:
             if meta.get('text'):
                 self.text(value, name)
                 continue
-            checked = self.number(value, name, meta['unit'], meta['low'], meta['high'],
-                                  low_open=meta['low_open'], high_open=meta['high_open'],
-                                  integer=meta['integer'])
+            checked = self.number(
+                value,
+                name,
+                meta['unit'],
+                meta['low'],
+                meta['high'],
+                low_open=meta['low_open'],
+                high_open=meta['high_open'],
+                integer=meta['integer'],
+            )
             object.__setattr__(obj, f.name, checked)
 
     # ------------------------------------------------------------------ names and files
@@ -287,8 +336,9 @@ class Checks:
                 close = difflib.get_close_matches(str(name), known, n=1)
                 raise self.unknown(str(name), source, close[0] if close else None, self.owner)
 
-    def values(self, tree: Mapping[str, Any], known: Iterable[str],
-               source: str = 'overrides') -> dict[str, Any]:
+    def values(
+        self, tree: Mapping[str, Any], known: Iterable[str], source: str = 'overrides'
+    ) -> dict[str, Any]:
         """Flattened ``tree`` (nested or dotted names) without :data:`ROS_IGNORED_KEYS`.
 
         Raises :attr:`unknown` for a name not in ``known``.
@@ -297,8 +347,9 @@ class Checks:
         self.known(flat, known, source)
         return {k: v for k, v in flat.items() if k not in ROS_IGNORED_KEYS}
 
-    def parameter_file(self, path: str | Path, node: str,
-                       known: Iterable[str] | None = None) -> dict[str, Any]:
+    def parameter_file(
+        self, path: str | Path, node: str, known: Iterable[str] | None = None
+    ) -> dict[str, Any]:
         """Flattened parameters of one node from a ROS 2 parameter file.
 
         Parameters
@@ -344,7 +395,8 @@ class Checks:
             if section is None:
                 continue
             if not isinstance(section, Mapping) or not isinstance(
-                    section.get('ros__parameters'), Mapping):
+                section.get('ros__parameters'), Mapping
+            ):
                 raise self.config_file(f"{path}: section '{key}' has no 'ros__parameters' mapping")
             flat.update(flatten(section['ros__parameters']))
             found = True

@@ -25,6 +25,7 @@ References
 ----------
 Object Management Group, *DDS-XTypes 1.3*, section 7.4 (extended CDR encoding, XCDR1).
 """
+
 from __future__ import annotations
 
 import struct
@@ -233,8 +234,10 @@ class FixedLayout:
         message = self._build(msgtype, '')
         template = np.frombuffer(bytes(typestore.serialize_cdr(message, msgtype)), dtype=np.uint8)
         if template.size != pos + CDR_HEADER_SIZE:
-            msg = (f'{msgtype}: computed CDR size {pos + CDR_HEADER_SIZE} differs from the '
-                   f"serializer's {template.size}")
+            msg = (
+                f'{msgtype}: computed CDR size {pos + CDR_HEADER_SIZE} differs from the '
+                f"serializer's {template.size}"
+            )
             raise self.error(msg)
         self.template = template
         self.size = int(template.size)

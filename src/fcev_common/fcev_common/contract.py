@@ -40,6 +40,7 @@ E-stop of a site node (:data:`ESTOP_TOPIC`, :data:`ESTOP_ENGAGE`, :data:`ESTOP_R
     Private names of the node: for ``site1``, ``/site1/estop`` (``std_msgs/msg/Bool``, true
     latches), ``/site1/estop/engage`` and ``/site1/estop/reset`` (``std_srvs/srv/Trigger``).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -107,8 +108,13 @@ ESTOP_RESET = '~/estop/reset'
 #: The e-stop services by action (``fcev estop ACTION``).
 ESTOP_SERVICES: dict[str, str] = {'engage': ESTOP_ENGAGE, 'reset': ESTOP_RESET}
 #: Transitions of the managed nodes, by their lifecycle_msgs labels (``fcev lifecycle``).
-LIFECYCLE_TRANSITIONS: tuple[str, ...] = ('configure', 'activate', 'deactivate', 'cleanup',
-                                          'shutdown')
+LIFECYCLE_TRANSITIONS: tuple[str, ...] = (
+    'configure',
+    'activate',
+    'deactivate',
+    'cleanup',
+    'shutdown',
+)
 
 #: Link statistics of both directions (``fcev_msgs/msg/LinkStatistics``).
 LINK_STATISTICS_TOPIC = '/link/statistics'
@@ -136,7 +142,7 @@ def unnamespaced(topic: str, namespace: str) -> str | None:
     ``/`` or ``/a/b``): ``/a/site1/coupling/out`` -> ``/site1/coupling/out``; ``None``
     when the topic is outside the namespace."""
     prefix = namespace.rstrip('/') + '/'
-    return '/' + topic[len(prefix):] if topic.startswith(prefix) else None
+    return '/' + topic[len(prefix) :] if topic.startswith(prefix) else None
 
 
 class SiteTopics(NamedTuple):
@@ -151,9 +157,13 @@ class SiteTopics(NamedTuple):
 def site_topics(site: str) -> SiteTopics:
     """Coupling topics of ``site`` (``site1`` or ``site2``)."""
     if site not in SITES:
-        raise KeyError(f"unknown site {site!r}; sites: {', '.join(SITES)}")
-    return SiteTopics(f'/{site}/coupling/out', f'/{site}/coupling/in',
-                      f'/{site}/coupling/estimate', f'/{site}/observer/status')
+        raise KeyError(f'unknown site {site!r}; sites: {", ".join(SITES)}')
+    return SiteTopics(
+        f'/{site}/coupling/out',
+        f'/{site}/coupling/in',
+        f'/{site}/coupling/estimate',
+        f'/{site}/observer/status',
+    )
 
 
 class Direction(NamedTuple):
@@ -190,8 +200,16 @@ class Direction(NamedTuple):
 def _link(sender: str, receiver: str, message_type: str, fields: tuple[str, ...]) -> Direction:
     """The direction from ``sender`` to ``receiver``, named and with its topics."""
     to = site_topics(receiver)
-    return Direction(f'{sender}_to_{receiver}', sender, receiver, message_type, fields,
-                     site_topics(sender).out, to.incoming, to.estimate)
+    return Direction(
+        f'{sender}_to_{receiver}',
+        sender,
+        receiver,
+        message_type,
+        fields,
+        site_topics(sender).out,
+        to.incoming,
+        to.estimate,
+    )
 
 
 #: The two directions, ``site1_to_site2`` first (the order of every per-direction axis).
@@ -239,19 +257,38 @@ class StateTopics(NamedTuple):
 
 #: Model state topics of the sites: site 1's fuel cell, battery (``sensor_msgs`` state and
 #: power), driver; site 2's motors and vehicle.
-STATES = StateTopics('/site1/fuel_cell/state', '/site1/battery/state', '/site1/battery/power',
-                     '/site1/driver/state', '/site2/motor/state', '/site2/vehicle/state')
+STATES = StateTopics(
+    '/site1/fuel_cell/state',
+    '/site1/battery/state',
+    '/site1/battery/power',
+    '/site1/driver/state',
+    '/site2/motor/state',
+    '/site2/vehicle/state',
+)
 #: Model state topics of the sites and their message types.
-STATE_TOPICS: tuple[tuple[str, str], ...] = tuple(zip(STATES, (
-    'fcev_msgs/msg/FuelCellState', 'sensor_msgs/msg/BatteryState', 'fcev_msgs/msg/BatteryPower',
-    'fcev_msgs/msg/DriverState', 'fcev_msgs/msg/MotorState', 'fcev_msgs/msg/VehicleState')))
+STATE_TOPICS: tuple[tuple[str, str], ...] = tuple(
+    zip(
+        STATES,
+        (
+            'fcev_msgs/msg/FuelCellState',
+            'sensor_msgs/msg/BatteryState',
+            'fcev_msgs/msg/BatteryPower',
+            'fcev_msgs/msg/DriverState',
+            'fcev_msgs/msg/MotorState',
+            'fcev_msgs/msg/VehicleState',
+        ),
+    )
+)
 
 #: Topics of a run's bag and their message types (``docs/design.md``, "Bag layout"): per
 #: direction the sent, the received and the estimated samples, then the states, the
 #: observers' status, the link statistics, the diagnostics and the parameter changes.
 BAG_TOPICS: tuple[tuple[str, str], ...] = (
-    *((topic, d.message_type) for d in DIRECTIONS
-      for topic in (d.topic_out, d.topic_in, d.topic_estimate)),
+    *(
+        (topic, d.message_type)
+        for d in DIRECTIONS
+        for topic in (d.topic_out, d.topic_in, d.topic_estimate)
+    ),
     *STATE_TOPICS,
     *((site_topics(s).observer_status, OBSERVER_STATUS_TYPE) for s in SITES),
     (LINK_STATISTICS_TOPIC, 'fcev_msgs/msg/LinkStatistics'),

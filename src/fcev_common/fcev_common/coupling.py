@@ -1,4 +1,6 @@
+# SPDX-License-Identifier: Apache-2.0
 """Receiving side of a coupling topic: validity, sequence gaps, late samples, delay, link health."""
+
 from __future__ import annotations
 
 import math
@@ -90,17 +92,29 @@ class CouplingReceiver:
 
     def counts(self) -> ReceiverCounts:
         """The counters and the newest sample's delay [s], for the diagnostics."""
-        return ReceiverCounts(self.received, self.accepted, self.invalid, self.late, self.gaps,
-                              self.last_delay_ns * 1e-9)
+        return ReceiverCounts(
+            self.received,
+            self.accepted,
+            self.invalid,
+            self.late,
+            self.gaps,
+            self.last_delay_ns * 1e-9,
+        )
 
-    def status(self, stale_after_ns: int | None = None, now_ns: int | None = None
-               ) -> DiagnosticStatus:
+    def status(
+        self, stale_after_ns: int | None = None, now_ns: int | None = None
+    ) -> DiagnosticStatus:
         """Diagnostic status (:func:`fcev_common.diagnostics.receiver_status`): WARN for
         dropped samples, ERROR when stale."""
-        stale = (stale_after_ns is not None and now_ns is not None and self.last_arrival_ns >= 0
-                 and now_ns - self.last_arrival_ns > stale_after_ns)
-        return to_message(receiver_status(self.name, self.counts(), stale), DiagnosticStatus,
-                          KeyValue)
+        stale = (
+            stale_after_ns is not None
+            and now_ns is not None
+            and self.last_arrival_ns >= 0
+            and now_ns - self.last_arrival_ns > stale_after_ns
+        )
+        return to_message(
+            receiver_status(self.name, self.counts(), stale), DiagnosticStatus, KeyValue
+        )
 
 
 def site_input_parameters(site: str) -> tuple[Param, ...]:
@@ -108,19 +122,45 @@ def site_input_parameters(site: str) -> tuple[Param, ...]:
     topics = site_topics(site)
     incoming, estimate = relative(topics.incoming), relative(topics.estimate)
     return (
-        Param('input_topic', incoming, f'Coupling input the model consumes: {incoming} (the '
-              f"remote samples) or {estimate} (the observer's reconstruction); relative "
-              'to the node namespace [-].'),
-        Param('start_time_s', 0.0, 'Paced mode: time of step 0 on the node clock (on the wall '
-              'clock: UNIX time, the same at both sites) [s]; 0 starts when ready.', low=0.0),
-        Param('link.timeout_s', 0.5, f'Paced mode: silence on {incoming} after which '
-              'the link is down and the safe state is entered [s]; must exceed the one-way '
-              'delay; 0 disables (at start only).', low=0.0, high=60.0, dynamic=True),
-        Param('link.resume_s', 0.5, 'Paced mode: time the samples must flow again before '
-              'the safe state is left [s].', low=0.0, high=60.0, dynamic=True),
-        Param('link.check_age', True, 'Paced mode: count only samples no older than '
-              'link.timeout_s (arrival - stamp; needs synchronised clocks) as the link being '
-              'back, not the backlog retransmitted after an outage [-].'),
+        Param(
+            'input_topic',
+            incoming,
+            f'Coupling input the model consumes: {incoming} (the '
+            f"remote samples) or {estimate} (the observer's reconstruction); relative "
+            'to the node namespace [-].',
+        ),
+        Param(
+            'start_time_s',
+            0.0,
+            'Paced mode: time of step 0 on the node clock (on the wall '
+            'clock: UNIX time, the same at both sites) [s]; 0 starts when ready.',
+            low=0.0,
+        ),
+        Param(
+            'link.timeout_s',
+            0.5,
+            f'Paced mode: silence on {incoming} after which '
+            'the link is down and the safe state is entered [s]; must exceed the one-way '
+            'delay; 0 disables (at start only).',
+            low=0.0,
+            high=60.0,
+            dynamic=True,
+        ),
+        Param(
+            'link.resume_s',
+            0.5,
+            'Paced mode: time the samples must flow again before the safe state is left [s].',
+            low=0.0,
+            high=60.0,
+            dynamic=True,
+        ),
+        Param(
+            'link.check_age',
+            True,
+            'Paced mode: count only samples no older than '
+            'link.timeout_s (arrival - stamp; needs synchronised clocks) as the link being '
+            'back, not the backlog retransmitted after an outage [-].',
+        ),
     )
 
 
@@ -137,8 +177,17 @@ class SiteInput:
     runs (:meth:`check_link_timing`, :meth:`set_link_timing`).
     """
 
-    def __init__(self, node: Any, stepper: Any, site: str, msg_type: type,
-                 fields: Sequence[str], p: dict, profile: Any, upstream: str) -> None:
+    def __init__(
+        self,
+        node: Any,
+        stepper: Any,
+        site: str,
+        msg_type: type,
+        fields: Sequence[str],
+        p: dict,
+        profile: Any,
+        upstream: str,
+    ) -> None:
         self._node = node
         self._site = site
         self._link_name = link_health_name(site)
@@ -153,8 +202,9 @@ class SiteInput:
         timeout_ns = round(p['link.timeout_s'] * 1e9)
         self.monitor: LinkMonitor | None = None
         if not self._lockstep and timeout_ns > 0:
-            self.monitor = LinkMonitor(timeout_ns, round(p['link.resume_s'] * 1e9),
-                                       p['link.check_age'])
+            self.monitor = LinkMonitor(
+                timeout_ns, round(p['link.resume_s'] * 1e9), p['link.check_age']
+            )
             if node.resolve_topic_name(self.topic) != node.resolve_topic_name(self.raw_topic):
                 self.link = CouplingReceiver(self._link_name, fields)
                 node.create_subscription(msg_type, self.raw_topic, self._on_raw, profile)
@@ -171,17 +221,24 @@ class SiteInput:
             measured one-way delay.
         """
         if self.monitor is None:
-            why = ('lock-step mode has no link monitor (simulated time does not fall silent)'
-                   if self._lockstep else 'the link monitor is off (link.timeout_s was 0 at '
-                   'start); restart the node to switch it on')
+            why = (
+                'lock-step mode has no link monitor (simulated time does not fall silent)'
+                if self._lockstep
+                else 'the link monitor is off (link.timeout_s was 0 at '
+                'start); restart the node to switch it on'
+            )
             raise ConfigError(f'parameters link.timeout_s, link.resume_s: {why}')
         if timeout_s <= 0.0:
-            raise ConfigError('parameter link.timeout_s = 0: the link monitor is switched off '
-                              'at start only; must be in (0, 60] while the node runs')
+            raise ConfigError(
+                'parameter link.timeout_s = 0: the link monitor is switched off '
+                'at start only; must be in (0, 60] while the node runs'
+            )
         delay_s = self.link.last_delay_ns * 1e-9
         if self.monitor.check_age and self.link.accepted and timeout_s <= delay_s:
-            raise ConfigError(f'parameter link.timeout_s = {timeout_s:g}: must exceed the '
-                              f'measured one-way delay {delay_s:.3f} s')
+            raise ConfigError(
+                f'parameter link.timeout_s = {timeout_s:g}: must exceed the '
+                f'measured one-way delay {delay_s:.3f} s'
+            )
 
     def set_link_timing(self, timeout_s: float, resume_s: float) -> None:
         """New timeout and resume time [s] of the monitor, from its next check."""
@@ -238,8 +295,15 @@ class SiteInput:
         if self.monitor is None:
             return out
         m = self.monitor
-        health = LinkHealth(m.up, str(m.state), m.outages, m.silent_since_ns * 1e-9,
-                            m.down_since_ns * 1e-9, m.last_arrival_ns * 1e-9,
-                            m.timeout_ns * 1e-9, self.raw_topic)
+        health = LinkHealth(
+            m.up,
+            str(m.state),
+            m.outages,
+            m.silent_since_ns * 1e-9,
+            m.down_since_ns * 1e-9,
+            m.last_arrival_ns * 1e-9,
+            m.timeout_ns * 1e-9,
+            self.raw_topic,
+        )
         link = link_health_status(self._site, self.link.counts(), health, extra)
         return out + [to_message(link, DiagnosticStatus, KeyValue)]

@@ -26,6 +26,7 @@ The contract (names, levels, keys) is ``docs/design.md``, "Diagnostics":
 Counts are totals since the start; delays are in seconds with six decimals, ``nan``
 before the first sample.
 """
+
 from __future__ import annotations
 
 import math
@@ -59,13 +60,32 @@ __all__ = [
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
 #: Keys of the statuses, in message order.
-LINK_KEYS = ('received', 'delivered', 'lost', 'invalid', 'gaps', 'late', 'blocked',
-             'delay_last_s', 'delay_mean_s', 'delay_p99_s')
-OBSERVER_KEYS = ('compensator', 'signals', 'gain_per_s', 'delay_s', 'gain_delay_product',
-                 'stable', 'samples', 'late', 'invalid', 'gaps')
+LINK_KEYS = (
+    'received',
+    'delivered',
+    'lost',
+    'invalid',
+    'gaps',
+    'late',
+    'blocked',
+    'delay_last_s',
+    'delay_mean_s',
+    'delay_p99_s',
+)
+OBSERVER_KEYS = (
+    'compensator',
+    'signals',
+    'gain_per_s',
+    'delay_s',
+    'gain_delay_product',
+    'stable',
+    'samples',
+    'late',
+    'invalid',
+    'gaps',
+)
 RECEIVER_KEYS = ('received', 'accepted', 'invalid', 'late', 'gaps', 'delay_s')
-_HEALTH_KEYS = ('state', 'outages', 'silent_since_s', 'down_since_s', 'last_arrival_s',
-                'timeout_s')
+_HEALTH_KEYS = ('state', 'outages', 'silent_since_s', 'down_since_s', 'last_arrival_s', 'timeout_s')
 
 
 class Status(NamedTuple):
@@ -176,8 +196,9 @@ def _seconds(value: float) -> str:
     return f'{value:.6f}'
 
 
-def link_status(direction: str, now: LinkCounts, previous: LinkCounts | None = None,
-                active: bool = True) -> Status:
+def link_status(
+    direction: str, now: LinkCounts, previous: LinkCounts | None = None, active: bool = True
+) -> Status:
     """Status ``fcev/link/<direction>``.
 
     ``previous`` are the counts of the previous report (None at the first); ``active``
@@ -196,15 +217,24 @@ def link_status(direction: str, now: LinkCounts, previous: LinkCounts | None = N
         level, message = OK, f'mean delay {now.delay_mean_s:.3f} s'
     else:
         level, message = OK, 'waiting for samples'
-    values = (str(int(now.received)), str(int(now.delivered)), str(int(now.lost)),
-              str(int(now.invalid)), str(int(now.gaps)), str(int(now.late)),
-              str(int(now.blocked)), _seconds(now.delay_last_s), _seconds(now.delay_mean_s),
-              _seconds(now.delay_p99_s))
+    values = (
+        str(int(now.received)),
+        str(int(now.delivered)),
+        str(int(now.lost)),
+        str(int(now.invalid)),
+        str(int(now.gaps)),
+        str(int(now.late)),
+        str(int(now.blocked)),
+        _seconds(now.delay_last_s),
+        _seconds(now.delay_mean_s),
+        _seconds(now.delay_p99_s),
+    )
     return Status(level, f'fcev/link/{direction}', message, 'link', tuple(zip(LINK_KEYS, values)))
 
 
-def observer_counts(statuses: Sequence[dict[str, Any]], signals: Sequence[str],
-                    gaps: int) -> ObserverCounts:
+def observer_counts(
+    statuses: Sequence[dict[str, Any]], signals: Sequence[str], gaps: int
+) -> ObserverCounts:
     """The counts of a site's compensators from their status dictionaries.
 
     ``statuses`` are the ``Compensator.status()`` of each received signal (keys
@@ -214,10 +244,16 @@ def observer_counts(statuses: Sequence[dict[str, Any]], signals: Sequence[str],
     """
     first = statuses[0]
     return ObserverCounts(
-        compensator=first['compensator'], signals=tuple(signals), gain_per_s=first['gain'],
-        delay_s=first['delay'], stable=all(s['stable'] for s in statuses),
-        samples=min(s['samples'] for s in statuses), late=max(s['late'] for s in statuses),
-        invalid=max(s['invalid'] for s in statuses), gaps=gaps)
+        compensator=first['compensator'],
+        signals=tuple(signals),
+        gain_per_s=first['gain'],
+        delay_s=first['delay'],
+        stable=all(s['stable'] for s in statuses),
+        samples=min(s['samples'] for s in statuses),
+        late=max(s['late'] for s in statuses),
+        invalid=max(s['invalid'] for s in statuses),
+        gaps=gaps,
+    )
 
 
 def observer_status(site: str, counts: ObserverCounts) -> Status:
@@ -233,11 +269,21 @@ def observer_status(site: str, counts: ObserverCounts) -> Status:
         level, message = OK, f'sliding, gain {c.gain_per_s:.4g} 1/s, delay {c.delay_s:.3f} s'
     else:
         level, message = OK, f'{c.compensator}, delay {c.delay_s:.3f} s'
-    values = (c.compensator, ','.join(c.signals), f'{c.gain_per_s:.6g}', _seconds(c.delay_s),
-              f'{product:.6g}', 'true' if c.stable else 'false', str(int(c.samples)),
-              str(int(c.late)), str(int(c.invalid)), str(int(c.gaps)))
-    return Status(level, f'fcev/observer/{site}', message, 'observer',
-                  tuple(zip(OBSERVER_KEYS, values)))
+    values = (
+        c.compensator,
+        ','.join(c.signals),
+        f'{c.gain_per_s:.6g}',
+        _seconds(c.delay_s),
+        f'{product:.6g}',
+        'true' if c.stable else 'false',
+        str(int(c.samples)),
+        str(int(c.late)),
+        str(int(c.invalid)),
+        str(int(c.gaps)),
+    )
+    return Status(
+        level, f'fcev/observer/{site}', message, 'observer', tuple(zip(OBSERVER_KEYS, values))
+    )
 
 
 def receiver_status(name: str, counts: ReceiverCounts, stale: bool = False) -> Status:
@@ -248,13 +294,20 @@ def receiver_status(name: str, counts: ReceiverCounts, stale: bool = False) -> S
         level, message = WARN, f'{c.invalid} invalid samples dropped, {c.gaps} gaps'
     if stale:
         level, message = ERROR, 'no samples: link down'
-    values = (str(c.received), str(c.accepted), str(c.invalid), str(c.late), str(c.gaps),
-              _seconds(c.delay_s))
+    values = (
+        str(c.received),
+        str(c.accepted),
+        str(c.invalid),
+        str(c.late),
+        str(c.gaps),
+        _seconds(c.delay_s),
+    )
     return Status(level, name, message, 'coupling', tuple(zip(RECEIVER_KEYS, values)))
 
 
-def link_health_status(site: str, counts: ReceiverCounts, health: LinkHealth,
-                       extra: Sequence[tuple[str, Any]] = ()) -> Status:
+def link_health_status(
+    site: str, counts: ReceiverCounts, health: LinkHealth, extra: Sequence[tuple[str, Any]] = ()
+) -> Status:
     """Status ``<site>: link``: the remote samples' receiver and the link monitor.
 
     ``extra`` are more ``(key, value)`` pairs of the site (safe state, overruns).
@@ -263,11 +316,19 @@ def link_health_status(site: str, counts: ReceiverCounts, health: LinkHealth,
     level, message = base.level, base.message
     if not health.up:
         level = ERROR
-        message = (f'link down: no sample on {health.topic} for more than '
-                   f'{health.timeout_s:g} s; safe state')
+        message = (
+            f'link down: no sample on {health.topic} for more than '
+            f'{health.timeout_s:g} s; safe state'
+        )
     h = health
-    values = (h.state, str(h.outages), _seconds(h.silent_since_s), _seconds(h.down_since_s),
-              _seconds(h.last_arrival_s), f'{h.timeout_s:g}')
+    values = (
+        h.state,
+        str(h.outages),
+        _seconds(h.silent_since_s),
+        _seconds(h.down_since_s),
+        _seconds(h.last_arrival_s),
+        f'{h.timeout_s:g}',
+    )
     more = tuple(zip(_HEALTH_KEYS, values)) + tuple((k, str(v)) for k, v in extra)
     return base._replace(level=level, message=message, values=base.values + more)
 
@@ -279,6 +340,10 @@ def to_message(status: Status, status_type: Any, key_value_type: Any) -> Any:
     in ``diagnostic_msgs.msg`` and integers in a ``rosbags`` type store.
     """
     levels = (status_type.OK, status_type.WARN, status_type.ERROR, status_type.STALE)
-    return status_type(level=levels[status.level], name=status.name, message=status.message,
-                       hardware_id=status.hardware_id,
-                       values=[key_value_type(key=k, value=v) for k, v in status.values])
+    return status_type(
+        level=levels[status.level],
+        name=status.name,
+        message=status.message,
+        hardware_id=status.hardware_id,
+        values=[key_value_type(key=k, value=v) for k, v in status.values],
+    )

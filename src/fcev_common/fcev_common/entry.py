@@ -1,9 +1,11 @@
+# SPDX-License-Identifier: Apache-2.0
 """Entry point of every node executable: ``--help``, clean start-up errors, clean exit.
 
 Managed nodes (:class:`fcev_common.managed.ManagedNode`) configure and activate
 themselves here when their ``autostart`` parameter is set; a failed transition is a
 start-up error like any other.
 """
+
 from __future__ import annotations
 
 import gc
@@ -23,8 +25,13 @@ from fcev_common.parameters import ConfigError, Param, describe
 __all__ = ['run_nodes']
 
 
-def run_nodes(executable: str, summary: str, params: Sequence[Param],
-              factory: Callable[[], Sequence[Node]], argv: Sequence[str] | None = None) -> int:
+def run_nodes(
+    executable: str,
+    summary: str,
+    params: Sequence[Param],
+    factory: Callable[[], Sequence[Node]],
+    argv: Sequence[str] | None = None,
+) -> int:
     """Run the nodes that ``factory`` creates until shutdown; return the exit code.
 
     ``--help`` prints the usage and the parameters. A :class:`ConfigError` (or a
@@ -38,8 +45,10 @@ def run_nodes(executable: str, summary: str, params: Sequence[Param],
     args = list(sys.argv if argv is None else argv)
     plain = remove_ros_args(args)
     if any(a in ('-h', '--help') for a in plain[1:]):
-        print(f'usage: {executable} [--ros-args [-p NAME:=VALUE]... [--params-file FILE]'
-              f' [-r FROM:=TO]...]\n\n{summary}\n\nparameters:\n{describe(params)}')
+        print(
+            f'usage: {executable} [--ros-args [-p NAME:=VALUE]... [--params-file FILE]'
+            f' [-r FROM:=TO]...]\n\n{summary}\n\nparameters:\n{describe(params)}'
+        )
         return 0
     stop: list[int] = []
 

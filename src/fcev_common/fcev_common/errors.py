@@ -8,10 +8,16 @@ derives thin subclasses from these, e.g. ``class ParameterError(FcevSite1Error,
 fcev_common.errors.ParameterError)``, and hands them to :class:`fcev_common.checks.Checks`,
 which raises them.
 """
+
 from __future__ import annotations
 
-__all__ = ['ConfigFileError', 'FcevError', 'InputFileError', 'ParameterError',
-           'UnknownParameterError']
+__all__ = [
+    'ConfigFileError',
+    'FcevError',
+    'InputFileError',
+    'ParameterError',
+    'UnknownParameterError',
+]
 
 
 class FcevError(Exception):

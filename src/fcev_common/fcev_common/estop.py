@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """E-stop of a site: the latch, the reasons for the safe state, the coupling status sent.
 
 Each site has a latched e-stop input (``~/estop``, ``~/estop/engage``,
@@ -28,14 +29,22 @@ at most two steps after the engage (the sample leaves at the sender's next step)
 
 Times are integer nanoseconds on the node clock. No ROS import.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 from fcev_common.contract import COUPLING_STATUS
 
-__all__ = ['REASONS', 'STATUS_ESTOP', 'STATUS_RUNNING', 'STATUS_SAFE_STATE', 'EStopLatch',
-           'SafetySupervisor', 'status_name']
+__all__ = [
+    'REASONS',
+    'STATUS_ESTOP',
+    'STATUS_RUNNING',
+    'STATUS_SAFE_STATE',
+    'EStopLatch',
+    'SafetySupervisor',
+    'status_name',
+]
 
 #: Coupling status codes (the ``STATUS_*`` constants of the coupling messages).
 STATUS_RUNNING = COUPLING_STATUS.index('running')
@@ -98,8 +107,10 @@ class EStopLatch:
         if not self.engaged:
             return True, 'e-stop was not engaged'
         if not link_up:
-            return False, ('reset refused: the link to the other site is down, so it could '
-                           'not learn of the reset; reset once the link is up again')
+            return False, (
+                'reset refused: the link to the other site is down, so it could '
+                'not learn of the reset; reset once the link is up again'
+            )
         self.engaged = False
         self.released_ns = now_ns
         return True, 'e-stop released'
@@ -136,8 +147,12 @@ class SafetySupervisor:
     def update(self, t_ns: int, *, link_up: bool, remote_status: int, active: bool) -> bool:
         """Judge step ``t_ns``; return whether the safe state was entered or left."""
         self.remote_status = remote_status
-        held = {'estop': self.latch.engaged, 'remote_estop': remote_status == STATUS_ESTOP,
-                'link_down': not link_up, 'inactive': not active}
+        held = {
+            'estop': self.latch.engaged,
+            'remote_estop': remote_status == STATUS_ESTOP,
+            'link_down': not link_up,
+            'inactive': not active,
+        }
         self.reasons = tuple(r for r in REASONS if held[r])
         safe = bool(self.reasons)
         changed = safe != self.safe

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Helpers shared by the batch step kernels of both sites (no ``rclpy``).
 
 Every ``*_step`` kernel writes one row of its state and output arrays per run: the

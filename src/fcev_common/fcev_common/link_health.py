@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Health of an incoming coupling stream: link up, link down, recovering.
 
 A site on a wall clock cannot tell a slow link from a dead one by looking at the
@@ -20,6 +21,7 @@ clock, so it needs synchronised clocks (as the observers' delay measurement does
 ``check_age`` off the resume is stamp-free too. Times are integer nanoseconds. No ROS
 import: the site nodes and the tests use it alike.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -79,10 +81,8 @@ class LinkMonitor:
 
     def arrived(self, arrival_ns: int, stamp_ns: int | None = None) -> None:
         """Record the arrival of a valid sample (``stamp_ns``: its sample time)."""
-        stale = (self.check_age and stamp_ns is not None
-                 and arrival_ns - stamp_ns > self.timeout_ns)
-        if (stale or self.last_arrival_ns < 0
-                or arrival_ns - self.last_arrival_ns > self.timeout_ns):
+        stale = self.check_age and stamp_ns is not None and arrival_ns - stamp_ns > self.timeout_ns
+        if stale or self.last_arrival_ns < 0 or arrival_ns - self.last_arrival_ns > self.timeout_ns:
             self._flowing_since_ns = arrival_ns
         self.last_arrival_ns = arrival_ns
 
@@ -100,8 +100,11 @@ class LinkMonitor:
                 self.outages += 1
                 self.down_since_ns = now_ns if at_ns is None else at_ns
                 self.silent_since_ns = last
-        elif (not silent and self._flowing_since_ns > self.silent_since_ns
-              and self.last_arrival_ns - self._flowing_since_ns >= self.resume_ns):
+        elif (
+            not silent
+            and self._flowing_since_ns > self.silent_since_ns
+            and self.last_arrival_ns - self._flowing_since_ns >= self.resume_ns
+        ):
             self.state = LINK_UP
             self.down_since_ns = -1
         return self.state

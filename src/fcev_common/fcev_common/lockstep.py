@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Stepping protocol shared by every node that steps the co-simulation.
 
 A :class:`Stepper` drives a node's ``step(k, t_ns)`` callback and, in lock-step mode,
@@ -30,6 +31,7 @@ under a namespace keeps its protocol to itself; ``/clock`` is remapped per graph
 
 Time inside is integer nanoseconds; the step period is a parameter of the node.
 """
+
 from __future__ import annotations
 
 import time
@@ -38,15 +40,24 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from builtin_interfaces.msg import Time
-from fcev_msgs.msg import StepDone
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from fcev_common import qos
 from fcev_common.contract import CLOCK_TOPIC
+from fcev_msgs.msg import StepDone
 
-__all__ = ['STEP_TOPIC', 'StepInput', 'Stepper', 'announce_ready', 'is_step_topic', 'node_name',
-           'ns_to_time', 'step_topic', 'time_to_ns']
+__all__ = [
+    'STEP_TOPIC',
+    'StepInput',
+    'Stepper',
+    'announce_ready',
+    'is_step_topic',
+    'node_name',
+    'ns_to_time',
+    'step_topic',
+    'time_to_ns',
+]
 
 STEP_TOPIC = '/fcev/step_done'
 #: Paced mode on the wall clock: the start timer fires this early, then sleeps to t_0.
@@ -147,9 +158,15 @@ class Stepper:
         Paced mode: largest ``now - t_k`` when step ``k`` ran [ns].
     """
 
-    def __init__(self, node: Node, *, step_period_ns: int, lockstep: bool,
-                 step: Callable[[int, int, dict[str, list]], None],
-                 start_time_ns: int | None = None) -> None:
+    def __init__(
+        self,
+        node: Node,
+        *,
+        step_period_ns: int,
+        lockstep: bool,
+        step: Callable[[int, int, dict[str, list]], None],
+        start_time_ns: int | None = None,
+    ) -> None:
         self._node = node
         self._dt_ns = int(step_period_ns)
         self._lockstep = lockstep
@@ -190,8 +207,10 @@ class Stepper:
         What the upstream nodes published in their step ``j`` is released to this
         node's step ``j + lag``.
         """
-        upstreams = tuple(node_name(self._node, name) for name in
-                          ((upstream,) if isinstance(upstream, str) else upstream))
+        upstreams = tuple(
+            node_name(self._node, name)
+            for name in ((upstream,) if isinstance(upstream, str) else upstream)
+        )
         item = StepInput(topic, upstreams, lag)
         self._inputs[topic] = item
         # Reports name topics as published, i.e. after remapping on both sides.
@@ -200,8 +219,9 @@ class Stepper:
             if name not in self._reports:
                 self._reports[name] = {}
                 if self._lockstep:
-                    self._node.create_subscription(StepDone, step_topic(name), self._on_report,
-                                                   qos.STEP)
+                    self._node.create_subscription(
+                        StepDone, step_topic(name), self._on_report, qos.STEP
+                    )
         return item
 
     def counted(self, publisher) -> Callable[[Any], None]:
@@ -212,6 +232,7 @@ class Stepper:
         def publish(msg: Any) -> None:
             publisher.publish(msg)
             self._counts[name] += 1
+
         return publish
 
     def ready(self) -> None:
@@ -234,15 +255,18 @@ class Stepper:
         elif self._start_ns is None:
             self._start(now)
         elif self._start_ns < now:
-            raise ValueError(f'parameter start_time_s = {self._start_ns * 1e-9:.3f}: the start '
-                             f'time has passed ({(now - self._start_ns) * 1e-9:.3f} s ago); '
-                             'give a time in the future on the node clock, or 0')
+            raise ValueError(
+                f'parameter start_time_s = {self._start_ns * 1e-9:.3f}: the start '
+                f'time has passed ({(now - self._start_ns) * 1e-9:.3f} s ago); '
+                'give a time in the future on the node clock, or 0'
+            )
         else:
             # One-shot wake-up just before t_0; the periodic timer created at t_0 is
             # anchored there (rcl timers keep their phase), so every step is due on time.
             lead = _ANCHOR_LEAD_NS if self._wall_clock() else 0
-            self._timer = self._node.create_timer(max(self._start_ns - now - lead, 1000) * 1e-9,
-                                                  lambda: self._start(self._start_ns))
+            self._timer = self._node.create_timer(
+                max(self._start_ns - now - lead, 1000) * 1e-9, lambda: self._start(self._start_ns)
+            )
 
     def receive(self, topic: str, msg: Any) -> None:
         """Feed a message of input ``topic``; steps that were waiting for it run."""
@@ -253,8 +277,9 @@ class Stepper:
     def _report(self, k: int, t_ns: int) -> None:
         if not self._lockstep:
             return  # only the lock-step clock and subscribers read the reports
-        msg = StepDone(node=self.name, step=k, topics=list(self._counts),
-                       counts=list(self._counts.values()))
+        msg = StepDone(
+            node=self.name, step=k, topics=list(self._counts), counts=list(self._counts.values())
+        )
         msg.header.stamp = ns_to_time(t_ns)
         self._done_pub.publish(msg)
 

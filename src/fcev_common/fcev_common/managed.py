@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Managed (lifecycle) nodes: configure, activate, deactivate, cleanup and shutdown.
 
 The stepping nodes of the graph (the sites, the observers, the delay relay, the recorder)
@@ -27,6 +28,7 @@ before the nodes were managed: :func:`fcev_common.entry.run_nodes` calls
 :meth:`ManagedNode.autostart`, whose failure stops the process at start with the message
 and exit code 2, so ``fcev run``, the tests and the two-host harness need no manager.
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -38,8 +40,12 @@ from fcev_common.parameters import ConfigError, Param, declare
 __all__ = ['AUTOSTART', 'ManagedNode']
 
 #: The parameter that makes a managed node configure and activate itself at start.
-AUTOSTART = Param('autostart', True, 'Configure and activate at start; false waits in the '
-                  'unconfigured state for the lifecycle transitions (fcev lifecycle) [-].')
+AUTOSTART = Param(
+    'autostart',
+    True,
+    'Configure and activate at start; false waits in the '
+    'unconfigured state for the lifecycle transitions (fcev lifecycle) [-].',
+)
 
 _SUCCESS = TransitionCallbackReturn.SUCCESS
 _FAILURE = TransitionCallbackReturn.FAILURE
@@ -192,11 +198,13 @@ class ManagedNode(LifecycleNode):
 
     def _entities(self) -> list[tuple[Any, Any]]:
         """(entity, destroy method) of every entity the node holds now."""
-        return ([(e, self.destroy_timer) for e in self.timers]
-                + [(e, self.destroy_subscription) for e in self.subscriptions]
-                + [(e, self.destroy_publisher) for e in self.publishers]
-                + [(e, self.destroy_service) for e in self.services]
-                + [(e, self.destroy_client) for e in self.clients])
+        return (
+            [(e, self.destroy_timer) for e in self.timers]
+            + [(e, self.destroy_subscription) for e in self.subscriptions]
+            + [(e, self.destroy_publisher) for e in self.publishers]
+            + [(e, self.destroy_service) for e in self.services]
+            + [(e, self.destroy_client) for e in self.clients]
+        )
 
     def _entity_ids(self) -> set[int]:
         return {id(e) for e, _ in self._entities()}

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Declare a node's parameters once, with descriptors, read them validated, change them live.
 
 A :class:`Param` is fixed while the node runs (declared ``read_only``, its description
@@ -10,13 +11,19 @@ the accepted values, logs each change and publishes it on
 :data:`fcev_common.contract.PARAMETER_CHANGES_TOPIC` (relative to the node namespace), so
 that the recorder writes it into the bag.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping, Sequence
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterEvent, SetParametersResult)
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterEvent,
+    SetParametersResult,
+)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -24,8 +31,16 @@ from rclpy.parameter import Parameter
 from fcev_common import qos
 from fcev_common.contract import PARAMETER_CHANGES_TOPIC, relative
 
-__all__ = ['ConfigError', 'LiveParameters', 'Param', 'check_change', 'declare', 'describe',
-           'model_params', 'with_defaults']
+__all__ = [
+    'ConfigError',
+    'LiveParameters',
+    'Param',
+    'check_change',
+    'declare',
+    'describe',
+    'model_params',
+    'with_defaults',
+]
 
 _TYPES = (float, int, str, bool)
 #: End of the description of a fixed and of a dynamic parameter.
@@ -88,21 +103,28 @@ class Param:
         return f'a {self.value_type().__name__}'
 
     def descriptor(self) -> ParameterDescriptor:
-        desc = ParameterDescriptor(description=self.full_description(),
-                                   read_only=not self.dynamic)
+        desc = ParameterDescriptor(description=self.full_description(), read_only=not self.dynamic)
         if self.choices is not None:
             desc.additional_constraints = 'one of: ' + ', '.join(map(str, self.choices))
         kind = self.value_type()
         if kind is bool:
             return desc
         if kind is int and (self.low is not None or self.high is not None):
-            desc.integer_range = [IntegerRange(
-                from_value=int(self.low if self.low is not None else -2**63),
-                to_value=int(self.high if self.high is not None else 2**63 - 1), step=0)]
+            desc.integer_range = [
+                IntegerRange(
+                    from_value=int(self.low if self.low is not None else -(2**63)),
+                    to_value=int(self.high if self.high is not None else 2**63 - 1),
+                    step=0,
+                )
+            ]
         elif kind is float and (self.low is not None or self.high is not None):
-            desc.floating_point_range = [FloatingPointRange(
-                from_value=float(self.low if self.low is not None else -1e308),
-                to_value=float(self.high if self.high is not None else 1e308), step=0.0)]
+            desc.floating_point_range = [
+                FloatingPointRange(
+                    from_value=float(self.low if self.low is not None else -1e308),
+                    to_value=float(self.high if self.high is not None else 1e308),
+                    step=0.0,
+                )
+            ]
         return desc
 
 
@@ -134,8 +156,9 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
         except (InvalidParameterValueException, InvalidParameterTypeException):
             given = getattr(node, '_parameter_overrides', {}).get(p.name)
             shown = '' if given is None else f' = {given.value!r}'
-            raise ConfigError(f'parameter {p.name}{shown}: must be {p.allowed()} '
-                              f'({p.description})') from None
+            raise ConfigError(
+                f'parameter {p.name}{shown}: must be {p.allowed()} ({p.description})'
+            ) from None
         values[p.name] = _checked(p, kind, value)
     return values
 
@@ -164,8 +187,10 @@ def describe(params: Sequence[Param]) -> str:
     """Text table of ``params`` for ``--help``."""
     lines = []
     for p in params:
-        lines.append(f'  {p.name} (default {p.default!r}; {p.allowed()}'
-                     f'{"; dynamic" if p.dynamic else ""})\n      {p.description}')
+        lines.append(
+            f'  {p.name} (default {p.default!r}; {p.allowed()}'
+            f'{"; dynamic" if p.dynamic else ""})\n      {p.description}'
+        )
     return '\n'.join(lines)
 
 
@@ -183,8 +208,15 @@ def model_params(rows: Sequence[tuple[str, Any, str, str, str]]) -> tuple[Param,
         kind = type(default) if default is not None else float
         if kind not in _TYPES:
             kind = float
-        out.append(Param(name, None, f'{description} [{unit}]; {allowed}; default: the '
-                         f"preset's value ({default!r} in the default preset).", kind=kind))
+        out.append(
+            Param(
+                name,
+                None,
+                f'{description} [{unit}]; {allowed}; default: the '
+                f"preset's value ({default!r} in the default preset).",
+                kind=kind,
+            )
+        )
     return tuple(out)
 
 
@@ -227,8 +259,9 @@ def check_change(params: Mapping[str, Param], name: str, value: Any) -> Any:
     """
     p = params.get(name)
     if p is None:
-        raise ConfigError(f'parameter {name}: not a parameter of this node that may be '
-                          'changed while it runs')
+        raise ConfigError(
+            f'parameter {name}: not a parameter of this node that may be changed while it runs'
+        )
     if not p.dynamic:
         raise ConfigError(f'parameter {name}: fixed while the node runs (read-only)')
     return _checked(p, p.value_type(), value)
@@ -259,17 +292,23 @@ class LiveParameters:
         Values in force of the dynamic parameters.
     """
 
-    def __init__(self, node: Node, params: Sequence[Param], values: Mapping[str, Any],
-                 apply: Callable[[dict[str, Any]], None],
-                 check: Callable[[dict[str, Any], dict[str, Any]], None] | None = None) -> None:
+    def __init__(
+        self,
+        node: Node,
+        params: Sequence[Param],
+        values: Mapping[str, Any],
+        apply: Callable[[dict[str, Any]], None],
+        check: Callable[[dict[str, Any], dict[str, Any]], None] | None = None,
+    ) -> None:
         self._node = node
         self._params = {p.name: p for p in params}
         self.values = {p.name: values[p.name] for p in params if p.dynamic}
         self._apply = apply
         self._check = check
         self._pending: dict[str, Any] = {}
-        self._publisher = node.create_publisher(ParameterEvent,
-                                                relative(PARAMETER_CHANGES_TOPIC), qos.STATE)
+        self._publisher = node.create_publisher(
+            ParameterEvent, relative(PARAMETER_CHANGES_TOPIC), qos.STATE
+        )
         node.add_pre_set_parameters_callback(self._normalise)
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._on_changed)
@@ -279,7 +318,7 @@ class LiveParameters:
         out = []
         for item in parameters:
             p = self._params.get(item.name)
-            if (p is not None and p.value_type() is float and type(item.value) is int):
+            if p is not None and p.value_type() is float and type(item.value) is int:
                 item = Parameter(item.name, Parameter.Type.DOUBLE, float(item.value))
             out.append(item)
         return out
@@ -288,8 +327,9 @@ class LiveParameters:
         if not any(self._node.has_parameter(item.name) for item in parameters):
             return SetParametersResult(successful=True)  # a declaration, not a change
         try:
-            changes = {item.name: check_change(self._params, item.name, item.value)
-                       for item in parameters}
+            changes = {
+                item.name: check_change(self._params, item.name, item.value) for item in parameters
+            }
             if self._check is not None:
                 self._check(changes, {**self.values, **changes})
         except (ConfigError, ValueError) as err:
@@ -308,9 +348,12 @@ class LiveParameters:
         for name, value in changes.items():
             self._node.get_logger().info(
                 f'parameter {name} = {value!r} (was {self.values[name]!r}) from '
-                f't = {now.nanoseconds * 1e-9:.3f} s')
+                f't = {now.nanoseconds * 1e-9:.3f} s'
+            )
             self.values[name] = value
-        event = ParameterEvent(node=self._node.get_fully_qualified_name(), stamp=now.to_msg(),
-                               changed_parameters=[item.to_parameter_msg()
-                                                   for item in parameters])
+        event = ParameterEvent(
+            node=self._node.get_fully_qualified_name(),
+            stamp=now.to_msg(),
+            changed_parameters=[item.to_parameter_msg() for item in parameters],
+        )
         self._publisher.publish(event)

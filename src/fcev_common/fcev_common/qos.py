@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """QoS profiles of the FCEV platform, named once.
 
 Coupling topics cross sites. They are RELIABLE with a KEEP_LAST history deep enough to
@@ -19,6 +20,7 @@ report is ever missed.
 Every profile keeps the last ``depth`` samples; :func:`keep_last` builds them, so that
 each profile states only what sets it apart.
 """
+
 from __future__ import annotations
 
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
@@ -31,11 +33,16 @@ TRANSIENT_LOCAL = QoSDurabilityPolicy.TRANSIENT_LOCAL
 VOLATILE = QoSDurabilityPolicy.VOLATILE
 
 
-def keep_last(depth: int, reliability: QoSReliabilityPolicy,
-              durability: QoSDurabilityPolicy) -> QoSProfile:
+def keep_last(
+    depth: int, reliability: QoSReliabilityPolicy, durability: QoSDurabilityPolicy
+) -> QoSProfile:
     """A KEEP_LAST profile of ``depth`` samples with the given reliability and durability."""
-    return QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=reliability, durability=durability)
+    return QoSProfile(
+        history=QoSHistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=reliability,
+        durability=durability,
+    )
 
 
 COUPLING = keep_last(1000, RELIABLE, TRANSIENT_LOCAL)
@@ -50,5 +57,6 @@ def coupling_profile(reliability: str) -> QoSProfile:
         return COUPLING
     if reliability == 'best_effort':
         return COUPLING_BEST_EFFORT
-    raise ValueError(f'coupling_reliability = {reliability!r}: must be one of '
-                     '"reliable", "best_effort"')
+    raise ValueError(
+        f'coupling_reliability = {reliability!r}: must be one of "reliable", "best_effort"'
+    )

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """One site on its own host: the site node and its observer, on the wall clock.
 
 Both site launch files (``fcev_site1/launch/site1.launch.py`` and
@@ -55,22 +56,36 @@ def site_nodes(site: str) -> list[dict[str, Any]]:
         raise ValueError(f'site = {site!r}: must be one of {", ".join(REMOTE)}')
     start = Arg('start_time_s', float)
     # the remote samples as they arrive: no relay between the hosts
-    remote_samples = [(relative(site_topics(site).incoming),
-                       relative(site_topics(REMOTE[site]).out))]
+    remote_samples = [
+        (relative(site_topics(site).incoming), relative(site_topics(REMOTE[site]).out))
+    ]
     return [
-        {'package': f'fcev_{site}', 'executable': site, 'name': site,
-         'parameters': [Arg('params_file'),
-                        {'input_topic': relative(site_topics(site).estimate),
-                         'start_time_s': start}],
-         # the link is judged on the remote samples as they arrive
-         'remappings': remote_samples},
-        {'package': 'fcev_observer', 'executable': 'observer', 'name': f'observer_{site}',
-         'parameters': [_config('fcev_observer', f'observer_{site}.yaml'),
-                        {'start_time_s': start,
-                         'compensator.type': Arg('compensator'),
-                         'compensator.lambda': Arg('lambda', float),
-                         'compensator.delay_s': Arg('delay_s', float)}],
-         'remappings': remote_samples},
+        {
+            'package': f'fcev_{site}',
+            'executable': site,
+            'name': site,
+            'parameters': [
+                Arg('params_file'),
+                {'input_topic': relative(site_topics(site).estimate), 'start_time_s': start},
+            ],
+            # the link is judged on the remote samples as they arrive
+            'remappings': remote_samples,
+        },
+        {
+            'package': 'fcev_observer',
+            'executable': 'observer',
+            'name': f'observer_{site}',
+            'parameters': [
+                _config('fcev_observer', f'observer_{site}.yaml'),
+                {
+                    'start_time_s': start,
+                    'compensator.type': Arg('compensator'),
+                    'compensator.lambda': Arg('lambda', float),
+                    'compensator.delay_s': Arg('delay_s', float),
+                },
+            ],
+            'remappings': remote_samples,
+        },
     ]
 
 
@@ -91,15 +106,27 @@ def site_launch_description(site: str) -> Any:
         return ParameterValue(LaunchConfiguration(v.name), value_type=v.value_type)
 
     def parameters(entries: list[Any]) -> list[Any]:
-        return [{k: value(v) for k, v in e.items()} if isinstance(e, dict) else value(e)
-                for e in entries]
+        return [
+            {k: value(v) for k, v in e.items()} if isinstance(e, dict) else value(e)
+            for e in entries
+        ]
 
     nodes = site_nodes(site)
-    arguments = [DeclareLaunchArgument('params_file',
-                                       default_value=_config(f'fcev_{site}', f'{site}.yaml'),
-                                       description=f'Parameter file of the {site} model.')]
-    arguments += [DeclareLaunchArgument(name, default_value=default, description=text)
-                  for name, default, text in LAUNCH_ARGUMENTS]
-    return LaunchDescription(arguments + [
-        Node(output='screen', **{**node, 'parameters': parameters(node['parameters'])})
-        for node in nodes])
+    arguments = [
+        DeclareLaunchArgument(
+            'params_file',
+            default_value=_config(f'fcev_{site}', f'{site}.yaml'),
+            description=f'Parameter file of the {site} model.',
+        )
+    ]
+    arguments += [
+        DeclareLaunchArgument(name, default_value=default, description=text)
+        for name, default, text in LAUNCH_ARGUMENTS
+    ]
+    return LaunchDescription(
+        arguments
+        + [
+            Node(output='screen', **{**node, 'parameters': parameters(node['parameters'])})
+            for node in nodes
+        ]
+    )

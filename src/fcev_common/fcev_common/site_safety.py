@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The e-stop input of a site node and the diagnostics of its safe state.
 
 :class:`SiteSafety` gives a site node its latched e-stop (:mod:`fcev_common.estop`):
@@ -18,6 +19,7 @@ caller's source with ``inspect``), which would delay the step that carries the e
 the other site. While the node steps, the lines are therefore written by
 :meth:`SiteSafety.log_change`, which the node calls once its step's samples are out.
 """
+
 from __future__ import annotations
 
 from typing import Any, Callable
@@ -82,15 +84,17 @@ class SiteSafety:
             self.log_change()
 
     def _engaged(self, source: str) -> None:
-        self._log('error', f'e-stop engaged ({source}): safe state at both sites until it is '
-                  'reset here')
+        self._log(
+            'error', f'e-stop engaged ({source}): safe state at both sites until it is reset here'
+        )
 
     def _on_topic(self, msg: Bool) -> None:
         if self.latch.on_input(bool(msg.data), self._now(), 'topic'):
             self._engaged('topic')
 
-    def _on_engage_request(self, request: Trigger.Request,
-                           response: Trigger.Response) -> Trigger.Response:
+    def _on_engage_request(
+        self, request: Trigger.Request, response: Trigger.Response
+    ) -> Trigger.Response:
         if self.latch.engage(self._now(), 'service'):
             self._engaged('service')
             response.message = 'e-stop engaged'
@@ -99,8 +103,9 @@ class SiteSafety:
         response.success = True
         return response
 
-    def _on_reset_request(self, request: Trigger.Request,
-                          response: Trigger.Response) -> Trigger.Response:
+    def _on_reset_request(
+        self, request: Trigger.Request, response: Trigger.Response
+    ) -> Trigger.Response:
         link_up = self.link_up() if self.stepping() else True
         response.success, response.message = self.latch.reset(self._now(), link_up)
         self._log('info' if response.success else 'warning', response.message)
@@ -155,13 +160,22 @@ class SiteSafety:
             level, message = DiagnosticStatus.WARN, f'safe state: {", ".join(sup.reasons)}'
         else:
             level, message = DiagnosticStatus.OK, 'running'
-        values = (('engaged', latch.engaged), ('source', latch.source),
-                  ('engaged_at_s', f'{latch.engaged_ns * 1e-9:.6f}'),
-                  ('released_at_s', f'{latch.released_ns * 1e-9:.6f}'),
-                  ('engagements', latch.engagements), ('status', status_name(sup.status)),
-                  ('remote_status', status_name(sup.remote_status)),
-                  ('safe_state', sup.safe), ('reasons', ','.join(sup.reasons)),
-                  ('safe_since_s', f'{sup.safe_since_ns * 1e-9:.6f}'))
-        return DiagnosticStatus(level=level, name=self.name, hardware_id='safety',
-                                message=message,
-                                values=[KeyValue(key=k, value=str(v)) for k, v in values])
+        values = (
+            ('engaged', latch.engaged),
+            ('source', latch.source),
+            ('engaged_at_s', f'{latch.engaged_ns * 1e-9:.6f}'),
+            ('released_at_s', f'{latch.released_ns * 1e-9:.6f}'),
+            ('engagements', latch.engagements),
+            ('status', status_name(sup.status)),
+            ('remote_status', status_name(sup.remote_status)),
+            ('safe_state', sup.safe),
+            ('reasons', ','.join(sup.reasons)),
+            ('safe_since_s', f'{sup.safe_since_ns * 1e-9:.6f}'),
+        )
+        return DiagnosticStatus(
+            level=level,
+            name=self.name,
+            hardware_id='safety',
+            message=message,
+            values=[KeyValue(key=k, value=str(v)) for k, v in values],
+        )

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """rosbags typestore with every message type the FCEV graph records.
 
 ROS 2 Jazzy's standard types come with rosbags; ``fcev_msgs`` (and any other package
@@ -6,6 +7,7 @@ directory, and their RIHS01 type hashes are taken from the ``.json`` type descri
 that rosidl generated, so a bag written with this store carries the same hashes as one
 written by ``ros2 bag record``.
 """
+
 from __future__ import annotations
 
 import json
@@ -31,8 +33,9 @@ def _share_dir(package: str) -> Path:
         source = Path(__file__).resolve().parents[2] / package
         if (source / 'msg').is_dir():
             return source
-        raise MessageTypeError(f'message package {package!r} is not installed '
-                               '(source install/setup.bash)') from None
+        raise MessageTypeError(
+            f'message package {package!r} is not installed (source install/setup.bash)'
+        ) from None
 
 
 def fcev_msg_dir() -> Path:
@@ -50,8 +53,9 @@ def fcev_typestore() -> Typestore:
     store = get_typestore(Stores.ROS2_JAZZY)
     types = {}
     for path in sorted(fcev_msg_dir().glob('*.msg')):
-        types.update(get_types_from_msg(path.read_text(encoding='utf-8'),
-                                        f'fcev_msgs/msg/{path.stem}'))
+        types.update(
+            get_types_from_msg(path.read_text(encoding='utf-8'), f'fcev_msgs/msg/{path.stem}')
+        )
     store.register(types)
     return store
 

@@ -1,4 +1,6 @@
+# SPDX-License-Identifier: Apache-2.0
 """An rclpy context of the tests' own: nodes, a feeder that publishes, a spinning executor."""
+
 from __future__ import annotations
 
 import time
@@ -45,11 +47,14 @@ class Graph:
         """Publish simulated time ``t_ns``; optionally spin until ``wait_for``'s clock shows it."""
         self._clock_pub.publish(Clock(clock=ns_to_time(t_ns)))
         if wait_for is not None:
-            self.spin_until(lambda: wait_for.get_clock().now().nanoseconds == t_ns,
-                            what=f'{wait_for.get_name()} clock at {t_ns} ns')
+            self.spin_until(
+                lambda: wait_for.get_clock().now().nanoseconds == t_ns,
+                what=f'{wait_for.get_name()} clock at {t_ns} ns',
+            )
 
-    def spin_until(self, cond: Callable[[], bool], *, timeout_s: float = 10.0,
-                   what: str = 'condition') -> None:
+    def spin_until(
+        self, cond: Callable[[], bool], *, timeout_s: float = 10.0, what: str = 'condition'
+    ) -> None:
         """Spin until ``cond()`` holds; fail the test after ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
         while not cond():

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
 """Shared parameter checks: numbers and ranges, choices, keys, dataclass fields, ROS files."""
+
 from __future__ import annotations
 
 import math
@@ -31,33 +32,53 @@ class _PackageFileError(_PackageError, errors.ConfigFileError):
 PACKAGE = Checks(_PackageParameterError, _PackageUnknownError, _PackageFileError, owner='test')
 
 
-@pytest.mark.parametrize(('value', 'kwargs', 'expected'), [
-    (3, {}, 3.0),
-    (np.float32(0.5), {'low': 0.0, 'high': 1.0}, 0.5),
-    (2.0, {'integer': True}, 2),
-    (np.int64(7), {'integer': True, 'low': 1}, 7),
-    (1.0, {'low': 0.0, 'high': 1.0}, 1.0),
-], ids=['int_to_float', 'numpy_float', 'whole_float_to_int', 'numpy_int', 'closed_bound'])
+@pytest.mark.parametrize(
+    ('value', 'kwargs', 'expected'),
+    [
+        (3, {}, 3.0),
+        (np.float32(0.5), {'low': 0.0, 'high': 1.0}, 0.5),
+        (2.0, {'integer': True}, 2),
+        (np.int64(7), {'integer': True, 'low': 1}, 7),
+        (1.0, {'low': 0.0, 'high': 1.0}, 1.0),
+    ],
+    ids=['int_to_float', 'numpy_float', 'whole_float_to_int', 'numpy_int', 'closed_bound'],
+)
 def test_a_number_in_range_is_returned_as_float_or_int(value, kwargs, expected):
     checked = CHECKS.number(value, 'x', '-', **kwargs)
     assert checked == expected and type(checked) is type(expected)
 
 
-@pytest.mark.parametrize(('value', 'kwargs', 'message'), [
-    (True, {}, 'x = True: must be a finite number [s]'),
-    ('1.5', {'low': 0.0}, "x = '1.5': must be a number in [0, inf) [s]"),
-    (math.nan, {'low': 0.0, 'high': 1.0}, 'x = nan: must be a number in [0, 1] [s]'),
-    (math.inf, {'low': 0.0, 'low_open': True}, 'x = inf: must be a number in (0, inf) [s]'),
-    (0.0, {'low': 0.0, 'high': 1.0, 'low_open': True},
-     'x = 0.0: must be a number in (0, 1] [s]'),
-    (1.0, {'low': 0.0, 'high': 1.0, 'high_open': True},
-     'x = 1.0: must be a number in [0, 1) [s]'),
-    (2.5, {'low': 1, 'high': 1000, 'integer': True},
-     'x = 2.5: must be an integer in [1, 1000] [s]'),
-    (2e6, {'high': 1e6}, 'x = 2000000.0: must be a number in (-inf, 1000000] [s]'),
-    (-2e300, {'low': -1e300, 'high': 1e300},
-     'x = -2e+300: must be a number in [-1e+300, 1e+300] [s]'),
-], ids=['bool', 'string', 'nan', 'inf', 'open_low', 'open_high', 'not_whole', 'above', 'huge'])
+@pytest.mark.parametrize(
+    ('value', 'kwargs', 'message'),
+    [
+        (True, {}, 'x = True: must be a finite number [s]'),
+        ('1.5', {'low': 0.0}, "x = '1.5': must be a number in [0, inf) [s]"),
+        (math.nan, {'low': 0.0, 'high': 1.0}, 'x = nan: must be a number in [0, 1] [s]'),
+        (math.inf, {'low': 0.0, 'low_open': True}, 'x = inf: must be a number in (0, inf) [s]'),
+        (
+            0.0,
+            {'low': 0.0, 'high': 1.0, 'low_open': True},
+            'x = 0.0: must be a number in (0, 1] [s]',
+        ),
+        (
+            1.0,
+            {'low': 0.0, 'high': 1.0, 'high_open': True},
+            'x = 1.0: must be a number in [0, 1) [s]',
+        ),
+        (
+            2.5,
+            {'low': 1, 'high': 1000, 'integer': True},
+            'x = 2.5: must be an integer in [1, 1000] [s]',
+        ),
+        (2e6, {'high': 1e6}, 'x = 2000000.0: must be a number in (-inf, 1000000] [s]'),
+        (
+            -2e300,
+            {'low': -1e300, 'high': 1e300},
+            'x = -2e+300: must be a number in [-1e+300, 1e+300] [s]',
+        ),
+    ],
+    ids=['bool', 'string', 'nan', 'inf', 'open_low', 'open_high', 'not_whole', 'above', 'huge'],
+)
 def test_a_bad_number_names_parameter_value_range_and_unit(value, kwargs, message):
     with pytest.raises(errors.ParameterError) as info:
         CHECKS.number(value, 'x', 's', **kwargs)
@@ -70,8 +91,11 @@ def test_checks_raise_the_exception_types_they_are_built_with():
         PACKAGE.number(-1.0, 'x', '-', 0.0)
     with pytest.raises(_PackageParameterError, match='x = 2: must be true or false'):
         PACKAGE.flag(2, 'x')
-    with pytest.raises(_PackageUnknownError, match=r'n_cell: unknown test parameter in f \(did you '
-                                                   r'mean n_cells\?\)'):
+    with pytest.raises(
+        _PackageUnknownError,
+        match=r'n_cell: unknown test parameter in f \(did you '
+        r'mean n_cells\?\)',
+    ):
         PACKAGE.known(['n_cell'], ['n_cells', 'mass_kg'], 'f')
     assert issubclass(_PackageUnknownError, KeyError)
 
@@ -83,8 +107,10 @@ def test_choice_lists_the_choices_and_keys_suggest_the_closest_key():
     assert CHECKS.keys(None, ('a',), 'x') == {}
     with pytest.raises(errors.ParameterError) as info:
         CHECKS.keys({'delay': 1}, ('delay_s', 'model'), 'link')
-    assert str(info.value) == ("link.delay = 1: must be one of the keys delay_s, model "
-                               "(unknown key 'delay'; did you mean delay_s?) [-]")
+    assert str(info.value) == (
+        'link.delay = 1: must be one of the keys delay_s, model '
+        "(unknown key 'delay'; did you mean delay_s?) [-]"
+    )
     with pytest.raises(errors.ParameterError, match='link = 3: must be a mapping with the keys a'):
         CHECKS.keys(3, ('a',), 'link')
 
@@ -134,10 +160,12 @@ def test_allowed_range_opens_infinite_bounds():
 
 def test_parameter_files_merge_wildcard_node_and_slash_node_sections_in_order(tmp_path):
     path = tmp_path / 'p.yaml'
-    path.write_text('/**:\n  ros__parameters:\n    use_sim_time: true\n    a: 1\n    b: 1\n'
-                    'node:\n  ros__parameters:\n    b: 2\n    c: {d: 2}\n'
-                    '/node:\n  ros__parameters:\n    c.d: 3\n'
-                    'other:\n  ros__parameters:\n    a: 9\n')
+    path.write_text(
+        '/**:\n  ros__parameters:\n    use_sim_time: true\n    a: 1\n    b: 1\n'
+        'node:\n  ros__parameters:\n    b: 2\n    c: {d: 2}\n'
+        '/node:\n  ros__parameters:\n    c.d: 3\n'
+        'other:\n  ros__parameters:\n    a: 9\n'
+    )
     assert PACKAGE.parameter_file(path, 'node', ['a', 'b', 'c.d']) == {'a': 1, 'b': 2, 'c.d': 3}
     with pytest.raises(_PackageUnknownError, match=f'c.d: unknown test parameter in {path}'):
         PACKAGE.parameter_file(path, 'node', ['a', 'b'])
@@ -145,13 +173,17 @@ def test_parameter_files_merge_wildcard_node_and_slash_node_sections_in_order(tm
     assert flatten({'x': {'y': {'z': 1}}, 'w': 2}) == {'x.y.z': 1, 'w': 2}
 
 
-@pytest.mark.parametrize(('text', 'message'), [
-    (None, 'cannot read test parameter file'),
-    ('node: [1, 2\n', 'p.yaml:2: not valid YAML'),
-    ('- 1\n', "expected a mapping 'node: {ros__parameters: ...}'"),
-    ('other:\n  ros__parameters: {}\n', "no 'node' section"),
-    ('node: {a: 1}\n', "section 'node' has no 'ros__parameters' mapping"),
-], ids=['missing', 'syntax', 'not_mapping', 'no_section', 'no_ros_parameters'])
+@pytest.mark.parametrize(
+    ('text', 'message'),
+    [
+        (None, 'cannot read test parameter file'),
+        ('node: [1, 2\n', 'p.yaml:2: not valid YAML'),
+        ('- 1\n', "expected a mapping 'node: {ros__parameters: ...}'"),
+        ('other:\n  ros__parameters: {}\n', "no 'node' section"),
+        ('node: {a: 1}\n', "section 'node' has no 'ros__parameters' mapping"),
+    ],
+    ids=['missing', 'syntax', 'not_mapping', 'no_section', 'no_ros_parameters'],
+)
 def test_a_bad_parameter_file_is_named_with_what_is_wrong(tmp_path, text, message):
     path = tmp_path / 'p.yaml'
     if text is not None:

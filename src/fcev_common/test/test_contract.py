@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
 """The coupling contract agrees with the message definitions and is consistent in itself."""
+
 from __future__ import annotations
 
 import pytest
@@ -64,8 +65,11 @@ def test_bag_topics_are_unique_and_their_types_are_known_to_the_typestore():
     assert len(names) == len(set(names))
     store = fcev_typestore()
     assert all(msgtype in store.types for _, msgtype in contract.BAG_TOPICS)
-    coupling = {t: m for d in contract.DIRECTIONS for t, m in contract.BAG_TOPICS
-                if t in (d.topic_out, d.topic_in, d.topic_estimate) and m == d.message_type}
+    coupling = {
+        t: m
+        for d in contract.DIRECTIONS
+        for t, m in contract.BAG_TOPICS
+        if t in (d.topic_out, d.topic_in, d.topic_estimate) and m == d.message_type
+    }
     assert len(coupling) == 6
     assert (contract.LINK_STATISTICS_TOPIC, 'fcev_msgs/msg/LinkStatistics') in contract.BAG_TOPICS
-

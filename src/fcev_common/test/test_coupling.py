@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Coupling input of a site: newest valid sample, dropped and counted samples, link health.
 
 :class:`~fcev_common.coupling.CouplingReceiver` is exercised on messages directly;
@@ -5,17 +6,18 @@
 over DDS (a domain of its own, localhost discovery) and its clock driven on ``/clock``, so
 that the link monitor's transitions fall on exact simulated times.
 """
+
 from __future__ import annotations
 
 import math
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
-from fcev_msgs.msg import Site1Coupling
 
 from fcev_common import qos
 from fcev_common.coupling import CouplingReceiver, SiteInput
 from fcev_common.lockstep import Stepper, ns_to_time
+from fcev_msgs.msg import Site1Coupling
 
 MS = 1_000_000
 S = 1_000_000_000
@@ -65,11 +67,11 @@ def test_a_sample_not_newer_than_the_held_one_is_late_and_dropped():
     rx = CouplingReceiver('rx', FIELDS)
     rx.accept(_sample(0, 10 * MS, 1.0), 15 * MS)
     rx.accept(_sample(2, 30 * MS, 3.0), 35 * MS)
-    assert not rx.accept(_sample(1, 20 * MS, 2.0), 40 * MS)   # overtaken on the link
-    assert not rx.accept(_sample(2, 30 * MS, 9.0), 41 * MS)   # a duplicate stamp
+    assert not rx.accept(_sample(1, 20 * MS, 2.0), 40 * MS)  # overtaken on the link
+    assert not rx.accept(_sample(2, 30 * MS, 9.0), 41 * MS)  # a duplicate stamp
     assert rx.values == [3.0, 2.0] and rx.last_delay_ns == 5 * MS
     assert (rx.accepted, rx.late, rx.gaps) == (2, 2, 1)  # seq 1 was missing when 2 came
-    assert rx.status().level == DiagnosticStatus.WARN    # the gap
+    assert rx.status().level == DiagnosticStatus.WARN  # the gap
 
 
 def test_missing_sequence_numbers_are_counted_once_each():
@@ -95,21 +97,31 @@ def test_the_sender_status_is_that_of_the_newest_sample_even_one_with_dropped_va
     assert rx.sender_status == Site1Coupling.STATUS_RUNNING
     estop = _sample(1, 20 * MS, math.nan)
     estop.status = Site1Coupling.STATUS_ESTOP
-    assert not rx.accept(estop, 25 * MS)               # invalid values, dropped ...
+    assert not rx.accept(estop, 25 * MS)  # invalid values, dropped ...
     assert rx.sender_status == Site1Coupling.STATUS_ESTOP  # ... but the e-stop counts
-    older = _sample(0, 10 * MS)                         # running, overtaken on the link
+    older = _sample(0, 10 * MS)  # running, overtaken on the link
     assert rx.accept(older, 26 * MS)
     assert rx.sender_status == Site1Coupling.STATUS_ESTOP  # an older sample changes nothing
     rx.accept(_sample(2, 30 * MS), 35 * MS)
     assert rx.sender_status == Site1Coupling.STATUS_RUNNING
 
 
-def _site_input(graph, *, lockstep: bool, input_topic: str = IN_TOPIC, timeout_s: float = 0.5,
-                resume_s: float = 0.5) -> tuple[SiteInput, object]:
+def _site_input(
+    graph,
+    *,
+    lockstep: bool,
+    input_topic: str = IN_TOPIC,
+    timeout_s: float = 0.5,
+    resume_s: float = 0.5,
+) -> tuple[SiteInput, object]:
     node = graph.node('site2', sim_time=not lockstep)
     stepper = Stepper(node, step_period_ns=10 * MS, lockstep=lockstep, step=lambda k, t, rel: None)
-    p = {'input_topic': input_topic, 'link.timeout_s': timeout_s, 'link.resume_s': resume_s,
-         'link.check_age': False}
+    p = {
+        'input_topic': input_topic,
+        'link.timeout_s': timeout_s,
+        'link.resume_s': resume_s,
+        'link.check_age': False,
+    }
     return SiteInput(node, stepper, 'site2', Site1Coupling, FIELDS, p, qos.COUPLING, '/site1'), node
 
 
@@ -134,14 +146,14 @@ def test_paced_link_goes_down_after_the_timeout_and_up_after_the_resume_hold(gra
     graph.publish(IN_TOPIC, _sample(0, t0, 4.0, 80.0))
     graph.spin_until(lambda: site.input.accepted == 1, what='first sample')
     transitions = []
-    for k in range(1, 101):                                   # 1 s of 10 ms steps, no sample
+    for k in range(1, 101):  # 1 s of 10 ms steps, no sample
         t = t0 + k * 10 * MS
         graph.clock(t, wait_for=node)
         values, changed = site.step(t, {})
         if changed:
             transitions.append((k, site.link_up))
-        assert values == [4.0, 80.0]                          # held through the outage
-    assert transitions == [(51, False)]                       # 510 ms > timeout, 500 ms is not
+        assert values == [4.0, 80.0]  # held through the outage
+    assert transitions == [(51, False)]  # 510 ms > timeout, 500 ms is not
     assert site.monitor.outages == 1 and site.monitor.down_since_ns == t0 + 510 * MS
     link = site.statuses()[1]
     assert link.level == DiagnosticStatus.ERROR and link.message.startswith('link down')
@@ -153,24 +165,24 @@ def test_paced_link_goes_down_after_the_timeout_and_up_after_the_resume_hold(gra
         graph.publish(IN_TOPIC, _sample(100 + i, t, 5.0, 90.0))
         graph.spin_until(lambda i=i: site.input.accepted == 1 + i, what=f'sample {i}')
         _, changed = site.step(t, {})
-        assert site.link_up == (i >= 6), i                    # arrivals 1.1 .. 1.6 s span 0.5 s
+        assert site.link_up == (i >= 6), i  # arrivals 1.1 .. 1.6 s span 0.5 s
         assert changed == (i == 6), i
     assert site.input.values == [5.0, 90.0] and site.input.gaps == 100  # seq 1 .. 100 missed
 
 
 def test_paced_link_is_judged_on_the_raw_samples_when_the_model_consumes_estimates(graph):
     site, node = _site_input(graph, lockstep=False, input_topic=ESTIMATE_TOPIC)
-    assert site.link is not site.input                        # a receiver of its own for the link
+    assert site.link is not site.input  # a receiver of its own for the link
     t0 = 5 * S
     graph.clock(t0, wait_for=node)
     site.start(t0)
-    for k in range(0, 80):                                    # estimates keep coming for 0.8 s ...
+    for k in range(0, 80):  # estimates keep coming for 0.8 s ...
         t = t0 + k * 10 * MS
         graph.clock(t, wait_for=node)
         graph.publish(ESTIMATE_TOPIC, _sample(k, t + 10 * MS, float(k)))
         graph.spin_until(lambda k=k: site.input.accepted == k + 1, what=f'estimate {k}')
         site.step(t, {})
     assert site.input.values == [79.0, 2.0]
-    assert site.link.received == 0 and not site.link_up       # ... but no remote sample came
+    assert site.link.received == 0 and not site.link_up  # ... but no remote sample came
     assert site.monitor.down_since_ns == t0 + 510 * MS
     assert [s.name for s in site.statuses()] == ['site2: coupling input', 'site2: link']

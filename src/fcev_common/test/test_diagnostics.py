@@ -15,6 +15,7 @@ sliding observer with a stable gain and with an unstable one) is reported twice:
 Both go through the builders of :mod:`fcev_common.diagnostics`; the statuses must have the
 same name, level, message and keys, and the same values where both count the same thing.
 """
+
 from __future__ import annotations
 
 import heapq
@@ -68,8 +69,10 @@ def situation():
     t_diag = np.arange(n_diag, dtype=np.int64) * (result.diag_every * result.dt_ns)
     offline = {}
     for b, run in enumerate(result.runs):
-        stats = [link_statistics(arrival, result.dt_ns, t_diag)
-                 for arrival in (result.arrival12[b], result.arrival21[b])]
+        stats = [
+            link_statistics(arrival, result.dt_ns, t_diag)
+            for arrival in (result.arrival12[b], result.arrival21[b])
+        ]
         offline[run.id] = diagnostic_statuses(run, stats, result.status[b])
     return result, offline, [i * result.diag_every for i in range(n_diag)]
 
@@ -99,17 +102,29 @@ def _relay(run, direction: str, n_steps: int, dt_ns: int, report_steps) -> list[
         if k in report_steps:
             d = np.asarray(delays)
             nan = math.nan
-            out.append(LinkCounts(received, delivered, lost, 0, 0, late,
-                                  d[-1] if d.size else nan, d.mean() if d.size else nan,
-                                  float(np.percentile(d, 99)) if d.size else nan))
+            out.append(
+                LinkCounts(
+                    received,
+                    delivered,
+                    lost,
+                    0,
+                    0,
+                    late,
+                    d[-1] if d.size else nan,
+                    d.mean() if d.size else nan,
+                    float(np.percentile(d, 99)) if d.size else nan,
+                )
+            )
     return out
 
 
 def _observer(run, d: int, result, b: int, report_steps) -> list:
     """The observer node's counts at the receiving site of direction ``d``."""
     direction = DIRECTIONS[d]
-    comps = [make_compensator(run.compensator.observer_config(f'{direction.receiver}.{f}'),
-                              result.dt_s) for f in direction.fields]
+    comps = [
+        make_compensator(run.compensator.observer_config(f'{direction.receiver}.{f}'), result.dt_s)
+        for f in direction.fields
+    ]
     arrival = (result.arrival12, result.arrival21)[d][b]
     values = (result.coupling12, result.coupling21)[d][b]
     order = delivery_order(arrival)
@@ -150,8 +165,11 @@ def test_link_statuses_of_both_engines_agree(situation, run_id):
             relay = link_status(direction.name, counts, previous)
             previous = counts
             engine = offline[run_id][i][d]
-            assert (engine.name, engine.level, engine.message) == \
-                (relay.name, relay.level, relay.message), f'{direction.name} at report {i}'
+            assert (engine.name, engine.level, engine.message) == (
+                relay.name,
+                relay.level,
+                relay.message,
+            ), f'{direction.name} at report {i}'
             assert [k for k, _ in engine.values] == [k for k, _ in relay.values] == list(LINK_KEYS)
             # gaps: the relay counts them at its input (from the sender), the engine at the
             # receiver; every other value is the same count
@@ -181,8 +199,10 @@ def test_an_unstable_gain_is_an_error_and_a_stable_one_is_not(situation):
     assert all(s.value('stable') == 'false' for s in last[UNSTABLE])
     assert float(last[UNSTABLE][0].value('gain_delay_product')) == pytest.approx(2.0, rel=1e-3)
     assert ERROR not in [s.level for s in last['d400_sliding_l1']]
-    assert [s.name for s in last['d400_sliding_l1']] == ['fcev/observer/site2',
-                                                           'fcev/observer/site1']
+    assert [s.name for s in last['d400_sliding_l1']] == [
+        'fcev/observer/site2',
+        'fcev/observer/site1',
+    ]
 
 
 def test_the_engines_diagnostic_payloads_are_rosbags_bytes(situation):
@@ -197,9 +217,12 @@ def test_the_engines_diagnostic_payloads_are_rosbags_bytes(situation):
         stamp_ns = i * 1_000_000_007  # nanoseconds not a multiple of a second
         msg = types['diagnostic_msgs/msg/DiagnosticArray'](
             header=types['std_msgs/msg/Header'](
-                stamp=types['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
-                                                           nanosec=stamp_ns % 10**9),
-                frame_id=''),
-            status=[to_message(st, status_t, kv_t) for st in row])
+                stamp=types['builtin_interfaces/msg/Time'](
+                    sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9
+                ),
+                frame_id='',
+            ),
+            status=[to_message(st, status_t, kv_t) for st in row],
+        )
         expected = bytes(ts.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))
         assert encode_diagnostic_array(stamp_ns, row) == expected, i

@@ -5,6 +5,7 @@ The latch engages on a request and releases only on a reset, which is refused wh
 link is down; the supervisor puts the site in its safe state for any of the four reasons
 and sends ``estop`` only for its own latch, so that two sites never hold each other.
 """
+
 from __future__ import annotations
 
 import pytest
@@ -28,7 +29,11 @@ def test_true_on_the_topic_latches_and_false_does_not_release():
     assert not latch.engaged
     assert latch.on_input(True, 5 * MS)
     assert (latch.engaged, latch.engaged_ns, latch.source, latch.engagements) == (
-        True, 5 * MS, 'topic', 1)
+        True,
+        5 * MS,
+        'topic',
+        1,
+    )
     assert not latch.on_input(False, 6 * MS)
     assert latch.engaged
 
@@ -64,12 +69,16 @@ def test_reset_of_a_released_latch_succeeds_and_says_so():
 NORMAL = {'link_up': True, 'remote_status': STATUS_RUNNING, 'active': True}
 
 
-@pytest.mark.parametrize(('reason', 'change', 'status'), [
-    ('estop', None, STATUS_ESTOP),
-    ('remote_estop', {'remote_status': STATUS_ESTOP}, STATUS_SAFE_STATE),
-    ('link_down', {'link_up': False}, STATUS_SAFE_STATE),
-    ('inactive', {'active': False}, STATUS_SAFE_STATE),
-], ids=['own_estop', 'remote_estop', 'link_down', 'inactive'])
+@pytest.mark.parametrize(
+    ('reason', 'change', 'status'),
+    [
+        ('estop', None, STATUS_ESTOP),
+        ('remote_estop', {'remote_status': STATUS_ESTOP}, STATUS_SAFE_STATE),
+        ('link_down', {'link_up': False}, STATUS_SAFE_STATE),
+        ('inactive', {'active': False}, STATUS_SAFE_STATE),
+    ],
+    ids=['own_estop', 'remote_estop', 'link_down', 'inactive'],
+)
 def test_each_reason_alone_enters_the_safe_state_with_its_status(reason, change, status):
     sup = SafetySupervisor()
     assert not sup.update(0, **NORMAL)
@@ -126,9 +135,15 @@ def test_the_reasons_are_reported_in_a_fixed_order_and_the_last_one_ends_the_saf
     assert not sup.safe and sup.entries == 1
 
 
-@pytest.mark.parametrize(('code', 'name'), [
-    (STATUS_RUNNING, 'running'), (STATUS_SAFE_STATE, 'safe_state'), (STATUS_ESTOP, 'estop'),
-    (7, 'unknown(7)'),
-], ids=['running', 'safe_state', 'estop', 'outside_the_contract'])
+@pytest.mark.parametrize(
+    ('code', 'name'),
+    [
+        (STATUS_RUNNING, 'running'),
+        (STATUS_SAFE_STATE, 'safe_state'),
+        (STATUS_ESTOP, 'estop'),
+        (7, 'unknown(7)'),
+    ],
+    ids=['running', 'safe_state', 'estop', 'outside_the_contract'],
+)
 def test_status_codes_have_the_contract_s_names(code, name):
     assert status_name(code) == name

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """store_row writes one row of a batch array in column order and nothing else."""
 
 from __future__ import annotations

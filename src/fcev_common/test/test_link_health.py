@@ -1,4 +1,6 @@
+# SPDX-License-Identifier: Apache-2.0
 """Link monitor: outage detection within timeout + one step, resume after the hold."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -76,8 +78,11 @@ def test_link_that_never_comes_up_is_down_one_timeout_after_the_start():
     assert changes == [(TIMEOUT + DT, LINK_DOWN)]
 
 
-@pytest.mark.parametrize(('timeout', 'resume'), [(0, 0), (-MS, 0), (MS, -1)],
-                         ids=['zero_timeout', 'negative_timeout', 'negative_resume'])
+@pytest.mark.parametrize(
+    ('timeout', 'resume'),
+    [(0, 0), (-MS, 0), (MS, -1)],
+    ids=['zero_timeout', 'negative_timeout', 'negative_resume'],
+)
 def test_invalid_settings_are_refused(timeout, resume):
     with pytest.raises(ValueError, match='link'):
         LinkMonitor(timeout, resume)

@@ -7,6 +7,7 @@ own context, through the node's ``set_parameters`` (the same callbacks as the pa
 service): an accepted change is applied, logged and published on ``parameter_changes``, a
 refused one changes nothing and returns the reason.
 """
+
 from __future__ import annotations
 
 import pytest
@@ -34,28 +35,51 @@ PARAMS = (
 TABLE = {p.name: p for p in PARAMS}
 
 
-@pytest.mark.parametrize(('name', 'value', 'expected'), [
-    ('gain', 2.5, 2.5),
-    ('gain', 3, 3.0),
-    ('mode', 'b', 'b'),
-], ids=['float', 'integer-for-float', 'choice'])
+@pytest.mark.parametrize(
+    ('name', 'value', 'expected'),
+    [
+        ('gain', 2.5, 2.5),
+        ('gain', 3, 3.0),
+        ('mode', 'b', 'b'),
+    ],
+    ids=['float', 'integer-for-float', 'choice'],
+)
 def test_a_dynamic_parameter_takes_a_value_of_its_type_in_its_range(name, value, expected):
     checked = check_change(TABLE, name, value)
     assert checked == expected and type(checked) is type(expected)
 
 
-@pytest.mark.parametrize(('name', 'value', 'message'), [
-    ('gain', 10.5, r'parameter gain = 10\.5: must be in \[0, 10\]'),
-    ('gain', 'x', r"parameter gain = 'x': must be in \[0, 10\]"),
-    ('gain', True, r'parameter gain = True: must be in \[0, 10\]'),
-    ('mode', 'c', r"parameter mode = 'c': must be one of 'a', 'b'"),
-    ('step_period_s', 0.02, r'parameter step_period_s: fixed while the node runs \(read-only\)'),
-    ('use_sim_time', True, r'parameter use_sim_time: not a parameter of this node that may be '
-                           r'changed while it runs'),
-], ids=['above-range', 'string-for-float', 'bool-for-float', 'unknown-choice', 'fixed',
-        'not-declared-here'])
+@pytest.mark.parametrize(
+    ('name', 'value', 'message'),
+    [
+        ('gain', 10.5, r'parameter gain = 10\.5: must be in \[0, 10\]'),
+        ('gain', 'x', r"parameter gain = 'x': must be in \[0, 10\]"),
+        ('gain', True, r'parameter gain = True: must be in \[0, 10\]'),
+        ('mode', 'c', r"parameter mode = 'c': must be one of 'a', 'b'"),
+        (
+            'step_period_s',
+            0.02,
+            r'parameter step_period_s: fixed while the node runs \(read-only\)',
+        ),
+        (
+            'use_sim_time',
+            True,
+            r'parameter use_sim_time: not a parameter of this node that may be '
+            r'changed while it runs',
+        ),
+    ],
+    ids=[
+        'above-range',
+        'string-for-float',
+        'bool-for-float',
+        'unknown-choice',
+        'fixed',
+        'not-declared-here',
+    ],
+)
 def test_a_change_outside_what_is_allowed_is_refused_naming_parameter_and_range(
-        name, value, message):
+    name, value, message
+):
     with pytest.raises(ConfigError, match=message):
         check_change(TABLE, name, value)
 
@@ -67,12 +91,17 @@ def test_descriptors_are_read_only_unless_dynamic_and_the_description_says_which
 
 
 def test_model_parameters_get_the_preset_values_in_their_own_types():
-    rows = [('mass_kg', 1600.0, 'kg', 'a number in (0, 1e4]', 'vehicle mass'),
-            ('n_cells', 24, '-', 'an integer in [1, 1000]', 'cells'),
-            ('cycle', 'wltc', '-', 'non-empty string', 'drive cycle')]
+    rows = [
+        ('mass_kg', 1600.0, 'kg', 'a number in (0, 1e4]', 'vehicle mass'),
+        ('n_cells', 24, '-', 'an integer in [1, 1000]', 'cells'),
+        ('cycle', 'wltc', '-', 'non-empty string', 'drive cycle'),
+    ]
     declared = with_defaults(model_params(rows), {'mass_kg': 1750, 'n_cells': 30})
     assert [(p.default, p.value_type()) for p in declared] == [
-        (1750.0, float), (30, int), (None, str)]
+        (1750.0, float),
+        (30, int),
+        (None, str),
+    ]
     assert all(not p.dynamic for p in declared)
     assert type(declared[0].default) is float  # an integer preset value of a float stays float
 
@@ -93,8 +122,7 @@ class _Node:
 def test_an_accepted_change_is_applied_published_and_held(graph):
     node = _Node(graph)
     events: list[ParameterEvent] = []
-    graph.feeder.create_subscription(ParameterEvent, 'parameter_changes', events.append,
-                                     qos.STATE)
+    graph.feeder.create_subscription(ParameterEvent, 'parameter_changes', events.append, qos.STATE)
     graph.spin_for(0.5)  # discovery
     [result] = node.set(gain=4)
     assert result.successful, result.reason
@@ -107,11 +135,15 @@ def test_an_accepted_change_is_applied_published_and_held(graph):
     assert [(p.name, p.value.double_value) for p in event.changed_parameters] == [('gain', 4.0)]
 
 
-@pytest.mark.parametrize(('values', 'reason'), [
-    ({'step_period_s': 0.02}, 'Trying to set a read-only parameter: step_period_s'),
-    ({'gain': 11.0}, 'gain'),
-    ({'mode': 'c'}, "parameter mode = 'c': must be one of 'a', 'b'"),
-], ids=['read-only', 'out-of-range', 'unknown-choice'])
+@pytest.mark.parametrize(
+    ('values', 'reason'),
+    [
+        ({'step_period_s': 0.02}, 'Trying to set a read-only parameter: step_period_s'),
+        ({'gain': 11.0}, 'gain'),
+        ({'mode': 'c'}, "parameter mode = 'c': must be one of 'a', 'b'"),
+    ],
+    ids=['read-only', 'out-of-range', 'unknown-choice'],
+)
 def test_a_refused_change_changes_nothing_and_gives_the_reason(graph, values, reason):
     node = _Node(graph)
     results = node.set(**values)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Stepping protocol: the step grid, overrun counting, and lock-step release of inputs.
 
 A :class:`~fcev_common.lockstep.Stepper` runs in a node of the test's own. In paced mode
@@ -6,14 +7,15 @@ and wake-ups fall on chosen times; in lock-step mode the test plays the clock an
 upstream node: it publishes ``/clock``, the upstream's step reports and its messages in
 any order, and checks which messages each step is given.
 """
+
 from __future__ import annotations
 
 import pytest
 from builtin_interfaces.msg import Time
-from fcev_msgs.msg import Site1Coupling, StepDone
 
 from fcev_common import qos
 from fcev_common.lockstep import StepInput, Stepper, ns_to_time, step_topic, time_to_ns
+from fcev_msgs.msg import Site1Coupling, StepDone
 
 MS = 1_000_000
 S = 1_000_000_000
@@ -22,8 +24,11 @@ TOPIC = '/site2/coupling/in'
 UPSTREAM = '/relay'
 
 
-@pytest.mark.parametrize('t_ns', [0, 1, 999_999_999, 1_000_000_000, 1_234_567_890_123],
-                         ids=['zero', 'one_ns', 'below_1s', 'one_s', 'large'])
+@pytest.mark.parametrize(
+    't_ns',
+    [0, 1, 999_999_999, 1_000_000_000, 1_234_567_890_123],
+    ids=['zero', 'one_ns', 'below_1s', 'one_s', 'large'],
+)
 def test_time_conversion_round_trips_to_the_nanosecond(t_ns):
     stamp = ns_to_time(t_ns)
     assert 0 <= stamp.nanosec < S and stamp.sec == t_ns // S
@@ -36,9 +41,9 @@ def test_step_input_releases_up_to_a_total_count_in_arrival_order():
     for i in range(5):
         item.push(i)
     assert item.release(2) == [0, 1]
-    assert item.release(2) == []                  # the count is a running total
+    assert item.release(2) == []  # the count is a running total
     assert item.release(4) == [2, 3]
-    assert item.release(None) == [4]              # paced: whatever has arrived
+    assert item.release(None) == [4]  # paced: whatever has arrived
     assert (item.received, item.released) == (5, 5)
 
 
@@ -64,13 +69,13 @@ def test_paced_steps_lie_on_the_grid_and_a_late_wake_up_runs_the_due_steps_as_ov
     stepper = Stepper(node, step_period_ns=DT, lockstep=False, step=steps)
     t0 = 100 * S + 3 * MS
     graph.clock(t0, wait_for=node)
-    stepper.ready()                                # no start time: step 0 at the first tick
+    stepper.ready()  # no start time: step 0 at the first tick
     graph.spin_until(lambda: steps.rows, what='step 0')
     assert stepper.start_time_ns == t0 and steps.rows == [(0, t0, [])]
-    graph.clock(t0 + DT)                           # on time
+    graph.clock(t0 + DT)  # on time
     graph.spin_until(lambda: len(steps.rows) == 2, what='step 1')
     assert (stepper.overruns, stepper.max_lateness_ns) == (0, 0)
-    graph.clock(t0 + 6 * DT)                       # the node wakes 50 ms late
+    graph.clock(t0 + 6 * DT)  # the node wakes 50 ms late
     graph.spin_until(lambda: len(steps.rows) == 7, what='steps 2-6')
     assert [row[:2] for row in steps.rows] == [(k, t0 + k * DT) for k in range(7)]
     # steps 2..6 ran at t0 + 60 ms: late by 40, 30, 20, 10 and 0 ms; more than one
@@ -82,8 +87,7 @@ def test_paced_steps_lie_on_the_grid_and_a_late_wake_up_runs_the_due_steps_as_ov
 def test_paced_start_time_in_the_past_is_refused(graph):
     node = graph.node('late_start', sim_time=True)
     graph.clock(50 * S, wait_for=node)
-    stepper = Stepper(node, step_period_ns=DT, lockstep=False, step=_Steps(),
-                      start_time_ns=49 * S)
+    stepper = Stepper(node, step_period_ns=DT, lockstep=False, step=_Steps(), start_time_ns=49 * S)
     with pytest.raises(ValueError, match=r'start_time_s = 49\.000: the start time has passed'):
         stepper.ready()
 
@@ -104,17 +108,19 @@ def test_lockstep_step_k_gets_exactly_what_upstream_published_in_step_k_minus_la
     steps = _Steps()
     stepper = Stepper(node, step_period_ns=DT, lockstep=True, step=steps)
     stepper.add_input(TOPIC, UPSTREAM, lag=1)
-    node.create_subscription(Site1Coupling, TOPIC, lambda m: stepper.receive(TOPIC, m),
-                             qos.COUPLING)
-    steps.publish = stepper.counted(node.create_publisher(Site1Coupling, '/site2/coupling/out',
-                                                          qos.COUPLING))
+    node.create_subscription(
+        Site1Coupling, TOPIC, lambda m: stepper.receive(TOPIC, m), qos.COUPLING
+    )
+    steps.publish = stepper.counted(
+        node.create_publisher(Site1Coupling, '/site2/coupling/out', qos.COUPLING)
+    )
     reports: list[StepDone] = []
     graph.feeder.create_subscription(StepDone, step_topic('/site2'), reports.append, qos.STEP)
     stepper.ready()
     graph.spin_until(lambda: reports, what='READY report')
     assert reports[0].step == StepDone.READY
 
-    graph.clock(0)                                 # step 0: nothing can be due before it
+    graph.clock(0)  # step 0: nothing can be due before it
     graph.spin_until(lambda: len(steps.rows) == 1, what='step 0')
     # step 1: the clock and two samples, but no report of upstream step 0 yet: it waits
     graph.publish(TOPIC, _sample(0))
@@ -141,8 +147,13 @@ def test_lockstep_step_k_gets_exactly_what_upstream_published_in_step_k_minus_la
     graph.clock(4 * DT)
     graph.spin_until(lambda: len(steps.rows) == 5, what='step 4')
 
-    assert steps.rows == [(0, 0, []), (1, DT, [0, 1]), (2, 2 * DT, [2]), (3, 3 * DT, [3, 4]),
-                          (4, 4 * DT, [5])]
+    assert steps.rows == [
+        (0, 0, []),
+        (1, DT, [0, 1]),
+        (2, 2 * DT, [2]),
+        (3, 3 * DT, [3, 4]),
+        (4, 4 * DT, [5]),
+    ]
     graph.spin_until(lambda: len(reports) == 6, what='reports of steps 0-4')
     done = [(r.step, list(r.topics), list(r.counts)) for r in reports[1:]]
     # each report counts the messages published up to the end of its step

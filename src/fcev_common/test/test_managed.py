@@ -5,6 +5,7 @@ A small :class:`~fcev_common.managed.ManagedNode` (one parameter, a publisher, a
 and a parameter callback built in configure) is driven through its transitions in the
 tests' own rclpy context; no other process.
 """
+
 from __future__ import annotations
 
 import pytest
@@ -84,10 +85,14 @@ def test_a_failed_configure_keeps_the_node_unconfigured_with_the_reason(context)
         node.destroy_node()
 
 
-@pytest.mark.parametrize(('gain', 'error'), [
-    (7.0, 'parameter gain = 7.0: too high for this probe'),
-    (11.0, 'parameter gain = 11.0: must be in [0, 10]'),
-], ids=['node_check', 'declared_range'])
+@pytest.mark.parametrize(
+    ('gain', 'error'),
+    [
+        (7.0, 'parameter gain = 7.0: too high for this probe'),
+        (11.0, 'parameter gain = 11.0: must be in [0, 10]'),
+    ],
+    ids=['node_check', 'declared_range'],
+)
 def test_autostart_raises_the_configure_error_for_the_entry_point(context, gain, error):
     node = Probe(context, [Parameter('gain', value=gain)])
     try:

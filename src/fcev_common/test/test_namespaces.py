@@ -6,6 +6,7 @@ the bag; :func:`~fcev_common.contract.relative` is what a node creates, and
 :func:`~fcev_common.contract.unnamespaced` is what a namespaced recorder writes. The
 lock-step protocol's step topics and node names follow the node's namespace.
 """
+
 from __future__ import annotations
 
 import pytest
@@ -38,11 +39,15 @@ def test_the_bag_layout_holds_both_observer_statuses_and_the_parameter_changes()
     assert contract.CLOCK_TOPIC not in topics
 
 
-@pytest.mark.parametrize(('node', 'topic'), [
-    ('/site1', '/fcev/step_done/site1'),
-    ('/a/site1', '/a/fcev/step_done/site1'),
-    ('/fleet/b/observer_site2', '/fleet/b/fcev/step_done/observer_site2'),
-], ids=['root', 'namespace', 'nested'])
+@pytest.mark.parametrize(
+    ('node', 'topic'),
+    [
+        ('/site1', '/fcev/step_done/site1'),
+        ('/a/site1', '/a/fcev/step_done/site1'),
+        ('/fleet/b/observer_site2', '/fleet/b/fcev/step_done/observer_site2'),
+    ],
+    ids=['root', 'namespace', 'nested'],
+)
 def test_a_nodes_step_topic_lies_in_its_namespace(node, topic):
     assert step_topic(node) == topic
     assert is_step_topic(topic)
@@ -57,10 +62,14 @@ class _Named:
         return self._namespace
 
 
-@pytest.mark.parametrize(('namespace', 'name', 'full'), [
-    ('/', 'site1', '/site1'),
-    ('/a', 'site1', '/a/site1'),
-    ('/a', '/site1', '/site1'),
-], ids=['root', 'relative-in-namespace', 'absolute'])
+@pytest.mark.parametrize(
+    ('namespace', 'name', 'full'),
+    [
+        ('/', 'site1', '/site1'),
+        ('/a', 'site1', '/a/site1'),
+        ('/a', '/site1', '/site1'),
+    ],
+    ids=['root', 'relative-in-namespace', 'absolute'],
+)
 def test_node_names_are_relative_to_the_namespace_unless_absolute(namespace, name, full):
     assert node_name(_Named(namespace), name) == full

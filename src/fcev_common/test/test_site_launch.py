@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Launch of one site on its own host: the site and its observer read the other site's samples."""
 
 from __future__ import annotations

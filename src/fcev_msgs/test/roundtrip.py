@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Deterministic sample messages and a two-process DDS round trip for fcev_msgs.
 
 Used by ``test_interfaces.py``:
@@ -7,18 +8,34 @@ Used by ``test_interfaces.py``:
   ``/roundtrip/out/<Type>``; it serves ``/roundtrip/analyze`` (fcev_msgs/srv/Analyze)
   by echoing the request's directory into the response. It runs until SIGINT.
 """
+
 from __future__ import annotations
 
 import importlib
 import sys
 
-from rosidl_parser.definition import (AbstractNestedType, BasicType, BoundedString,
-                                      NamespacedType, UnboundedString)
+from rosidl_parser.definition import (
+    AbstractNestedType,
+    BasicType,
+    BoundedString,
+    NamespacedType,
+    UnboundedString,
+)
 
 MESSAGE_TYPES = (
-    'Site1Coupling', 'Site2Coupling', 'FuelCellState', 'BatteryPower', 'DriverState',
-    'MotorState', 'VehicleState', 'LinkStatistics', 'ObserverStatus', 'StepDone',
-    'IndicatorRow', 'EnergyRow', 'AnalysisSummary',
+    'Site1Coupling',
+    'Site2Coupling',
+    'FuelCellState',
+    'BatteryPower',
+    'DriverState',
+    'MotorState',
+    'VehicleState',
+    'LinkStatistics',
+    'ObserverStatus',
+    'StepDone',
+    'IndicatorRow',
+    'EnergyRow',
+    'AnalysisSummary',
 )
 
 
@@ -79,10 +96,14 @@ def echo() -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
     from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+
     from fcev_msgs.srv import Analyze
 
-    qos = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE,
-                     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+    qos = QoSProfile(
+        depth=10,
+        reliability=QoSReliabilityPolicy.RELIABLE,
+        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+    )
     rclpy.init()
     try:
         node = Node('roundtrip_echo')
@@ -90,8 +111,11 @@ def echo() -> int:
         for name in MESSAGE_TYPES:
             cls = message_class(f'fcev_msgs/msg/{name}')
             pub = node.create_publisher(cls, f'/roundtrip/out/{name}', qos)
-            keep.append(node.create_subscription(cls, f'/roundtrip/in/{name}',
-                                                 lambda msg, pub=pub: pub.publish(msg), qos))
+            keep.append(
+                node.create_subscription(
+                    cls, f'/roundtrip/in/{name}', lambda msg, pub=pub: pub.publish(msg), qos
+                )
+            )
 
         def analyze(request, response):
             response.success = True

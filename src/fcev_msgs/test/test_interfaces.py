@@ -1,4 +1,6 @@
+# SPDX-License-Identifier: Apache-2.0
 """fcev_msgs: every type crosses DDS between two processes and a rosbag2 MCAP bag intact."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -34,11 +36,16 @@ def dds_roundtrip(tmp_path_factory, ros_env_factory):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+
     from fcev_msgs.srv import Analyze
 
     env = ros_env_factory(tmp_path_factory.mktemp('ros_log'))
-    echo = subprocess.Popen([sys.executable, str(HERE / 'roundtrip.py'), 'echo'], env=env,
-                            stdout=subprocess.PIPE, text=True)
+    echo = subprocess.Popen(
+        [sys.executable, str(HERE / 'roundtrip.py'), 'echo'],
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
     try:
@@ -46,15 +53,21 @@ def dds_roundtrip(tmp_path_factory, ros_env_factory):
         node = Node('roundtrip_probe', context=context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        qos = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE,
-                         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+        qos = QoSProfile(
+            depth=10,
+            reliability=QoSReliabilityPolicy.RELIABLE,
+            durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+        )
         received = {}
         pubs = {}
         for name in MESSAGE_TYPES:
             cls = roundtrip.message_class(f'fcev_msgs/msg/{name}')
             node.create_subscription(
-                cls, f'/roundtrip/out/{name}',
-                lambda msg, name=name: received.setdefault(name, roundtrip.to_dict(msg)), qos)
+                cls,
+                f'/roundtrip/out/{name}',
+                lambda msg, name=name: received.setdefault(name, roundtrip.to_dict(msg)),
+                qos,
+            )
             pubs[name] = node.create_publisher(cls, f'/roundtrip/in/{name}', qos)
         for name, pub in pubs.items():
             pub.publish(roundtrip.sample(name))
@@ -123,10 +136,21 @@ def _to_rosbags(store, typename: str, value):
     return cls(**kwargs)
 
 
-_NUMPY = {'bool': np.bool_, 'byte': np.uint8, 'char': np.uint8, 'int8': np.int8,
-          'uint8': np.uint8, 'int16': np.int16, 'uint16': np.uint16, 'int32': np.int32,
-          'uint32': np.uint32, 'int64': np.int64, 'uint64': np.uint64, 'float32': np.float32,
-          'float64': np.float64}
+_NUMPY = {
+    'bool': np.bool_,
+    'byte': np.uint8,
+    'char': np.uint8,
+    'int8': np.int8,
+    'uint8': np.uint8,
+    'int16': np.int16,
+    'uint16': np.uint16,
+    'int32': np.int32,
+    'uint32': np.uint32,
+    'int64': np.int64,
+    'uint64': np.uint64,
+    'float32': np.float32,
+    'float64': np.float64,
+}
 
 
 def _from_rosbags(obj):
@@ -134,8 +158,11 @@ def _from_rosbags(obj):
         return obj.tolist()
     if hasattr(obj, '__dataclass_fields__'):
         # fields only: constants (e.g. StepDone.READY) are class-level attributes in rclpy
-        return {k: _from_rosbags(getattr(obj, k)) for k in obj.__dataclass_fields__
-                if k != '__msgtype__' and not k.isupper()}
+        return {
+            k: _from_rosbags(getattr(obj, k))
+            for k in obj.__dataclass_fields__
+            if k != '__msgtype__' and not k.isupper()
+        }
     if isinstance(obj, list):
         return [_from_rosbags(v) for v in obj]
     return obj
@@ -175,12 +202,13 @@ def test_bag_roundtrip_with_stored_definitions(mcap_bag, name):
     with AnyReader([path], default_typestore=default) as reader:
         conns = [c for c in reader.connections if c.topic == f'/roundtrip/{name}']
         assert len(conns) == 1
-        (_, _, raw), = list(reader.messages(connections=conns))
+        ((_, _, raw),) = list(reader.messages(connections=conns))
         decoded = _from_rosbags(reader.deserialize(raw, conns[0].msgtype))
         digest = conns[0].digest
     assert decoded == roundtrip.to_dict(roundtrip.sample(name))
-    generated = json.loads((Path(get_package_share_directory('fcev_msgs')) / 'msg'
-                            / f'{name}.json').read_text())
+    generated = json.loads(
+        (Path(get_package_share_directory('fcev_msgs')) / 'msg' / f'{name}.json').read_text()
+    )
     hashes = {h['type_name']: h['hash_string'] for h in generated['type_hashes']}
     assert digest == hashes[f'fcev_msgs/msg/{name}']
 

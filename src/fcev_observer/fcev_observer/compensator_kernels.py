@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Compensator kernels: the numba functions and the buffers they work on.
 
 Every compensator type of :mod:`fcev_observer.compensators` runs through the functions
@@ -99,32 +100,42 @@ KIND_EXTRAPOLATION = 2
 KIND_MODEL_BASED = 3
 
 # float state columns
-ST_ESTIMATE = 0       # last estimate [signal unit]
-ST_LAMBDA = 1         # gain in use [1/s] (engine may set it per row before the run)
-ST_DELAY_S = 2        # smoothed measured delay arrival - stamp [s]
-ST_LAST_DELAY_S = 3   # last measured delay [s]
-ST_RESIDUAL = 4       # filtered model residual [signal unit]
-ST_USED_VALUE = 5     # sliding: value of the newest sample at the previous estimate
+ST_ESTIMATE = 0  # last estimate [signal unit]
+ST_LAMBDA = 1  # gain in use [1/s] (engine may set it per row before the run)
+ST_DELAY_S = 2  # smoothed measured delay arrival - stamp [s]
+ST_LAST_DELAY_S = 3  # last measured delay [s]
+ST_RESIDUAL = 4  # filtered model residual [signal unit]
+ST_USED_VALUE = 5  # sliding: value of the newest sample at the previous estimate
 N_STATE = 6
 STATE_NAMES = ('estimate', 'lambda', 'delay', 'last_delay', 'residual', 'used_value')
 
 # int64 counter columns
-CT_SAMPLES = 0        # accepted samples
+CT_SAMPLES = 0  # accepted samples
 CT_RING_COUNT = 1
 CT_RING_HEAD = 2
 CT_HIST_COUNT = 3
 CT_HIST_HEAD = 4
 CT_LAST_TARGET_NS = 5
-CT_LATE = 6           # dropped: stamp not newer than the newest accepted one
-CT_INVALID = 7        # dropped: NaN/inf value
+CT_LATE = 6  # dropped: stamp not newer than the newest accepted one
+CT_INVALID = 7  # dropped: NaN/inf value
 CT_USED_STAMP_NS = 8  # stamp of the newest sample at the previous estimate (sliding,
-                      # model_based: the sample last used for the residual)
-CT_STARTED = 9        # estimate called at least once
-CT_HIST_MISSES = 10   # lookups older than the history kept
+# model_based: the sample last used for the residual)
+CT_STARTED = 9  # estimate called at least once
+CT_HIST_MISSES = 10  # lookups older than the history kept
 N_COUNTERS = 11
-COUNTER_NAMES = ('samples', 'ring_count', 'ring_head', 'hist_count', 'hist_head',
-                 'last_target_ns', 'late', 'invalid', 'used_stamp_ns', 'started',
-                 'history_misses')
+COUNTER_NAMES = (
+    'samples',
+    'ring_count',
+    'ring_head',
+    'hist_count',
+    'hist_head',
+    'last_target_ns',
+    'late',
+    'invalid',
+    'used_stamp_ns',
+    'started',
+    'history_misses',
+)
 N_SCRATCH = 32
 _NO_STAMP = np.iinfo(np.int64).min
 
@@ -277,8 +288,8 @@ def _history_at(buf, b, t_ns, before_value):
             buf.counters[b, CT_HIST_MISSES] += 1
             return buf.history_value[b, first]
         return before_value
-    lo = 0            # history_ns[first + lo] <= t_ns
-    hi = count - 1    # history_ns[first + hi] > t_ns
+    lo = 0  # history_ns[first + lo] <= t_ns
+    hi = count - 1  # history_ns[first + hi] > t_ns
     while hi - lo > 1:
         mid = (lo + hi) // 2
         if buf.history_ns[b, (first + mid) % size] <= t_ns:
@@ -319,10 +330,10 @@ def _extrapolate(p, buf, b, target_ns):
         tau = (buf.sample_ns[b, idx] - t_ref) * 1e-9 / scale
         x = buf.sample_value[b, idx]
         for r in range(n):
-            pr = tau ** r
+            pr = tau**r
             s[b, n * n + r] += pr * x
             for c in range(n):
-                s[b, r * n + c] += pr * tau ** c
+                s[b, r * n + c] += pr * tau**c
     # Gaussian elimination with partial pivoting on [A | rhs] stored in scratch
     for col in range(n):
         piv = col
@@ -495,8 +506,9 @@ def estimate_on_grid(p, buf, b, values, arrival_ns, order, dt_ns, t0_ns, model, 
     out[0] = model[0] if p.kind == KIND_MODEL_BASED else p.initial_value
     ptr = 0
     for k in range(n - 1):
-        ptr = feed_arrived(p, buf, b, values, arrival_ns, order, ptr, t0_ns + k * dt_ns, t0_ns,
-                           dt_ns)
+        ptr = feed_arrived(
+            p, buf, b, values, arrival_ns, order, ptr, t0_ns + k * dt_ns, t0_ns, dt_ns
+        )
         out[k + 1] = compensator_estimate(p, buf, b, t0_ns + (k + 1) * dt_ns, model[k + 1])
     return out
 

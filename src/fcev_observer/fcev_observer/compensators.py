@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Delay compensators: one instance per received coupling signal.
 
 Types (``CompensatorConfig.type``):
@@ -72,23 +73,44 @@ from .errors import CHECKS, ParameterError
 from .stability import FASTEST_PRODUCT, STABLE_PRODUCT_MAX, check_gain, is_stable
 
 __all__ = [
-    "Compensator",
-    "CompensatorConfig",
-    "make_compensator",
+    'Compensator',
+    'CompensatorConfig',
+    'make_compensator',
     *compensator_kernels.__all__,
 ]
 
 
 # ------------------------------------------------------------------ configuration
-def _number(d: Mapping[str, Any], key: str, name: str, unit: str, lo: float, hi: float,
-            default: float, lo_open: bool = False, integer: bool = False) -> Any:
+def _number(
+    d: Mapping[str, Any],
+    key: str,
+    name: str,
+    unit: str,
+    lo: float,
+    hi: float,
+    default: float,
+    lo_open: bool = False,
+    integer: bool = False,
+) -> Any:
     """``d[key]`` (``default`` when absent) checked as ``name.key`` by :data:`CHECKS`."""
-    return CHECKS.number(d.get(key, default), f"{name}.{key}", unit, lo, hi, low_open=lo_open,
-                         integer=integer)
+    return CHECKS.number(
+        d.get(key, default), f'{name}.{key}', unit, lo, hi, low_open=lo_open, integer=integer
+    )
 
 
-_KEYS = ("type", "lambda", "adaptive", "lambda_delay_product", "order", "window",
-         "filter_s", "delay_filter_s", "initial_value", "history_s", "allow_unstable")
+_KEYS = (
+    'type',
+    'lambda',
+    'adaptive',
+    'lambda_delay_product',
+    'order',
+    'window',
+    'filter_s',
+    'delay_filter_s',
+    'initial_value',
+    'history_s',
+    'allow_unstable',
+)
 
 
 @dataclass(frozen=True)
@@ -127,7 +149,7 @@ class CompensatorConfig:
         Name used in error messages.
     """
 
-    type: str = "none"
+    type: str = 'none'
     lambda_per_s: float = 1.0
     adaptive: bool = False
     lambda_delay_product: float = FASTEST_PRODUCT
@@ -138,32 +160,45 @@ class CompensatorConfig:
     initial_value: float = 0.0
     history_s: float = 5.0
     allow_unstable: bool = False
-    name: str = "compensator"
+    name: str = 'compensator'
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any] | None, name: str = "compensator") -> CompensatorConfig:
+    def from_dict(cls, d: Mapping[str, Any] | None, name: str = 'compensator') -> CompensatorConfig:
         """Validate a configuration mapping; errors name the key and its range."""
         d = CHECKS.keys({} if d is None else d, _KEYS, name)
-        ctype = CHECKS.choice(d.get("type", "none"), f"{name}.type", COMPENSATOR_KINDS)
-        adaptive = CHECKS.flag(d.get("adaptive", False), f"{name}.adaptive")
-        allow = CHECKS.flag(d.get("allow_unstable", False), f"{name}.allow_unstable")
+        ctype = CHECKS.choice(d.get('type', 'none'), f'{name}.type', COMPENSATOR_KINDS)
+        adaptive = CHECKS.flag(d.get('adaptive', False), f'{name}.adaptive')
+        allow = CHECKS.flag(d.get('allow_unstable', False), f'{name}.allow_unstable')
         if allow:
-            lam = _number(d, "lambda", name, "1/s", -1e6, 1e6, 1.0)
-            product = _number(d, "lambda_delay_product", name, "-", 0.0, 100.0, FASTEST_PRODUCT,
-                              lo_open=True)
+            lam = _number(d, 'lambda', name, '1/s', -1e6, 1e6, 1.0)
+            product = _number(
+                d, 'lambda_delay_product', name, '-', 0.0, 100.0, FASTEST_PRODUCT, lo_open=True
+            )
         else:
-            lam = _number(d, "lambda", name, "1/s", 0.0, 1e6, 1.0, lo_open=True)
-            product = _number(d, "lambda_delay_product", name, "-", 0.0, STABLE_PRODUCT_MAX,
-                              FASTEST_PRODUCT, lo_open=True)
+            lam = _number(d, 'lambda', name, '1/s', 0.0, 1e6, 1.0, lo_open=True)
+            product = _number(
+                d,
+                'lambda_delay_product',
+                name,
+                '-',
+                0.0,
+                STABLE_PRODUCT_MAX,
+                FASTEST_PRODUCT,
+                lo_open=True,
+            )
             if product >= STABLE_PRODUCT_MAX:
-                raise ParameterError(f"{name}.lambda_delay_product", product, "-",
-                                     "a number in (0, pi/2 = 1.5708) (stable range; set "
-                                     "allow_unstable to exceed it)")
-        order = _number(d, "order", name, "-", 0, 3, 1, integer=True)
+                raise ParameterError(
+                    f'{name}.lambda_delay_product',
+                    product,
+                    '-',
+                    'a number in (0, pi/2 = 1.5708) (stable range; set '
+                    'allow_unstable to exceed it)',
+                )
+        order = _number(d, 'order', name, '-', 0, 3, 1, integer=True)
         window_default = order + 1
-        window = d.get("window")
+        window = d.get('window')
         if window is not None:
-            window = _number(d, "window", name, "-", order + 1, 10000, window_default, integer=True)
+            window = _number(d, 'window', name, '-', order + 1, 10000, window_default, integer=True)
         else:
             window = window_default
         return cls(
@@ -173,10 +208,10 @@ class CompensatorConfig:
             lambda_delay_product=product,
             order=order,
             window=window,
-            filter_s=_number(d, "filter_s", name, "s", 0.0, 3600.0, 0.0),
-            delay_filter_s=_number(d, "delay_filter_s", name, "s", 0.0, 3600.0, 1.0),
-            initial_value=_number(d, "initial_value", name, "-", -1e300, 1e300, 0.0),
-            history_s=_number(d, "history_s", name, "s", 0.0, 3600.0, 5.0, lo_open=True),
+            filter_s=_number(d, 'filter_s', name, 's', 0.0, 3600.0, 0.0),
+            delay_filter_s=_number(d, 'delay_filter_s', name, 's', 0.0, 3600.0, 1.0),
+            initial_value=_number(d, 'initial_value', name, '-', -1e300, 1e300, 0.0),
+            history_s=_number(d, 'history_s', name, 's', 0.0, 3600.0, 5.0, lo_open=True),
             allow_unstable=allow,
             name=name,
         )
@@ -184,8 +219,8 @@ class CompensatorConfig:
     def as_dict(self) -> dict[str, Any]:
         """Configuration mapping (keys as accepted by :meth:`from_dict`)."""
         d = asdict(self)
-        d.pop("name")
-        d["lambda"] = d.pop("lambda_per_s")
+        d.pop('name')
+        d['lambda'] = d.pop('lambda_per_s')
         return d
 
     def validate_for_delay(self, delay_s: float) -> None:
@@ -200,15 +235,16 @@ class CompensatorConfig:
         """
         if delay_s is None:
             return
-        if self.type in ("sliding", "model_based") and delay_s >= self.history_s:
-            raise ParameterError(f"{self.name}.history_s", self.history_s, "s",
-                                 f"a number > the delay {delay_s:g} s")
-        if self.type == "sliding" and not self.adaptive:
-            check_gain(self.lambda_per_s, delay_s, self.allow_unstable, f"{self.name}.lambda")
+        if self.type in ('sliding', 'model_based') and delay_s >= self.history_s:
+            raise ParameterError(
+                f'{self.name}.history_s', self.history_s, 's', f'a number > the delay {delay_s:g} s'
+            )
+        if self.type == 'sliding' and not self.adaptive:
+            check_gain(self.lambda_per_s, delay_s, self.allow_unstable, f'{self.name}.lambda')
 
     def kernel(self, dt_s: float) -> CompensatorKernel:
         """Kernel parameters for a receiver step ``dt_s`` [s] (sizes the history)."""
-        dt = CHECKS.number(dt_s, "dt_s", "s", 0.0, 10.0, low_open=True)
+        dt = CHECKS.number(dt_s, 'dt_s', 's', 0.0, 10.0, low_open=True)
         history = int(math.ceil(self.history_s / dt)) + 2
         return CompensatorKernel(
             kind=COMPENSATOR_KINDS.index(self.type),
@@ -222,7 +258,7 @@ class CompensatorConfig:
             initial_value=float(self.initial_value),
             dt_s=dt,
             ring_size=max(int(self.window), 2) + 1,
-            history_size=history if self.type in ("sliding", "model_based") else 2,
+            history_size=history if self.type in ('sliding', 'model_based') else 2,
         )
 
 
@@ -240,9 +276,11 @@ class Compensator:
         Configured delay [s]; if given, the gain is checked against its stable range.
     """
 
-    def __init__(self, config: CompensatorConfig, dt_s: float, delay_s: float | None = None) -> None:
+    def __init__(
+        self, config: CompensatorConfig, dt_s: float, delay_s: float | None = None
+    ) -> None:
         if not isinstance(config, CompensatorConfig):
-            raise TypeError("config must be a CompensatorConfig (use CompensatorConfig.from_dict)")
+            raise TypeError('config must be a CompensatorConfig (use CompensatorConfig.from_dict)')
         config.validate_for_delay(delay_s)
         self.config = config
         self.kernel = config.kernel(dt_s)
@@ -273,8 +311,9 @@ class Compensator:
         from the switch on. The caller checks ``config`` for the delay.
         """
         old_state, old_counters = self.buffers.state[0], self.buffers.counters[0]
-        new = Compensator(replace(config, initial_value=float(old_state[ST_ESTIMATE])),
-                          self.kernel.dt_s)
+        new = Compensator(
+            replace(config, initial_value=float(old_state[ST_ESTIMATE])), self.kernel.dt_s
+        )
         size = self.buffers.sample_ns.shape[1]
         count, head = int(old_counters[CT_RING_COUNT]), int(old_counters[CT_RING_HEAD])
         delay_ns = round(old_state[ST_LAST_DELAY_S] * 1e9) if count else 0
@@ -290,14 +329,25 @@ class Compensator:
 
     def receive(self, value: float, stamp_ns: int, arrival_ns: int) -> bool:
         """Hand over a received sample; False if dropped (late or NaN/inf)."""
-        return compensator_receive(self.kernel, self.buffers, 0, float(value), int(stamp_ns), int(arrival_ns)) == 1
+        return (
+            compensator_receive(
+                self.kernel, self.buffers, 0, float(value), int(stamp_ns), int(arrival_ns)
+            )
+            == 1
+        )
 
     def estimate(self, target_ns: int, model_now: float = math.nan) -> float:
         """Estimate for ``target_ns`` [ns] (``model_now``: model copy at the target)."""
         if self.kernel.kind == KIND_MODEL_BASED and not math.isfinite(model_now):
-            raise ParameterError(f"{self.config.name}.model_now", model_now, "-",
-                                 "a finite float (model_based needs the model copy's output)")
-        return float(compensator_estimate(self.kernel, self.buffers, 0, int(target_ns), float(model_now)))
+            raise ParameterError(
+                f'{self.config.name}.model_now',
+                model_now,
+                '-',
+                "a finite float (model_based needs the model copy's output)",
+            )
+        return float(
+            compensator_estimate(self.kernel, self.buffers, 0, int(target_ns), float(model_now))
+        )
 
     @property
     def gain_per_s(self) -> float:
@@ -322,14 +372,14 @@ class Compensator:
         gain = self.gain_per_s
         delay = self.delay_s
         return {
-            "compensator": self.config.type,
-            "gain": gain,
-            "delay": delay,
-            "gain_delay_product": gain * delay if math.isfinite(delay) else math.nan,
-            "stable": self.stable,
-            "samples": int(c[CT_SAMPLES]),
-            "late": int(c[CT_LATE]),
-            "invalid": int(c[CT_INVALID]),
+            'compensator': self.config.type,
+            'gain': gain,
+            'delay': delay,
+            'gain_delay_product': gain * delay if math.isfinite(delay) else math.nan,
+            'stable': self.stable,
+            'samples': int(c[CT_SAMPLES]),
+            'late': int(c[CT_LATE]),
+            'invalid': int(c[CT_INVALID]),
         }
 
 
@@ -337,7 +387,7 @@ def make_compensator(
     config: CompensatorConfig | Mapping[str, Any],
     dt_s: float,
     delay_s: float | None = None,
-    name: str = "compensator",
+    name: str = 'compensator',
 ) -> Compensator:
     """Build a :class:`Compensator` from a configuration (mapping or dataclass).
 

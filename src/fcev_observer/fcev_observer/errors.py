@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Exceptions of the ``fcev_observer`` package.
 
 Every error raised on bad user input derives from :class:`FcevObserverError`, so that
@@ -13,11 +14,11 @@ from fcev_common import errors
 from fcev_common.checks import Checks
 
 __all__ = [
-    "CHECKS",
-    "FcevObserverError",
-    "ParameterError",
-    "TraceError",
-    "UnstableGainError",
+    'CHECKS',
+    'FcevObserverError',
+    'ParameterError',
+    'TraceError',
+    'UnstableGainError',
 ]
 
 
@@ -32,7 +33,7 @@ class ParameterError(FcevObserverError, errors.ParameterError):
 class TraceError(FcevObserverError, errors.InputFileError):
     """A delay trace file cannot be read or holds no usable delay: ``TraceError(path, reason)``."""
 
-    what = "trace file"
+    what = 'trace file'
 
 
 class UnstableGainError(ParameterError):
@@ -54,12 +55,12 @@ class UnstableGainError(ParameterError):
         self.delay_s = delay_s
         self.lambda_max_per_s = lambda_max
         allowed = (
-            f"in the stable range 0 < lambda < pi/(2*t_d) = {lambda_max:.6g} for the "
-            f"delay t_d = {delay_s:g} s (lambda*t_d = {lambda_per_s * delay_s:.4g}, "
-            "stable for 0 < lambda*t_d < pi/2 = 1.5708; set allow_unstable: true to "
-            "run it anyway)"
+            f'in the stable range 0 < lambda < pi/(2*t_d) = {lambda_max:.6g} for the '
+            f'delay t_d = {delay_s:g} s (lambda*t_d = {lambda_per_s * delay_s:.4g}, '
+            'stable for 0 < lambda*t_d < pi/2 = 1.5708; set allow_unstable: true to '
+            'run it anyway)'
         )
-        super().__init__(name, lambda_per_s, "1/s", allowed)
+        super().__init__(name, lambda_per_s, '1/s', allowed)
 
 
 #: The parameter checks of :mod:`fcev_common.checks`, raising the observer's errors.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Internet link model for one direction of the coupling: delay, jitter, trace, loss.
 
 One core, two faces:
@@ -52,16 +53,16 @@ from .errors import ParameterError
 from .trace import TRACE_FORMATS, TRACE_UNITS, load_trace
 
 __all__ = [
-    "BLOCK_SIZE",
-    "Channel",
-    "JitterConfig",
-    "LOST_NS",
-    "LinkConfig",
-    "LossConfig",
-    "TraceConfig",
-    "delivery_order",
-    "newest_usable",
-    "usable_step",
+    'BLOCK_SIZE',
+    'Channel',
+    'JitterConfig',
+    'LOST_NS',
+    'LinkConfig',
+    'LossConfig',
+    'TraceConfig',
+    'delivery_order',
+    'newest_usable',
+    'usable_step',
 ]
 
 #: Arrival sentinel of a lost sample on the grid face (int64 max: never "arrived").
@@ -69,9 +70,9 @@ LOST_NS = np.iinfo(np.int64).max
 #: Samples drawn per random block (both faces use the same blocks).
 BLOCK_SIZE = 4096
 
-LINK_MODELS = ("constant", "jitter", "trace")
-JITTER_DISTRIBUTIONS = ("uniform", "normal", "shifted_gamma")
-LOSS_MODELS = ("none", "bernoulli", "gilbert_elliott")
+LINK_MODELS = ('constant', 'jitter', 'trace')
+JITTER_DISTRIBUTIONS = ('uniform', 'normal', 'shifted_gamma')
+LOSS_MODELS = ('none', 'bernoulli', 'gilbert_elliott')
 _MAX_DELAY_S = 3600.0
 
 
@@ -79,21 +80,31 @@ _MAX_DELAY_S = 3600.0
 def _check_keys(d: Mapping[str, Any], config: type, name: str) -> None:
     """Refuse a non-mapping and any key that is not a field of the dataclass ``config``."""
     if not isinstance(d, Mapping):
-        raise ParameterError(name, d, "-", "a mapping (dict)")
-    allowed = tuple(f.name for f in fields(config) if f.name != "name")
+        raise ParameterError(name, d, '-', 'a mapping (dict)')
+    allowed = tuple(f.name for f in fields(config) if f.name != 'name')
     for key in d:
         if key not in allowed:
-            raise ParameterError(f"{name}.{key}", d[key], "-", f"one of the keys {', '.join(allowed)}")
+            raise ParameterError(
+                f'{name}.{key}', d[key], '-', f'one of the keys {", ".join(allowed)}'
+            )
 
 
-def _float(d: Mapping[str, Any], key: str, name: str, unit: str, lo: float, hi: float,
-           default: float | None = None, lo_open: bool = False) -> float:
-    full = f"{name}.{key}"
-    bracket = "(" if lo_open else "["
-    allowed = f"a float in {bracket}{lo:g}, {hi:g}]"
+def _float(
+    d: Mapping[str, Any],
+    key: str,
+    name: str,
+    unit: str,
+    lo: float,
+    hi: float,
+    default: float | None = None,
+    lo_open: bool = False,
+) -> float:
+    full = f'{name}.{key}'
+    bracket = '(' if lo_open else '['
+    allowed = f'a float in {bracket}{lo:g}, {hi:g}]'
     if key not in d or d[key] is None:
         if default is None:
-            raise ParameterError(full, None, unit, allowed + " (required)")
+            raise ParameterError(full, None, unit, allowed + ' (required)')
         return default
     value = d[key]
     if isinstance(value, bool):
@@ -107,18 +118,19 @@ def _float(d: Mapping[str, Any], key: str, name: str, unit: str, lo: float, hi: 
     return x
 
 
-def _choice(d: Mapping[str, Any], key: str, name: str, options: tuple[str, ...],
-            default: str | None = None) -> str:
+def _choice(
+    d: Mapping[str, Any], key: str, name: str, options: tuple[str, ...], default: str | None = None
+) -> str:
     value = d.get(key, default)
     if value not in options:
-        raise ParameterError(f"{name}.{key}", value, "-", f"one of {', '.join(options)}")
+        raise ParameterError(f'{name}.{key}', value, '-', f'one of {", ".join(options)}')
     return value
 
 
 def _bool(d: Mapping[str, Any], key: str, name: str, default: bool) -> bool:
     value = d.get(key, default)
     if not isinstance(value, (bool, np.bool_)):
-        raise ParameterError(f"{name}.{key}", value, "-", "true or false")
+        raise ParameterError(f'{name}.{key}', value, '-', 'true or false')
     return bool(value)
 
 
@@ -144,7 +156,7 @@ class JitterConfig:
         Gamma scale ``theta`` [s] (``shifted_gamma``; or from ``std_s/sqrt(shape)``).
     """
 
-    distribution: str = "normal"
+    distribution: str = 'normal'
     low_s: float = 0.0
     high_s: float = 0.0
     mean_s: float = 0.0
@@ -153,41 +165,44 @@ class JitterConfig:
     scale_s: float = 0.0
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any], name: str = "link.jitter") -> JitterConfig:
+    def from_dict(cls, d: Mapping[str, Any], name: str = 'link.jitter') -> JitterConfig:
         _check_keys(d, cls, name)
-        dist = _choice(d, "distribution", name, JITTER_DISTRIBUTIONS)
+        dist = _choice(d, 'distribution', name, JITTER_DISTRIBUTIONS)
         big = _MAX_DELAY_S
-        if dist == "uniform":
-            if d.get("low_s") is None and d.get("high_s") is None:
-                std = _float(d, "std_s", name, "s", 0.0, big)
+        if dist == 'uniform':
+            if d.get('low_s') is None and d.get('high_s') is None:
+                std = _float(d, 'std_s', name, 's', 0.0, big)
                 low, high = -math.sqrt(3.0) * std, math.sqrt(3.0) * std
             else:
-                high = _float(d, "high_s", name, "s", -big, big)
-                low = _float(d, "low_s", name, "s", -big, big, default=-high)
+                high = _float(d, 'high_s', name, 's', -big, big)
+                low = _float(d, 'low_s', name, 's', -big, big, default=-high)
                 if low > high:
-                    raise ParameterError(f"{name}.low_s", low, "s", f"a float <= high_s = {high:g}")
+                    raise ParameterError(f'{name}.low_s', low, 's', f'a float <= high_s = {high:g}')
                 std = (high - low) / math.sqrt(12.0)
             return cls(dist, low_s=low, high_s=high, mean_s=0.5 * (low + high), std_s=std)
-        if dist == "normal":
-            std = _float(d, "std_s", name, "s", 0.0, big)
-            mean = _float(d, "mean_s", name, "s", -big, big, default=0.0)
+        if dist == 'normal':
+            std = _float(d, 'std_s', name, 's', 0.0, big)
+            mean = _float(d, 'mean_s', name, 's', -big, big, default=0.0)
             return cls(dist, mean_s=mean, std_s=std)
-        shape = _float(d, "shape", name, "-", 0.0, 1e6, lo_open=True)
-        if d.get("scale_s") is None:
-            if d.get("std_s") is None:
-                raise ParameterError(f"{name}.scale_s", None, "s", "a float in (0, 3600] (or give std_s)")
-            std = _float(d, "std_s", name, "s", 0.0, big, lo_open=True)
+        shape = _float(d, 'shape', name, '-', 0.0, 1e6, lo_open=True)
+        if d.get('scale_s') is None:
+            if d.get('std_s') is None:
+                raise ParameterError(
+                    f'{name}.scale_s', None, 's', 'a float in (0, 3600] (or give std_s)'
+                )
+            std = _float(d, 'std_s', name, 's', 0.0, big, lo_open=True)
             scale = std / math.sqrt(shape)
         else:
-            scale = _float(d, "scale_s", name, "s", 0.0, big, lo_open=True)
-        return cls(dist, shape=shape, scale_s=scale, mean_s=shape * scale,
-                   std_s=math.sqrt(shape) * scale)
+            scale = _float(d, 'scale_s', name, 's', 0.0, big, lo_open=True)
+        return cls(
+            dist, shape=shape, scale_s=scale, mean_s=shape * scale, std_s=math.sqrt(shape) * scale
+        )
 
     def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """Draw ``n`` values of ``J`` [s]."""
-        if self.distribution == "uniform":
+        if self.distribution == 'uniform':
             return rng.uniform(self.low_s, self.high_s, n)
-        if self.distribution == "normal":
+        if self.distribution == 'normal':
             return rng.normal(self.mean_s, self.std_s, n)
         return rng.gamma(self.shape, self.scale_s, n)
 
@@ -209,23 +224,24 @@ class TraceConfig:
     """
 
     file: str
-    format: str = "one_way"
-    unit: str = "s"
+    format: str = 'one_way'
+    unit: str = 's'
     loop: bool = True
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any], name: str = "link.trace",
-                  base_dir: str | Path | None = None) -> TraceConfig:
+    def from_dict(
+        cls, d: Mapping[str, Any], name: str = 'link.trace', base_dir: str | Path | None = None
+    ) -> TraceConfig:
         _check_keys(d, cls, name)
-        file = d.get("file")
+        file = d.get('file')
         if not isinstance(file, (str, Path)) or not str(file):
-            raise ParameterError(f"{name}.file", file, "-", "a path to a trace file")
+            raise ParameterError(f'{name}.file', file, '-', 'a path to a trace file')
         path = Path(file)
         if base_dir is not None and not path.is_absolute():
             path = Path(base_dir) / path
-        fmt = _choice(d, "format", name, TRACE_FORMATS, "one_way")
-        unit = _choice(d, "unit", name, tuple(TRACE_UNITS), "s")
-        return cls(str(path), fmt, unit, _bool(d, "loop", name, True))
+        fmt = _choice(d, 'format', name, TRACE_FORMATS, 'one_way')
+        unit = _choice(d, 'unit', name, tuple(TRACE_UNITS), 's')
+        return cls(str(path), fmt, unit, _bool(d, 'loop', name, True))
 
 
 @dataclass(frozen=True)
@@ -244,7 +260,7 @@ class LossConfig:
         Loss probability in the good / bad state [-] (defaults 0 and 1).
     """
 
-    model: str = "none"
+    model: str = 'none'
     rate: float = 0.0
     p_good_to_bad: float = 0.0
     p_bad_to_good: float = 1.0
@@ -252,27 +268,27 @@ class LossConfig:
     loss_in_bad: float = 1.0
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any], name: str = "link.loss") -> LossConfig:
+    def from_dict(cls, d: Mapping[str, Any], name: str = 'link.loss') -> LossConfig:
         _check_keys(d, cls, name)
-        model = _choice(d, "model", name, LOSS_MODELS, "none")
-        if model == "none":
+        model = _choice(d, 'model', name, LOSS_MODELS, 'none')
+        if model == 'none':
             return cls()
-        if model == "bernoulli":
-            return cls(model, rate=_float(d, "rate", name, "-", 0.0, 1.0))
+        if model == 'bernoulli':
+            return cls(model, rate=_float(d, 'rate', name, '-', 0.0, 1.0))
         return cls(
             model,
-            p_good_to_bad=_float(d, "p_good_to_bad", name, "-", 0.0, 1.0),
-            p_bad_to_good=_float(d, "p_bad_to_good", name, "-", 0.0, 1.0, lo_open=True),
-            loss_in_good=_float(d, "loss_in_good", name, "-", 0.0, 1.0, default=0.0),
-            loss_in_bad=_float(d, "loss_in_bad", name, "-", 0.0, 1.0, default=1.0),
+            p_good_to_bad=_float(d, 'p_good_to_bad', name, '-', 0.0, 1.0),
+            p_bad_to_good=_float(d, 'p_bad_to_good', name, '-', 0.0, 1.0, lo_open=True),
+            loss_in_good=_float(d, 'loss_in_good', name, '-', 0.0, 1.0, default=0.0),
+            loss_in_bad=_float(d, 'loss_in_bad', name, '-', 0.0, 1.0, default=1.0),
         )
 
     @property
     def mean_loss_rate(self) -> float:
         """Long-run fraction of lost samples [-]."""
-        if self.model == "none":
+        if self.model == 'none':
             return 0.0
-        if self.model == "bernoulli":
+        if self.model == 'bernoulli':
             return self.rate
         gb, bg = self.p_good_to_bad, self.p_bad_to_good
         return (gb * self.loss_in_bad + bg * self.loss_in_good) / (gb + bg)
@@ -307,43 +323,56 @@ class LinkConfig:
         Name used in error messages (e.g. ``link.site1_to_site2``).
     """
 
-    model: str = "constant"
+    model: str = 'constant'
     delay_s: float = 0.0
     jitter: JitterConfig | None = None
     trace: TraceConfig | None = None
     loss: LossConfig = field(default_factory=LossConfig)
     reorder: bool = False
     seed: int = 1
-    name: str = "link"
+    name: str = 'link'
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any] | None, name: str = "link",
-                  base_dir: str | Path | None = None) -> LinkConfig:
+    def from_dict(
+        cls, d: Mapping[str, Any] | None, name: str = 'link', base_dir: str | Path | None = None
+    ) -> LinkConfig:
         """Validate a configuration mapping; errors name the key and its range."""
         d = {} if d is None else d
         _check_keys(d, cls, name)
-        model = _choice(d, "model", name, LINK_MODELS, "constant")
-        delay = _float(d, "delay_s", name, "s", 0.0, _MAX_DELAY_S, default=0.0)
+        model = _choice(d, 'model', name, LINK_MODELS, 'constant')
+        delay = _float(d, 'delay_s', name, 's', 0.0, _MAX_DELAY_S, default=0.0)
         jitter = trace = None
-        if model == "jitter":
-            if "jitter" not in d:
-                raise ParameterError(f"{name}.jitter", None, "-", "a mapping with 'distribution' (required for model jitter)")
-            jitter = JitterConfig.from_dict(d["jitter"], f"{name}.jitter")
-        if model == "trace":
-            if "trace" not in d:
-                raise ParameterError(f"{name}.trace", None, "-", "a mapping with 'file' and 'format' (required for model trace)")
-            trace = TraceConfig.from_dict(d["trace"], f"{name}.trace", base_dir)
-        loss = LossConfig.from_dict(d.get("loss") or {}, f"{name}.loss")
-        seed = d.get("seed", 1)
+        if model == 'jitter':
+            if 'jitter' not in d:
+                raise ParameterError(
+                    f'{name}.jitter',
+                    None,
+                    '-',
+                    "a mapping with 'distribution' (required for model jitter)",
+                )
+            jitter = JitterConfig.from_dict(d['jitter'], f'{name}.jitter')
+        if model == 'trace':
+            if 'trace' not in d:
+                raise ParameterError(
+                    f'{name}.trace',
+                    None,
+                    '-',
+                    "a mapping with 'file' and 'format' (required for model trace)",
+                )
+            trace = TraceConfig.from_dict(d['trace'], f'{name}.trace', base_dir)
+        loss = LossConfig.from_dict(d.get('loss') or {}, f'{name}.loss')
+        seed = d.get('seed', 1)
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ParameterError(f"{name}.seed", seed, "-", "an integer >= 0")
-        return cls(model, delay, jitter, trace, loss, _bool(d, "reorder", name, False), int(seed), name)
+            raise ParameterError(f'{name}.seed', seed, '-', 'an integer >= 0')
+        return cls(
+            model, delay, jitter, trace, loss, _bool(d, 'reorder', name, False), int(seed), name
+        )
 
     def nominal_delay_s(self, trace_ns: np.ndarray | None = None) -> float:
         """Mean one-way delay [s] (ignoring the clipping at zero of the jitter)."""
-        if self.model == "constant":
+        if self.model == 'constant':
             return self.delay_s
-        if self.model == "jitter":
+        if self.model == 'jitter':
             assert self.jitter is not None
             return max(0.0, self.delay_s + self.jitter.mean_s)
         if trace_ns is None:
@@ -452,7 +481,7 @@ def delivery_order(arrival_ns: np.ndarray) -> np.ndarray:
     """
     arrival_ns = np.asarray(arrival_ns, dtype=np.int64)
     idx = np.flatnonzero(arrival_ns != LOST_NS)
-    return idx[np.argsort(arrival_ns[idx], kind="stable")].astype(np.int64)
+    return idx[np.argsort(arrival_ns[idx], kind='stable')].astype(np.int64)
 
 
 # ------------------------------------------------------------------------- the core
@@ -475,10 +504,10 @@ class Channel:
 
     def __init__(self, config: LinkConfig, trace_ns: np.ndarray | None = None) -> None:
         if not isinstance(config, LinkConfig):
-            raise TypeError("config must be a LinkConfig (use LinkConfig.from_dict)")
+            raise TypeError('config must be a LinkConfig (use LinkConfig.from_dict)')
         self.config = config
         self._trace: np.ndarray | None = None
-        if config.model == "trace":
+        if config.model == 'trace':
             if trace_ns is None:
                 assert config.trace is not None
                 trace_ns = load_trace(config.trace.file, config.trace.format, config.trace.unit)
@@ -509,9 +538,9 @@ class Channel:
     def _draw_block(self) -> None:
         n = BLOCK_SIZE
         cfg = self.config
-        if cfg.model == "constant":
+        if cfg.model == 'constant':
             delay = np.full(n, self._delay_ns, np.int64)
-        elif cfg.model == "jitter":
+        elif cfg.model == 'jitter':
             assert cfg.jitter is not None
             d_s = cfg.delay_s + cfg.jitter.draw(self._rng_delay, n)
             delay = np.rint(np.maximum(d_s, 0.0) * 1e9).astype(np.int64)
@@ -522,17 +551,26 @@ class Channel:
             j = j % m if cfg.trace is not None and cfg.trace.loop else np.minimum(j, m - 1)
             delay = self._trace[j]
         loss = cfg.loss
-        if loss.model == "none":
+        if loss.model == 'none':
             lost = np.zeros(n, np.bool_)
-        elif loss.model == "bernoulli":
+        elif loss.model == 'bernoulli':
             lost = self._rng_loss.random(n) < loss.rate
         else:
             u_trans = self._rng_loss.random(n)
             u_loss = self._rng_loss.random(n)
             lost = np.empty(n, np.bool_)
-            self._ge_state = int(_gilbert_elliott(
-                u_trans, u_loss, loss.p_good_to_bad, loss.p_bad_to_good,
-                loss.loss_in_good, loss.loss_in_bad, self._ge_state, lost))
+            self._ge_state = int(
+                _gilbert_elliott(
+                    u_trans,
+                    u_loss,
+                    loss.p_good_to_bad,
+                    loss.p_bad_to_good,
+                    loss.loss_in_good,
+                    loss.loss_in_bad,
+                    self._ge_state,
+                    lost,
+                )
+            )
         self._block_delay = delay
         self._block_lost = lost
         self._pos = 0
@@ -545,8 +583,8 @@ class Channel:
             if self._pos >= self._block_delay.size:
                 self._draw_block()
             m = min(need, self._block_delay.size - self._pos)
-            delays.append(self._block_delay[self._pos:self._pos + m])
-            losts.append(self._block_lost[self._pos:self._pos + m])
+            delays.append(self._block_delay[self._pos : self._pos + m])
+            losts.append(self._block_lost[self._pos : self._pos + m])
             self._pos += m
             need -= m
         if not delays:
@@ -602,9 +640,9 @@ class Channel:
         """
         n = int(n_samples)
         if n < 0:
-            raise ParameterError("n_samples", n_samples, "-", "an integer >= 0")
+            raise ParameterError('n_samples', n_samples, '-', 'an integer >= 0')
         if int(dt_ns) <= 0:
-            raise ParameterError("dt_ns", dt_ns, "ns", "an integer > 0")
+            raise ParameterError('dt_ns', dt_ns, 'ns', 'an integer > 0')
         delay, lost = self._take(n)
         stamps = int(t0_ns) + np.arange(n, dtype=np.int64) * int(dt_ns)
         arrival = stamps + delay

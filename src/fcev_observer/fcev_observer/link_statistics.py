@@ -33,8 +33,9 @@ __all__ = ['DELAY_KEYS', 'link_statistics']
 DELAY_KEYS = ('delay_last', 'delay_mean', 'delay_min', 'delay_max', 'delay_p99')
 
 
-def link_statistics(arrival_ns: np.ndarray, dt_ns: int,
-                    times_ns: np.ndarray) -> dict[str, np.ndarray]:
+def link_statistics(
+    arrival_ns: np.ndarray, dt_ns: int, times_ns: np.ndarray
+) -> dict[str, np.ndarray]:
     """Statistics of one direction of the link at given times.
 
     Parameters
@@ -82,8 +83,9 @@ def link_statistics(arrival_ns: np.ndarray, dt_ns: int,
     }
 
 
-def _delays(delay_s: np.ndarray, arrived: np.ndarray, count: np.ndarray,
-            times: np.ndarray) -> dict[str, np.ndarray]:
+def _delays(
+    delay_s: np.ndarray, arrived: np.ndarray, count: np.ndarray, times: np.ndarray
+) -> dict[str, np.ndarray]:
     """Delay statistics of the samples delivered by each time (delivery order)."""
     cum = np.concatenate(([0.0], np.cumsum(delay_s)))
     low = np.concatenate(([np.nan], np.minimum.accumulate(delay_s)))
@@ -102,5 +104,10 @@ def _delays(delay_s: np.ndarray, arrived: np.ndarray, count: np.ndarray,
     rank = starts + np.ceil(0.99 * sizes).astype(np.int64) - 1
     picked = d_sorted[np.clip(rank, 0, max(d_sorted.size - 1, 0))] if d_sorted.size else np.nan
     p99 = np.where(sizes > 0, picked, np.nan)
-    return {'delay_last': last[count], 'delay_mean': mean, 'delay_min': low[count],
-            'delay_max': high[count], 'delay_p99': p99}
+    return {
+        'delay_last': last[count],
+        'delay_mean': mean,
+        'delay_min': low[count],
+        'delay_max': high[count],
+        'delay_p99': p99,
+    }

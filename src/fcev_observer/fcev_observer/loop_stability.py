@@ -107,6 +107,7 @@ __all__ = [
 #: brake (``F = T i / (eta_t r)``, regeneration and friction brakes alike).
 REGIMES: tuple[str, ...] = ('drive', 'brake')
 
+
 @dataclass(frozen=True)
 class LoopParams:
     """Linearised loop data (build with :meth:`from_sites`).
@@ -141,10 +142,12 @@ class LoopParams:
         CHECKS.number(self.kp_nm_per_mps, 'kp_nm_per_mps', 'N*m/(m/s)', 0.0)
         CHECKS.number(self.ki_nm_per_m, 'ki_nm_per_m', 'N*m/m', 0.0)
         CHECKS.number(self.effective_mass_kg, 'effective_mass_kg', 'kg', 0.0, low_open=True)
-        CHECKS.number(self.drive_force_per_torque, 'drive_force_per_torque', '1/m', 0.0,
-                      low_open=True)
-        CHECKS.number(self.brake_force_per_torque, 'brake_force_per_torque', '1/m', 0.0,
-                      low_open=True)
+        CHECKS.number(
+            self.drive_force_per_torque, 'drive_force_per_torque', '1/m', 0.0, low_open=True
+        )
+        CHECKS.number(
+            self.brake_force_per_torque, 'brake_force_per_torque', '1/m', 0.0, low_open=True
+        )
         CHECKS.number(self.drag_n_per_mps2, 'drag_n_per_mps2', 'N/(m/s)^2', 0.0)
         CHECKS.number(self.step_s, 'step_s', 's', 0.0, 1.0, low_open=True)
 
@@ -291,8 +294,8 @@ def loop_matrix(
     lam = (_check_lambda(lambdas[0], 'lambda_12'), _check_lambda(lambdas[1], 'lambda_21'))
     d = tuple(CHECKS.number(x, 'steps', '-', 0, 100000, integer=True) for x in steps)
     n = 2
-    hist = []   # first index of the sample history per direction
-    est = []    # first index of the estimate history per direction (None: hold)
+    hist = []  # first index of the sample history per direction
+    est = []  # first index of the estimate history per direction (None: hold)
     for i in range(2):
         hist.append(n)
         n += d[i] + 1
@@ -303,9 +306,9 @@ def loop_matrix(
     def estimate_now(i: int) -> np.ndarray:
         row = np.zeros(n)
         if est[i] is None:
-            row[hist[i] + d[i]] = 1.0          # hold: x_{k-1-D}
+            row[hist[i] + d[i]] = 1.0  # hold: x_{k-1-D}
         else:
-            row[est[i]] = 1.0                  # x_hat_k
+            row[est[i]] = 1.0  # x_hat_k
         return row
 
     speed_hat = estimate_now(1)
@@ -326,11 +329,11 @@ def loop_matrix(
         if est[i] is None:
             continue
         e = est[i]
-        newest = sent[i] if d[i] == 0 else np.eye(n)[h + d[i] - 1]   # x_{k-D}
-        before = np.eye(n)[h + d[i]]                                  # x_{k-D-1}
+        newest = sent[i] if d[i] == 0 else np.eye(n)[h + d[i] - 1]  # x_{k-D}
+        before = np.eye(n)[h + d[i]]  # x_{k-D-1}
         mu = dt * lam[i]
         m[e] = estimate_now(i) + newest - before + mu * newest
-        m[e, e + d[i]] -= mu                                          # x_hat_{k-D}
+        m[e, e + d[i]] -= mu  # x_hat_{k-D}
         for j in range(1, d[i] + 1):
             m[e + j, e + j - 1] = 1.0
     return m
@@ -370,22 +373,30 @@ def quasi_polynomial(
 ) -> tuple[complex, complex]:
     """``(Delta(s), dDelta/ds)`` of the continuous-time loop (module notes)."""
     b, a = params.plant(regime, speed_mps)
-    d, dd, nn, dn = [], [], [], []   # d_i, d_i', n_i, n_i' of both directions
+    d, dd, nn, dn = [], [], [], []  # d_i, d_i', n_i, n_i' of both directions
     for tau, lam in zip(delays_s, lambdas, strict=True):
         ex = np.exp(-s * tau)
         if lam is None:
             terms = (1.0, 0.0, ex, -tau * ex)
         else:
-            terms = (s + lam * ex, 1.0 - lam * tau * ex, (s + lam) * ex,
-                     ex * (1.0 - tau * (s + lam)))
+            terms = (
+                s + lam * ex,
+                1.0 - lam * tau * ex,
+                (s + lam) * ex,
+                ex * (1.0 - tau * (s + lam)),
+            )
         for store, term in zip((d, dd, nn, dn), terms, strict=True):
             store.append(term)
     p, dp = s * (s + a), 2.0 * s + a
     r = b * (params.kp_nm_per_mps * s + params.ki_nm_per_m)
     dr = b * params.kp_nm_per_mps
     value = p * d[0] * d[1] + r * nn[0] * nn[1]
-    slope = (dp * d[0] * d[1] + p * (dd[0] * d[1] + d[0] * dd[1])
-             + dr * nn[0] * nn[1] + r * (dn[0] * nn[1] + nn[0] * dn[1]))
+    slope = (
+        dp * d[0] * d[1]
+        + p * (dd[0] * d[1] + d[0] * dd[1])
+        + dr * nn[0] * nn[1]
+        + r * (dn[0] * nn[1] + nn[0] * dn[1])
+    )
     return complex(value), complex(slope)
 
 
@@ -465,8 +476,11 @@ class RegimeResult:
             'frequency_hz': self.frequency_hz,
             'damping_ratio': self.damping_ratio,
             'stable': self.stable,
-            'continuous_root': (None if math.isnan(self.continuous_root.real) else
-                                [self.continuous_root.real, self.continuous_root.imag]),
+            'continuous_root': (
+                None
+                if math.isnan(self.continuous_root.real)
+                else [self.continuous_root.real, self.continuous_root.imag]
+            ),
         }
 
 
@@ -474,9 +488,13 @@ class RegimeResult:
 _N_SEEDS = 6
 
 
-def _regime_result(params: LoopParams, delays_s: tuple[float, float],
-                   lambdas: tuple[float | None, float | None], regime: str,
-                   speed_mps: float) -> RegimeResult:
+def _regime_result(
+    params: LoopParams,
+    delays_s: tuple[float, float],
+    lambdas: tuple[float | None, float | None],
+    regime: str,
+    speed_mps: float,
+) -> RegimeResult:
     steps = (delay_steps(delays_s[0], params.step_s), delay_steps(delays_s[1], params.step_s))
     z = loop_roots(params, steps, lambdas, regime, speed_mps)
     rho = float(abs(z[0]))
@@ -486,14 +504,16 @@ def _regime_result(params: LoopParams, delays_s: tuple[float, float],
     return RegimeResult(regime, rho, _to_s(z[0], params.step_s), rho < 1.0, s_c)
 
 
-def _spectral_radius(params: LoopParams, steps: tuple[int, int], lam: float, regime: str,
-                     speed_mps: float) -> float:
+def _spectral_radius(
+    params: LoopParams, steps: tuple[int, int], lam: float, regime: str, speed_mps: float
+) -> float:
     z = poly.polyroots(characteristic_polynomial(params, steps, (lam, lam), regime, speed_mps))
     return float(np.max(np.abs(z)))
 
 
-def _crossing_gains(params: LoopParams, steps: tuple[int, int], regime: str,
-                    speed_mps: float, lambda_top: float) -> list[float]:
+def _crossing_gains(
+    params: LoopParams, steps: tuple[int, int], regime: str, speed_mps: float, lambda_top: float
+) -> list[float]:
     """Gains in ``(0, lambda_top)`` at which a loop root crosses the unit circle."""
     b, a = params.plant(regime, speed_mps)
     dt = params.step_s
@@ -506,15 +526,16 @@ def _crossing_gains(params: LoopParams, steps: tuple[int, int], regime: str,
         u1 = np.exp(1j * d1 * theta) * (w - 1.0)
         u2 = np.exp(1j * d2 * theta) * (w - 1.0)
         q = b * dt * (kp * (w - 1.0) + ki * dt)
-        return (p0 * u1 * u2 + q * (w - 1.0) ** 2,
-                p0 * (u1 + u2) + 2.0 * q * w * (w - 1.0),
-                p0 + q * w * w)
+        return (
+            p0 * u1 * u2 + q * (w - 1.0) ** 2,
+            p0 * (u1 + u2) + 2.0 * q * w * (w - 1.0),
+            p0 + q * w * w,
+        )
 
     def eliminated(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ca, cb, cc = coefficients(theta)
         ia, ib = np.conj(cc) * ca, np.conj(cc) * cb
-        f = (ia.real * ib.imag ** 2 - ia.imag * ib.imag * ib.real
-             + ia.imag ** 2 * np.abs(cc) ** 2)
+        f = ia.real * ib.imag**2 - ia.imag * ib.imag * ib.real + ia.imag**2 * np.abs(cc) ** 2
         with np.errstate(divide='ignore', invalid='ignore'):
             mu = -ia.imag / ib.imag
         return f, mu, np.abs(ca) + np.abs(cb) + np.abs(cc)
@@ -527,15 +548,16 @@ def _crossing_gains(params: LoopParams, steps: tuple[int, int], regime: str,
     cells = (np.sign(f[:-1]) * np.sign(f[1:]) < 0) & (near[:-1] | near[1:])
     gains: list[float] = []
     for i in np.flatnonzero(cells):
-        th = brentq(lambda t: float(eliminated(np.array([t]))[0][0]), theta[i], theta[i + 1],
-                    xtol=1e-14)
+        th = brentq(
+            lambda t: float(eliminated(np.array([t]))[0][0]), theta[i], theta[i + 1], xtol=1e-14
+        )
         _, mu, scale = eliminated(np.array([th]))
         mu_star = float(mu[0])
         if not (math.isfinite(mu_star) and mu_star > 0.0):
             continue
         ca, cb, cc = coefficients(np.array([th]))
-        residual = abs(ca[0] + mu_star * cb[0] + mu_star ** 2 * cc[0])
-        if residual <= 1e-7 * (abs(ca[0]) + mu_star * abs(cb[0]) + mu_star ** 2 * abs(cc[0])):
+        residual = abs(ca[0] + mu_star * cb[0] + mu_star**2 * cc[0])
+        if residual <= 1e-7 * (abs(ca[0]) + mu_star * abs(cb[0]) + mu_star**2 * abs(cc[0])):
             gains.append(mu_star / dt)
     # z = -1: every coefficient is real
     ca, cb, cc = (float(x[0].real) for x in coefficients(np.array([math.pi])))
@@ -545,8 +567,9 @@ def _crossing_gains(params: LoopParams, steps: tuple[int, int], regime: str,
     return sorted(g for g in gains if 0.0 < g < lambda_top)
 
 
-def _intersect(a: list[tuple[float, float]],
-               b: list[tuple[float, float]]) -> list[tuple[float, float]]:
+def _intersect(
+    a: list[tuple[float, float]], b: list[tuple[float, float]]
+) -> list[tuple[float, float]]:
     out = []
     for lo1, hi1 in a:
         for lo2, hi2 in b:
@@ -654,6 +677,7 @@ class LoopReport:
 
     def as_dict(self) -> dict[str, object]:
         """JSON-ready dictionary (complex numbers as ``[re, im]``, NaN as ``None``)."""
+
         def num(x: float) -> float | None:
             return None if math.isnan(x) else x
 
@@ -697,8 +721,10 @@ def analyse_loop(
     """
     p = LoopParams.from_sites() if params is None else params
     lam = _check_lambda(lambda_per_s)
-    delays = (CHECKS.number(delay_12_s, 'delay_12', 's', 0.0, 60.0),
-              CHECKS.number(delay_21_s, 'delay_21', 's', 0.0, 60.0))
+    delays = (
+        CHECKS.number(delay_12_s, 'delay_12', 's', 0.0, 60.0),
+        CHECKS.number(delay_21_s, 'delay_21', 's', 0.0, 60.0),
+    )
     steps = (delay_steps(delays[0], p.step_s), delay_steps(delays[1], p.step_s))
     limits = (error_system_limit(delays[0], p.step_s), error_system_limit(delays[1], p.step_s))
     regimes = tuple(_regime_result(p, delays, (lam, lam), r, speed_mps) for r in REGIMES)

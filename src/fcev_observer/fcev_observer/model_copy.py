@@ -147,8 +147,9 @@ class ModelCopy:
         needed by a copy of site 1.
     """
 
-    def __init__(self, site: str, remote_params: Any, dt_s: float,
-                 v_grid: np.ndarray | None = None) -> None:
+    def __init__(
+        self, site: str, remote_params: Any, dt_s: float, v_grid: np.ndarray | None = None
+    ) -> None:
         if site == 'site2' and v_grid is None:
             msg = 'v_grid = None: a copy of site 1 needs the reference speed [m/s]'
             raise ValueError(msg)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Observer: reconstructs the remote site's coupling signals from delayed samples.
 
 One node per receiving site (``site: site1`` or ``site2``). It feeds every sample that
@@ -34,14 +35,22 @@ itself (no prediction), the conservative fallback. Every estimate carries the co
 status of the newest received sample, so a site that consumes estimates learns of the
 other site's e-stop from them.
 """
+
 from __future__ import annotations
 
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
 from fcev_common import contract, qos
-from fcev_common.contract import (COMPENSATOR_KINDS, DIAGNOSTICS_TOPIC, received_by, relative,
-                                  sent_by, site_topics)
+from fcev_common.contract import (
+    COMPENSATOR_KINDS,
+    DIAGNOSTICS_TOPIC,
+    received_by,
+    relative,
+    sent_by,
+    site_topics,
+)
 from fcev_common.diagnostics import observer_counts, observer_status, to_message
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time, time_to_ns
@@ -49,13 +58,12 @@ from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.parameters import ConfigError, LiveParameters, Param, declare
 from fcev_msgs import msg as fcev_msg
 from fcev_msgs.msg import ObserverStatus
-from fcev_site1.cycle import load_cycle, reference_speed
-from fcev_site1.site import load_site1_params
-from fcev_site2.params import load_site2_params
-
 from fcev_observer.compensators import CompensatorConfig, make_compensator
 from fcev_observer.errors import FcevObserverError
 from fcev_observer.model_copy import ModelCopy
+from fcev_site1.cycle import load_cycle, reference_speed
+from fcev_site1.site import load_site1_params
+from fcev_site2.params import load_site2_params
 
 __all__ = ['ObserverNode', 'main']
 
@@ -66,58 +74,118 @@ def _message_class(type_name: str) -> type:
 
 #: site -> (received type, its fields, own outgoing type, its fields), from the contract
 SITES = {
-    site: (_message_class(received_by(site).message_type), received_by(site).fields,
-           _message_class(sent_by(site).message_type), sent_by(site).fields)
+    site: (
+        _message_class(received_by(site).message_type),
+        received_by(site).fields,
+        _message_class(sent_by(site).message_type),
+        sent_by(site).fields,
+    )
     for site in contract.SITES
 }
 
 PARAMETERS = (
     AUTOSTART,
-    Param('site', 'site2', 'Receiving site whose input this observer reconstructs [-].',
-          choices=tuple(SITES)),
+    Param(
+        'site',
+        'site2',
+        'Receiving site whose input this observer reconstructs [-].',
+        choices=tuple(SITES),
+    ),
     Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
     Param('lockstep', False, 'Step with the lock-step clock [-].'),
-    Param('input_upstream', 'delay_relay', 'Lock-step: node that publishes .../coupling/in; '
-          'relative to the node namespace unless it starts with / [-].'),
-    Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
-          choices=('reliable', 'best_effort')),
-    Param('start_time_s', 0.0, 'Paced mode: time of step 0 on the node clock (on the wall '
-          'clock: UNIX time, the same as the site\'s) [s]; 0 starts when ready.', low=0.0),
-    Param('status_period_s', 1.0, 'Period of the status and /diagnostics [s].',
-          low=0.01, high=3600.0),
-    Param('compensator.type', 'none', 'Compensator [-].', choices=COMPENSATOR_KINDS,
-          dynamic=True),
-    Param('compensator.lambda', 1.0, 'Sliding-observer gain lambda [1/s]; a change must be '
-          'stable for the configured and the measured delay.', dynamic=True),
+    Param(
+        'input_upstream',
+        'delay_relay',
+        'Lock-step: node that publishes .../coupling/in; '
+        'relative to the node namespace unless it starts with / [-].',
+    ),
+    Param(
+        'coupling_reliability',
+        'reliable',
+        'QoS reliability of the coupling topics [-].',
+        choices=('reliable', 'best_effort'),
+    ),
+    Param(
+        'start_time_s',
+        0.0,
+        'Paced mode: time of step 0 on the node clock (on the wall '
+        "clock: UNIX time, the same as the site's) [s]; 0 starts when ready.",
+        low=0.0,
+    ),
+    Param(
+        'status_period_s', 1.0, 'Period of the status and /diagnostics [s].', low=0.01, high=3600.0
+    ),
+    Param('compensator.type', 'none', 'Compensator [-].', choices=COMPENSATOR_KINDS, dynamic=True),
+    Param(
+        'compensator.lambda',
+        1.0,
+        'Sliding-observer gain lambda [1/s]; a change must be '
+        'stable for the configured and the measured delay.',
+        dynamic=True,
+    ),
     Param('compensator.adaptive', False, 'Delay-adaptive gain lambda = product / t_d [-].'),
-    Param('compensator.lambda_delay_product', 1.0 / math.e,
-          'Adaptive mode: lambda*t_d kept [-]; stable below pi/2.', low=0.0),
+    Param(
+        'compensator.lambda_delay_product',
+        1.0 / math.e,
+        'Adaptive mode: lambda*t_d kept [-]; stable below pi/2.',
+        low=0.0,
+    ),
     Param('compensator.order', 1, 'Extrapolation polynomial order [-].', low=0, high=3),
-    Param('compensator.window', 0, 'Extrapolation samples fitted [-]; 0 = order + 1.',
-          low=0, high=10000),
-    Param('compensator.filter_s', 0.0, 'Model-based residual low-pass time constant [s].',
-          low=0.0, high=3600.0),
-    Param('compensator.delay_filter_s', 1.0, 'Measured-delay smoothing time constant [s].',
-          low=0.0, high=3600.0),
-    Param('compensator.history_s', 5.0, 'Estimate history kept [s]; must exceed the delay.',
-          low=0.0, high=3600.0),
+    Param(
+        'compensator.window',
+        0,
+        'Extrapolation samples fitted [-]; 0 = order + 1.',
+        low=0,
+        high=10000,
+    ),
+    Param(
+        'compensator.filter_s',
+        0.0,
+        'Model-based residual low-pass time constant [s].',
+        low=0.0,
+        high=3600.0,
+    ),
+    Param(
+        'compensator.delay_filter_s',
+        1.0,
+        'Measured-delay smoothing time constant [s].',
+        low=0.0,
+        high=3600.0,
+    ),
+    Param(
+        'compensator.history_s',
+        5.0,
+        'Estimate history kept [s]; must exceed the delay.',
+        low=0.0,
+        high=3600.0,
+    ),
     Param('compensator.allow_unstable', False, 'Accept a gain outside the stable range [-].'),
-    Param('compensator.delay_s', -1.0, 'Configured one-way delay for the stability check '
-          '[s]; < 0 skips the check (delay only measured).'),
-    Param('model.params_file', '', 'Parameter file of the remote site for the model copy '
-          '[path]; empty uses the preset.'),
+    Param(
+        'compensator.delay_s',
+        -1.0,
+        'Configured one-way delay for the stability check '
+        '[s]; < 0 skips the check (delay only measured).',
+    ),
+    Param(
+        'model.params_file',
+        '',
+        'Parameter file of the remote site for the model copy [path]; empty uses the preset.',
+    ),
     Param('model.preset', 'default', 'Preset of the remote site model copy [-].'),
-    Param('model.cycle_start_s', 0.0, 'Site-2 copy of site 1: cycle segment start [s].',
-          low=0.0),
-    Param('model.cycle_end_s', 0.0, 'Site-2 copy of site 1: cycle segment end [s]; 0 = end.',
-          low=0.0),
+    Param('model.cycle_start_s', 0.0, 'Site-2 copy of site 1: cycle segment start [s].', low=0.0),
+    Param(
+        'model.cycle_end_s', 0.0, 'Site-2 copy of site 1: cycle segment end [s]; 0 = end.', low=0.0
+    ),
 )
 
 
 def compensator_config(p: dict) -> CompensatorConfig:
     """Compensator configuration from the flat parameter values."""
-    d = {key.split('.', 1)[1]: p[key] for key in p
-         if key.startswith('compensator.') and key != 'compensator.delay_s'}
+    d = {
+        key.split('.', 1)[1]: p[key]
+        for key in p
+        if key.startswith('compensator.') and key != 'compensator.delay_s'
+    }
     if not d['window']:
         d.pop('window')
     return CompensatorConfig.from_dict(d, name='compensator')
@@ -130,9 +198,13 @@ def model_copy(site: str, p: dict, dt_s: float) -> ModelCopy:
         return ModelCopy(site, load_site2_params(path, preset=p['model.preset']), dt_s)
     # predict site 1 from the drive cycle and site 2's speed and power request
     params = load_site1_params(path, preset=p['model.preset'])
-    v_grid = reference_speed(load_cycle(params.drive_cycle), dt_s, p['model.cycle_start_s'],
-                             p['model.cycle_end_s'] or None,
-                             names=('model.cycle_start_s', 'model.cycle_end_s', 'step_period_s'))
+    v_grid = reference_speed(
+        load_cycle(params.drive_cycle),
+        dt_s,
+        p['model.cycle_start_s'],
+        p['model.cycle_end_s'] or None,
+        names=('model.cycle_start_s', 'model.cycle_end_s', 'step_period_s'),
+    )
     return ModelCopy(site, params, dt_s, v_grid)
 
 
@@ -152,10 +224,15 @@ class ObserverNode(ManagedNode):
         delay = p['compensator.delay_s'] if p['compensator.delay_s'] >= 0 else None
         try:
             config = compensator_config(p)
-            self._comps = [make_compensator(config, p['step_period_s'], delay,
-                                            name=f'compensator.{f}') for f in self._fields]
-            self._model = (model_copy(self._site, p, p['step_period_s'])
-                           if config.type == 'model_based' else None)
+            self._comps = [
+                make_compensator(config, p['step_period_s'], delay, name=f'compensator.{f}')
+                for f in self._fields
+            ]
+            self._model = (
+                model_copy(self._site, p, p['step_period_s'])
+                if config.type == 'model_based'
+                else None
+            )
         except (FcevObserverError, ValueError) as err:
             raise ConfigError(str(err)) from None
         self._config = config
@@ -172,25 +249,35 @@ class ObserverNode(ManagedNode):
         profile = qos.coupling_profile(p['coupling_reliability'])
         topics = site_topics(self._site)
         topic_in, topic_own = relative(topics.incoming), relative(topics.out)
-        self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=p['lockstep'],
-                                step=self._on_step,
-                                start_time_ns=round(p['start_time_s'] * 1e9) or None)
+        self._stepper = Stepper(
+            self,
+            step_period_ns=self._dt_ns,
+            lockstep=p['lockstep'],
+            step=self._on_step,
+            start_time_ns=round(p['start_time_s'] * 1e9) or None,
+        )
         self._stepper.add_input(topic_in, p['input_upstream'], lag=0)
-        self.create_subscription(in_type, topic_in,
-                                 lambda m: self._on_message(topic_in, m), profile)
+        self.create_subscription(
+            in_type, topic_in, lambda m: self._on_message(topic_in, m), profile
+        )
         if self._model is not None:
             self._stepper.add_input(topic_own, self._site, lag=0)
-            self.create_subscription(own_type, topic_own,
-                                     lambda m: self._on_message(topic_own, m), profile)
+            self.create_subscription(
+                own_type, topic_own, lambda m: self._on_message(topic_own, m), profile
+            )
         self._topic_in, self._topic_own = topic_in, topic_own
         self._pub_est = self._stepper.counted(
-            self.create_publisher(in_type, relative(topics.estimate), profile))
-        self._pub_status = self.create_publisher(ObserverStatus,
-                                                 relative(topics.observer_status), qos.STATE)
-        self._pub_diag = self.create_publisher(DiagnosticArray, relative(DIAGNOSTICS_TOPIC),
-                                               qos.STATE)
-        self.live = LiveParameters(self, PARAMETERS, p, self._apply_parameters,
-                                   self._check_parameters)
+            self.create_publisher(in_type, relative(topics.estimate), profile)
+        )
+        self._pub_status = self.create_publisher(
+            ObserverStatus, relative(topics.observer_status), qos.STATE
+        )
+        self._pub_diag = self.create_publisher(
+            DiagnosticArray, relative(DIAGNOSTICS_TOPIC), qos.STATE
+        )
+        self.live = LiveParameters(
+            self, PARAMETERS, p, self._apply_parameters, self._check_parameters
+        )
         self.create_timer(p['status_period_s'], self._publish_status)
 
     def activate(self) -> None:
@@ -212,12 +299,15 @@ class ObserverNode(ManagedNode):
         try:
             config = compensator_config({**self._values, **values})
             if config.type == 'model_based' and self._model is None:
-                raise ConfigError("parameter compensator.type = 'model_based': the model "
-                                  'copy runs only when the observer starts with model_based '
-                                  '(it follows the remote site from step 0)')
+                raise ConfigError(
+                    "parameter compensator.type = 'model_based': the model "
+                    'copy runs only when the observer starts with model_based '
+                    '(it follows the remote site from step 0)'
+                )
             measured = [c.delay_s for c in self._comps if math.isfinite(c.delay_s)]
             delays = ([self._delay_s] if self._delay_s is not None else []) + (
-                [max(measured)] if measured else [])
+                [max(measured)] if measured else []
+            )
             for delay in delays:
                 config.validate_for_delay(delay)
         except FcevObserverError as err:
@@ -289,25 +379,34 @@ class ObserverNode(ManagedNode):
         diag.header.stamp = now
         for comp, f in zip(self._comps, self._fields):
             s = comp.status()
-            msg = ObserverStatus(signal=f, compensator=s['compensator'], gain=s['gain'],
-                                 delay=s['delay'] if math.isfinite(s['delay']) else 0.0,
-                                 gain_delay_product=(s['gain_delay_product']
-                                                     if math.isfinite(s['gain_delay_product'])
-                                                     else 0.0),
-                                 stable=bool(s['stable']), samples=s['samples'], gaps=self._gaps,
-                                 late=s['late'], invalid=s['invalid'])
+            msg = ObserverStatus(
+                signal=f,
+                compensator=s['compensator'],
+                gain=s['gain'],
+                delay=s['delay'] if math.isfinite(s['delay']) else 0.0,
+                gain_delay_product=(
+                    s['gain_delay_product'] if math.isfinite(s['gain_delay_product']) else 0.0
+                ),
+                stable=bool(s['stable']),
+                samples=s['samples'],
+                gaps=self._gaps,
+                late=s['late'],
+                invalid=s['invalid'],
+            )
             msg.header.stamp = now
             self._pub_status.publish(msg)
         # one /diagnostics status for the site's compensators (fcev_common.diagnostics)
         counts = observer_counts([comp.status() for comp in self._comps], self._fields, self._gaps)
-        diag.status.append(to_message(observer_status(self._site, counts), DiagnosticStatus,
-                                      KeyValue))
+        diag.status.append(
+            to_message(observer_status(self._site, counts), DiagnosticStatus, KeyValue)
+        )
         self._pub_diag.publish(diag)
 
 
 def main(argv=None) -> int:
-    return run_nodes('observer', __doc__.split('\n\n')[0], PARAMETERS, lambda: [ObserverNode()],
-                     argv)
+    return run_nodes(
+        'observer', __doc__.split('\n\n')[0], PARAMETERS, lambda: [ObserverNode()], argv
+    )
 
 
 if __name__ == '__main__':

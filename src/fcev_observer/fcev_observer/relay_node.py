@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Delay relay: the emulated Internet between site 1 and site 2 on one host.
 
 For each direction the relay subscribes to the sender's outgoing coupling topic and
@@ -22,6 +23,7 @@ The node is managed (:mod:`fcev_common.managed`; ``autostart`` by default). Whil
 inactive the emulated link is cut: pending and new samples are dropped and counted
 (``blocked`` on ``/diagnostics``), so both sites' link monitors find the link down.
 """
+
 from __future__ import annotations
 
 import heapq
@@ -57,8 +59,13 @@ _MAX_LEAD_NS = 2_000_000
 #: the contract (:data:`fcev_common.contract.DIRECTIONS`); topics and the node relative to
 #: the node namespace
 DIRECTIONS = {
-    d.name: (getattr(fcev_msg, d.message_type.rsplit('/', 1)[-1]), contract.relative(d.topic_out),
-             contract.relative(d.topic_in), d.sender, d.fields)
+    d.name: (
+        getattr(fcev_msg, d.message_type.rsplit('/', 1)[-1]),
+        contract.relative(d.topic_out),
+        contract.relative(d.topic_in),
+        d.sender,
+        d.fields,
+    )
     for d in contract.DIRECTIONS
 }
 
@@ -67,10 +74,16 @@ def _link_params(d: str) -> tuple[Param, ...]:
     """Parameters of the link model of direction ``d`` (see fcev_observer.link)."""
     return (
         Param(f'{d}.enabled', True, f'Relay direction {d} [-].'),
-        Param(f'{d}.model', 'constant', 'Delay model [-].', choices=('constant', 'jitter', 'trace')),
+        Param(
+            f'{d}.model', 'constant', 'Delay model [-].', choices=('constant', 'jitter', 'trace')
+        ),
         Param(f'{d}.delay_s', 0.0, 'One-way base delay [s].', low=0.0, high=3600.0),
-        Param(f'{d}.jitter.distribution', 'normal', 'Jitter distribution [-].',
-              choices=('uniform', 'normal', 'shifted_gamma')),
+        Param(
+            f'{d}.jitter.distribution',
+            'normal',
+            'Jitter distribution [-].',
+            choices=('uniform', 'normal', 'shifted_gamma'),
+        ),
         Param(f'{d}.jitter.std_s', None, 'Jitter standard deviation [s].', low=0.0, kind=float),
         Param(f'{d}.jitter.mean_s', None, 'Normal jitter mean [s].', kind=float),
         Param(f'{d}.jitter.low_s', None, 'Uniform jitter lower bound [s].', kind=float),
@@ -78,21 +91,52 @@ def _link_params(d: str) -> tuple[Param, ...]:
         Param(f'{d}.jitter.shape', None, 'Shifted-gamma shape [-].', low=0.0, kind=float),
         Param(f'{d}.jitter.scale_s', None, 'Shifted-gamma scale [s].', low=0.0, kind=float),
         Param(f'{d}.trace.file', '', 'Trace file of one-way delays, RTTs or ping output [path].'),
-        Param(f'{d}.trace.format', 'one_way', 'Trace format [-].', choices=('one_way', 'rtt', 'ping')),
+        Param(
+            f'{d}.trace.format', 'one_way', 'Trace format [-].', choices=('one_way', 'rtt', 'ping')
+        ),
         Param(f'{d}.trace.unit', 's', 'Unit of one_way/rtt traces [-].', choices=('s', 'ms', 'us')),
         Param(f'{d}.trace.loop', True, 'Restart the trace when exhausted [-].'),
-        Param(f'{d}.loss.model', 'none', 'Loss model [-].',
-              choices=('none', 'bernoulli', 'gilbert_elliott')),
-        Param(f'{d}.loss.rate', None, 'Bernoulli loss probability [-].', low=0.0, high=1.0,
-              kind=float),
-        Param(f'{d}.loss.p_good_to_bad', None, 'Gilbert-Elliott good->bad probability [-].',
-              low=0.0, high=1.0, kind=float),
-        Param(f'{d}.loss.p_bad_to_good', None, 'Gilbert-Elliott bad->good probability [-].',
-              low=0.0, high=1.0, kind=float),
-        Param(f'{d}.loss.loss_in_good', None, 'Loss probability in the good state [-].',
-              low=0.0, high=1.0, kind=float),
-        Param(f'{d}.loss.loss_in_bad', None, 'Loss probability in the bad state [-].',
-              low=0.0, high=1.0, kind=float),
+        Param(
+            f'{d}.loss.model',
+            'none',
+            'Loss model [-].',
+            choices=('none', 'bernoulli', 'gilbert_elliott'),
+        ),
+        Param(
+            f'{d}.loss.rate', None, 'Bernoulli loss probability [-].', low=0.0, high=1.0, kind=float
+        ),
+        Param(
+            f'{d}.loss.p_good_to_bad',
+            None,
+            'Gilbert-Elliott good->bad probability [-].',
+            low=0.0,
+            high=1.0,
+            kind=float,
+        ),
+        Param(
+            f'{d}.loss.p_bad_to_good',
+            None,
+            'Gilbert-Elliott bad->good probability [-].',
+            low=0.0,
+            high=1.0,
+            kind=float,
+        ),
+        Param(
+            f'{d}.loss.loss_in_good',
+            None,
+            'Loss probability in the good state [-].',
+            low=0.0,
+            high=1.0,
+            kind=float,
+        ),
+        Param(
+            f'{d}.loss.loss_in_bad',
+            None,
+            'Loss probability in the bad state [-].',
+            low=0.0,
+            high=1.0,
+            kind=float,
+        ),
         Param(f'{d}.reorder', False, 'Let late samples be overtaken [-].'),
         Param(f'{d}.seed', 1, 'Seed of the link random streams [-].', low=0, high=2**31 - 1),
     )
@@ -102,12 +146,26 @@ PARAMETERS = (
     AUTOSTART,
     Param('lockstep', False, 'Step with the lock-step clock (deliver at step boundaries) [-].'),
     Param('step_period_s', 0.01, 'Step period of the simulation [s].', low=1e-4, high=1.0),
-    Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
-          choices=('reliable', 'best_effort')),
-    Param('statistics_period_s', 1.0, 'Period of /link/statistics and /diagnostics [s].',
-          low=0.01, high=3600.0),
-    Param('delay_window', 100000, 'Number of recent delays kept for the percentiles [-].',
-          low=10, high=10_000_000),
+    Param(
+        'coupling_reliability',
+        'reliable',
+        'QoS reliability of the coupling topics [-].',
+        choices=('reliable', 'best_effort'),
+    ),
+    Param(
+        'statistics_period_s',
+        1.0,
+        'Period of /link/statistics and /diagnostics [s].',
+        low=0.01,
+        high=3600.0,
+    ),
+    Param(
+        'delay_window',
+        100000,
+        'Number of recent delays kept for the percentiles [-].',
+        low=10,
+        high=10_000_000,
+    ),
 ) + tuple(p for d in contract.DIRECTION_NAMES for p in _link_params(d))
 
 
@@ -118,7 +176,7 @@ def link_config_from_parameters(values: dict, direction: str) -> LinkConfig:
     for name, value in values.items():
         if not name.startswith(prefix) or value is None or name.endswith('.enabled'):
             continue
-        keys = name[len(prefix):].split('.')
+        keys = name[len(prefix) :].split('.')
         node = tree
         for key in keys[:-1]:
             node = node.setdefault(key, {})
@@ -182,8 +240,11 @@ class DelayRelayNode(ManagedNode):
         self._thread: threading.Thread | None = None
         self._stopping = False
         # Paced and wall-clock runs need no steps: each direction delivers on its timer.
-        self._stepper = (Stepper(self, step_period_ns=self._dt_ns, lockstep=True,
-                                 step=self._on_step) if self._lockstep else None)
+        self._stepper = (
+            Stepper(self, step_period_ns=self._dt_ns, lockstep=True, step=self._on_step)
+            if self._lockstep
+            else None
+        )
         for name, (msg_type, topic_in, topic_out, sender, fields) in DIRECTIONS.items():
             if not p[f'{name}.enabled']:
                 continue
@@ -204,22 +265,28 @@ class DelayRelayNode(ManagedNode):
             else:
                 d.publish = pub.publish
             self._dirs[topic_in] = d
-            self.create_subscription(msg_type, topic_in,
-                                     lambda msg, t=topic_in: self._on_sample(t, msg), profile)
+            self.create_subscription(
+                msg_type, topic_in, lambda msg, t=topic_in: self._on_sample(t, msg), profile
+            )
         if not self._dirs:
-            raise ConfigError('parameters site1_to_site2.enabled and site2_to_site1.enabled '
-                              'are both false: nothing to relay')
+            raise ConfigError(
+                'parameters site1_to_site2.enabled and site2_to_site1.enabled '
+                'are both false: nothing to relay'
+            )
         self._stats_pub = self.create_publisher(
-            LinkStatistics, contract.relative(contract.LINK_STATISTICS_TOPIC), qos.STATE)
+            LinkStatistics, contract.relative(contract.LINK_STATISTICS_TOPIC), qos.STATE
+        )
         self._diag_pub = self.create_publisher(
-            DiagnosticArray, contract.relative(contract.DIAGNOSTICS_TOPIC), qos.STATE)
+            DiagnosticArray, contract.relative(contract.DIAGNOSTICS_TOPIC), qos.STATE
+        )
         self.create_timer(p['statistics_period_s'], self._publish_statistics)
         if not (self._lockstep or sim_time):
             # The delivery thread must get the interpreter within a fraction of a
             # millisecond of waking, not after the default 5 ms switch interval.
             sys.setswitchinterval(_SWITCH_INTERVAL_S)
-            self._thread = threading.Thread(target=self._deliver_on_time, name='delivery',
-                                            daemon=True)
+            self._thread = threading.Thread(
+                target=self._deliver_on_time, name='delivery', daemon=True
+            )
             self._thread.start()
 
     def activate(self) -> None:
@@ -337,8 +404,10 @@ class DelayRelayNode(ManagedNode):
                 if due is None or due - lead_ns > now_ns:
                     self._lock.wait(None if due is None else (due - lead_ns - now_ns) * 1e-9)
                     continue
-                batch = [(d, self._pop_due(d, now_ns + lead_ns, record=False))
-                         for d in self._dirs.values()]
+                batch = [
+                    (d, self._pop_due(d, now_ns + lead_ns, record=False))
+                    for d in self._dirs.values()
+                ]
             for d, msgs in batch:  # publish outside the lock: samples keep coming in
                 for msg in msgs:
                     before = clock.now().nanoseconds
@@ -384,8 +453,15 @@ class DelayRelayNode(ManagedNode):
         for d in self._dirs.values():
             with self._lock:
                 delays = np.asarray(d.delays_ns, dtype=np.int64) * 1e-9
-            stats = LinkStatistics(direction=d.name, received=d.received, delivered=d.delivered,
-                                   lost=d.lost, invalid=d.invalid, gaps=d.gaps, late=d.late)
+            stats = LinkStatistics(
+                direction=d.name,
+                received=d.received,
+                delivered=d.delivered,
+                lost=d.lost,
+                invalid=d.invalid,
+                gaps=d.gaps,
+                late=d.late,
+            )
             stats.header.stamp = now.to_msg()
             if delays.size:
                 stats.delay_last = float(delays[-1])
@@ -396,9 +472,17 @@ class DelayRelayNode(ManagedNode):
             self._stats_pub.publish(stats)
             nan = math.nan
             counts = LinkCounts(
-                d.received, d.delivered, d.lost, d.invalid, d.gaps, d.late,
-                stats.delay_last if delays.size else nan, stats.delay_mean if delays.size else nan,
-                stats.delay_p99 if delays.size else nan, blocked=d.blocked)
+                d.received,
+                d.delivered,
+                d.lost,
+                d.invalid,
+                d.gaps,
+                d.late,
+                stats.delay_last if delays.size else nan,
+                stats.delay_mean if delays.size else nan,
+                stats.delay_p99 if delays.size else nan,
+                blocked=d.blocked,
+            )
             status = link_status(d.name, counts, d.reported, active=self.active)
             d.reported = counts
             diag.status.append(to_message(status, DiagnosticStatus, KeyValue))
@@ -406,8 +490,9 @@ class DelayRelayNode(ManagedNode):
 
 
 def main(argv=None) -> int:
-    return run_nodes('delay_relay', __doc__.split('\n\n')[0], PARAMETERS,
-                     lambda: [DelayRelayNode()], argv)
+    return run_nodes(
+        'delay_relay', __doc__.split('\n\n')[0], PARAMETERS, lambda: [DelayRelayNode()], argv
+    )
 
 
 if __name__ == '__main__':

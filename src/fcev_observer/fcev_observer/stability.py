@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Stability of the sliding-surface delay observer (Lambert W analysis).
 
 The estimation error of the observer
@@ -33,16 +34,16 @@ from scipy.special import lambertw
 from .errors import CHECKS, ParameterError, UnstableGainError
 
 __all__ = [
-    "FASTEST_PRODUCT",
-    "STABLE_PRODUCT_MAX",
-    "StabilityReport",
-    "analyse",
-    "check_gain",
-    "characteristic_roots",
-    "fastest_lambda",
-    "is_stable",
-    "rightmost_root",
-    "stable_lambda_range",
+    'FASTEST_PRODUCT',
+    'STABLE_PRODUCT_MAX',
+    'StabilityReport',
+    'analyse',
+    'check_gain',
+    'characteristic_roots',
+    'fastest_lambda',
+    'is_stable',
+    'rightmost_root',
+    'stable_lambda_range',
 ]
 
 #: Upper end of the stable range of lambda*t_d [-] (pi/2).
@@ -62,24 +63,22 @@ def _lambertw(z: float, k: int) -> complex:
     return complex(lambertw(z, k))
 
 
-def _check_delay(delay_s: float, name: str = "delay_s") -> float:
-    return CHECKS.number(delay_s, name, "s", 0.0, low_open=True)
+def _check_delay(delay_s: float, name: str = 'delay_s') -> float:
+    return CHECKS.number(delay_s, name, 's', 0.0, low_open=True)
 
 
-def _check_lambda(lambda_per_s: float, name: str = "lambda") -> float:
-    return CHECKS.number(lambda_per_s, name, "1/s")
+def _check_lambda(lambda_per_s: float, name: str = 'lambda') -> float:
+    return CHECKS.number(lambda_per_s, name, '1/s')
 
 
 def _check_nonzero_lambda(lambda_per_s: float) -> float:
     lam = _check_lambda(lambda_per_s)
     if lam == 0.0:
-        raise ParameterError("lambda", lambda_per_s, "1/s", "a finite number != 0")
+        raise ParameterError('lambda', lambda_per_s, '1/s', 'a finite number != 0')
     return lam
 
 
-def characteristic_roots(
-    lambda_per_s: float, delay_s: float, n_branches: int = 5
-) -> np.ndarray:
+def characteristic_roots(lambda_per_s: float, delay_s: float, n_branches: int = 5) -> np.ndarray:
     """Rightmost roots of ``s + lambda*exp(-s*t_d) = 0``.
 
     Parameters
@@ -103,7 +102,7 @@ def characteristic_roots(
     """
     lam = _check_nonzero_lambda(lambda_per_s)
     td = _check_delay(delay_s)
-    n = CHECKS.number(n_branches, "n_branches", "-", 1, integer=True)
+    n = CHECKS.number(n_branches, 'n_branches', '-', 1, integer=True)
     ks = range(-n - 1, n + 1)
     roots = np.array([_lambertw(-lam * td, k) / td for k in ks])
     # remove duplicates (branches 0 and -1 coincide at -1/e)
@@ -144,7 +143,7 @@ def check_gain(
     lambda_per_s: float,
     delay_s: float,
     allow_unstable: bool = False,
-    name: str = "lambda",
+    name: str = 'lambda',
 ) -> None:
     """Refuse a gain outside the stable range for ``delay_s`` (unless allowed).
 
@@ -207,17 +206,17 @@ class StabilityReport:
     def as_dict(self) -> dict[str, object]:
         """JSON-ready dictionary (complex numbers as ``[re, im]``)."""
         return {
-            "delay_s": self.delay_s,
-            "lambda": self.lambda_per_s,
-            "lambda_delay_product": self.product,
-            "stable": self.stable,
-            "lambda_min": 0.0,
-            "lambda_max": self.lambda_max,
-            "lambda_fastest": self.lambda_fastest,
-            "margin": self.margin,
-            "rightmost_root": [self.roots[0].real, self.roots[0].imag],
-            "decay_rate_per_s": self.decay_rate_per_s,
-            "roots": [[r.real, r.imag] for r in self.roots],
+            'delay_s': self.delay_s,
+            'lambda': self.lambda_per_s,
+            'lambda_delay_product': self.product,
+            'stable': self.stable,
+            'lambda_min': 0.0,
+            'lambda_max': self.lambda_max,
+            'lambda_fastest': self.lambda_fastest,
+            'margin': self.margin,
+            'rightmost_root': [self.roots[0].real, self.roots[0].imag],
+            'decay_rate_per_s': self.decay_rate_per_s,
+            'roots': [[r.real, r.imag] for r in self.roots],
         }
 
 
@@ -239,7 +238,7 @@ def analyse(
     -------
     StabilityReport
     """
-    td = _check_delay(delay_s, "delay")
+    td = _check_delay(delay_s, 'delay')
     lam = fastest_lambda(td) if lambda_per_s is None else _check_nonzero_lambda(lambda_per_s)
     lam_max = STABLE_PRODUCT_MAX / td
     roots = tuple(complex(r) for r in characteristic_roots(lam, td, n_branches))

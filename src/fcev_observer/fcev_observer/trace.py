@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Reading measured delay traces for the link's trace-replay model.
 
 Three formats are accepted:
@@ -27,48 +28,48 @@ import numpy as np
 
 from .errors import ParameterError, TraceError
 
-__all__ = ["TRACE_FORMATS", "TRACE_UNITS", "load_trace", "parse_trace"]
+__all__ = ['TRACE_FORMATS', 'TRACE_UNITS', 'load_trace', 'parse_trace']
 
-TRACE_FORMATS = ("one_way", "rtt", "ping")
-TRACE_UNITS = {"s": 1e9, "ms": 1e6, "us": 1e3}
+TRACE_FORMATS = ('one_way', 'rtt', 'ping')
+TRACE_UNITS = {'s': 1e9, 'ms': 1e6, 'us': 1e3}
 
-_PING_TIME = re.compile(r"time\s*([=<])\s*([0-9]+(?:[.,][0-9]+)?)\s*(ms|s|us|µs)?", re.I)
-_PING_UNIT_NS = {"ms": 1e6, "s": 1e9, "us": 1e3, "µs": 1e3, None: 1e6}
+_PING_TIME = re.compile(r'time\s*([=<])\s*([0-9]+(?:[.,][0-9]+)?)\s*(ms|s|us|µs)?', re.I)
+_PING_UNIT_NS = {'ms': 1e6, 's': 1e9, 'us': 1e3, 'µs': 1e3, None: 1e6}
 
 
 def _parse_columns(text: str, source: str) -> list[float]:
     values: list[float] = []
     header_skipped = False
     for number, raw in enumerate(text.splitlines(), start=1):
-        line = raw.split("#", 1)[0].strip()
+        line = raw.split('#', 1)[0].strip()
         if not line:
             continue
-        field = re.split(r"[,;\s]+", line.rstrip(",; \t"))[-1]
+        field = re.split(r'[,;\s]+', line.rstrip(',; \t'))[-1]
         try:
             values.append(float(field))
         except ValueError:
             if not values and not header_skipped:
                 header_skipped = True
                 continue
-            raise TraceError(source, f"line {number}: {raw.strip()!r} is not a number") from None
+            raise TraceError(source, f'line {number}: {raw.strip()!r} is not a number') from None
     return values
 
 
 def _parse_ping(text: str) -> list[float]:
     values: list[float] = []
     for raw in text.splitlines():
-        if "rtt " in raw or "round-trip" in raw or "min/avg" in raw:
+        if 'rtt ' in raw or 'round-trip' in raw or 'min/avg' in raw:
             continue
         match = _PING_TIME.search(raw)
         if match is None:
             continue
         unit = match.group(3)
         scale = _PING_UNIT_NS[unit.lower() if unit else None]
-        values.append(float(match.group(2).replace(",", ".")) * scale)
+        values.append(float(match.group(2).replace(',', '.')) * scale)
     return values
 
 
-def parse_trace(text: str, fmt: str, unit: str = "s", source: str = "<text>") -> np.ndarray:
+def parse_trace(text: str, fmt: str, unit: str = 's', source: str = '<text>') -> np.ndarray:
     """Parse trace text into one-way delays.
 
     Parameters
@@ -89,26 +90,26 @@ def parse_trace(text: str, fmt: str, unit: str = "s", source: str = "<text>") ->
         One-way delays [ns], int64, >= 0.
     """
     if fmt not in TRACE_FORMATS:
-        raise ParameterError("trace.format", fmt, "-", f"one of {', '.join(TRACE_FORMATS)}")
-    if fmt == "ping":
+        raise ParameterError('trace.format', fmt, '-', f'one of {", ".join(TRACE_FORMATS)}')
+    if fmt == 'ping':
         values_ns = np.asarray(_parse_ping(text), dtype=float)
         halve = True
     else:
         if unit not in TRACE_UNITS:
-            raise ParameterError("trace.unit", unit, "-", f"one of {', '.join(TRACE_UNITS)}")
+            raise ParameterError('trace.unit', unit, '-', f'one of {", ".join(TRACE_UNITS)}')
         values_ns = np.asarray(_parse_columns(text, source), dtype=float) * TRACE_UNITS[unit]
-        halve = fmt == "rtt"
+        halve = fmt == 'rtt'
     if values_ns.size == 0:
-        raise TraceError(source, f"no delay values found (format {fmt!r})")
+        raise TraceError(source, f'no delay values found (format {fmt!r})')
     if not np.all(np.isfinite(values_ns)) or np.any(values_ns < 0):
         bad = int(np.flatnonzero(~np.isfinite(values_ns) | (values_ns < 0))[0])
-        raise TraceError(source, f"value {bad} is negative or not finite; delays must be >= 0")
+        raise TraceError(source, f'value {bad} is negative or not finite; delays must be >= 0')
     if halve:
         values_ns = values_ns / 2.0
     return np.rint(values_ns).astype(np.int64)
 
 
-def load_trace(path: str | Path, fmt: str, unit: str = "s") -> np.ndarray:
+def load_trace(path: str | Path, fmt: str, unit: str = 's') -> np.ndarray:
     """Read a delay trace file; see :func:`parse_trace` for the formats.
 
     Returns
@@ -118,7 +119,7 @@ def load_trace(path: str | Path, fmt: str, unit: str = "s") -> np.ndarray:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8", errors="replace")
+        text = p.read_text(encoding='utf-8', errors='replace')
     except OSError as exc:
-        raise TraceError(str(p), exc.strerror or "cannot be read") from None
+        raise TraceError(str(p), exc.strerror or 'cannot be read') from None
     return parse_trace(text, fmt, unit, source=str(p))

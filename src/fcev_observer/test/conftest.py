@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Shared helpers of the fcev_observer tests (grid-face runs through the njit kernels)."""
 
 from __future__ import annotations
@@ -16,23 +17,34 @@ def _run_grid(config, values, arrival_ns, dt_s, model=None):
     values = np.asarray(values, dtype=float)
     model = np.full(values.size, np.nan) if model is None else np.asarray(model, dtype=float)
     out = np.empty(values.size)
-    return estimate_on_grid(p, buf, 0, values, arrival_ns, delivery_order(arrival_ns),
-                            int(round(dt_s * 1e9)), 0, model, out)
+    return estimate_on_grid(
+        p,
+        buf,
+        0,
+        values,
+        arrival_ns,
+        delivery_order(arrival_ns),
+        int(round(dt_s * 1e9)),
+        0,
+        model,
+        out,
+    )
 
 
 def _constant_arrivals(n, dt_s, delay_s):
     """Arrivals [ns] of a constant-delay link for samples stamped ``k*dt``."""
-    return Channel(LinkConfig.from_dict({"model": "constant", "delay_s": delay_s})).schedule(
-        n, int(round(dt_s * 1e9)))
+    return Channel(LinkConfig.from_dict({'model': 'constant', 'delay_s': delay_s})).schedule(
+        n, int(round(dt_s * 1e9))
+    )
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope='session')
 def run_grid():
     """``(config, values, arrival_ns, dt_s, model=None) -> estimates`` on the step grid."""
     return _run_grid
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope='session')
 def constant_arrivals():
     """``(n, dt_s, delay_s) -> arrival_ns`` of a constant-delay link."""
     return _constant_arrivals

@@ -76,8 +76,7 @@ def test_an_adaptive_gain_stays_the_delay_product_after_a_new_lambda():
     before = comp.gain_per_s
     comp.set_gain(5.0)
     assert comp.gain_per_s == before
-    assert math.isclose(before, comp.config.lambda_delay_product / (DELAY_NS * 1e-9),
-                        rel_tol=1e-9)
+    assert math.isclose(before, comp.config.lambda_delay_product / (DELAY_NS * 1e-9), rel_tol=1e-9)
 
 
 def test_a_new_type_takes_over_samples_delay_counters_and_continues_bit_for_bit():
@@ -99,15 +98,21 @@ def test_a_new_type_takes_over_samples_delay_counters_and_continues_bit_for_bit(
     assert new['delay'] == pytest.approx(DELAY_NS * 1e-9, abs=1e-12)
 
 
-@pytest.mark.parametrize(('old', 'new'), [
-    ('none', 'sliding'), ('sliding', 'none'), ('none', 'extrapolation'),
-    ('sliding', 'extrapolation'),
-], ids=['none-to-sliding', 'sliding-to-none', 'none-to-extrapolation', 'sliding-to-extrapolation'])
-def test_a_switch_jumps_at_most_the_gap_between_the_two_kinds_never_to_the_initial_value(
-        old, new):
+@pytest.mark.parametrize(
+    ('old', 'new'),
+    [
+        ('none', 'sliding'),
+        ('sliding', 'none'),
+        ('none', 'extrapolation'),
+        ('sliding', 'extrapolation'),
+    ],
+    ids=['none-to-sliding', 'sliding-to-none', 'none-to-extrapolation', 'sliding-to-extrapolation'],
+)
+def test_a_switch_jumps_at_most_the_gap_between_the_two_kinds_never_to_the_initial_value(old, new):
     """The estimate at the switch moves by at most what separates the two compensators
     running side by side (plus a step of the signal), not back to the initial value 0
     (the signal is about 9 there)."""
+
     def config(kind):
         return _cfg(type=kind, **{'lambda': 0.5})
 

@@ -51,10 +51,15 @@ def _radius(params, steps, lam, regime, speed=0.0):
 
 @pytest.mark.parametrize(
     'steps,lambdas,regime,speed',
-    [((0, 0), (None, None), 'drive', 0.0), ((0, 0), (1.0, 1.0), 'brake', 5.0),
-     ((3, 5), (1.0, 0.7), 'drive', 20.0), ((4, 0), (None, 2.0), 'brake', 0.0),
-     ((25, 25), (1.5, 1.5), 'brake', 20.0)],
-    ids=['no-delay-hold', 'no-delay-sliding', 'asymmetric', 'hold-and-sliding', 'paper-250ms'])
+    [
+        ((0, 0), (None, None), 'drive', 0.0),
+        ((0, 0), (1.0, 1.0), 'brake', 5.0),
+        ((3, 5), (1.0, 0.7), 'drive', 20.0),
+        ((4, 0), (None, 2.0), 'brake', 0.0),
+        ((25, 25), (1.5, 1.5), 'brake', 20.0),
+    ],
+    ids=['no-delay-hold', 'no-delay-sliding', 'asymmetric', 'hold-and-sliding', 'paper-250ms'],
+)
 def test_the_step_map_has_the_characteristic_polynomial(steps, lambdas, regime, speed):
     """det(zI - M) = z^(n - deg chi) chi(z): the two forms are the same loop."""
     m = loop_matrix(PARAMS, steps, lambdas, regime, speed)
@@ -63,7 +68,7 @@ def test_the_step_map_has_the_characteristic_polynomial(steps, lambdas, regime, 
     assert extra >= 0 and chi[-1] == 1.0
     for z in 1.05 * np.exp(1j * np.array([0.3, 1.1, 2.9])):
         det = np.linalg.det(z * np.eye(m.shape[0]) - m)
-        assert det == pytest.approx(z ** extra * poly.polyval(z, chi), rel=1e-9)
+        assert det == pytest.approx(z**extra * poly.polyval(z, chi), rel=1e-9)
 
 
 @pytest.mark.parametrize('regime,torque', [('drive', 200.0), ('brake', -300.0)], ids=REGIMES)
@@ -98,21 +103,26 @@ def test_the_driver_gains_are_the_derivatives_of_the_site1_kernel():
     assert (t_hi - t_lo) / 0.2 == pytest.approx(-PARAMS.kp_nm_per_mps, rel=1e-9)
     assert (z_hi - z_lo) / 0.2 == pytest.approx(-DT, rel=1e-9)
     assert (driver(1.1, 14.5)[0] - driver(0.9, 14.5)[0]) / 0.2 == pytest.approx(
-        PARAMS.ki_nm_per_m, rel=1e-9)
+        PARAMS.ki_nm_per_m, rel=1e-9
+    )
 
 
 @pytest.mark.parametrize('lam', [None, 0.5, 1.5], ids=['hold', 'lambda-0.5', 'lambda-1.5'])
 @pytest.mark.parametrize('delay_s', [0.0, 0.25, 0.5])
 @pytest.mark.parametrize('frequency_hz', [0.1, 0.3])
-def test_the_observer_model_is_the_compensator_kernel(lam, delay_s, frequency_hz, run_grid,
-                                                      constant_arrivals):
+def test_the_observer_model_is_the_compensator_kernel(
+    lam, delay_s, frequency_hz, run_grid, constant_arrivals
+):
     """A sine through the kernel (engine timing) leaves with the gain G(e^{j omega dt})."""
     n = int(100.0 / DT)
     t = np.arange(n) * DT
     w = 2.0 * math.pi * frequency_hz
     x = np.sin(w * t)
-    config = (CompensatorConfig.from_dict({'type': 'none'}) if lam is None else
-              CompensatorConfig.from_dict({'type': 'sliding', 'lambda': lam}))
+    config = (
+        CompensatorConfig.from_dict({'type': 'none'})
+        if lam is None
+        else CompensatorConfig.from_dict({'type': 'sliding', 'lambda': lam})
+    )
     est = run_grid(config, x, constant_arrivals(n, DT, delay_s), DT)
     steady = t > 60.0
     basis = np.column_stack([np.sin(w * t[steady]), np.cos(w * t[steady])])
@@ -143,17 +153,19 @@ def test_without_the_driver_the_observers_error_system_limit_is_recovered(delay_
     limit = error_system_limit(delay_s, DT)
     gaps = []
     for scale in (1e-2, 1e-4):
-        weak = replace(PARAMS, kp_nm_per_mps=scale * PARAMS.kp_nm_per_mps,
-                       ki_nm_per_m=scale * PARAMS.ki_nm_per_m)
-        (lo, hi), = stable_lambda_ranges(delay_s, delay_s, weak, speed_mps=20.0)
+        weak = replace(
+            PARAMS,
+            kp_nm_per_mps=scale * PARAMS.kp_nm_per_mps,
+            ki_nm_per_m=scale * PARAMS.ki_nm_per_m,
+        )
+        ((lo, hi),) = stable_lambda_ranges(delay_s, delay_s, weak, speed_mps=20.0)
         assert lo == 0.0 and hi < limit
         gaps.append(1.0 - hi / limit)
     assert gaps[1] < 0.005
     assert 7.0 < gaps[0] / gaps[1] < 14.0
     # 2 D sin(pi/(4D + 2)) = pi/2 (1 - 1/(2D + 1)) to 1 %: the sampled observer lags dt/2 more
     steps = delay_steps(delay_s, DT)
-    assert math.pi / 2 - limit * delay_s == pytest.approx(math.pi / 2 / (2 * steps + 1),
-                                                          rel=0.01)
+    assert math.pi / 2 - limit * delay_s == pytest.approx(math.pi / 2 / (2 * steps + 1), rel=0.01)
     assert error_system_limit(delay_s, 1e-4) * delay_s == pytest.approx(math.pi / 2, rel=3e-4)
 
 
@@ -173,10 +185,13 @@ def test_the_sampled_loop_converges_to_the_quasi_polynomial_as_the_step_shrinks(
     assert 1.6 < gaps[0] / gaps[1] < 2.5
 
 
-@pytest.mark.parametrize('delays', [(0.25, 0.25), (0.4, 0.4), (0.5, 0.5), (0.3, 0.5)],
-                         ids=['250ms', '400ms', '500ms', '300-500ms'])
+@pytest.mark.parametrize(
+    'delays',
+    [(0.25, 0.25), (0.4, 0.4), (0.5, 0.5), (0.3, 0.5)],
+    ids=['250ms', '400ms', '500ms', '300-500ms'],
+)
 def test_the_stable_gain_range_is_where_the_spectral_radius_is_below_one(delays):
-    (lo, hi), = stable_lambda_ranges(*delays)
+    ((lo, hi),) = stable_lambda_ranges(*delays)
     steps = tuple(delay_steps(d, DT) for d in delays)
     top = min(error_system_limit(d, DT) for d in delays)
     assert lo == 0.0 and hi < top
@@ -190,12 +205,14 @@ def test_the_stable_gain_range_is_where_the_spectral_radius_is_below_one(delays)
 def test_braking_is_the_binding_regime_and_exchanging_the_delays_changes_nothing():
     """The brake's force per torque is 1/eta_t^2 times the drive's: a higher loop gain."""
     assert PARAMS.brake_force_per_torque / PARAMS.drive_force_per_torque == pytest.approx(
-        1 / 0.92 ** 2)
+        1 / 0.92**2
+    )
     both = stable_lambda_ranges(0.5, 0.5)
     drive = stable_lambda_ranges(0.5, 0.5, regimes=('drive',))
     assert both[0][1] < drive[0][1]
     assert stable_lambda_ranges(0.3, 0.5)[0][1] == pytest.approx(
-        stable_lambda_ranges(0.5, 0.3)[0][1], rel=1e-9)
+        stable_lambda_ranges(0.5, 0.3)[0][1], rel=1e-9
+    )
 
 
 def test_the_report_of_a_limit_cycle_names_the_regime_and_its_frequency():
@@ -223,10 +240,12 @@ def test_cli_json_has_the_error_systems_and_the_closed_loop(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out['stable'] is False and out['delays_s'] == [0.5, 0.5]
     assert {d: r['stable'] for d, r in out['error_system'].items()} == {
-        'site1_to_site2': True, 'site2_to_site1': True}
+        'site1_to_site2': True,
+        'site2_to_site1': True,
+    }
     loop = out['closed_loop']
     assert loop['stable'] is False and loop['worst_regime'] == 'brake'
-    (lo, hi), = loop['stable_lambda_ranges']
+    ((lo, hi),) = loop['stable_lambda_ranges']
     assert lo == 0.0 and hi == pytest.approx(0.818, abs=1e-3)
     assert loop['lambda_max'] is None
     assert main(['--delay-12', '0.3', '--delay-21', '0.5', '--lambda', '1', '--json']) == 0
@@ -238,10 +257,21 @@ def test_cli_json_has_the_error_systems_and_the_closed_loop(capsys):
 
 @pytest.mark.parametrize(
     'argv',
-    [['--delay-12', '0.3'], ['--delay', '0.4', '--speed', '-1'], ['--delay', '0.4', '--step', '0'],
-     ['--delay', '0.4', '--site1', 'missing.yaml'], ['--delay', '0.4', '--speed', '500']],
-    ids=['one-direction-only', 'negative-speed', 'zero-step', 'missing-site-file',
-         'speed-too-high'])
+    [
+        ['--delay-12', '0.3'],
+        ['--delay', '0.4', '--speed', '-1'],
+        ['--delay', '0.4', '--step', '0'],
+        ['--delay', '0.4', '--site1', 'missing.yaml'],
+        ['--delay', '0.4', '--speed', '500'],
+    ],
+    ids=[
+        'one-direction-only',
+        'negative-speed',
+        'zero-step',
+        'missing-site-file',
+        'speed-too-high',
+    ],
+)
 def test_cli_bad_loop_arguments_exit_2_with_one_line(argv, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as info:

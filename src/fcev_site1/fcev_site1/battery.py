@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Li-ion battery pack of site 1: SOC, voltage and lumped thermal model.
 
 The pack is ``N_s`` cells in series times ``N_p`` in parallel; every cell carries
@@ -58,36 +59,37 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
+
 from fcev_common.kernels import store_row
 
 from .errors import ParameterError
 from .params import param, validate_fields
 
 __all__ = [
-    "BatteryParams",
-    "BatteryKernel",
-    "BAT_STATE",
-    "BAT_SOC",
-    "BAT_TEMPERATURE",
-    "BAT_OUTPUTS",
-    "BAT_OUT_VOLTAGE",
-    "BAT_OUT_CURRENT",
-    "BAT_OUT_POWER",
-    "BAT_OUT_SOC",
-    "BAT_OUT_TEMPERATURE",
-    "BAT_OUT_OCV",
-    "cell_open_circuit_voltage",
-    "capacity_factor",
-    "battery_current_for_power",
-    "battery_current_core",
-    "battery_core",
-    "battery_step",
+    'BatteryParams',
+    'BatteryKernel',
+    'BAT_STATE',
+    'BAT_SOC',
+    'BAT_TEMPERATURE',
+    'BAT_OUTPUTS',
+    'BAT_OUT_VOLTAGE',
+    'BAT_OUT_CURRENT',
+    'BAT_OUT_POWER',
+    'BAT_OUT_SOC',
+    'BAT_OUT_TEMPERATURE',
+    'BAT_OUT_OCV',
+    'cell_open_circuit_voltage',
+    'capacity_factor',
+    'battery_current_for_power',
+    'battery_current_core',
+    'battery_core',
+    'battery_step',
 ]
 
-BAT_STATE: tuple[str, ...] = ("soc", "temperature")
+BAT_STATE: tuple[str, ...] = ('soc', 'temperature')
 BAT_SOC, BAT_TEMPERATURE = range(2)
 
-BAT_OUTPUTS: tuple[str, ...] = ("voltage", "current", "power", "soc", "temperature", "ocv")
+BAT_OUTPUTS: tuple[str, ...] = ('voltage', 'current', 'power', 'soc', 'temperature', 'ocv')
 (
     BAT_OUT_VOLTAGE,
     BAT_OUT_CURRENT,
@@ -135,33 +137,75 @@ class BatteryParams:
     (table and sources: docs/models.md, Battery).
     """
 
-    n_series: int = param(100, "-", 1, 1000, "cells in series (study)", integer=True)
-    n_parallel: int = param(20, "-", 1, 1000, "cells in parallel (study)", integer=True)
-    cell_capacity_ah: float = param(2.3, "A*h", 0.0, 1000.0, "cell capacity at reference_temperature_k (study)", low_open=True)
-    cell_radius_m: float = param(0.013, "m", 0.0, 1.0, "cylindrical cell radius (study)", low_open=True)
-    cell_height_m: float = param(0.065, "m", 0.0, 2.0, "cylindrical cell height (study)", low_open=True)
-    max_discharge_current_a: float = param(500.0, "A", 0.0, 1.0e5, "pack discharge current limit (study)", low_open=True)
-    max_charge_current_a: float = param(-45.0, "A", -1.0e5, 0.0, "pack charge current limit, negative (study)", high_open=True)
-    cell_resistance_ohm: float = param(0.01, "ohm", 0.0, 10.0, "constant cell internal resistance (Tremblay 2009)", low_open=True)
-    ocv_e0_v: float = param(3.366, "V", 0.0, 10.0, "OCV curve constant E0 (Tremblay 2009)", low_open=True)
-    ocv_polarization_v_per_ah: float = param(0.0076, "V/(A*h)", 0.0, 10.0, "OCV curve polarisation constant K (Tremblay 2009)")
-    ocv_exp_amplitude_v: float = param(0.26422, "V", 0.0, 10.0, "OCV curve exponential-zone amplitude A (Tremblay 2009)")
-    ocv_exp_rate_per_ah: float = param(26.5487, "1/(A*h)", 0.0, 1.0e4, "OCV curve exponential-zone rate B (Tremblay 2009)")
-    capacity_temperature_coefficient_per_k: float = param(0.005, "1/K", 0.0, 0.1, "linear capacity change per kelvin around reference_temperature_k")
-    reference_temperature_k: float = param(298.15, "K", 0.0, 400.0, "reference temperature of the capacity law", low_open=True)
-    cell_density_kg_per_m3: float = param(2200.0, "kg/m^3", 0.0, 2.0e4, "mean cell density (76 g per 26650 cell)", low_open=True)
-    cell_specific_heat_j_per_kg_k: float = param(1100.0, "J/(kg*K)", 0.0, 1.0e4, "mean cell specific heat capacity (LiFePO4 cells: 1.0-1.2 kJ/(kg K))", low_open=True)
-    heat_transfer_coefficient_w_per_m2_k: float = param(15.0, "W/(m^2*K)", 0.0, 1.0e4, "convective heat transfer coefficient to ambient (weak forced air)", low_open=True)
-    initial_soc: float = param(0.6, "-", 0.0, 1.0, "state of charge at t = 0", low_open=True)
-    soc_min: float = param(0.05, "-", 0.0, 1.0, "no discharge at or below this SOC")
-    soc_max: float = param(0.95, "-", 0.0, 1.0, "no charge at or above this SOC")
+    n_series: int = param(100, '-', 1, 1000, 'cells in series (study)', integer=True)
+    n_parallel: int = param(20, '-', 1, 1000, 'cells in parallel (study)', integer=True)
+    cell_capacity_ah: float = param(
+        2.3, 'A*h', 0.0, 1000.0, 'cell capacity at reference_temperature_k (study)', low_open=True
+    )
+    cell_radius_m: float = param(
+        0.013, 'm', 0.0, 1.0, 'cylindrical cell radius (study)', low_open=True
+    )
+    cell_height_m: float = param(
+        0.065, 'm', 0.0, 2.0, 'cylindrical cell height (study)', low_open=True
+    )
+    max_discharge_current_a: float = param(
+        500.0, 'A', 0.0, 1.0e5, 'pack discharge current limit (study)', low_open=True
+    )
+    max_charge_current_a: float = param(
+        -45.0, 'A', -1.0e5, 0.0, 'pack charge current limit, negative (study)', high_open=True
+    )
+    cell_resistance_ohm: float = param(
+        0.01, 'ohm', 0.0, 10.0, 'constant cell internal resistance (Tremblay 2009)', low_open=True
+    )
+    ocv_e0_v: float = param(
+        3.366, 'V', 0.0, 10.0, 'OCV curve constant E0 (Tremblay 2009)', low_open=True
+    )
+    ocv_polarization_v_per_ah: float = param(
+        0.0076, 'V/(A*h)', 0.0, 10.0, 'OCV curve polarisation constant K (Tremblay 2009)'
+    )
+    ocv_exp_amplitude_v: float = param(
+        0.26422, 'V', 0.0, 10.0, 'OCV curve exponential-zone amplitude A (Tremblay 2009)'
+    )
+    ocv_exp_rate_per_ah: float = param(
+        26.5487, '1/(A*h)', 0.0, 1.0e4, 'OCV curve exponential-zone rate B (Tremblay 2009)'
+    )
+    capacity_temperature_coefficient_per_k: float = param(
+        0.005, '1/K', 0.0, 0.1, 'linear capacity change per kelvin around reference_temperature_k'
+    )
+    reference_temperature_k: float = param(
+        298.15, 'K', 0.0, 400.0, 'reference temperature of the capacity law', low_open=True
+    )
+    cell_density_kg_per_m3: float = param(
+        2200.0, 'kg/m^3', 0.0, 2.0e4, 'mean cell density (76 g per 26650 cell)', low_open=True
+    )
+    cell_specific_heat_j_per_kg_k: float = param(
+        1100.0,
+        'J/(kg*K)',
+        0.0,
+        1.0e4,
+        'mean cell specific heat capacity (LiFePO4 cells: 1.0-1.2 kJ/(kg K))',
+        low_open=True,
+    )
+    heat_transfer_coefficient_w_per_m2_k: float = param(
+        15.0,
+        'W/(m^2*K)',
+        0.0,
+        1.0e4,
+        'convective heat transfer coefficient to ambient (weak forced air)',
+        low_open=True,
+    )
+    initial_soc: float = param(0.6, '-', 0.0, 1.0, 'state of charge at t = 0', low_open=True)
+    soc_min: float = param(0.05, '-', 0.0, 1.0, 'no discharge at or below this SOC')
+    soc_max: float = param(0.95, '-', 0.0, 1.0, 'no charge at or above this SOC')
 
     def __post_init__(self) -> None:
-        validate_fields(self, "battery")
+        validate_fields(self, 'battery')
         if self.soc_max <= self.soc_min:
             raise ParameterError(
-                "battery.soc_max", self.soc_max, "-",
-                f"a number in ({self.soc_min:g}, 1] (above battery.soc_min)",
+                'battery.soc_max',
+                self.soc_max,
+                '-',
+                f'a number in ({self.soc_min:g}, 1] (above battery.soc_min)',
             )
 
     @property
@@ -199,9 +243,12 @@ class BatteryParams:
 
         ``N_p C_cell max(0.1, 1 + alpha (T - T_ref))``, as :func:`capacity_factor`.
         """
-        factor = np.maximum(1.0 + self.capacity_temperature_coefficient_per_k
-                            * (np.asarray(temperature_k) - self.reference_temperature_k),
-                            CAPACITY_FACTOR_FLOOR)
+        factor = np.maximum(
+            1.0
+            + self.capacity_temperature_coefficient_per_k
+            * (np.asarray(temperature_k) - self.reference_temperature_k),
+            CAPACITY_FACTOR_FLOOR,
+        )
         return self.design_capacity_ah * factor
 
     @property

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Drive cycles of site 1: the shipped WLTC class 3b and CSV cycles.
 
 The WLTC class 3b speed trace (UN GTR No. 15, Annex 1, class 3b table; 1 Hz,
@@ -25,21 +26,21 @@ import numpy as np
 from .errors import CycleError, ParameterError
 
 __all__ = [
-    "DriveCycle",
-    "WLTC_CLASS3B_PHASES",
-    "wltc_class3b",
-    "load_cycle_csv",
-    "load_cycle",
-    "cycle_from_arrays",
-    "reference_speed",
+    'DriveCycle',
+    'WLTC_CLASS3B_PHASES',
+    'wltc_class3b',
+    'load_cycle_csv',
+    'load_cycle',
+    'cycle_from_arrays',
+    'reference_speed',
 ]
 
 #: Phases of WLTC class 3b: (name, start [s], end [s]).
 WLTC_CLASS3B_PHASES: tuple[tuple[str, float, float], ...] = (
-    ("low", 0.0, 589.0),
-    ("medium", 589.0, 1022.0),
-    ("high", 1022.0, 1477.0),
-    ("extra_high", 1477.0, 1800.0),
+    ('low', 0.0, 589.0),
+    ('medium', 589.0, 1022.0),
+    ('high', 1022.0, 1477.0),
+    ('extra_high', 1477.0, 1800.0),
 )
 
 KMH_PER_MPS = 3.6
@@ -117,10 +118,12 @@ class DriveCycle:
         v_mps : ndarray
             Reference speed on the grid [m/s].
         """
-        if isinstance(dt_s, bool) or not isinstance(dt_s, (int, float)) or not (
-            math.isfinite(dt_s) and 0.0 < dt_s <= self.duration_s
+        if (
+            isinstance(dt_s, bool)
+            or not isinstance(dt_s, (int, float))
+            or not (math.isfinite(dt_s) and 0.0 < dt_s <= self.duration_s)
         ):
-            raise ParameterError("dt_s", dt_s, "s", f"a number in (0, {self.duration_s:g}]")
+            raise ParameterError('dt_s', dt_s, 's', f'a number in (0, {self.duration_s:g}]')
         n = int(math.floor(self.duration_s / dt_s + 1e-9)) + 1
         t = np.arange(n) * float(dt_s)
         return t, self.speed_at(t)
@@ -132,7 +135,7 @@ def reference_speed(
     start_s: float | None = None,
     end_s: float | None = None,
     *,
-    names: tuple[str, str, str] = ("start_s", "end_s", "dt_s"),
+    names: tuple[str, str, str] = ('start_s', 'end_s', 'dt_s'),
 ) -> np.ndarray:
     """Reference speed ``v_ref(t_k)`` of a cycle segment on the step grid [m/s].
 
@@ -170,8 +173,12 @@ def reference_speed(
     start = float(cycle.time_s[0]) if start_s is None else float(start_s)
     end = cycle.duration_s if end_s is None else min(float(end_s), cycle.duration_s)
     if end - start < dt_s:
-        raise ParameterError(names[1], end_s, "s", f"a number > {names[0]} + {names[2]} "
-                             f"(the cycle ends at {cycle.duration_s:g} s)")
+        raise ParameterError(
+            names[1],
+            end_s,
+            's',
+            f'a number > {names[0]} + {names[2]} (the cycle ends at {cycle.duration_s:g} s)',
+        )
     if start == 0.0 and end == cycle.duration_s:
         return np.ascontiguousarray(cycle.on_grid(dt_s)[1], dtype=np.float64)
     n = int(math.floor((end - start) / dt_s + 1e-9)) + 1
@@ -182,7 +189,7 @@ def cycle_from_arrays(
     name: str,
     time_s: np.ndarray,
     speed_kmh: np.ndarray,
-    source: str = "<array>",
+    source: str = '<array>',
     phases: tuple[tuple[str, float, float], ...] = (),
 ) -> DriveCycle:
     """Validate a trace given in km/h and build a :class:`DriveCycle`.
@@ -209,8 +216,8 @@ def cycle_from_arrays(
     t = np.asarray(time_s, dtype=float)
     v = np.asarray(speed_kmh, dtype=float)
     if t.ndim != 1 or t.shape != v.shape or t.size < 2:
-        raise CycleError(source, None, "needs at least two samples of (time s, speed km/h)")
-    _check_samples(t, v, source, lambda i: None, lambda i: f"sample {i}: ")
+        raise CycleError(source, None, 'needs at least two samples of (time s, speed km/h)')
+    _check_samples(t, v, source, lambda i: None, lambda i: f'sample {i}: ')
     return DriveCycle(name, t, v / KMH_PER_MPS, source, phases)
 
 
@@ -218,20 +225,21 @@ def _check_samples(t, v, source, line_of, label_of) -> None:
     bad = ~np.isfinite(t) | ~np.isfinite(v)
     if bad.any():
         i = int(np.argmax(bad))
-        raise CycleError(source, line_of(i), f"{label_of(i)}time and speed must be finite numbers")
+        raise CycleError(source, line_of(i), f'{label_of(i)}time and speed must be finite numbers')
     if t[0] < 0.0:
-        raise CycleError(source, line_of(0), f"{label_of(0)}time {t[0]:g} s must be >= 0")
+        raise CycleError(source, line_of(0), f'{label_of(0)}time {t[0]:g} s must be >= 0')
     dec = np.diff(t) <= 0.0
     if dec.any():
         i = int(np.argmax(dec)) + 1
         raise CycleError(
-            source, line_of(i),
-            f"{label_of(i)}time {t[i]:g} s does not increase (previous {t[i - 1]:g} s)",
+            source,
+            line_of(i),
+            f'{label_of(i)}time {t[i]:g} s does not increase (previous {t[i - 1]:g} s)',
         )
     neg = v < 0.0
     if neg.any():
         i = int(np.argmax(neg))
-        raise CycleError(source, line_of(i), f"{label_of(i)}speed {v[i]:g} km/h must be >= 0")
+        raise CycleError(source, line_of(i), f'{label_of(i)}speed {v[i]:g} km/h must be >= 0')
 
 
 def _parse_csv(text: str, source: str) -> tuple[np.ndarray, np.ndarray, list[int]]:
@@ -241,18 +249,22 @@ def _parse_csv(text: str, source: str) -> tuple[np.ndarray, np.ndarray, list[int
     header_allowed = True
     for number, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
-        if not line or line.startswith("#"):
+        if not line or line.startswith('#'):
             continue
-        cells = [c.strip() for c in line.split(",")]
+        cells = [c.strip() for c in line.split(',')]
         if len(cells) != 2:
-            raise CycleError(source, number, f"expected 2 comma-separated columns (time s, speed km/h), got {len(cells)}")
+            raise CycleError(
+                source,
+                number,
+                f'expected 2 comma-separated columns (time s, speed km/h), got {len(cells)}',
+            )
         try:
             t, v = float(cells[0]), float(cells[1])
         except ValueError:
             if header_allowed:
                 header_allowed = False
                 continue
-            raise CycleError(source, number, f"not a number: {line!r}") from None
+            raise CycleError(source, number, f'not a number: {line!r}') from None
         header_allowed = False
         times.append(t)
         speeds.append(v)
@@ -283,17 +295,17 @@ def load_cycle_csv(
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding='utf-8')
     except OSError as exc:
-        raise CycleError(str(path), None, f"cannot read cycle file ({exc.strerror})") from None
+        raise CycleError(str(path), None, f'cannot read cycle file ({exc.strerror})') from None
     return _cycle_from_text(text, str(path), name or path.stem, phases)
 
 
 def _cycle_from_text(text: str, source: str, name: str, phases) -> DriveCycle:
     t, v, lines = _parse_csv(text, source)
     if t.size < 2:
-        raise CycleError(source, None, "needs at least two samples of (time s, speed km/h)")
-    _check_samples(t, v, source, lambda i: lines[i], lambda i: "")
+        raise CycleError(source, None, 'needs at least two samples of (time s, speed km/h)')
+    _check_samples(t, v, source, lambda i: lines[i], lambda i: '')
     return DriveCycle(name, t, v / KMH_PER_MPS, source, phases)
 
 
@@ -306,14 +318,14 @@ def wltc_class3b() -> DriveCycle:
         1801 samples at 1 Hz, 1800 s, 23.27 km, 131.3 km/h maximum, with the
         phases of :data:`WLTC_CLASS3B_PHASES`.
     """
-    data = resources.files("fcev_site1").joinpath("data", "wltc_class3b.csv")
-    text = data.read_text(encoding="utf-8")
-    source = "UN GTR No. 15, Annex 1, WLTC class 3b (fcev_site1/data/wltc_class3b.csv)"
-    return _cycle_from_text(text, source, "wltc_class3b", WLTC_CLASS3B_PHASES)
+    data = resources.files('fcev_site1').joinpath('data', 'wltc_class3b.csv')
+    text = data.read_text(encoding='utf-8')
+    source = 'UN GTR No. 15, Annex 1, WLTC class 3b (fcev_site1/data/wltc_class3b.csv)'
+    return _cycle_from_text(text, source, 'wltc_class3b', WLTC_CLASS3B_PHASES)
 
 
 def load_cycle(name_or_path: str | Path) -> DriveCycle:
     """``wltc_class3b`` (the shipped cycle) or the path of a CSV cycle."""
-    if str(name_or_path) == "wltc_class3b":
+    if str(name_or_path) == 'wltc_class3b':
         return wltc_class3b()
     return load_cycle_csv(name_or_path)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Driver of site 1: PI plus feed-forward speed controller giving the torque demand.
 
 Notes
@@ -35,35 +36,36 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numba
+
 from fcev_common.kernels import store_row
 
 from .errors import ParameterError
 from .params import param, validate_fields
 
 __all__ = [
-    "DriverParams",
-    "DriverKernel",
-    "DRIVER_STATE",
-    "DRIVER_INTEGRAL",
-    "DRIVER_OUTPUTS",
-    "DRIVER_OUT_TORQUE_DEMAND",
-    "DRIVER_OUT_REFERENCE_SPEED",
-    "DRIVER_OUT_FEEDBACK_SPEED",
-    "DRIVER_OUT_FEEDFORWARD_TORQUE",
-    "drive_torque_limit",
-    "feedforward_torque",
-    "driver_core",
-    "driver_step",
+    'DriverParams',
+    'DriverKernel',
+    'DRIVER_STATE',
+    'DRIVER_INTEGRAL',
+    'DRIVER_OUTPUTS',
+    'DRIVER_OUT_TORQUE_DEMAND',
+    'DRIVER_OUT_REFERENCE_SPEED',
+    'DRIVER_OUT_FEEDBACK_SPEED',
+    'DRIVER_OUT_FEEDFORWARD_TORQUE',
+    'drive_torque_limit',
+    'feedforward_torque',
+    'driver_core',
+    'driver_step',
 ]
 
-DRIVER_STATE: tuple[str, ...] = ("speed_error_integral",)
+DRIVER_STATE: tuple[str, ...] = ('speed_error_integral',)
 DRIVER_INTEGRAL = 0
 
 DRIVER_OUTPUTS: tuple[str, ...] = (
-    "torque_demand",
-    "reference_speed",
-    "feedback_speed",
-    "feedforward_torque",
+    'torque_demand',
+    'reference_speed',
+    'feedback_speed',
+    'feedforward_torque',
 )
 (
     DRIVER_OUT_TORQUE_DEMAND,
@@ -101,31 +103,66 @@ class DriverParams:
     ``paper_literal`` preset sets ``motor_peak_power_w`` to the study's 2.5 kW.
     """
 
-    vehicle_mass_kg: float = param(1600.0, "kg", 0.0, 1.0e5, "nominal vehicle mass", low_open=True)
-    rotational_mass_factor: float = param(1.05, "-", 1.0, 3.0, "rotational mass factor delta")
-    rolling_resistance_coefficient: float = param(0.01, "-", 0.0, 1.0, "rolling resistance coefficient f")
-    drag_coefficient: float = param(0.35, "-", 0.0, 5.0, "aerodynamic drag coefficient C_d")
-    frontal_area_m2: float = param(2.8, "m^2", 0.0, 50.0, "frontal area A", low_open=True)
-    air_density_kg_per_m3: float = param(1.2, "kg/m^3", 0.0, 10.0, "air density rho", low_open=True)
-    gravity_m_per_s2: float = param(9.81, "m/s^2", 0.0, 100.0, "gravitational acceleration g", low_open=True)
-    tyre_radius_m: float = param(0.3, "m", 0.0, 5.0, "tyre radius r", low_open=True)
-    transmission_ratio: float = param(1.0, "-", 0.0, 100.0, "transmission ratio i (motor to wheel)", low_open=True)
-    transmission_efficiency: float = param(0.92, "-", 0.0, 1.0, "transmission efficiency eta_t", low_open=True)
-    n_motors: int = param(4, "-", 1, 16, "number of in-wheel motors", integer=True)
-    motor_peak_power_w: float = param(25000.0, "W", 0.0, 1.0e6, "peak power of one motor (default 25 kW; paper_literal 2.5 kW)", low_open=True)
-    motor_base_speed_rad_s: float = param(80.0, "rad/s", 0.0, 1.0e4, "motor base speed; peak torque = motor_peak_power_w / base speed", low_open=True)
-    motor_max_speed_rad_s: float = param(150.0, "rad/s", 0.0, 1.0e4, "maximum motor speed (no drive torque beyond)", low_open=True)
-    brake_torque_limit_nm: float = param(5000.0, "N*m", 0.0, 1.0e6, "largest braking demand (regeneration plus friction brakes) at the motor shafts", low_open=True)
-    kp_nm_per_mps: float = param(300.0, "N*m/(m/s)", 0.0, 1.0e6, "proportional gain K_p")
-    ki_nm_per_m: float = param(30.0, "N*m/m", 0.0, 1.0e6, "integral gain K_i")
-    standstill_speed_mps: float = param(0.1, "m/s", 0.0, 5.0, "speed below which the car counts as standing")
+    vehicle_mass_kg: float = param(1600.0, 'kg', 0.0, 1.0e5, 'nominal vehicle mass', low_open=True)
+    rotational_mass_factor: float = param(1.05, '-', 1.0, 3.0, 'rotational mass factor delta')
+    rolling_resistance_coefficient: float = param(
+        0.01, '-', 0.0, 1.0, 'rolling resistance coefficient f'
+    )
+    drag_coefficient: float = param(0.35, '-', 0.0, 5.0, 'aerodynamic drag coefficient C_d')
+    frontal_area_m2: float = param(2.8, 'm^2', 0.0, 50.0, 'frontal area A', low_open=True)
+    air_density_kg_per_m3: float = param(1.2, 'kg/m^3', 0.0, 10.0, 'air density rho', low_open=True)
+    gravity_m_per_s2: float = param(
+        9.81, 'm/s^2', 0.0, 100.0, 'gravitational acceleration g', low_open=True
+    )
+    tyre_radius_m: float = param(0.3, 'm', 0.0, 5.0, 'tyre radius r', low_open=True)
+    transmission_ratio: float = param(
+        1.0, '-', 0.0, 100.0, 'transmission ratio i (motor to wheel)', low_open=True
+    )
+    transmission_efficiency: float = param(
+        0.92, '-', 0.0, 1.0, 'transmission efficiency eta_t', low_open=True
+    )
+    n_motors: int = param(4, '-', 1, 16, 'number of in-wheel motors', integer=True)
+    motor_peak_power_w: float = param(
+        25000.0,
+        'W',
+        0.0,
+        1.0e6,
+        'peak power of one motor (default 25 kW; paper_literal 2.5 kW)',
+        low_open=True,
+    )
+    motor_base_speed_rad_s: float = param(
+        80.0,
+        'rad/s',
+        0.0,
+        1.0e4,
+        'motor base speed; peak torque = motor_peak_power_w / base speed',
+        low_open=True,
+    )
+    motor_max_speed_rad_s: float = param(
+        150.0, 'rad/s', 0.0, 1.0e4, 'maximum motor speed (no drive torque beyond)', low_open=True
+    )
+    brake_torque_limit_nm: float = param(
+        5000.0,
+        'N*m',
+        0.0,
+        1.0e6,
+        'largest braking demand (regeneration plus friction brakes) at the motor shafts',
+        low_open=True,
+    )
+    kp_nm_per_mps: float = param(300.0, 'N*m/(m/s)', 0.0, 1.0e6, 'proportional gain K_p')
+    ki_nm_per_m: float = param(30.0, 'N*m/m', 0.0, 1.0e6, 'integral gain K_i')
+    standstill_speed_mps: float = param(
+        0.1, 'm/s', 0.0, 5.0, 'speed below which the car counts as standing'
+    )
 
     def __post_init__(self) -> None:
-        validate_fields(self, "driver")
+        validate_fields(self, 'driver')
         if self.motor_max_speed_rad_s <= self.motor_base_speed_rad_s:
             raise ParameterError(
-                "driver.motor_max_speed_rad_s", self.motor_max_speed_rad_s, "rad/s",
-                f"a number in ({self.motor_base_speed_rad_s:g}, 10000] (above driver.motor_base_speed_rad_s)",
+                'driver.motor_max_speed_rad_s',
+                self.motor_max_speed_rad_s,
+                'rad/s',
+                f'a number in ({self.motor_base_speed_rad_s:g}, 10000] (above driver.motor_base_speed_rad_s)',
             )
 
     def kernel(self) -> DriverKernel:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Energy management (ECU) of site 1: power-following fuel cell command with SOC hold.
 
 Notes
@@ -32,21 +33,21 @@ from .fuel_cell import FuelCellParams
 from .params import param, validate_fields
 
 __all__ = [
-    "EcuParams",
-    "EcuKernel",
-    "ECU_STATE",
-    "ECU_SETPOINT",
-    "ECU_OUTPUTS",
-    "ECU_OUT_COMMAND",
-    "ECU_OUT_SETPOINT",
-    "ecu_core",
-    "ecu_step",
+    'EcuParams',
+    'EcuKernel',
+    'ECU_STATE',
+    'ECU_SETPOINT',
+    'ECU_OUTPUTS',
+    'ECU_OUT_COMMAND',
+    'ECU_OUT_SETPOINT',
+    'ecu_core',
+    'ecu_step',
 ]
 
-ECU_STATE: tuple[str, ...] = ("fc_power_setpoint",)
+ECU_STATE: tuple[str, ...] = ('fc_power_setpoint',)
 ECU_SETPOINT = 0
 
-ECU_OUTPUTS: tuple[str, ...] = ("fc_power_command", "fc_power_setpoint")
+ECU_OUTPUTS: tuple[str, ...] = ('fc_power_command', 'fc_power_setpoint')
 ECU_OUT_COMMAND, ECU_OUT_SETPOINT = range(2)
 
 
@@ -68,11 +69,15 @@ class EcuParams:
     (section ``fuel_cell``); :meth:`kernel` combines both.
     """
 
-    soc_target: float = param(0.6, "-", 0.0, 1.0, "battery SOC the correction holds", low_open=True, high_open=True)
-    soc_gain_w: float = param(50000.0, "W", 0.0, 1.0e7, "SOC-holding gain k_soc, fuel cell power per unit SOC error")
+    soc_target: float = param(
+        0.6, '-', 0.0, 1.0, 'battery SOC the correction holds', low_open=True, high_open=True
+    )
+    soc_gain_w: float = param(
+        50000.0, 'W', 0.0, 1.0e7, 'SOC-holding gain k_soc, fuel cell power per unit SOC error'
+    )
 
     def __post_init__(self) -> None:
-        validate_fields(self, "ecu")
+        validate_fields(self, 'ecu')
 
     def kernel(self, fuel_cell: FuelCellParams) -> EcuKernel:
         """Kernel parameters for :func:`ecu_step` / :func:`ecu_core`.

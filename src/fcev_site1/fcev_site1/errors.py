@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Exceptions of the site-1 models (drive cycle, driver, ECU, fuel cell, battery).
 
 The parameter errors are the platform's (:mod:`fcev_common.errors`), as site-1 types so
@@ -11,12 +12,12 @@ from fcev_common import errors
 from fcev_common.checks import Checks
 
 __all__ = [
-    "FcevSite1Error",
-    "ParameterError",
-    "UnknownParameterError",
-    "ConfigFileError",
-    "CycleError",
-    "CHECKS",
+    'FcevSite1Error',
+    'ParameterError',
+    'UnknownParameterError',
+    'ConfigFileError',
+    'CycleError',
+    'CHECKS',
 ]
 
 
@@ -37,7 +38,7 @@ class ConfigFileError(FcevSite1Error, errors.ConfigFileError):
 
 
 #: The parameter checks of :mod:`fcev_common.checks`, raising the site-1 errors.
-CHECKS = Checks(ParameterError, UnknownParameterError, ConfigFileError, owner="site-1")
+CHECKS = Checks(ParameterError, UnknownParameterError, ConfigFileError, owner='site-1')
 
 
 class CycleError(FcevSite1Error, ValueError):
@@ -57,5 +58,5 @@ class CycleError(FcevSite1Error, ValueError):
         self.source = source
         self.line = line
         self.reason = reason
-        where = f"{source}:{line}" if line is not None else source
-        super().__init__(f"{where}: {reason}")
+        where = f'{source}:{line}' if line is not None else source
+        super().__init__(f'{where}: {reason}')

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """PEM fuel cell stack of site 1: equivalent circuit, current solution and hydrogen use.
 
 Notes
@@ -58,45 +59,46 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numba
+
 from fcev_common.kernels import store_row
 
 from .errors import ParameterError
 from .params import param, validate_fields
 
 __all__ = [
-    "FARADAY_C_PER_MOL",
-    "FuelCellParams",
-    "FuelCellKernel",
-    "FC_STATE",
-    "FC_RC_VOLTAGE",
-    "FC_H2_CONSUMED",
-    "FC_OUTPUTS",
-    "FC_OUT_VOLTAGE",
-    "FC_OUT_CURRENT",
-    "FC_OUT_POWER",
-    "FC_OUT_H2_MASS_FLOW",
-    "FC_OUT_H2_CONSUMED",
-    "FC_OUT_EFFICIENCY",
-    "cell_max_power_w",
-    "steady_state_current_a",
-    "fuel_cell_current",
-    "fuel_cell_core",
-    "fuel_cell_step",
+    'FARADAY_C_PER_MOL',
+    'FuelCellParams',
+    'FuelCellKernel',
+    'FC_STATE',
+    'FC_RC_VOLTAGE',
+    'FC_H2_CONSUMED',
+    'FC_OUTPUTS',
+    'FC_OUT_VOLTAGE',
+    'FC_OUT_CURRENT',
+    'FC_OUT_POWER',
+    'FC_OUT_H2_MASS_FLOW',
+    'FC_OUT_H2_CONSUMED',
+    'FC_OUT_EFFICIENCY',
+    'cell_max_power_w',
+    'steady_state_current_a',
+    'fuel_cell_current',
+    'fuel_cell_core',
+    'fuel_cell_step',
 ]
 
 #: Faraday constant [C/mol] (CODATA 2018, exact).
 FARADAY_C_PER_MOL = 96485.33212
 
-FC_STATE: tuple[str, ...] = ("rc_voltage", "h2_consumed")
+FC_STATE: tuple[str, ...] = ('rc_voltage', 'h2_consumed')
 FC_RC_VOLTAGE, FC_H2_CONSUMED = range(2)
 
 FC_OUTPUTS: tuple[str, ...] = (
-    "stack_voltage",
-    "current",
-    "power",
-    "h2_mass_flow",
-    "h2_consumed",
-    "efficiency",
+    'stack_voltage',
+    'current',
+    'power',
+    'h2_mass_flow',
+    'h2_consumed',
+    'efficiency',
 )
 (
     FC_OUT_VOLTAGE,
@@ -165,37 +167,92 @@ class FuelCellParams:
     and purge fraction are documented engineering choices.
     """
 
-    n_cells: int = param(22, "-", 1, 1000, "cells in series; 22 is the smallest stack reaching peak_power_w", integer=True)
-    open_circuit_voltage_v: float = param(1.037, "V", 0.0, 2.0, "cell open-circuit voltage E0 (study)", low_open=True)
-    ohmic_resistance_ohm: float = param(0.0003, "ohm", 0.0, 1.0, "cell ohmic resistance R (study)", low_open=True)
-    activation_resistance_ohm: float = param(0.0006, "ohm", 0.0, 1.0, "cell activation resistance R_a of the RC branch (study)", low_open=True)
-    double_layer_capacitance_f: float = param(3.0, "F", 0.0, 1.0e4, "cell double-layer capacitance C of the RC branch (study)", low_open=True)
-    rated_power_w: float = param(6000.0, "W", 0.0, 1.0e6, "rated (continuous) stack power, upper bound of the ECU command (study)", low_open=True)
-    peak_power_w: float = param(6500.0, "W", 0.0, 1.0e6, "peak stack power; sets the current limit (study)", low_open=True)
-    min_power_w: float = param(300.0, "W", 0.0, 1.0e6, "minimum (idle) power while the system runs, 5 % of rated")
-    power_rate_limit_w_per_s: float = param(1000.0, "W/s", 0.0, 1.0e7, "rate limit of the power command, up and down", low_open=True)
-    purge_fraction: float = param(0.02, "-", 0.0, 1.0, "hydrogen vented by anode purges per reacted hydrogen")
-    h2_lower_heating_value_j_per_kg: float = param(1.2e8, "J/kg", 0.0, 1.0e9, "lower heating value of hydrogen (the study's 1.2e5 kJ/kg)", low_open=True)
-    h2_molar_mass_kg_per_mol: float = param(2.01588e-3, "kg/mol", 0.0, 1.0, "molar mass of H2", low_open=True)
+    n_cells: int = param(
+        22,
+        '-',
+        1,
+        1000,
+        'cells in series; 22 is the smallest stack reaching peak_power_w',
+        integer=True,
+    )
+    open_circuit_voltage_v: float = param(
+        1.037, 'V', 0.0, 2.0, 'cell open-circuit voltage E0 (study)', low_open=True
+    )
+    ohmic_resistance_ohm: float = param(
+        0.0003, 'ohm', 0.0, 1.0, 'cell ohmic resistance R (study)', low_open=True
+    )
+    activation_resistance_ohm: float = param(
+        0.0006,
+        'ohm',
+        0.0,
+        1.0,
+        'cell activation resistance R_a of the RC branch (study)',
+        low_open=True,
+    )
+    double_layer_capacitance_f: float = param(
+        3.0,
+        'F',
+        0.0,
+        1.0e4,
+        'cell double-layer capacitance C of the RC branch (study)',
+        low_open=True,
+    )
+    rated_power_w: float = param(
+        6000.0,
+        'W',
+        0.0,
+        1.0e6,
+        'rated (continuous) stack power, upper bound of the ECU command (study)',
+        low_open=True,
+    )
+    peak_power_w: float = param(
+        6500.0, 'W', 0.0, 1.0e6, 'peak stack power; sets the current limit (study)', low_open=True
+    )
+    min_power_w: float = param(
+        300.0, 'W', 0.0, 1.0e6, 'minimum (idle) power while the system runs, 5 % of rated'
+    )
+    power_rate_limit_w_per_s: float = param(
+        1000.0, 'W/s', 0.0, 1.0e7, 'rate limit of the power command, up and down', low_open=True
+    )
+    purge_fraction: float = param(
+        0.02, '-', 0.0, 1.0, 'hydrogen vented by anode purges per reacted hydrogen'
+    )
+    h2_lower_heating_value_j_per_kg: float = param(
+        1.2e8,
+        'J/kg',
+        0.0,
+        1.0e9,
+        "lower heating value of hydrogen (the study's 1.2e5 kJ/kg)",
+        low_open=True,
+    )
+    h2_molar_mass_kg_per_mol: float = param(
+        2.01588e-3, 'kg/mol', 0.0, 1.0, 'molar mass of H2', low_open=True
+    )
 
     def __post_init__(self) -> None:
-        validate_fields(self, "fuel_cell")
+        validate_fields(self, 'fuel_cell')
         if self.peak_power_w < self.rated_power_w:
             raise ParameterError(
-                "fuel_cell.peak_power_w", self.peak_power_w, "W",
-                f"a number in [{self.rated_power_w:g}, 1e+06] (at least fuel_cell.rated_power_w)",
+                'fuel_cell.peak_power_w',
+                self.peak_power_w,
+                'W',
+                f'a number in [{self.rated_power_w:g}, 1e+06] (at least fuel_cell.rated_power_w)',
             )
         if self.min_power_w >= self.rated_power_w:
             raise ParameterError(
-                "fuel_cell.min_power_w", self.min_power_w, "W",
-                f"a number in [0, {self.rated_power_w:g}) (below fuel_cell.rated_power_w)",
+                'fuel_cell.min_power_w',
+                self.min_power_w,
+                'W',
+                f'a number in [0, {self.rated_power_w:g}) (below fuel_cell.rated_power_w)',
             )
         p_cell = cell_max_power_w(self.open_circuit_voltage_v, self.total_resistance_ohm)
         n_min = math.ceil(self.peak_power_w / p_cell)
         if self.n_cells < n_min:
             raise ParameterError(
-                "fuel_cell.n_cells", self.n_cells, "-",
-                f"an integer in [{n_min}, 1000] (to reach fuel_cell.peak_power_w = {self.peak_power_w:g} W)",
+                'fuel_cell.n_cells',
+                self.n_cells,
+                '-',
+                f'an integer in [{n_min}, 1000] (to reach fuel_cell.peak_power_w = {self.peak_power_w:g} W)',
             )
 
     @property
@@ -344,5 +401,3 @@ def fuel_cell_step(k, state, power_command_w, dt, out):
         )
         store_row(out, b, (u, i, p, mdot, h2_consumed, eff))  # FC_OUTPUTS
         store_row(state, b, (rc_next, h2_next))  # FC_STATE
-
-

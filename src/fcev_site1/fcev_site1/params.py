@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Parameter machinery of site 1: the shared checks of :mod:`fcev_common.checks`.
 
 Every site-1 parameter set is a frozen dataclass whose fields are declared with
@@ -33,15 +34,15 @@ from fcev_common.checks import (
 from .errors import CHECKS
 
 __all__ = [
-    "param",
-    "text_param",
-    "validate_fields",
-    "flatten",
-    "read_ros_parameter_file",
-    "check_known",
-    "field_docs",
-    "allowed_text",
-    "ROS_IGNORED_KEYS",
+    'param',
+    'text_param',
+    'validate_fields',
+    'flatten',
+    'read_ros_parameter_file',
+    'check_known',
+    'field_docs',
+    'allowed_text',
+    'ROS_IGNORED_KEYS',
 ]
 
 # The site-1 names of the shared checks (the model modules and fcev_site1.site use them).

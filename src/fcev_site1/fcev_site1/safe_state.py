@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Site-1 safe state while the link to site 2 is down.
 
 When the incoming coupling stream falls silent (:class:`fcev_common.link_health.LinkMonitor`),
@@ -13,6 +14,7 @@ therefore
 
 The step itself is :func:`fcev_site1.site.site1_safe_step`. No ROS import.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Site-1 composite: driver, ECU, fuel cell and battery on one DC bus, one step kernel.
 
 Notes
@@ -27,6 +28,7 @@ from typing import Any, Mapping, NamedTuple
 
 import numba
 import numpy as np
+
 from fcev_common.kernels import store_row
 
 from .battery import BatteryKernel, BatteryParams, battery_core
@@ -46,28 +48,28 @@ from .params import (
 )
 
 __all__ = [
-    "Site1Params",
-    "Site1Kernel",
-    "PRESETS",
-    "SITE1_STATE",
-    "SITE1_OUTPUTS",
-    "NS1",
-    "NO1",
-    "load_site1_params",
-    "site1_parameter_file",
-    "site1_step",
-    "site1_safe_step",
-    "battery_state_fields",
+    'Site1Params',
+    'Site1Kernel',
+    'PRESETS',
+    'SITE1_STATE',
+    'SITE1_OUTPUTS',
+    'NS1',
+    'NO1',
+    'load_site1_params',
+    'site1_parameter_file',
+    'site1_step',
+    'site1_safe_step',
+    'battery_state_fields',
 ]
 
 #: Names of the state columns.
 SITE1_STATE: tuple[str, ...] = (
-    "driver_integral",
-    "fc_power_setpoint",
-    "fc_rc_voltage",
-    "h2_consumed",
-    "soc",
-    "bat_temperature",
+    'driver_integral',
+    'fc_power_setpoint',
+    'fc_rc_voltage',
+    'h2_consumed',
+    'soc',
+    'bat_temperature',
 )
 (
     S1_DRIVER_INTEGRAL,
@@ -81,26 +83,26 @@ NS1 = len(SITE1_STATE)
 
 #: Names of the output columns (units in the README and in :data:`SITE1_OUTPUT_UNITS`).
 SITE1_OUTPUTS: tuple[str, ...] = (
-    "torque_demand",
-    "source_power",
-    "reference_speed",
-    "feedback_speed",
-    "power_request",
-    "fc_voltage",
-    "fc_current",
-    "fc_power",
-    "fc_power_command",
-    "fc_power_setpoint",
-    "h2_mass_flow",
-    "h2_consumed",
-    "fc_efficiency",
-    "bat_voltage",
-    "bat_current",
-    "bat_power",
-    "soc",
-    "bat_temperature",
-    "bat_ocv",
-    "unserved_power",
+    'torque_demand',
+    'source_power',
+    'reference_speed',
+    'feedback_speed',
+    'power_request',
+    'fc_voltage',
+    'fc_current',
+    'fc_power',
+    'fc_power_command',
+    'fc_power_setpoint',
+    'h2_mass_flow',
+    'h2_consumed',
+    'fc_efficiency',
+    'bat_voltage',
+    'bat_current',
+    'bat_power',
+    'soc',
+    'bat_temperature',
+    'bat_ocv',
+    'unserved_power',
 )
 (
     Y1_TORQUE_DEMAND,
@@ -128,44 +130,44 @@ NO1 = len(SITE1_OUTPUTS)
 
 #: Unit of every output column.
 SITE1_OUTPUT_UNITS: dict[str, str] = {
-    "torque_demand": "N*m",
-    "source_power": "W",
-    "reference_speed": "m/s",
-    "feedback_speed": "m/s",
-    "power_request": "W",
-    "fc_voltage": "V",
-    "fc_current": "A",
-    "fc_power": "W",
-    "fc_power_command": "W",
-    "fc_power_setpoint": "W",
-    "h2_mass_flow": "kg/s",
-    "h2_consumed": "kg",
-    "fc_efficiency": "-",
-    "bat_voltage": "V",
-    "bat_current": "A",
-    "bat_power": "W",
-    "soc": "-",
-    "bat_temperature": "K",
-    "bat_ocv": "V",
-    "unserved_power": "W",
+    'torque_demand': 'N*m',
+    'source_power': 'W',
+    'reference_speed': 'm/s',
+    'feedback_speed': 'm/s',
+    'power_request': 'W',
+    'fc_voltage': 'V',
+    'fc_current': 'A',
+    'fc_power': 'W',
+    'fc_power_command': 'W',
+    'fc_power_setpoint': 'W',
+    'h2_mass_flow': 'kg/s',
+    'h2_consumed': 'kg',
+    'fc_efficiency': '-',
+    'bat_voltage': 'V',
+    'bat_current': 'A',
+    'bat_power': 'W',
+    'soc': '-',
+    'bat_temperature': 'K',
+    'bat_ocv': 'V',
+    'unserved_power': 'W',
 }
 
-__all__ += ["SITE1_OUTPUT_UNITS"]
-__all__ += [n for n in tuple(globals()) if n.startswith(("S1_", "Y1_"))]
+__all__ += ['SITE1_OUTPUT_UNITS']
+__all__ += [n for n in tuple(globals()) if n.startswith(('S1_', 'Y1_'))]
 
 #: Named parameter presets (dotted overrides of the dataclass defaults).
 PRESETS: dict[str, dict[str, Any]] = {
     # follows WLTC class 3: 4 x 25 kW peak (4 x 8 kW rated at site 2)
-    "default": {},
+    'default': {},
     # the study's motor table: 4 x 2.5 kW peak (4 x 0.8 kW rated at site 2)
-    "paper_literal": {"driver.motor_peak_power_w": 2500.0},
+    'paper_literal': {'driver.motor_peak_power_w': 2500.0},
 }
 
 _SECTIONS: dict[str, type] = {
-    "driver": DriverParams,
-    "ecu": EcuParams,
-    "fuel_cell": FuelCellParams,
-    "battery": BatteryParams,
+    'driver': DriverParams,
+    'ecu': EcuParams,
+    'fuel_cell': FuelCellParams,
+    'battery': BatteryParams,
 }
 
 
@@ -198,14 +200,18 @@ class Site1Params:
     ecu: EcuParams = field(default_factory=EcuParams)
     fuel_cell: FuelCellParams = field(default_factory=FuelCellParams)
     battery: BatteryParams = field(default_factory=BatteryParams)
-    ambient_temperature_k: float = param(298.15, "K", 200.0, 400.0, "ambient temperature; initial battery temperature")
-    drive_cycle: str = text_param("wltc_class3b", "drive cycle: wltc_class3b or a CSV path (time s, speed km/h)")
+    ambient_temperature_k: float = param(
+        298.15, 'K', 200.0, 400.0, 'ambient temperature; initial battery temperature'
+    )
+    drive_cycle: str = text_param(
+        'wltc_class3b', 'drive cycle: wltc_class3b or a CSV path (time s, speed km/h)'
+    )
 
     def __post_init__(self) -> None:
         for name, cls in _SECTIONS.items():
             if not isinstance(getattr(self, name), cls):
-                raise ParameterError(name, getattr(self, name), "-", f"a {cls.__name__}")
-        validate_fields(self, "")
+                raise ParameterError(name, getattr(self, name), '-', f'a {cls.__name__}')
+        validate_fields(self, '')
 
     @classmethod
     def known_names(cls) -> list[str]:
@@ -215,20 +221,20 @@ class Site1Params:
     @classmethod
     def parameter_rows(cls) -> list[tuple[str, Any, str, str, str]]:
         """Rows ``(name, default, unit, allowed, description)`` of every parameter."""
-        rows = field_docs(cls, "")
+        rows = field_docs(cls, '')
         for name, sub in _SECTIONS.items():
             rows.extend(field_docs(sub, name))
         return rows
 
     @classmethod
-    def from_flat(cls, flat: Mapping[str, Any], source: str = "parameters") -> Site1Params:
+    def from_flat(cls, flat: Mapping[str, Any], source: str = 'parameters') -> Site1Params:
         """Build from dotted names (unknown names raise :class:`UnknownParameterError`)."""
         names = [n for n in flat if n not in ROS_IGNORED_KEYS]
         check_known(names, cls.known_names(), source)
         top: dict[str, Any] = {}
         subs: dict[str, dict[str, Any]] = {name: {} for name in _SECTIONS}
         for name in names:
-            head, _, tail = name.partition(".")
+            head, _, tail = name.partition('.')
             if tail:
                 subs[head][tail] = flat[name]
             else:
@@ -243,7 +249,7 @@ class Site1Params:
             value = getattr(self, f.name)
             if f.name in _SECTIONS:
                 for sf in fields(value):
-                    flat[f"{f.name}.{sf.name}"] = getattr(value, sf.name)
+                    flat[f'{f.name}.{sf.name}'] = getattr(value, sf.name)
             else:
                 flat[f.name] = value
         return flat
@@ -272,7 +278,7 @@ class Site1Params:
         ndarray, shape (batch, NS1)
         """
         if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
-            raise ParameterError("batch", batch, "-", "an integer in [1, inf)")
+            raise ParameterError('batch', batch, '-', 'an integer in [1, inf)')
         state = np.zeros((int(batch), NS1))
         state[:, S1_FC_SETPOINT] = self.fuel_cell.min_power_w
         state[:, S1_FC_RC_VOLTAGE] = self.fuel_cell.steady_rc_voltage_v(self.fuel_cell.min_power_w)
@@ -283,7 +289,7 @@ class Site1Params:
 
 def load_site1_params(
     path: str | Path | None = None,
-    preset: str = "default",
+    preset: str = 'default',
     overrides: Mapping[str, Any] | None = None,
 ) -> Site1Params:
     """Load site-1 parameters: preset, then parameter file, then overrides.
@@ -314,31 +320,31 @@ def load_site1_params(
         If the file cannot be read or lacks the ``site1`` section.
     """
     if preset not in PRESETS:
-        allowed = "one of " + ", ".join(repr(p) for p in PRESETS)
-        raise ParameterError("preset", preset, "-", allowed)
+        allowed = 'one of ' + ', '.join(repr(p) for p in PRESETS)
+        raise ParameterError('preset', preset, '-', allowed)
     known = Site1Params.known_names()
     flat: dict[str, Any] = dict(PRESETS[preset])
     if path is not None:
-        from_file = read_ros_parameter_file(path, "site1")
+        from_file = read_ros_parameter_file(path, 'site1')
         check_known(from_file, known, str(path))
         flat.update(from_file)
     if overrides:
         extra = flatten(overrides)
-        check_known(extra, known, "overrides")
+        check_known(extra, known, 'overrides')
         flat.update(extra)
-    return Site1Params.from_flat(flat, source="parameters")
+    return Site1Params.from_flat(flat, source='parameters')
 
 
 def _yaml_scalar(value: Any) -> str:
     if isinstance(value, str):
-        plain = value.strip() == value and not any(c in value for c in ":#{}[],&*!|>'\"%@`")
+        plain = value.strip() == value and not any(c in value for c in ':#{}[],&*!|>\'"%@`')
         return value if plain else json.dumps(value)
     if isinstance(value, float):
         return repr(value)
     return str(value)
 
 
-def site1_parameter_file(params: Site1Params, header: str = "") -> str:
+def site1_parameter_file(params: Site1Params, header: str = '') -> str:
     """ROS 2 parameter file text (nested sections, one commented line per parameter).
 
     Parameters
@@ -350,21 +356,21 @@ def site1_parameter_file(params: Site1Params, header: str = "") -> str:
     """
     docs = {row[0]: row for row in Site1Params.parameter_rows()}
     flat = params.to_flat()
-    lines = [f"# {line}".rstrip() for line in header.splitlines()]
-    lines += ["site1:", "  ros__parameters:"]
+    lines = [f'# {line}'.rstrip() for line in header.splitlines()]
+    lines += ['site1:', '  ros__parameters:']
     current = None
     for name, value in flat.items():
-        head, _, tail = name.partition(".")
+        head, _, tail = name.partition('.')
         _, _, unit, allowed, doc = docs[name]
-        comment = f"  # [{unit}] {doc}; {allowed}"
+        comment = f'  # [{unit}] {doc}; {allowed}'
         if tail:
             if head != current:
-                lines.append(f"    {head}:")
+                lines.append(f'    {head}:')
                 current = head
-            lines.append(f"      {tail}: {_yaml_scalar(value)}{comment}")
+            lines.append(f'      {tail}: {_yaml_scalar(value)}{comment}')
         else:
-            lines.append(f"    {name}: {_yaml_scalar(value)}{comment}")
-    return "\n".join(lines) + "\n"
+            lines.append(f'    {name}: {_yaml_scalar(value)}{comment}')
+    return '\n'.join(lines) + '\n'
 
 
 @numba.njit(cache=True)
@@ -394,8 +400,20 @@ def site1_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt, 
         )
         p_req = rx_power_request[b]
         command, setpoint = ecu_core(p.ecu, state[b, S1_FC_SETPOINT], p_req, state[b, S1_SOC], dt)
-        _sources_step(p, state, b, torque, integral_next, v_ref_now[b], rx_speed[b], p_req,
-                      command, setpoint, dt, out)
+        _sources_step(
+            p,
+            state,
+            b,
+            torque,
+            integral_next,
+            v_ref_now[b],
+            rx_speed[b],
+            p_req,
+            command,
+            setpoint,
+            dt,
+            out,
+        )
 
 
 @numba.njit(cache=True)
@@ -431,13 +449,26 @@ def site1_safe_step(p, state, v_ref_now, torque_demand, rx_speed, bus_load, dt, 
     for b in range(state.shape[0]):
         previous = state[b, S1_FC_SETPOINT]
         setpoint = previous + min(max(idle - previous, -step), step)
-        _sources_step(p, state, b, torque_demand[b], state[b, S1_DRIVER_INTEGRAL], v_ref_now[b],
-                      rx_speed[b], bus_load[b], idle, setpoint, dt, out)
+        _sources_step(
+            p,
+            state,
+            b,
+            torque_demand[b],
+            state[b, S1_DRIVER_INTEGRAL],
+            v_ref_now[b],
+            rx_speed[b],
+            bus_load[b],
+            idle,
+            setpoint,
+            dt,
+            out,
+        )
 
 
 @numba.njit(cache=True)
-def _sources_step(p, state, b, torque, integral_next, v_ref_now, rx_speed, p_req, command,
-                  setpoint, dt, out):
+def _sources_step(
+    p, state, b, torque, integral_next, v_ref_now, rx_speed, p_req, command, setpoint, dt, out
+):
     """Fuel cell, battery and bus of run ``b`` for a given torque demand and set-point."""
     h2 = state[b, S1_H2_CONSUMED]
     soc = state[b, S1_SOC]
@@ -449,16 +480,43 @@ def _sources_step(p, state, b, torque, integral_next, v_ref_now, rx_speed, p_req
         p.battery, soc, temp, p_req - p_fc, p.ambient_temperature_k, dt
     )
     p_ist = p_fc + p_bat
-    store_row(out, b, (  # SITE1_OUTPUTS
-        torque, p_ist, v_ref_now, rx_speed, p_req,
-        u_fc, i_fc, p_fc, command, setpoint, mdot, h2, eff,
-        u_bat, i_bat, p_bat, soc, temp, ocv, p_req - p_ist,
-    ))
-    store_row(state, b, (integral_next, setpoint, rc_next, h2_next, soc_next, temp_next))  # SITE1_STATE
+    store_row(
+        out,
+        b,
+        (  # SITE1_OUTPUTS
+            torque,
+            p_ist,
+            v_ref_now,
+            rx_speed,
+            p_req,
+            u_fc,
+            i_fc,
+            p_fc,
+            command,
+            setpoint,
+            mdot,
+            h2,
+            eff,
+            u_bat,
+            i_bat,
+            p_bat,
+            soc,
+            temp,
+            ocv,
+            p_req - p_ist,
+        ),
+    )
+    store_row(
+        state, b, (integral_next, setpoint, rc_next, h2_next, soc_next, temp_next)
+    )  # SITE1_STATE
 
 
 #: ``sensor_msgs/BatteryState`` constants used by :func:`battery_state_fields`.
-POWER_SUPPLY_STATUS_CHARGING, POWER_SUPPLY_STATUS_DISCHARGING, POWER_SUPPLY_STATUS_NOT_CHARGING = 1, 2, 3
+POWER_SUPPLY_STATUS_CHARGING, POWER_SUPPLY_STATUS_DISCHARGING, POWER_SUPPLY_STATUS_NOT_CHARGING = (
+    1,
+    2,
+    3,
+)
 POWER_SUPPLY_HEALTH_GOOD, POWER_SUPPLY_HEALTH_OVERHEAT = 1, 2
 POWER_SUPPLY_TECHNOLOGY_LIFE = 4
 #: Cell temperature above which the pack reports OVERHEAT [deg C].
@@ -487,23 +545,29 @@ def battery_state_fields(params: Site1Params, outputs: Mapping[str, Any]) -> dic
         supply status, health and technology codes.
     """
     battery = params.battery
-    current = np.asarray(outputs["bat_current"])
-    soc = np.asarray(outputs["soc"])
-    temperature_c = np.asarray(outputs["bat_temperature"]) - 273.15
-    capacity_ah = battery.pack_capacity_ah(outputs["bat_temperature"])
+    current = np.asarray(outputs['bat_current'])
+    soc = np.asarray(outputs['soc'])
+    temperature_c = np.asarray(outputs['bat_temperature']) - 273.15
+    capacity_ah = battery.pack_capacity_ah(outputs['bat_temperature'])
     return {
-        "voltage": outputs["bat_voltage"],
-        "current": -current,
-        "charge": soc * capacity_ah,
-        "capacity": capacity_ah,
-        "design_capacity": battery.design_capacity_ah,
-        "percentage": soc,
-        "temperature": temperature_c,
-        "power_supply_status": np.where(
-            current > IDLE_CURRENT_A, POWER_SUPPLY_STATUS_DISCHARGING,
-            np.where(current < -IDLE_CURRENT_A, POWER_SUPPLY_STATUS_CHARGING,
-                     POWER_SUPPLY_STATUS_NOT_CHARGING)),
-        "power_supply_health": np.where(temperature_c > OVERHEAT_C, POWER_SUPPLY_HEALTH_OVERHEAT,
-                                        POWER_SUPPLY_HEALTH_GOOD),
-        "power_supply_technology": POWER_SUPPLY_TECHNOLOGY_LIFE,
+        'voltage': outputs['bat_voltage'],
+        'current': -current,
+        'charge': soc * capacity_ah,
+        'capacity': capacity_ah,
+        'design_capacity': battery.design_capacity_ah,
+        'percentage': soc,
+        'temperature': temperature_c,
+        'power_supply_status': np.where(
+            current > IDLE_CURRENT_A,
+            POWER_SUPPLY_STATUS_DISCHARGING,
+            np.where(
+                current < -IDLE_CURRENT_A,
+                POWER_SUPPLY_STATUS_CHARGING,
+                POWER_SUPPLY_STATUS_NOT_CHARGING,
+            ),
+        ),
+        'power_supply_health': np.where(
+            temperature_c > OVERHEAT_C, POWER_SUPPLY_HEALTH_OVERHEAT, POWER_SUPPLY_HEALTH_GOOD
+        ),
+        'power_supply_technology': POWER_SUPPLY_TECHNOLOGY_LIFE,
     }

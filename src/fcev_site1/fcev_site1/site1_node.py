@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Site 1 of the FCEV test: drive cycle, driver, energy management, fuel cell, battery.
 
 One node steps :func:`fcev_site1.site.site1_step` (the kernel the offline engine runs)
@@ -30,22 +31,29 @@ node runs (:class:`fcev_common.parameters.LiveParameters`); every other paramete
 read-only, and the model parameters hold the values in force (the preset's where the
 user set none).
 """
+
 from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import BatteryState
+
 from fcev_common import qos
 from fcev_common.contract import DIAGNOSTICS_TOPIC, STATES, received_by, relative, sent_by
 from fcev_common.coupling import SiteInput, site_input_parameters
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time
 from fcev_common.managed import AUTOSTART, ManagedNode
-from fcev_common.parameters import (ConfigError, LiveParameters, Param, declare, model_params,
-                                    with_defaults)
+from fcev_common.parameters import (
+    ConfigError,
+    LiveParameters,
+    Param,
+    declare,
+    model_params,
+    with_defaults,
+)
 from fcev_common.site_safety import SiteSafety
 from fcev_msgs.msg import BatteryPower, DriverState, FuelCellState, Site1Coupling, Site2Coupling
-from sensor_msgs.msg import BatteryState
-
 from fcev_site1 import site as s1
 from fcev_site1.cycle import load_cycle, reference_speed
 from fcev_site1.errors import FcevSite1Error
@@ -55,23 +63,40 @@ __all__ = ['Site1Node', 'main']
 
 NODE_PARAMETERS = (
     AUTOSTART,
-    Param('preset', 'default', 'Model preset; parameters set below override it [-].',
-          choices=tuple(s1.PRESETS)),
+    Param(
+        'preset',
+        'default',
+        'Model preset; parameters set below override it [-].',
+        choices=tuple(s1.PRESETS),
+    ),
     Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
     Param('lockstep', False, 'Step with the lock-step clock [-].'),
-    Param('input_upstream', 'observer_site1', 'Lock-step: node that publishes the coupling '
-          'input this node consumes (the observer, or delay_relay without one); relative to '
-          'the node namespace unless it starts with / [-].'),
-    Param('coupling_reliability', 'reliable', 'QoS reliability of the coupling topics [-].',
-          choices=('reliable', 'best_effort')),
+    Param(
+        'input_upstream',
+        'observer_site1',
+        'Lock-step: node that publishes the coupling '
+        'input this node consumes (the observer, or delay_relay without one); relative to '
+        'the node namespace unless it starts with / [-].',
+    ),
+    Param(
+        'coupling_reliability',
+        'reliable',
+        'QoS reliability of the coupling topics [-].',
+        choices=('reliable', 'best_effort'),
+    ),
     Param('cycle_start_s', 0.0, 'Start of the cycle segment to drive [s].', low=0.0),
-    Param('cycle_end_s', 0.0, 'End of the cycle segment [s]; 0 drives to the cycle end.',
-          low=0.0),
+    Param('cycle_end_s', 0.0, 'End of the cycle segment [s]; 0 drives to the cycle end.', low=0.0),
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics [s].', low=0.01, high=3600.0),
     *site_input_parameters('site1'),
-    Param('safe_state.ramp_s', 1.0, 'Safe state: time over which the torque demand and the '
-          'bus load ramp to zero [s]; a change applies from the next entry.', low=0.01,
-          high=60.0, dynamic=True),
+    Param(
+        'safe_state.ramp_s',
+        1.0,
+        'Safe state: time over which the torque demand and the '
+        'bus load ramp to zero [s]; a change applies from the next entry.',
+        low=0.01,
+        high=60.0,
+        dynamic=True,
+    ),
 )
 MODEL_PARAMETERS = model_params(s1.Site1Params.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
@@ -82,8 +107,9 @@ class Site1Node(ManagedNode):
 
     def __init__(self) -> None:
         super().__init__('site1')
-        self.safety = SiteSafety(self, 'site1', 'torque demand and bus load ramped to zero, '
-                                 'fuel cell to idle')
+        self.safety = SiteSafety(
+            self, 'site1', 'torque demand and bus load ramped to zero, fuel cell to idle'
+        )
 
     def configure(self) -> None:
         """Read and check the parameters; build the model, the input and the publishers."""
@@ -94,11 +120,16 @@ class Site1Node(ManagedNode):
             preset = s1.load_site1_params(preset=p['preset']).to_flat()
             p.update(declare(self, with_defaults(MODEL_PARAMETERS, preset)))
             self.params = s1.load_site1_params(
-                preset=p['preset'], overrides={q.name: p[q.name] for q in MODEL_PARAMETERS})
+                preset=p['preset'], overrides={q.name: p[q.name] for q in MODEL_PARAMETERS}
+            )
             cycle = load_cycle(self.params.drive_cycle)
-            v_grid = reference_speed(cycle, p['step_period_s'], p['cycle_start_s'],
-                                     p['cycle_end_s'] or None,
-                                     names=('cycle_start_s', 'cycle_end_s', 'step_period_s'))
+            v_grid = reference_speed(
+                cycle,
+                p['step_period_s'],
+                p['cycle_start_s'],
+                p['cycle_end_s'] or None,
+                names=('cycle_start_s', 'cycle_end_s', 'step_period_s'),
+            )
         except FcevSite1Error as err:
             raise ConfigError(str(err)) from None
         self._dt = p['step_period_s']
@@ -117,26 +148,45 @@ class Site1Node(ManagedNode):
         self._safe = SafeState1(round(p['safe_state.ramp_s'] * 1e9))
         self._warm_up()
         profile = qos.coupling_profile(p['coupling_reliability'])
-        self._stepper = Stepper(self, step_period_ns=self._dt_ns, lockstep=p['lockstep'],
-                                step=self._on_step,
-                                start_time_ns=round(p['start_time_s'] * 1e9) or None)
-        self._input = SiteInput(self, self._stepper, 'site1', Site2Coupling,
-                                received_by('site1').fields, p, profile, p['input_upstream'])
+        self._stepper = Stepper(
+            self,
+            step_period_ns=self._dt_ns,
+            lockstep=p['lockstep'],
+            step=self._on_step,
+            start_time_ns=round(p['start_time_s'] * 1e9) or None,
+        )
+        self._input = SiteInput(
+            self,
+            self._stepper,
+            'site1',
+            Site2Coupling,
+            received_by('site1').fields,
+            p,
+            profile,
+            p['input_upstream'],
+        )
         counted = self._stepper.counted
-        self._pub_out = counted(self.create_publisher(
-            Site1Coupling, relative(sent_by('site1').topic_out), profile))
-        self._pub_fc = counted(self.create_publisher(FuelCellState, relative(STATES.fuel_cell),
-                                                     qos.STATE))
-        self._pub_bat = counted(self.create_publisher(BatteryState, relative(STATES.battery),
-                                                      qos.STATE))
-        self._pub_bat_power = counted(self.create_publisher(
-            BatteryPower, relative(STATES.battery_power), qos.STATE))
-        self._pub_driver = counted(self.create_publisher(DriverState, relative(STATES.driver),
-                                                         qos.STATE))
-        self._pub_diag = self.create_publisher(DiagnosticArray, relative(DIAGNOSTICS_TOPIC),
-                                               qos.STATE)
-        self.live = LiveParameters(self, PARAMETERS, p, self._apply_parameters,
-                                   self._check_parameters)
+        self._pub_out = counted(
+            self.create_publisher(Site1Coupling, relative(sent_by('site1').topic_out), profile)
+        )
+        self._pub_fc = counted(
+            self.create_publisher(FuelCellState, relative(STATES.fuel_cell), qos.STATE)
+        )
+        self._pub_bat = counted(
+            self.create_publisher(BatteryState, relative(STATES.battery), qos.STATE)
+        )
+        self._pub_bat_power = counted(
+            self.create_publisher(BatteryPower, relative(STATES.battery_power), qos.STATE)
+        )
+        self._pub_driver = counted(
+            self.create_publisher(DriverState, relative(STATES.driver), qos.STATE)
+        )
+        self._pub_diag = self.create_publisher(
+            DiagnosticArray, relative(DIAGNOSTICS_TOPIC), qos.STATE
+        )
+        self.live = LiveParameters(
+            self, PARAMETERS, p, self._apply_parameters, self._check_parameters
+        )
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self.safety.link_up = lambda: self._input.link_up
         self.safety.stepping = lambda: self.started
@@ -163,10 +213,26 @@ class Site1Node(ManagedNode):
         """Load the compiled kernels now, not at the first step (or the first outage),
         where it would cost a few hundred ms of real time."""
         state = self.params.initial_state(1)
-        s1.site1_step(self._kernel, state, self._vnow, self._vnext, self._rx_speed,
-                      self._rx_preq, self._dt, self._out)
-        s1.site1_safe_step(self._kernel, state, self._vnow, self._torque, self._rx_speed,
-                           self._load, self._dt, self._out)
+        s1.site1_step(
+            self._kernel,
+            state,
+            self._vnow,
+            self._vnext,
+            self._rx_speed,
+            self._rx_preq,
+            self._dt,
+            self._out,
+        )
+        s1.site1_safe_step(
+            self._kernel,
+            state,
+            self._vnow,
+            self._torque,
+            self._rx_speed,
+            self._load,
+            self._dt,
+            self._out,
+        )
         self._out[:] = 0.0
 
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
@@ -177,21 +243,41 @@ class Site1Node(ManagedNode):
         self._vnow[0] = self._v_ref[kk]
         self._vnext[0] = self._v_ref[kk + 1]
         self._rx_speed[0], self._rx_preq[0] = values
-        safety_changed = self.safety.update(t_ns, self._input.link_up,
-                                            self._input.remote_status, self.active)
+        safety_changed = self.safety.update(
+            t_ns, self._input.link_up, self._input.remote_status, self.active
+        )
         if safety_changed:
             if self.safety.supervisor.safe:
-                self._safe.enter(t_ns, float(self._out[0, s1.Y1_TORQUE_DEMAND]),
-                                 float(self._out[0, s1.Y1_POWER_REQUEST]))
+                self._safe.enter(
+                    t_ns,
+                    float(self._out[0, s1.Y1_TORQUE_DEMAND]),
+                    float(self._out[0, s1.Y1_POWER_REQUEST]),
+                )
             else:
                 self._safe.leave()
         if self._safe.active:
             self._torque[0], self._load[0] = self._safe.values(t_ns)
-            s1.site1_safe_step(self._kernel, self._state, self._vnow, self._torque,
-                               self._rx_speed, self._load, self._dt, self._out)
+            s1.site1_safe_step(
+                self._kernel,
+                self._state,
+                self._vnow,
+                self._torque,
+                self._rx_speed,
+                self._load,
+                self._dt,
+                self._out,
+            )
         else:
-            s1.site1_step(self._kernel, self._state, self._vnow, self._vnext, self._rx_speed,
-                          self._rx_preq, self._dt, self._out)
+            s1.site1_step(
+                self._kernel,
+                self._state,
+                self._vnow,
+                self._vnext,
+                self._rx_speed,
+                self._rx_preq,
+                self._dt,
+                self._out,
+            )
         self._publish(k, ns_to_time(t_ns), self._out[0])
         # a log line costs milliseconds (rclpy finds its caller): after the samples are out
         if link_changed:
@@ -204,27 +290,38 @@ class Site1Node(ManagedNode):
             self._publish_diagnostics()
 
     def _publish(self, k: int, stamp, y: np.ndarray) -> None:
-        out = Site1Coupling(seq=k, torque_demand=float(y[s1.Y1_TORQUE_DEMAND]),
-                            source_power=float(y[s1.Y1_SOURCE_POWER]),
-                            status=self.safety.status)
+        out = Site1Coupling(
+            seq=k,
+            torque_demand=float(y[s1.Y1_TORQUE_DEMAND]),
+            source_power=float(y[s1.Y1_SOURCE_POWER]),
+            status=self.safety.status,
+        )
         out.header.stamp = stamp
         self._pub_out(out)
-        fc = FuelCellState(stack_voltage=float(y[s1.Y1_FC_VOLTAGE]),
-                           current=float(y[s1.Y1_FC_CURRENT]), power=float(y[s1.Y1_FC_POWER]),
-                           power_command=float(y[s1.Y1_FC_POWER_COMMAND]),
-                           h2_mass_flow=float(y[s1.Y1_H2_MASS_FLOW]),
-                           h2_consumed=float(y[s1.Y1_H2_CONSUMED]),
-                           efficiency=float(y[s1.Y1_FC_EFFICIENCY]))
+        fc = FuelCellState(
+            stack_voltage=float(y[s1.Y1_FC_VOLTAGE]),
+            current=float(y[s1.Y1_FC_CURRENT]),
+            power=float(y[s1.Y1_FC_POWER]),
+            power_command=float(y[s1.Y1_FC_POWER_COMMAND]),
+            h2_mass_flow=float(y[s1.Y1_H2_MASS_FLOW]),
+            h2_consumed=float(y[s1.Y1_H2_CONSUMED]),
+            efficiency=float(y[s1.Y1_FC_EFFICIENCY]),
+        )
         fc.header.stamp = stamp
         self._pub_fc(fc)
         self._pub_bat(battery_state(self.params, y, stamp))
-        bp = BatteryPower(power=float(y[s1.Y1_BAT_POWER]), current=float(y[s1.Y1_BAT_CURRENT]),
-                          temperature=float(y[s1.Y1_BAT_TEMPERATURE]))
+        bp = BatteryPower(
+            power=float(y[s1.Y1_BAT_POWER]),
+            current=float(y[s1.Y1_BAT_CURRENT]),
+            temperature=float(y[s1.Y1_BAT_TEMPERATURE]),
+        )
         bp.header.stamp = stamp
         self._pub_bat_power(bp)
-        drv = DriverState(reference_speed=float(y[s1.Y1_REFERENCE_SPEED]),
-                          torque_demand=float(y[s1.Y1_TORQUE_DEMAND]),
-                          feedback_speed=float(y[s1.Y1_FEEDBACK_SPEED]))
+        drv = DriverState(
+            reference_speed=float(y[s1.Y1_REFERENCE_SPEED]),
+            torque_demand=float(y[s1.Y1_TORQUE_DEMAND]),
+            feedback_speed=float(y[s1.Y1_FEEDBACK_SPEED]),
+        )
         drv.header.stamp = stamp
         self._pub_driver(drv)
 
@@ -232,19 +329,29 @@ class Site1Node(ManagedNode):
         diag = DiagnosticArray()
         diag.header.stamp = self.get_clock().now().to_msg()
         st = self._stepper
-        diag.status.extend(self._input.statuses((
-            ('safe_state', self._safe.active), ('overruns', st.overruns),
-            ('max_lateness_s', f'{st.max_lateness_ns * 1e-9:.6f}'))))
+        diag.status.extend(
+            self._input.statuses(
+                (
+                    ('safe_state', self._safe.active),
+                    ('overruns', st.overruns),
+                    ('max_lateness_s', f'{st.max_lateness_ns * 1e-9:.6f}'),
+                )
+            )
+        )
         diag.status.append(self.safety.diagnostic())
         self._pub_diag.publish(diag)
 
 
 def battery_state(params: s1.Site1Params, y: np.ndarray, stamp) -> BatteryState:
     """``sensor_msgs/BatteryState`` of site-1 outputs ``y`` (current < 0 discharging)."""
-    fields = s1.battery_state_fields(params, {name: float(y[i]) for i, name in
-                                              enumerate(s1.SITE1_OUTPUTS)})
-    msg = BatteryState(present=True, location='site1', **{k: (int(v) if k.startswith('power_supply') else float(v))
-                                        for k, v in fields.items()})
+    fields = s1.battery_state_fields(
+        params, {name: float(y[i]) for i, name in enumerate(s1.SITE1_OUTPUTS)}
+    )
+    msg = BatteryState(
+        present=True,
+        location='site1',
+        **{k: (int(v) if k.startswith('power_supply') else float(v)) for k, v in fields.items()},
+    )
     msg.header.stamp = stamp
     return msg
 

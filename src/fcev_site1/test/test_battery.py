@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Battery: coulomb counting, thermal rise and relaxation, limits, OCV and power solution."""
 
 from __future__ import annotations
@@ -40,7 +41,10 @@ def run(params, power_w, dt, n, soc0=0.6, temp0=T_AMB, ambient=T_AMB):
     return rows, state
 
 
-@pytest.mark.parametrize(("case", "power_w", "ambient"), [("rated", 30000.0, T_AMB), ("regen", -12000.0, T_AMB), ("cold", 20000.0, 268.15)])
+@pytest.mark.parametrize(
+    ('case', 'power_w', 'ambient'),
+    [('rated', 30000.0, T_AMB), ('regen', -12000.0, T_AMB), ('cold', 20000.0, 268.15)],
+)
 def test_coulomb_counting_with_temperature_capacity(case, power_w, ambient):
     p = BatteryParams()
     k = p.kernel()
@@ -48,11 +52,13 @@ def test_coulomb_counting_with_temperature_capacity(case, power_w, ambient):
     rows, state = run(p, power_w, dt, n, temp0=ambient, ambient=ambient)
     i = rows[:, BAT_OUT_CURRENT]
     temps = rows[:, BAT_OUT_TEMPERATURE]
-    cap_as = np.array([p.n_parallel * p.cell_capacity_ah * 3600 * capacity_factor(k, T) for T in temps])
+    cap_as = np.array(
+        [p.n_parallel * p.cell_capacity_ah * 3600 * capacity_factor(k, T) for T in temps]
+    )
     assert_allclose(state[0, BAT_SOC] - 0.6, -np.sum(i * dt / cap_as), rtol=1e-9)
     assert_allclose(rows[:, BAT_OUT_POWER], power_w, rtol=1e-9)
     assert_allclose(rows[:, BAT_OUT_POWER], rows[:, BAT_OUT_VOLTAGE] * i, rtol=1e-12)
-    if case == "cold":
+    if case == 'cold':
         # 30 K colder: 15 % less capacity
         assert_allclose(capacity_factor(k, 268.15), 0.85)
 
@@ -62,14 +68,18 @@ def test_temperature_rises_and_relaxes_with_lumped_time_constant():
     tau = p.thermal_time_constant_s
     m = p.cell_density_kg_per_m3 * np.pi * 0.013**2 * 0.065
     area = 2 * np.pi * 0.013 * 0.065 + 2 * np.pi * 0.013**2
-    assert_allclose(tau, m * p.cell_specific_heat_j_per_kg_k / (p.heat_transfer_coefficient_w_per_m2_k * area))
+    assert_allclose(
+        tau, m * p.cell_specific_heat_j_per_kg_k / (p.heat_transfer_coefficient_w_per_m2_k * area)
+    )
     dt = 1.0
     n = int(8 * tau / dt)
     rows, state = run(p, 20000.0, dt, n, soc0=0.95)
     temps = rows[:, BAT_OUT_TEMPERATURE]
     assert np.all(np.diff(temps) > 0.0)
     i_cell = rows[-1, BAT_OUT_CURRENT] / p.n_parallel
-    t_ss = T_AMB + i_cell**2 * p.cell_resistance_ohm / (p.heat_transfer_coefficient_w_per_m2_k * area)
+    t_ss = T_AMB + i_cell**2 * p.cell_resistance_ohm / (
+        p.heat_transfer_coefficient_w_per_m2_k * area
+    )
     assert_allclose(state[0, BAT_TEMPERATURE], t_ss, rtol=2e-4)
     # relaxation at zero current from the heated state: fit the time constant
     rows2, _ = run(p, 0.0, dt, n, soc0=0.5, temp0=state[0, BAT_TEMPERATURE])
@@ -80,7 +90,9 @@ def test_temperature_rises_and_relaxes_with_lumped_time_constant():
     assert np.all(rows2[:, BAT_OUT_CURRENT] == 0.0)
 
 
-@pytest.mark.parametrize(("case", "power_w", "limit"), [("rated", 400000.0, 500.0), ("regen", -60000.0, -45.0)])
+@pytest.mark.parametrize(
+    ('case', 'power_w', 'limit'), [('rated', 400000.0, 500.0), ('regen', -60000.0, -45.0)]
+)
 def test_current_limits_hold(case, power_w, limit):
     rows, _ = run(BatteryParams(), power_w, 1.0, 20)
     assert_allclose(rows[:, BAT_OUT_CURRENT], limit)
@@ -111,4 +123,4 @@ def test_current_driven_core_voltage_drop():
     u, ocv, soc1, _ = battery_current_core(k, 0.6, T_AMB, 100.0, T_AMB, 1.0)
     assert_allclose(ocv - u, 100.0 * 0.01 * 100 / 20)
     assert_allclose(0.6 - soc1, 100.0 / (20 * 2.3 * 3600))
-    assert BAT_STATE == ("soc", "temperature") and BAT_OUT_SOC == 3
+    assert BAT_STATE == ('soc', 'temperature') and BAT_OUT_SOC == 3

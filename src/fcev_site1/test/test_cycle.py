@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """WLTC class 3b data checks and CSV cycle validation."""
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from fcev_site1.cycle import WLTC_CLASS3B_PHASES, load_cycle, load_cycle_csv, wl
 from fcev_site1.errors import CycleError, ParameterError
 
 # UN GTR No. 15, Annex 1: phase distances of class 3b [km]
-PHASE_KM = {"low": 3.095, "medium": 4.756, "high": 7.162, "extra_high": 8.254}
+PHASE_KM = {'low': 3.095, 'medium': 4.756, 'high': 7.162, 'extra_high': 8.254}
 
 
 def test_wltc_sampling_and_duration():
@@ -31,7 +32,7 @@ def test_wltc_phases():
         assert c.speed_at(a) == 0.0 and c.speed_at(b) == 0.0
 
 
-@pytest.mark.parametrize("phase", list(PHASE_KM))
+@pytest.mark.parametrize('phase', list(PHASE_KM))
 def test_wltc_phase_distance(phase):
     got_km = wltc_class3b().phase_distances_m()[phase] / 1000.0
     assert_allclose(got_km, PHASE_KM[phase], rtol=2e-3)
@@ -57,40 +58,40 @@ def test_on_grid_interpolates_and_keeps_distance():
 
 
 def test_on_grid_rejects_bad_step():
-    with pytest.raises(ParameterError, match=r"dt_s = -0.1: must be a number in \(0, 1800\] \[s\]"):
+    with pytest.raises(ParameterError, match=r'dt_s = -0.1: must be a number in \(0, 1800\] \[s\]'):
         wltc_class3b().on_grid(-0.1)
 
 
 def test_load_cycle_by_name_and_path(tmp_path):
-    assert load_cycle("wltc_class3b").name == "wltc_class3b"
-    f = tmp_path / "ramp.csv"
-    f.write_text("# ramp\ntime_s,speed_kmh\n0,0\n10,36\n20,36\n")
+    assert load_cycle('wltc_class3b').name == 'wltc_class3b'
+    f = tmp_path / 'ramp.csv'
+    f.write_text('# ramp\ntime_s,speed_kmh\n0,0\n10,36\n20,36\n')
     c = load_cycle(f)
-    assert c.name == "ramp"
+    assert c.name == 'ramp'
     assert_allclose(c.distance_m(), 50.0 + 100.0)
     t, v = c.on_grid(0.5)
     assert_allclose(v[t == 5.0], 5.0)
 
 
 @pytest.mark.parametrize(
-    ("body", "line", "reason"),
+    ('body', 'line', 'reason'),
     [
-        ("time_s,speed_kmh\n0,0\n1,5\n1,6\n", 4, "does not increase"),
-        ("0,0\n1,-2\n", 2, "must be >= 0"),
-        ("time_s,speed_kmh\n0,0\n1,5,3\n", 3, "2 comma-separated columns"),
-        ("time_s,speed_kmh\n0,0\nx,5\n", 3, "not a number"),
-        ("0,0\n1,nan\n", 2, "finite"),
+        ('time_s,speed_kmh\n0,0\n1,5\n1,6\n', 4, 'does not increase'),
+        ('0,0\n1,-2\n', 2, 'must be >= 0'),
+        ('time_s,speed_kmh\n0,0\n1,5,3\n', 3, '2 comma-separated columns'),
+        ('time_s,speed_kmh\n0,0\nx,5\n', 3, 'not a number'),
+        ('0,0\n1,nan\n', 2, 'finite'),
     ],
 )
 def test_csv_errors_name_file_and_line(tmp_path, body, line, reason):
-    f = tmp_path / "bad.csv"
+    f = tmp_path / 'bad.csv'
     f.write_text(body)
     with pytest.raises(CycleError, match=reason) as info:
         load_cycle_csv(f)
-    assert str(info.value).startswith(f"{f}:{line}: ")
+    assert str(info.value).startswith(f'{f}:{line}: ')
     assert info.value.line == line
 
 
 def test_csv_missing_file(tmp_path):
-    with pytest.raises(CycleError, match="cannot read"):
-        load_cycle_csv(tmp_path / "missing.csv")
+    with pytest.raises(CycleError, match='cannot read'):
+        load_cycle_csv(tmp_path / 'missing.csv')

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Driver: closed-loop ramp tracking, envelope saturation, anti-windup, standstill."""
 
 from __future__ import annotations
@@ -28,9 +29,13 @@ def closed_loop(params, v_ref, dt, mass_factor=1.0):
     speeds = np.zeros(v_ref.size)
     torques = np.zeros(v_ref.size)
     for j in range(v_ref.size):
-        driver_step(k, state, v_ref[j : j + 1], v_ref[min(j + 1, v_ref.size - 1) :][:1], v_rx, dt, out)
+        driver_step(
+            k, state, v_ref[j : j + 1], v_ref[min(j + 1, v_ref.size - 1) :][:1], v_rx, dt, out
+        )
         torque = out[0, DRIVER_OUT_TORQUE_DEMAND]
-        eta = params.transmission_efficiency if torque >= 0 else 1.0 / params.transmission_efficiency
+        eta = (
+            params.transmission_efficiency if torque >= 0 else 1.0 / params.transmission_efficiency
+        )
         force = torque * params.transmission_ratio * eta / params.tyre_radius_m
         resist = (m * 9.81 * 0.01 if v > 0 else 0.0) + 0.5 * 1.2 * 0.35 * 2.8 * v * v
         net = force - resist
@@ -48,13 +53,13 @@ def ramp(dt):
     return t, np.clip(t - 5.0, 0.0, 20.0)  # 1 m/s^2 from 5 s to 25 s, then 20 m/s
 
 
-@pytest.mark.parametrize(("case", "mass_factor"), [("nominal", 1.0), ("heavier_plant", 1.15)])
+@pytest.mark.parametrize(('case', 'mass_factor'), [('nominal', 1.0), ('heavier_plant', 1.15)])
 def test_tracks_ramp(case, mass_factor):
     dt = 0.01
     t, v_ref = ramp(dt)
     v, torque, _ = closed_loop(DriverParams(), v_ref, dt, mass_factor)
     err = v_ref - v
-    tol = 0.05 if case == "nominal" else 0.8
+    tol = 0.05 if case == 'nominal' else 0.8
     assert np.max(np.abs(err)) < tol
     # integral action: no steady-state error on the hold
     assert abs(err[-1]) < 5e-3

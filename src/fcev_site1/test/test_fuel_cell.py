@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Fuel cell: Faraday's law, efficiency, RC time constant, power solution, cell count."""
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from fcev_site1.fuel_cell import (
     fuel_cell_step,
 )
 
-CASES = {"idle": 300.0, "rated": 6000.0, "peak": 6500.0}
+CASES = {'idle': 300.0, 'rated': 6000.0, 'peak': 6500.0}
 
 
 def run(params, power_w, dt, n, rc0=0.0):
@@ -37,7 +38,7 @@ def run(params, power_w, dt, n, rc0=0.0):
     return rows, state
 
 
-@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize('case', list(CASES))
 def test_faraday_law(case):
     p = FuelCellParams()
     dt, n = 0.01, 2000
@@ -46,7 +47,13 @@ def test_faraday_law(case):
     cmd = np.minimum(CASES[case] * (1.0 + 0.2 * np.sin(t)), p.peak_power_w)
     rows, state = run(p, cmd, dt, n)
     charge_c = rows[:, FC_OUT_CURRENT].sum() * dt
-    expected = p.n_cells * charge_c / (2 * FARADAY_C_PER_MOL) * p.h2_molar_mass_kg_per_mol * (1 + p.purge_fraction)
+    expected = (
+        p.n_cells
+        * charge_c
+        / (2 * FARADAY_C_PER_MOL)
+        * p.h2_molar_mass_kg_per_mol
+        * (1 + p.purge_fraction)
+    )
     assert_allclose(state[0, FC_H2_CONSUMED], expected, rtol=1e-3)
     # without purge the stoichiometric Faraday figure is recovered
     rows0, state0 = run(FuelCellParams(purge_fraction=0.0), cmd, dt, n)
@@ -54,12 +61,14 @@ def test_faraday_law(case):
     assert_allclose(state0[0, FC_H2_CONSUMED], 22 * q0 / (2 * 96485.33212) * 2.01588e-3, rtol=1e-3)
 
 
-@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize('case', list(CASES))
 def test_efficiency_definition_and_power(case):
     p = FuelCellParams()
     rows, _ = run(p, CASES[case], 0.01, 200)
     u, i, mdot = rows[:, FC_OUT_VOLTAGE], rows[:, FC_OUT_CURRENT], rows[:, FC_OUT_H2_MASS_FLOW]
-    assert_allclose(rows[:, FC_OUT_EFFICIENCY], u * i / (mdot * p.h2_lower_heating_value_j_per_kg), rtol=1e-12)
+    assert_allclose(
+        rows[:, FC_OUT_EFFICIENCY], u * i / (mdot * p.h2_lower_heating_value_j_per_kg), rtol=1e-12
+    )
     # the solved current delivers the command exactly
     assert_allclose(rows[:, FC_OUT_POWER], CASES[case], rtol=1e-9)
     assert_allclose(rows[:, FC_OUT_POWER], u * i, rtol=1e-12)
@@ -95,7 +104,9 @@ def test_current_step_first_order_response():
     dev = (volts - v_end) / (v_0 - v_end)
     mask = dev > 1e-3
     slope = np.polyfit(t[mask], np.log(dev[mask]), 1)[0]
-    assert_allclose(-1.0 / slope, p.activation_resistance_ohm * p.double_layer_capacitance_f, rtol=1e-3)
+    assert_allclose(
+        -1.0 / slope, p.activation_resistance_ohm * p.double_layer_capacitance_f, rtol=1e-3
+    )
     assert_allclose(-1.0 / slope, 1.8e-3, rtol=1e-3)
 
 

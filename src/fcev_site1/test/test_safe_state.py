@@ -1,4 +1,6 @@
+# SPDX-License-Identifier: Apache-2.0
 """Site-1 safe state: torque and bus load ramp to zero, fuel cell to idle, driver frozen."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -6,8 +8,16 @@ import pytest
 from numpy.testing import assert_allclose
 
 from fcev_site1.safe_state import SafeState1
-from fcev_site1.site import (NO1, S1_DRIVER_INTEGRAL, S1_FC_SETPOINT, S1_H2_CONSUMED,
-                             SITE1_OUTPUTS, load_site1_params, site1_safe_step, site1_step)
+from fcev_site1.site import (
+    NO1,
+    S1_DRIVER_INTEGRAL,
+    S1_FC_SETPOINT,
+    S1_H2_CONSUMED,
+    SITE1_OUTPUTS,
+    load_site1_params,
+    site1_safe_step,
+    site1_step,
+)
 
 Y = {name: i for i, name in enumerate(SITE1_OUTPUTS)}
 DT = 0.01
@@ -31,8 +41,9 @@ def _rated_state(params, p_req_w: float, seconds: float = 20.0):
     return k, state, out
 
 
-@pytest.mark.parametrize('p_req_w', [20000.0, 3000.0, -8000.0],
-                         ids=['driving_20kW', 'part_load_3kW', 'regen_8kW'])
+@pytest.mark.parametrize(
+    'p_req_w', [20000.0, 3000.0, -8000.0], ids=['driving_20kW', 'part_load_3kW', 'regen_8kW']
+)
 def test_ramps_to_zero_and_idles_the_fuel_cell(params, p_req_w):
     k, state, out = _rated_state(params, p_req_w)
     torque0 = float(out[0, Y['torque_demand']])

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Exceptions of the site-2 models (e-motors and vehicle).
 
 The parameter errors are the platform's (:mod:`fcev_common.errors`), as site-2 types so
@@ -10,8 +11,7 @@ from __future__ import annotations
 from fcev_common import errors
 from fcev_common.checks import Checks
 
-__all__ = ["FcevSite2Error", "ParameterError", "UnknownParameterError", "ConfigFileError",
-           "CHECKS"]
+__all__ = ['FcevSite2Error', 'ParameterError', 'UnknownParameterError', 'ConfigFileError', 'CHECKS']
 
 
 class FcevSite2Error(errors.FcevError):
@@ -31,4 +31,4 @@ class ConfigFileError(FcevSite2Error, errors.ConfigFileError):
 
 
 #: The parameter checks of :mod:`fcev_common.checks`, raising the site-2 errors.
-CHECKS = Checks(ParameterError, UnknownParameterError, ConfigFileError, owner="site-2")
+CHECKS = Checks(ParameterError, UnknownParameterError, ConfigFileError, owner='site-2')

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Quasi-steady-state model of the four in-wheel e-motors of site 2.
 
 Every function works on one motor (per-motor torque and power) or on the sum
@@ -45,11 +46,11 @@ from __future__ import annotations
 import numba
 
 __all__ = [
-    "loss_coefficients",
-    "motor_torque_limit",
-    "motor_power_loss",
-    "motor_efficiency",
-    "motor_electrical_power",
+    'loss_coefficients',
+    'motor_torque_limit',
+    'motor_power_loss',
+    'motor_efficiency',
+    'motor_electrical_power',
 ]
 
 
@@ -153,8 +154,14 @@ def motor_power_loss(torque_nm, speed_rad_s, k_copper, k_iron, k_windage, consta
 
 @numba.njit(cache=True)
 def motor_efficiency(
-    torque_nm, speed_rad_s, k_copper, k_iron, k_windage, constant_loss_w,
-    efficiency_min, efficiency_max,
+    torque_nm,
+    speed_rad_s,
+    k_copper,
+    k_iron,
+    k_windage,
+    constant_loss_w,
+    efficiency_min,
+    efficiency_max,
 ):
     """Efficiency of one motor's operating point [-].
 

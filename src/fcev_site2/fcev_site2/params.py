@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Parameter sets of site 2 and their loader.
 
 The user-facing parameters are frozen dataclasses, validated on construction.
@@ -50,20 +51,20 @@ from fcev_site2.motor import loss_coefficients
 from fcev_site2.site import NS2
 
 __all__ = [
-    "VehicleParams",
-    "MotorParams",
-    "BrakeParams",
-    "Site2Params",
-    "Site2Kernel",
-    "PRESETS",
-    "PARAMETER_NAMES",
-    "NODE_NAME",
-    "default_config_path",
-    "load_site2_params",
-    "parameter_rows",
+    'VehicleParams',
+    'MotorParams',
+    'BrakeParams',
+    'Site2Params',
+    'Site2Kernel',
+    'PRESETS',
+    'PARAMETER_NAMES',
+    'NODE_NAME',
+    'default_config_path',
+    'load_site2_params',
+    'parameter_rows',
 ]
 
-NODE_NAME = "site2"
+NODE_NAME = 'site2'
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,20 +97,20 @@ class VehicleParams:
         Constant road grade angle α [rad], + uphill.
     """
 
-    mass_kg: float = param(1600.0, "kg", 0.0, 100000.0, low_open=True)
-    transmission_ratio: float = param(1.0, "-", 0.0, 100.0, low_open=True)
-    transmission_efficiency: float = param(0.92, "-", 0.0, 1.0, low_open=True)
-    tyre_radius_m: float = param(0.3, "m", 0.0, 2.0, low_open=True)
-    rolling_resistance: float = param(0.01, "-", 0.0, 0.5)
-    drag_coefficient: float = param(0.35, "-", 0.0, 3.0)
-    frontal_area_m2: float = param(2.8, "m2", 0.0, 50.0)
-    air_density_kg_m3: float = param(1.2, "kg/m3", 0.0, 2.0)
-    rotational_mass_factor: float = param(1.05, "-", 1.0, 3.0)
-    gravity_m_s2: float = param(9.81, "m/s2", 0.0, 30.0, low_open=True)
-    road_grade_rad: float = param(0.0, "rad", -0.5, 0.5)
+    mass_kg: float = param(1600.0, 'kg', 0.0, 100000.0, low_open=True)
+    transmission_ratio: float = param(1.0, '-', 0.0, 100.0, low_open=True)
+    transmission_efficiency: float = param(0.92, '-', 0.0, 1.0, low_open=True)
+    tyre_radius_m: float = param(0.3, 'm', 0.0, 2.0, low_open=True)
+    rolling_resistance: float = param(0.01, '-', 0.0, 0.5)
+    drag_coefficient: float = param(0.35, '-', 0.0, 3.0)
+    frontal_area_m2: float = param(2.8, 'm2', 0.0, 50.0)
+    air_density_kg_m3: float = param(1.2, 'kg/m3', 0.0, 2.0)
+    rotational_mass_factor: float = param(1.05, '-', 1.0, 3.0)
+    gravity_m_s2: float = param(9.81, 'm/s2', 0.0, 30.0, low_open=True)
+    road_grade_rad: float = param(0.0, 'rad', -0.5, 0.5)
 
     def __post_init__(self) -> None:
-        CHECKS.fields(self, "vehicle")
+        CHECKS.fields(self, 'vehicle')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,33 +148,49 @@ class MotorParams:
     a permanent-magnet machine at its rated point (Larminie & Lowry, ch. 7.2).
     """
 
-    n_motors: int = param(4, "-", 1, 16, integer=True)
-    rated_power_w: float = param(8000.0, "W", 0.0, 1.0e6, low_open=True)
-    peak_power_w: float = param(25000.0, "W", 0.0, 1.0e6, low_open=True)
-    base_speed_rad_s: float = param(80.0, "rad/s", 0.0, 2000.0, low_open=True)
-    max_speed_rad_s: float = param(150.0, "rad/s", 0.0, 5000.0, low_open=True)
-    rated_efficiency: float = param(0.92, "-", 0.5, 1.0, high_open=True)
-    copper_loss_share: float = param(0.6, "-", 0.0, 1.0)
-    iron_loss_share: float = param(0.25, "-", 0.0, 1.0)
-    windage_loss_share: float = param(0.05, "-", 0.0, 1.0)
-    efficiency_min: float = param(0.5, "-", 0.0, 1.0, low_open=True)
-    efficiency_max: float = param(0.97, "-", 0.0, 1.0, low_open=True)
+    n_motors: int = param(4, '-', 1, 16, integer=True)
+    rated_power_w: float = param(8000.0, 'W', 0.0, 1.0e6, low_open=True)
+    peak_power_w: float = param(25000.0, 'W', 0.0, 1.0e6, low_open=True)
+    base_speed_rad_s: float = param(80.0, 'rad/s', 0.0, 2000.0, low_open=True)
+    max_speed_rad_s: float = param(150.0, 'rad/s', 0.0, 5000.0, low_open=True)
+    rated_efficiency: float = param(0.92, '-', 0.5, 1.0, high_open=True)
+    copper_loss_share: float = param(0.6, '-', 0.0, 1.0)
+    iron_loss_share: float = param(0.25, '-', 0.0, 1.0)
+    windage_loss_share: float = param(0.05, '-', 0.0, 1.0)
+    efficiency_min: float = param(0.5, '-', 0.0, 1.0, low_open=True)
+    efficiency_max: float = param(0.97, '-', 0.0, 1.0, low_open=True)
 
     def __post_init__(self) -> None:
-        CHECKS.fields(self, "motor")
+        CHECKS.fields(self, 'motor')
         if self.peak_power_w < self.rated_power_w:
-            raise ParameterError("motor.peak_power_w", self.peak_power_w, "W",
-                                 f"a number >= motor.rated_power_w = {self.rated_power_w:g}")
+            raise ParameterError(
+                'motor.peak_power_w',
+                self.peak_power_w,
+                'W',
+                f'a number >= motor.rated_power_w = {self.rated_power_w:g}',
+            )
         if self.max_speed_rad_s <= self.base_speed_rad_s:
-            raise ParameterError("motor.max_speed_rad_s", self.max_speed_rad_s, "rad/s",
-                                 f"a number > motor.base_speed_rad_s = {self.base_speed_rad_s:g}")
+            raise ParameterError(
+                'motor.max_speed_rad_s',
+                self.max_speed_rad_s,
+                'rad/s',
+                f'a number > motor.base_speed_rad_s = {self.base_speed_rad_s:g}',
+            )
         shares = self.copper_loss_share + self.iron_loss_share + self.windage_loss_share
         if shares > 1.0 + 1e-12:
-            raise ParameterError("motor.windage_loss_share", self.windage_loss_share, "-",
-                                 "a number with copper + iron + windage shares <= 1")
+            raise ParameterError(
+                'motor.windage_loss_share',
+                self.windage_loss_share,
+                '-',
+                'a number with copper + iron + windage shares <= 1',
+            )
         if self.efficiency_max < self.efficiency_min:
-            raise ParameterError("motor.efficiency_max", self.efficiency_max, "-",
-                                 f"a number >= motor.efficiency_min = {self.efficiency_min:g}")
+            raise ParameterError(
+                'motor.efficiency_max',
+                self.efficiency_max,
+                '-',
+                f'a number >= motor.efficiency_min = {self.efficiency_min:g}',
+            )
 
     @property
     def max_torque_nm(self) -> float:
@@ -207,12 +224,12 @@ class BrakeParams:
         Largest total friction brake force at the wheels [N] (default about 1 g).
     """
 
-    regen_power_max_w: float = param(10000.0, "W", 0.0, 1.0e6)
-    regen_min_speed_m_s: float = param(2.0, "m/s", 0.0, 20.0)
-    friction_max_force_n: float = param(16000.0, "N", 0.0, 1.0e6)
+    regen_power_max_w: float = param(10000.0, 'W', 0.0, 1.0e6)
+    regen_min_speed_m_s: float = param(2.0, 'm/s', 0.0, 20.0)
+    friction_max_force_n: float = param(16000.0, 'N', 0.0, 1.0e6)
 
     def __post_init__(self) -> None:
-        CHECKS.fields(self, "brake")
+        CHECKS.fields(self, 'brake')
 
 
 class Site2Kernel(NamedTuple):
@@ -244,7 +261,7 @@ class Site2Kernel(NamedTuple):
     friction_max_force_n: float
 
 
-_GROUPS: dict[str, type] = {"vehicle": VehicleParams, "motor": MotorParams, "brake": BrakeParams}
+_GROUPS: dict[str, type] = {'vehicle': VehicleParams, 'motor': MotorParams, 'brake': BrakeParams}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -266,38 +283,56 @@ class Site2Params:
     vehicle: VehicleParams = dataclasses.field(default_factory=VehicleParams)
     motor: MotorParams = dataclasses.field(default_factory=MotorParams)
     brake: BrakeParams = dataclasses.field(default_factory=BrakeParams)
-    preset: str = "default"
+    preset: str = 'default'
 
     def __post_init__(self) -> None:
         for group, cls in _GROUPS.items():
             if not isinstance(getattr(self, group), cls):
-                raise ParameterError(group, getattr(self, group), "-", f"a {cls.__name__}")
-        CHECKS.choice(self.preset, "preset", tuple(PRESETS))
+                raise ParameterError(group, getattr(self, group), '-', f'a {cls.__name__}')
+        CHECKS.choice(self.preset, 'preset', tuple(PRESETS))
 
     def kernel(self) -> Site2Kernel:
         """Kernel parameters for :func:`fcev_site2.site.site2_step`."""
         v, m, b = self.vehicle, self.motor, self.brake
         k_c, k_i, k_w, c0 = loss_coefficients(
-            m.rated_power_w, m.base_speed_rad_s, m.rated_efficiency,
-            m.copper_loss_share, m.iron_loss_share, m.windage_loss_share)
+            m.rated_power_w,
+            m.base_speed_rad_s,
+            m.rated_efficiency,
+            m.copper_loss_share,
+            m.iron_loss_share,
+            m.windage_loss_share,
+        )
         return Site2Kernel(
-            mass_kg=v.mass_kg, transmission_ratio=v.transmission_ratio,
-            transmission_efficiency=v.transmission_efficiency, tyre_radius_m=v.tyre_radius_m,
-            rolling_resistance=v.rolling_resistance, drag_coefficient=v.drag_coefficient,
-            frontal_area_m2=v.frontal_area_m2, air_density_kg_m3=v.air_density_kg_m3,
-            rotational_mass_factor=v.rotational_mass_factor, gravity_m_s2=v.gravity_m_s2,
-            road_grade_rad=v.road_grade_rad, n_motors=float(m.n_motors),
-            motor_max_torque_nm=m.max_torque_nm, motor_peak_power_w=m.peak_power_w,
-            motor_max_speed_rad_s=m.max_speed_rad_s, k_copper=k_c, k_iron=k_i,
-            k_windage=k_w, constant_loss_w=c0, efficiency_min=m.efficiency_min,
-            efficiency_max=m.efficiency_max, regen_power_max_w=b.regen_power_max_w,
+            mass_kg=v.mass_kg,
+            transmission_ratio=v.transmission_ratio,
+            transmission_efficiency=v.transmission_efficiency,
+            tyre_radius_m=v.tyre_radius_m,
+            rolling_resistance=v.rolling_resistance,
+            drag_coefficient=v.drag_coefficient,
+            frontal_area_m2=v.frontal_area_m2,
+            air_density_kg_m3=v.air_density_kg_m3,
+            rotational_mass_factor=v.rotational_mass_factor,
+            gravity_m_s2=v.gravity_m_s2,
+            road_grade_rad=v.road_grade_rad,
+            n_motors=float(m.n_motors),
+            motor_max_torque_nm=m.max_torque_nm,
+            motor_peak_power_w=m.peak_power_w,
+            motor_max_speed_rad_s=m.max_speed_rad_s,
+            k_copper=k_c,
+            k_iron=k_i,
+            k_windage=k_w,
+            constant_loss_w=c0,
+            efficiency_min=m.efficiency_min,
+            efficiency_max=m.efficiency_max,
+            regen_power_max_w=b.regen_power_max_w,
             regen_min_speed_m_s=b.regen_min_speed_m_s,
-            friction_max_force_n=b.friction_max_force_n)
+            friction_max_force_n=b.friction_max_force_n,
+        )
 
     def initial_state(self, batch: int = 1) -> np.ndarray:
         """State array at rest, shape ``(batch, NS2)``, see :data:`fcev_site2.site.SITE2_STATE`."""
         if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
-            raise ParameterError("batch", batch, "-", "an integer in [1, inf)")
+            raise ParameterError('batch', batch, '-', 'an integer in [1, inf)')
         return np.zeros((int(batch), NS2), dtype=np.float64)
 
     def to_flat(self) -> dict[str, float | int]:
@@ -306,16 +341,17 @@ class Site2Params:
         for group in _GROUPS:
             obj = getattr(self, group)
             for field in dataclasses.fields(obj):
-                out[f"{group}.{field.name}"] = getattr(obj, field.name)
+                out[f'{group}.{field.name}'] = getattr(obj, field.name)
         return out
 
 
 PARAMETER_NAMES: tuple[str, ...] = tuple(
-    f"{group}.{field.name}" for group, cls in _GROUPS.items() for field in dataclasses.fields(cls))
+    f'{group}.{field.name}' for group, cls in _GROUPS.items() for field in dataclasses.fields(cls)
+)
 
 PRESETS: Mapping[str, Mapping[str, float]] = {
-    "default": {},
-    "paper_literal": {"motor.rated_power_w": 800.0, "motor.peak_power_w": 2500.0},
+    'default': {},
+    'paper_literal': {'motor.rated_power_w': 800.0, 'motor.peak_power_w': 2500.0},
 }
 
 
@@ -325,16 +361,16 @@ def default_config_path() -> Path:
     The file holds the dataclass defaults (the ``default`` preset); the tests check
     that they agree.
     """
-    here = Path(__file__).resolve().parent.parent / "config" / "site2.yaml"
+    here = Path(__file__).resolve().parent.parent / 'config' / 'site2.yaml'
     if here.is_file():
         return here
-    prefix = Path(os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)[0] or "/nonexistent")
-    return prefix / "share" / NODE_NAME / "config" / "site2.yaml"
+    prefix = Path(os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)[0] or '/nonexistent')
+    return prefix / 'share' / NODE_NAME / 'config' / 'site2.yaml'
 
 
 def load_site2_params(
     path: str | os.PathLike[str] | None = None,
-    preset: str = "default",
+    preset: str = 'default',
     overrides: Mapping[str, Any] | None = None,
 ) -> Site2Params:
     """Build validated site-2 parameters: preset, then parameter file, then overrides.
@@ -366,17 +402,18 @@ def load_site2_params(
     ParameterError
         A value is outside its range, or the preset is unknown.
     """
-    values: dict[str, Any] = dict(PRESETS[CHECKS.choice(preset, "preset", tuple(PRESETS))])
+    values: dict[str, Any] = dict(PRESETS[CHECKS.choice(preset, 'preset', tuple(PRESETS))])
     if path is not None:
         values.update(CHECKS.parameter_file(path, NODE_NAME, PARAMETER_NAMES))
     if overrides:
-        values.update(CHECKS.values(overrides, PARAMETER_NAMES, "overrides"))
+        values.update(CHECKS.values(overrides, PARAMETER_NAMES, 'overrides'))
     groups: dict[str, dict[str, Any]] = {group: {} for group in _GROUPS}
     for name, value in values.items():
-        group, field = name.split(".", 1)
+        group, field = name.split('.', 1)
         groups[group][field] = value
-    return Site2Params(**{group: cls(**groups[group]) for group, cls in _GROUPS.items()},
-                       preset=preset)
+    return Site2Params(
+        **{group: cls(**groups[group]) for group, cls in _GROUPS.items()}, preset=preset
+    )
 
 
 def parameter_rows() -> list[tuple[str, Any, str, str, str]]:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Site-2 safe state while the link to site 1 is down: brake to a stop.
 
 When the incoming coupling stream falls silent, the torque demand site 2 holds is
@@ -11,6 +12,7 @@ regeneration and friction brakes together (:func:`fcev_site2.site.site2_step`). 
 standstill the same demand holds the car (the speed does not go negative). No ROS
 import.
 """
+
 from __future__ import annotations
 
 __all__ = ['safe_torque_demand']
@@ -27,8 +29,14 @@ def safe_torque_demand(kernel, deceleration_m_s2: float) -> float:
         Deceleration from the brakes [m/s^2], > 0.
     """
     if not deceleration_m_s2 > 0.0:
-        raise ValueError(f'parameter safe_state.deceleration_mps2 = {deceleration_m_s2}: '
-                         'must be > 0')
+        raise ValueError(
+            f'parameter safe_state.deceleration_mps2 = {deceleration_m_s2}: must be > 0'
+        )
     m_eff = kernel.mass_kg * kernel.rotational_mass_factor
-    return -m_eff * deceleration_m_s2 * kernel.tyre_radius_m * kernel.transmission_efficiency \
+    return (
+        -m_eff
+        * deceleration_m_s2
+        * kernel.tyre_radius_m
+        * kernel.transmission_efficiency
         / kernel.transmission_ratio
+    )

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Site-2 step kernel: four in-wheel e-motors driving the longitudinal vehicle model.
 
 One call advances a batch of independent runs by one step ``dt``, following the
@@ -34,67 +35,109 @@ from __future__ import annotations
 import math
 
 import numba
-from fcev_common.kernels import store_row
 
+from fcev_common.kernels import store_row
 from fcev_site2.motor import motor_efficiency, motor_electrical_power, motor_torque_limit
 from fcev_site2.vehicle import drive_force, regen_fade, road_load_forces, speed_update
 
 __all__ = [
-    "site2_step",
-    "SITE2_STATE",
-    "SITE2_OUTPUTS",
-    "NS2",
-    "NO2",
-    "STATE_SPEED", "STATE_DISTANCE", "STATE_BUS_ENERGY_ERROR", "STATE_DRIVE_WORK",
-    "STATE_BRAKE_WORK", "STATE_ROLLING_WORK", "STATE_AERO_WORK", "STATE_GRADE_WORK",
-    "STATE_MOTOR_MECHANICAL_ENERGY", "STATE_MOTOR_ELECTRICAL_ENERGY", "STATE_SUPPLY_ENERGY",
-    "OUT_VEHICLE_SPEED", "OUT_POWER_REQUEST", "OUT_MOTOR_TORQUE", "OUT_MOTOR_SPEED",
-    "OUT_MOTOR_ELECTRICAL_POWER", "OUT_MOTOR_EFFICIENCY", "OUT_ACCELERATION", "OUT_DISTANCE",
-    "OUT_BRAKE_FORCE", "OUT_SUPPLY_POWER", "OUT_BUS_ENERGY_ERROR", "OUT_TORQUE_DEMAND",
-    "OUT_MOTOR_TORQUE_LIMIT", "OUT_DRIVE_FORCE", "OUT_MOTOR_MECHANICAL_POWER",
+    'site2_step',
+    'SITE2_STATE',
+    'SITE2_OUTPUTS',
+    'NS2',
+    'NO2',
+    'STATE_SPEED',
+    'STATE_DISTANCE',
+    'STATE_BUS_ENERGY_ERROR',
+    'STATE_DRIVE_WORK',
+    'STATE_BRAKE_WORK',
+    'STATE_ROLLING_WORK',
+    'STATE_AERO_WORK',
+    'STATE_GRADE_WORK',
+    'STATE_MOTOR_MECHANICAL_ENERGY',
+    'STATE_MOTOR_ELECTRICAL_ENERGY',
+    'STATE_SUPPLY_ENERGY',
+    'OUT_VEHICLE_SPEED',
+    'OUT_POWER_REQUEST',
+    'OUT_MOTOR_TORQUE',
+    'OUT_MOTOR_SPEED',
+    'OUT_MOTOR_ELECTRICAL_POWER',
+    'OUT_MOTOR_EFFICIENCY',
+    'OUT_ACCELERATION',
+    'OUT_DISTANCE',
+    'OUT_BRAKE_FORCE',
+    'OUT_SUPPLY_POWER',
+    'OUT_BUS_ENERGY_ERROR',
+    'OUT_TORQUE_DEMAND',
+    'OUT_MOTOR_TORQUE_LIMIT',
+    'OUT_DRIVE_FORCE',
+    'OUT_MOTOR_MECHANICAL_POWER',
 ]
 
 #: State columns: speed [m/s], distance [m], then cumulative energies [J].
 SITE2_STATE: tuple[str, ...] = (
-    "speed",                      # vehicle speed v [m/s]
-    "distance",                   # distance driven [m]
-    "bus_energy_error",           # ∫ (electrical_power - supply_power) dt [J]
-    "drive_work",                 # ∫ F_drive v dt, motor work after the transmission [J]
-    "brake_work",                 # ∫ F_brake v dt, friction brakes [J]
-    "rolling_work",               # ∫ F_roll v dt [J]
-    "aero_work",                  # ∫ F_aero v dt [J]
-    "grade_work",                 # ∫ F_grade v dt [J]
-    "motor_mechanical_energy",    # ∫ T w dt at the motor shafts [J]
-    "motor_electrical_energy",    # ∫ P_e dt, + drawn from the bus [J]
-    "supply_energy",              # ∫ supply_power dt [J]
+    'speed',  # vehicle speed v [m/s]
+    'distance',  # distance driven [m]
+    'bus_energy_error',  # ∫ (electrical_power - supply_power) dt [J]
+    'drive_work',  # ∫ F_drive v dt, motor work after the transmission [J]
+    'brake_work',  # ∫ F_brake v dt, friction brakes [J]
+    'rolling_work',  # ∫ F_roll v dt [J]
+    'aero_work',  # ∫ F_aero v dt [J]
+    'grade_work',  # ∫ F_grade v dt [J]
+    'motor_mechanical_energy',  # ∫ T w dt at the motor shafts [J]
+    'motor_electrical_energy',  # ∫ P_e dt, + drawn from the bus [J]
+    'supply_energy',  # ∫ supply_power dt [J]
 )
-(STATE_SPEED, STATE_DISTANCE, STATE_BUS_ENERGY_ERROR, STATE_DRIVE_WORK, STATE_BRAKE_WORK,
- STATE_ROLLING_WORK, STATE_AERO_WORK, STATE_GRADE_WORK, STATE_MOTOR_MECHANICAL_ENERGY,
- STATE_MOTOR_ELECTRICAL_ENERGY, STATE_SUPPLY_ENERGY) = range(len(SITE2_STATE))
+(
+    STATE_SPEED,
+    STATE_DISTANCE,
+    STATE_BUS_ENERGY_ERROR,
+    STATE_DRIVE_WORK,
+    STATE_BRAKE_WORK,
+    STATE_ROLLING_WORK,
+    STATE_AERO_WORK,
+    STATE_GRADE_WORK,
+    STATE_MOTOR_MECHANICAL_ENERGY,
+    STATE_MOTOR_ELECTRICAL_ENERGY,
+    STATE_SUPPLY_ENERGY,
+) = range(len(SITE2_STATE))
 NS2 = len(SITE2_STATE)
 
 #: Output columns of one step.
 SITE2_OUTPUTS: tuple[str, ...] = (
-    "vehicle_speed",              # v_act [m/s]
-    "power_request",              # p_req = motor electrical power [W], + from the bus
-    "motor_torque",               # total shaft torque of the motors [N·m], + motoring
-    "motor_speed",                # shaft speed [rad/s]
-    "motor_electrical_power",     # [W], + drawn from the bus
-    "motor_efficiency",           # operating-point efficiency [-]
-    "acceleration",               # (v_{k+1} - v_k) / dt [m/s²]
-    "distance",                   # distance driven up to t_k [m]
-    "brake_force",                # friction brake force at the wheels [N], >= 0
-    "supply_power",               # received source power p_ist [W]
-    "bus_energy_error",           # ∫ (electrical - supply power) dt up to t_k [J]
-    "torque_demand",              # received total torque demand T_soll [N·m]
-    "motor_torque_limit",         # total envelope torque at the current speed [N·m]
-    "drive_force",                # motor force at the wheels after the transmission [N]
-    "motor_mechanical_power",     # total shaft power T w [W]
+    'vehicle_speed',  # v_act [m/s]
+    'power_request',  # p_req = motor electrical power [W], + from the bus
+    'motor_torque',  # total shaft torque of the motors [N·m], + motoring
+    'motor_speed',  # shaft speed [rad/s]
+    'motor_electrical_power',  # [W], + drawn from the bus
+    'motor_efficiency',  # operating-point efficiency [-]
+    'acceleration',  # (v_{k+1} - v_k) / dt [m/s²]
+    'distance',  # distance driven up to t_k [m]
+    'brake_force',  # friction brake force at the wheels [N], >= 0
+    'supply_power',  # received source power p_ist [W]
+    'bus_energy_error',  # ∫ (electrical - supply power) dt up to t_k [J]
+    'torque_demand',  # received total torque demand T_soll [N·m]
+    'motor_torque_limit',  # total envelope torque at the current speed [N·m]
+    'drive_force',  # motor force at the wheels after the transmission [N]
+    'motor_mechanical_power',  # total shaft power T w [W]
 )
-(OUT_VEHICLE_SPEED, OUT_POWER_REQUEST, OUT_MOTOR_TORQUE, OUT_MOTOR_SPEED,
- OUT_MOTOR_ELECTRICAL_POWER, OUT_MOTOR_EFFICIENCY, OUT_ACCELERATION, OUT_DISTANCE,
- OUT_BRAKE_FORCE, OUT_SUPPLY_POWER, OUT_BUS_ENERGY_ERROR, OUT_TORQUE_DEMAND,
- OUT_MOTOR_TORQUE_LIMIT, OUT_DRIVE_FORCE, OUT_MOTOR_MECHANICAL_POWER) = range(len(SITE2_OUTPUTS))
+(
+    OUT_VEHICLE_SPEED,
+    OUT_POWER_REQUEST,
+    OUT_MOTOR_TORQUE,
+    OUT_MOTOR_SPEED,
+    OUT_MOTOR_ELECTRICAL_POWER,
+    OUT_MOTOR_EFFICIENCY,
+    OUT_ACCELERATION,
+    OUT_DISTANCE,
+    OUT_BRAKE_FORCE,
+    OUT_SUPPLY_POWER,
+    OUT_BUS_ENERGY_ERROR,
+    OUT_TORQUE_DEMAND,
+    OUT_MOTOR_TORQUE_LIMIT,
+    OUT_DRIVE_FORCE,
+    OUT_MOTOR_MECHANICAL_POWER,
+) = range(len(SITE2_OUTPUTS))
 NO2 = len(SITE2_OUTPUTS)
 
 
@@ -113,8 +156,16 @@ def _regen_torque(p, torque_wanted_nm, speed_rad_s):
     w = speed_rad_s
     t_wanted = torque_wanted_nm / n
     p_1 = p.regen_power_max_w / n
-    eta = motor_efficiency(-t_wanted, w, p.k_copper, p.k_iron, p.k_windage,
-                           p.constant_loss_w, p.efficiency_min, p.efficiency_max)
+    eta = motor_efficiency(
+        -t_wanted,
+        w,
+        p.k_copper,
+        p.k_iron,
+        p.k_windage,
+        p.constant_loss_w,
+        p.efficiency_min,
+        p.efficiency_max,
+    )
     if t_wanted * w * eta <= p_1:
         return torque_wanted_nm
     c = p_1 + p.k_iron * w + p.k_windage * w * w * w + p.constant_loss_w
@@ -122,8 +173,16 @@ def _regen_torque(p, torque_wanted_nm, speed_rad_s):
     t = t_wanted
     if disc >= 0.0:
         t = 2.0 * c / (w + math.sqrt(disc))
-    eta = motor_efficiency(-t, w, p.k_copper, p.k_iron, p.k_windage,
-                           p.constant_loss_w, p.efficiency_min, p.efficiency_max)
+    eta = motor_efficiency(
+        -t,
+        w,
+        p.k_copper,
+        p.k_iron,
+        p.k_windage,
+        p.constant_loss_w,
+        p.efficiency_min,
+        p.efficiency_max,
+    )
     if abs(t * w * eta - p_1) > 1e-9 * p_1:
         t = p_1 / (w * eta)
     return min(t, t_wanted) * n
@@ -151,14 +210,15 @@ def site2_step(p, state, rx_torque_demand, rx_source_power, dt, out):
         Outputs ``y_k``, shape ``(batch, NO2)``, columns :data:`SITE2_OUTPUTS`; written.
     """
     m_eff = p.mass_kg * p.rotational_mass_factor
-    gear = p.transmission_ratio / p.tyre_radius_m          # motor speed per vehicle speed [rad/m]
+    gear = p.transmission_ratio / p.tyre_radius_m  # motor speed per vehicle speed [rad/m]
     n = p.n_motors
     for b in range(state.shape[0]):
         v = state[b, STATE_SPEED]
         w = v * gear
         t_dem = rx_torque_demand[b]
-        t_lim = n * motor_torque_limit(w, p.motor_max_torque_nm, p.motor_peak_power_w,
-                                       p.motor_max_speed_rad_s)
+        t_lim = n * motor_torque_limit(
+            w, p.motor_max_torque_nm, p.motor_peak_power_w, p.motor_max_speed_rad_s
+        )
         f_brake = 0.0
         if t_dem >= 0.0:
             torque = min(t_dem, t_lim)
@@ -166,25 +226,59 @@ def site2_step(p, state, rx_torque_demand, rx_source_power, dt, out):
             wanted = min(-t_dem, t_lim * regen_fade(v, p.regen_min_speed_m_s))
             t_gen = _regen_torque(p, wanted, w)
             torque = -t_gen
-            f_brake = min((-t_dem - t_gen) * gear / p.transmission_efficiency,
-                          p.friction_max_force_n)
-        eta = motor_efficiency(torque / n, w, p.k_copper, p.k_iron, p.k_windage,
-                               p.constant_loss_w, p.efficiency_min, p.efficiency_max)
+            f_brake = min(
+                (-t_dem - t_gen) * gear / p.transmission_efficiency, p.friction_max_force_n
+            )
+        eta = motor_efficiency(
+            torque / n,
+            w,
+            p.k_copper,
+            p.k_iron,
+            p.k_windage,
+            p.constant_loss_w,
+            p.efficiency_min,
+            p.efficiency_max,
+        )
         p_mech = torque * w
         p_elec = motor_electrical_power(p_mech, eta)
-        f_drive = drive_force(torque, p.transmission_ratio, p.transmission_efficiency,
-                              p.tyre_radius_m)
+        f_drive = drive_force(
+            torque, p.transmission_ratio, p.transmission_efficiency, p.tyre_radius_m
+        )
         f_roll, f_aero, f_grade = road_load_forces(
-            v, p.mass_kg, p.gravity_m_s2, p.rolling_resistance, p.air_density_kg_m3,
-            p.drag_coefficient, p.frontal_area_m2, p.road_grade_rad)
+            v,
+            p.mass_kg,
+            p.gravity_m_s2,
+            p.rolling_resistance,
+            p.air_density_kg_m3,
+            p.drag_coefficient,
+            p.frontal_area_m2,
+            p.road_grade_rad,
+        )
         f_net = f_drive - f_brake - f_roll - f_aero - f_grade
         v_next, tau = speed_update(v, f_net, m_eff, dt)
         p_supply = rx_source_power[b]
 
-        store_row(out, b, (  # SITE2_OUTPUTS
-            v, p_elec, torque, w, p_elec, eta, (v_next - v) / dt, state[b, STATE_DISTANCE],
-            f_brake, p_supply, state[b, STATE_BUS_ENERGY_ERROR], t_dem, t_lim, f_drive, p_mech,
-        ))
+        store_row(
+            out,
+            b,
+            (  # SITE2_OUTPUTS
+                v,
+                p_elec,
+                torque,
+                w,
+                p_elec,
+                eta,
+                (v_next - v) / dt,
+                state[b, STATE_DISTANCE],
+                f_brake,
+                p_supply,
+                state[b, STATE_BUS_ENERGY_ERROR],
+                t_dem,
+                t_lim,
+                f_drive,
+                p_mech,
+            ),
+        )
 
         travel = 0.5 * (v + v_next) * tau
         state[b, STATE_SPEED] = v_next

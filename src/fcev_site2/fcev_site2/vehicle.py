@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Longitudinal vehicle dynamics and brake blending of site 2.
 
 Notes
@@ -34,11 +35,11 @@ import math
 import numba
 
 __all__ = [
-    "drive_force",
-    "road_load_forces",
-    "kinetic_energy",
-    "regen_fade",
-    "speed_update",
+    'drive_force',
+    'road_load_forces',
+    'kinetic_energy',
+    'regen_fade',
+    'speed_update',
 ]
 
 
@@ -69,8 +70,14 @@ def drive_force(motor_torque_nm, transmission_ratio, transmission_efficiency, ty
 
 @numba.njit(cache=True)
 def road_load_forces(
-    speed_m_s, mass_kg, gravity_m_s2, rolling_resistance, air_density_kg_m3,
-    drag_coefficient, frontal_area_m2, road_grade_rad,
+    speed_m_s,
+    mass_kg,
+    gravity_m_s2,
+    rolling_resistance,
+    air_density_kg_m3,
+    drag_coefficient,
+    frontal_area_m2,
+    road_grade_rad,
 ):
     """Rolling, aerodynamic and grade resistance [N].
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +8,7 @@ from fcev_site2.params import load_site2_params
 from fcev_site2.site import NO2, site2_step
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope='session')
 def default_params():
     return load_site2_params()
 
@@ -27,7 +28,7 @@ def _run_constant(params, speed_m_s, torque_nm, steps=1, source_w=0.0, dt=0.01):
     return rows, state[0].copy()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope='session')
 def run_constant():
     """``run_constant(params, speed_m_s, torque_nm, steps=1, source_w=0.0, dt=0.01)``."""
     return _run_constant

@@ -81,8 +81,9 @@ class _Layouts:
         self.motor = FixedLayout(ts, 'fcev_msgs/msg/MotorState')
         self.vehicle = FixedLayout(ts, 'fcev_msgs/msg/VehicleState')
         # both direction names have 14 characters: one layout serves both (patched per row)
-        self.link = FixedLayout(ts, 'fcev_msgs/msg/LinkStatistics',
-                                {'direction': DIRECTION_NAMES[0]})
+        self.link = FixedLayout(
+            ts, 'fcev_msgs/msg/LinkStatistics', {'direction': DIRECTION_NAMES[0]}
+        )
         self._observer_status: dict[tuple[str, str], FixedLayout] = {}
 
     @classmethod
@@ -96,13 +97,20 @@ class _Layouts:
         (both strings constant per layout)."""
         key = (compensator, signal)
         if key not in self._observer_status:
-            self._observer_status[key] = FixedLayout(self.typestore, OBSERVER_STATUS_TYPE, {
-                'compensator': compensator, 'signal': signal})
+            self._observer_status[key] = FixedLayout(
+                self.typestore, OBSERVER_STATUS_TYPE, {'compensator': compensator, 'signal': signal}
+            )
         return self._observer_status[key]
 
 
-def _coupling_in(layout: Any, fields: Sequence[str], stamps_every: int, dt_ns: int,
-                 values: np.ndarray, arrival: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _coupling_in(
+    layout: Any,
+    fields: Sequence[str],
+    stamps_every: int,
+    dt_ns: int,
+    values: np.ndarray,
+    arrival: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Relayed samples whose stamps fall on the recording grid, at their arrival.
 
     ``values`` holds the sent samples ``(n_steps, len(fields))``. Samples lost or arriving
@@ -120,8 +128,9 @@ def _coupling_in(layout: Any, fields: Sequence[str], stamps_every: int, dt_ns: i
     return a, layout.serialize(j.size, data)
 
 
-def diagnostic_statuses(run: RunConfig, stats: Sequence[dict[str, np.ndarray]],
-                        status: np.ndarray) -> list[list[Status]]:
+def diagnostic_statuses(
+    run: RunConfig, stats: Sequence[dict[str, np.ndarray]], status: np.ndarray
+) -> list[list[Status]]:
     """The ``/diagnostics`` statuses of a run at every report time (:mod:`fcev_common.diagnostics`).
 
     Parameters
@@ -146,8 +155,9 @@ def diagnostic_statuses(run: RunConfig, stats: Sequence[dict[str, np.ndarray]],
     for st in stats:
         columns = [st[key].tolist() for key in ('received', 'delivered', 'lost')]
         columns += [[0] * n_diag]  # invalid: the engine's sites send finite values only
-        columns += [st[key].tolist() for key in ('gaps', 'late', 'delay_last', 'delay_mean',
-                                                   'delay_p99')]
+        columns += [
+            st[key].tolist() for key in ('gaps', 'late', 'delay_last', 'delay_mean', 'delay_p99')
+        ]
         links.append([LinkCounts(*row) for row in zip(*columns)])
     observers = []  # per receiving site: the counts at every report time
     for d, direction in enumerate(DIRECTIONS):
@@ -157,20 +167,33 @@ def diagnostic_statuses(run: RunConfig, stats: Sequence[dict[str, np.ndarray]],
             measured = np.isfinite(delay) & (delay > 0.0)
             product = gain * delay
             # stability.is_stable: 0 < lambda * t_d < pi/2, with a gain and a measured delay
-            stable = (kind != 'sliding') | ~measured | ((product > 0.0)
-                                                       & (product < STABLE_PRODUCT_MAX))
-        columns = [gain.tolist(), delay.tolist(), stable.tolist(),
-                   rows[:, :, CS_SAMPLES].min(axis=1).astype(np.int64).tolist(),
-                   rows[:, :, CS_LATE].max(axis=1).astype(np.int64).tolist(),
-                   rows[:, :, CS_INVALID].max(axis=1).astype(np.int64).tolist(),
-                   stats[d]['gaps'].tolist()]
-        observers.append([observer_status(direction.receiver,
-                                          ObserverCounts(kind, direction.fields, *row))
-                          for row in zip(*columns)])
+            stable = (
+                (kind != 'sliding') | ~measured | ((product > 0.0) & (product < STABLE_PRODUCT_MAX))
+            )
+        columns = [
+            gain.tolist(),
+            delay.tolist(),
+            stable.tolist(),
+            rows[:, :, CS_SAMPLES].min(axis=1).astype(np.int64).tolist(),
+            rows[:, :, CS_LATE].max(axis=1).astype(np.int64).tolist(),
+            rows[:, :, CS_INVALID].max(axis=1).astype(np.int64).tolist(),
+            stats[d]['gaps'].tolist(),
+        ]
+        observers.append(
+            [
+                observer_status(direction.receiver, ObserverCounts(kind, direction.fields, *row))
+                for row in zip(*columns)
+            ]
+        )
     out = []
     for i in range(n_diag):
-        out.append([link_status(name, links[d][i], links[d][i - 1] if i else None)
-                    for d, name in enumerate(DIRECTION_NAMES)] + [o[i] for o in observers])
+        out.append(
+            [
+                link_status(name, links[d][i], links[d][i - 1] if i else None)
+                for d, name in enumerate(DIRECTION_NAMES)
+            ]
+            + [o[i] for o in observers]
+        )
     return out
 
 
@@ -179,8 +202,14 @@ def _diagnostics(times_ns: np.ndarray, statuses: Sequence[Sequence[Status]]) -> 
     return [encode_diagnostic_array(t, row) for t, row in zip(times_ns.tolist(), statuses)]
 
 
-def _observer_status_rows(lay: _Layouts, kind: str, fields: Sequence[str], status: np.ndarray,
-                          gaps: np.ndarray, t_diag: np.ndarray) -> list[bytes]:
+def _observer_status_rows(
+    lay: _Layouts,
+    kind: str,
+    fields: Sequence[str],
+    status: np.ndarray,
+    gaps: np.ndarray,
+    t_diag: np.ndarray,
+) -> list[bytes]:
     """``…/observer/status`` payloads of one receiving site: one message per received
     signal (``fields``, in order) at every report time, as the observer node publishes.
 
@@ -194,27 +223,51 @@ def _observer_status_rows(lay: _Layouts, kind: str, fields: Sequence[str], statu
         measured = np.isfinite(delay) & (delay > 0.0)
         product = np.where(np.isfinite(delay), gain * delay, 0.0)
         delay = np.where(np.isfinite(delay), delay, 0.0)  # 0 before the first sample
-        stable = (np.ones(delay.shape, dtype=bool) if kind != 'sliding'
-                  else ~measured | ((product > 0.0) & (product < STABLE_PRODUCT_MAX)))
-        columns.append(lay.observer_status(kind, signal).serialize(t_diag.size, {
-            'header.stamp': t_diag, 'gain': gain, 'delay': delay, 'gain_delay_product': product,
-            'stable': stable,
-            'samples': rows[:, CS_SAMPLES], 'gaps': gaps,
-            'late': rows[:, CS_LATE], 'invalid': rows[:, CS_INVALID]}))
+        stable = (
+            np.ones(delay.shape, dtype=bool)
+            if kind != 'sliding'
+            else ~measured | ((product > 0.0) & (product < STABLE_PRODUCT_MAX))
+        )
+        columns.append(
+            lay.observer_status(kind, signal).serialize(
+                t_diag.size,
+                {
+                    'header.stamp': t_diag,
+                    'gain': gain,
+                    'delay': delay,
+                    'gain_delay_product': product,
+                    'stable': stable,
+                    'samples': rows[:, CS_SAMPLES],
+                    'gaps': gaps,
+                    'late': rows[:, CS_LATE],
+                    'invalid': rows[:, CS_INVALID],
+                },
+            )
+        )
     return [payload[i].tobytes() for i in range(t_diag.size) for payload in columns]
 
 
-def _link_rows(lay: _Layouts, stats: Sequence[dict[str, np.ndarray]],
-               t_diag: np.ndarray) -> np.ndarray:
+def _link_rows(
+    lay: _Layouts, stats: Sequence[dict[str, np.ndarray]], t_diag: np.ndarray
+) -> np.ndarray:
     """``/link/statistics`` payloads, both directions at every report time (interleaved)."""
     n_diag = t_diag.size
     offset = lay.link.template.tobytes().find(DIRECTION_NAMES[0].encode())
     rows = []
     for direction, st in zip(DIRECTION_NAMES, stats):
-        payload = lay.link.serialize(n_diag, {
-            'header.stamp': t_diag, 'received': st['received'], 'delivered': st['delivered'],
-            'lost': st['lost'], 'invalid': 0, 'gaps': st['gaps'], 'late': st['late'],
-            **{key: st[key] for key in DELAY_KEYS}})
+        payload = lay.link.serialize(
+            n_diag,
+            {
+                'header.stamp': t_diag,
+                'received': st['received'],
+                'delivered': st['delivered'],
+                'lost': st['lost'],
+                'invalid': 0,
+                'gaps': st['gaps'],
+                'late': st['late'],
+                **{key: st[key] for key in DELAY_KEYS},
+            },
+        )
         name = np.frombuffer(direction.encode(), dtype=np.uint8)
         payload[:, offset : offset + len(direction)] = name
         rows.append(payload)
@@ -255,7 +308,7 @@ def write_bag(
     dt_ns = result.dt_ns
     every = result.record_every
     t_rec = result.record_times_ns
-    seq = (np.arange(result.n_records, dtype=np.uint64) * np.uint64(every))
+    seq = np.arange(result.n_records, dtype=np.uint64) * np.uint64(every)
     y1 = result.site1[index]
     y2 = result.site2[index]
     est = result.estimates[index]
@@ -290,60 +343,134 @@ def write_bag(
         for d, direction in enumerate(DIRECTIONS):  # sent, received, estimated by the receiver
             layout, fields = lay.coupling[d], direction.fields
             y, names = outputs[d]
-            bag.write_fixed(direction.topic_out, t_rec, layout.serialize(n, {
-                **stamp, **{f: y[:, names.index(f)] for f in fields}}))
+            bag.write_fixed(
+                direction.topic_out,
+                t_rec,
+                layout.serialize(n, {**stamp, **{f: y[:, names.index(f)] for f in fields}}),
+            )
             tick()
-            bag.write_fixed(direction.topic_in,
-                            *_coupling_in(layout, fields, every, dt_ns, sent[d], arrival[d]))
+            bag.write_fixed(
+                direction.topic_in, *_coupling_in(layout, fields, every, dt_ns, sent[d], arrival[d])
+            )
             tick()
-            bag.write_fixed(direction.topic_estimate, t_rec[1:] - dt_ns, layout.serialize(n - 1, {
-                **est_stamp, **{f: est[1:, 2 * d + i] for i, f in enumerate(fields)}}))
+            bag.write_fixed(
+                direction.topic_estimate,
+                t_rec[1:] - dt_ns,
+                layout.serialize(
+                    n - 1, {**est_stamp, **{f: est[1:, 2 * d + i] for i, f in enumerate(fields)}}
+                ),
+            )
             tick()
         header = {'header.stamp': t_rec}
-        bag.write_fixed(STATES.fuel_cell, t_rec, lay.fuel_cell.serialize(n, {
-            **header, 'stack_voltage': col1['fc_voltage'], 'current': col1['fc_current'],
-            'power': col1['fc_power'], 'power_command': col1['fc_power_command'],
-            'h2_mass_flow': col1['h2_mass_flow'], 'h2_consumed': col1['h2_consumed'],
-            'efficiency': col1['fc_efficiency']}))
+        bag.write_fixed(
+            STATES.fuel_cell,
+            t_rec,
+            lay.fuel_cell.serialize(
+                n,
+                {
+                    **header,
+                    'stack_voltage': col1['fc_voltage'],
+                    'current': col1['fc_current'],
+                    'power': col1['fc_power'],
+                    'power_command': col1['fc_power_command'],
+                    'h2_mass_flow': col1['h2_mass_flow'],
+                    'h2_consumed': col1['h2_consumed'],
+                    'efficiency': col1['fc_efficiency'],
+                },
+            ),
+        )
         tick()
         battery = battery_state_fields(result.site1_params, col1)
-        bag.write_fixed(STATES.battery, t_rec, lay.battery.serialize(n, {
-            **header, **{k: np.broadcast_to(v, (n,)) for k, v in battery.items()}}))
+        bag.write_fixed(
+            STATES.battery,
+            t_rec,
+            lay.battery.serialize(
+                n, {**header, **{k: np.broadcast_to(v, (n,)) for k, v in battery.items()}}
+            ),
+        )
         tick()
-        bag.write_fixed(STATES.battery_power, t_rec, lay.battery_power.serialize(n, {
-            **header, 'power': col1['bat_power'], 'current': col1['bat_current'],
-            'temperature': col1['bat_temperature']}))
+        bag.write_fixed(
+            STATES.battery_power,
+            t_rec,
+            lay.battery_power.serialize(
+                n,
+                {
+                    **header,
+                    'power': col1['bat_power'],
+                    'current': col1['bat_current'],
+                    'temperature': col1['bat_temperature'],
+                },
+            ),
+        )
         tick()
-        bag.write_fixed(STATES.driver, t_rec, lay.driver.serialize(n, {
-            **header, 'reference_speed': col1['reference_speed'],
-            'torque_demand': col1['torque_demand'],
-            'feedback_speed': col1['feedback_speed']}))
+        bag.write_fixed(
+            STATES.driver,
+            t_rec,
+            lay.driver.serialize(
+                n,
+                {
+                    **header,
+                    'reference_speed': col1['reference_speed'],
+                    'torque_demand': col1['torque_demand'],
+                    'feedback_speed': col1['feedback_speed'],
+                },
+            ),
+        )
         tick()
-        bag.write_fixed(STATES.motor, t_rec, lay.motor.serialize(n, {
-            **header, 'torque': col2['motor_torque'], 'speed': col2['motor_speed'],
-            'electrical_power': col2['motor_electrical_power'],
-            'efficiency': col2['motor_efficiency'],
-            'supply_power': col2['supply_power'], 'bus_energy_error': col2['bus_energy_error']}))
+        bag.write_fixed(
+            STATES.motor,
+            t_rec,
+            lay.motor.serialize(
+                n,
+                {
+                    **header,
+                    'torque': col2['motor_torque'],
+                    'speed': col2['motor_speed'],
+                    'electrical_power': col2['motor_electrical_power'],
+                    'efficiency': col2['motor_efficiency'],
+                    'supply_power': col2['supply_power'],
+                    'bus_energy_error': col2['bus_energy_error'],
+                },
+            ),
+        )
         tick()
-        bag.write_fixed(STATES.vehicle, t_rec, lay.vehicle.serialize(n, {
-            **header, 'speed': col2['vehicle_speed'], 'acceleration': col2['acceleration'],
-            'distance': col2['distance'], 'brake_force': col2['brake_force']}))
+        bag.write_fixed(
+            STATES.vehicle,
+            t_rec,
+            lay.vehicle.serialize(
+                n,
+                {
+                    **header,
+                    'speed': col2['vehicle_speed'],
+                    'acceleration': col2['acceleration'],
+                    'distance': col2['distance'],
+                    'brake_force': col2['brake_force'],
+                },
+            ),
+        )
         tick()
-        stats = [link_statistics(result.arrival12[index], dt_ns, t_diag),
-                 link_statistics(result.arrival21[index], dt_ns, t_diag)]
+        stats = [
+            link_statistics(result.arrival12[index], dt_ns, t_diag),
+            link_statistics(result.arrival21[index], dt_ns, t_diag),
+        ]
         bag.write_fixed(LINK_STATISTICS_TOPIC, np.repeat(t_diag, 2), _link_rows(lay, stats, t_diag))
         tick()
         statuses = diagnostic_statuses(run, stats, result.status[index])
-        bag.write_serialized(DIAGNOSTICS_TOPIC, t_diag,
-                             _diagnostics(t_diag, statuses))
+        bag.write_serialized(DIAGNOSTICS_TOPIC, t_diag, _diagnostics(t_diag, statuses))
         tick()
         for d, direction in enumerate(DIRECTIONS):  # the observer of the receiving site
             bag.write_serialized(
                 site_topics(direction.receiver).observer_status,
                 np.repeat(t_diag, len(direction.fields)),
-                _observer_status_rows(lay, run.compensator.kind, direction.fields,
-                                      result.status[index][:, 2 * d : 2 * d + 2],
-                                      stats[d]['gaps'], t_diag))
+                _observer_status_rows(
+                    lay,
+                    run.compensator.kind,
+                    direction.fields,
+                    result.status[index][:, 2 * d : 2 * d + 2],
+                    stats[d]['gaps'],
+                    t_diag,
+                ),
+            )
             tick()
     if progress is not None and done < len(BAG_TOPICS):  # contract topics the engine does not fill
         progress(len(BAG_TOPICS), len(BAG_TOPICS))

@@ -58,7 +58,8 @@ __all__ = [
 #: (site 2 receives torque demand and source power, site 1 vehicle speed and power request).
 #: Rows of the compensator buffers are ``4*b + c`` for run ``b`` and signal ``c``.
 COMPENSATED_SIGNALS: tuple[tuple[str, str], ...] = tuple(
-    (d.receiver, name) for d in DIRECTIONS for name in d.fields)
+    (d.receiver, name) for d in DIRECTIONS for name in d.fields
+)
 C_TORQUE, C_SOURCE_POWER, C_SPEED, C_POWER_REQUEST = range(4)
 N_SIGNALS = len(COMPENSATED_SIGNALS)
 
@@ -69,16 +70,17 @@ N_STATUS = len(COMPENSATOR_STATUS)
 
 #: Integrals over the whole run at full resolution (rectangle rule, sum of ``x_k dt``).
 TOTALS: tuple[str, ...] = (
-    'fc_charge',          # ∫ I_fc dt [C]
-    'fc_energy',          # ∫ P_fc dt [J]
-    'battery_energy',     # ∫ P_bat dt [J], + discharged
-    'requested_energy',   # ∫ p_req dt as used by site 1's ECU [J]
-    'source_energy',      # ∫ p_ist dt [J]
-    'unserved_energy',    # ∫ (p_req - p_ist) dt [J]
-    'requested_abs',      # ∫ |p_req| dt [J]
+    'fc_charge',  # ∫ I_fc dt [C]
+    'fc_energy',  # ∫ P_fc dt [J]
+    'battery_energy',  # ∫ P_bat dt [J], + discharged
+    'requested_energy',  # ∫ p_req dt as used by site 1's ECU [J]
+    'source_energy',  # ∫ p_ist dt [J]
+    'unserved_energy',  # ∫ (p_req - p_ist) dt [J]
+    'requested_abs',  # ∫ |p_req| dt [J]
 )
-(T_FC_CHARGE, T_FC_ENERGY, T_BAT_ENERGY, T_REQUESTED, T_SOURCE, T_UNSERVED,
- T_REQUESTED_ABS) = range(7)
+(T_FC_CHARGE, T_FC_ENERGY, T_BAT_ENERGY, T_REQUESTED, T_SOURCE, T_UNSERVED, T_REQUESTED_ABS) = (
+    range(7)
+)
 N_TOTALS = len(TOTALS)
 
 #: Columns of a row of compensator kernel parameters (:func:`kernel_row`).
@@ -234,8 +236,18 @@ def kernel_row(params, r):
     """
     a = params[r]
     return comp.CompensatorKernel(
-        int(a[0]), a[1], int(a[2]), a[3], int(a[4]), int(a[5]),
-        a[6], a[7], a[8], a[9], int(a[10]), int(a[11]),
+        int(a[0]),
+        a[1],
+        int(a[2]),
+        a[3],
+        int(a[4]),
+        int(a[5]),
+        a[6],
+        a[7],
+        a[8],
+        a[9],
+        int(a[10]),
+        int(a[11]),
     )
 
 
@@ -364,8 +376,9 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec):
                     else:
                         model_now = c2_out[m, OUT_POWER_REQUEST]
                 r = N_SIGNALS * b + c
-                est[b, c] = comp.compensator_estimate(kernel_row(params, r), buf, r, target,
-                                                      model_now)
+                est[b, c] = comp.compensator_estimate(
+                    kernel_row(params, r), buf, r, target, model_now
+                )
         if (k + 1) % record_every == 0:
             i = (k + 1) // record_every
             if i < n_rec:

@@ -53,8 +53,12 @@ def run_summary(result: EngineResult, index: int) -> dict[str, Any]:
     }
 
 
-def manifest_entry(experiment: Experiment, run: RunConfig, wall_time_s: float,
-                   summary: dict[str, Any] | None = None) -> dict[str, Any]:
+def manifest_entry(
+    experiment: Experiment,
+    run: RunConfig,
+    wall_time_s: float,
+    summary: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Manifest entry of a finished run.
 
     Parameters
@@ -102,12 +106,18 @@ def summary_rows(entries: Sequence[dict[str, Any]]) -> list[tuple[str, ...]]:
         def num(key: str, scale: float = 1.0, fmt: str = '{:.3f}', s: dict[str, Any] = s) -> str:
             return fmt.format(s[key] * scale) if key in s else '-'
 
-        rows.append((
-            e['id'], *(f"{e['delay_s'][d]:g}" for d in DIRECTION_NAMES), e['compensator'],
-            f"{e['lambda']:g}", num('distance_m', 1e-3),
-            num('h2_consumed_g', fmt='{:.2f}'), num('final_soc', fmt='{:.4f}'),
-            f"{e['wall_time_s']:.2f}",
-        ))
+        rows.append(
+            (
+                e['id'],
+                *(f'{e["delay_s"][d]:g}' for d in DIRECTION_NAMES),
+                e['compensator'],
+                f'{e["lambda"]:g}',
+                num('distance_m', 1e-3),
+                num('h2_consumed_g', fmt='{:.2f}'),
+                num('final_soc', fmt='{:.4f}'),
+                f'{e["wall_time_s"]:.2f}',
+            )
+        )
     return rows
 
 

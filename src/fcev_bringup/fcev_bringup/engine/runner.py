@@ -35,8 +35,12 @@ EVENTS = ('simulate', 'bag', 'done')
 Progress = Callable[[str, str, int, int], None]
 
 
-def _batch_runs(experiment: Experiment, runs: Sequence[RunConfig], out_dir: Path,
-                emit: Callable[[tuple[Any, ...]], None]) -> None:
+def _batch_runs(
+    experiment: Experiment,
+    runs: Sequence[RunConfig],
+    out_dir: Path,
+    emit: Callable[[tuple[Any, ...]], None],
+) -> None:
     """Simulate a batch and write its bags; ``emit`` receives the progress events."""
     ids = [run.id for run in runs]
 
@@ -48,11 +52,21 @@ def _batch_runs(experiment: Experiment, runs: Sequence[RunConfig], out_dir: Path
     share = result.simulation_wall_s / len(runs)
     for index, run in enumerate(result.runs):
         start = time.perf_counter()
-        write_bag(result, index, out_dir / 'bags' / run.id,
-                  progress=lambda done, total, rid=run.id: emit(('bag', rid, done, total)))
+        write_bag(
+            result,
+            index,
+            out_dir / 'bags' / run.id,
+            progress=lambda done, total, rid=run.id: emit(('bag', rid, done, total)),
+        )
         wall = share + time.perf_counter() - start
-        emit(('done', run.id, manifest_entry(experiment, run, wall, run_summary(result, index)),
-              result.compile_wall_s))
+        emit(
+            (
+                'done',
+                run.id,
+                manifest_entry(experiment, run, wall, run_summary(result, index)),
+                result.compile_wall_s,
+            )
+        )
 
 
 _QUEUE: Any = None
@@ -138,14 +152,17 @@ def run_experiment(
         raise ParameterError('jobs', jobs, '-', 'an integer >= 1')
     previous = read_manifest(out) if out.exists() else []
     if (out / 'manifest.json').exists() and not resume:
-        msg = f"{out / 'manifest.json'} exists: use another --out directory or --resume"
+        msg = f'{out / "manifest.json"} exists: use another --out directory or --resume'
         raise ExperimentError(msg)
     order = {run.id: i for i, run in enumerate(experiment.runs)}
     entries: dict[str, dict[str, Any]] = {}
     for entry in previous:
         run_id = entry.get('id')
-        if run_id in order and (out / entry.get('bag', '')).is_dir() \
-                and entry.get('config') == jsonable(experiment.resolved(experiment.run(run_id))):
+        if (
+            run_id in order
+            and (out / entry.get('bag', '')).is_dir()
+            and entry.get('config') == jsonable(experiment.resolved(experiment.run(run_id)))
+        ):
             entries[run_id] = entry
     todo = [run for run in experiment.runs if run.id not in entries]
     (out / 'bags').mkdir(parents=True, exist_ok=True)
@@ -178,8 +195,12 @@ def run_experiment(
     return sorted(entries.values(), key=lambda e: order[e['id']])
 
 
-def _run_pool(experiment: Experiment, batches: Sequence[Sequence[RunConfig]], out: Path,
-              handle: Callable[[tuple[Any, ...]], None]) -> None:
+def _run_pool(
+    experiment: Experiment,
+    batches: Sequence[Sequence[RunConfig]],
+    out: Path,
+    handle: Callable[[tuple[Any, ...]], None],
+) -> None:
     """One worker process (forked) per batch; their progress events go to ``handle``."""
     ctx = multiprocessing.get_context('fork')
     queue = ctx.Queue()
@@ -191,8 +212,9 @@ def _run_pool(experiment: Experiment, batches: Sequence[Sequence[RunConfig]], ou
             finished.append(event[1])
         handle(event)
 
-    with ProcessPoolExecutor(len(batches), mp_context=ctx, initializer=_init_worker,
-                             initargs=(queue,)) as pool:
+    with ProcessPoolExecutor(
+        len(batches), mp_context=ctx, initializer=_init_worker, initargs=(queue,)
+    ) as pool:
         futures = {pool.submit(_worker, experiment, [r.id for r in b], str(out)) for b in batches}
         try:
             pending = set(futures)

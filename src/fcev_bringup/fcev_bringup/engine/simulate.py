@@ -92,8 +92,13 @@ def reference_speed(experiment: Experiment) -> np.ndarray:
     """
     cfg = experiment.cycle
     cycle = load_cycle(cfg.file if cfg.file is not None else cfg.name)
-    return cycle_reference_speed(cycle, experiment.step_s, cfg.start_s, cfg.end_s,
-                                 names=('cycle.start_s', 'cycle.end_s', 'step_s'))
+    return cycle_reference_speed(
+        cycle,
+        experiment.step_s,
+        cfg.start_s,
+        cfg.end_s,
+        names=('cycle.start_s', 'cycle.end_s', 'step_s'),
+    )
 
 
 @dataclass
@@ -176,7 +181,7 @@ class EngineResult:
         for i, run in enumerate(self.runs):
             if run.id == run_id:
                 return i
-        msg = f"run {run_id!r} not in this result; runs: {', '.join(r.id for r in self.runs)}"
+        msg = f'run {run_id!r} not in this result; runs: {", ".join(r.id for r in self.runs)}'
         raise KeyError(msg)
 
     def signal(self, name: str) -> np.ndarray:
@@ -187,7 +192,7 @@ class EngineResult:
         if site == 'site2' and bare in SITE2_OUTPUTS:
             return self.site2[:, :, SITE2_OUTPUTS.index(bare)]
         known = [f'site1.{n}' for n in SITE1_OUTPUTS] + [f'site2.{n}' for n in SITE2_OUTPUTS]
-        msg = f"{name!r} is no output; outputs: {', '.join(known)}"
+        msg = f'{name!r} is no output; outputs: {", ".join(known)}'
         raise KeyError(msg)
 
     def final(self, name: str) -> np.ndarray:
@@ -198,7 +203,7 @@ class EngineResult:
         if site == 'site2' and bare in SITE2_STATE:
             return self.site2_state[:, SITE2_STATE.index(bare)]
         known = [f'site1.{n}' for n in SITE1_STATE] + [f'site2.{n}' for n in SITE2_STATE]
-        msg = f"{name!r} is no state; states: {', '.join(known)}"
+        msg = f'{name!r} is no state; states: {", ".join(known)}'
         raise KeyError(msg)
 
     def total(self, name: str) -> np.ndarray:
@@ -253,8 +258,14 @@ def links(runs: Sequence[RunConfig], n_steps: int, dt_ns: int) -> Links:
             order[d, b, : delivered.size] = delivered
             n_order[d, b] = delivered.size
             newest[d, b] = newest_usable(arrival[d, b], n_steps + 1, dt_ns)
-    return Links(sent=np.zeros((2, batch, n_steps, 2)), arrival=arrival, order=order,
-                 n_order=n_order, newest=newest, ptr=np.zeros((2, batch), np.int64))
+    return Links(
+        sent=np.zeros((2, batch, n_steps, 2)),
+        arrival=arrival,
+        order=order,
+        n_order=n_order,
+        newest=newest,
+        ptr=np.zeros((2, batch), np.int64),
+    )
 
 
 def compensation(runs: Sequence[RunConfig], dt_s: float) -> Compensation:
@@ -281,12 +292,14 @@ def compensation(runs: Sequence[RunConfig], dt_s: float) -> Compensation:
     for r, kernel in enumerate(kernels):
         comp.compensator_reset(kernel, buf, r)
     hold = np.asarray([run.compensator.kind == 'none' for run in runs], dtype=np.bool_)
-    return Compensation(hold=hold, params=params, buffers=buf,
-                        estimate=np.zeros((len(runs), N_SIGNALS)))
+    return Compensation(
+        hold=hold, params=params, buffers=buf, estimate=np.zeros((len(runs), N_SIGNALS))
+    )
 
 
-def copies(runs: Sequence[RunConfig], site1_params: Any, site2_params: Any, v_ref: np.ndarray,
-           dt_s: float) -> Copies:
+def copies(
+    runs: Sequence[RunConfig], site1_params: Any, site2_params: Any, v_ref: np.ndarray, dt_s: float
+) -> Copies:
     """Model copies of the ``model_based`` runs, advanced to ``t_1`` (:class:`Copies`).
 
     ``v_ref`` is the extended reference speed (``n_steps + 2`` values).
@@ -294,9 +307,12 @@ def copies(runs: Sequence[RunConfig], site1_params: Any, site2_params: Any, v_re
     mb = [b for b, run in enumerate(runs) if run.compensator.kind == 'model_based']
     index = np.full(len(runs), -1, np.int64)
     index[mb] = np.arange(len(mb))
-    out = Copies(run=np.asarray(mb, dtype=np.int64), index=index,
-                 of_site2=copy_buffers('site1', site2_params, len(mb)),
-                 of_site1=copy_buffers('site2', site1_params, len(mb)))
+    out = Copies(
+        run=np.asarray(mb, dtype=np.int64),
+        index=index,
+        of_site2=copy_buffers('site1', site2_params, len(mb)),
+        of_site1=copy_buffers('site2', site1_params, len(mb)),
+    )
     if mb:  # advance the copies once with the initial (zero) inputs: state at t_1
         advance_site2_copy(site2_params.kernel(), out.of_site2, dt_s)
         advance_site1_copy(site1_params.kernel(), out.of_site1, v_ref, -1, dt_s)
@@ -365,19 +381,33 @@ def simulate(
     n_rec = -(-n_steps // record_every)
     n_diag = -(-n_steps // diag_every)
 
-    sites = Sites(dt=dt, dt_ns=dt_ns, v_ref=v_ref, state1=site1_params.initial_state(batch),
-                  state2=site2_params.initial_state(batch), out1=np.zeros((batch, NO1)),
-                  out2=np.zeros((batch, NO2)), v_now=np.empty(batch), v_next=np.empty(batch),
-                  rx_speed=np.empty(batch), rx_preq=np.empty(batch), rx_torque=np.empty(batch),
-                  rx_power=np.empty(batch))
+    sites = Sites(
+        dt=dt,
+        dt_ns=dt_ns,
+        v_ref=v_ref,
+        state1=site1_params.initial_state(batch),
+        state2=site2_params.initial_state(batch),
+        out1=np.zeros((batch, NO1)),
+        out2=np.zeros((batch, NO2)),
+        v_now=np.empty(batch),
+        v_next=np.empty(batch),
+        rx_speed=np.empty(batch),
+        rx_preq=np.empty(batch),
+        rx_torque=np.empty(batch),
+        rx_power=np.empty(batch),
+    )
     lk = links(runs, n_steps, dt_ns)
     cs = compensation(runs, dt)
     cp = copies(runs, site1_params, site2_params, v_ref, dt)
-    rec = Recording(record_every=record_every, site1=np.zeros((batch, n_rec, NO1)),
-                    site2=np.zeros((batch, n_rec, NO2)),
-                    estimates=np.zeros((batch, n_rec, N_SIGNALS)),
-                    diag_every=diag_every, status=np.zeros((batch, n_diag, N_SIGNALS, N_STATUS)),
-                    totals=np.zeros((batch, N_TOTALS)))
+    rec = Recording(
+        record_every=record_every,
+        site1=np.zeros((batch, n_rec, NO1)),
+        site2=np.zeros((batch, n_rec, NO2)),
+        estimates=np.zeros((batch, n_rec, N_SIGNALS)),
+        diag_every=diag_every,
+        status=np.zeros((batch, n_diag, N_SIGNALS, N_STATUS)),
+        totals=np.zeros((batch, N_TOTALS)),
+    )
 
     bounds = np.unique(np.linspace(0, n_steps, max(1, segments) + 1).round().astype(np.int64))
     compile_wall = 0.0
@@ -395,11 +425,26 @@ def simulate(
             progress(int(k1), n_steps)
     hold_status(rec, cs, lk, dt_ns)
     return EngineResult(
-        runs=runs, dt_s=dt, dt_ns=dt_ns, n_steps=n_steps, record_every=record_every,
-        diag_every=diag_every, v_ref=v_grid, site1=rec.site1, site2=rec.site2,
-        estimates=rec.estimates, coupling12=lk.sent[0], coupling21=lk.sent[1],
-        arrival12=lk.arrival[0], arrival21=lk.arrival[1], status=rec.status,
-        site1_state=sites.state1, site2_state=sites.state2, totals=rec.totals,
-        site1_params=site1_params, site2_params=site2_params,
-        simulation_wall_s=loop_wall, compile_wall_s=compile_wall,
+        runs=runs,
+        dt_s=dt,
+        dt_ns=dt_ns,
+        n_steps=n_steps,
+        record_every=record_every,
+        diag_every=diag_every,
+        v_ref=v_grid,
+        site1=rec.site1,
+        site2=rec.site2,
+        estimates=rec.estimates,
+        coupling12=lk.sent[0],
+        coupling21=lk.sent[1],
+        arrival12=lk.arrival[0],
+        arrival21=lk.arrival[1],
+        status=rec.status,
+        site1_state=sites.state1,
+        site2_state=sites.state2,
+        totals=rec.totals,
+        site1_params=site1_params,
+        site2_params=site2_params,
+        simulation_wall_s=loop_wall,
+        compile_wall_s=compile_wall,
     )
