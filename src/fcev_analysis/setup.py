@@ -20,7 +20,10 @@ setup(
     zip_safe=True,
     maintainer='FCEV platform maintainers',
     maintainer_email='maintainers@fcev-platform.org',
-    description='Analysis of FCEV test bags: fidelity indicators, transparency statistics, energy tables, figures and reports.',
+    description=(
+        'Analysis of FCEV test bags: fidelity indicators, transparency statistics, energy '
+        'tables, figures and reports.'
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -20,7 +20,11 @@ setup(
     zip_safe=True,
     maintainer='FCEV platform maintainers',
     maintainer_email='maintainers@fcev-platform.org',
-    description='Internet link emulation (delay, jitter, trace replay, loss) and delay compensators (sliding-surface observer, extrapolation, model-based), with the delay relay and observer nodes.',
+    description=(
+        'Internet link emulation (delay, jitter, trace replay, loss) and delay '
+        'compensators (sliding-surface observer, extrapolation, model-based), with the '
+        'delay relay and observer nodes.'
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -20,7 +20,10 @@ setup(
     zip_safe=True,
     maintainer='FCEV platform maintainers',
     maintainer_email='maintainers@fcev-platform.org',
-    description='Site 1 of the FCEV distributed test platform: drive cycle, driver, energy management, PEM fuel cell system and battery models, and the site-1 node.',
+    description=(
+        'Site 1 of the FCEV distributed test platform: drive cycle, driver, energy '
+        'management, PEM fuel cell system and battery models, and the site-1 node.'
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -20,7 +20,10 @@ setup(
     zip_safe=True,
     maintainer='FCEV platform maintainers',
     maintainer_email='maintainers@fcev-platform.org',
-    description='Site 2 of the FCEV distributed test platform: four in-wheel e-motors and longitudinal vehicle dynamics, and the site-2 node.',
+    description=(
+        'Site 2 of the FCEV distributed test platform: four in-wheel e-motors and '
+        'longitudinal vehicle dynamics, and the site-2 node.'
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -1,5 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Analysis of FCEV test bags: fidelity indicators, transparency statistics, energy tables, figures and reports."""
+"""Analysis of FCEV test bags.
+
+Fidelity indicators, transparency statistics, energy tables, figures and reports.
+"""
 
 from __future__ import annotations
 

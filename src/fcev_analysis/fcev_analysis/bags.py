@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
+from rosbags.highlevel import AnyReader, AnyReaderError
 
 from fcev_common.codec import (
     MCAP_MAGIC,
@@ -245,12 +246,12 @@ def _u64(data: bytes | np.ndarray, at: int) -> int:
 def _decompress(data: bytes, compression: str, size: int) -> bytes:
     if compression == 'zstd':
         try:
-            from compression import zstd  # type: ignore[import-not-found]  # noqa: PLC0415
+            from compression import zstd  # type: ignore[import-not-found]  # noqa: PLC0415 -- optional dependency: zstd (Python 3.14)
         except ImportError:
-            from backports import zstd  # type: ignore[import-not-found,no-redef]  # noqa: PLC0415
+            from backports import zstd  # type: ignore[import-not-found,no-redef]  # noqa: PLC0415 -- optional dependency: backports.zstd
         raw = zstd.decompress(data)
     elif compression == 'lz4':
-        from lz4.frame import decompress  # type: ignore[import-untyped]  # noqa: PLC0415
+        from lz4.frame import decompress  # type: ignore[import-untyped]  # noqa: PLC0415 -- optional dependency: lz4
 
         raw = decompress(data)
     else:
@@ -354,8 +355,6 @@ def _stamp_fields() -> tuple[str, str]:
 
 
 def _open_reader(bag: Path):  # noqa: ANN202
-    from rosbags.highlevel import AnyReader, AnyReaderError  # noqa: PLC0415
-
     try:
         reader = AnyReader([bag])
         reader.open()
@@ -458,7 +457,7 @@ def _read(reader, bag: Path, request: Mapping[str, Sequence[str]]) -> dict[str, 
                 continue
             msgtype = conns[topic][0].msgtype
             names = [*_stamp_fields(), *request[topic]]
-            stamps, logs, cols = [], [], {k: [] for k in names}
+            logs, cols = [], {k: [] for k in names}
             fast = True
             for parts in (f[topic] for f in per_file):
                 for buf, log_time, dstart, dsize in parts:
@@ -482,7 +481,8 @@ def _read(reader, bag: Path, request: Mapping[str, Sequence[str]]) -> dict[str, 
             if count != conns[topic][0].msgcount and conns[topic][0].msgcount:
                 raise BagError(
                     str(bag),
-                    f'topic {topic}: {count} messages in the data but {conns[topic][0].msgcount} in the index',
+                    f'topic {topic}: {count} messages in the data but '
+                    f'{conns[topic][0].msgcount} in the index',
                 ) from None
             merged = {k: np.concatenate(v) if v else np.empty(0) for k, v in cols.items()}
             stamp_ns = merged.pop('header.stamp.sec').astype(np.int64) * 1_000_000_000 + merged.pop(
@@ -498,8 +498,6 @@ def _read(reader, bag: Path, request: Mapping[str, Sequence[str]]) -> dict[str, 
 
 
 def _read_slow(reader, bag: Path, topic: str, conns: list, names: Sequence[str]) -> TopicData:  # noqa: ANN001
-    from rosbags.highlevel import AnyReaderError  # noqa: PLC0415
-
     raws: list[bytes] = []
     logs: list[int] = []
     msgtypes = {c.msgtype for c in conns}

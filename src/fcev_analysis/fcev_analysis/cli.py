@@ -102,7 +102,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(args_in)
     except SystemExit as exc:
         return 0 if exc.code == 0 else 2
-    from .report import analyze  # noqa: PLC0415
+    from .report import analyze  # noqa: PLC0415 -- cold start: numba and scipy load after parsing
 
     try:
         window = None if args.window is None else tuple(args.window)

@@ -209,7 +209,8 @@ def _check_compatible(dir_a: Path, dir_b: Path, a: RunSet, b: RunSet) -> None:
         end_a, end_b = _span_end(run_a), _span_end(run_b)
         if abs(end_a - end_b) > 1.5 * a.period_s:
             msg = (
-                f'{where}: run {run_a.spec.run_id} lasts {end_a:g} s in {dir_a}, {end_b:g} s in {dir_b} '
+                f'{where}: run {run_a.spec.run_id} lasts {end_a:g} s in {dir_a}, {end_b:g} s in '
+                f'{dir_b} '
                 '(runs must cover the same cycle)'
             )
             raise RunSetError(msg)
@@ -277,7 +278,8 @@ def compare_directories(
         ):
             msg = (
                 f'{dir_a} and {dir_b} cannot be compared: run {spec.run_id} is {spec.delay_label} '
-                f'{spec.config_label} in {dir_a}, {other.delay_label} {other.config_label} in {dir_b}'
+                f'{spec.config_label} in {dir_a}, '
+                f'{other.delay_label} {other.config_label} in {dir_b}'
             )
             raise RunSetError(msg)
     rows: list[ComparisonRow] = []

@@ -12,6 +12,7 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.special import lambertw
 
 from .runs import SIGNALS
 
@@ -45,10 +46,10 @@ _LABELS = {
 
 
 def _plt():  # noqa: ANN202
-    import matplotlib  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415 -- cold start: matplotlib loads only when a figure is drawn
 
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415 -- cold start: matplotlib on first figure
 
     return plt
 
@@ -70,7 +71,10 @@ def time_series(
     out_dir: Path,
     stem: str,
 ) -> bytes:
-    """The four signals over ``window_s`` for one delay: reference, uncompensated, each compensator."""
+    """The four signals over ``window_s`` for one delay.
+
+    Reference, uncompensated and each compensator.
+    """
     plt = _plt()
     fig, axes = plt.subplots(4, 1, figsize=(9, 9.5), sharex=True, layout='constrained')
     grid = runset.grid()
@@ -108,7 +112,7 @@ def indicator_heatmap(
     """
     plt = _plt()
     from matplotlib import ticker  # noqa: PLC0415 -- cold start: matplotlib on first use
-    from matplotlib.colors import LogNorm  # noqa: PLC0415
+    from matplotlib.colors import LogNorm  # noqa: PLC0415 -- cold start: matplotlib on first use
 
     delays = list(dict.fromkeys(r.delay for r in rows))
     configs = list(dict.fromkeys(r.config for r in rows if r.config != 'none'))
@@ -252,19 +256,17 @@ def fidelity_correlation(
 def _boundaries() -> tuple[float, float, object]:
     """(pi/2, 1/e, rightmost-root function) from fcev_observer.stability when importable."""
     try:
-        from fcev_observer import stability  # noqa: PLC0415
+        from fcev_observer import stability  # noqa: PLC0415 -- optional dependency: fcev_observer
 
         return stability.STABLE_PRODUCT_MAX, stability.FASTEST_PRODUCT, stability.rightmost_root
     except ImportError:
-        from scipy.special import lambertw  # noqa: PLC0415
-
         return math.pi / 2, math.exp(-1), lambda lam, td: complex(lambertw(-lam * td, 0)) / td
 
 
 def _closed_loop():  # noqa: ANN202
     """fcev_observer.loop_stability (the closed loop's stable gains) when importable, else None."""
     try:
-        from fcev_observer import loop_stability  # noqa: PLC0415 -- optional dependency
+        from fcev_observer import loop_stability  # noqa: PLC0415 -- optional dependency: fcev_observer
     except ImportError:
         return None
     return loop_stability
@@ -354,7 +356,10 @@ def comparison_speed(
     out_dir: Path,
     stem: str = 'comparison_speed',
 ) -> bytes:
-    """Vehicle speed of both directories over ``window_s``, one panel per run, difference on a twin axis."""
+    """Vehicle speed of both directories over ``window_s``.
+
+    One panel per run, the difference on a twin axis.
+    """
     plt = _plt()
     grid = comparison.grid_s
     grid = grid[(grid >= window_s[0]) & (grid <= window_s[1])]

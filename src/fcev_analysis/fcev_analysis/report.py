@@ -134,7 +134,10 @@ def study_groups(runset: RunSet, lam: float = STUDY_LAMBDA_PER_S) -> list[Run]:
 
 
 def resolve_groups(runset: RunSet, tokens: Sequence[str]) -> list[Run]:
-    """Runs named by tokens: a run id, or ``DELAY_MS/COMPENSATOR[/LAMBDA]`` (e.g. ``400/sliding/1``)."""
+    """Runs named by tokens.
+
+    A token is a run id or ``DELAY_MS/COMPENSATOR[/LAMBDA]`` (e.g. ``400/sliding/1``).
+    """
     out = []
     for token in tokens:
         if token in runset.by_id:
@@ -218,7 +221,10 @@ _COMPARISON_PANELS = 6
 
 
 def _comparison_runs(comparison: Comparison, study: Sequence[Run]) -> list[str]:
-    """Runs of the comparison figure: the compensated runs of both (those of the study set first)."""
+    """Runs of the comparison figure.
+
+    The compensated runs of both (those of the study set first).
+    """
     common = comparison.common
     runs = comparison.runset_a.by_id  # type: ignore[union-attr]
     comp = [rid for rid in common if runs[rid].spec.compensator != 'none']
@@ -254,14 +260,15 @@ def _comparison_notes(comparison: Comparison) -> list[str]:
             f'Signals compared on the common grid {grid[0]:g}–{grid[-1]:g} s every '
             f'{comparison.runset_a.period_s:g} s (linear interpolation); '  # type: ignore[union-attr]
             f'relative difference = ({comparison.label_b} − {comparison.label_a}) / '
-            f'|{comparison.label_a}|; max_abs_diff = max |{comparison.label_b} − {comparison.label_a}| '
+            f'|{comparison.label_a}|; '
+            f'max_abs_diff = max |{comparison.label_b} − {comparison.label_a}| '
             'in the signal unit.'
         )
     notes.append(
-        f'Verdict: "{IDENTICAL}" when every difference is exactly 0; "{WITHIN}" when every relative '
-        f'difference is at most {REL_TOL:g} in magnitude, the speed differs by at most '
-        f'{SPEED_TOL_M_S:g} m/s and each power and torque by at most {REL_TOL:g} × its peak magnitude '
-        f'in {comparison.label_a}; else "{DIFFERS}".'
+        f'Verdict: "{IDENTICAL}" when every difference is exactly 0; "{WITHIN}" when every '
+        f'relative difference is at most {REL_TOL:g} in magnitude, the speed differs by at most '
+        f'{SPEED_TOL_M_S:g} m/s and each power and torque by at most {REL_TOL:g} × its peak '
+        f'magnitude in {comparison.label_a}; else "{DIFFERS}".'
     )
     return notes
 
@@ -759,13 +766,14 @@ def analyze(
         'also a CSV and a JSON file beside this report.'
     )
     notes = [
-        'Time base: header.stamp of the state topics (sample time), relative to the first vehicle state '
-        f'sample; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s every {runset.period_s:g} s '
-        '(linear interpolation).',
-        'p = ||v − v_i||₂, p_n = ||v − v_i||₂ / ||v_d − v_i||₂ with ||e||₂ = sqrt(∫ e² dt) (exact for the '
-        'piecewise-linear interpolant on the common grid); p has the unit of the signal times √s. p_n < 1: the compensator helps.',
-        'Energy: fuel cell and battery output energies are trapezoidal integrals of the recorded powers; '
-        'hydrogen is the final cumulative consumption.',
+        'Time base: header.stamp of the state topics (sample time), relative to the first '
+        f'vehicle state sample; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s every '
+        f'{runset.period_s:g} s (linear interpolation).',
+        'p = ||v − v_i||₂, p_n = ||v − v_i||₂ / ||v_d − v_i||₂ with ||e||₂ = sqrt(∫ e² dt) '
+        '(exact for the piecewise-linear interpolant on the common grid); p has the unit of the '
+        'signal times √s. p_n < 1: the compensator helps.',
+        'Energy: fuel cell and battery output energies are trapezoidal integrals of the recorded '
+        'powers; hydrogen is the final cumulative consumption.',
         INDEPENDENCE_CAVEAT,
         groups_line,
         METHOD_NOTE,

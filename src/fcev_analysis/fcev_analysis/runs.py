@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+import yaml
 
 from fcev_common.contract import SITE1_TO_SITE2, SITE2_TO_SITE1
 
@@ -188,7 +189,10 @@ class RunSet:
         raise RunSetError(msg)
 
     def grid(self, period_s: float | None = None) -> np.ndarray:
-        """Common time grid [s] over :attr:`span_s`, spacing ``period_s`` (default the recording period)."""
+        """Common time grid [s] over :attr:`span_s`.
+
+        Spacing ``period_s`` (default the recording period).
+        """
         step = self.period_s if period_s is None else period_s
         if not (step > 0 and np.isfinite(step)):
             raise ParameterError('grid_period_s', period_s, 's', 'a positive finite number')
@@ -248,7 +252,10 @@ def load_run_specs(directory: str | Path, runs_file: str | Path | None = None) -
         names = ('manifest.json', 'runs.yaml', 'runs.yml', 'runs.json')
         found = [directory / n for n in names if (directory / n).is_file()]
         if not found:
-            msg = f'{directory}: no manifest.json and no run description (runs.yaml, runs.yml, runs.json)'
+            msg = (
+                f'{directory}: no manifest.json and no run description '
+                '(runs.yaml, runs.yml, runs.json)'
+            )
             raise RunSetError(msg)
         path = found[0]
     else:
@@ -261,8 +268,6 @@ def load_run_specs(directory: str | Path, runs_file: str | Path | None = None) -
         if path.suffix == '.json':
             data = json.loads(text)
         else:
-            import yaml  # noqa: PLC0415
-
             data = yaml.safe_load(text)
     except (OSError, ValueError) as err:
         msg = f'{path}: cannot be parsed: {err}'
@@ -372,7 +377,10 @@ def load_runs(
     period = periods[ref.spec.run_id]
     for rid, per in periods.items():
         if abs(per - period) > 1e-6 * period:
-            msg = f'run {rid} has recording period {per:g} s, reference {ref.spec.run_id} has {period:g} s'
+            msg = (
+                f'run {rid} has recording period {per:g} s, '
+                f'reference {ref.spec.run_id} has {period:g} s'
+            )
             raise RunSetError(msg)
     ends = {r.spec.run_id: float(min(r.time_s(t)[-1] for t in request)) for r in runs}
     starts = {r.spec.run_id: float(max(r.time_s(t)[0] for t in request)) for r in runs}

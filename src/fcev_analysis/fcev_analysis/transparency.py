@@ -116,8 +116,8 @@ def dunn(samples: Sequence[np.ndarray], names: Sequence[str]) -> list[DunnPair]:
     list[DunnPair]
         One entry per pair.
     """
-    import pandas as pd  # noqa: PLC0415
-    import scikit_posthocs as sp  # noqa: PLC0415
+    import pandas as pd  # noqa: PLC0415 -- cold start: pandas loads only for Dunn tests
+    import scikit_posthocs as sp  # noqa: PLC0415 -- cold start: only for Dunn tests
 
     sizes = np.array([len(s) for s in samples])
     pooled = np.concatenate([np.asarray(s, dtype=float) for s in samples])

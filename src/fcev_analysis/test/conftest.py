@@ -34,7 +34,10 @@ def bag_tools():
 
 @pytest.fixture(scope='session')
 def results(tmp_path_factory):
-    """Five engine runs, 40 s at 0.1 s: 0 ms, 250 ms (none, sliding 1), 400 ms (none, sliding 0.5)."""
+    """Five engine runs, 40 s at 0.1 s.
+
+    0 ms, 250 ms (none, sliding 1), 400 ms (none, sliding 0.5).
+    """
     return tools.engine_results(tmp_path_factory.mktemp('res') / 'results', tools.experiment())
 
 

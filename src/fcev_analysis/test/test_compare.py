@@ -49,7 +49,10 @@ def runset(results):
 
 @pytest.fixture(scope='module')
 def graph_copy(results, bag_tools, tmp_path_factory):
-    """Byte copy of the offline results, labelled graph; d400_none missing, an extra run d0_extra."""
+    """Byte copy of the offline results, labelled graph.
+
+    d400_none is missing and there is an extra run d0_extra.
+    """
     return _as_graph(
         bag_tools.copy_results(results, tmp_path_factory.mktemp('graph') / 'results'),
         drop=('d400_none',),
@@ -59,7 +62,10 @@ def graph_copy(results, bag_tools, tmp_path_factory):
 
 @pytest.fixture(scope='module')
 def perturbed(results, bag_tools, tmp_path_factory):
-    """Copy with the speed of d250_sliding_l1 and the fuel cell power of d400_sliding_l0.5 scaled."""
+    """Copy with two signals scaled.
+
+    The speed of d250_sliding_l1 and the fuel cell power of d400_sliding_l0.5.
+    """
     out = bag_tools.copy_results(results, tmp_path_factory.mktemp('perturbed') / 'results')
     _scaled_bag(
         bag_tools, results, out, 'd250_sliding_l1', '/site2/vehicle/state', 'speed', SPEED_SCALE
@@ -140,7 +146,8 @@ def test_perturbed_runs(results, runset, perturbed):
     assert_allclose(speed.max_abs_diff['vehicle_speed'], (SPEED_SCALE - 1) * v_a.max(), rtol=1e-9)
     assert speed.max_abs_diff['vehicle_speed'] > 0.01
     assert speed.verdict == DIFFERS
-    # Only the speed field was scaled: powers, torque, hydrogen, energies and distance are unchanged.
+    # Only the speed field was scaled: powers, torque, hydrogen, energies and distance are
+    # unchanged.
     assert speed.max_abs_diff['fuel_cell_power'] == speed.max_abs_diff['motor_torque'] == 0.0
     assert set(speed.rel_diff.values()) == {0.0}
 

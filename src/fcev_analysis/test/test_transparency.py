@@ -14,7 +14,8 @@ from fcev_analysis.transparency import dunn, integral_time_scale, kruskal_wallis
 A, B, C = [1.0, 2.0, 3.0], [3.0, 4.0, 5.0], [6.0, 7.0, 8.0, 9.0]
 # Rank sums 6.5, 14.5, 34 -> mean ranks 13/6, 29/6, 8.5.
 MEAN_RANKS = (6.5 / 3, 14.5 / 3, 8.5)
-# One tie of size 2: sum(t^3 - t) = 6.  H = (12/110 * (6.5^2/3 + 14.5^2/3 + 34^2/4) - 33) / (1 - 6/990).
+# One tie of size 2: sum(t^3 - t) = 6.
+# H = (12/110 * (6.5^2/3 + 14.5^2/3 + 34^2/4) - 33) / (1 - 6/990).
 H_HAND = (12 / 110 * (6.5**2 / 3 + 14.5**2 / 3 + 34**2 / 4) - 33) / (1 - 6 / 990)
 # Dunn variance N(N+1)/12 - 6/(12*9) = 9.1111...; SE = sqrt(var*(1/na + 1/nb)).
 EXPECTED = {

@@ -14,6 +14,7 @@ import json
 from functools import lru_cache
 from pathlib import Path
 
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -25,8 +26,6 @@ class MessageTypeError(LookupError):
 
 
 def _share_dir(package: str) -> Path:
-    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-
     try:
         return Path(get_package_share_directory(package))
     except (PackageNotFoundError, ValueError, LookupError):

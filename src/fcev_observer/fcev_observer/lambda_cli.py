@@ -112,7 +112,8 @@ def _parser() -> argparse.ArgumentParser:
 def _text(report: StabilityReport) -> str:
     lines = [
         f'delay t_d            : {report.delay_s:g} s',
-        f'gain lambda          : {report.lambda_per_s:.6g} 1/s   (lambda*t_d = {report.product:.6g})',
+        f'gain lambda          : {report.lambda_per_s:.6g} 1/s   '
+        f'(lambda*t_d = {report.product:.6g})',
         f'stable range         : 0 < lambda < {report.lambda_max:.6g} 1/s   (lambda*t_d < pi/2)',
         f'fastest (no overshoot): lambda = {report.lambda_fastest:.6g} 1/s   (lambda*t_d = 1/e)',
         f'gain margin          : {report.margin:+.4g} (lambda_max/lambda - 1)',
@@ -182,10 +183,10 @@ def _loop_text(loop: LoopReport) -> str:
 
 def plot_root_locus(report: StabilityReport, path: Path, n_branches: int = 3) -> None:
     """Write the root locus over lambda*t_d in (0, 2] and Re(s_0)(lambda) to ``path``."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 -- cold start: matplotlib loads only for --plot
 
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 -- cold start: matplotlib loads only for --plot
 
     td = report.delay_s
     products = np.linspace(1e-3, 2.0, 400)
@@ -210,7 +211,7 @@ def plot_root_locus(report: StabilityReport, path: Path, n_branches: int = 3) ->
     ax_locus.set_title(f'Roots of s + lambda e^(-s t_d) = 0, t_d = {td:g} s')
     ax_locus.legend(loc='upper left', fontsize=8)
     lam = products / td
-    re0 = np.array([characteristic_roots(l, td, 1)[0].real for l in lam])
+    re0 = np.array([characteristic_roots(g, td, 1)[0].real for g in lam])
     ax_rate.plot(lam, re0, color='tab:blue', label='Re(s_0)')
     ax_rate.axvspan(
         0.0, STABLE_PRODUCT_MAX / td, color='tab:green', alpha=0.1, label='stable gains'

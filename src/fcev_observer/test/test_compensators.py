@@ -341,7 +341,7 @@ def test_sliding_feed_forward_counts_every_sample_interval_once(pattern):
     """A ramp seen through a 250 ms delay: the estimate leads the delayed ramp by the
     same amount however the samples are grouped into steps (a network delivers them
     irregularly), because the feed-forward adds the change of the received signal."""
-    dt_ns, delay_ns, slope = 10_000_000, 250_000_000, 2.0  # ramp 2 units/s
+    dt_ns, slope = 10_000_000, 2.0  # ramp 2 units/s
     comp = make_compensator({'type': 'sliding', 'lambda': 0.5}, 0.01, 0.25)
     n = 3000
     est = np.zeros(n)

@@ -1,5 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Site 1 of the FCEV distributed test platform: drive cycle, driver, energy management, PEM fuel cell system and battery models, and the site-1 node."""
+"""Site 1 of the FCEV distributed test platform.
+
+Drive cycle, driver, energy management, PEM fuel cell system and battery models, and the
+site-1 node.
+"""
 
 from __future__ import annotations
 

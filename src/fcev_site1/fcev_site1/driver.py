@@ -162,7 +162,8 @@ class DriverParams:
                 'driver.motor_max_speed_rad_s',
                 self.motor_max_speed_rad_s,
                 'rad/s',
-                f'a number in ({self.motor_base_speed_rad_s:g}, 10000] (above driver.motor_base_speed_rad_s)',
+                f'a number in ({self.motor_base_speed_rad_s:g}, 10000] '
+                '(above driver.motor_base_speed_rad_s)',
             )
 
     def kernel(self) -> DriverKernel:

@@ -252,7 +252,8 @@ class FuelCellParams:
                 'fuel_cell.n_cells',
                 self.n_cells,
                 '-',
-                f'an integer in [{n_min}, 1000] (to reach fuel_cell.peak_power_w = {self.peak_power_w:g} W)',
+                f'an integer in [{n_min}, 1000] '
+                f'(to reach fuel_cell.peak_power_w = {self.peak_power_w:g} W)',
             )
 
     @property

@@ -32,8 +32,8 @@ def test_paper_literal_preset_changes_only_motor_envelope():
 def test_shipped_files_equal_presets(preset, name):
     assert load_site1_params(CONFIG / name) == load_site1_params(preset=preset)
     # the shipped file is what the generator writes (no drift between code and file)
-    body = [l for l in (CONFIG / name).read_text().splitlines() if not l.startswith('#')]
-    gen = [l for l in site1_parameter_file(load_site1_params(preset=preset)).splitlines()]
+    body = [ln for ln in (CONFIG / name).read_text().splitlines() if not ln.startswith('#')]
+    gen = [ln for ln in site1_parameter_file(load_site1_params(preset=preset)).splitlines()]
     assert body == gen
 
 
@@ -91,7 +91,10 @@ def test_limits_that_depend_on_another_parameter_name_it(override, message):
 def test_unknown_key_in_overrides_and_file(tmp_path):
     with pytest.raises(
         UnknownParameterError,
-        match=r'fuel_cell.n_cell: unknown site-1 parameter in overrides \(did you mean fuel_cell.n_cells\?\)',
+        match=(
+            r'fuel_cell.n_cell: unknown site-1 parameter in overrides '
+            r'\(did you mean fuel_cell.n_cells\?\)'
+        ),
     ):
         load_site1_params(overrides={'fuel_cell': {'n_cell': 20}})
     f = tmp_path / 'p.yaml'

@@ -1,5 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Site 2 of the FCEV distributed test platform: four in-wheel e-motors and longitudinal vehicle dynamics, and the site-2 node."""
+"""Site 2 of the FCEV distributed test platform.
+
+Four in-wheel e-motors and longitudinal vehicle dynamics, and the site-2 node.
+"""
 
 from __future__ import annotations
 
