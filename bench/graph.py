@@ -58,7 +58,8 @@ def main() -> int:
     sim_s = result.sim_time_s
     rtf = sim_s / result.stepping_wall_s
     print(
-        f'configuration        {run.id}, {sim_s:.0f} s of WLTC at 10 ms, lock-step, recording 16 topics'
+        f'configuration        {run.id}, {sim_s:.0f} s of WLTC at 10 ms, lock-step, '
+        'recording 16 topics'
     )
     print(
         f'graph wall time      {result.wall_time_s:.1f} s in all, {result.stepping_wall_s:.1f} s '
@@ -66,7 +67,8 @@ def main() -> int:
     )
     print(f'graph real-time      {rtf:.2f} x real time (goal 10 x: {rtf / 10:.2f} of it)')
     print(
-        f'graph step           {result.stepping_wall_s / (sim_s / 0.01) * 1e6:.0f} us per 10 ms step'
+        f'graph step           {result.stepping_wall_s / (sim_s / 0.01) * 1e6:.0f} us '
+        'per 10 ms step'
     )
     print(
         f'offline engine       {offline_s:.3f} s, {sim_s / offline_s:.0f} x real time '
@@ -79,7 +81,8 @@ def main() -> int:
     )
     total = sum(c for c in result.cpu_s.values() if c == c)
     print(
-        f'CPU total            {total:.1f} s = {total / result.wall_time_s:.2f} cores busy on average'
+        f'CPU total            {total:.1f} s = {total / result.wall_time_s:.2f} cores '
+        'busy on average'
     )
     print(f'machine load         {os.getloadavg()[0]:.2f} (1-min load average at the end; 2 cores)')
     return 0

@@ -122,7 +122,8 @@ def main() -> None:
         size = sum(p.stat().st_size for p in (Path(tmp) / 'paper').rglob('*') if p.is_file())
         simulated = len(entries) * batch.n_steps * batch.dt_s
         print(
-            f'  default matrix ({len(entries)} runs) with bags, --jobs {args.jobs}: {wall:.2f} s wall '
+            f'  default matrix ({len(entries)} runs) with bags, --jobs {args.jobs}: '
+            f'{wall:.2f} s wall '
             f'(target <= 10 s), {1e6 * wall / steps:.3f} us per run-step, '
             f'real-time ratio {simulated / wall:,.0f}x, {size / 2**20:.0f} MiB of bags'
         )
@@ -141,7 +142,8 @@ def main() -> None:
             f'({1e6 * cmp["rosbags_writer"] / n:.2f} us/message)'
         )
         print(
-            f'    rosbags serialize_cdr + Writer:                  {cmp["rosbags_serialize_writer"]:.3f} s '
+            '    rosbags serialize_cdr + Writer:                  '
+            f'{cmp["rosbags_serialize_writer"]:.3f} s '
             f'({1e6 * cmp["rosbags_serialize_writer"] / n:.2f} us/message)'
         )
 

@@ -177,8 +177,10 @@ def test_paper_literal_cannot_follow_wltc(literal_run, default_run, cycle, recor
         record_property(f'paper_literal_{key}', value)
     record_property('paper_literal_shortfall_km', shortfall_km)
     print(
-        f'\npaper_literal: distance {numbers["distance_km"]:.3f} of {numbers["cycle_distance_km"]:.3f} km '
-        f'(shortfall {shortfall_km:.3f} km, {100 * shortfall_km / numbers["cycle_distance_km"]:.1f} %), '
+        f'\npaper_literal: distance {numbers["distance_km"]:.3f} of '
+        f'{numbers["cycle_distance_km"]:.3f} km '
+        f'(shortfall {shortfall_km:.3f} km, '
+        f'{100 * shortfall_km / numbers["cycle_distance_km"]:.1f} %), '
         f'{100 * (1 - numbers["band_share"]):.1f} % of the cycle outside the WLTP band'
     )
     assert shortfall_km > 0.1 * numbers['cycle_distance_km']
@@ -291,7 +293,8 @@ def test_soc_stays_in_the_documented_band(default_run):
     _, _, run = default_run
     soc = run.signal('soc')[:, 0]
     print(
-        f'\nSOC over WLTC: min {soc.min():.4f}, max {soc.max():.4f}, final {run.final("site1.soc")[0]:.4f}'
+        f'\nSOC over WLTC: min {soc.min():.4f}, max {soc.max():.4f}, '
+        f'final {run.final("site1.soc")[0]:.4f}'
     )
     assert SOC_BAND[0] <= soc.min() and soc.max() <= SOC_BAND[1]
 
@@ -307,7 +310,8 @@ def test_no_unserved_power(preset, default_run, literal_run):
 
 
 def test_jacobi_exchange_one_step_lag(default_run):
-    """Site 1 sees site 2's speed of the previous step, site 2 site 1's torque of the previous step."""
+    """Site 1 sees site 2's speed of the previous step, site 2 site 1's torque of the previous
+    step."""
     _, _, run = default_run
     assert_allclose(
         run.signal('feedback_speed')[1:, 0], run.signal('vehicle_speed')[:-1, 0], rtol=0, atol=0

@@ -38,7 +38,9 @@ NOT_HERE = {
     'make demo': 'the demonstration itself (minutes); run by users, not by the suite',
     'make test': 'the test command that runs this test',
     'source /opt/ros/jazzy/setup.bash': 'a full ROS install, not this venv-based workspace',
-    'mkdir -p ~/fcev_ws/src && cd ~/fcev_ws/src && git clone <this repository> fcev': 'a full ROS install',
+    'mkdir -p ~/fcev_ws/src && cd ~/fcev_ws/src && git clone <this repository> fcev': (
+        'a full ROS install'
+    ),
     'cd ~/fcev_ws': 'a full ROS install',
     'pip install --user numba scikit-posthocs rosbags tqdm': 'a full ROS install',
     'colcon build --symlink-install --base-paths src/fcev/src': 'a full ROS install',

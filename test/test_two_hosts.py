@@ -613,7 +613,8 @@ def test_estop_brakes_site2_and_ramps_site1_to_zero_until_the_reset(estop_run):
     accel = np.array([m.acceleration for m in veh])
     moving = speed[enter2:leave2] > 0.5  # not the step that stops the car (its deceleration ends)
     print(
-        f'site 2 safe steps {enter2}..{leave2}: {speed[enter2]:.2f} -> {speed[leave2 - 1]:.2f} m/s; '
+        f'site 2 safe steps {enter2}..{leave2}: '
+        f'{speed[enter2]:.2f} -> {speed[leave2 - 1]:.2f} m/s; '
         f'site 1 steps {enter1}..{leave1}'
     )
     assert speed[enter2] > 5.0

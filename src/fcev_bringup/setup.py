@@ -21,7 +21,10 @@ setup(
     zip_safe=True,
     maintainer='FCEV platform maintainers',
     maintainer_email='maintainers@fcev-platform.org',
-    description='Configurations, launch files, offline co-simulation engine, experiment runner and the fcev command line of the FCEV distributed test platform.',
+    description=(
+        'Configurations, launch files, offline co-simulation engine, experiment runner and the '
+        'fcev command line of the FCEV distributed test platform.'
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -1,2 +1,3 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Configurations, launch files, offline co-simulation engine, experiment runner and the fcev command line of the FCEV distributed test platform."""
+"""Configurations, launch files, offline co-simulation engine, experiment runner and the fcev
+command line of the FCEV distributed test platform."""

@@ -372,9 +372,9 @@ class BagWriter:
         if self.compression == 'zstd':
             # optional dependency, only for compressed bags: Python 3.14's module or the backport
             try:
-                from compression import zstd  # type: ignore[import-not-found]  # noqa: PLC0415
+                from compression import zstd  # type: ignore[import-not-found]  # noqa: PLC0415 -- optional dependency: zstd
             except ImportError:
-                from backports import zstd  # type: ignore[no-redef]  # noqa: PLC0415
+                from backports import zstd  # type: ignore[no-redef]  # noqa: PLC0415 -- optional dependency: zstd
             data = zstd.compress(records)
         else:
             data = records

@@ -40,13 +40,19 @@ the key and the allowed values and exit with code 2, before anything is written.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from fcev_common.contract import ESTOP_SERVICES, LIFECYCLE_TRANSITIONS, SITES
+from fcev_observer.errors import FcevObserverError
+
+from .errors import ExperimentError, FcevBringupError, ParameterError
+from .experiment import load_experiment
 
 __all__ = ['main']
 
@@ -55,11 +61,9 @@ EXIT_INTERRUPTED = 130
 
 
 def _error_types() -> tuple[type[BaseException], ...]:
-    from fcev_observer.errors import FcevObserverError  # noqa: PLC0415
-    from fcev_site1.errors import FcevSite1Error  # noqa: PLC0415
-    from fcev_site2.errors import FcevSite2Error  # noqa: PLC0415
-
-    from .errors import FcevBringupError  # noqa: PLC0415
+    # the site packages (their __init__) load the sites' numba kernels
+    from fcev_site1.errors import FcevSite1Error  # noqa: PLC0415 -- cold start: numba kernels
+    from fcev_site2.errors import FcevSite2Error  # noqa: PLC0415 -- cold start: numba kernels
 
     return (FcevBringupError, FcevSite1Error, FcevSite2Error, FcevObserverError)
 
@@ -196,7 +200,7 @@ class _Bars:
     """tqdm bars: one per run and one overall."""
 
     def __init__(self, run_ids: Sequence[str], enabled: bool) -> None:
-        from tqdm import tqdm  # noqa: PLC0415
+        from tqdm import tqdm  # noqa: PLC0415 -- cold start: only fcev experiment draws bars
 
         self.enabled = enabled
         self.units = 100
@@ -251,7 +255,7 @@ class _Bars:
 
 
 def _summary(entries: Sequence[dict[str, Any]], out: Path) -> str:
-    from .engine import summary_rows  # noqa: PLC0415
+    from .engine import summary_rows  # noqa: PLC0415 -- cold start: numba kernels
 
     rows = summary_rows(entries)
     header = (
@@ -274,10 +278,6 @@ def _summary(entries: Sequence[dict[str, Any]], out: Path) -> str:
 
 def _shortened(experiment: Any, duration_s: float | None) -> Any:
     """The experiment cut to the first ``duration_s`` seconds of its cycle segment."""
-    import dataclasses  # noqa: PLC0415
-
-    from .errors import ParameterError  # noqa: PLC0415
-
     if duration_s is None:
         return experiment
     cycle = experiment.cycle
@@ -293,8 +293,7 @@ def _shortened(experiment: Any, duration_s: float | None) -> Any:
 
 
 def _experiment(args: argparse.Namespace) -> int:
-    from .engine import run_experiment  # noqa: PLC0415
-    from .experiment import load_experiment  # noqa: PLC0415
+    from .engine import run_experiment  # noqa: PLC0415 -- cold start: numba kernels
 
     errors = _error_types()
     try:
@@ -305,19 +304,13 @@ def _experiment(args: argparse.Namespace) -> int:
             else max(1, min(os.cpu_count() or 1, len(experiment.runs)))
         )
         if jobs < 1:
-            from .errors import ParameterError  # noqa: PLC0415
-
             raise ParameterError('--jobs', jobs, '-', 'an integer >= 1')
         out: Path = args.out
         if (out / 'manifest.json').exists() and not args.resume:
-            from .errors import ExperimentError  # noqa: PLC0415
-
             raise ExperimentError(
                 f'{out / "manifest.json"} exists: use another --out directory or --resume'
             )
         if out.exists() and not out.is_dir():
-            from .errors import ExperimentError  # noqa: PLC0415
-
             raise ExperimentError(f'--out {out}: exists and is not a directory')
     except errors as exc:
         print(f'fcev experiment: error: {exc}', file=sys.stderr)
@@ -329,7 +322,7 @@ def _experiment(args: argparse.Namespace) -> int:
         entries = run_experiment(experiment, out, jobs=jobs, resume=args.resume, progress=bars)
     except KeyboardInterrupt:
         bars.close()
-        from .engine import read_manifest  # noqa: PLC0415
+        from .engine import read_manifest  # noqa: PLC0415 -- cold start: numba kernels
 
         kept = read_manifest(out)
         print(
@@ -349,11 +342,7 @@ def _experiment(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    import dataclasses  # noqa: PLC0415
-    import signal  # noqa: PLC0415
-
-    from .experiment import load_experiment  # noqa: PLC0415
-    from .graph import GraphError, check_namespace, run_live  # noqa: PLC0415
+    from .graph import GraphError, check_namespace, run_live  # noqa: PLC0415 -- cold start: numba
 
     errors = _error_types()
     try:
@@ -364,14 +353,10 @@ def _run(args: argparse.Namespace) -> int:
             )
         namespace = check_namespace(args.namespace)
         if not 1e-3 <= args.real_time_factor <= 1e3:
-            from .errors import ParameterError  # noqa: PLC0415
-
             raise ParameterError(
                 '--real-time-factor', args.real_time_factor, '-', 'a number in [0.001, 1000]'
             )
         if (args.out / 'manifest.json').exists():
-            from .errors import ExperimentError  # noqa: PLC0415
-
             raise ExperimentError(
                 f'{args.out / "manifest.json"} exists: use another --out directory'
             )
@@ -418,14 +403,15 @@ def _run(args: argparse.Namespace) -> int:
         print(file=sys.stderr)
     print(_summary(entries, args.out))
     print(
-        f'\n{len(entries)} runs of {experiment.name!r} through the ROS graph ({args.mode}) in {args.out}'
+        f'\n{len(entries)} runs of {experiment.name!r} through the ROS graph ({args.mode}) '
+        f'in {args.out}'
     )
     return 0
 
 
 def _operate(args: argparse.Namespace) -> int:
     # rclpy is imported only here: the other subcommands start without it (cold start)
-    from .operate import OperateError, call_estop, lifecycle  # noqa: PLC0415 -- cold start
+    from .operate import OperateError, call_estop, lifecycle  # noqa: PLC0415 -- cold start: rclpy
 
     name = f'fcev {args.command}'
     if not 0.1 <= args.timeout <= 3600.0:
@@ -455,8 +441,9 @@ def _operate(args: argparse.Namespace) -> int:
 
 
 def _analyze(argv: Sequence[str]) -> int:
+    # fcev_analysis is a separate package of the workspace: fcev works without it
     try:
-        from fcev_analysis.cli import main as analysis_main  # noqa: PLC0415
+        from fcev_analysis.cli import main as analysis_main  # noqa: PLC0415 -- optional dependency
     except ImportError as exc:
         print(
             f'fcev analyze: error: the analysis package is not available ({exc})', file=sys.stderr

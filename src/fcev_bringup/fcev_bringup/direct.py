@@ -161,7 +161,10 @@ class DirectRun:
         return hits[0]
 
     def final(self, name: str) -> np.ndarray:
-        """Final state column by name (``site1.<state>`` or ``site2.<state>``), shape ``(batch,)``."""
+        """Final state column by name (``site1.<state>`` or ``site2.<state>``).
+
+        Shape ``(batch,)``.
+        """
         site, _, bare = name.partition('.')
         names, state = {
             'site1': (SITE1_STATE, self.site1_state),

@@ -32,8 +32,9 @@ Compensators: ``none`` (zero-order hold of the newest sample), ``sliding`` (the 
 sliding-surface observer, gain ``lambda`` [1/s], or ``adaptive_product`` for
 ``lambda = product / measured delay``), ``extrapolation`` (linear extrapolation over the
 measured delay; ``order``, ``window``) and ``model_based`` (a local copy of the remote
-site's model driven by the local signals, corrected by the delayed samples; ``filter_s``). A sliding gain with ``lambda * t_d >= pi/2`` for the nominal
-delay ``t_d`` of its receiving direction is refused unless ``allow_unstable: true``.
+site's model driven by the local signals, corrected by the delayed samples; ``filter_s``).
+A sliding gain with ``lambda * t_d >= pi/2`` for the nominal delay ``t_d`` of its receiving
+direction is refused unless ``allow_unstable: true``.
 
 Seeds: the link of direction ``site1_to_site2`` is seeded with ``2*seed`` and the one of
 ``site2_to_site1`` with ``2*seed + 1``, unless the file gives a direction's ``seed``.
@@ -46,7 +47,7 @@ import itertools
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +56,9 @@ import yaml
 from fcev_common.contract import COMPENSATOR_KINDS, DIRECTION_NAMES, SITE2_TO_SITE1
 
 from .errors import CHECKS, ExperimentError, ParameterError
+
+# The site and observer packages (numba kernels) are imported where they are used: importing
+# this module, as the fcev command line does for every subcommand, loads no numba kernel.
 
 __all__ = [
     'CompensatorChoice',
@@ -229,7 +233,9 @@ class CompensatorChoice:
         signal : str
             Name used in error messages (e.g. ``site2.torque_demand``).
         """
-        from fcev_observer.compensators import CompensatorConfig as ObserverConfig  # noqa: PLC0415
+        from fcev_observer.compensators import (  # noqa: PLC0415 -- cold start: numba kernels
+            CompensatorConfig as ObserverConfig,
+        )
 
         d: dict[str, Any] = {
             'type': self.kind,
@@ -322,7 +328,10 @@ class Experiment:
         for run in self.runs:
             if run.id == run_id:
                 return run
-        msg = f'run {run_id!r} not in experiment {self.name!r}; runs: {", ".join(r.id for r in self.runs)}'
+        msg = (
+            f'run {run_id!r} not in experiment {self.name!r}; '
+            f'runs: {", ".join(r.id for r in self.runs)}'
+        )
         raise ExperimentError(msg)
 
     def resolved(self, run: RunConfig) -> dict[str, Any]:
@@ -334,7 +343,6 @@ class Experiment:
             Cycle, step, periods, site parameter sources and resolved values, both links
             (every field of their configuration) and the compensator.
         """
-        from dataclasses import asdict  # noqa: PLC0415
 
         def site_values(loader_name: str, site: SiteConfig) -> dict[str, Any]:
             params = load_site(loader_name, site, self.cycle)
@@ -361,14 +369,14 @@ def load_site(which: str, site: SiteConfig, cycle: CycleConfig | None = None) ->
     """Validated parameters of a site (site 1's ``drive_cycle`` follows the experiment's cycle)."""
     overrides = dict(site.overrides)
     if which == 'site1':
-        from fcev_site1.site import load_site1_params  # noqa: PLC0415
+        from fcev_site1.site import load_site1_params  # noqa: PLC0415 -- cold start: numba kernels
 
         if cycle is not None:
             overrides['drive_cycle'] = cycle.file if cycle.file is not None else str(cycle.name)
         return load_site1_params(
             site.file, preset=site.preset or 'default', overrides=overrides or None
         )
-    from fcev_site2.params import load_site2_params  # noqa: PLC0415
+    from fcev_site2.params import load_site2_params  # noqa: PLC0415 -- cold start: numba kernels
 
     return load_site2_params(
         site.file, preset=site.preset or 'default', overrides=overrides or None
@@ -482,7 +490,8 @@ def _check_stability(
                 f'{name}.adaptive_product',
                 comp.adaptive_product,
                 '-',
-                f'a number in (0, pi/2 = {_HALF_PI:.4f}) for a stable observer (or set allow_unstable: true)',
+                f'a number in (0, pi/2 = {_HALF_PI:.4f}) for a stable observer '
+                '(or set allow_unstable: true)',
             )
         td = delays[SITE2_TO_SITE1]
         return CompensatorChoice(
@@ -515,7 +524,7 @@ def _link_configs(
     seed: int,
     base: Path,
 ) -> dict[str, Any]:
-    from fcev_observer.link import LinkConfig  # noqa: PLC0415
+    from fcev_observer.link import LinkConfig  # noqa: PLC0415 -- cold start: numba kernels
 
     shared = {
         k: copy.deepcopy(v) for k, v in link.items() if k not in DIRECTION_NAMES and k != 'delay_s'
@@ -712,6 +721,9 @@ def load_experiment(path: str | os.PathLike[str] | None = None) -> Experiment:
         msg = f'{file}: not valid YAML ({problem}{where})'
         raise ExperimentError(msg) from None
     if not isinstance(data, Mapping):
-        msg = f'{file}: an experiment file must be a YAML mapping with the keys {", ".join(_TOP_KEYS)}'
+        msg = (
+            f'{file}: an experiment file must be a YAML mapping with the keys '
+            f'{", ".join(_TOP_KEYS)}'
+        )
         raise ExperimentError(msg)
     return parse_experiment(data, base_dir=file.resolve().parent, source=str(file))

@@ -23,6 +23,7 @@ the same layout in every namespace.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -35,6 +36,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import yaml
+from ament_index_python.packages import get_package_prefix
 
 from fcev_common.contract import (
     BAG_TOPICS,
@@ -46,7 +48,9 @@ from fcev_common.contract import (
     site_topics,
 )
 
+from .engine import manifest_entry, read_manifest, reference_speed, write_manifest
 from .errors import FcevBringupError, ParameterError
+from .experiment import load_site
 
 __all__ = [
     'GRAPH_TOPICS',
@@ -169,8 +173,6 @@ def node_parameters(
     experiment: Any, run: Any, *, mode: str, bag_path: Path, real_time_factor: float = 1.0
 ) -> dict[str, dict[str, Any]]:
     """Parameters of every node of ``run`` (node name -> parameters)."""
-    from .experiment import load_site
-
     dt = experiment.step_s
     lockstep = mode == 'lockstep'
     common = {'use_sim_time': True, 'step_period_s': dt, 'lockstep': lockstep}
@@ -181,8 +183,6 @@ def node_parameters(
         'cycle_start_s': float(cycle.start_s or 0.0),
         'cycle_end_s': float(cycle.end_s or 0.0),
     }
-    from .engine import reference_speed
-
     n_steps = reference_speed(experiment).size - 1
     delays = run.delay_s
     comp = run.compensator
@@ -263,8 +263,6 @@ def _write_params(path: Path, node: str, values: Mapping[str, Any]) -> None:
 
 
 def _executable(package: str, name: str) -> str:
-    from ament_index_python.packages import get_package_prefix
-
     path = Path(get_package_prefix(package)) / 'lib' / package / name
     if not path.is_file():
         raise GraphError(f'{package}/{name} is not installed at {path} (run make build)')
@@ -317,8 +315,6 @@ def run_graph(
     cfg_dir = bag_path.parent / f'.{run.id}_params'
     cfg_dir.mkdir(parents=True, exist_ok=True)
     if run.compensator.kind == 'model_based':
-        from .experiment import load_site
-
         for other in ('site1', 'site2'):
             site = load_site(other, getattr(experiment, other), experiment.cycle)
             _write_params(bag_path.parent / f'.{run.id}_{other}.yaml', other, site.to_flat())
@@ -447,8 +443,6 @@ def run_live(
         Namespace of the graph's nodes (:func:`run_graph`); recorded in each entry.
     """
     ns = check_namespace(namespace)
-    from .engine import manifest_entry, read_manifest, reference_speed, write_manifest
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / 'report').mkdir(exist_ok=True)
@@ -494,8 +488,6 @@ def run_live(
 
 
 def _write_interrupted(out_dir: Path, entries: list, run_id: str, write_manifest) -> None:
-    import json
-
     write_manifest(out_dir, entries)
     path = out_dir / 'manifest.json'
     data = json.loads(path.read_text())

@@ -335,15 +335,20 @@ class RecorderNode(ManagedNode):
         publishers = tuple(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos))
         if self._stepper is not None and set(publishers) <= self._steppers:
             self._stepper.add_input(name, publishers, lag=0)
-            callback = lambda data, name=name: self._stepper.receive(name, data)
+
+            def callback(data, name=name):
+                return self._stepper.receive(name, data)
+
         elif self._sim_time:
-            callback = lambda data, name=name: self._write(
-                name, self.get_clock().now().nanoseconds, data
-            )
+
+            def callback(data, name=name):
+                return self._write(name, self.get_clock().now().nanoseconds, data)
+
         else:  # wall clock: the middleware's reception time (same system clock)
-            callback = lambda data, info, name=name: self._write(
-                name, info['received_timestamp'], data
-            )
+            # rclpy passes the message info to a callback taking two arguments
+            def callback(data, info, name=name):
+                return self._write(name, info['received_timestamp'], data)
+
         self._subs[name] = self.create_subscription(
             _message_class(msgtype), name, callback, profile, raw=True
         )

@@ -48,6 +48,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
 
 from fcev_common.contract import (
     DIAGNOSTICS_TOPIC,
@@ -62,10 +64,14 @@ from fcev_common.contract import (
     relative,
     site_topics,
 )
+from fcev_common.typestore import message_definition
 
+from .bagwriter import fcev_typestore
 from .dds import dds_environment, fastdds_profile
+from .engine import reference_speed
 from .errors import FcevBringupError, ParameterError
 from .experiment import load_site
+from .graph import NODES, _executable, node_parameters
 
 __all__ = [
     'LOCAL_TOPICS',
@@ -421,8 +427,6 @@ def site_parameters(
     writes :data:`LOCAL_TOPICS`. ``site_overrides`` are set on the site node last (e.g.
     ``link.timeout_s``).
     """
-    from .graph import node_parameters  # noqa: PLC0415
-
     if site not in SITES:
         raise ParameterError('site', site, '-', 'site1 or site2')
     graph = node_parameters(experiment, run, mode='paced', bag_path=Path(bag_path))
@@ -542,9 +546,6 @@ def run_two_hosts(
     TwoHostRun
         Bag paths, start and cut times, link statistics.
     """
-    from .engine import reference_speed  # noqa: PLC0415
-    from .graph import NODES, _executable  # noqa: PLC0415
-
     if delay_s is None:
         delays = dict(run.delay_s)
     elif isinstance(delay_s, Mapping):
@@ -754,13 +755,6 @@ def merge_site_bags(site_bags: Mapping[str, Path], out: Path) -> Path:
     Path
         ``out``.
     """
-    from rosbags.highlevel import AnyReader  # noqa: PLC0415
-    from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: PLC0415
-
-    from fcev_common.typestore import message_definition  # noqa: PLC0415
-
-    from .bagwriter import fcev_typestore  # noqa: PLC0415
-
     out = Path(out)
     if out.exists():
         raise TwoHostError(f'{out} exists already: choose another directory')

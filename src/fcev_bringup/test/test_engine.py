@@ -75,7 +75,8 @@ def test_jacobi_exchange_and_constant_delay_shift(matrix):
 
 
 def test_compensators_predict_the_speed_better_than_the_delayed_signal(matrix):
-    """At 400 ms the sliding observer, extrapolation over 0.5 s and the model copy beat the raw delayed speed."""
+    """At 400 ms the sliding observer, extrapolation over 0.5 s and the model copy beat the raw
+    delayed speed."""
     speed = matrix.site2[:, :, SITE2_OUTPUTS.index('vehicle_speed')]
     error = {
         r.id: np.sqrt(np.mean((matrix.estimates[i, :, C['vehicle_speed']] - speed[i]) ** 2))
