@@ -44,8 +44,9 @@ DELAY_12_S = 0.25
 #: Median extra delay allowed over the injected one [s] (delay line, DDS, Python).
 EXTRA_MEDIAN_S = 0.005
 #: The same for the real nodes, whose executors also add their wake-up latency [s]
-#: (measured 2.4 ms idle, up to 4.9 ms with the machine loaded).
-EXTRA_MEDIAN_NODES_S = 0.010
+#: (measured 2.4 ms idle, up to 4.9 ms with the machine loaded, 11.2 ms at a load average
+#: of 9 on 2 cores); never early is asserted separately.
+EXTRA_MEDIAN_NODES_S = 0.025
 
 PROBE = '''
 """Publish a stamped Header at 50 Hz, or print the delays (arrival - stamp) received."""

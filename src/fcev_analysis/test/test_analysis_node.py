@@ -85,7 +85,8 @@ class _Probe:
         from fcev_msgs.srv import Analyze
 
         future = client.call_async(Analyze.Request(directory=directory))
-        self.executor.spin_until_future_complete(future, timeout_sec=30.0)
+        # generous: the report takes 10-30 s on a loaded 2-core machine
+        self.executor.spin_until_future_complete(future, timeout_sec=180.0)
         assert future.done(), f'no reply for {directory}'
         return future.result()
 

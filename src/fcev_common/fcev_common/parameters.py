@@ -307,7 +307,7 @@ class LiveParameters:
         self._check = check
         self._pending: dict[str, Any] = {}
         self._publisher = node.create_publisher(
-            ParameterEvent, relative(PARAMETER_CHANGES_TOPIC), qos.STATE
+            ParameterEvent, relative(PARAMETER_CHANGES_TOPIC), qos.PARAMETER_CHANGES
         )
         node.add_pre_set_parameters_callback(self._normalise)
         node.add_on_set_parameters_callback(self._on_set)

@@ -49,6 +49,8 @@ COUPLING = keep_last(1000, RELIABLE, TRANSIENT_LOCAL)
 COUPLING_BEST_EFFORT = keep_last(100, BEST_EFFORT, VOLATILE)
 STATE = keep_last(1000, RELIABLE, VOLATILE)
 STEP = keep_last(1000, RELIABLE, TRANSIENT_LOCAL)
+#: Accepted run-time parameter changes: a log that a recorder or tool joining late still gets.
+PARAMETER_CHANGES = keep_last(1000, RELIABLE, TRANSIENT_LOCAL)
 
 
 def coupling_profile(reliability: str) -> QoSProfile:
