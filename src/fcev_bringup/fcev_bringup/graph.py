@@ -84,6 +84,9 @@ NODES = {
     'recorder': ('fcev_bringup', 'recorder'),
     'clock': ('fcev_bringup', 'clock'),
 }
+#: Paced mode: wall time the nodes keep running after the clock's last tick [s] (a
+#: 200 s run at a load average of 9 on 2 cores ended 1.5 s behind the clock).
+PACED_DRAIN_S = 5.0
 STEPPING = ('site1', 'site2', 'delay_relay', 'observer_site1', 'observer_site2', 'recorder')
 
 
@@ -378,6 +381,10 @@ def run_graph(
                 )
         if not interrupted and clock.wait() != 0:
             raise GraphError(f'clock stopped with exit {clock.returncode}: {"".join(lines[-5:])}')
+        if mode == 'paced' and not interrupted:
+            # Paced nodes do not report their steps: give those that run behind the clock
+            # (a loaded machine) time to step to the end and the recorder to take it.
+            time.sleep(PACED_DRAIN_S)
     finally:
         wall = time.monotonic() - start
         cpu = {node: _cpu_time_s(proc.pid) for node, proc in procs.items()}
