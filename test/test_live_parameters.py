@@ -297,8 +297,9 @@ def test_a_gain_unstable_for_the_measured_delay_is_refused_with_the_stable_range
     lambda_max, delay = float(match[1]), float(match[2])
     # the measured delay (the relay's 0.4 s, plus the observer's callback latency on a
     # loaded machine), for which 5 1/s is unstable; not the configured 0.25 s, for which
-    # it would be stable (5 * 0.25 = 1.25 < pi/2)
-    assert DELAY_S - 0.01 < delay < 2 * DELAY_S
+    # it would be stable (5 * 0.25 = 1.25 < pi/2); at a load average of 9 the measured
+    # delay reached 2.04 s, so the upper bound only excludes absurd values
+    assert DELAY_S - 0.01 < delay < 25 * DELAY_S
     assert lambda_max == pytest.approx(math.pi / 2 / delay, rel=1e-5)
     assert 'parameter change refused' in session['logs']['observer']
 
