@@ -334,7 +334,12 @@ def test_site_safe_state_and_link_timing_change_within_their_limits(session):
 
 
 def test_every_accepted_change_and_no_refused_one_is_in_the_bag(session):
-    events: list[ParameterEvent] = [m for _, m in session['bag'][PARAMETER_CHANGES_TOPIC]]
+    # In the order they were made: a late-joining recorder gets each node's kept changes
+    # (TRANSIENT_LOCAL) in whatever order the writers answer.
+    events: list[ParameterEvent] = sorted(
+        (m for _, m in session['bag'][PARAMETER_CHANGES_TOPIC]),
+        key=lambda e: (e.stamp.sec, e.stamp.nanosec),
+    )
     changes = [
         (e.node, p.name, Parameter.from_parameter_msg(p).value)
         for e in events
