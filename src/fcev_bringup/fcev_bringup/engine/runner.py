@@ -13,6 +13,7 @@ import multiprocessing
 import os
 import queue as queue_module
 import shutil
+import signal
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -77,6 +78,10 @@ _LAST_EVENTS_S = 30.0
 def _init_worker(queue: Any) -> None:
     global _QUEUE  # noqa: PLW0603
     _QUEUE = queue
+    # Ctrl-C reaches the whole process group. Only the parent handles it: a worker
+    # interrupted inside the pool's call queue would leave its lock held, and the
+    # pool's shutdown would then wait forever. The parent stops the workers itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _worker(experiment: Experiment, run_ids: Sequence[str], out_dir: str) -> None:
@@ -212,6 +217,7 @@ def _run_pool(
             finished.append(event[1])
         handle(event)
 
+    others = {child.pid for child in multiprocessing.active_children()}
     with ProcessPoolExecutor(
         len(batches), mp_context=ctx, initializer=_init_worker, initargs=(queue,)
     ) as pool:
@@ -232,7 +238,12 @@ def _run_pool(
                     break
             _drain(queue, counted)
         except BaseException:
-            _drain(queue, handle)
+            # Keep what has finished, then stop the workers: a run cut short leaves an
+            # unfinished bag, which the caller removes. Events still on their way are
+            # not read, since a worker stopped while writing one leaves it incomplete.
+            _drain(queue, counted)
+            for child in multiprocessing.active_children():
+                if child.pid not in others:
+                    child.terminate()
             pool.shutdown(wait=True, cancel_futures=True)
-            _drain(queue, handle)
             raise
