@@ -19,8 +19,16 @@ experiment files, compensator and link configurations, command-line options); no
 :class:`Checks` raises the exception types it is built with, so a package that catches
 its own errors builds one instance with its subclasses of :mod:`fcev_common.errors`.
 Dataclass fields declared with :func:`param` / :func:`text_param` carry their unit, range
-and description; :meth:`Checks.fields` validates them and :func:`field_rows` lists them
-(for generated parameter files, README tables and node parameter descriptions).
+and description; :meth:`Checks.fields` validates them, :meth:`Checks.relations` checks
+bounds set by other fields, and :func:`field_rows` lists them (for generated parameter
+files, README tables and node parameter descriptions). :func:`param_in` takes the range
+in the words of the messages, so a parameter table reads as its documentation::
+
+    n_cells: int = param_in(22, '-', 'an integer in [1, 1000]')
+    open_circuit_voltage_v: float = param_in(1.037, 'V', 'a number in (0, 2]')
+
+:func:`kernel_from` builds a model's kernel named tuple of floats from validated
+parameter sets, taking each kernel field from the parameter of the same name.
 """
 
 from __future__ import annotations
@@ -28,10 +36,11 @@ from __future__ import annotations
 import difflib
 import math
 import numbers
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import yaml
@@ -41,17 +50,23 @@ from fcev_common.errors import ConfigFileError, ParameterError, UnknownParameter
 __all__ = [
     'CHECKS',
     'Checks',
+    'RELATIONS',
     'ROS_IGNORED_KEYS',
     'allowed_range',
     'allowed_text',
     'field_rows',
     'flatten',
+    'kernel_from',
     'param',
+    'param_in',
+    'parse_allowed',
     'text_param',
 ]
 
 #: ROS-level parameters that a parameter file may carry and the models ignore.
 ROS_IGNORED_KEYS: tuple[str, ...] = ('use_sim_time',)
+#: Relations of :meth:`Checks.relations` and their words in messages.
+RELATIONS: Mapping[str, str] = {'>=': 'at least', '>': 'above', '<=': 'at most', '<': 'below'}
 #: Node sections of a ROS 2 parameter file, merged in this order (``{node}`` is the node).
 _NODE_SECTIONS = ('/**', '{node}', '/{node}')
 
@@ -83,6 +98,39 @@ def allowed_range(
     left = '(' if low_open or math.isinf(low) else '['
     right = ')' if high_open or math.isinf(high) else ']'
     return f'{kind} in {left}{_fmt(low)}, {_fmt(high)}{right}'
+
+
+_ALLOWED = re.compile(r'(a number|an integer) in ([\[(])([^,\s]+), ([^\]\)\s]+)([\])])')
+
+
+def parse_allowed(allowed: str) -> dict[str, Any]:
+    """Range of :func:`allowed_range`'s words: ``low``, ``high``, the open sides, integer.
+
+    ``'a number in (0, 1e6]'`` gives ``{'low': 0.0, 'high': 1e6, 'low_open': True,
+    'high_open': False, 'integer': False}``; an infinite bound (``inf``) is open.
+
+    Raises
+    ------
+    ValueError
+        ``allowed`` is not ``a number in`` / ``an integer in`` an interval.
+    """
+    match = _ALLOWED.fullmatch(allowed)
+    if match is None:
+        raise ValueError(
+            f'{allowed!r}: expected e.g. "a number in (0, 1]" or "an integer in [1, 9]"'
+        )
+    kind, left, low, high, right = match.groups()
+    integer = kind == 'an integer'
+    bounds = [float(x) for x in (low, high)]
+    if integer:
+        bounds = [int(x) if math.isfinite(x) else x for x in bounds]
+    return {
+        'low': bounds[0],
+        'high': bounds[1],
+        'low_open': left == '(',
+        'high_open': right == ')',
+        'integer': integer,
+    }
 
 
 def allowed_text(meta: Mapping[str, Any]) -> str:
@@ -139,6 +187,13 @@ def param(
     return field(default=default, metadata=meta)
 
 
+def param_in(default: float | int, unit: str, allowed: str, doc: str = '') -> Any:
+    """Declare a numeric field with its range in words: ``param_in(1.037, 'V', 'a number in
+    (0, 2]')`` is ``param(1.037, 'V', 0.0, 2.0, low_open=True)`` (see :func:`parse_allowed`).
+    """
+    return param(default, unit, doc=doc, **parse_allowed(allowed))
+
+
 def text_param(default: str, doc: str) -> Any:
     """Declare a non-empty string field (a name or a file path)."""
     return field(default=default, metadata={'unit': '-', 'doc': doc, 'text': True})
@@ -191,6 +246,43 @@ def field_rows(cls: type, section: str) -> list[tuple[str, Any, str, str, str]]:
     return rows
 
 
+_Kernel = TypeVar('_Kernel')
+
+
+def kernel_from(kernel: type[_Kernel], *sources: Any, **given: float) -> _Kernel:
+    """Kernel named tuple whose fields are all ``float``, from validated parameter sets.
+
+    Each field of ``kernel`` is, as a ``float``: the keyword argument of its name if
+    given (a derived value), else the attribute (field or property) of that name of the
+    first source that has it. A source ``(prefix, obj)`` supplies the field
+    ``prefix + name`` from ``obj.name`` (``('fc_', fuel_cell)``: ``fc_min_power_w`` is
+    ``fuel_cell.min_power_w``).
+
+    Raises
+    ------
+    TypeError
+        A field that no source has and that is not given, or a keyword that is not a field.
+    """
+    names = kernel._fields  # type: ignore[attr-defined]
+    extra = set(given) - set(names)
+    if extra:
+        raise TypeError(f'{kernel.__name__} has no field {sorted(extra)[0]!r}')
+    pairs = [s if isinstance(s, tuple) else ('', s) for s in sources]
+    values = {}
+    for name in names:
+        if name in given:
+            values[name] = float(given[name])
+            continue
+        for prefix, obj in pairs:
+            attr = name[len(prefix) :]
+            if name.startswith(prefix) and hasattr(obj, attr):
+                values[name] = float(getattr(obj, attr))
+                break
+        else:
+            raise TypeError(f'{kernel.__name__}.{name}: no parameter of that name and none given')
+    return kernel(**values)
+
+
 @dataclass(frozen=True)
 class Checks:
     """The checks of :mod:`fcev_common.checks`, raising a package's exception types.
@@ -224,8 +316,12 @@ class Checks:
         low_open: bool = False,
         high_open: bool = False,
         integer: bool = False,
+        why: str = '',
     ) -> Any:
         """``value`` as a ``float`` (``int`` if ``integer``), checked against the range.
+
+        ``why`` says where a bound comes from, after the range in the message (``a number
+        in [0, 6000) (below fuel_cell.rated_power_w)``).
 
         Raises
         ------
@@ -243,7 +339,7 @@ class Checks:
             allowed = allowed_range(
                 low, high, low_open=low_open, high_open=high_open, integer=integer
             )
-            raise self.parameter(name, value, unit, allowed)
+            raise self.parameter(name, value, unit, f'{allowed} ({why})' if why else allowed)
         return int(x) if integer else x
 
     def choice(self, value: object, name: str, choices: Sequence[Any], unit: str = '-') -> Any:
@@ -322,6 +418,44 @@ class Checks:
                 integer=meta['integer'],
             )
             object.__setattr__(obj, f.name, checked)
+
+    def relations(self, obj: Any, section: str, rules: Iterable[tuple[str, str, str]]) -> None:
+        """Check :func:`param` fields against other fields of the same dataclass.
+
+        Parameters
+        ----------
+        obj : dataclass instance
+            Instance whose fields :meth:`fields` has checked.
+        section : str
+            Dotted prefix of the fields in parameter files.
+        rules : iterable of (str, str, str)
+            ``(field, relation, other field)`` with a relation of :data:`RELATIONS`:
+            ``('peak_power_w', '>=', 'rated_power_w')``. The value of the other field
+            replaces the bound of the field's declared range on that side; the message
+            states the range and the rule (``a number in [6000, 1000000] (at least
+            fuel_cell.rated_power_w)``).
+        """
+        declared = {f.name: f.metadata for f in fields(obj)}
+        prefix = f'{section}.' if section else ''
+        for name, relation, other in rules:
+            word, meta, bound = RELATIONS[relation], declared[name], getattr(obj, other)
+            low, high = meta['low'], meta['high']
+            low_open, high_open = meta['low_open'], meta['high_open']
+            if relation in ('>=', '>'):
+                low, low_open = bound, relation == '>'
+            else:
+                high, high_open = bound, relation == '<'
+            self.number(
+                getattr(obj, name),
+                prefix + name,
+                meta['unit'],
+                low,
+                high,
+                low_open=low_open,
+                high_open=high_open,
+                integer=meta['integer'],
+                why=f'{word} {prefix}{other}',
+            )
 
     # ------------------------------------------------------------------ names and files
     def known(self, names: Iterable[str], known: Iterable[str], source: str) -> None:

@@ -5,12 +5,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pytest
 
 from fcev_common import errors
-from fcev_common.checks import CHECKS, Checks, allowed_range, field_rows, flatten, param, text_param
+from fcev_common.checks import (
+    CHECKS,
+    Checks,
+    allowed_range,
+    field_rows,
+    flatten,
+    kernel_from,
+    param,
+    text_param,
+)
 
 
 class _PackageError(Exception):
@@ -142,6 +152,64 @@ def test_dataclass_fields_are_checked_and_normalised_in_place():
     assert str(info.value) == 'part.mass_kg = 0: must be a number in (0, 100] [kg]'
     with pytest.raises(errors.ParameterError, match="part.label = ' ': must be a non-empty string"):
         _Part(label=' ')
+
+
+@dataclass(frozen=True)
+class _Motor:
+    """A motor with limits that depend on each other."""
+
+    rated_w: float = param(8.0, 'W', 0.0, 100.0, low_open=True)
+    peak_w: float = param(25.0, 'W', 0.0, 100.0, low_open=True)
+    idle_w: float = param(1.0, 'W', 0.0, 100.0)
+    n: int = param(2, '-', 1, 8, integer=True)
+
+    def __post_init__(self) -> None:
+        CHECKS.fields(self, 'motor')
+        CHECKS.relations(self, 'motor', (('peak_w', '>=', 'rated_w'), ('idle_w', '<', 'rated_w')))
+
+    @property
+    def torque_nm(self) -> float:
+        return self.peak_w / 10.0
+
+
+@pytest.mark.parametrize(
+    ('kwargs', 'message'),
+    [
+        (
+            {'peak_w': 7.5},
+            'motor.peak_w = 7.5: must be a number in [8, 100] (at least motor.rated_w) [W]',
+        ),
+        (
+            {'idle_w': 8.0},
+            'motor.idle_w = 8.0: must be a number in [0, 8) (below motor.rated_w) [W]',
+        ),
+    ],
+    ids=['at_least', 'below'],
+)
+def test_a_limit_set_by_another_field_names_both_and_the_range(kwargs, message):
+    assert _Motor(peak_w=8.0, idle_w=7.9).peak_w == 8.0  # the bounds themselves
+    with pytest.raises(errors.ParameterError) as info:
+        _Motor(**kwargs)
+    assert str(info.value) == message
+
+
+class _MotorKernel(NamedTuple):
+    peak_w: float
+    torque_nm: float
+    n: float
+    m_rated_w: float
+    loss_w: float
+
+
+def test_a_kernel_takes_fields_by_name_prefix_or_keyword_all_as_floats():
+    motor = _Motor()
+    k = kernel_from(_MotorKernel, motor, ('m_', motor), loss_w=1)
+    assert k == _MotorKernel(25.0, 2.5, 2.0, 8.0, 1.0)
+    assert all(type(v) is float for v in k)
+    with pytest.raises(TypeError, match='_MotorKernel.loss_w: no parameter of that name'):
+        kernel_from(_MotorKernel, motor, ('m_', motor))
+    with pytest.raises(TypeError, match="_MotorKernel has no field 'lost_w'"):
+        kernel_from(_MotorKernel, motor, ('m_', motor), loss_w=1.0, lost_w=1.0)
 
 
 def test_field_rows_take_the_description_from_the_field_or_the_class_docstring():

@@ -60,10 +60,10 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from fcev_common.checks import kernel_from, param_in
 from fcev_common.kernels import store_row
 
-from .errors import ParameterError
-from .params import param, validate_fields
+from .errors import CHECKS
 
 __all__ = [
     'BatteryParams',
@@ -135,78 +135,77 @@ class BatteryParams:
     OCV curve and resistance from Tremblay and Dessaint (2009) for a 2.3 Ah
     LiFePO4 26650 cell; thermal data are documented engineering values
     (table and sources: docs/models.md, Battery).
+
+    Attributes
+    ----------
+    n_series : int
+        cells in series (study)
+    n_parallel : int
+        cells in parallel (study)
+    cell_capacity_ah : float
+        cell capacity at reference_temperature_k (study)
+    cell_radius_m : float
+        cylindrical cell radius (study)
+    cell_height_m : float
+        cylindrical cell height (study)
+    max_discharge_current_a : float
+        pack discharge current limit (study)
+    max_charge_current_a : float
+        pack charge current limit, negative (study)
+    cell_resistance_ohm : float
+        constant cell internal resistance (Tremblay 2009)
+    ocv_e0_v : float
+        OCV curve constant E0 (Tremblay 2009)
+    ocv_polarization_v_per_ah : float
+        OCV curve polarisation constant K (Tremblay 2009)
+    ocv_exp_amplitude_v : float
+        OCV curve exponential-zone amplitude A (Tremblay 2009)
+    ocv_exp_rate_per_ah : float
+        OCV curve exponential-zone rate B (Tremblay 2009)
+    capacity_temperature_coefficient_per_k : float
+        linear capacity change per kelvin around reference_temperature_k
+    reference_temperature_k : float
+        reference temperature of the capacity law
+    cell_density_kg_per_m3 : float
+        mean cell density (76 g per 26650 cell)
+    cell_specific_heat_j_per_kg_k : float
+        mean cell specific heat capacity (LiFePO4 cells: 1.0-1.2 kJ/(kg K))
+    heat_transfer_coefficient_w_per_m2_k : float
+        convective heat transfer coefficient to ambient (weak forced air)
+    initial_soc : float
+        state of charge at t = 0
+    soc_min : float
+        no discharge at or below this SOC
+    soc_max : float
+        no charge at or above this SOC
     """
 
-    n_series: int = param(100, '-', 1, 1000, 'cells in series (study)', integer=True)
-    n_parallel: int = param(20, '-', 1, 1000, 'cells in parallel (study)', integer=True)
-    cell_capacity_ah: float = param(
-        2.3, 'A*h', 0.0, 1000.0, 'cell capacity at reference_temperature_k (study)', low_open=True
+    n_series: int = param_in(100, '-', 'an integer in [1, 1000]')
+    n_parallel: int = param_in(20, '-', 'an integer in [1, 1000]')
+    cell_capacity_ah: float = param_in(2.3, 'A*h', 'a number in (0, 1000]')
+    cell_radius_m: float = param_in(0.013, 'm', 'a number in (0, 1]')
+    cell_height_m: float = param_in(0.065, 'm', 'a number in (0, 2]')
+    max_discharge_current_a: float = param_in(500.0, 'A', 'a number in (0, 1e5]')
+    max_charge_current_a: float = param_in(-45.0, 'A', 'a number in [-1e5, 0)')
+    cell_resistance_ohm: float = param_in(0.01, 'ohm', 'a number in (0, 10]')
+    ocv_e0_v: float = param_in(3.366, 'V', 'a number in (0, 10]')
+    ocv_polarization_v_per_ah: float = param_in(0.0076, 'V/(A*h)', 'a number in [0, 10]')
+    ocv_exp_amplitude_v: float = param_in(0.26422, 'V', 'a number in [0, 10]')
+    ocv_exp_rate_per_ah: float = param_in(26.5487, '1/(A*h)', 'a number in [0, 1e4]')
+    capacity_temperature_coefficient_per_k: float = param_in(0.005, '1/K', 'a number in [0, 0.1]')
+    reference_temperature_k: float = param_in(298.15, 'K', 'a number in (0, 400]')
+    cell_density_kg_per_m3: float = param_in(2200.0, 'kg/m^3', 'a number in (0, 2e4]')
+    cell_specific_heat_j_per_kg_k: float = param_in(1100.0, 'J/(kg*K)', 'a number in (0, 1e4]')
+    heat_transfer_coefficient_w_per_m2_k: float = param_in(
+        15.0, 'W/(m^2*K)', 'a number in (0, 1e4]'
     )
-    cell_radius_m: float = param(
-        0.013, 'm', 0.0, 1.0, 'cylindrical cell radius (study)', low_open=True
-    )
-    cell_height_m: float = param(
-        0.065, 'm', 0.0, 2.0, 'cylindrical cell height (study)', low_open=True
-    )
-    max_discharge_current_a: float = param(
-        500.0, 'A', 0.0, 1.0e5, 'pack discharge current limit (study)', low_open=True
-    )
-    max_charge_current_a: float = param(
-        -45.0, 'A', -1.0e5, 0.0, 'pack charge current limit, negative (study)', high_open=True
-    )
-    cell_resistance_ohm: float = param(
-        0.01, 'ohm', 0.0, 10.0, 'constant cell internal resistance (Tremblay 2009)', low_open=True
-    )
-    ocv_e0_v: float = param(
-        3.366, 'V', 0.0, 10.0, 'OCV curve constant E0 (Tremblay 2009)', low_open=True
-    )
-    ocv_polarization_v_per_ah: float = param(
-        0.0076, 'V/(A*h)', 0.0, 10.0, 'OCV curve polarisation constant K (Tremblay 2009)'
-    )
-    ocv_exp_amplitude_v: float = param(
-        0.26422, 'V', 0.0, 10.0, 'OCV curve exponential-zone amplitude A (Tremblay 2009)'
-    )
-    ocv_exp_rate_per_ah: float = param(
-        26.5487, '1/(A*h)', 0.0, 1.0e4, 'OCV curve exponential-zone rate B (Tremblay 2009)'
-    )
-    capacity_temperature_coefficient_per_k: float = param(
-        0.005, '1/K', 0.0, 0.1, 'linear capacity change per kelvin around reference_temperature_k'
-    )
-    reference_temperature_k: float = param(
-        298.15, 'K', 0.0, 400.0, 'reference temperature of the capacity law', low_open=True
-    )
-    cell_density_kg_per_m3: float = param(
-        2200.0, 'kg/m^3', 0.0, 2.0e4, 'mean cell density (76 g per 26650 cell)', low_open=True
-    )
-    cell_specific_heat_j_per_kg_k: float = param(
-        1100.0,
-        'J/(kg*K)',
-        0.0,
-        1.0e4,
-        'mean cell specific heat capacity (LiFePO4 cells: 1.0-1.2 kJ/(kg K))',
-        low_open=True,
-    )
-    heat_transfer_coefficient_w_per_m2_k: float = param(
-        15.0,
-        'W/(m^2*K)',
-        0.0,
-        1.0e4,
-        'convective heat transfer coefficient to ambient (weak forced air)',
-        low_open=True,
-    )
-    initial_soc: float = param(0.6, '-', 0.0, 1.0, 'state of charge at t = 0', low_open=True)
-    soc_min: float = param(0.05, '-', 0.0, 1.0, 'no discharge at or below this SOC')
-    soc_max: float = param(0.95, '-', 0.0, 1.0, 'no charge at or above this SOC')
+    initial_soc: float = param_in(0.6, '-', 'a number in (0, 1]')
+    soc_min: float = param_in(0.05, '-', 'a number in [0, 1]')
+    soc_max: float = param_in(0.95, '-', 'a number in [0, 1]')
 
     def __post_init__(self) -> None:
-        validate_fields(self, 'battery')
-        if self.soc_max <= self.soc_min:
-            raise ParameterError(
-                'battery.soc_max',
-                self.soc_max,
-                '-',
-                f'a number in ({self.soc_min:g}, 1] (above battery.soc_min)',
-            )
+        CHECKS.fields(self, 'battery')
+        CHECKS.relations(self, 'battery', (('soc_max', '>', 'soc_min'),))
 
     @property
     def cell_surface_m2(self) -> float:
@@ -258,22 +257,9 @@ class BatteryParams:
 
     def kernel(self) -> BatteryKernel:
         """Kernel parameters for :func:`battery_step` / :func:`battery_core`."""
-        return BatteryKernel(
-            n_series=float(self.n_series),
-            n_parallel=float(self.n_parallel),
-            cell_capacity_ah=self.cell_capacity_ah,
-            capacity_temperature_coefficient_per_k=self.capacity_temperature_coefficient_per_k,
-            reference_temperature_k=self.reference_temperature_k,
-            pack_resistance_ohm=self.pack_resistance_ohm,
-            cell_resistance_ohm=self.cell_resistance_ohm,
-            ocv_e0_v=self.ocv_e0_v,
-            ocv_polarization_v_per_ah=self.ocv_polarization_v_per_ah,
-            ocv_exp_amplitude_v=self.ocv_exp_amplitude_v,
-            ocv_exp_rate_per_ah=self.ocv_exp_rate_per_ah,
-            max_discharge_current_a=self.max_discharge_current_a,
-            max_charge_current_a=self.max_charge_current_a,
-            soc_min=self.soc_min,
-            soc_max=self.soc_max,
+        return kernel_from(
+            BatteryKernel,
+            self,
             conductance_w_per_k=self.heat_transfer_coefficient_w_per_m2_k * self.cell_surface_m2,
             heat_capacity_j_per_k=self.cell_mass_kg * self.cell_specific_heat_j_per_kg_k,
         )

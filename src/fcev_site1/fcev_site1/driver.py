@@ -37,10 +37,10 @@ from typing import NamedTuple
 
 import numba
 
+from fcev_common.checks import kernel_from, param_in
 from fcev_common.kernels import store_row
 
-from .errors import ParameterError
-from .params import param, validate_fields
+from .errors import CHECKS
 
 __all__ = [
     'DriverParams',
@@ -101,92 +101,84 @@ class DriverParams:
     Nominal vehicle data are the defaults of docs/models.md, Vehicle; the motor
     envelope is the ``default`` preset (4 x 25 kW peak, WLTC-capable). The
     ``paper_literal`` preset sets ``motor_peak_power_w`` to the study's 2.5 kW.
+
+    Attributes
+    ----------
+    vehicle_mass_kg : float
+        nominal vehicle mass
+    rotational_mass_factor : float
+        rotational mass factor delta
+    rolling_resistance_coefficient : float
+        rolling resistance coefficient f
+    drag_coefficient : float
+        aerodynamic drag coefficient C_d
+    frontal_area_m2 : float
+        frontal area A
+    air_density_kg_per_m3 : float
+        air density rho
+    gravity_m_per_s2 : float
+        gravitational acceleration g
+    tyre_radius_m : float
+        tyre radius r
+    transmission_ratio : float
+        transmission ratio i (motor to wheel)
+    transmission_efficiency : float
+        transmission efficiency eta_t
+    n_motors : int
+        number of in-wheel motors
+    motor_peak_power_w : float
+        peak power of one motor (default 25 kW; paper_literal 2.5 kW)
+    motor_base_speed_rad_s : float
+        motor base speed; peak torque = motor_peak_power_w / base speed
+    motor_max_speed_rad_s : float
+        maximum motor speed (no drive torque beyond)
+    brake_torque_limit_nm : float
+        largest braking demand (regeneration plus friction brakes) at the motor shafts
+    kp_nm_per_mps : float
+        proportional gain K_p
+    ki_nm_per_m : float
+        integral gain K_i
+    standstill_speed_mps : float
+        speed below which the car counts as standing
     """
 
-    vehicle_mass_kg: float = param(1600.0, 'kg', 0.0, 1.0e5, 'nominal vehicle mass', low_open=True)
-    rotational_mass_factor: float = param(1.05, '-', 1.0, 3.0, 'rotational mass factor delta')
-    rolling_resistance_coefficient: float = param(
-        0.01, '-', 0.0, 1.0, 'rolling resistance coefficient f'
-    )
-    drag_coefficient: float = param(0.35, '-', 0.0, 5.0, 'aerodynamic drag coefficient C_d')
-    frontal_area_m2: float = param(2.8, 'm^2', 0.0, 50.0, 'frontal area A', low_open=True)
-    air_density_kg_per_m3: float = param(1.2, 'kg/m^3', 0.0, 10.0, 'air density rho', low_open=True)
-    gravity_m_per_s2: float = param(
-        9.81, 'm/s^2', 0.0, 100.0, 'gravitational acceleration g', low_open=True
-    )
-    tyre_radius_m: float = param(0.3, 'm', 0.0, 5.0, 'tyre radius r', low_open=True)
-    transmission_ratio: float = param(
-        1.0, '-', 0.0, 100.0, 'transmission ratio i (motor to wheel)', low_open=True
-    )
-    transmission_efficiency: float = param(
-        0.92, '-', 0.0, 1.0, 'transmission efficiency eta_t', low_open=True
-    )
-    n_motors: int = param(4, '-', 1, 16, 'number of in-wheel motors', integer=True)
-    motor_peak_power_w: float = param(
-        25000.0,
-        'W',
-        0.0,
-        1.0e6,
-        'peak power of one motor (default 25 kW; paper_literal 2.5 kW)',
-        low_open=True,
-    )
-    motor_base_speed_rad_s: float = param(
-        80.0,
-        'rad/s',
-        0.0,
-        1.0e4,
-        'motor base speed; peak torque = motor_peak_power_w / base speed',
-        low_open=True,
-    )
-    motor_max_speed_rad_s: float = param(
-        150.0, 'rad/s', 0.0, 1.0e4, 'maximum motor speed (no drive torque beyond)', low_open=True
-    )
-    brake_torque_limit_nm: float = param(
-        5000.0,
-        'N*m',
-        0.0,
-        1.0e6,
-        'largest braking demand (regeneration plus friction brakes) at the motor shafts',
-        low_open=True,
-    )
-    kp_nm_per_mps: float = param(300.0, 'N*m/(m/s)', 0.0, 1.0e6, 'proportional gain K_p')
-    ki_nm_per_m: float = param(30.0, 'N*m/m', 0.0, 1.0e6, 'integral gain K_i')
-    standstill_speed_mps: float = param(
-        0.1, 'm/s', 0.0, 5.0, 'speed below which the car counts as standing'
-    )
+    vehicle_mass_kg: float = param_in(1600.0, 'kg', 'a number in (0, 1e5]')
+    rotational_mass_factor: float = param_in(1.05, '-', 'a number in [1, 3]')
+    rolling_resistance_coefficient: float = param_in(0.01, '-', 'a number in [0, 1]')
+    drag_coefficient: float = param_in(0.35, '-', 'a number in [0, 5]')
+    frontal_area_m2: float = param_in(2.8, 'm^2', 'a number in (0, 50]')
+    air_density_kg_per_m3: float = param_in(1.2, 'kg/m^3', 'a number in (0, 10]')
+    gravity_m_per_s2: float = param_in(9.81, 'm/s^2', 'a number in (0, 100]')
+    tyre_radius_m: float = param_in(0.3, 'm', 'a number in (0, 5]')
+    transmission_ratio: float = param_in(1.0, '-', 'a number in (0, 100]')
+    transmission_efficiency: float = param_in(0.92, '-', 'a number in (0, 1]')
+    n_motors: int = param_in(4, '-', 'an integer in [1, 16]')
+    motor_peak_power_w: float = param_in(25000.0, 'W', 'a number in (0, 1e6]')
+    motor_base_speed_rad_s: float = param_in(80.0, 'rad/s', 'a number in (0, 1e4]')
+    motor_max_speed_rad_s: float = param_in(150.0, 'rad/s', 'a number in (0, 1e4]')
+    brake_torque_limit_nm: float = param_in(5000.0, 'N*m', 'a number in (0, 1e6]')
+    kp_nm_per_mps: float = param_in(300.0, 'N*m/(m/s)', 'a number in [0, 1e6]')
+    ki_nm_per_m: float = param_in(30.0, 'N*m/m', 'a number in [0, 1e6]')
+    standstill_speed_mps: float = param_in(0.1, 'm/s', 'a number in [0, 5]')
 
     def __post_init__(self) -> None:
-        validate_fields(self, 'driver')
-        if self.motor_max_speed_rad_s <= self.motor_base_speed_rad_s:
-            raise ParameterError(
-                'driver.motor_max_speed_rad_s',
-                self.motor_max_speed_rad_s,
-                'rad/s',
-                f'a number in ({self.motor_base_speed_rad_s:g}, 10000] '
-                '(above driver.motor_base_speed_rad_s)',
-            )
+        CHECKS.fields(self, 'driver')
+        CHECKS.relations(
+            self, 'driver', (('motor_max_speed_rad_s', '>', 'motor_base_speed_rad_s'),)
+        )
 
     def kernel(self) -> DriverKernel:
         """Kernel parameters for :func:`driver_step` / :func:`driver_core`."""
         m = self.vehicle_mass_kg
-        return DriverKernel(
+        return kernel_from(
+            DriverKernel,
+            self,
             inertial_mass_kg=m * self.rotational_mass_factor,
             rolling_force_n=m * self.gravity_m_per_s2 * self.rolling_resistance_coefficient,
             drag_factor_n_per_mps2=0.5
             * self.air_density_kg_per_m3
             * self.drag_coefficient
             * self.frontal_area_m2,
-            tyre_radius_m=self.tyre_radius_m,
-            transmission_ratio=self.transmission_ratio,
-            transmission_efficiency=self.transmission_efficiency,
-            n_motors=float(self.n_motors),
-            motor_peak_power_w=self.motor_peak_power_w,
-            motor_base_speed_rad_s=self.motor_base_speed_rad_s,
-            motor_max_speed_rad_s=self.motor_max_speed_rad_s,
-            brake_torque_limit_nm=self.brake_torque_limit_nm,
-            kp_nm_per_mps=self.kp_nm_per_mps,
-            ki_nm_per_m=self.ki_nm_per_m,
-            standstill_speed_mps=self.standstill_speed_mps,
         )
 
 

@@ -29,8 +29,10 @@ from typing import NamedTuple
 
 import numba
 
+from fcev_common.checks import kernel_from, param_in
+
+from .errors import CHECKS
 from .fuel_cell import FuelCellParams
-from .params import param, validate_fields
 
 __all__ = [
     'EcuParams',
@@ -67,17 +69,20 @@ class EcuParams:
 
     The fuel-cell bounds and rate limit are properties of the fuel cell system
     (section ``fuel_cell``); :meth:`kernel` combines both.
+
+    Attributes
+    ----------
+    soc_target : float
+        battery SOC the correction holds
+    soc_gain_w : float
+        SOC-holding gain k_soc, fuel cell power per unit SOC error
     """
 
-    soc_target: float = param(
-        0.6, '-', 0.0, 1.0, 'battery SOC the correction holds', low_open=True, high_open=True
-    )
-    soc_gain_w: float = param(
-        50000.0, 'W', 0.0, 1.0e7, 'SOC-holding gain k_soc, fuel cell power per unit SOC error'
-    )
+    soc_target: float = param_in(0.6, '-', 'a number in (0, 1)')
+    soc_gain_w: float = param_in(50000.0, 'W', 'a number in [0, 1e7]')
 
     def __post_init__(self) -> None:
-        validate_fields(self, 'ecu')
+        CHECKS.fields(self, 'ecu')
 
     def kernel(self, fuel_cell: FuelCellParams) -> EcuKernel:
         """Kernel parameters for :func:`ecu_step` / :func:`ecu_core`.
@@ -88,11 +93,10 @@ class EcuParams:
             Fuel cell system whose ``min_power_w``, ``rated_power_w`` and
             ``power_rate_limit_w_per_s`` bound the command.
         """
-        return EcuKernel(
-            soc_target=self.soc_target,
-            soc_gain_w=self.soc_gain_w,
-            fc_min_power_w=fuel_cell.min_power_w,
-            fc_rated_power_w=fuel_cell.rated_power_w,
+        return kernel_from(
+            EcuKernel,
+            self,
+            ('fc_', fuel_cell),
             fc_rate_limit_w_per_s=fuel_cell.power_rate_limit_w_per_s,
         )
 

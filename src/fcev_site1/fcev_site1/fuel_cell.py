@@ -60,10 +60,10 @@ from typing import NamedTuple
 
 import numba
 
+from fcev_common.checks import kernel_from, param_in
 from fcev_common.kernels import store_row
 
-from .errors import ParameterError
-from .params import param, validate_fields
+from .errors import CHECKS
 
 __all__ = [
     'FARADAY_C_PER_MOL',
@@ -165,96 +165,65 @@ class FuelCellParams:
     Defaults from docs/models.md, Fuel cell (the study's cell equivalent circuit: 1.037 V,
     0.3 mohm, 0.6 mohm || 3 F; 6 kW rated, 6.5 kW peak). Rate limit, minimum power
     and purge fraction are documented engineering choices.
+
+    Attributes
+    ----------
+    n_cells : int
+        cells in series; 22 is the smallest stack reaching peak_power_w
+    open_circuit_voltage_v : float
+        cell open-circuit voltage E0 (study)
+    ohmic_resistance_ohm : float
+        cell ohmic resistance R (study)
+    activation_resistance_ohm : float
+        cell activation resistance R_a of the RC branch (study)
+    double_layer_capacitance_f : float
+        cell double-layer capacitance C of the RC branch (study)
+    rated_power_w : float
+        rated (continuous) stack power, upper bound of the ECU command (study)
+    peak_power_w : float
+        peak stack power; sets the current limit (study)
+    min_power_w : float
+        minimum (idle) power while the system runs, 5 % of rated
+    power_rate_limit_w_per_s : float
+        rate limit of the power command, up and down
+    purge_fraction : float
+        hydrogen vented by anode purges per reacted hydrogen
+    h2_lower_heating_value_j_per_kg : float
+        lower heating value of hydrogen (the study's 1.2e5 kJ/kg)
+    h2_molar_mass_kg_per_mol : float
+        molar mass of H2
     """
 
-    n_cells: int = param(
-        22,
-        '-',
-        1,
-        1000,
-        'cells in series; 22 is the smallest stack reaching peak_power_w',
-        integer=True,
-    )
-    open_circuit_voltage_v: float = param(
-        1.037, 'V', 0.0, 2.0, 'cell open-circuit voltage E0 (study)', low_open=True
-    )
-    ohmic_resistance_ohm: float = param(
-        0.0003, 'ohm', 0.0, 1.0, 'cell ohmic resistance R (study)', low_open=True
-    )
-    activation_resistance_ohm: float = param(
-        0.0006,
-        'ohm',
-        0.0,
-        1.0,
-        'cell activation resistance R_a of the RC branch (study)',
-        low_open=True,
-    )
-    double_layer_capacitance_f: float = param(
-        3.0,
-        'F',
-        0.0,
-        1.0e4,
-        'cell double-layer capacitance C of the RC branch (study)',
-        low_open=True,
-    )
-    rated_power_w: float = param(
-        6000.0,
-        'W',
-        0.0,
-        1.0e6,
-        'rated (continuous) stack power, upper bound of the ECU command (study)',
-        low_open=True,
-    )
-    peak_power_w: float = param(
-        6500.0, 'W', 0.0, 1.0e6, 'peak stack power; sets the current limit (study)', low_open=True
-    )
-    min_power_w: float = param(
-        300.0, 'W', 0.0, 1.0e6, 'minimum (idle) power while the system runs, 5 % of rated'
-    )
-    power_rate_limit_w_per_s: float = param(
-        1000.0, 'W/s', 0.0, 1.0e7, 'rate limit of the power command, up and down', low_open=True
-    )
-    purge_fraction: float = param(
-        0.02, '-', 0.0, 1.0, 'hydrogen vented by anode purges per reacted hydrogen'
-    )
-    h2_lower_heating_value_j_per_kg: float = param(
-        1.2e8,
-        'J/kg',
-        0.0,
-        1.0e9,
-        "lower heating value of hydrogen (the study's 1.2e5 kJ/kg)",
-        low_open=True,
-    )
-    h2_molar_mass_kg_per_mol: float = param(
-        2.01588e-3, 'kg/mol', 0.0, 1.0, 'molar mass of H2', low_open=True
-    )
+    n_cells: int = param_in(22, '-', 'an integer in [1, 1000]')
+    open_circuit_voltage_v: float = param_in(1.037, 'V', 'a number in (0, 2]')
+    ohmic_resistance_ohm: float = param_in(0.0003, 'ohm', 'a number in (0, 1]')
+    activation_resistance_ohm: float = param_in(0.0006, 'ohm', 'a number in (0, 1]')
+    double_layer_capacitance_f: float = param_in(3.0, 'F', 'a number in (0, 1e4]')
+    rated_power_w: float = param_in(6000.0, 'W', 'a number in (0, 1e6]')
+    peak_power_w: float = param_in(6500.0, 'W', 'a number in (0, 1e6]')
+    min_power_w: float = param_in(300.0, 'W', 'a number in [0, 1e6]')
+    power_rate_limit_w_per_s: float = param_in(1000.0, 'W/s', 'a number in (0, 1e7]')
+    purge_fraction: float = param_in(0.02, '-', 'a number in [0, 1]')
+    h2_lower_heating_value_j_per_kg: float = param_in(1.2e8, 'J/kg', 'a number in (0, 1e9]')
+    h2_molar_mass_kg_per_mol: float = param_in(2.01588e-3, 'kg/mol', 'a number in (0, 1]')
 
     def __post_init__(self) -> None:
-        validate_fields(self, 'fuel_cell')
-        if self.peak_power_w < self.rated_power_w:
-            raise ParameterError(
-                'fuel_cell.peak_power_w',
-                self.peak_power_w,
-                'W',
-                f'a number in [{self.rated_power_w:g}, 1e+06] (at least fuel_cell.rated_power_w)',
-            )
-        if self.min_power_w >= self.rated_power_w:
-            raise ParameterError(
-                'fuel_cell.min_power_w',
-                self.min_power_w,
-                'W',
-                f'a number in [0, {self.rated_power_w:g}) (below fuel_cell.rated_power_w)',
-            )
+        CHECKS.fields(self, 'fuel_cell')
+        CHECKS.relations(
+            self,
+            'fuel_cell',
+            (('peak_power_w', '>=', 'rated_power_w'), ('min_power_w', '<', 'rated_power_w')),
+        )
         p_cell = cell_max_power_w(self.open_circuit_voltage_v, self.total_resistance_ohm)
-        n_min = math.ceil(self.peak_power_w / p_cell)
-        if self.n_cells < n_min:
-            raise ParameterError(
-                'fuel_cell.n_cells',
-                self.n_cells,
-                '-',
-                f'an integer in [{n_min}, 1000] '
-                f'(to reach fuel_cell.peak_power_w = {self.peak_power_w:g} W)',
-            )
+        CHECKS.number(
+            self.n_cells,
+            'fuel_cell.n_cells',
+            '-',
+            math.ceil(self.peak_power_w / p_cell),
+            1000,
+            integer=True,
+            why=f'to reach fuel_cell.peak_power_w = {self.peak_power_w:g} W',
+        )
 
     @property
     def total_resistance_ohm(self) -> float:
@@ -275,19 +244,13 @@ class FuelCellParams:
 
     def kernel(self) -> FuelCellKernel:
         """Kernel parameters for :func:`fuel_cell_step` / :func:`fuel_cell_core`."""
-        return FuelCellKernel(
-            n_cells=float(self.n_cells),
-            open_circuit_voltage_v=self.open_circuit_voltage_v,
-            ohmic_resistance_ohm=self.ohmic_resistance_ohm,
-            activation_resistance_ohm=self.activation_resistance_ohm,
-            time_constant_s=self.time_constant_s,
-            peak_power_w=self.peak_power_w,
-            max_current_a=self.max_current_a,
+        return kernel_from(
+            FuelCellKernel,
+            self,
             h2_kg_per_coulomb=(1.0 + self.purge_fraction)
             * self.n_cells
             * self.h2_molar_mass_kg_per_mol
             / (2.0 * FARADAY_C_PER_MOL),
-            h2_lower_heating_value_j_per_kg=self.h2_lower_heating_value_j_per_kg,
         )
 
     def steady_rc_voltage_v(self, power_w: float) -> float:

@@ -45,7 +45,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from fcev_common.checks import field_rows, param
+from fcev_common.checks import field_rows, kernel_from, param_in
 from fcev_site2.errors import CHECKS, ParameterError
 from fcev_site2.motor import loss_coefficients
 from fcev_site2.site import NS2
@@ -97,17 +97,17 @@ class VehicleParams:
         Constant road grade angle α [rad], + uphill.
     """
 
-    mass_kg: float = param(1600.0, 'kg', 0.0, 100000.0, low_open=True)
-    transmission_ratio: float = param(1.0, '-', 0.0, 100.0, low_open=True)
-    transmission_efficiency: float = param(0.92, '-', 0.0, 1.0, low_open=True)
-    tyre_radius_m: float = param(0.3, 'm', 0.0, 2.0, low_open=True)
-    rolling_resistance: float = param(0.01, '-', 0.0, 0.5)
-    drag_coefficient: float = param(0.35, '-', 0.0, 3.0)
-    frontal_area_m2: float = param(2.8, 'm2', 0.0, 50.0)
-    air_density_kg_m3: float = param(1.2, 'kg/m3', 0.0, 2.0)
-    rotational_mass_factor: float = param(1.05, '-', 1.0, 3.0)
-    gravity_m_s2: float = param(9.81, 'm/s2', 0.0, 30.0, low_open=True)
-    road_grade_rad: float = param(0.0, 'rad', -0.5, 0.5)
+    mass_kg: float = param_in(1600.0, 'kg', 'a number in (0, 100000]')
+    transmission_ratio: float = param_in(1.0, '-', 'a number in (0, 100]')
+    transmission_efficiency: float = param_in(0.92, '-', 'a number in (0, 1]')
+    tyre_radius_m: float = param_in(0.3, 'm', 'a number in (0, 2]')
+    rolling_resistance: float = param_in(0.01, '-', 'a number in [0, 0.5]')
+    drag_coefficient: float = param_in(0.35, '-', 'a number in [0, 3]')
+    frontal_area_m2: float = param_in(2.8, 'm2', 'a number in [0, 50]')
+    air_density_kg_m3: float = param_in(1.2, 'kg/m3', 'a number in [0, 2]')
+    rotational_mass_factor: float = param_in(1.05, '-', 'a number in [1, 3]')
+    gravity_m_s2: float = param_in(9.81, 'm/s2', 'a number in (0, 30]')
+    road_grade_rad: float = param_in(0.0, 'rad', 'a number in [-0.5, 0.5]')
 
     def __post_init__(self) -> None:
         CHECKS.fields(self, 'vehicle')
@@ -148,34 +148,29 @@ class MotorParams:
     a permanent-magnet machine at its rated point (Larminie & Lowry, ch. 7.2).
     """
 
-    n_motors: int = param(4, '-', 1, 16, integer=True)
-    rated_power_w: float = param(8000.0, 'W', 0.0, 1.0e6, low_open=True)
-    peak_power_w: float = param(25000.0, 'W', 0.0, 1.0e6, low_open=True)
-    base_speed_rad_s: float = param(80.0, 'rad/s', 0.0, 2000.0, low_open=True)
-    max_speed_rad_s: float = param(150.0, 'rad/s', 0.0, 5000.0, low_open=True)
-    rated_efficiency: float = param(0.92, '-', 0.5, 1.0, high_open=True)
-    copper_loss_share: float = param(0.6, '-', 0.0, 1.0)
-    iron_loss_share: float = param(0.25, '-', 0.0, 1.0)
-    windage_loss_share: float = param(0.05, '-', 0.0, 1.0)
-    efficiency_min: float = param(0.5, '-', 0.0, 1.0, low_open=True)
-    efficiency_max: float = param(0.97, '-', 0.0, 1.0, low_open=True)
+    n_motors: int = param_in(4, '-', 'an integer in [1, 16]')
+    rated_power_w: float = param_in(8000.0, 'W', 'a number in (0, 1e6]')
+    peak_power_w: float = param_in(25000.0, 'W', 'a number in (0, 1e6]')
+    base_speed_rad_s: float = param_in(80.0, 'rad/s', 'a number in (0, 2000]')
+    max_speed_rad_s: float = param_in(150.0, 'rad/s', 'a number in (0, 5000]')
+    rated_efficiency: float = param_in(0.92, '-', 'a number in [0.5, 1)')
+    copper_loss_share: float = param_in(0.6, '-', 'a number in [0, 1]')
+    iron_loss_share: float = param_in(0.25, '-', 'a number in [0, 1]')
+    windage_loss_share: float = param_in(0.05, '-', 'a number in [0, 1]')
+    efficiency_min: float = param_in(0.5, '-', 'a number in (0, 1]')
+    efficiency_max: float = param_in(0.97, '-', 'a number in (0, 1]')
 
     def __post_init__(self) -> None:
         CHECKS.fields(self, 'motor')
-        if self.peak_power_w < self.rated_power_w:
-            raise ParameterError(
-                'motor.peak_power_w',
-                self.peak_power_w,
-                'W',
-                f'a number >= motor.rated_power_w = {self.rated_power_w:g}',
-            )
-        if self.max_speed_rad_s <= self.base_speed_rad_s:
-            raise ParameterError(
-                'motor.max_speed_rad_s',
-                self.max_speed_rad_s,
-                'rad/s',
-                f'a number > motor.base_speed_rad_s = {self.base_speed_rad_s:g}',
-            )
+        CHECKS.relations(
+            self,
+            'motor',
+            (
+                ('peak_power_w', '>=', 'rated_power_w'),
+                ('max_speed_rad_s', '>', 'base_speed_rad_s'),
+                ('efficiency_max', '>=', 'efficiency_min'),
+            ),
+        )
         shares = self.copper_loss_share + self.iron_loss_share + self.windage_loss_share
         if shares > 1.0 + 1e-12:
             raise ParameterError(
@@ -183,13 +178,6 @@ class MotorParams:
                 self.windage_loss_share,
                 '-',
                 'a number with copper + iron + windage shares <= 1',
-            )
-        if self.efficiency_max < self.efficiency_min:
-            raise ParameterError(
-                'motor.efficiency_max',
-                self.efficiency_max,
-                '-',
-                f'a number >= motor.efficiency_min = {self.efficiency_min:g}',
             )
 
     @property
@@ -224,9 +212,9 @@ class BrakeParams:
         Largest total friction brake force at the wheels [N] (default about 1 g).
     """
 
-    regen_power_max_w: float = param(10000.0, 'W', 0.0, 1.0e6)
-    regen_min_speed_m_s: float = param(2.0, 'm/s', 0.0, 20.0)
-    friction_max_force_n: float = param(16000.0, 'N', 0.0, 1.0e6)
+    regen_power_max_w: float = param_in(10000.0, 'W', 'a number in [0, 1e6]')
+    regen_min_speed_m_s: float = param_in(2.0, 'm/s', 'a number in [0, 20]')
+    friction_max_force_n: float = param_in(16000.0, 'N', 'a number in [0, 1e6]')
 
     def __post_init__(self) -> None:
         CHECKS.fields(self, 'brake')
@@ -302,31 +290,16 @@ class Site2Params:
             m.iron_loss_share,
             m.windage_loss_share,
         )
-        return Site2Kernel(
-            mass_kg=v.mass_kg,
-            transmission_ratio=v.transmission_ratio,
-            transmission_efficiency=v.transmission_efficiency,
-            tyre_radius_m=v.tyre_radius_m,
-            rolling_resistance=v.rolling_resistance,
-            drag_coefficient=v.drag_coefficient,
-            frontal_area_m2=v.frontal_area_m2,
-            air_density_kg_m3=v.air_density_kg_m3,
-            rotational_mass_factor=v.rotational_mass_factor,
-            gravity_m_s2=v.gravity_m_s2,
-            road_grade_rad=v.road_grade_rad,
-            n_motors=float(m.n_motors),
-            motor_max_torque_nm=m.max_torque_nm,
-            motor_peak_power_w=m.peak_power_w,
-            motor_max_speed_rad_s=m.max_speed_rad_s,
+        return kernel_from(
+            Site2Kernel,
+            v,
+            m,
+            b,
+            ('motor_', m),
             k_copper=k_c,
             k_iron=k_i,
             k_windage=k_w,
             constant_loss_w=c0,
-            efficiency_min=m.efficiency_min,
-            efficiency_max=m.efficiency_max,
-            regen_power_max_w=b.regen_power_max_w,
-            regen_min_speed_m_s=b.regen_min_speed_m_s,
-            friction_max_force_n=b.friction_max_force_n,
         )
 
     def initial_state(self, batch: int = 1) -> np.ndarray:

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import pytest
 import yaml
@@ -83,12 +84,16 @@ def test_motor_limits_that_depend_on_another_parameter_name_it():
     with pytest.raises(ParameterError) as info:
         load_site2_params(overrides={'motor.peak_power_w': 5000.0})
     assert str(info.value) == (
-        'motor.peak_power_w = 5000.0: must be a number >= motor.rated_power_w = 8000 [W]'
+        'motor.peak_power_w = 5000.0: must be a number in [8000, 1000000] '
+        '(at least motor.rated_power_w) [W]'
     )
     assert (info.value.name, info.value.unit) == ('motor.peak_power_w', 'W')
     with pytest.raises(
         ParameterError,
-        match='motor.max_speed_rad_s = 80.0: must be a number > motor.base_speed_rad_s = 80',
+        match=re.escape(
+            'motor.max_speed_rad_s = 80.0: must be a number in (80, 5000] '
+            '(above motor.base_speed_rad_s) [rad/s]'
+        ),
     ):
         load_site2_params(overrides={'motor.max_speed_rad_s': 80.0})
     with pytest.raises(
