@@ -37,7 +37,7 @@ import difflib
 import math
 import numbers
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar
@@ -456,6 +456,35 @@ class Checks:
                 integer=meta['integer'],
                 why=f'{word} {prefix}{other}',
             )
+
+    def parameter_set(self, section: str, *rules: tuple[str, str, str]) -> Callable[[type], type]:
+        """Class decorator: a frozen dataclass of parameters, checked on construction.
+
+        The class body is the parameter table (fields declared with :func:`param_in`,
+        :func:`param` or :func:`text_param`); ``__post_init__`` runs :meth:`fields` for
+        ``section``, :meth:`relations` with ``rules``, then the class's ``validate()``
+        method if it has one (a rule the table cannot state).
+
+        Example::
+
+            @CHECKS.parameter_set('motor', ('peak_power_w', '>=', 'rated_power_w'))
+            class MotorParams:
+                rated_power_w: float = param_in(8000.0, 'W', 'a number in (0, 1e6]')
+                peak_power_w: float = param_in(25000.0, 'W', 'a number in (0, 1e6]')
+        """
+
+        def check(obj: Any) -> None:
+            self.fields(obj, section)
+            self.relations(obj, section, rules)
+            validate = getattr(obj, 'validate', None)
+            if validate is not None:
+                validate()
+
+        def decorate(cls: type) -> type:
+            cls.__post_init__ = check  # type: ignore[attr-defined]
+            return dataclass(frozen=True)(cls)
+
+        return decorate
 
     # ------------------------------------------------------------------ names and files
     def known(self, names: Iterable[str], known: Iterable[str], source: str) -> None:

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -19,6 +20,8 @@ from fcev_common.checks import (
     flatten,
     kernel_from,
     param,
+    param_in,
+    parse_allowed,
     text_param,
 )
 
@@ -154,18 +157,18 @@ def test_dataclass_fields_are_checked_and_normalised_in_place():
         _Part(label=' ')
 
 
-@dataclass(frozen=True)
+@CHECKS.parameter_set('motor', ('peak_w', '>=', 'rated_w'), ('idle_w', '<', 'rated_w'))
 class _Motor:
     """A motor with limits that depend on each other."""
 
-    rated_w: float = param(8.0, 'W', 0.0, 100.0, low_open=True)
-    peak_w: float = param(25.0, 'W', 0.0, 100.0, low_open=True)
-    idle_w: float = param(1.0, 'W', 0.0, 100.0)
-    n: int = param(2, '-', 1, 8, integer=True)
+    rated_w: float = param_in(8.0, 'W', 'a number in (0, 100]')
+    peak_w: float = param_in(25.0, 'W', 'a number in (0, 100]')
+    idle_w: float = param_in(1.0, 'W', 'a number in [0, 100]')
+    n: int = param_in(2, '-', 'an integer in [1, 8]')
 
-    def __post_init__(self) -> None:
-        CHECKS.fields(self, 'motor')
-        CHECKS.relations(self, 'motor', (('peak_w', '>=', 'rated_w'), ('idle_w', '<', 'rated_w')))
+    def validate(self) -> None:
+        if self.n * self.idle_w > self.rated_w:
+            raise errors.ParameterError('motor.idle_w', self.idle_w, 'W', 'a smaller number')
 
     @property
     def torque_nm(self) -> float:
@@ -187,10 +190,35 @@ class _Motor:
     ids=['at_least', 'below'],
 )
 def test_a_limit_set_by_another_field_names_both_and_the_range(kwargs, message):
-    assert _Motor(peak_w=8.0, idle_w=7.9).peak_w == 8.0  # the bounds themselves
+    assert _Motor(peak_w=8.0, idle_w=3.9).peak_w == 8.0  # the bounds themselves
     with pytest.raises(errors.ParameterError) as info:
         _Motor(**kwargs)
     assert str(info.value) == message
+
+
+def test_a_parameter_set_is_frozen_checks_its_table_then_its_own_rule():
+    motor = _Motor(n=3.0)
+    assert (motor.n, type(motor.n)) == (3, int)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        motor.n = 4  # type: ignore[misc]
+    with pytest.raises(errors.ParameterError, match='motor.n = 9: must be an integer in'):
+        _Motor(n=9, idle_w=5.0)  # the table first, then validate()
+    with pytest.raises(errors.ParameterError, match='motor.idle_w = 5.0: must be a smaller'):
+        _Motor(idle_w=5.0)
+
+
+def test_a_range_in_words_is_the_range_of_the_message():
+    for allowed in ('a number in (0, 1000000]', 'an integer in [1, 1000]', 'a number in [0, inf)'):
+        assert allowed_range(**parse_allowed(allowed)) == allowed
+    assert parse_allowed('a number in [-1e5, 0)') == {
+        'low': -1e5,
+        'high': 0.0,
+        'low_open': False,
+        'high_open': True,
+        'integer': False,
+    }
+    with pytest.raises(ValueError, match='expected e.g.'):
+        parse_allowed('between 0 and 1')
 
 
 class _MotorKernel(NamedTuple):

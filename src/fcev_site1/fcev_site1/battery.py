@@ -54,7 +54,6 @@ References
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numba
@@ -127,7 +126,7 @@ class BatteryKernel(NamedTuple):
     heat_capacity_j_per_k: float
 
 
-@dataclass(frozen=True)
+@CHECKS.parameter_set('battery', ('soc_max', '>', 'soc_min'))
 class BatteryParams:
     """Battery pack of site 1 (section ``battery``).
 
@@ -202,10 +201,6 @@ class BatteryParams:
     initial_soc: float = param_in(0.6, '-', 'a number in (0, 1]')
     soc_min: float = param_in(0.05, '-', 'a number in [0, 1]')
     soc_max: float = param_in(0.95, '-', 'a number in [0, 1]')
-
-    def __post_init__(self) -> None:
-        CHECKS.fields(self, 'battery')
-        CHECKS.relations(self, 'battery', (('soc_max', '>', 'soc_min'),))
 
     @property
     def cell_surface_m2(self) -> float:

@@ -32,7 +32,6 @@ car neither creeps nor holds a negative torque.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numba
@@ -94,7 +93,7 @@ class DriverKernel(NamedTuple):
     standstill_speed_mps: float
 
 
-@dataclass(frozen=True)
+@CHECKS.parameter_set('driver', ('motor_max_speed_rad_s', '>', 'motor_base_speed_rad_s'))
 class DriverParams:
     """Driver of site 1 (section ``driver``).
 
@@ -160,12 +159,6 @@ class DriverParams:
     kp_nm_per_mps: float = param_in(300.0, 'N*m/(m/s)', 'a number in [0, 1e6]')
     ki_nm_per_m: float = param_in(30.0, 'N*m/m', 'a number in [0, 1e6]')
     standstill_speed_mps: float = param_in(0.1, 'm/s', 'a number in [0, 5]')
-
-    def __post_init__(self) -> None:
-        CHECKS.fields(self, 'driver')
-        CHECKS.relations(
-            self, 'driver', (('motor_max_speed_rad_s', '>', 'motor_base_speed_rad_s'),)
-        )
 
     def kernel(self) -> DriverKernel:
         """Kernel parameters for :func:`driver_step` / :func:`driver_core`."""

@@ -24,7 +24,6 @@ unserved power ``p_req - (P_fc + P_bat)`` of the site composite.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numba
@@ -63,7 +62,7 @@ class EcuKernel(NamedTuple):
     fc_rate_limit_w_per_s: float
 
 
-@dataclass(frozen=True)
+@CHECKS.parameter_set('ecu')
 class EcuParams:
     """Power-following energy management of site 1 (section ``ecu``).
 
@@ -80,9 +79,6 @@ class EcuParams:
 
     soc_target: float = param_in(0.6, '-', 'a number in (0, 1)')
     soc_gain_w: float = param_in(50000.0, 'W', 'a number in [0, 1e7]')
-
-    def __post_init__(self) -> None:
-        CHECKS.fields(self, 'ecu')
 
     def kernel(self, fuel_cell: FuelCellParams) -> EcuKernel:
         """Kernel parameters for :func:`ecu_step` / :func:`ecu_core`.

@@ -55,7 +55,6 @@ References
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numba
@@ -158,7 +157,9 @@ def steady_state_current_a(
     return 2.0 * p_cell / (open_circuit_voltage_v + math.sqrt(disc))
 
 
-@dataclass(frozen=True)
+@CHECKS.parameter_set(
+    'fuel_cell', ('peak_power_w', '>=', 'rated_power_w'), ('min_power_w', '<', 'rated_power_w')
+)
 class FuelCellParams:
     """PEM fuel cell system of site 1 (section ``fuel_cell``).
 
@@ -207,13 +208,8 @@ class FuelCellParams:
     h2_lower_heating_value_j_per_kg: float = param_in(1.2e8, 'J/kg', 'a number in (0, 1e9]')
     h2_molar_mass_kg_per_mol: float = param_in(2.01588e-3, 'kg/mol', 'a number in (0, 1]')
 
-    def __post_init__(self) -> None:
-        CHECKS.fields(self, 'fuel_cell')
-        CHECKS.relations(
-            self,
-            'fuel_cell',
-            (('peak_power_w', '>=', 'rated_power_w'), ('min_power_w', '<', 'rated_power_w')),
-        )
+    def validate(self) -> None:
+        """Enough cells in series for the peak power (after the table's checks)."""
         p_cell = cell_max_power_w(self.open_circuit_voltage_v, self.total_resistance_ohm)
         CHECKS.number(
             self.n_cells,

@@ -67,7 +67,7 @@ __all__ = [
 NODE_NAME = 'site2'
 
 
-@dataclasses.dataclass(frozen=True)
+@CHECKS.parameter_set('vehicle')
 class VehicleParams:
     """Longitudinal vehicle parameters (SPEC section 3).
 
@@ -109,11 +109,13 @@ class VehicleParams:
     gravity_m_s2: float = param_in(9.81, 'm/s2', 'a number in (0, 30]')
     road_grade_rad: float = param_in(0.0, 'rad', 'a number in [-0.5, 0.5]')
 
-    def __post_init__(self) -> None:
-        CHECKS.fields(self, 'vehicle')
 
-
-@dataclasses.dataclass(frozen=True)
+@CHECKS.parameter_set(
+    'motor',
+    ('peak_power_w', '>=', 'rated_power_w'),
+    ('max_speed_rad_s', '>', 'base_speed_rad_s'),
+    ('efficiency_max', '>=', 'efficiency_min'),
+)
 class MotorParams:
     """Parameters of one of the identical in-wheel e-motors.
 
@@ -160,17 +162,8 @@ class MotorParams:
     efficiency_min: float = param_in(0.5, '-', 'a number in (0, 1]')
     efficiency_max: float = param_in(0.97, '-', 'a number in (0, 1]')
 
-    def __post_init__(self) -> None:
-        CHECKS.fields(self, 'motor')
-        CHECKS.relations(
-            self,
-            'motor',
-            (
-                ('peak_power_w', '>=', 'rated_power_w'),
-                ('max_speed_rad_s', '>', 'base_speed_rad_s'),
-                ('efficiency_max', '>=', 'efficiency_min'),
-            ),
-        )
+    def validate(self) -> None:
+        """The loss shares leave a non-negative constant loss (after the table's checks)."""
         shares = self.copper_loss_share + self.iron_loss_share + self.windage_loss_share
         if shares > 1.0 + 1e-12:
             raise ParameterError(
@@ -191,7 +184,7 @@ class MotorParams:
         return self.rated_power_w / self.base_speed_rad_s
 
 
-@dataclasses.dataclass(frozen=True)
+@CHECKS.parameter_set('brake')
 class BrakeParams:
     """Brake blending: regeneration first, friction brakes for the rest.
 
@@ -215,9 +208,6 @@ class BrakeParams:
     regen_power_max_w: float = param_in(10000.0, 'W', 'a number in [0, 1e6]')
     regen_min_speed_m_s: float = param_in(2.0, 'm/s', 'a number in [0, 20]')
     friction_max_force_n: float = param_in(16000.0, 'N', 'a number in [0, 1e6]')
-
-    def __post_init__(self) -> None:
-        CHECKS.fields(self, 'brake')
 
 
 class Site2Kernel(NamedTuple):
