@@ -419,6 +419,57 @@ class Checks:
             )
             object.__setattr__(obj, f.name, checked)
 
+    def declared(
+        self,
+        config: type,
+        values: Mapping[str, Any],
+        key: str,
+        section: str,
+        default: Any = None,
+        *,
+        why: str = '',
+        **narrower: bool,
+    ) -> Any:
+        """``values[key]`` checked against the range ``config`` declares for its field ``key``.
+
+        For configurations read from a mapping whose fields depend on a choice (a link's
+        jitter distribution): the dataclass ``config`` declares each field once with
+        :func:`param_in`, and each use reads its value here.
+
+        Parameters
+        ----------
+        config : type
+            Dataclass whose field ``key`` is declared with :func:`param` / :func:`param_in`.
+        values : mapping
+            The given configuration.
+        key : str
+            Field name.
+        section : str
+            Dotted name of the configuration in messages (``link.jitter``).
+        default : float, optional
+            Value when ``key`` is absent or ``None``; without one the key is required
+            (the message says ``(required)``).
+        why : str
+            Where the range comes from, after it in the message.
+        **narrower : bool
+            ``low_open=True`` / ``high_open=True``: exclude a bound for this use.
+        """
+        meta = next(f.metadata for f in fields(config) if f.name == key)
+        value = values.get(key)
+        if value is None and default is not None:
+            return default
+        return self.number(
+            value,
+            f'{section}.{key}',
+            meta['unit'],
+            meta['low'],
+            meta['high'],
+            low_open=narrower.get('low_open', meta['low_open']),
+            high_open=narrower.get('high_open', meta['high_open']),
+            integer=meta['integer'],
+            why=why or ('required' if value is None else ''),
+        )
+
     def relations(self, obj: Any, section: str, rules: Iterable[tuple[str, str, str]]) -> None:
         """Check :func:`param` fields against other fields of the same dataclass.
 

@@ -43,13 +43,16 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numba
 import numpy as np
 
-from .errors import ParameterError
+from fcev_common.checks import param, param_in
+
+from .errors import CHECKS, ParameterError
 from .trace import TRACE_FORMATS, TRACE_UNITS, load_trace
 
 __all__ = [
@@ -73,65 +76,13 @@ BLOCK_SIZE = 4096
 LINK_MODELS = ('constant', 'jitter', 'trace')
 JITTER_DISTRIBUTIONS = ('uniform', 'normal', 'shifted_gamma')
 LOSS_MODELS = ('none', 'bernoulli', 'gilbert_elliott')
+#: Largest delay, jitter bound and jitter standard deviation [s].
 _MAX_DELAY_S = 3600.0
 
 
-# ---------------------------------------------------------------- validation helpers
-def _check_keys(d: Mapping[str, Any], config: type, name: str) -> None:
-    """Refuse a non-mapping and any key that is not a field of the dataclass ``config``."""
-    if not isinstance(d, Mapping):
-        raise ParameterError(name, d, '-', 'a mapping (dict)')
-    allowed = tuple(f.name for f in fields(config) if f.name != 'name')
-    for key in d:
-        if key not in allowed:
-            raise ParameterError(
-                f'{name}.{key}', d[key], '-', f'one of the keys {", ".join(allowed)}'
-            )
-
-
-def _float(
-    d: Mapping[str, Any],
-    key: str,
-    name: str,
-    unit: str,
-    lo: float,
-    hi: float,
-    default: float | None = None,
-    lo_open: bool = False,
-) -> float:
-    full = f'{name}.{key}'
-    bracket = '(' if lo_open else '['
-    allowed = f'a float in {bracket}{lo:g}, {hi:g}]'
-    if key not in d or d[key] is None:
-        if default is None:
-            raise ParameterError(full, None, unit, allowed + ' (required)')
-        return default
-    value = d[key]
-    if isinstance(value, bool):
-        raise ParameterError(full, value, unit, allowed)
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(full, value, unit, allowed) from None
-    if not math.isfinite(x) or x < lo or x > hi or (lo_open and x == lo):
-        raise ParameterError(full, value, unit, allowed)
-    return x
-
-
-def _choice(
-    d: Mapping[str, Any], key: str, name: str, options: tuple[str, ...], default: str | None = None
-) -> str:
-    value = d.get(key, default)
-    if value not in options:
-        raise ParameterError(f'{name}.{key}', value, '-', f'one of {", ".join(options)}')
-    return value
-
-
-def _bool(d: Mapping[str, Any], key: str, name: str, default: bool) -> bool:
-    value = d.get(key, default)
-    if not isinstance(value, (bool, np.bool_)):
-        raise ParameterError(f'{name}.{key}', value, '-', 'true or false')
-    return bool(value)
+def _keys(d: Any, config: type, name: str) -> Mapping[str, Any]:
+    """``d`` if it is a mapping whose keys are fields of the dataclass ``config``."""
+    return CHECKS.keys(d, tuple(f.name for f in fields(config) if f.name != 'name'), name)
 
 
 # --------------------------------------------------------------------- configuration
@@ -157,43 +108,38 @@ class JitterConfig:
     """
 
     distribution: str = 'normal'
-    low_s: float = 0.0
-    high_s: float = 0.0
-    mean_s: float = 0.0
-    std_s: float = 0.0
-    shape: float = 1.0
-    scale_s: float = 0.0
+    low_s: float = param(0.0, 's', -_MAX_DELAY_S, _MAX_DELAY_S)
+    high_s: float = param(0.0, 's', -_MAX_DELAY_S, _MAX_DELAY_S)
+    mean_s: float = param(0.0, 's', -_MAX_DELAY_S, _MAX_DELAY_S)
+    std_s: float = param(0.0, 's', 0.0, _MAX_DELAY_S)
+    shape: float = param(1.0, '-', 0.0, 1e6, low_open=True)
+    scale_s: float = param(0.0, 's', 0.0, _MAX_DELAY_S, low_open=True)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], name: str = 'link.jitter') -> JitterConfig:
-        _check_keys(d, cls, name)
-        dist = _choice(d, 'distribution', name, JITTER_DISTRIBUTIONS)
-        big = _MAX_DELAY_S
+        """Validate a mapping; each value is checked against the range its field declares."""
+        d = _keys(d, cls, name)
+        dist = CHECKS.choice(d.get('distribution'), f'{name}.distribution', JITTER_DISTRIBUTIONS)
+        value = partial(CHECKS.declared, cls, d, section=name)
         if dist == 'uniform':
             if d.get('low_s') is None and d.get('high_s') is None:
-                std = _float(d, 'std_s', name, 's', 0.0, big)
+                std = value('std_s')
                 low, high = -math.sqrt(3.0) * std, math.sqrt(3.0) * std
             else:
-                high = _float(d, 'high_s', name, 's', -big, big)
-                low = _float(d, 'low_s', name, 's', -big, big, default=-high)
-                if low > high:
-                    raise ParameterError(f'{name}.low_s', low, 's', f'a float <= high_s = {high:g}')
+                high = value('high_s')
+                low = value('low_s', default=-high)
+                CHECKS.number(
+                    low, f'{name}.low_s', 's', -_MAX_DELAY_S, high, why=f'at most {name}.high_s'
+                )
                 std = (high - low) / math.sqrt(12.0)
             return cls(dist, low_s=low, high_s=high, mean_s=0.5 * (low + high), std_s=std)
         if dist == 'normal':
-            std = _float(d, 'std_s', name, 's', 0.0, big)
-            mean = _float(d, 'mean_s', name, 's', -big, big, default=0.0)
-            return cls(dist, mean_s=mean, std_s=std)
-        shape = _float(d, 'shape', name, '-', 0.0, 1e6, lo_open=True)
-        if d.get('scale_s') is None:
-            if d.get('std_s') is None:
-                raise ParameterError(
-                    f'{name}.scale_s', None, 's', 'a float in (0, 3600] (or give std_s)'
-                )
-            std = _float(d, 'std_s', name, 's', 0.0, big, lo_open=True)
-            scale = std / math.sqrt(shape)
+            return cls(dist, mean_s=value('mean_s', default=0.0), std_s=value('std_s'))
+        shape = value('shape')
+        if d.get('scale_s') is None and d.get('std_s') is not None:
+            scale = value('std_s', low_open=True) / math.sqrt(shape)
         else:
-            scale = _float(d, 'scale_s', name, 's', 0.0, big, lo_open=True)
+            scale = value('scale_s', why='or give std_s')
         return cls(
             dist, shape=shape, scale_s=scale, mean_s=shape * scale, std_s=math.sqrt(shape) * scale
         )
@@ -232,16 +178,16 @@ class TraceConfig:
     def from_dict(
         cls, d: Mapping[str, Any], name: str = 'link.trace', base_dir: str | Path | None = None
     ) -> TraceConfig:
-        _check_keys(d, cls, name)
+        d = _keys(d, cls, name)
         file = d.get('file')
         if not isinstance(file, (str, Path)) or not str(file):
             raise ParameterError(f'{name}.file', file, '-', 'a path to a trace file')
         path = Path(file)
         if base_dir is not None and not path.is_absolute():
             path = Path(base_dir) / path
-        fmt = _choice(d, 'format', name, TRACE_FORMATS, 'one_way')
-        unit = _choice(d, 'unit', name, tuple(TRACE_UNITS), 's')
-        return cls(str(path), fmt, unit, _bool(d, 'loop', name, True))
+        fmt = CHECKS.choice(d.get('format', 'one_way'), f'{name}.format', TRACE_FORMATS)
+        unit = CHECKS.choice(d.get('unit', 's'), f'{name}.unit', tuple(TRACE_UNITS))
+        return cls(str(path), fmt, unit, CHECKS.flag(d.get('loop', True), f'{name}.loop'))
 
 
 @dataclass(frozen=True)
@@ -261,26 +207,28 @@ class LossConfig:
     """
 
     model: str = 'none'
-    rate: float = 0.0
-    p_good_to_bad: float = 0.0
-    p_bad_to_good: float = 1.0
-    loss_in_good: float = 0.0
-    loss_in_bad: float = 1.0
+    rate: float = param_in(0.0, '-', 'a number in [0, 1]')
+    p_good_to_bad: float = param_in(0.0, '-', 'a number in [0, 1]')
+    p_bad_to_good: float = param_in(1.0, '-', 'a number in (0, 1]')
+    loss_in_good: float = param_in(0.0, '-', 'a number in [0, 1]')
+    loss_in_bad: float = param_in(1.0, '-', 'a number in [0, 1]')
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], name: str = 'link.loss') -> LossConfig:
-        _check_keys(d, cls, name)
-        model = _choice(d, 'model', name, LOSS_MODELS, 'none')
+        """Validate a mapping; each value is checked against the range its field declares."""
+        d = _keys(d, cls, name)
+        model = CHECKS.choice(d.get('model', 'none'), f'{name}.model', LOSS_MODELS)
         if model == 'none':
             return cls()
+        value = partial(CHECKS.declared, cls, d, section=name)
         if model == 'bernoulli':
-            return cls(model, rate=_float(d, 'rate', name, '-', 0.0, 1.0))
+            return cls(model, rate=value('rate'))
         return cls(
             model,
-            p_good_to_bad=_float(d, 'p_good_to_bad', name, '-', 0.0, 1.0),
-            p_bad_to_good=_float(d, 'p_bad_to_good', name, '-', 0.0, 1.0, lo_open=True),
-            loss_in_good=_float(d, 'loss_in_good', name, '-', 0.0, 1.0, default=0.0),
-            loss_in_bad=_float(d, 'loss_in_bad', name, '-', 0.0, 1.0, default=1.0),
+            p_good_to_bad=value('p_good_to_bad'),
+            p_bad_to_good=value('p_bad_to_good'),
+            loss_in_good=value('loss_in_good', default=0.0),
+            loss_in_bad=value('loss_in_bad', default=1.0),
         )
 
     @property
@@ -324,7 +272,7 @@ class LinkConfig:
     """
 
     model: str = 'constant'
-    delay_s: float = 0.0
+    delay_s: float = param(0.0, 's', 0.0, _MAX_DELAY_S)
     jitter: JitterConfig | None = None
     trace: TraceConfig | None = None
     loss: LossConfig = field(default_factory=LossConfig)
@@ -337,10 +285,9 @@ class LinkConfig:
         cls, d: Mapping[str, Any] | None, name: str = 'link', base_dir: str | Path | None = None
     ) -> LinkConfig:
         """Validate a configuration mapping; errors name the key and its range."""
-        d = {} if d is None else d
-        _check_keys(d, cls, name)
-        model = _choice(d, 'model', name, LINK_MODELS, 'constant')
-        delay = _float(d, 'delay_s', name, 's', 0.0, _MAX_DELAY_S, default=0.0)
+        d = _keys({} if d is None else d, cls, name)
+        model = CHECKS.choice(d.get('model', 'constant'), f'{name}.model', LINK_MODELS)
+        delay = CHECKS.declared(cls, d, 'delay_s', name, default=0.0)
         jitter = trace = None
         if model == 'jitter':
             if 'jitter' not in d:
@@ -364,9 +311,8 @@ class LinkConfig:
         seed = d.get('seed', 1)
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ParameterError(f'{name}.seed', seed, '-', 'an integer >= 0')
-        return cls(
-            model, delay, jitter, trace, loss, _bool(d, 'reorder', name, False), int(seed), name
-        )
+        reorder = CHECKS.flag(d.get('reorder', False), f'{name}.reorder')
+        return cls(model, delay, jitter, trace, loss, reorder, int(seed), name)
 
     def nominal_delay_s(self, trace_ns: np.ndarray | None = None) -> float:
         """Mean one-way delay [s] (ignoring the clipping at zero of the jitter)."""
