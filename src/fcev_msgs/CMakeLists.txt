@@ -10,6 +10,7 @@ set(msg_files
   "msg/Site1Coupling.msg"
   "msg/Site2Coupling.msg"
   "msg/FuelCellState.msg"
+  "msg/FuelCellCommand.msg"
   "msg/BatteryPower.msg"
   "msg/DriverState.msg"
   "msg/MotorState.msg"

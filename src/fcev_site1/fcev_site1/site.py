@@ -17,6 +17,10 @@ Step semantics (docs/design.md): at step ``k`` the site reads its coupling input
 
 Stateful outputs (``h2_consumed``, ``soc``, ``bat_temperature``) are the values at
 ``t_k``; flows (currents, powers, ``h2_mass_flow``) hold over ``[t_k, t_{k+1})``.
+
+Fuel cell as a rig (docs/design.md, "Rig seam"): :func:`site1_rig_step` and
+:func:`site1_rig_safe_step` skip step 3 and take the rig's measured outputs instead;
+the battery and the bus (steps 4 and 5) are the same code as for the model.
 """
 
 from __future__ import annotations
@@ -59,6 +63,8 @@ __all__ = [
     'site1_parameter_file',
     'site1_step',
     'site1_safe_step',
+    'site1_rig_step',
+    'site1_rig_safe_step',
     'battery_state_fields',
 ]
 
@@ -471,11 +477,51 @@ def _sources_step(
 ):
     """Fuel cell, battery and bus of run ``b`` for a given torque demand and set-point."""
     h2 = state[b, S1_H2_CONSUMED]
-    soc = state[b, S1_SOC]
-    temp = state[b, S1_BAT_TEMPERATURE]
     u_fc, i_fc, p_fc, mdot, eff, rc_next, h2_next = fuel_cell_core(
         p.fuel_cell, state[b, S1_FC_RC_VOLTAGE], h2, setpoint, dt
     )
+    _bus_step(
+        p,
+        state,
+        b,
+        torque,
+        integral_next,
+        v_ref_now,
+        rx_speed,
+        p_req,
+        command,
+        setpoint,
+        (u_fc, i_fc, p_fc, mdot, h2, eff),
+        rc_next,
+        h2_next,
+        dt,
+        out,
+    )
+
+
+@numba.njit(cache=True)
+def _bus_step(
+    p,
+    state,
+    b,
+    torque,
+    integral_next,
+    v_ref_now,
+    rx_speed,
+    p_req,
+    command,
+    setpoint,
+    fc,
+    rc_next,
+    h2_next,
+    dt,
+    out,
+):
+    """Battery and bus of run ``b`` with the fuel cell's outputs ``fc`` (model or rig):
+    ``(voltage, current, power, h2_mass_flow, h2_consumed, efficiency)``."""
+    u_fc, i_fc, p_fc, mdot, h2, eff = fc
+    soc = state[b, S1_SOC]
+    temp = state[b, S1_BAT_TEMPERATURE]
     u_bat, i_bat, p_bat, ocv, soc_next, temp_next = battery_core(
         p.battery, soc, temp, p_req - p_fc, p.ambient_temperature_k, dt
     )
@@ -509,6 +555,98 @@ def _sources_step(
     store_row(
         state, b, (integral_next, setpoint, rc_next, h2_next, soc_next, temp_next)
     )  # SITE1_STATE
+
+
+@numba.njit(cache=True)
+def _measured_step(
+    p, state, b, torque, integral_next, v_ref_now, rx_speed, p_req, command, setpoint, fc, dt, out
+):
+    """Battery and bus of run ``b`` with the fuel cell's measured outputs ``fc[b]``."""
+    _bus_step(
+        p,
+        state,
+        b,
+        torque,
+        integral_next,
+        v_ref_now,
+        rx_speed,
+        p_req,
+        command,
+        setpoint,
+        (fc[b, 0], fc[b, 1], fc[b, 2], fc[b, 3], fc[b, 4], fc[b, 5]),
+        state[b, S1_FC_RC_VOLTAGE],
+        fc[b, 4],
+        dt,
+        out,
+    )
+
+
+@numba.njit(cache=True)
+def site1_rig_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, fc, dt, out):
+    """:func:`site1_step` with the fuel cell as a rig: its measurement replaces the model.
+
+    Driver and ECU step as in :func:`site1_step`; the ECU's set-point is the command
+    sent to the rig (output ``fc_power_setpoint``); the fuel cell outputs are the
+    measurement ``fc`` and the battery serves ``p_req - P_fc,meas``. The state's RC
+    voltage is held (the model does not run) and its hydrogen column takes the measured
+    cumulative consumption.
+
+    Parameters
+    ----------
+    p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt, out
+        As for :func:`site1_step`.
+    fc : ndarray, shape (batch, 6)
+        Measured fuel cell outputs in the order of
+        ``fcev_common.rig_seam.COMPONENTS['fuel_cell'].fields``: stack voltage [V],
+        current [A], power [W], H2 mass flow [kg/s], H2 consumed [kg], efficiency [-].
+    """
+    for b in range(state.shape[0]):
+        torque, _t_ff, integral_next = driver_core(
+            p.driver, state[b, S1_DRIVER_INTEGRAL], v_ref_now[b], v_ref_next[b], rx_speed[b], dt
+        )
+        p_req = rx_power_request[b]
+        command, setpoint = ecu_core(p.ecu, state[b, S1_FC_SETPOINT], p_req, state[b, S1_SOC], dt)
+        _measured_step(
+            p,
+            state,
+            b,
+            torque,
+            integral_next,
+            v_ref_now[b],
+            rx_speed[b],
+            p_req,
+            command,
+            setpoint,
+            fc,
+            dt,
+            out,
+        )
+
+
+@numba.njit(cache=True)
+def site1_rig_safe_step(p, state, v_ref_now, torque_demand, rx_speed, bus_load, fc, dt, out):
+    """:func:`site1_safe_step` with the fuel cell as a rig (measurement ``fc``, see
+    :func:`site1_rig_step`): the idle set-point is the command sent to the rig."""
+    idle = p.ecu.fc_min_power_w
+    step = p.ecu.fc_rate_limit_w_per_s * dt
+    for b in range(state.shape[0]):
+        previous = state[b, S1_FC_SETPOINT]
+        setpoint = previous + min(max(idle - previous, -step), step)
+        _measured_step(
+            p,
+            state,
+            b,
+            torque_demand[b],
+            state[b, S1_DRIVER_INTEGRAL],
+            v_ref_now[b],
+            rx_speed[b],
+            bus_load[b],
+            idle,
+            setpoint,
+            fc,
+            dt,
+            out,
+        )
 
 
 #: ``sensor_msgs/BatteryState`` constants used by :func:`battery_state_fields`.
