@@ -55,6 +55,7 @@ from fcev_common.diagnostics import observer_counts, observer_status, to_message
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, ns_to_time, time_to_ns
 from fcev_common.managed import AUTOSTART, ManagedNode
+from fcev_common.node_parameters import COUPLING_RELIABILITY, LOCKSTEP, STEP_PERIOD
 from fcev_common.parameters import ConfigError, LiveParameters, Param, declare
 from fcev_msgs import msg as fcev_msg
 from fcev_msgs.msg import ObserverStatus
@@ -91,20 +92,15 @@ PARAMETERS = (
         'Receiving site whose input this observer reconstructs [-].',
         choices=tuple(SITES),
     ),
-    Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
-    Param('lockstep', False, 'Step with the lock-step clock [-].'),
+    STEP_PERIOD,
+    LOCKSTEP,
     Param(
         'input_upstream',
         'delay_relay',
         'Lock-step: node that publishes .../coupling/in; '
         'relative to the node namespace unless it starts with / [-].',
     ),
-    Param(
-        'coupling_reliability',
-        'reliable',
-        'QoS reliability of the coupling topics [-].',
-        choices=('reliable', 'best_effort'),
-    ),
+    COUPLING_RELIABILITY,
     Param(
         'start_time_s',
         0.0,

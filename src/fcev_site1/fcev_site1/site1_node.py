@@ -35,24 +35,19 @@ user set none).
 from __future__ import annotations
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import BatteryState
 
-from fcev_common import qos
-from fcev_common.contract import DIAGNOSTICS_TOPIC, STATES, received_by, relative, sent_by
-from fcev_common.coupling import SiteInput, site_input_parameters
 from fcev_common.entry import run_nodes
-from fcev_common.lockstep import Stepper, ns_to_time
-from fcev_common.managed import AUTOSTART, ManagedNode
+from fcev_common.lockstep import ns_to_time
+from fcev_common.node_parameters import safe_state_parameter, site_node_parameters
 from fcev_common.parameters import (
     ConfigError,
-    LiveParameters,
     Param,
     declare,
     model_params,
     with_defaults,
 )
-from fcev_common.site_safety import SiteSafety
+from fcev_common.site_node import SiteNode
 from fcev_msgs.msg import BatteryPower, DriverState, FuelCellState, Site1Coupling, Site2Coupling
 from fcev_site1 import site as s1
 from fcev_site1.cycle import load_cycle, reference_speed
@@ -61,55 +56,32 @@ from fcev_site1.safe_state import SafeState1
 
 __all__ = ['Site1Node', 'main']
 
-NODE_PARAMETERS = (
-    AUTOSTART,
-    Param(
-        'preset',
-        'default',
-        'Model preset; parameters set below override it [-].',
-        choices=tuple(s1.PRESETS),
-    ),
-    Param('step_period_s', 0.01, 'Step period [s].', low=1e-4, high=1.0),
-    Param('lockstep', False, 'Step with the lock-step clock [-].'),
-    Param(
-        'input_upstream',
-        'observer_site1',
-        'Lock-step: node that publishes the coupling '
-        'input this node consumes (the observer, or delay_relay without one); relative to '
-        'the node namespace unless it starts with / [-].',
-    ),
-    Param(
-        'coupling_reliability',
-        'reliable',
-        'QoS reliability of the coupling topics [-].',
-        choices=('reliable', 'best_effort'),
-    ),
-    Param('cycle_start_s', 0.0, 'Start of the cycle segment to drive [s].', low=0.0),
-    Param('cycle_end_s', 0.0, 'End of the cycle segment [s]; 0 drives to the cycle end.', low=0.0),
-    Param('diagnostics_period_s', 1.0, 'Period of /diagnostics [s].', low=0.01, high=3600.0),
-    *site_input_parameters('site1'),
-    Param(
-        'safe_state.ramp_s',
+NODE_PARAMETERS = site_node_parameters(
+    'site1',
+    s1.PRESETS,
+    safe_state=safe_state_parameter(
+        'ramp_s',
         1.0,
-        'Safe state: time over which the torque demand and the '
-        'bus load ramp to zero [s]; a change applies from the next entry.',
-        low=0.01,
-        high=60.0,
-        dynamic=True,
+        'time over which the torque demand and the bus load ramp to zero [s]; a change '
+        'applies from the next entry.',
+        bounds=(0.01, 60.0),
+    ),
+    segment=(
+        Param('cycle_start_s', 0.0, 'Start of the cycle segment to drive [s].', low=0.0),
+        Param(
+            'cycle_end_s', 0.0, 'End of the cycle segment [s]; 0 drives to the cycle end.', low=0.0
+        ),
     ),
 )
 MODEL_PARAMETERS = model_params(s1.Site1Params.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
 
 
-class Site1Node(ManagedNode):
+class Site1Node(SiteNode):
     """Steps the site-1 kernel and publishes its coupling sample and states (managed)."""
 
     def __init__(self) -> None:
-        super().__init__('site1')
-        self.safety = SiteSafety(
-            self, 'site1', 'torque demand and bus load ramped to zero, fuel cell to idle'
-        )
+        super().__init__('site1', 'torque demand and bus load ramped to zero, fuel cell to idle')
 
     def configure(self) -> None:
         """Read and check the parameters; build the model, the input and the publishers."""
@@ -133,7 +105,6 @@ class Site1Node(ManagedNode):
         except FcevSite1Error as err:
             raise ConfigError(str(err)) from None
         self._dt = p['step_period_s']
-        self._dt_ns = round(self._dt * 1e9)
         self.n_steps = v_grid.size - 1
         self._v_ref = np.concatenate((v_grid, v_grid[-1:]))
         self._kernel = self.params.kernel()
@@ -147,67 +118,20 @@ class Site1Node(ManagedNode):
         self._load = np.zeros(1)
         self._safe = SafeState1(round(p['safe_state.ramp_s'] * 1e9))
         self._warm_up()
-        profile = qos.coupling_profile(p['coupling_reliability'])
-        self._stepper = Stepper(
-            self,
-            step_period_ns=self._dt_ns,
-            lockstep=p['lockstep'],
-            step=self._on_step,
-            start_time_ns=round(p['start_time_s'] * 1e9) or None,
-        )
-        self._input = SiteInput(
-            self,
-            self._stepper,
-            'site1',
-            Site2Coupling,
-            received_by('site1').fields,
-            p,
-            profile,
-            p['input_upstream'],
-        )
-        counted = self._stepper.counted
-        self._pub_out = counted(
-            self.create_publisher(Site1Coupling, relative(sent_by('site1').topic_out), profile)
-        )
-        self._pub_fc = counted(
-            self.create_publisher(FuelCellState, relative(STATES.fuel_cell), qos.STATE)
-        )
-        self._pub_bat = counted(
-            self.create_publisher(BatteryState, relative(STATES.battery), qos.STATE)
-        )
-        self._pub_bat_power = counted(
-            self.create_publisher(BatteryPower, relative(STATES.battery_power), qos.STATE)
-        )
-        self._pub_driver = counted(
-            self.create_publisher(DriverState, relative(STATES.driver), qos.STATE)
-        )
-        self._pub_diag = self.create_publisher(
-            DiagnosticArray, relative(DIAGNOSTICS_TOPIC), qos.STATE
-        )
-        self.live = LiveParameters(
-            self, PARAMETERS, p, self._apply_parameters, self._check_parameters
-        )
-        self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
-        self.safety.link_up = lambda: self._input.link_up
-        self.safety.stepping = lambda: self.started
+        self.wire(p, PARAMETERS, Site2Coupling, Site1Coupling, s1.SITE1_OUTPUTS)
+        self._pub_fc = self.state_filler(FuelCellState, 'fuel_cell')
+        self._pub_bat = self.state_publisher(BatteryState, 'battery')
+        self._pub_bat_power = self.state_filler(BatteryPower, 'battery_power')
+        self._pub_driver = self.state_filler(DriverState, 'driver')
 
-    def activate(self) -> None:
-        """Step from the common start (first activation); later, leave the safe state."""
-        if not self.started:
-            self._stepper.ready()
-
-    def _check_parameters(self, changes: dict, values: dict) -> None:
-        """Refuse link timing the link monitor cannot take (the reason in the error)."""
-        if {'link.timeout_s', 'link.resume_s'} & set(changes):
-            self._input.check_link_timing(values['link.timeout_s'], values['link.resume_s'])
-
-    def _apply_parameters(self, changes: dict) -> None:
-        """Take accepted run-time changes (:class:`fcev_common.parameters.LiveParameters`)."""
-        values = {**self.live.values, **changes}
-        if {'link.timeout_s', 'link.resume_s'} & set(changes):
-            self._input.set_link_timing(values['link.timeout_s'], values['link.resume_s'])
+    def apply_changes(self, changes: dict) -> None:
+        """A new ramp time applies from the next entry into the safe state."""
         if 'safe_state.ramp_s' in changes:
             self._safe.set_ramp(round(changes['safe_state.ramp_s'] * 1e9))
+
+    @property
+    def in_safe_state(self) -> bool:
+        return self._safe.active
 
     def _warm_up(self) -> None:
         """Load the compiled kernels now, not at the first step (or the first outage),
@@ -235,17 +159,11 @@ class Site1Node(ManagedNode):
         )
         self._out[:] = 0.0
 
-    def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
-        if k == 0:
-            self._input.start(t_ns)
-        values, link_changed = self._input.step(t_ns, released)
+    def step_model(self, k: int, t_ns: int, values: list, safety_changed: bool) -> None:
         kk = min(k, self.n_steps)
         self._vnow[0] = self._v_ref[kk]
         self._vnext[0] = self._v_ref[kk + 1]
         self._rx_speed[0], self._rx_preq[0] = values
-        safety_changed = self.safety.update(
-            t_ns, self._input.link_up, self._input.remote_status, self.active
-        )
         if safety_changed:
             if self.safety.supervisor.safe:
                 self._safe.enter(
@@ -278,68 +196,12 @@ class Site1Node(ManagedNode):
                 self._dt,
                 self._out,
             )
-        self._publish(k, ns_to_time(t_ns), self._out[0])
-        # a log line costs milliseconds (rclpy finds its caller): after the samples are out
-        if link_changed:
-            if self._input.link_up:
-                self.get_logger().info('link up again')
-            else:
-                self.get_logger().error('link down')
-        self.safety.log_change()
-        if link_changed or safety_changed:
-            self._publish_diagnostics()
-
-    def _publish(self, k: int, stamp, y: np.ndarray) -> None:
-        out = Site1Coupling(
-            seq=k,
-            torque_demand=float(y[s1.Y1_TORQUE_DEMAND]),
-            source_power=float(y[s1.Y1_SOURCE_POWER]),
-            status=self.safety.status,
-        )
-        out.header.stamp = stamp
-        self._pub_out(out)
-        fc = FuelCellState(
-            stack_voltage=float(y[s1.Y1_FC_VOLTAGE]),
-            current=float(y[s1.Y1_FC_CURRENT]),
-            power=float(y[s1.Y1_FC_POWER]),
-            power_command=float(y[s1.Y1_FC_POWER_COMMAND]),
-            h2_mass_flow=float(y[s1.Y1_H2_MASS_FLOW]),
-            h2_consumed=float(y[s1.Y1_H2_CONSUMED]),
-            efficiency=float(y[s1.Y1_FC_EFFICIENCY]),
-        )
-        fc.header.stamp = stamp
-        self._pub_fc(fc)
+        y, stamp = self._out[0], ns_to_time(t_ns)
+        self.publish_sample(k, stamp, y)
+        self._pub_fc(y, stamp)
         self._pub_bat(battery_state(self.params, y, stamp))
-        bp = BatteryPower(
-            power=float(y[s1.Y1_BAT_POWER]),
-            current=float(y[s1.Y1_BAT_CURRENT]),
-            temperature=float(y[s1.Y1_BAT_TEMPERATURE]),
-        )
-        bp.header.stamp = stamp
-        self._pub_bat_power(bp)
-        drv = DriverState(
-            reference_speed=float(y[s1.Y1_REFERENCE_SPEED]),
-            torque_demand=float(y[s1.Y1_TORQUE_DEMAND]),
-            feedback_speed=float(y[s1.Y1_FEEDBACK_SPEED]),
-        )
-        drv.header.stamp = stamp
-        self._pub_driver(drv)
-
-    def _publish_diagnostics(self) -> None:
-        diag = DiagnosticArray()
-        diag.header.stamp = self.get_clock().now().to_msg()
-        st = self._stepper
-        diag.status.extend(
-            self._input.statuses(
-                (
-                    ('safe_state', self._safe.active),
-                    ('overruns', st.overruns),
-                    ('max_lateness_s', f'{st.max_lateness_ns * 1e-9:.6f}'),
-                )
-            )
-        )
-        diag.status.append(self.safety.diagnostic())
-        self._pub_diag.publish(diag)
+        self._pub_bat_power(y, stamp)
+        self._pub_driver(y, stamp)
 
 
 def battery_state(params: s1.Site1Params, y: np.ndarray, stamp) -> BatteryState:

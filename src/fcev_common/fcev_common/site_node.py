@@ -1,0 +1,228 @@
+# SPDX-License-Identifier: Apache-2.0
+"""What the two site nodes share around their kernels: input, output, safety, live changes.
+
+A site node (``fcev_site1.site1_node``, ``fcev_site2.site2_node``) is a :class:`SiteNode`,
+a managed node (:mod:`fcev_common.managed`) with:
+
+* at construction, the site's e-stop input (:class:`fcev_common.site_safety.SiteSafety`);
+* at configure, after the node built its model, :meth:`SiteNode.wire`: the stepper
+  (:class:`fcev_common.lockstep.Stepper`), the coupling input and link monitor
+  (:class:`fcev_common.coupling.SiteInput`), the coupling output, ``/diagnostics`` and
+  its timer, and the run-time parameter changes
+  (:class:`fcev_common.parameters.LiveParameters`): a new link timeout or resume time is
+  checked by the link monitor (:meth:`~fcev_common.coupling.SiteInput.check_link_timing`)
+  and applied to it; the site takes the changes of its own safe-state parameter in
+  :meth:`SiteNode.apply_changes`;
+* at the first activation, stepping from the common start;
+* at every step: the input values and the link state, the safe state judged
+  (:meth:`~fcev_common.site_safety.SiteSafety.update`), the site's
+  :meth:`SiteNode.step_model` (kernel step and samples), then, once the samples are out,
+  the log lines and, on a change of the link or the safe state, ``/diagnostics``.
+
+The state messages are filled from the kernel's output row by
+:mod:`fcev_common.site_outputs` (:meth:`SiteNode.state_publisher`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+
+from fcev_common import qos
+from fcev_common.contract import DIAGNOSTICS_TOPIC, STATES, received_by, relative, sent_by
+from fcev_common.coupling import SiteInput
+from fcev_common.lockstep import Stepper
+from fcev_common.managed import ManagedNode
+from fcev_common.parameters import LiveParameters, Param
+from fcev_common.site_outputs import STATE_FIELDS, columns, filled
+from fcev_common.site_safety import SiteSafety
+
+__all__ = ['LINK_TIMING', 'SiteNode', 'link_timing_change']
+
+#: The link-health parameters that may change while a site node runs.
+LINK_TIMING = ('link.timeout_s', 'link.resume_s')
+
+
+def link_timing_change(
+    changes: Mapping[str, Any], values: Mapping[str, Any]
+) -> tuple[float, float] | None:
+    """(timeout, resume time) [s] in force after ``changes``, where they touch either;
+    else None. ``values`` are every dynamic value after the change."""
+    if set(LINK_TIMING) & set(changes):
+        return values['link.timeout_s'], values['link.resume_s']
+    return None
+
+
+class SiteNode(ManagedNode):
+    """A site node: its kernel stepped with the shared wiring (see the module documentation).
+
+    Subclasses implement :meth:`configure` (declare, build the model, then :meth:`wire`)
+    and :meth:`step_model`, and may override :meth:`apply_changes` and
+    :attr:`in_safe_state`.
+
+    Parameters
+    ----------
+    site : str
+        ``site1`` or ``site2`` (also the node name).
+    safe_action : str
+        What the site's safe state does, for the log (``brake to a stop``).
+
+    Attributes
+    ----------
+    safety : SiteSafety
+        E-stop input and safe-state supervisor.
+    stepper : Stepper
+        Steps the node (after :meth:`wire`).
+    coupling_input : SiteInput
+        Coupling input and link monitor (after :meth:`wire`).
+    live : LiveParameters
+        Run-time parameter changes (after :meth:`wire`).
+    """
+
+    def __init__(self, site: str, safe_action: str) -> None:
+        super().__init__(site)
+        self.site = site
+        self.safety = SiteSafety(self, site, safe_action)
+
+    # -- what a site implements -----------------------------------------------------
+    def step_model(self, k: int, t_ns: int, values: list, safety_changed: bool) -> None:
+        """Step the kernel at step ``k`` (time ``t_ns``) on the input ``values`` and publish
+        the step's samples; ``safety_changed``: the safe state was entered or left."""
+        raise NotImplementedError
+
+    def apply_changes(self, changes: dict) -> None:
+        """Take accepted run-time changes of the site's own parameters (all of them are
+        passed; the link timing is applied already)."""
+
+    @property
+    def in_safe_state(self) -> bool:
+        """The site is in its safe state (the ``safe_state`` value of ``/diagnostics``)."""
+        return self.safety.supervisor.safe
+
+    # -- wiring ---------------------------------------------------------------------
+    def wire(
+        self,
+        p: dict,
+        parameters: Sequence[Param],
+        received: type,
+        sent: type,
+        outputs: Sequence[str],
+    ) -> None:
+        """Build the stepper, coupling input and output, diagnostics and live parameters.
+
+        Parameters
+        ----------
+        p : dict
+            The declared node parameters (:func:`fcev_common.parameters.declare`).
+        parameters : sequence of Param
+            Every parameter of the node (the dynamic ones may change while it runs).
+        received, sent : type
+            Message classes of the coupling sample received and sent.
+        outputs : sequence of str
+            The kernel's output column names (the sent sample carries its fields' columns).
+        """
+        profile = qos.coupling_profile(p['coupling_reliability'])
+        self.stepper = Stepper(
+            self,
+            step_period_ns=round(p['step_period_s'] * 1e9),
+            lockstep=p['lockstep'],
+            step=self._on_step,
+            start_time_ns=round(p['start_time_s'] * 1e9) or None,
+        )
+        self.coupling_input = SiteInput(
+            self,
+            self.stepper,
+            self.site,
+            received,
+            received_by(self.site).fields,
+            p,
+            profile,
+            p['input_upstream'],
+        )
+        direction = sent_by(self.site)
+        self._sent = (sent, columns(direction.fields, outputs))
+        self._publish_sent = self.stepper.counted(
+            self.create_publisher(sent, relative(direction.topic_out), profile)
+        )
+        self._outputs = tuple(outputs)
+        self._pub_diag = self.create_publisher(
+            DiagnosticArray, relative(DIAGNOSTICS_TOPIC), qos.STATE
+        )
+        self.live = LiveParameters(self, parameters, p, self._apply, self._check)
+        self.create_timer(p['diagnostics_period_s'], self.publish_diagnostics)
+        self.safety.link_up = lambda: self.coupling_input.link_up
+        self.safety.stepping = lambda: self.started
+
+    def state_publisher(self, msg_type: type, name: str) -> Callable[[Any], None]:
+        """Counted publisher of state topic ``STATES.<name>`` (``publish(msg)``)."""
+        return self.stepper.counted(
+            self.create_publisher(msg_type, relative(getattr(STATES, name)), qos.STATE)
+        )
+
+    def state_filler(self, msg_type: type, name: str) -> Callable[[np.ndarray, Any], None]:
+        """``publish(y, stamp)``: state topic ``STATES.<name>`` filled from output row ``y``
+        (:data:`fcev_common.site_outputs.STATE_FIELDS`)."""
+        publish = self.state_publisher(msg_type, name)
+        pairs = columns(STATE_FIELDS[name], self._outputs)
+        return lambda y, stamp: publish(filled(msg_type, pairs, y, stamp))
+
+    def publish_sample(self, k: int, stamp: Any, y: np.ndarray) -> None:
+        """The coupling sample of step ``k`` from output row ``y``, with the site's status."""
+        msg_type, pairs = self._sent
+        self._publish_sent(filled(msg_type, pairs, y, stamp, seq=k, status=self.safety.status))
+
+    # -- transitions and steps ------------------------------------------------------
+    def activate(self) -> None:
+        """Step from the common start (first activation); later, leave the safe state."""
+        if not self.started:
+            self.stepper.ready()
+
+    def _check(self, changes: dict, values: dict) -> None:
+        """Refuse link timing the link monitor cannot take (the reason in the error)."""
+        timing = link_timing_change(changes, values)
+        if timing is not None:
+            self.coupling_input.check_link_timing(*timing)
+
+    def _apply(self, changes: dict) -> None:
+        """Take accepted run-time changes (:class:`fcev_common.parameters.LiveParameters`)."""
+        timing = link_timing_change(changes, {**self.live.values, **changes})
+        if timing is not None:
+            self.coupling_input.set_link_timing(*timing)
+        self.apply_changes(changes)
+
+    def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
+        inp = self.coupling_input
+        if k == 0:
+            inp.start(t_ns)
+        values, link_changed = inp.step(t_ns, released)
+        safety_changed = self.safety.update(t_ns, inp.link_up, inp.remote_status, self.active)
+        self.step_model(k, t_ns, values, safety_changed)
+        # a log line costs milliseconds (rclpy finds its caller): after the samples are out
+        if link_changed:
+            if inp.link_up:
+                self.get_logger().info('link up again')
+            else:
+                self.get_logger().error('link down')
+        self.safety.log_change()
+        if link_changed or safety_changed:
+            self.publish_diagnostics()
+
+    def publish_diagnostics(self) -> None:
+        """``/diagnostics``: the coupling input, the link and the e-stop."""
+        diag = DiagnosticArray()
+        diag.header.stamp = self.get_clock().now().to_msg()
+        st = self.stepper
+        diag.status.extend(
+            self.coupling_input.statuses(
+                (
+                    ('safe_state', self.in_safe_state),
+                    ('overruns', st.overruns),
+                    ('max_lateness_s', f'{st.max_lateness_ns * 1e-9:.6f}'),
+                )
+            )
+        )
+        diag.status.append(self.safety.diagnostic())
+        self._pub_diag.publish(diag)
