@@ -1,30 +1,50 @@
 #!/usr/bin/env bash
 # SPDX-License-Identifier: Apache-2.0
-# System packages the tests need beyond the venv: Debian's chromium, for the headless
-# browser check of the HTML report (src/fcev_analysis/test/test_report_browser.py).
+# System packages the tests need beyond the venv:
+# - Debian's chromium, for the headless browser check of the HTML report
+#   (src/fcev_analysis/test/test_report_browser.py), and a font;
+# - wireguard-go, wireguard-tools and nftables, for the secured two-host link
+#   (test/test_secure_link.py: a userspace WireGuard tunnel per network namespace, wg,
+#   and the sites' firewall).
 #
 # Idempotent and cheap when nothing is missing:
-# - /usr/bin/chromium present: nothing to do;
-# - missing and not root: say so and exit 0 (the browser test then skips, naming this);
+# - every program present: nothing to do;
+# - some missing and not root: say which and exit 0 (the tests that need them skip,
+#   naming the reason);
 # - missing and root: `apt-get update` once (stamp .cache/apt-updated, refreshed when
 #   older than a day or when the install fails on a stale list), then
-#   `apt-get install -y chromium` (and a font).
+#   `apt-get install -y --no-install-recommends` of the missing packages.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
-browser=/usr/bin/chromium
 stamp=.cache/apt-updated
 
-if [ -x "$browser" ]; then
+# program -> the packages that provide it (and what it needs besides)
+declare -A wanted=(
+  [/usr/bin/chromium]='chromium fonts-dejavu-core'
+  [/usr/bin/wireguard-go]='wireguard-go'
+  [/usr/bin/wg]='wireguard-tools'
+  [/usr/sbin/nft]='nftables'
+)
+missing=()
+packages=()
+for program in "${!wanted[@]}"; do
+  if [ ! -x "$program" ]; then
+    missing+=("$program")
+    # shellcheck disable=SC2206
+    packages+=(${wanted[$program]})
+  fi
+done
+if [ ${#missing[@]} -eq 0 ]; then
   exit 0
 fi
 if [ "$(id -u)" -ne 0 ]; then
-  echo "setup: $browser missing and not root: the browser test of the report will skip" \
-       "(install Debian's chromium: sudo apt-get install chromium)" >&2
+  echo "setup: ${missing[*]} missing and not root: the tests needing them will skip" \
+       "(sudo apt-get install --no-install-recommends ${packages[*]})" >&2
   exit 0
 fi
 if ! command -v apt-get >/dev/null 2>&1; then
-  echo "setup: $browser missing and no apt-get: the browser test of the report will skip" >&2
+  echo "setup: ${missing[*]} missing and no apt-get: the tests needing them will skip" >&2
   exit 0
 fi
 
@@ -37,12 +57,13 @@ update() {
 if [ -z "$(find "$stamp" -mmin -1440 2>/dev/null)" ]; then
   update
 fi
-# fonts-dejavu-core: the text of the report and of its figures renders on a bare system too.
-install() { apt-get install -y -q --no-install-recommends chromium fonts-dejavu-core; }
+install() { apt-get install -y -q --no-install-recommends "${packages[@]}"; }
 if ! install; then
-  echo "setup: apt-get install chromium failed; refreshing the package lists once" >&2
+  echo "setup: apt-get install ${packages[*]} failed; refreshing the package lists once" >&2
   update
   install
 fi
-test -x "$browser" || { echo "setup: chromium installed but $browser is missing" >&2; exit 2; }
-echo "setup: $("$browser" --version 2>/dev/null || echo chromium) ready"
+for program in "${missing[@]}"; do
+  test -x "$program" || { echo "setup: installed but $program is missing" >&2; exit 2; }
+done
+echo "setup: ${packages[*]} ready"

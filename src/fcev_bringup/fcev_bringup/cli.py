@@ -29,6 +29,10 @@
 ``fcev estop {engage,reset} --site site1|site2 [--at UNIX_S] [--namespace NS] [--timeout S]``
     Latch or release the e-stop of a site (both sites enter their safe state while
     either is latched); ``reset`` is refused while the site's link is down (exit 1).
+``fcev keys --site site1|site2 --out DIR [--force]``
+    Create the WireGuard key pair of a site (``DIR/<site>.key`` and ``.pub``, files 0600
+    in a 0700 directory; existing keys are refused without ``--force``) for the secured
+    link of ``docs/two_sites.md`` (:mod:`fcev_bringup.wireguard`).
 
 ``--duration S`` runs only the first S seconds of the experiment's cycle segment (a smoke
 test of a file before the full run).
@@ -53,6 +57,7 @@ from fcev_observer.errors import FcevObserverError
 
 from .errors import ExperimentError, FcevBringupError, ParameterError
 from .experiment import load_experiment
+from .wireguard import write_site_keys
 
 __all__ = ['main']
 
@@ -193,6 +198,10 @@ def _parser() -> argparse.ArgumentParser:
             metavar='S',
             help='wait at most S seconds for each node and answer (default 30)',
         )
+    keys = sub.add_parser('keys', help='create the WireGuard key pair of a site')
+    keys.add_argument('--site', choices=SITES, required=True, help='the site the keys are for')
+    keys.add_argument('--out', type=Path, required=True, help='key directory (0700)')
+    keys.add_argument('--force', action='store_true', help='replace existing keys of the site')
     return parser
 
 
@@ -453,6 +462,17 @@ def _analyze(argv: Sequence[str]) -> int:
     return int(result or 0)
 
 
+def _keys(args: argparse.Namespace) -> int:
+    try:
+        private, public = write_site_keys(args.site, args.out, force=args.force)
+    except FcevBringupError as exc:
+        print(f'fcev keys: error: {exc}', file=sys.stderr)
+        return EXIT_USAGE
+    print(f'{args.site}: private key {private} (keep it here), public key {public}: ', end='')
+    print(public.read_text().strip())
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fcev``.
 
@@ -478,6 +498,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _run(args)
     if args.command in ('lifecycle', 'estop'):
         return _operate(args)
+    if args.command == 'keys':
+        return _keys(args)
     parser.error(f'unknown command {args.command!r}')
     return EXIT_USAGE
 
