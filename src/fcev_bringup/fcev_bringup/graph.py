@@ -54,9 +54,11 @@ from .experiment import load_site
 
 __all__ = [
     'GRAPH_TOPICS',
+    'NODES',
     'GraphRun',
     'GraphError',
     'check_namespace',
+    'executable',
     'node_parameters',
     'ros_arguments',
     'run_graph',
@@ -265,7 +267,14 @@ def _write_params(path: Path, node: str, values: Mapping[str, Any]) -> None:
     )
 
 
-def _executable(package: str, name: str) -> str:
+def executable(package: str, name: str) -> str:
+    """Path of executable ``name`` of ``package`` where ``ros2 run`` finds it.
+
+    Raises
+    ------
+    GraphError
+        It is not installed (the workspace is not built).
+    """
     path = Path(get_package_prefix(package)) / 'lib' / package / name
     if not path.is_file():
         raise GraphError(f'{package}/{name} is not installed at {path} (run make build)')
@@ -335,7 +344,7 @@ def run_graph(
             file = cfg_dir / f'{node}.yaml'
             _write_params(file, f'{ns}/{node}', params[node])
             cmd = [
-                _executable(package, exe),
+                executable(package, exe),
                 '--ros-args',
                 *ros_arguments(node, ns),
                 '--params-file',
