@@ -207,6 +207,39 @@ def test_a_parameter_set_is_frozen_checks_its_table_then_its_own_rule():
         _Motor(idle_w=5.0)
 
 
+@pytest.mark.parametrize(
+    ('values', 'kwargs', 'expected'),
+    [
+        ({'peak_w': 3}, {}, 3.0),
+        ({}, {'default': 7.0}, 7.0),
+        ({'peak_w': None}, {'default': 7.0}, 7.0),
+        ({}, {}, 'motor.peak_w = None: must be a number in (0, 100] (required) [W]'),
+        ({'peak_w': 0.0}, {}, 'motor.peak_w = 0.0: must be a number in (0, 100] [W]'),
+        (
+            {'idle_w': 0.0},
+            {'low_open': True},
+            'motor.idle_w = 0.0: must be a number in (0, 100] [W]',
+        ),
+        (
+            {'peak_w': '5'},
+            {'why': 'or give n'},
+            "motor.peak_w = '5': must be a number in (0, 100] (or",
+        ),
+    ],
+    ids=['given', 'absent_default', 'none_default', 'required', 'out_of_range', 'narrowed', 'why'],
+)
+def test_a_value_read_from_a_mapping_is_checked_against_its_declared_field(
+    values, kwargs, expected
+):
+    key = next(iter(values), 'peak_w')
+    if isinstance(expected, float):
+        assert CHECKS.declared(_Motor, values, key, 'motor', **kwargs) == expected
+        return
+    with pytest.raises(errors.ParameterError) as info:
+        CHECKS.declared(_Motor, values, key, 'motor', **kwargs)
+    assert str(info.value).startswith(expected)
+
+
 def test_a_range_in_words_is_the_range_of_the_message():
     for allowed in ('a number in (0, 1000000]', 'an integer in [1, 1000]', 'a number in [0, inf)'):
         assert allowed_range(**parse_allowed(allowed)) == allowed
