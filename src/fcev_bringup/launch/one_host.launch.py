@@ -20,11 +20,30 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
-from fcev_common.contract import relative, site_topics
+from fcev_common.contract import DIRECTION_NAMES, SITES, relative, site_topics
+
+#: Launch arguments: (name, default, description).
+ARGUMENTS = (
+    ('delay_s', '0.4', 'One-way delay, both directions [s].'),
+    ('compensator', 'sliding', 'none | sliding | extrapolation | model_based'),
+    ('lambda', '0.5', 'Sliding-observer gain [1/s].'),
+    ('bag_path', 'fcev_bag', 'Bag directory to create.'),
+    ('mode', 'lockstep', 'lockstep | paced'),
+    ('lockstep', 'true', 'true with mode lockstep.'),
+    ('real_time_factor', '1.0', 'Paced mode [-].'),
+)
 
 
-def _config(package: str, name: str) -> str:
-    return str(Path(get_package_share_directory(package)) / 'config' / name)
+def _node(package: str, executable: str, name: str, *parameters: dict) -> Node:
+    """Node ``name`` reading ``config/<name>.yaml`` of its package, then ``parameters``."""
+    config = str(Path(get_package_share_directory(package)) / 'config' / f'{name}.yaml')
+    return Node(
+        package=package,
+        executable=executable,
+        name=name,
+        output='screen',
+        parameters=[config, *parameters],
+    )
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -37,100 +56,39 @@ def generate_launch_description() -> LaunchDescription:
         'compensator.lambda': ParameterValue(arg('lambda'), value_type=float),
         'compensator.delay_s': delay,
     }
+    clock = {
+        'mode': arg('mode'),
+        'real_time_factor': ParameterValue(arg('real_time_factor'), value_type=float),
+    }
+    recorder = {'use_sim_time': True, 'lockstep': lockstep, 'bag_path': arg('bag_path')}
     return LaunchDescription(
         [
-            DeclareLaunchArgument(
-                'delay_s', default_value='0.4', description='One-way delay, both directions [s].'
+            *(
+                DeclareLaunchArgument(name, default_value=default, description=text)
+                for name, default, text in ARGUMENTS
             ),
-            DeclareLaunchArgument(
-                'compensator',
-                default_value='sliding',
-                description='none | sliding | extrapolation | model_based',
-            ),
-            DeclareLaunchArgument(
-                'lambda', default_value='0.5', description='Sliding-observer gain [1/s].'
-            ),
-            DeclareLaunchArgument(
-                'bag_path', default_value='fcev_bag', description='Bag directory to create.'
-            ),
-            DeclareLaunchArgument('mode', default_value='lockstep', description='lockstep | paced'),
-            DeclareLaunchArgument(
-                'lockstep', default_value='true', description='true with mode lockstep.'
-            ),
-            DeclareLaunchArgument(
-                'real_time_factor', default_value='1.0', description='Paced mode [-].'
-            ),
-            Node(
-                package='fcev_site1',
-                executable='site1',
-                name='site1',
-                output='screen',
-                parameters=[
-                    _config('fcev_site1', 'site1.yaml'),
+            *(
+                _node(
+                    f'fcev_{site}',
+                    site,
+                    site,
                     common,
-                    {'input_topic': relative(site_topics('site1').estimate)},
-                ],
+                    {'input_topic': relative(site_topics(site).estimate)},
+                )
+                for site in SITES
             ),
-            Node(
-                package='fcev_site2',
-                executable='site2',
-                name='site2',
-                output='screen',
-                parameters=[
-                    _config('fcev_site2', 'site2.yaml'),
-                    common,
-                    {'input_topic': relative(site_topics('site2').estimate)},
-                ],
+            _node(
+                'fcev_observer',
+                'delay_relay',
+                'delay_relay',
+                common,
+                {f'{direction}.delay_s': delay for direction in DIRECTION_NAMES},
             ),
-            Node(
-                package='fcev_observer',
-                executable='delay_relay',
-                name='delay_relay',
-                output='screen',
-                parameters=[
-                    _config('fcev_observer', 'delay_relay.yaml'),
-                    common,
-                    {'site1_to_site2.delay_s': delay, 'site2_to_site1.delay_s': delay},
-                ],
+            *(
+                _node('fcev_observer', 'observer', f'observer_{site}', common, observer)
+                for site in SITES
             ),
-            Node(
-                package='fcev_observer',
-                executable='observer',
-                name='observer_site1',
-                output='screen',
-                parameters=[_config('fcev_observer', 'observer_site1.yaml'), common, observer],
-            ),
-            Node(
-                package='fcev_observer',
-                executable='observer',
-                name='observer_site2',
-                output='screen',
-                parameters=[_config('fcev_observer', 'observer_site2.yaml'), common, observer],
-            ),
-            Node(
-                package='fcev_bringup',
-                executable='recorder',
-                name='recorder',
-                output='screen',
-                parameters=[
-                    _config('fcev_bringup', 'recorder.yaml'),
-                    {'use_sim_time': True, 'lockstep': lockstep, 'bag_path': arg('bag_path')},
-                ],
-            ),
-            Node(
-                package='fcev_bringup',
-                executable='clock',
-                name='clock',
-                output='screen',
-                parameters=[
-                    _config('fcev_bringup', 'clock.yaml'),
-                    {
-                        'mode': arg('mode'),
-                        'real_time_factor': ParameterValue(
-                            arg('real_time_factor'), value_type=float
-                        ),
-                    },
-                ],
-            ),
+            _node('fcev_bringup', 'recorder', 'recorder', recorder),
+            _node('fcev_bringup', 'clock', 'clock', clock),
         ]
     )

@@ -22,7 +22,7 @@ from rclpy.utilities import remove_ros_args
 from fcev_common.managed import ManagedNode
 from fcev_common.parameters import ConfigError, Param, describe
 
-__all__ = ['run_nodes']
+__all__ = ['run_node', 'run_nodes']
 
 
 def run_nodes(
@@ -93,3 +93,15 @@ def run_nodes(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return 0
+
+
+def run_node(
+    executable: str,
+    doc: str,
+    params: Sequence[Param],
+    node_type: Callable[[], Node],
+    argv: Sequence[str] | None = None,
+) -> int:
+    """:func:`run_nodes` for a process of one node of ``node_type``; its ``--help`` summary
+    is the first paragraph of ``doc`` (the node module's docstring)."""
+    return run_nodes(executable, doc.split('\n\n')[0], params, lambda: [node_type()], argv)

@@ -52,7 +52,7 @@ from fcev_common.contract import (
     site_topics,
 )
 from fcev_common.diagnostics import observer_counts, observer_status, to_message
-from fcev_common.entry import run_nodes
+from fcev_common.entry import run_node
 from fcev_common.lockstep import Stepper, ns_to_time, time_to_ns
 from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.node_parameters import COUPLING_RELIABILITY, LOCKSTEP, STEP_PERIOD
@@ -400,9 +400,7 @@ class ObserverNode(ManagedNode):
 
 
 def main(argv=None) -> int:
-    return run_nodes(
-        'observer', __doc__.split('\n\n')[0], PARAMETERS, lambda: [ObserverNode()], argv
-    )
+    return run_node('observer', __doc__, PARAMETERS, ObserverNode, argv)
 
 
 if __name__ == '__main__':

@@ -38,7 +38,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from fcev_common import contract, qos
 from fcev_common.diagnostics import LinkCounts, link_status, to_message
-from fcev_common.entry import run_nodes
+from fcev_common.entry import run_node
 from fcev_common.lockstep import Stepper, announce_ready, time_to_ns
 from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.parameters import ConfigError, Param, declare
@@ -490,9 +490,7 @@ class DelayRelayNode(ManagedNode):
 
 
 def main(argv=None) -> int:
-    return run_nodes(
-        'delay_relay', __doc__.split('\n\n')[0], PARAMETERS, lambda: [DelayRelayNode()], argv
-    )
+    return run_node('delay_relay', __doc__, PARAMETERS, DelayRelayNode, argv)
 
 
 if __name__ == '__main__':
