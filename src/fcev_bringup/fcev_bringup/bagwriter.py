@@ -19,6 +19,20 @@ that the rosbag2 MCAP storage plugin writes (profile ``ros2``, schema encoding
 topics overlap in time, which the specification allows; indexed readers (rosbag2,
 ``rosbags``) merge them in log-time order, and a reader that asks for one topic only reads
 that topic's chunks.
+
+A live recorder keeps one writer open for the whole run and calls :meth:`BagWriter.flush`
+periodically: each flush appends the pending chunks and rewrites the open file's summary
+and footer behind them, so the file is a complete MCAP file after every flush (and after
+the process is killed). The bag is split into a new MCAP file once the open one exceeds
+``split_bytes`` or ``split_duration_ns``, as rosbag2 splits; ``metadata.yaml``, which
+lists every file, is rewritten at splits, when topics were added, and on close only, so
+the cost of a flush depends on the size of the open file, never on the length of the
+run. After a crash the last file's counts in ``metadata.yaml`` may be stale:
+:func:`reindex` rebuilds it from the files, as ``ros2 bag reindex`` does. Every rewrite
+of ``metadata.yaml`` is atomic and durable (:func:`write_atomic`: temporary file, fsync,
+rename, fsync of the directory), and the MCAP files are fsync'd before it lists them;
+between those points a flush leaves the data to the operating system's write-back (an
+fsync per second cost 100-150 ms of the recorder's thread on this machine under load).
 """
 
 from __future__ import annotations
@@ -50,6 +64,8 @@ __all__ = [
     'FixedLayout',
     'fcev_msg_dir',
     'fcev_typestore',
+    'reindex',
+    'write_atomic',
 ]
 
 #: Bytes of a message record before its payload: opcode, length, channel id, sequence,
@@ -105,14 +121,64 @@ def _record(opcode: int, body: bytes) -> bytes:
     return bytes((opcode,)) + _u64(len(body)) + body
 
 
+#: libyaml's emitter when PyYAML has it (same text, a tenth of the time: a flush writes the
+#: open file's metadata record), else PyYAML's own
+_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+
+
+def _dump(data: Any, *, sort_keys: bool = False) -> str:
+    return yaml.dump(data, Dumper=_DUMPER, default_flow_style=False, sort_keys=sort_keys)
+
+
+def _fsync_directory(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path: str | os.PathLike[str], text: str) -> None:
+    """Replace ``path`` by ``text`` atomically and durably.
+
+    The text goes to ``<path>.tmp``, which is fsync'd and renamed over ``path``; the
+    directory is fsync'd after the rename, so after a crash or a power cut the file is
+    either the old or the new one, complete.
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + '.tmp')
+    with tmp.open('w', encoding='utf-8') as fobj:
+        fobj.write(text)
+        fobj.flush()
+        os.fsync(fobj.fileno())
+    os.replace(tmp, path)
+    _fsync_directory(path.parent)
+
+
 @dataclass
 class _Topic:
     channel_id: int
     name: str
     msgtype: str
     schema_id: int
+    type_hash: str
     count: int = 0
     last_time_ns: int = -1
+    file_count: int = 0
+
+
+@dataclass
+class _File:
+    """What ``metadata.yaml`` says about one MCAP file of the bag."""
+
+    name: str
+    start_ns: int = -1
+    end_ns: int = -1
+    counts: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def message_count(self) -> int:
+        return sum(self.counts.values())
 
 
 @dataclass
@@ -129,7 +195,7 @@ class _ChunkIndex:
 
 @dataclass
 class BagWriter:
-    """Writer of one rosbag2 bag (directory with ``metadata.yaml`` and one MCAP file).
+    """Writer of one rosbag2 bag (directory with ``metadata.yaml`` and its MCAP files).
 
     Parameters
     ----------
@@ -143,6 +209,13 @@ class BagWriter:
         Chunk compression: ``""`` (none, the fastest) or ``"zstd"``.
     custom_data : mapping of str to str
         Key/value pairs stored in ``metadata.yaml``'s ``custom_data``.
+    split_bytes : int
+        Start a new MCAP file at the first write after a flush once the open file is
+        larger than this [bytes]; 0 never splits by size.
+    split_duration_ns : int
+        Likewise for a write whose first log time is this much or more after the open
+        file's first message [ns], as rosbag2's ``max_bag_duration``; 0 never splits by
+        duration.
 
     Notes
     -----
@@ -150,7 +223,9 @@ class BagWriter:
     :meth:`write_fixed` or :meth:`write_serialized` in non-decreasing log time (several
     calls per topic are fine). :meth:`close` writes the summary section, the footer and
     ``metadata.yaml``; use the writer as a context manager so that a failed run leaves
-    no partial bag directory.
+    no partial bag directory. A writer that stays open calls :meth:`flush` to make what
+    it wrote durable and readable (see the module documentation); topics may then be
+    added between writes too.
     """
 
     path: Path
@@ -158,23 +233,53 @@ class BagWriter:
     chunk_bytes: int = 1 << 20
     compression: str = ''
     custom_data: Mapping[str, str] = field(default_factory=dict)
+    split_bytes: int = 0
+    split_duration_ns: int = 0
     _topics: dict[str, _Topic] = field(default_factory=dict, init=False)
     _schemas: dict[str, tuple[int, str]] = field(default_factory=dict, init=False)
     _chunks: list[_ChunkIndex] = field(default_factory=list, init=False)
     _file: Any = field(default=None, init=False)
     _position: int = field(default=0, init=False)
     _started: bool = field(default=False, init=False)
+    #: closed files, then the open one (last)
+    _files: list[_File] = field(default_factory=list, init=False)
+    #: end of the data section while a flush's summary and footer follow it [bytes]
+    _data_end: int | None = field(default=None, init=False)
+    _listed_topics: int = field(default=-1, init=False)
+    _channel_records: dict[int, bytes] = field(default_factory=dict, init=False)
+    #: bytes written to the bag directory by the last :meth:`flush` (MCAP and metadata)
+    flushed_bytes: int = field(default=0, init=False)
+    #: times metadata.yaml was written
+    metadata_writes: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)
         if self.compression not in ('', 'zstd'):
             msg = f"compression = {self.compression!r}: must be '' or 'zstd'"
             raise BagWriterError(msg)
+        for name in ('split_bytes', 'split_duration_ns'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                msg = f'{name} = {value!r}: must be an integer >= 0 (0: no split)'
+                raise BagWriterError(msg)
         if self.path.exists():
             msg = f'{self.path} exists already; a bag is never overwritten'
             raise BagWriterError(msg)
         self.path.mkdir(parents=True)
-        self.mcap_path = self.path / f'{self.path.name}_0.mcap'
+        self._open_file()
+
+    @property
+    def mcap_path(self) -> Path:
+        """The open (last) MCAP file."""
+        return self.path / self._files[-1].name
+
+    def _open_file(self) -> None:
+        self._files.append(_File(f'{self.path.name}_{len(self._files)}.mcap'))
+        self._chunks = []
+        self._position = 0
+        self._data_end = None
+        for topic in self._topics.values():
+            topic.file_count = 0
         self._file = self.mcap_path.open('xb')
         self._emit(codec.MCAP_MAGIC)
         self._emit(_record(codec.OP_HEADER, _string('ros2') + _string('fcev_bringup')))
@@ -184,6 +289,14 @@ class BagWriter:
         self._file.write(data)
         self._position += len(data)
 
+    def _reopen(self) -> None:
+        """Drop the summary and footer of the last flush: the data section goes on."""
+        if self._data_end is not None:
+            self._file.seek(self._data_end)
+            self._file.truncate()
+            self._position = self._data_end
+            self._data_end = None
+
     def _schema_record(self, schema_id: int, msgtype: str, definition: str) -> bytes:
         return _record(
             codec.OP_SCHEMA,
@@ -191,7 +304,13 @@ class BagWriter:
         )
 
     def _channel_record(self, topic: _Topic) -> bytes:
-        qos = yaml.safe_dump(_DEFAULT_QOS, default_flow_style=False).strip()
+        record = self._channel_records.get(topic.channel_id)
+        if record is None:
+            record = self._channel_records[topic.channel_id] = self._new_channel_record(topic)
+        return record
+
+    def _new_channel_record(self, topic: _Topic) -> bytes:
+        qos = _dump(_DEFAULT_QOS, sort_keys=True).strip()
         metadata = _string('offered_qos_profiles') + _string(qos)
         return _record(
             codec.OP_CHANNEL,
@@ -204,7 +323,7 @@ class BagWriter:
         )
 
     # -- public --------------------------------------------------------------------------
-    def add_topic(self, topic: str, msgtype: str) -> None:
+    def add_topic(self, topic: str, msgtype: str, type_hash: str | None = None) -> None:
         """Register a topic.
 
         Parameters
@@ -213,29 +332,69 @@ class BagWriter:
             Absolute topic name, e.g. ``/site1/coupling/out``.
         msgtype : str
             Message type, e.g. ``fcev_msgs/msg/Site1Coupling``.
+        type_hash : str, optional
+            RIHS01 hash of the type for ``metadata.yaml`` (default: the type store's).
 
         Raises
         ------
         BagWriterError
-            If the topic exists already, the type is unknown or messages were written.
+            If the topic exists already or the type is unknown.
+
+        Notes
+        -----
+        A topic added after the first write gets its schema and channel records in the
+        data section, before its first message; a flushed file stays complete.
         """
-        if self._started:
-            msg = f'{topic}: topics must be added before the first message is written'
-            raise BagWriterError(msg)
         if topic in self._topics:
             msg = f'{topic}: topic added twice'
             raise BagWriterError(msg)
         if msgtype not in self.typestore.fielddefs:
             msg = f'{topic}: unknown message type {msgtype!r}'
             raise BagWriterError(msg)
-        if msgtype not in self._schemas:
+        new_schema = msgtype not in self._schemas
+        if new_schema:
             definition, _ = self.typestore.generate_msgdef(msgtype, ros_version=2)
             self._schemas[msgtype] = (len(self._schemas) + 1, definition)
-        schema_id = self._schemas[msgtype][0]
-        self._topics[topic] = _Topic(len(self._topics) + 1, topic, msgtype, schema_id)
+        schema_id, definition = self._schemas[msgtype]
+        entry = _Topic(
+            len(self._topics) + 1,
+            topic,
+            msgtype,
+            schema_id,
+            type_hash or self.typestore.hash_rihs01(msgtype),
+        )
+        self._topics[topic] = entry
+        if self._started:  # the data section goes on with the new schema and channel
+            flushed = self._data_end is not None
+            self._reopen()
+            if new_schema:
+                self._emit(self._schema_record(schema_id, msgtype, definition))
+            self._emit(self._channel_record(entry))
+            if flushed:
+                self._write_summary(final=False)
 
-    def _start(self) -> None:
+    def last_time_ns(self, topic: str) -> int:
+        """Log time of the newest message written on ``topic`` (-1 before the first) [ns]."""
+        return self._topics[topic].last_time_ns
+
+    def _split_due(self, first_ns: int) -> bool:
+        """Whether a write starting at ``first_ns`` goes to a new file: only right after a
+        flush (the open file is complete), when it is too large or too long."""
+        current = self._files[-1]
+        return self._data_end is not None and bool(
+            (self.split_bytes and self._data_end >= self.split_bytes)
+            or (
+                self.split_duration_ns
+                and current.start_ns >= 0
+                and first_ns - current.start_ns >= self.split_duration_ns
+            )
+        )
+
+    def _start(self, first_ns: int = -1) -> None:
         if self._started:
+            if first_ns >= 0 and self._split_due(first_ns):
+                self._split()
+            self._reopen()
             return
         self._started = True
         for msgtype, (schema_id, definition) in self._schemas.items():
@@ -279,7 +438,7 @@ class BagWriter:
         if payloads.ndim != 2 or payloads.shape[0] != times.size or payloads.dtype != np.uint8:
             msg = f'{topic}: payloads must be uint8 of shape ({times.size}, size)'
             raise BagWriterError(msg)
-        self._start()
+        self._start(int(times[0]) if times.size else -1)
         n, size = payloads.shape
         if n == 0:
             return
@@ -308,8 +467,7 @@ class BagWriter:
             stop = min(n, start + per_chunk)
             offsets = np.arange(stop - start, dtype=np.uint64) * np.uint64(dtype.itemsize)
             self._write_chunk(entry, times[start:stop], offsets, records[start:stop].tobytes())
-        entry.count += n
-        entry.last_time_ns = int(times[-1])
+        self._count(entry, n, times)
 
     def write_serialized(
         self, topic: str, log_time_ns: ArrayLike, payloads: Sequence[bytes]
@@ -330,7 +488,7 @@ class BagWriter:
         if len(payloads) != times.size:
             msg = f'{topic}: {len(payloads)} payloads for {times.size} log times'
             raise BagWriterError(msg)
-        self._start()
+        self._start(int(times[0]) if times.size else -1)
         head = struct.Struct('<BQHIQQ')
         start = 0
         while start < times.size:
@@ -358,9 +516,18 @@ class BagWriter:
             offsets_array = np.asarray(offsets, dtype=np.uint64)
             self._write_chunk(entry, times[start:index], offsets_array, b''.join(parts))
             start = index
-        entry.count += times.size
         if times.size:
-            entry.last_time_ns = int(times[-1])
+            self._count(entry, times.size, times)
+
+    def _count(self, entry: _Topic, n: int, times: NDArray[np.int64]) -> None:
+        entry.count += n
+        entry.file_count += n
+        entry.last_time_ns = int(times[-1])
+        current = self._files[-1]
+        current.counts[entry.name] = entry.file_count
+        first, last = int(times[0]), int(times[-1])
+        current.start_ns = first if current.start_ns < 0 else min(current.start_ns, first)
+        current.end_ns = max(current.end_ns, last)
 
     def _write_chunk(
         self,
@@ -410,12 +577,12 @@ class BagWriter:
             ),
         )
 
-    def _metadata(self) -> dict[str, Any]:
-        counts = [t.count for t in self._topics.values()]
-        starts = [c.start_ns for c in self._chunks]
-        ends = [c.end_ns for c in self._chunks]
-        start = min(starts) if starts else 0
-        duration = (max(ends) - start) if ends else 0
+    def _metadata(self, files: Sequence[_File]) -> dict[str, Any]:
+        """rosbag2 bag information of ``files`` (all of the bag, or one file's)."""
+        used = [f for f in files if f.start_ns >= 0]
+        start = min((f.start_ns for f in used), default=0)
+        duration = (max(f.end_ns for f in used) - start) if used else 0
+        counts = {name: sum(f.counts.get(name, 0) for f in files) for name in self._topics}
         topics = [
             {
                 'topic_metadata': {
@@ -423,42 +590,48 @@ class BagWriter:
                     'type': t.msgtype,
                     'serialization_format': 'cdr',
                     'offered_qos_profiles': copy.deepcopy(_DEFAULT_QOS),
-                    'type_description_hash': self.typestore.hash_rihs01(t.msgtype),
+                    'type_description_hash': t.type_hash,
                 },
-                'message_count': t.count,
+                'message_count': counts[t.name],
             }
             for t in self._topics.values()
         ]
         return {
             'version': 9,
             'storage_identifier': 'mcap',
-            'relative_file_paths': [self.mcap_path.name],
+            'relative_file_paths': [f.name for f in files],
             'duration': {'nanoseconds': duration},
             'starting_time': {'nanoseconds_since_epoch': start},
-            'message_count': sum(counts),
+            'message_count': sum(counts.values()),
             'topics_with_message_count': topics,
             'compression_format': '',
             'compression_mode': '',
             'files': [
                 {
-                    'path': self.mcap_path.name,
-                    'starting_time': {'nanoseconds_since_epoch': start},
-                    'duration': {'nanoseconds': duration},
-                    'message_count': sum(counts),
-                },
+                    'path': f.name,
+                    'starting_time': {'nanoseconds_since_epoch': max(f.start_ns, 0)},
+                    'duration': {'nanoseconds': max(f.end_ns - f.start_ns, 0)},
+                    'message_count': f.message_count,
+                }
+                for f in files
             ],
             'custom_data': dict(self.custom_data),
             'ros_distro': 'jazzy',
         }
 
-    def close(self) -> None:
-        """Write the summary section, the footer and ``metadata.yaml``; close the file."""
-        self._start()
-        info = self._metadata()
-        serialized = yaml.safe_dump(info, default_flow_style=False, sort_keys=False).strip()
+    def _write_summary(self, *, final: bool = True) -> None:
+        """Metadata record (``final`` only), data end, summary section, footer and magic of
+        the open file.
+
+        A flush writes no metadata record: its YAML would cost the flush more than the
+        data (the summary's statistics hold the counts that :func:`reindex` needs).
+        """
         metadata_offset = self._position
-        entries = _string('serialized_metadata') + _string(serialized)
-        self._emit(_record(codec.OP_METADATA, _string('rosbag2') + _u32(len(entries)) + entries))
+        if final:
+            serialized = _dump(self._metadata(self._files[-1:])).strip()
+            entries = _string('serialized_metadata') + _string(serialized)
+            record = _string('rosbag2') + _u32(len(entries)) + entries
+            self._emit(_record(codec.OP_METADATA, record))
         metadata_length = self._position - metadata_offset
         self._emit(_record(codec.OP_DATA_END, _u32(0)))
 
@@ -488,24 +661,27 @@ class BagWriter:
                 ),
             )
         metadata_index_start = self._position
-        self._emit(
-            _record(
-                codec.OP_METADATA_INDEX,
-                _u64(metadata_offset) + _u64(metadata_length) + _string('rosbag2'),
-            ),
-        )
+        if final:
+            self._emit(
+                _record(
+                    codec.OP_METADATA_INDEX,
+                    _u64(metadata_offset) + _u64(metadata_length) + _string('rosbag2'),
+                ),
+            )
         statistics_start = self._position
-        channel_counts = b''.join(_u16(t.channel_id) + _u64(t.count) for t in self._topics.values())
+        channel_counts = b''.join(
+            _u16(t.channel_id) + _u64(t.file_count) for t in self._topics.values()
+        )
         start_ns = min((c.start_ns for c in self._chunks), default=0)
         end_ns = max((c.end_ns for c in self._chunks), default=0)
         self._emit(
             _record(
                 codec.OP_STATISTICS,
-                _u64(sum(t.count for t in self._topics.values()))
+                _u64(sum(t.file_count for t in self._topics.values()))
                 + _u16(len(self._schemas))
                 + _u32(len(self._topics))
                 + _u32(0)
-                + _u32(1)
+                + _u32(int(final))
                 + _u32(len(self._chunks))
                 + _u64(start_ns)
                 + _u64(end_ns)
@@ -527,15 +703,66 @@ class BagWriter:
                 self._emit(_record(codec.OP_SUMMARY_OFFSET, body))
         self._emit(_record(codec.OP_FOOTER, _u64(summary_start) + _u64(offsets_start) + _u32(0)))
         self._emit(codec.MCAP_MAGIC)
+        self._data_end = metadata_offset
+
+    def _sync_file(self) -> None:
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def _write_bag_metadata(self) -> int:
+        """Rewrite ``metadata.yaml`` (every file); return its size [bytes]."""
+        info = self._metadata(self._files)
+        text = _dump({'rosbag2_bagfile_information': info})
+        write_atomic(self.path / 'metadata.yaml', text)
+        self._listed_topics = len(self._topics)
+        self.metadata_writes += 1
+        return len(text.encode())
+
+    def _split(self) -> None:
+        """Close the open file with its final summary and continue in the next one, which
+        is a complete (empty) MCAP file before ``metadata.yaml`` lists it."""
+        self._reopen()
+        self._write_summary()
+        self._sync_file()
+        self._file.close()
+        self._open_file()
+        for msgtype, (schema_id, definition) in self._schemas.items():
+            self._emit(self._schema_record(schema_id, msgtype, definition))
+        for topic in self._topics.values():
+            self._emit(self._channel_record(topic))
+        self._write_summary(final=False)
+        self._sync_file()
+        self._write_bag_metadata()
+
+    def flush(self) -> int:
+        """Make everything written so far durable and readable; return the bytes written.
+
+        Rewrites the open file's summary and footer behind its data (the file is then a
+        complete MCAP file) and hands it to the operating system, so it survives the
+        process (SIGKILL); files are fsync'd before ``metadata.yaml`` lists them (first
+        flush, splits, close), and that is fsync'd too. ``metadata.yaml`` is rewritten on the first
+        flush and when topics were added since it was last written. After a flush, a
+        write beyond ``split_bytes`` or ``split_duration_ns`` starts a new file.
+        """
+        self._start()
+        begin = self._position
+        self._write_summary(final=False)
+        self._file.flush()
+        written = self._position - begin
+        if self._listed_topics != len(self._topics):
+            self._sync_file()  # on disk before metadata.yaml lists it
+            written += self._write_bag_metadata()
+        self.flushed_bytes = written
+        return written
+
+    def close(self) -> None:
+        """Write the summary section, the footer and ``metadata.yaml``; close the file."""
+        self._start()
+        self._write_summary()
+        self._sync_file()
         self._file.close()
         self._file = None
-
-        text = yaml.safe_dump(
-            {'rosbag2_bagfile_information': info}, default_flow_style=False, sort_keys=False
-        )
-        tmp = self.path / 'metadata.yaml.tmp'
-        tmp.write_text(text, encoding='utf-8')
-        os.replace(tmp, self.path / 'metadata.yaml')
+        self._write_bag_metadata()
 
     def abort(self) -> None:
         """Close the file and remove the bag directory."""
@@ -552,3 +779,142 @@ class BagWriter:
             self.close()
         else:
             self.abort()
+
+
+def _read_string(data: bytes, at: int) -> tuple[str, int]:
+    (size,) = struct.unpack_from('<I', data, at)
+    return data[at + 4 : at + 4 + size].decode(), at + 4 + size
+
+
+def _file_counts(path: Path) -> tuple[dict[str, tuple[str, int]], int, int]:
+    """Per topic ``(type, messages)``, first and last log time [ns] of an MCAP file
+    written by :class:`BagWriter`, from its summary (schemas, channels, statistics)."""
+    footer_size = 1 + 8 + 8 + 8 + 4
+    with path.open('rb') as fobj:
+        size = fobj.seek(0, os.SEEK_END)
+        if size < len(codec.MCAP_MAGIC) * 2 + footer_size:
+            msg = f'{path}: too short for an MCAP file ({size} bytes)'
+            raise BagWriterError(msg)
+        fobj.seek(size - footer_size - len(codec.MCAP_MAGIC))
+        footer = fobj.read(footer_size + len(codec.MCAP_MAGIC))
+        if footer[0] != codec.OP_FOOTER or footer[footer_size:] != codec.MCAP_MAGIC:
+            msg = f'{path}: no MCAP footer (the file was cut short while it was written)'
+            raise BagWriterError(msg)
+        summary_start, offsets_start = struct.unpack_from('<QQ', footer, 9)
+        fobj.seek(summary_start)
+        summary = fobj.read(offsets_start - summary_start)
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, int]] = {}
+    counts: dict[int, int] = {}
+    start = end = 0
+    at = 0
+    while at < len(summary):
+        opcode = summary[at]
+        (length,) = struct.unpack_from('<Q', summary, at + 1)
+        body = at + 9
+        if opcode == codec.OP_SCHEMA:
+            (schema_id,) = struct.unpack_from('<H', summary, body)
+            schemas[schema_id], _ = _read_string(summary, body + 2)
+        elif opcode == codec.OP_CHANNEL:
+            channel_id, schema_id = struct.unpack_from('<HH', summary, body)
+            topic, _ = _read_string(summary, body + 4)
+            channels[channel_id] = (topic, schema_id)
+        elif opcode == codec.OP_STATISTICS:
+            # message count u64, schema count u16, four u32 counts, then the times
+            start, end, pairs_size = struct.unpack_from('<QQI', summary, body + 26)
+            pairs = summary[body + 46 : body + 46 + pairs_size]
+            for pos in range(0, pairs_size, 10):
+                channel_id, count = struct.unpack_from('<HQ', pairs, pos)
+                counts[channel_id] = count
+        at = body + length
+    topics = {
+        topic: (schemas[schema_id], counts.get(channel_id, 0))
+        for channel_id, (topic, schema_id) in channels.items()
+    }
+    return topics, start, end
+
+
+def reindex(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Rebuild the counts and times of ``metadata.yaml`` of a bag written by
+    :class:`BagWriter` from its MCAP files.
+
+    After a crash (SIGKILL, power cut), ``metadata.yaml`` lists every file and topic of the
+    bag but the counts of the open file date from the last split. Each file's summary holds
+    its counts as of its last flush; this rewrites ``metadata.yaml`` from them
+    (:func:`write_atomic`), keeping the topics' metadata (type hash, QoS) it had.
+
+    Returns
+    -------
+    dict
+        The bag information written.
+
+    Raises
+    ------
+    BagWriterError
+        The directory has no MCAP file, or one of them was cut short while it was
+        written (its footer is missing).
+    """
+    path = Path(path)
+    names = sorted(
+        (p.name for p in path.glob(f'{path.name}_*.mcap')),
+        key=lambda n: int(n[len(path.name) + 1 : -len('.mcap')]),
+    )
+    if not names:
+        msg = f'{path}: no MCAP file {path.name}_<i>.mcap to reindex'
+        raise BagWriterError(msg)
+    try:
+        old = yaml.safe_load((path / 'metadata.yaml').read_text(encoding='utf-8'))
+        old = old['rosbag2_bagfile_information']
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        old = {'version': 9, 'storage_identifier': 'mcap', 'topics_with_message_count': []}
+    topics = {
+        item['topic_metadata']['name']: {**item, 'message_count': 0}
+        for item in old.get('topics_with_message_count', [])
+    }
+    files = []
+    for name in names:
+        counts, start, end = _file_counts(path / name)
+        for topic, (msgtype, count) in counts.items():
+            entry = topics.setdefault(
+                topic,
+                {
+                    'topic_metadata': {
+                        'name': topic,
+                        'type': msgtype,
+                        'serialization_format': 'cdr',
+                        'offered_qos_profiles': copy.deepcopy(_DEFAULT_QOS),
+                        'type_description_hash': '',
+                    },
+                    'message_count': 0,
+                },
+            )
+            entry['message_count'] += count
+        total = sum(count for _, count in counts.values())
+        files.append(
+            {
+                'path': name,
+                'starting_time': {'nanoseconds_since_epoch': start if total else 0},
+                'duration': {'nanoseconds': end - start if total else 0},
+                'message_count': total,
+            }
+        )
+    used = [f for f in files if f['message_count']]
+    start = min((f['starting_time']['nanoseconds_since_epoch'] for f in used), default=0)
+    end = max(
+        (
+            f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
+            for f in used
+        ),
+        default=0,
+    )
+    bag = {
+        **old,
+        'relative_file_paths': names,
+        'duration': {'nanoseconds': end - start},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': sum(f['message_count'] for f in files),
+        'topics_with_message_count': list(topics.values()),
+        'files': files,
+    }
+    write_atomic(path / 'metadata.yaml', _dump({'rosbag2_bagfile_information': bag}))
+    return bag

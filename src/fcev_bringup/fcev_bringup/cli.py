@@ -1,20 +1,26 @@
 # SPDX-License-Identifier: Apache-2.0
 """The ``fcev`` command line.
 
-``fcev experiment [FILE] --out DIR [--jobs N] [--resume] [--duration S]``
+``fcev experiment [FILE] --out DIR [--jobs N] [--resume] [--force] [--duration S]``
     Validate an experiment file (default: ``config/experiments/paper.yaml``), run it with
     the offline engine and write ``DIR/manifest.json``, ``DIR/bags/<id>/`` and
     ``DIR/report/``. Progress bars per run and overall, a summary table at the end.
     Ctrl-C keeps the finished runs (the manifest lists exactly the complete bags) and
     removes the unfinished bag directories.
 ``fcev run [FILE] --out DIR [--mode lockstep|paced] [--real-time-factor X] [--duration S]
-[--namespace NS]``
+[--namespace NS] [--resume] [--force]``
     Run the same experiment file through the live ROS 2 graph on this host (a process
     per site, the delay relay, the observers, the clock and the recorder) and write the
     same layout. Progress shows simulated time and the real-time factor; Ctrl-C stops
     the graph cleanly and keeps what was recorded. ``--namespace NS`` runs every node in
     ``/NS`` with its own ``/NS/clock``, so two runs share a ROS domain without crosstalk;
-    the bags have the same topics in every namespace.
+    the bags have the same topics in every namespace. ``--resume`` continues a live
+    experiment with the runs its manifest still lacks.
+
+Existing bags are never deleted without ``--force`` (``--out`` on a directory without a
+manifest, a run whose configuration changed, the bag of an interrupted live run), and a
+run holds ``DIR/.lock`` while it writes: a second run into the same directory stops with
+an error naming the holder's pid.
 ``fcev analyze DIR [...]``
     Analyse a results directory (delegates to ``fcev_analysis.cli:main``).
 ``fcev lifecycle ACTION [--site site1|site2|both] [--node NAME ...] [--namespace NS]
@@ -62,6 +68,7 @@ from .wireguard import write_site_keys
 __all__ = ['main']
 
 EXIT_USAGE = 2
+_FORCE_HELP = 'replace existing bag directories of the runs to run (never deleted without it)'
 EXIT_INTERRUPTED = 130
 
 
@@ -99,6 +106,7 @@ def _parser() -> argparse.ArgumentParser:
         action='store_true',
         help='keep the finished runs of an existing manifest and run the others',
     )
+    exp.add_argument('--force', action='store_true', help=_FORCE_HELP)
     exp.add_argument('--no-progress', action='store_true', help='no progress bars')
     exp.add_argument(
         '--duration',
@@ -132,6 +140,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         '--runs', nargs='+', default=None, metavar='ID', help='only these run ids of the experiment'
     )
+    run.add_argument(
+        '--resume',
+        action='store_true',
+        help='keep the finished runs of an existing manifest and run the others',
+    )
+    run.add_argument('--force', action='store_true', help=_FORCE_HELP)
     run.add_argument('--no-progress', action='store_true', help='no progress line')
     run.add_argument(
         '--duration',
@@ -328,7 +342,9 @@ def _experiment(args: argparse.Namespace) -> int:
         [r.id for r in experiment.runs], enabled=not args.no_progress and sys.stderr.isatty()
     )
     try:
-        entries = run_experiment(experiment, out, jobs=jobs, resume=args.resume, progress=bars)
+        entries = run_experiment(
+            experiment, out, jobs=jobs, resume=args.resume, force=args.force, progress=bars
+        )
     except KeyboardInterrupt:
         bars.close()
         from .engine import read_manifest  # noqa: PLC0415 -- cold start: numba kernels
@@ -365,9 +381,9 @@ def _run(args: argparse.Namespace) -> int:
             raise ParameterError(
                 '--real-time-factor', args.real_time_factor, '-', 'a number in [0.001, 1000]'
             )
-        if (args.out / 'manifest.json').exists():
+        if (args.out / 'manifest.json').exists() and not args.resume:
             raise ExperimentError(
-                f'{args.out / "manifest.json"} exists: use another --out directory'
+                f'{args.out / "manifest.json"} exists: use another --out directory or --resume'
             )
     except errors as exc:
         print(f'fcev run: error: {exc}', file=sys.stderr)
@@ -395,6 +411,8 @@ def _run(args: argparse.Namespace) -> int:
             real_time_factor=args.real_time_factor,
             progress=progress,
             namespace=namespace,
+            resume=args.resume,
+            force=args.force,
         )
     except KeyboardInterrupt:
         print(

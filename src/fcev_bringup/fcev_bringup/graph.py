@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -48,7 +49,9 @@ from fcev_common.contract import (
     site_topics,
 )
 
+from .bagwriter import write_atomic
 from .engine import manifest_entry, read_manifest, reference_speed, write_manifest
+from .engine.manifest import check_bags_replaceable, holding_results_lock, jsonable
 from .errors import FcevBringupError, ParameterError
 from .experiment import load_site
 
@@ -433,6 +436,7 @@ def _stop_all(procs: Mapping[str, subprocess.Popen]) -> None:
             proc.stdout.close()
 
 
+@holding_results_lock
 def run_live(
     experiment: Any,
     out_dir: Path,
@@ -442,6 +446,8 @@ def run_live(
     progress: Callable[[str, float, float, float], None] | None = None,
     timeout_s: float | None = None,
     namespace: str | None = None,
+    resume: bool = False,
+    force: bool = False,
 ) -> list[dict[str, Any]]:
     """Run every run of ``experiment`` through the graph into ``out_dir``.
 
@@ -457,22 +463,45 @@ def run_live(
         ``progress(run_id, sim_time_s, end_time_s, real_time_factor)``.
     namespace : str, optional
         Namespace of the graph's nodes (:func:`run_graph`); recorded in each entry.
+    resume : bool
+        Continue the experiment of an existing manifest: keep its runs whose bag is there
+        and whose configuration and time mode are unchanged, run the others. Without it an
+        existing manifest is an error.
+    force : bool
+        Replace the bags of runs to run that are data (no manifest, listed in it, or the
+        interrupted run's; :func:`~fcev_bringup.engine.manifest.check_bags_replaceable`).
+
+    The call holds ``out_dir``'s lock (:func:`~fcev_bringup.engine.manifest.results_lock`).
     """
     ns = check_namespace(namespace)
     out_dir = Path(out_dir)
+    if (out_dir / 'manifest.json').exists() and not resume:
+        raise GraphError(
+            f'{out_dir / "manifest.json"} exists: use another --out directory or --resume'
+        )
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / 'report').mkdir(exist_ok=True)
-    entries = read_manifest(out_dir)
+    previous = read_manifest(out_dir)
+    order = {run.id: i for i, run in enumerate(experiment.runs)}
+    entries = [
+        e
+        for e in previous
+        if e.get('id') in order
+        and e.get('mode') == mode
+        and (out_dir / e.get('bag', '')).is_dir()
+        and e.get('config') == jsonable(experiment.resolved(experiment.run(e['id'])))
+    ]
     done = {e['id'] for e in entries}
+    interrupted = _interrupted(out_dir)
+    todo = [run.id for run in experiment.runs if run.id not in done]
+    check_bags_replaceable(out_dir, todo, [*previous, *interrupted], force=force)
     end_s = (reference_speed(experiment).size - 2) * experiment.step_s
     for run in experiment.runs:
         if run.id in done:
             continue
         bag = out_dir / 'bags' / run.id
-        if bag.exists():
-            raise GraphError(
-                f'{bag} exists but is not in the manifest: remove it or use another --out directory'
-            )
+        if bag.exists():  # left by a run cut short, or replaced with force
+            shutil.rmtree(bag)
 
         def report(sim_s: float, rtf: float, run_id: str = run.id) -> None:
             if progress is not None:
@@ -499,8 +528,15 @@ def run_live(
         if mode == 'paced':
             entry['real_time_factor'] = real_time_factor
         entries.append(entry)
+        entries.sort(key=lambda e: order[e['id']])
         write_manifest(out_dir, entries)
     return entries
+
+
+def _interrupted(out_dir: Path) -> list[dict[str, Any]]:
+    """The manifest's ``interrupted`` entries (bags kept from a run stopped by Ctrl-C)."""
+    path = out_dir / 'manifest.json'
+    return list(json.loads(path.read_text()).get('interrupted', [])) if path.is_file() else []
 
 
 def _write_interrupted(out_dir: Path, entries: list, run_id: str, write_manifest) -> None:
@@ -508,6 +544,4 @@ def _write_interrupted(out_dir: Path, entries: list, run_id: str, write_manifest
     path = out_dir / 'manifest.json'
     data = json.loads(path.read_text())
     data['interrupted'] = [{'id': run_id, 'bag': f'bags/{run_id}'}]
-    tmp = path.with_suffix('.json.tmp')
-    tmp.write_text(json.dumps(data, indent=1) + '\n')
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(data, indent=1) + '\n')

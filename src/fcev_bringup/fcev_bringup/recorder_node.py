@@ -2,11 +2,23 @@
 """Recorder: writes topics of the FCEV graph to a rosbag2 MCAP bag.
 
 Messages are taken serialized (no decoding), written with their message definitions
-and RIHS01 type hashes, and the bag is flushed to disk at least once every
-``flush_period_s`` of wall time as a new MCAP file of a split bag, with
-``metadata.yaml`` rewritten atomically after each file. SIGINT and SIGTERM write
-what is pending and close the bag cleanly; after SIGKILL the bag still holds every
-message up to the last flush.
+and RIHS01 type hashes (:class:`fcev_bringup.bagwriter.BagWriter`), and flushed to disk
+once every ``flush_period_s`` of wall time: the open MCAP file gets the pending chunks and
+a new summary and footer, so it is complete after every flush. The bag is
+split into a new file every ``split_duration_s`` of log time or ``split_mb`` of data, as
+rosbag2 splits, and ``metadata.yaml`` is rewritten (atomically, fsync'd, after the files
+it lists) at splits, when
+topics are added and on close: a flush costs the same at the end of a long run as at its
+start. SIGINT and SIGTERM write what is pending and close the bag cleanly; after SIGKILL
+the files hold every message up to the last flush, and
+:func:`fcev_bringup.bagwriter.reindex` brings the counts of ``metadata.yaml`` up to date.
+
+Free disk space is checked when the bag is created and after every flush. Below
+``min_free_mb`` the recorder closes the bag (intact, with everything received so far),
+publishes ``true`` on the sites' e-stop topics (``estop_topics``: both sites latch their
+safe state), logs an ERROR naming the free space and the bag, and exits with code
+:data:`EXIT_DISK_FULL`; a graph run (:func:`fcev_bringup.graph.run_graph`) stops on a
+node that stopped early.
 
 In lock-step runs (``lockstep: true``) the recorder steps with the graph: messages
 published by the stepping nodes in step ``k`` get the log time ``t_k`` exactly, so the
@@ -32,17 +44,18 @@ flushes, cleanup and shutdown close the bag.
 from __future__ import annotations
 
 import importlib
-import os
 import shutil
 import struct
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
 
-import yaml
+import numpy as np
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
-from rosbags.rosbag2 import StoragePlugin, Writer
+from std_msgs.msg import Bool
 
+from fcev_common import qos
 from fcev_common.contract import unnamespaced
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import Stepper, announce_ready, is_step_topic, node_name
@@ -50,7 +63,14 @@ from fcev_common.managed import AUTOSTART, ManagedNode
 from fcev_common.parameters import ConfigError, Param, declare
 from fcev_common.typestore import message_definition
 
-__all__ = ['BagSink', 'RecorderNode', 'main']
+from .bagwriter import BagWriter, fcev_typestore
+
+__all__ = ['EXIT_DISK_FULL', 'BagSink', 'DiskSpaceError', 'RecorderNode', 'free_bytes', 'main']
+
+#: Exit code of a recorder that stopped because the disk was nearly full.
+EXIT_DISK_FULL = 3
+#: Wall time the e-stop samples get to reach the sites before the recorder exits [s].
+_ESTOP_ACK_S = 2.0
 
 #: header.stamp after the 4-byte CDR encapsulation (byte 1: 1 little-, 0 big-endian)
 _STAMP = {1: struct.Struct('<iI'), 0: struct.Struct('>iI')}
@@ -70,6 +90,34 @@ PARAMETERS = (
         'Topics never recorded when recording all (names as in the bag) [-].',
     ),
     Param('flush_period_s', 1.0, 'Wall time between flushes to disk [s].', low=0.05, high=60.0),
+    Param(
+        'split_duration_s',
+        60.0,
+        'Start a new MCAP file after this much log time in the open one [s].',
+        low=0.5,
+        high=86400.0,
+    ),
+    Param(
+        'split_mb',
+        256.0,
+        'Start a new MCAP file once the open one exceeds this size [MB].',
+        low=0.01,
+        high=1e6,
+    ),
+    Param(
+        'min_free_mb',
+        200.0,
+        'Free disk space below which the recorder closes the bag, engages the '
+        'e-stops and exits (checked at start and after every flush) [MB].',
+        low=0.0,
+        high=1e7,
+    ),
+    Param(
+        'estop_topics',
+        ['site1/estop', 'site2/estop'],
+        'E-stop topics (std_msgs/Bool) that get true when the disk is nearly full, '
+        'relative to the node namespace; [""]: none [-].',
+    ),
     Param(
         'discovery_period_s',
         0.1,
@@ -99,117 +147,124 @@ PARAMETERS = (
 )
 
 
-@dataclass
-class _Topic:
-    name: str
-    msgtype: str
-    count: int = 0
-    pending: list = field(default_factory=list)
+class DiskSpaceError(RuntimeError):
+    """Free disk space fell below the recorder's ``min_free_mb``; the bag is closed."""
+
+
+def free_bytes(path: Path) -> int:
+    """Free disk space for unprivileged writers on the file system of ``path`` (or of its
+    nearest existing parent) [bytes]."""
+    path = Path(path).absolute()
+    while not path.exists():
+        path = path.parent
+    return shutil.disk_usage(path).free
 
 
 class BagSink:
-    """A rosbag2 bag written as a sequence of MCAP files, one per flush.
+    """The recorder's bag: messages kept in memory between flushes, one open writer.
 
     Parameters
     ----------
     path : Path
         Bag directory; must not exist.
+    split_duration_s : float
+        Log time per MCAP file [s] (:class:`~fcev_bringup.bagwriter.BagWriter`).
+    split_bytes : int
+        Size at which the open MCAP file is closed and the next one started [bytes].
+    min_free_bytes : int
+        Free disk space needed to create the bag and to go on after each flush [bytes].
+    free : callable
+        ``free(path) -> bytes`` free on the bag's file system (:func:`free_bytes`).
+
+    Raises
+    ------
+    ConfigError
+        The directory exists, or the disk has less than ``min_free_bytes`` free.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(
+        self,
+        path: Path,
+        *,
+        split_duration_s: float = 60.0,
+        split_bytes: int = 256 << 20,
+        min_free_bytes: int = 0,
+        free: Callable[[Path], int] = free_bytes,
+    ) -> None:
         self.path = Path(path)
         if self.path.exists():
             raise ConfigError(
                 f'parameter bag_path = {str(self.path)!r}: exists already; choose a new directory'
             )
-        self.path.mkdir(parents=True)
-        self._topics: dict[str, _Topic] = {}
-        self._files: list[dict] = []
+        self._free = free
+        self.min_free_bytes = int(min_free_bytes)
+        available = free(self.path)
+        if available < self.min_free_bytes:
+            raise ConfigError(
+                f'parameter min_free_mb = {self.min_free_bytes / 1e6:g}: only '
+                f'{available / 1e6:.1f} MB free for {self.path}; free some space first'
+            )
+        self.writer = BagWriter(
+            self.path,
+            fcev_typestore(),
+            split_bytes=int(split_bytes),
+            split_duration_ns=round(split_duration_s * 1e9),
+        )
+        self._pending: dict[str, list[tuple[int, bytes]]] = {}
         self._closed = False
 
     def add_topic(self, name: str, msgtype: str) -> None:
-        message_definition(msgtype)  # fail early on unknown types
-        self._topics.setdefault(name, _Topic(name, msgtype))
+        if name in self._pending:
+            return
+        _, rihs01 = message_definition(msgtype)  # fails early on unknown types
+        self.writer.add_topic(name, msgtype, type_hash=rihs01)
+        self._pending[name] = []
 
     def write(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        self._topics[topic].pending.append((log_time_ns, data))
+        self._pending[topic].append((log_time_ns, data))
+
+    def _write_pending(self) -> None:
+        writer = self.writer
+        for name, items in self._pending.items():
+            if not items:
+                continue
+            times = np.fromiter((t for t, _ in items), dtype=np.int64, count=len(items))
+            order = np.argsort(times, kind='stable')
+            if np.any(np.diff(order) != 1):  # reception times of one topic out of order
+                items = [items[i] for i in order]
+                times = times[order]
+            # a late sample of the previous flush's last time keeps its order in the bag
+            np.maximum(times, writer.last_time_ns(name), out=times)
+            writer.write_serialized(name, times, [d for _, d in items])
+            items.clear()
 
     def flush(self) -> None:
-        """Write pending messages as the next MCAP file and rewrite metadata.yaml."""
-        topics = [t for t in self._topics.values() if t.pending]
-        if not topics:
-            return
-        index = len(self._files)
-        name = f'{self.path.name}_{index}'
-        tmp = self.path / f'.{name}'
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        with Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            for topic in sorted(self._topics.values(), key=lambda t: t.name):
-                msgdef, rihs01 = message_definition(topic.msgtype)
-                conn = writer.add_connection(
-                    topic.name, topic.msgtype, msgdef=msgdef, rihs01=rihs01
-                )
-                for log_time_ns, data in topic.pending:
-                    writer.write(conn, log_time_ns, data)
-        meta = yaml.safe_load((tmp / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-        os.replace(tmp / f'.{name}.mcap', self.path / f'{name}.mcap')
-        shutil.rmtree(tmp)
-        for topic in topics:
-            topic.count += len(topic.pending)
-            topic.pending.clear()
-        self._files.append(
-            {
-                'path': f'{name}.mcap',
-                'starting_time': meta['starting_time'],
-                'duration': meta['duration'],
-                'message_count': meta['message_count'],
-                'topics': meta['topics_with_message_count'],
-            }
-        )
-        self._write_metadata()
+        """Write the pending messages and make them durable (see the module doc).
 
-    def _write_metadata(self) -> None:
-        start = min(f['starting_time']['nanoseconds_since_epoch'] for f in self._files)
-        end = max(
-            f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
-            for f in self._files
-        )
-        per_topic: dict[str, dict] = {}
-        for f in self._files:
-            for item in f['topics']:
-                name = item['topic_metadata']['name']
-                entry = per_topic.setdefault(
-                    name, {'topic_metadata': item['topic_metadata'], 'message_count': 0}
-                )
-                entry['message_count'] += item['message_count']
-        info = {
-            'version': 9,
-            'storage_identifier': 'mcap',
-            'relative_file_paths': [f['path'] for f in self._files],
-            'duration': {'nanoseconds': end - start},
-            'starting_time': {'nanoseconds_since_epoch': start},
-            'message_count': sum(f['message_count'] for f in self._files),
-            'topics_with_message_count': [per_topic[k] for k in sorted(per_topic)],
-            'compression_format': '',
-            'compression_mode': '',
-            'relative_file_paths_count': len(self._files),
-            'files': [
-                {k: f[k] for k in ('path', 'starting_time', 'duration', 'message_count')}
-                for f in self._files
-            ],
-            'custom_data': {},
-            'ros_distro': 'jazzy',
-        }
-        del info['relative_file_paths_count']
-        tmp = self.path / '.metadata.yaml'
-        tmp.write_text(yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False))
-        os.replace(tmp, self.path / 'metadata.yaml')
+        Raises
+        ------
+        DiskSpaceError
+            Free space is below ``min_free_bytes`` after the flush; the bag is closed.
+        """
+        if self._closed:
+            return
+        self._write_pending()
+        self.writer.flush()
+        available = self._free(self.path)
+        if available < self.min_free_bytes:
+            self.close()
+            raise DiskSpaceError(
+                f'{available / 1e6:.1f} MB free, below min_free_mb = '
+                f'{self.min_free_bytes / 1e6:g}: bag {self.path} closed with every message '
+                'received so far'
+            )
 
     def close(self) -> None:
+        """Write what is pending and close the bag (idempotent)."""
         if not self._closed:
-            self.flush()
             self._closed = True
+            self._write_pending()
+            self.writer.close()
 
 
 def _message_class(msgtype: str):
@@ -229,7 +284,13 @@ class RecorderNode(ManagedNode):
         p = declare(self, PARAMETERS)
         if not p['bag_path']:
             raise ConfigError('parameter bag_path is empty: give the bag directory to write')
-        self._sink = BagSink(Path(p['bag_path']))
+        self._sink = BagSink(
+            Path(p['bag_path']),
+            split_duration_s=p['split_duration_s'],
+            split_bytes=round(p['split_mb'] * 1e6),
+            min_free_bytes=round(p['min_free_mb'] * 1e6),
+        )
+        self._estops = [self.create_publisher(Bool, t, qos.STATE) for t in p['estop_topics'] if t]
         self._wanted = [self.resolve_topic_name(t) for t in p['topics'] if t]
         self._decimate_ns = round(p['decimate_period_s'] * 1e9)
         self._decimated = (
@@ -257,7 +318,7 @@ class RecorderNode(ManagedNode):
                 lockstep=True,
                 step=self._on_step,
             )
-        self.create_timer(p['flush_period_s'], self._sink.flush, clock=self._wall)
+        self.create_timer(p['flush_period_s'], self._flush, clock=self._wall)
         self._discovery = self.create_timer(
             p['discovery_period_s'], self._discover, clock=self._wall
         )
@@ -270,13 +331,37 @@ class RecorderNode(ManagedNode):
 
     def deactivate(self) -> None:
         """Stop writing (messages are dropped while inactive); flush what is pending."""
-        self._sink.flush()
+        self._flush()
+
+    def _flush(self) -> None:
+        if self._sink is None:
+            return
+        try:
+            self._sink.flush()
+        except DiskSpaceError as err:
+            self._stop_for_disk(str(err))
+        except OSError as err:  # ENOSPC and friends: keep what the files hold
+            self._stop_for_disk(f'cannot write the bag {self._sink.path}: {err}')
+
+    def _stop_for_disk(self, reason: str) -> None:
+        """Engage the sites' e-stops, report and exit (:data:`EXIT_DISK_FULL`)."""
+        for publisher in self._estops:
+            publisher.publish(Bool(data=True))
+        for publisher in self._estops:
+            publisher.wait_for_all_acked(Duration(seconds=_ESTOP_ACK_S))
+        topics = ', '.join(p.topic_name for p in self._estops) or 'none'
+        self.get_logger().error(f'disk space: {reason}; e-stop engaged on {topics}; stopping')
+        # ends the spin loop of fcev_common.entry.run_nodes, which closes the node
+        raise SystemExit(EXIT_DISK_FULL)
 
     def release(self) -> None:
         """Write what is pending and close the bag."""
         if self._sink is not None:
-            self._sink.close()
-            self._sink = None
+            sink, self._sink = self._sink, None
+            try:
+                sink.close()
+            except OSError as err:
+                self.get_logger().error(f'cannot close the bag {sink.path}: {err}')
 
     def _announce(self) -> None:
         """Tell the clock this node is ready, once: when active and every topic is found."""

@@ -3,32 +3,51 @@
 
 Both engines (offline and the live graph, :mod:`fcev_bringup.graph`) write one entry per
 finished run (``docs/design.md``, "Bag layout"); :func:`write_manifest` replaces the file
-atomically, so it always lists exactly the complete bags.
+atomically and durably (fsync of the file and of the directory), so it always lists
+exactly the complete bags, also after a power cut.
+
+A run holds the results directory's lock (:func:`results_lock`, ``<out>/.lock``) while it
+writes, so two runs never write into one directory, and existing bags are replaced only
+when the caller says so (:func:`check_bags_replaceable`).
 """
 
 from __future__ import annotations
 
+import fcntl
+import functools
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from fcev_common.contract import DIRECTION_NAMES
 
+from ..bagwriter import write_atomic
+from ..errors import ExperimentError
 from .simulate import EngineResult, balance_errors
 
 if TYPE_CHECKING:
     from ..experiment import Experiment, RunConfig
 
 __all__ = [
+    'LOCK_NAME',
+    'check_bags_replaceable',
+    'holding_results_lock',
     'jsonable',
     'manifest_entry',
     'read_manifest',
+    'results_lock',
     'run_summary',
     'summary_rows',
     'write_manifest',
 ]
+
+#: Lock file of a results directory, held by the run that writes into it.
+LOCK_NAME = '.lock'
+
+_F = TypeVar('_F', bound=Callable[..., Any])
 
 
 def run_summary(result: EngineResult, index: int) -> dict[str, Any]:
@@ -122,7 +141,7 @@ def summary_rows(entries: Sequence[dict[str, Any]]) -> list[tuple[str, ...]]:
 
 
 def write_manifest(out_dir: str | os.PathLike[str], entries: Sequence[dict[str, Any]]) -> Path:
-    """Write ``<out>/manifest.json`` atomically (temporary file, then rename).
+    """Write ``<out>/manifest.json`` atomically and durably (:func:`write_atomic`).
 
     Parameters
     ----------
@@ -137,10 +156,8 @@ def write_manifest(out_dir: str | os.PathLike[str], entries: Sequence[dict[str, 
         Path of the manifest.
     """
     path = Path(out_dir) / 'manifest.json'
-    tmp = path.with_suffix('.json.tmp')
     text = json.dumps({'runs': list(entries)}, indent=1, allow_nan=True) + '\n'
-    tmp.write_text(text, encoding='utf-8')
-    os.replace(tmp, path)
+    write_atomic(path, text)
     return path
 
 
@@ -155,3 +172,99 @@ def read_manifest(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
 def jsonable(value: Any) -> Any:
     """``value`` as it reads back from the manifest (tuples become lists, keys strings)."""
     return json.loads(json.dumps(value, allow_nan=True))
+
+
+@contextmanager
+def results_lock(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
+    """Hold the lock of a results directory (created if needed) for the ``with`` block.
+
+    The lock is an ``flock`` on ``<out>/.lock``, which holds the holder's pid; the kernel
+    releases it when the holder exits, however it exits.
+
+    Raises
+    ------
+    ExperimentError
+        Another process holds the lock (the message names the directory and its pid).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK_NAME
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 32, 0).decode(errors='replace').strip() or 'unknown'
+        os.close(fd)
+        msg = (
+            f'{out}: another run is writing into this directory (pid {holder} holds {path}); '
+            'wait for it to finish or use another --out directory'
+        )
+        raise ExperimentError(msg) from None
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f'{os.getpid()}\n'.encode(), 0)
+        yield path
+    finally:
+        os.ftruncate(fd, 0)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def holding_results_lock(function: _F) -> _F:
+    """Decorator: ``function(experiment, out_dir, ...)`` runs holding ``out_dir``'s lock
+    (:func:`results_lock`)."""
+
+    @functools.wraps(function)
+    def locked(experiment: Any, out_dir: str | os.PathLike[str], *args: Any, **kwargs: Any) -> Any:
+        with results_lock(out_dir):
+            return function(experiment, out_dir, *args, **kwargs)
+
+    return locked  # type: ignore[return-value]
+
+
+def check_bags_replaceable(
+    out_dir: str | os.PathLike[str],
+    run_ids: Sequence[str],
+    previous: Sequence[dict[str, Any]],
+    *,
+    force: bool,
+) -> None:
+    """Refuse to replace the existing bag directories of runs about to run, unless ``force``.
+
+    A bag directory that an existing manifest does not list is what a run cut short left
+    (the manifest lists exactly the complete bags) and may be replaced. Every other one is
+    data: a directory without a manifest (``--out`` on someone else's results), or a bag
+    that the manifest lists (its run's configuration changed since).
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Results directory.
+    run_ids : sequence of str
+        Runs about to run.
+    previous : sequence of dict
+        Entries of the existing manifest (empty without one).
+    force : bool
+        Replace them anyway.
+
+    Raises
+    ------
+    ExperimentError
+        Naming the bag directories and how to proceed.
+    """
+    out = Path(out_dir)
+    has_manifest = (out / 'manifest.json').is_file()
+    listed = {entry.get('id') for entry in previous}
+    kept = [
+        out / 'bags' / run_id
+        for run_id in run_ids
+        if (out / 'bags' / run_id).exists() and (not has_manifest or run_id in listed)
+    ]
+    if kept and not force:
+        why = 'the manifest lists them' if has_manifest else f'{out} has no manifest.json'
+        names = ', '.join(str(p) for p in kept)
+        msg = (
+            f'{names}: existing bag directories would be replaced ({why}); move them away, '
+            'use another --out directory, or pass --force to replace them'
+        )
+        raise ExperimentError(msg)

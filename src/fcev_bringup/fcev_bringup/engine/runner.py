@@ -22,7 +22,15 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import ExperimentError, ParameterError
 from .bags import write_bag
-from .manifest import jsonable, manifest_entry, read_manifest, run_summary, write_manifest
+from .manifest import (
+    check_bags_replaceable,
+    holding_results_lock,
+    jsonable,
+    manifest_entry,
+    read_manifest,
+    run_summary,
+    write_manifest,
+)
 from .simulate import simulate
 
 if TYPE_CHECKING:
@@ -108,12 +116,14 @@ def _drain(queue: Any, handle: Callable[[tuple[Any, ...]], None]) -> None:
         handle(event)
 
 
+@holding_results_lock
 def run_experiment(
     experiment: Experiment,
     out_dir: str | os.PathLike[str],
     *,
     jobs: int = 1,
     resume: bool = False,
+    force: bool = False,
     progress: Progress | None = None,
 ) -> list[dict[str, Any]]:
     """Run every run of an experiment and write ``<out>/manifest.json`` and the bags.
@@ -129,6 +139,10 @@ def run_experiment(
     resume : bool
         Keep the runs of an existing manifest whose resolved configuration is unchanged
         and run the others; without it an existing manifest is an error.
+    force : bool
+        Replace existing bag directories of the runs to run that are data (no manifest,
+        or listed in it: :func:`~fcev_bringup.engine.manifest.check_bags_replaceable`);
+        without it they are an error and nothing is deleted.
     progress : callable, optional
         ``progress(event, run_id, done, total)`` with ``event`` in :data:`EVENTS`; for
         ``done``, ``done`` is the manifest entry and ``total`` the compile time [s].
@@ -141,7 +155,9 @@ def run_experiment(
     Raises
     ------
     ExperimentError
-        ``out_dir`` holds a manifest and ``resume`` is false.
+        ``out_dir`` holds a manifest and ``resume`` is false; bags would be replaced
+        without ``force``; another run holds the directory's lock
+        (:func:`~fcev_bringup.engine.manifest.results_lock`, held for the whole call).
     KeyboardInterrupt
         Re-raised after the finished runs are kept, a consistent manifest is written
         and the bag directories of unfinished runs are removed.
@@ -170,6 +186,7 @@ def run_experiment(
         ):
             entries[run_id] = entry
     todo = [run for run in experiment.runs if run.id not in entries]
+    check_bags_replaceable(out, [run.id for run in todo], previous, force=force)
     (out / 'bags').mkdir(parents=True, exist_ok=True)
     (out / 'report').mkdir(exist_ok=True)
     for run in todo:
