@@ -33,6 +33,7 @@ from fcev_common.contract import DIRECTION_NAMES, SITE1_TO_SITE2, SITE2_TO_SITE1
 
 from .dds import dds_environment, fastdds_profile
 from .errors import FcevBringupError, ParameterError
+from .securehosts import SecuredHosts
 
 __all__ = ['SiteHost', 'TwoHostError', 'TwoHosts', 'log_tail', 'preflight']
 
@@ -114,6 +115,13 @@ class TwoHosts:
         ROS domain id of both hosts (default derived from the process id).
     subnet : str
         The first three octets of the /30 (``10.250.0`` gives ``.1`` and ``.2``).
+    secure : Path, optional
+        Key directory of both sites (``fcev keys``): the hosts are joined by the secured
+        link instead (:class:`fcev_bringup.securehosts.SecuredHosts`: WireGuard beneath
+        DDS, firewall, profiles on the tunnel addresses, every process started through
+        the fail-closed gate); :attr:`secured` is it.
+    outsider : bool
+        With ``secure``: a third namespace joins the link (see ``SecuredHosts``).
 
     Notes
     -----
@@ -133,6 +141,8 @@ class TwoHosts:
         domain_id: int | None = None,
         subnet: str = '10.250.0',
         stop_timeout_s: float = 20.0,
+        secure: Path | None = None,
+        outsider: bool = False,
     ) -> None:
         prefix = prefix or f'fcevt{os.getpid() % 10000}'
         if not prefix.isalnum() or len(prefix) > 9:
@@ -152,11 +162,17 @@ class TwoHosts:
         self._procs: list[_Proc] = []
         self._line: subprocess.Popen | None = None
         self._netns: list[str] = []
+        self.secure_keys = None if secure is None else Path(secure)
+        self.outsider = bool(outsider)
+        self.secured: SecuredHosts | None = None
 
     # -- setup and teardown -----------------------------------------------------
     def __enter__(self) -> TwoHosts:
         try:
             self._setup()
+            if self.secure_keys is not None:
+                self.secured = SecuredHosts(self, self.secure_keys, outsider=self.outsider)
+                self.secured.up()
         except BaseException:
             self.close()
             raise
@@ -226,6 +242,8 @@ class TwoHosts:
             _stop([p.popen for p in self._procs], signal.SIGINT, self.stop_timeout_s)
         finally:
             self._procs.clear()
+            if self.secured is not None:
+                self.secured.close()
             if self._line is not None:
                 _stop([self._line], signal.SIGTERM, 5.0)
                 if self._line.stdout is not None:
@@ -239,6 +257,8 @@ class TwoHosts:
                 _kill_netns_pids(n)
                 _ip('netns', 'delete', n, check=False)
             self._netns.clear()
+            if self.secured is not None:
+                self.secured.remove_namespaces()
 
     # -- processes ----------------------------------------------------------------
     def environment(self, site: str, base: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -265,6 +285,8 @@ class TwoHosts:
         :meth:`check_running`.
         """
         host = self.hosts[site]
+        if self.secured is not None:
+            cmd = self.secured.command(site, cmd)
         log = self.work_dir / f'{name}.log'
         with log.open('w') as out:
             popen = subprocess.Popen(

@@ -197,6 +197,9 @@ def run_two_hosts(
     site_overrides: Mapping[str, Mapping[str, Any]] | None = None,
     prefix: str | None = None,
     env: Mapping[str, str] | None = None,
+    secure: Path | None = None,
+    outsider: Sequence[str] | None = None,
+    capture: bool = False,
 ) -> TwoHostRun:
     """Run ``run`` with each site on its own emulated host, the link delaying the packets.
 
@@ -233,6 +236,15 @@ def run_two_hosts(
         Namespace and device name prefix (:class:`TwoHosts`).
     env : mapping, optional
         Base environment of the node processes (default: this process's).
+    secure : Path, optional
+        Key directory of both sites: run over the secured link (:class:`TwoHosts`
+        ``secure``, ``docs/two_sites.md``).
+    outsider : sequence of str, optional
+        With ``secure``: a command run in a third namespace on the link from the start of
+        the nodes to the end (``<work>/outsider.log``; ``SecuredHosts.start_outsider``).
+    capture : bool
+        With ``secure``: capture the frames at the delay line and the packets on site 1's
+        tunnel interface (``<work>/capture_link.bin``, ``capture_tunnel.bin``).
 
     Returns
     -------
@@ -270,6 +282,8 @@ def run_two_hosts(
                 's',
                 f'(at in (0, {duration_s}), site1|site2, engage|reset)',
             )
+    if secure is None and (outsider is not None or capture):
+        raise ParameterError('outsider/capture', (outsider, capture), '-', 'used with secure')
     settle = max(delays.values()) + 1.0 if settle_s is None else float(settle_s)
     out = Path(out_dir)
     hosts_dir = out / 'hosts'
@@ -288,7 +302,13 @@ def run_two_hosts(
     base = dict(os.environ if env is None else env)
     overrides = dict(site_overrides or {})
     cut_times: list[float] = []
-    with TwoHosts(work, delays, prefix=prefix) as hosts:
+    with TwoHosts(
+        work, delays, prefix=prefix, secure=secure, outsider=outsider is not None
+    ) as hosts:
+        if capture:
+            hosts.secured.start_captures()
+        if outsider is not None:
+            hosts.secured.start_outsider('outsider', outsider, base)
         # The nodes share the wall clock of this machine (two hosts: NTP/PTP-synchronised).
         start_s = math.ceil(time.time() + float(start_lead_s))
 

@@ -468,16 +468,17 @@ def require_interface(interface: str, address: str) -> None:
     """Raise :class:`WireGuardError` unless ``interface`` exists here, is up, carries
     ``address`` and has a WireGuard peer (checked in the caller's network namespace)."""
     done = subprocess.run(
-        ['ip', '-j', '-4', 'addr', 'show', 'dev', interface], capture_output=True, text=True
+        ['ip', '-j', 'addr', 'show', 'dev', interface], capture_output=True, text=True
     )
-    if done.returncode != 0 or not done.stdout.strip():
+    found = json.loads(done.stdout) if done.returncode == 0 and done.stdout.strip() else []
+    if not found:
         raise WireGuardError(
             f'tunnel interface {interface} is absent: refusing to start DDS in the clear'
         )
-    (info,) = json.loads(done.stdout)
+    info = found[0]
     if 'UP' not in info.get('flags', ()):
         raise WireGuardError(f'tunnel interface {interface} is down: refusing to start DDS')
-    local = {a.get('local') for a in info.get('addr_info', ())}
+    local = {a.get('local') for a in info.get('addr_info', ()) if a.get('family') == 'inet'}
     if address not in local:
         raise WireGuardError(
             f'tunnel interface {interface} does not carry {address} '
