@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from fcev_analysis.cli import main
+
 _spec = importlib.util.spec_from_file_location(
     'bag_tools', Path(__file__).with_name('bag_tools.py')
 )
@@ -66,3 +68,15 @@ def graph_pair(tmp_path_factory, ros_env_factory):
     env = ros_env_factory(root / 'ros_log')
     live = tools.graph_results(root / 'live', exp, ['d250_sliding_l1'], env, offline)
     return offline, live
+
+
+@pytest.fixture
+def analyze_cli(results, tmp_path):
+    """``*options -> exit code``: ``analyze`` of the engine results on the command line,
+    report into ``tmp_path``, time series over 5-35 s, with further ``options``."""
+
+    def run(*options: str) -> int:
+        argv = ['analyze', str(results), '--out', str(tmp_path), '--window', '5', '35']
+        return main([*argv, *options])
+
+    return run

@@ -11,23 +11,8 @@ import pytest
 from fcev_analysis.cli import main
 
 
-def test_report_written(results, tmp_path, capsys):
-    rc = main(
-        [
-            'analyze',
-            str(results),
-            '--out',
-            str(tmp_path),
-            '--groups',
-            'd0_none',
-            '250/none',
-            '400/sliding/0.5',
-            '--window',
-            '5',
-            '35',
-        ]
-    )
-    assert rc == 0
+def test_report_written(analyze_cli, tmp_path):
+    assert analyze_cli('--groups', 'd0_none', '250/none', '400/sliding/0.5') == 0
     report = tmp_path / 'report'
     html = (report / 'report.html').read_text()
     assert 'data:image/png;base64,' in html

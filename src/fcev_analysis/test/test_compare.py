@@ -10,7 +10,6 @@ import shutil
 import pytest
 from numpy.testing import assert_allclose
 
-from fcev_analysis.cli import main
 from fcev_analysis.compare import DIFFERS, IDENTICAL, WITHIN, compare_directories
 from fcev_analysis.errors import RunSetError
 from fcev_analysis.runs import load_run_specs, load_runs
@@ -161,21 +160,8 @@ def test_perturbed_runs(results, runset, perturbed):
     assert fc.verdict == WITHIN
 
 
-def test_cli_report(results, graph_copy, tmp_path):
-    rc = main(
-        [
-            'analyze',
-            str(results),
-            '--compare',
-            str(graph_copy),
-            '--out',
-            str(tmp_path),
-            '--window',
-            '5',
-            '35',
-        ]
-    )
-    assert rc == 0
+def test_cli_report(results, graph_copy, tmp_path, analyze_cli):
+    assert analyze_cli('--compare', str(graph_copy)) == 0
     report = tmp_path / 'report'
     with (report / 'comparison.csv').open() as fobj:
         rows = {r['run_id']: r for r in csv.DictReader(fobj)}
@@ -208,7 +194,7 @@ def coarse(bag_tools, tmp_path_factory):
     ('other', 'expect'),
     [('shorter', 'run d0_none lasts 39.9 s in'), ('coarse', 'recording period 0.1 s in')],
 )
-def test_incompatible(results, runset, request, capsys, tmp_path, other, expect):
+def test_incompatible(results, runset, request, capsys, tmp_path, analyze_cli, other, expect):
     other_dir = request.getfixturevalue(other)
     with pytest.raises(RunSetError) as info:
         compare_directories(runset, results, other_dir)
@@ -216,19 +202,7 @@ def test_incompatible(results, runset, request, capsys, tmp_path, other, expect)
     assert expect in msg
     assert str(results) in msg
     assert str(other_dir) in msg
-    rc = main(
-        [
-            'analyze',
-            str(results),
-            '--compare',
-            str(other_dir),
-            '--out',
-            str(tmp_path),
-            '--window',
-            '5',
-            '35',
-        ]
-    )
+    rc = analyze_cli('--compare', str(other_dir))
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count('\n') == 1

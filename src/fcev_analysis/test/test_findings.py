@@ -112,27 +112,23 @@ def test_bad_parameters_of_the_oscillation_measure_are_refused_by_name(kwargs, n
 SIGNALS = ('vehicle_speed', 'battery_power')
 
 
-def _ind(run_id: str, delay: str, config: str, p_n: dict[str, float]) -> list[IndicatorRow]:
-    return [IndicatorRow(run_id, delay, config, s, 1.0, p_n[s], '-') for s in SIGNALS]
+def _ind(run: tuple[str, str, str], p_n: dict[str, float]) -> list[IndicatorRow]:
+    """``p_n`` rows of ``run`` (id, delay, config), one per signal."""
+    return [IndicatorRow(*run, s, 1.0, p_n[s], '-') for s in SIGNALS]
 
 
 def _energy(
-    run_id: str,
-    delay: str,
-    config: str,
-    source_kj: float = 100.0,
-    soc: float = 0.5,
-    h2_g: float = 10.0,
+    run: tuple[str, str, str], source_kj: float = 100.0, soc: float = 0.5, h2_g: float = 10.0
 ) -> EnergyRow:
-    return EnergyRow(
-        run_id, delay, config, h2_g, source_kj / 2, source_kj / 2, source_kj, soc, 1000.0, 1.0
-    )
+    """Energy figures of ``run`` (id, delay, config): ``source_kj`` from the sources, half
+    from each, over 1 km."""
+    return EnergyRow(*run, h2_g, source_kj / 2, source_kj / 2, source_kj, soc, 1000.0, 1.0)
 
 
 def _summary(indicators=(), energy=(), osc=(), transparency=()):  # noqa: ANN001, ANN202
     return summarize(
         list(indicators),
-        [_energy('ref', '0 ms', 'none'), *energy],
+        [_energy(('ref', '0 ms', 'none')), *energy],
         list(osc),
         list(transparency),
         'ref',
@@ -141,17 +137,17 @@ def _summary(indicators=(), energy=(), osc=(), transparency=()):  # noqa: ANN001
 
 def test_none_is_best_when_every_compensator_has_p_n_above_one_and_a_compensator_when_below():
     rows = (
-        _ind('n', '250 ms', 'none', {'vehicle_speed': 1.0, 'battery_power': 1.0})
-        + _ind('a', '250 ms', 'sliding λ=1', {'vehicle_speed': 0.4, 'battery_power': 1.3})
-        + _ind('b', '250 ms', 'sliding λ=2', {'vehicle_speed': 0.6, 'battery_power': 1.1})
+        _ind(('n', '250 ms', 'none'), {'vehicle_speed': 1.0, 'battery_power': 1.0})
+        + _ind(('a', '250 ms', 'sliding λ=1'), {'vehicle_speed': 0.4, 'battery_power': 1.3})
+        + _ind(('b', '250 ms', 'sliding λ=2'), {'vehicle_speed': 0.6, 'battery_power': 1.1})
     )
     best = {b.signal: (b.config, b.p_n) for b in _summary(rows).best}
     assert best == {'vehicle_speed': ('sliding λ=1', 0.4), 'battery_power': ('none', 1.0)}
 
 
 def test_a_nan_p_n_is_never_best_and_a_signal_with_only_nan_reads_n_a():
-    rows = _ind('n', '250 ms', 'none', {'vehicle_speed': math.nan, 'battery_power': 1.0}) + _ind(
-        'a', '250 ms', 'sliding λ=1', {'vehicle_speed': math.nan, 'battery_power': math.nan}
+    rows = _ind(('n', '250 ms', 'none'), {'vehicle_speed': math.nan, 'battery_power': 1.0}) + _ind(
+        ('a', '250 ms', 'sliding λ=1'), {'vehicle_speed': math.nan, 'battery_power': math.nan}
     )
     best = {b.signal: b.config for b in _summary(rows).best}
     assert best == {'vehicle_speed': 'n/a', 'battery_power': 'none'}
@@ -159,9 +155,9 @@ def test_a_nan_p_n_is_never_best_and_a_signal_with_only_nan_reads_n_a():
 
 def test_the_best_table_has_one_row_per_delay_in_indicator_order():
     rows = (
-        _ind('n5', '500 ms', 'none', {'vehicle_speed': 1.0, 'battery_power': 1.0})
-        + _ind('n2', '250 ms', 'none', {'vehicle_speed': 1.0, 'battery_power': 1.0})
-        + _ind('a2', '250 ms', 'sliding λ=1', {'vehicle_speed': 0.25, 'battery_power': 2.0})
+        _ind(('n5', '500 ms', 'none'), {'vehicle_speed': 1.0, 'battery_power': 1.0})
+        + _ind(('n2', '250 ms', 'none'), {'vehicle_speed': 1.0, 'battery_power': 1.0})
+        + _ind(('a2', '250 ms', 'sliding λ=1'), {'vehicle_speed': 0.25, 'battery_power': 2.0})
     )
     header, body = _summary(rows).best_table()
     assert header == ['delay', *SIGNALS]
@@ -203,12 +199,11 @@ EPS = 1e-3
 )
 def test_each_rule_flags_a_run_just_outside_its_threshold_and_not_just_inside(case, flag, hit):
     p_n = case.get('p_n', 1.0)
-    energy = _energy(
-        'a', '250 ms', 'sliding λ=1', case.get('source_kj', 100.0), case.get('soc', 0.5)
-    )
+    run = ('a', '250 ms', 'sliding λ=1')
+    energy = _energy(run, case.get('source_kj', 100.0), case.get('soc', 0.5))
     osc = Oscillation('a', 0.3, 1.0, case.get('osc', 0.0), case.get('share', 0.9))
     result = _summary(
-        _ind('a', '250 ms', 'sliding λ=1', {'vehicle_speed': 0.5, 'battery_power': p_n}),
+        _ind(run, {'vehicle_speed': 0.5, 'battery_power': p_n}),
         [energy],
         [osc],
     )
@@ -219,9 +214,10 @@ def test_each_rule_flags_a_run_just_outside_its_threshold_and_not_just_inside(ca
 
 
 def test_a_flagged_run_is_described_with_its_measured_values_and_its_state():
-    energy = _energy('a', '500 ms', 'sliding λ=1', 232.0, 0.13, 11.0)
+    run = ('a', '500 ms', 'sliding λ=1')
+    energy = _energy(run, 232.0, 0.13, 11.0)
     result = _summary(
-        _ind('a', '500 ms', 'sliding λ=1', {'vehicle_speed': 1.7, 'battery_power': 7.9}),
+        _ind(run, {'vehicle_speed': 1.7, 'battery_power': 7.9}),
         [energy],
         [Oscillation('a', 0.26, 1.0, 2.7, 0.8)],
     )
@@ -279,4 +275,4 @@ def test_the_rules_state_every_threshold():
 
 def test_an_unknown_reference_is_refused_by_name():
     with pytest.raises(ValueError, match='reference'):
-        summarize([], [_energy('a', '0 ms', 'none')], [], [], 'missing')
+        summarize([], [_energy(('a', '0 ms', 'none'))], [], [], 'missing')

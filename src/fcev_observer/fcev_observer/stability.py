@@ -162,7 +162,7 @@ def check_gain(
 
 @dataclass(frozen=True)
 class StabilityReport:
-    """Result of :func:`analyse`.
+    """Result of :func:`analyse`; the gain range and margin follow from the delay and gain.
 
     Attributes
     ----------
@@ -170,28 +170,38 @@ class StabilityReport:
         Delay t_d [s].
     lambda_per_s : float
         Gain analysed [1/s].
-    product : float
-        lambda*t_d [-].
-    stable : bool
-        True iff 0 < lambda*t_d < pi/2.
-    lambda_max : float
-        Upper end of the stable gain range pi/(2*t_d) [1/s].
-    lambda_fastest : float
-        Gain of the fastest non-oscillating decay 1/(e*t_d) [1/s].
-    margin : float
-        Relative gain margin ``lambda_max/lambda - 1`` [-] (> 0: stable).
     roots : tuple[complex, ...]
         Rightmost characteristic roots [1/s], rightmost first.
     """
 
     delay_s: float
     lambda_per_s: float
-    product: float
-    stable: bool
-    lambda_max: float
-    lambda_fastest: float
-    margin: float
     roots: tuple[complex, ...]
+
+    @property
+    def product(self) -> float:
+        """lambda*t_d [-]."""
+        return self.lambda_per_s * self.delay_s
+
+    @property
+    def stable(self) -> bool:
+        """True iff 0 < lambda*t_d < pi/2."""
+        return is_stable(self.lambda_per_s, self.delay_s)
+
+    @property
+    def lambda_max(self) -> float:
+        """Upper end of the stable gain range pi/(2*t_d) [1/s]."""
+        return STABLE_PRODUCT_MAX / self.delay_s
+
+    @property
+    def lambda_fastest(self) -> float:
+        """Gain of the fastest non-oscillating decay 1/(e*t_d) [1/s]."""
+        return FASTEST_PRODUCT / self.delay_s
+
+    @property
+    def margin(self) -> float:
+        """Relative gain margin ``lambda_max/lambda - 1`` [-] (> 0: stable)."""
+        return self.lambda_max / self.lambda_per_s - 1.0
 
     @property
     def rightmost_root(self) -> complex:
@@ -240,15 +250,5 @@ def analyse(
     """
     td = _check_delay(delay_s, 'delay')
     lam = fastest_lambda(td) if lambda_per_s is None else _check_nonzero_lambda(lambda_per_s)
-    lam_max = STABLE_PRODUCT_MAX / td
     roots = tuple(complex(r) for r in characteristic_roots(lam, td, n_branches))
-    return StabilityReport(
-        delay_s=td,
-        lambda_per_s=lam,
-        product=lam * td,
-        stable=is_stable(lam, td),
-        lambda_max=lam_max,
-        lambda_fastest=FASTEST_PRODUCT / td,
-        margin=lam_max / lam - 1.0,
-        roots=roots,
-    )
+    return StabilityReport(delay_s=td, lambda_per_s=lam, roots=roots)

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Shared helpers of the fcev_observer tests (grid-face runs through the njit kernels)."""
+"""Shared helpers of the fcev_observer tests (grid-face runs through the njit kernels, and
+the ``fcev-lambda`` command line refusing bad input)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 
 from fcev_observer.compensators import allocate_buffers, estimate_on_grid
+from fcev_observer.lambda_cli import main as lambda_main
 from fcev_observer.link import Channel, LinkConfig, delivery_order
 
 
@@ -48,3 +50,18 @@ def run_grid():
 def constant_arrivals():
     """``(n, dt_s, delay_s) -> arrival_ns`` of a constant-delay link."""
     return _constant_arrivals
+
+
+@pytest.fixture
+def lambda_cli_error(capsys, tmp_path, monkeypatch):
+    """``argv -> message``: ``fcev-lambda`` run in an empty directory must exit with code 2;
+    returns what it wrote to stderr (stripped)."""
+    monkeypatch.chdir(tmp_path)
+
+    def run(argv):
+        with pytest.raises(SystemExit) as info:
+            lambda_main(argv)
+        assert info.value.code == 2
+        return capsys.readouterr().err.strip()
+
+    return run

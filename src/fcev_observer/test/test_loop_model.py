@@ -21,14 +21,11 @@ from fcev_observer.compensators import CompensatorConfig
 from fcev_observer.lambda_cli import main
 from fcev_observer.loop_stability import (
     REGIMES,
+    LinearLoop,
     LoopParams,
     analyse_loop,
-    characteristic_polynomial,
-    continuous_roots,
     delay_steps,
     error_system_limit,
-    loop_matrix,
-    loop_roots,
     observer_response,
     stable_lambda_ranges,
 )
@@ -46,7 +43,7 @@ def _s(z: complex, dt: float = DT) -> complex:
 
 
 def _radius(params, steps, lam, regime, speed=0.0):
-    return float(np.max(np.abs(loop_roots(params, steps, (lam, lam), regime, speed))))
+    return float(np.max(np.abs(LinearLoop(params, (lam, lam), regime, speed).roots(steps))))
 
 
 @pytest.mark.parametrize(
@@ -62,8 +59,9 @@ def _radius(params, steps, lam, regime, speed=0.0):
 )
 def test_the_step_map_has_the_characteristic_polynomial(steps, lambdas, regime, speed):
     """det(zI - M) = z^(n - deg chi) chi(z): the two forms are the same loop."""
-    m = loop_matrix(PARAMS, steps, lambdas, regime, speed)
-    chi = characteristic_polynomial(PARAMS, steps, lambdas, regime, speed)
+    loop = LinearLoop(PARAMS, lambdas, regime, speed)
+    m = loop.matrix(steps)
+    chi = loop.polynomial(steps)
     extra = m.shape[0] - (chi.size - 1)
     assert extra >= 0 and chi[-1] == 1.0
     for z in 1.05 * np.exp(1j * np.array([0.3, 1.1, 2.9])):
@@ -138,10 +136,12 @@ def test_without_delay_and_compensation_the_loop_has_the_pi_vehicle_poles():
     poles = np.sort(np.roots([1.0, a + b * PARAMS.kp_nm_per_mps, b * PARAMS.ki_nm_per_m]).real)
     assert poles == pytest.approx([-0.436026, -0.125593], abs=1e-6)
     for dt, rel in ((0.01, 0.02), (0.001, 0.002)):
-        z = loop_roots(replace(PARAMS, step_s=dt), (0, 0), (None, None), 'drive', 20.0)
+        z = LinearLoop(replace(PARAMS, step_s=dt), (None, None), 'drive', 20.0).roots((0, 0))
         sampled = np.sort([_s(r, dt).real for r in z[:2]])
         assert np.all(np.abs(sampled - poles) <= rel * np.abs(poles))
-    found = continuous_roots(poles + 0.01, PARAMS, (0.0, 0.0), (None, None), 'drive', 20.0)
+    found = LinearLoop(PARAMS, (None, None), 'drive', 20.0).continuous_roots(
+        poles + 0.01, (0.0, 0.0)
+    )
     assert np.sort(found.real) == pytest.approx(poles, abs=1e-9)
 
 
@@ -174,9 +174,9 @@ def test_the_sampled_loop_converges_to_the_quasi_polynomial_as_the_step_shrinks(
     exact = None
     gaps = []
     for dt in (0.01, 0.005):
-        z = loop_roots(replace(PARAMS, step_s=dt), (delay_steps(0.5, dt),) * 2, (1.0, 1.0))
+        z = LinearLoop(replace(PARAMS, step_s=dt), (1.0, 1.0)).roots((delay_steps(0.5, dt),) * 2)
         seeds = np.array([_s(r, dt) for r in z[:6]])
-        found = continuous_roots(seeds, PARAMS, (0.5, 0.5), (1.0, 1.0))
+        found = LinearLoop(PARAMS, (1.0, 1.0)).continuous_roots(seeds, (0.5, 0.5))
         exact = found[0] if exact is None else exact
         assert found[0] == pytest.approx(exact, abs=1e-9)
         gaps.append(abs(_s(z[0], dt) - exact))
@@ -272,10 +272,6 @@ def test_cli_json_has_the_error_systems_and_the_closed_loop(capsys):
         'speed-too-high',
     ],
 )
-def test_cli_bad_loop_arguments_exit_2_with_one_line(argv, capsys, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    with pytest.raises(SystemExit) as info:
-        main(argv)
-    assert info.value.code == 2
-    err = capsys.readouterr().err.strip()
+def test_cli_bad_loop_arguments_exit_2_with_one_line(argv, lambda_cli_error):
+    err = lambda_cli_error(argv)
     assert err.count('\n') == 0 and 'error' in err

@@ -132,12 +132,8 @@ def test_cli_text_defaults_to_fastest(capsys):
         ['--delay', '0.4', '--branches', '0'],
     ],
 )
-def test_cli_bad_arguments_exit_2_with_one_line(argv, capsys, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    with pytest.raises(SystemExit) as info:
-        main(argv)
-    assert info.value.code == 2
-    err = capsys.readouterr().err.strip()
+def test_cli_bad_arguments_exit_2_with_one_line(argv, lambda_cli_error):
+    err = lambda_cli_error(argv)
     assert err.count('\n') == 0 and 'error' in err
 
 
