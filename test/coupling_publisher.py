@@ -2,14 +2,17 @@
 """Publish coupling samples at a fixed rate on the wall clock, for the system tests.
 
 usage: coupling_publisher.py --log FILE [--rate-hz 100] [--invalid-every N]
-                             TOPIC:TYPE [TOPIC:TYPE ...]
+                             [--wait-for-subscribers] TOPIC:TYPE [TOPIC:TYPE ...]
 
 ``TYPE`` is ``Site1Coupling`` or ``Site2Coupling``. Every tick publishes one sample per
 topic with ``seq`` = tick index and ``header.stamp`` = the wall time of the tick; the
 float fields carry ``seq * 0.5``, except that with ``--invalid-every N`` every N-th
 sample (seq % N == N - 1) carries NaN in the first field and +inf in the second. Each
 published sample appends ``seq stamp_ns`` to the log file (flushed per line), so a test
-knows exactly what was sent before it signalled a receiver. Runs until SIGINT/SIGTERM.
+knows exactly what was sent before it signalled a receiver. With
+``--wait-for-subscribers`` the first tick waits until every topic has a matched
+subscriber; on the way out the publisher waits up to 15 s (less than the tests allow
+a stop) for every sample to be acknowledged. Runs until SIGINT/SIGTERM.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ def main() -> int:
     parser.add_argument('--log', required=True)
     parser.add_argument('--rate-hz', type=float, default=100.0)
     parser.add_argument('--invalid-every', type=int, default=0)
+    parser.add_argument('--wait-for-subscribers', action='store_true')
     args = parser.parse_args()
     # A signal only sets a flag, so a tick is never cut between publish and log.
     stop: list[int] = []
@@ -67,15 +71,19 @@ def main() -> int:
         log.write(f'{seq} {stamp.nanoseconds}\n')
         seq += 1
 
-    node.create_timer(1.0 / args.rate_hz, tick)
     try:
+        while args.wait_for_subscribers and not stop:
+            if all(pub.get_subscription_count() > 0 for pub, _, _ in pubs):
+                break
+            rclpy.spin_once(node, timeout_sec=0.05)
+        node.create_timer(1.0 / args.rate_hz, tick)
         while not stop:
             rclpy.spin_once(node, timeout_sec=0.05)
     except ExternalShutdownException:
         pass
     finally:
         for pub, _, _ in pubs:  # reliable: the last samples reach the receivers before exit
-            pub.wait_for_all_acked(Duration(seconds=2.0))
+            pub.wait_for_all_acked(Duration(seconds=15.0))
         log.close()
         node.destroy_node()
         rclpy.try_shutdown()

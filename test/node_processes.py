@@ -5,24 +5,35 @@ Processes are started as ``ros2 run`` would start them (the executable under
 ``<package prefix>/lib/<package>/``) with the DDS-isolated environment of the
 ``ros_env`` fixtures; every process gets its own log file. :class:`Processes` stops
 whatever is still running when the test ends, one process at a time by its id.
+
+The fixture :func:`procs` (registered by ``test/conftest.py``) gives a test its
+:class:`Processes`. On a loaded machine a node may take tens of seconds to start (numba
+kernels, DDS discovery), so the helpers wait for explicit events with generous bounds
+rather than sleeping: a log line (:meth:`Processes.wait_for_log`), a probe whose topics
+have publishers (:meth:`Processes.probe`), a publisher whose topics have subscribers
+(:meth:`Processes.publisher`), any condition (:meth:`Processes.wait_until`).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
+import pytest
 import yaml
 
 HERE = Path(__file__).resolve().parent
 PUBLISHER = HERE / 'coupling_publisher.py'
 PROBE = HERE / 'topic_probe.py'
 NS = 1_000_000_000
+#: How long a process may take to start, or an awaited event to happen, on a loaded machine.
+START_S = 120.0
 
 
 def executable(package: str, name: str) -> str:
@@ -67,19 +78,47 @@ class Processes:
         self.procs[name] = proc
         return proc
 
-    def node(self, name: str, package: str, exe: str, *ros_args: str) -> subprocess.Popen:
-        return self.start(name, [executable(package, exe), '--ros-args', *ros_args])
+    def node(
+        self,
+        name: str,
+        package: str,
+        exe: str,
+        *ros_args: str,
+        params: Mapping[str, Any] | None = None,
+    ) -> subprocess.Popen:
+        """Start ``ros2 run package exe`` with ``ros_args`` and ``-p NAME:=VALUE`` of
+        ``params`` (booleans as ``true``/``false``)."""
+        return self.start(
+            name, [executable(package, exe), '--ros-args', *ros_args, *parameter_args(params)]
+        )
 
     def script(self, name: str, script: Path, *args: str) -> subprocess.Popen:
         return self.start(name, [sys.executable, str(script), *args])
+
+    def probe(
+        self, out: Path, *topics: str, name: str = 'probe', timeout_s: float = START_S
+    ) -> subprocess.Popen:
+        """Start a probe (``topic_probe.py``) of ``topics`` (``TOPIC:PKG/msg/TYPE``) writing
+        to ``out``; wait until every topic has a publisher."""
+        ready = Path(out).with_name(f'{Path(out).name}.ready')
+        proc = self.script(name, PROBE, '--out', str(out), '--ready', str(ready), *topics)
+        self.wait_for(ready, timeout_s)
+        return proc
+
+    def publisher(
+        self, log: Path, *topics: str, name: str = 'publisher', args: Sequence[str] = ()
+    ) -> subprocess.Popen:
+        """Start a coupling publisher (``coupling_publisher.py``) of ``topics``
+        (``TOPIC:TYPE``) logging to ``log``; it sends once every topic has a subscriber."""
+        return self.script(
+            name, PUBLISHER, '--log', str(log), '--wait-for-subscribers', *args, *topics
+        )
 
     def log(self, name: str) -> str:
         return (self.log_dir / f'{name}.log').read_text()
 
     def cpu_seconds(self, name: str) -> float:
         """CPU time (user + system) a running process has used so far [s]."""
-        import os
-
         fields = Path(f'/proc/{self.procs[name].pid}/stat').read_text().rsplit(')', 1)[1].split()
         return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
@@ -91,13 +130,21 @@ class Processes:
                 f'{name} stopped (exit {proc.returncode}): {self.log(name)[-2000:]}'
             )
 
-    def wait_for(self, path: Path, timeout_s: float) -> None:
-        """Wait until ``path`` exists, checking that every process still runs."""
+    def wait_until(self, what: str, cond: Callable[[], Any], timeout_s: float = START_S) -> None:
+        """Wait until ``cond()`` holds, checking that every process still runs."""
         deadline = time.monotonic() + timeout_s
-        while not Path(path).exists():
+        while not cond():
             self.check_running()
-            assert time.monotonic() < deadline, f'{path} did not appear within {timeout_s} s'
+            assert time.monotonic() < deadline, f'{what} not within {timeout_s:g} s'
             time.sleep(0.05)
+
+    def wait_for(self, path: Path, timeout_s: float = START_S) -> None:
+        """Wait until ``path`` exists, checking that every process still runs."""
+        self.wait_until(f'{path}', Path(path).exists, timeout_s)
+
+    def wait_for_log(self, name: str, text: str, timeout_s: float = START_S) -> None:
+        """Wait until the log of process ``name`` contains ``text``."""
+        self.wait_until(f'{text!r} in the log of {name}', lambda: text in self.log(name), timeout_s)
 
     def stop(self, name: str, sig: int = signal.SIGINT, timeout_s: float = 20.0) -> int:
         proc = self.procs[name]
@@ -115,6 +162,10 @@ class Processes:
         return self
 
     def __exit__(self, *exc) -> None:
+        self.stop_all()
+
+    def stop_all(self) -> None:
+        """SIGINT every process still running; SIGKILL those not gone 10 s later."""
         for proc in self.procs.values():
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
@@ -125,3 +176,19 @@ class Processes:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+
+
+def parameter_args(params: Mapping[str, Any] | None) -> list[str]:
+    """``-p NAME:=VALUE`` arguments of ``params`` (booleans as ``true``/``false``)."""
+    out = []
+    for name, value in (params or {}).items():
+        text = str(value).lower() if isinstance(value, bool) else str(value)
+        out += ['-p', f'{name}:={text}']
+    return out
+
+
+@pytest.fixture
+def procs(tmp_path, ros_env):
+    """The test's :class:`Processes` (logs in ``tmp_path/logs``), all stopped at the end."""
+    with Processes(ros_env, tmp_path / 'logs') as processes:
+        yield processes

@@ -21,12 +21,11 @@ Every accepted change, and none of the refused ones, is in the bag on
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import re
 import time
-from pathlib import Path
 
+import node_processes as np_
 import pytest
 import rclpy
 from rcl_interfaces.msg import ParameterEvent
@@ -42,12 +41,6 @@ from fcev_common.parameters import DYNAMIC_NOTE, FIXED_NOTE
 from fcev_common.typestore import fcev_typestore
 from fcev_msgs.msg import ObserverStatus
 from fcev_site2.params import load_site2_params
-
-_spec = importlib.util.spec_from_file_location(
-    'node_processes', Path(__file__).with_name('node_processes.py')
-)
-np_ = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(np_)
 
 DELAY_S = 0.4
 STATUS = relative(site_topics('site2').observer_status)
@@ -114,68 +107,40 @@ def session(tmp_path_factory, ros_env_factory):
     bag = tmp / 'bag'
     out: dict = {}
     client = Client(int(env['ROS_DOMAIN_ID']))
-    wall = ('-p', 'use_sim_time:=false', '-p', 'lockstep:=false')
+    wall = {'use_sim_time': False, 'lockstep': False}
+    recorder = {
+        'bag_path': bag,
+        'topics': f"['{STATUS}', '{relative(PARAMETER_CHANGES_TOPIC)}']",
+        'flush_period_s': 0.2,
+    }
+    site2 = {'preset': 'paper_literal', 'vehicle.mass_kg': 1700.0, 'link.timeout_s': 1.0}
+    observer = {
+        'site': 'site2',
+        'compensator.type': 'sliding',
+        'compensator.lambda': 0.5,
+        'compensator.delay_s': 0.25,
+        'compensator.delay_filter_s': 0.2,
+        'status_period_s': 0.2,
+    }
     try:
         with np_.Processes(env, tmp / 'logs') as procs:
-            procs.node(
-                'recorder',
-                'fcev_bringup',
-                'recorder',
-                *wall,
-                '-p',
-                f'bag_path:={bag}',
-                '-p',
-                f"topics:=['{STATUS}', '{relative(PARAMETER_CHANGES_TOPIC)}']",
-                '-p',
-                'flush_period_s:=0.2',
-            )
-            procs.node(
-                'site2',
-                'fcev_site2',
-                'site2',
-                *wall,
-                '-p',
-                'preset:=paper_literal',
-                '-p',
-                'vehicle.mass_kg:=1700.0',
-                '-p',
-                'link.timeout_s:=1.0',
-            )
+            procs.node('recorder', 'fcev_bringup', 'recorder', params={**wall, **recorder})
+            procs.node('site2', 'fcev_site2', 'site2', params={**wall, **site2})
             procs.node(
                 'observer',
                 'fcev_observer',
                 'observer',
                 '-r',
                 '__node:=observer_site2',
-                *wall,
-                '-p',
-                'site:=site2',
-                '-p',
-                'compensator.type:=sliding',
-                '-p',
-                'compensator.lambda:=0.5',
-                '-p',
-                'compensator.delay_s:=0.25',
-                '-p',
-                'compensator.delay_filter_s:=0.2',
-                '-p',
-                'status_period_s:=0.2',
+                params={**wall, **observer},
             )
             procs.node(
                 'delay_relay',
                 'fcev_observer',
                 'delay_relay',
-                *wall,
-                '-p',
-                f'site1_to_site2.delay_s:={DELAY_S}',
+                params={**wall, 'site1_to_site2.delay_s': DELAY_S},
             )
-            procs.script(
-                'publisher',
-                np_.PUBLISHER,
-                '--log',
-                str(tmp / 'sent.txt'),
-                f'{site_topics("site1").out}:Site1Coupling',
-            )
+            procs.publisher(tmp / 'sent.txt', f'{site_topics("site1").out}:Site1Coupling')
             for name, params in client.params.items():
                 client.spin_until(
                     lambda p=params: p.services_are_ready(),
@@ -226,7 +191,8 @@ def session(tmp_path_factory, ros_env_factory):
                 '/observer_site2', procs, compensator__type='model_based'
             )
             out['deceleration'] = client.set('/site2', procs, safe_state__deceleration_mps2=3)
-            out['timeout'] = client.set('/site2', procs, link__timeout_s=1.5)
+            # above any one-way delay a loaded machine measures (2.04 s seen at load 9)
+            out['timeout'] = client.set('/site2', procs, link__timeout_s=5.0)
             out['short_timeout'] = client.set('/site2', procs, link__timeout_s=0.3)
             switched_at = time.monotonic()
             client.spin_until(
@@ -324,12 +290,15 @@ def test_site_safe_state_and_link_timing_change_within_their_limits(session):
     assert session['deceleration'].successful and session['timeout'].successful
     refused = session['short_timeout']
     assert not refused.successful
-    assert 'must exceed the measured one-way delay 0.4' in refused.reason
+    match = re.search(r'must exceed the measured one-way delay (\d+\.\d+) s', refused.reason)
+    assert match, refused.reason
+    # the relay's delay at least (more on a loaded machine: the site's callbacks lag)
+    assert float(match.group(1)) >= DELAY_S
     assert session['values'] == {
         'compensator.lambda': 0.3,
         'compensator.type': 'extrapolation',
         'safe_state.deceleration_mps2': 3.0,
-        'link.timeout_s': 1.5,
+        'link.timeout_s': 5.0,
     }
 
 
@@ -349,7 +318,7 @@ def test_every_accepted_change_and_no_refused_one_is_in_the_bag(session):
         ('/observer_site2', 'compensator.lambda', 0.3),
         ('/observer_site2', 'compensator.type', 'extrapolation'),
         ('/site2', 'safe_state.deceleration_mps2', 3.0),
-        ('/site2', 'link.timeout_s', 1.5),
+        ('/site2', 'link.timeout_s', 5.0),
     ]
     # the status in the bag: 0.5 before the change, 0.3 from it to the switch of compensator
     stamp = [e.stamp.sec * 1_000_000_000 + e.stamp.nanosec for e in events]

@@ -6,85 +6,84 @@ allowed range, exit code 2 and no traceback.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
+import node_processes as np_
 import numpy as np
 import pytest
 
-_spec = importlib.util.spec_from_file_location(
-    'node_processes', Path(__file__).with_name('node_processes.py')
-)
-np_ = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(np_)
-
 INVALID_EVERY = 10  # the publisher sends NaN/inf in every 10th sample
-SEND_S = 3.0
+SENT = 300  # samples sent (3 s at 100 Hz)
 REPORT_PERIOD_S = 0.5
+WALL_CLOCK = {'use_sim_time': False, 'lockstep': False}
 
 
-def _publish_invalid_samples(procs, sent_log: Path, topic: str, kind: str) -> np.ndarray:
-    """Publish for SEND_S at 100 Hz, then let one more report period pass; sent seq."""
-    procs.script(
-        'publisher',
-        np_.PUBLISHER,
-        '--log',
-        str(sent_log),
-        '--invalid-every',
-        str(INVALID_EVERY),
-        f'{topic}:{kind}',
-    )
-    time.sleep(SEND_S)
-    procs.check_running()
-    assert procs.stop('publisher') == 0
-    time.sleep(3 * REPORT_PERIOD_S)  # the last reports cover every sample
-    procs.check_running()
-    return np.loadtxt(sent_log, dtype=np.int64, ndmin=2)[:, 0]
+def _publish_invalid_samples(
+    procs, sent_log: Path, topic: str, kind: str, reported: Callable[[], int]
+) -> np.ndarray:
+    """Publish SENT samples at 100 Hz once the receiver is matched; wait until the
+    receiver's reports count at least as many received samples (``reported()``); sent seq."""
+    procs.publisher(sent_log, f'{topic}:{kind}', args=('--invalid-every', str(INVALID_EVERY)))
+
+    def sent() -> int:
+        return sent_log.read_text().count('\n') if sent_log.exists() else 0
+
+    procs.wait_until(f'{SENT} samples sent', lambda: sent() >= SENT)
+    assert procs.stop('publisher') == 0  # after every sample was acknowledged
+    seq = np.loadtxt(sent_log, dtype=np.int64, ndmin=2)[:, 0]
+    procs.wait_until(f'a report of all {seq.size} samples', lambda: reported() >= seq.size)
+    return seq
 
 
 def _n_invalid(seq: np.ndarray) -> int:
     return int(np.count_nonzero(seq % INVALID_EVERY == INVALID_EVERY - 1))
 
 
-def test_site2_drops_counts_and_reports_invalid_coupling_samples(tmp_path, ros_env):
+def _input_statuses(out: Path) -> list[dict]:
+    """The ``site2: coupling input`` statuses the probe received, in order."""
+    return [
+        s
+        for m in (np_.read_lines(out) if out.exists() else [])
+        if m['topic'] == '/diagnostics'
+        for s in m['msg']['status']
+        if s['name'] == 'site2: coupling input'
+    ]
+
+
+def _received(statuses: list[dict]) -> int:
+    values = {kv['key']: kv['value'] for kv in statuses[-1]['values']} if statuses else {}
+    return int(values.get('received', 0))
+
+
+def test_site2_drops_counts_and_reports_invalid_coupling_samples(tmp_path, procs):
     out = tmp_path / 'probe.jsonl'
-    ready = tmp_path / 'ready'
-    with np_.Processes(ros_env, tmp_path / 'logs') as procs:
-        # link health off: the test publisher starts well after the site (the safe
-        # state is test_two_hosts.py's subject)
-        procs.node(
-            'site2',
-            'fcev_site2',
-            'site2',
-            '-p',
-            'use_sim_time:=false',
-            '-p',
-            'lockstep:=false',
-            '-p',
-            f'diagnostics_period_s:={REPORT_PERIOD_S}',
-            '-p',
-            'link.timeout_s:=0.0',
-        )
-        procs.script(
-            'probe',
-            np_.PROBE,
-            '--out',
-            str(out),
-            '--ready',
-            str(ready),
-            '/site2/motor/state:fcev_msgs/msg/MotorState',
-            '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
-        )
-        procs.wait_for(ready, timeout_s=60.0)
-        sent = _publish_invalid_samples(
-            procs, tmp_path / 'sent.txt', '/site2/coupling/in', 'Site1Coupling'
-        )
-        procs.stop('probe')
-        assert procs.stop('site2') == 0
-        log = procs.log('site2')
+    # link health off: the test publisher starts well after the site (the safe
+    # state is test_two_hosts.py's subject)
+    procs.node(
+        'site2',
+        'fcev_site2',
+        'site2',
+        params={**WALL_CLOCK, 'diagnostics_period_s': REPORT_PERIOD_S, 'link.timeout_s': 0.0},
+    )
+    procs.probe(
+        out,
+        '/site2/motor/state:fcev_msgs/msg/MotorState',
+        '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
+    )
+    sent = _publish_invalid_samples(
+        procs,
+        tmp_path / 'sent.txt',
+        '/site2/coupling/in',
+        'Site1Coupling',
+        lambda: _received(_input_statuses(out)),
+    )
+    procs.stop('probe')
+    assert procs.stop('site2') == 0
+    log = procs.log('site2')
     assert 'Traceback' not in log, log
     lines = np_.read_lines(out)
     motor = [m['msg'] for m in lines if m['topic'] == '/site2/motor/state']
@@ -101,13 +100,7 @@ def test_site2_drops_counts_and_reports_invalid_coupling_samples(tmp_path, ros_e
         assert np.all(np.isfinite(values)), f'/site2/motor/state.{field} carries NaN/inf'
     # The valid samples were used: the torque demand ramps up (seq * 0.5 N*m).
     assert max(abs(m['torque']) for m in motor) > 10.0
-    statuses = [
-        s
-        for m in lines
-        if m['topic'] == '/diagnostics'
-        for s in m['msg']['status']
-        if s['name'] == 'site2: coupling input'
-    ]
+    statuses = _input_statuses(out)
     assert statuses, 'no "site2: coupling input" status on /diagnostics'
     last = {kv['key']: kv['value'] for kv in statuses[-1]['values']}
     assert int(last['received']) == sent.size
@@ -117,52 +110,55 @@ def test_site2_drops_counts_and_reports_invalid_coupling_samples(tmp_path, ros_e
     assert f'{_n_invalid(sent)} invalid' in statuses[-1]['message']
 
 
-def test_relay_drops_counts_and_reports_invalid_coupling_samples(tmp_path, ros_env):
+def _relay_statistics(out: Path) -> list[dict]:
+    """The ``site1_to_site2`` link statistics the probe received, in order."""
+    return [
+        m['msg']
+        for m in (np_.read_lines(out) if out.exists() else [])
+        if m['topic'] == '/link/statistics' and m['msg']['direction'] == 'site1_to_site2'
+    ]
+
+
+def test_relay_drops_counts_and_reports_invalid_coupling_samples(tmp_path, procs):
     out = tmp_path / 'probe.jsonl'
-    ready = tmp_path / 'ready'
-    with np_.Processes(ros_env, tmp_path / 'logs') as procs:
-        procs.node(
-            'delay_relay',
-            'fcev_observer',
-            'delay_relay',
-            '-p',
-            'use_sim_time:=false',
-            '-p',
-            'lockstep:=false',
-            '-p',
-            'site1_to_site2.delay_s:=0.05',
-            '-p',
-            f'statistics_period_s:={REPORT_PERIOD_S}',
-        )
-        procs.script(
-            'probe',
-            np_.PROBE,
-            '--out',
-            str(out),
-            '--ready',
-            str(ready),
-            '/site2/coupling/in:fcev_msgs/msg/Site1Coupling',
-            '/link/statistics:fcev_msgs/msg/LinkStatistics',
-        )
-        procs.wait_for(ready, timeout_s=60.0)
-        sent = _publish_invalid_samples(
-            procs, tmp_path / 'sent.txt', '/site1/coupling/out', 'Site1Coupling'
-        )
-        procs.stop('probe')
-        assert procs.stop('delay_relay') == 0
-        log = procs.log('delay_relay')
+    procs.node(
+        'delay_relay',
+        'fcev_observer',
+        'delay_relay',
+        params={
+            **WALL_CLOCK,
+            'site1_to_site2.delay_s': 0.05,
+            'statistics_period_s': REPORT_PERIOD_S,
+        },
+    )
+    procs.probe(
+        out,
+        '/site2/coupling/in:fcev_msgs/msg/Site1Coupling',
+        '/link/statistics:fcev_msgs/msg/LinkStatistics',
+    )
+    sent = _publish_invalid_samples(
+        procs,
+        tmp_path / 'sent.txt',
+        '/site1/coupling/out',
+        'Site1Coupling',
+        lambda: (_relay_statistics(out) or [{'received': 0}])[-1]['received'],
+    )
+    valid = sent[sent % INVALID_EVERY != INVALID_EVERY - 1]
+    # and every valid sample has come out of the relay
+    procs.wait_until(
+        'every valid sample relayed',
+        lambda: sum(m['topic'] == '/site2/coupling/in' for m in np_.read_lines(out)) >= valid.size,
+    )
+    procs.stop('probe')
+    assert procs.stop('delay_relay') == 0
+    log = procs.log('delay_relay')
     assert 'Traceback' not in log, log
     lines = np_.read_lines(out)
     relayed = [m['msg'] for m in lines if m['topic'] == '/site2/coupling/in']
     for m in relayed:
         assert math.isfinite(m['torque_demand']) and math.isfinite(m['source_power']), m
-    valid = sent[sent % INVALID_EVERY != INVALID_EVERY - 1]
     np.testing.assert_array_equal([m['seq'] for m in relayed], valid)
-    stats = [
-        m['msg']
-        for m in lines
-        if m['topic'] == '/link/statistics' and m['msg']['direction'] == 'site1_to_site2'
-    ]
+    stats = _relay_statistics(out)
     assert stats, 'no site1_to_site2 /link/statistics'
     last = stats[-1]
     assert last['received'] == sent.size
@@ -250,62 +246,37 @@ def test_invalid_parameter_stops_the_node_with_one_line(ros_env, package, exe, p
         assert text in line, line
 
 
-def test_unstable_gain_runs_when_allowed_and_is_reported(tmp_path, ros_env):
+def test_unstable_gain_runs_when_allowed_and_is_reported(tmp_path, procs):
     """lambda*t_d = 5 * 0.4 = 2 > pi/2: refused above, allowed here, then reported unstable
     once the measured delay (samples through a 0.4 s relay) confirms it."""
     out = tmp_path / 'probe.jsonl'
-    with np_.Processes(ros_env, tmp_path / 'logs') as procs:
-        procs.script(
-            'probe',
-            np_.PROBE,
-            '--out',
-            str(out),
-            '/site2/observer/status:fcev_msgs/msg/ObserverStatus',
-        )
-        procs.node(
-            'observer',
-            'fcev_observer',
-            'observer',
-            '-r',
-            '__node:=observer_site2',
-            '-p',
-            'site:=site2',
-            '-p',
-            'compensator.type:=sliding',
-            '-p',
-            'compensator.lambda:=5.0',
-            '-p',
-            'compensator.delay_s:=0.4',
-            '-p',
-            'compensator.allow_unstable:=true',
-            '-p',
-            'compensator.delay_filter_s:=0.2',
-            '-p',
-            'status_period_s:=0.2',
-        )
-        procs.node(
-            'delay_relay', 'fcev_observer', 'delay_relay', '-p', 'site1_to_site2.delay_s:=0.4'
-        )
-        procs.script(
-            'publisher',
-            np_.PUBLISHER,
-            '--log',
-            str(tmp_path / 'sent.txt'),
-            '/site1/coupling/out:Site1Coupling',
-        )
-        deadline = time.monotonic() + 60.0
-        while not any(
-            not m['msg']['stable'] for m in (np_.read_lines(out) if out.exists() else [])
-        ):
-            procs.check_running()
-            assert time.monotonic() < deadline, procs.log('observer')
-            time.sleep(0.1)
-        time.sleep(1.0)
-        procs.check_running()
-        procs.stop('publisher')
-        procs.stop('probe')
-        assert procs.stop('observer') == 0
-        assert 'Traceback' not in procs.log('observer')
+    observer = {
+        'site': 'site2',
+        'compensator.type': 'sliding',
+        'compensator.lambda': 5.0,
+        'compensator.delay_s': 0.4,
+        'compensator.allow_unstable': True,
+        'compensator.delay_filter_s': 0.2,
+        'status_period_s': 0.2,
+    }
+    procs.node(
+        'observer', 'fcev_observer', 'observer', '-r', '__node:=observer_site2', params=observer
+    )
+    procs.node(
+        'delay_relay', 'fcev_observer', 'delay_relay', params={'site1_to_site2.delay_s': 0.4}
+    )
+    procs.probe(out, '/site2/observer/status:fcev_msgs/msg/ObserverStatus')
+    procs.publisher(tmp_path / 'sent.txt', '/site1/coupling/out:Site1Coupling')
+    procs.wait_until(
+        'an unstable status',
+        lambda: any(not m['msg']['stable'] for m in np_.read_lines(out)),
+    )
+    time.sleep(1.0)
+    procs.check_running()
+    procs.stop('publisher')
+    procs.stop('probe')
+    assert procs.stop('observer') == 0
+    assert 'Traceback' not in procs.log('observer')
     statuses = [m['msg'] for m in np_.read_lines(out)]
     status = statuses[-1]
     assert status['compensator'] == 'sliding'

@@ -264,8 +264,8 @@ class Operator:
         if answer.success:  # (a finalized node may end its process: no state to ask)
             return Outcome(node, before, _GOAL[action], True, f'{action} done in {took:.2f} s')
         after = self.state(node)
-        # the node logs why before it answers; /rosout may arrive a moment later
-        self.spin_until(lambda: self._errors(node, since), timeout_s=1.0)
+        # the node logs why before it answers; /rosout may arrive later (a loaded machine)
+        self.spin_until(lambda: self._errors(node, since))
         why = '; '.join(self._errors(node, since))  # the node's 'configure failed: ...'
         return Outcome(node, before, after, False, why or f"{action} failed: see the node's log")
 
