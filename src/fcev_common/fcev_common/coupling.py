@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Receiving side of a coupling topic: validity, sequence gaps, late samples, delay, link health."""
+"""Receiving side of a coupling topic: validity, range, stamp, seq, publisher, link health."""
 
 from __future__ import annotations
 
@@ -19,76 +19,213 @@ from fcev_common.diagnostics import (
     receiver_status,
     to_message,
 )
-from fcev_common.link_health import LinkMonitor
+from fcev_common.link_health import (
+    ANY_VALUE,
+    MAX_SEQ_STEP,
+    RANGE_MARGIN,
+    REANCHOR_SAMPLES,
+    STAMP_TOLERANCE_NS,
+    VALUE_LIMIT,
+    LinkMonitor,
+    SignalRange,
+    coupling_ranges,
+)
 from fcev_common.lockstep import time_to_ns
 from fcev_common.parameters import ConfigError, Param
 
-__all__ = ['CouplingReceiver', 'SiteInput', 'site_input_parameters']
+__all__ = [
+    'ANY_VALUE',
+    'MAX_SEQ_STEP',
+    'PIN_CHECK_PERIOD_S',
+    'RANGE_MARGIN',
+    'REANCHOR_SAMPLES',
+    'STAMP_TOLERANCE_NS',
+    'VALUE_LIMIT',
+    'CouplingReceiver',
+    'SignalRange',
+    'SiteInput',
+    'coupling_ranges',
+    'site_input_parameters',
+]
+
+#: Period of a site input's check of the publishers on its topics [s] (node clock).
+PIN_CHECK_PERIOD_S = 0.2
 
 
 @dataclass
 class CouplingReceiver:
-    """Keeps the newest valid sample of a coupling topic (zero-order hold).
+    """Keeps the newest valid sample of a coupling topic (zero-order hold); hostile input
+    cannot move it (docs/design.md, "Hostile input on the coupling topics").
 
-    A sample with a NaN or infinite field is dropped and counted (``invalid``); one
-    whose stamp is not newer than the newest accepted sample is dropped and counted
-    (``late``); missing sequence numbers are counted once each (``gaps``). The delay
-    of the newest sample is ``arrival - stamp`` [ns] on the receiver's clock.
+    A sample is taken only if it passes, in this order (each drop is counted):
+
+    1. ``foreign``: it comes from the pinned publisher (``publisher`` of :meth:`accept`,
+       where the middleware names it; the first accepted one is pinned), and no other
+       publisher is matched on the topic (:meth:`check_publishers`, from the ROS graph);
+    2. ``ahead``: its stamp leads the arrival by at most ``tolerance_ns``;
+    3. ``seq_jumps``: ``seq`` moves by at most :data:`MAX_SEQ_STEP` from the newest one
+       (missing numbers are counted once each, ``gaps``); after a larger jump
+       :data:`REANCHOR_SAMPLES` samples in a row that follow each other take the new
+       numbering up (a wrap, ``restarts``); a smaller ``seq`` stamped later than every
+       sample so far is a restart of the sender's numbering (``restarts``);
+    4. ``invalid`` (NaN or infinite) and ``out_of_range`` (outside the field's
+       :class:`SignalRange`, ``ranges``);
+    5. ``late``: its stamp is newer than the newest accepted one, or its ``seq`` follows
+       the newest one while its stamp is older: the sender's clock stepped back (an NTP
+       correction), counted in ``clock_steps``, and the stream is re-anchored on the new
+       stamps instead of dropping every sample until the clock has caught up.
+
+    The delay of the newest sample is ``arrival - stamp`` [ns] on the receiver's clock.
 
     Attributes
     ----------
     fields : sequence of str
         Float fields of the message the site uses.
+    ranges : sequence of SignalRange
+        Accepted range of each field (default :data:`ANY_VALUE`; see
+        :func:`coupling_ranges`).
+    tolerance_ns : int
+        How far a stamp may lead the arrival [ns] (:data:`STAMP_TOLERANCE_NS`).
     values : list of float
         Newest accepted values, initially 0 (docs/design.md, Step and exchange semantics, 5).
     sender_status : int
-        Coupling status (``status`` field) of the newest sample by stamp, valid or not: an
-        e-stop is honoured even from a sample whose values are dropped.
+        Coupling status (``status`` field) of the newest sample (by stamp, or by ``seq``
+        after a clock step) that passed checks 1 to 3, valid values or not: an e-stop is
+        honoured even from a sample whose values are dropped.
     """
 
     name: str
     fields: Sequence[str]
+    ranges: Sequence[SignalRange] = ()
+    tolerance_ns: int = STAMP_TOLERANCE_NS
     values: list = field(default_factory=list)
     received: int = 0
     accepted: int = 0
     invalid: int = 0
     late: int = 0
     gaps: int = 0
+    ahead: int = 0
+    out_of_range: int = 0
+    foreign: int = 0
+    seq_jumps: int = 0
+    restarts: int = 0
+    clock_steps: int = 0
     last_seq: int = -1
     last_stamp_ns: int = -1
     last_delay_ns: int = 0
     last_arrival_ns: int = -1
     sender_status: int = 0
     status_stamp_ns: int = -1
+    publisher: Any = None
+    foreign_publishers: int = 0
+    _candidate_seq: int = -1
+    _candidate_run: int = 0
 
     def __post_init__(self) -> None:
         if not self.values:
             self.values = [0.0] * len(self.fields)
+        if not self.ranges:
+            self.ranges = (ANY_VALUE,) * len(self.fields)
+        if len(self.ranges) != len(self.fields):
+            raise ValueError(
+                f'{self.name}: ranges has {len(self.ranges)} entries; must have one per '
+                f'field ({len(self.fields)}: {", ".join(self.fields)})'
+            )
+        if self.tolerance_ns < 0:
+            raise ValueError(f'{self.name}: tolerance_ns = {self.tolerance_ns}: must be >= 0 [ns]')
 
-    def accept(self, msg: Any, arrival_ns: int) -> bool:
-        """Take ``msg`` if it is valid and newer; return whether it was taken."""
+    def accept(self, msg: Any, arrival_ns: int, publisher: Any = None) -> bool:
+        """Take ``msg`` if it passes the checks of the class; return whether it was taken.
+
+        ``publisher`` identifies the sample's publisher (its GID) where the middleware
+        gives it; None: not known.
+        """
         self.received += 1
-        # gaps first: a dropped invalid sample is counted as invalid, not also as a gap
-        if self.last_seq >= 0 and msg.seq > self.last_seq + 1:
-            self.gaps += msg.seq - self.last_seq - 1
-        self.last_seq = max(self.last_seq, msg.seq)
+        if self.foreign_publishers or (
+            publisher is not None and self.publisher is not None and publisher != self.publisher
+        ):
+            self.foreign += 1
+            return False
         stamp = time_to_ns(msg.header.stamp)
-        if stamp > self.status_stamp_ns:
+        if stamp - arrival_ns > self.tolerance_ns:
+            self.ahead += 1
+            return False
+        follows = self._sequence(int(msg.seq), stamp)
+        if follows is None:
+            return False
+        if stamp > self.status_stamp_ns or follows:
             self.sender_status = msg.status
             self.status_stamp_ns = stamp
         vals = [getattr(msg, f) for f in self.fields]
         if not all(math.isfinite(v) for v in vals):
             self.invalid += 1
             return False
-        if stamp <= self.last_stamp_ns:
-            self.late += 1
+        if not all(r.contains(v) for r, v in zip(self.ranges, vals)):
+            self.out_of_range += 1
             return False
+        if stamp <= self.last_stamp_ns:
+            if not (follows and self.accepted):
+                self.late += 1
+                return False
+            self.clock_steps += 1  # newer by seq, older by stamp: re-anchored
+        if publisher is not None and self.publisher is None:
+            self.publisher = publisher
         self.last_stamp_ns = stamp
         self.last_arrival_ns = arrival_ns
         self.last_delay_ns = arrival_ns - stamp
         self.values = vals
         self.accepted += 1
         return True
+
+    def _sequence(self, seq: int, stamp: int) -> bool | None:
+        """Check ``seq``: True if it follows the newest one, False if not newer, None if
+        the sample is dropped as a jump. Counts gaps, jumps and restarts."""
+        if self.last_seq < 0:
+            self.last_seq = seq
+            return True
+        step = seq - self.last_seq
+        if -MAX_SEQ_STEP <= step <= MAX_SEQ_STEP:
+            self._candidate_run = 0
+            if step < 0 and stamp > self.status_stamp_ns:
+                self.restarts += 1  # numbered anew, stamped later: the sender restarted
+                self.last_seq = seq
+                return True
+            if step <= 0:
+                return False
+            self.gaps += step - 1
+            self.last_seq = seq
+            return True
+        if self._candidate_run and 0 < seq - self._candidate_seq <= MAX_SEQ_STEP:
+            self._candidate_run += 1
+        else:
+            self._candidate_run = 1
+        self._candidate_seq = seq
+        if self._candidate_run < REANCHOR_SAMPLES:
+            self.seq_jumps += 1
+            return None
+        self._candidate_run = 0
+        self.restarts += 1
+        self.last_seq = seq
+        return True
+
+    def check_publishers(self, gids: Sequence[Any]) -> bool:
+        """Compare the publishers matched on the topic (their GIDs, from the ROS graph)
+        with the pinned one; return whether the stream is trusted.
+
+        The first time exactly one publisher is matched it is pinned. While any other
+        publisher is matched every sample is dropped and counted as ``foreign``: the
+        receiver cannot tell their samples apart, and a forged stream must not keep the
+        link up (the link monitor sees no valid sample and enters the safe state). A new
+        publisher alone on the topic after the pinned one has gone (the sender
+        restarted) is pinned in its place (``restarts``).
+        """
+        ids = {bytes(g) for g in gids}
+        if self.publisher not in ids and len(ids) == 1:
+            if self.publisher is not None:
+                self.restarts += 1
+            self.publisher = next(iter(ids))
+        self.foreign_publishers = len(ids - {self.publisher})
+        return not self.foreign_publishers
 
     def counts(self) -> ReceiverCounts:
         """The counters and the newest sample's delay [s], for the diagnostics."""
@@ -99,6 +236,12 @@ class CouplingReceiver:
             self.late,
             self.gaps,
             self.last_delay_ns * 1e-9,
+            ahead=self.ahead,
+            out_of_range=self.out_of_range,
+            foreign=self.foreign,
+            seq_jumps=self.seq_jumps,
+            restarts=self.restarts,
+            clock_steps=self.clock_steps,
         )
 
     def status(
@@ -174,7 +317,10 @@ class SiteInput:
     :class:`~fcev_common.link_health.LinkMonitor` is fed their arrivals and checked at
     every step. In lock-step mode time is simulated and the link cannot fall silent, so
     there is no monitor. The monitor's timeout and resume time may change while the node
-    runs (:meth:`check_link_timing`, :meth:`set_link_timing`).
+    runs (:meth:`check_link_timing`, :meth:`set_link_timing`). In paced mode the
+    publishers of the watched topics are pinned every :data:`PIN_CHECK_PERIOD_S`
+    (:meth:`check_publishers`). ``ranges`` are the
+    accepted ranges of the fields (:func:`coupling_ranges`; default :data:`ANY_VALUE`).
     """
 
     def __init__(
@@ -187,6 +333,7 @@ class SiteInput:
         p: dict,
         profile: Any,
         upstream: str,
+        ranges: Sequence[SignalRange] = (),
     ) -> None:
         self._node = node
         self._site = site
@@ -194,7 +341,7 @@ class SiteInput:
         self._lockstep = stepper.lockstep
         self.topic = p['input_topic']
         self.raw_topic = relative(site_topics(site).incoming)
-        self.input = CouplingReceiver(coupling_input_name(site), fields)
+        self.input = CouplingReceiver(coupling_input_name(site), fields, ranges)
         self.link = self.input
         stepper.add_input(self.topic, upstream, lag=1)
         self._stepper = stepper
@@ -206,8 +353,21 @@ class SiteInput:
                 timeout_ns, round(p['link.resume_s'] * 1e9), p['link.check_age']
             )
             if node.resolve_topic_name(self.topic) != node.resolve_topic_name(self.raw_topic):
-                self.link = CouplingReceiver(self._link_name, fields)
+                self.link = CouplingReceiver(self._link_name, fields, ranges)
                 node.create_subscription(msg_type, self.raw_topic, self._on_raw, profile)
+        if not self._lockstep:
+            watched = [(self.input, self.topic)]
+            if self.link is not self.input:
+                watched.append((self.link, self.raw_topic))
+            self._watched = [(rx, node.resolve_topic_name(t)) for rx, t in watched]
+            node.create_timer(PIN_CHECK_PERIOD_S, self.check_publishers)
+
+    def check_publishers(self) -> None:
+        """Pin the publisher of each watched topic; another one matched makes its samples
+        foreign (:meth:`CouplingReceiver.check_publishers`; the ROS graph's GIDs)."""
+        for rx, topic in self._watched:
+            infos = self._node.get_publishers_info_by_topic(topic)
+            rx.check_publishers([bytes(i.endpoint_gid) for i in infos])
 
     def check_link_timing(self, timeout_s: float, resume_s: float) -> None:
         """Refuse a link timeout and resume time that the running monitor cannot take.

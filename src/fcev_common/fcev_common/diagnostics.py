@@ -18,8 +18,10 @@ The contract (names, levels, keys) is ``docs/design.md``, "Diagnostics":
     ERROR while the sliding gain times the measured delay is outside ``(0, pi/2)``; WARN
     when invalid samples have been dropped or sequence numbers were missing; OK otherwise.
 ``<site>: coupling input`` (site node), :func:`receiver_status`
-    WARN when invalid samples have been dropped or sequence numbers were missing; ERROR
-    when the samples have stopped (``stale``).
+    WARN when samples have been dropped (invalid, late, stamped ahead, out of range,
+    foreign, at a ``seq`` jump), sequence numbers were missing, the numbering or the
+    publisher restarted or the sender's clock stepped; ERROR when the samples have
+    stopped (``stale``).
 ``<site>: link`` (site node in paced mode), :func:`link_health_status`
     As the coupling input, and ERROR while the link monitor has the link down.
 
@@ -84,7 +86,20 @@ OBSERVER_KEYS = (
     'invalid',
     'gaps',
 )
-RECEIVER_KEYS = ('received', 'accepted', 'invalid', 'late', 'gaps', 'delay_s')
+RECEIVER_KEYS = (
+    'received',
+    'accepted',
+    'invalid',
+    'late',
+    'gaps',
+    'delay_s',
+    'ahead',
+    'out_of_range',
+    'foreign',
+    'seq_jumps',
+    'restarts',
+    'clock_steps',
+)
 _HEALTH_KEYS = ('state', 'outages', 'silent_since_s', 'down_since_s', 'last_arrival_s', 'timeout_s')
 
 
@@ -156,7 +171,12 @@ class ObserverCounts(NamedTuple):
 
 
 class ReceiverCounts(NamedTuple):
-    """A site's receiver of one coupling topic: counts [-] and the newest sample's delay [s]."""
+    """A site's receiver of one coupling topic: counts [-] and the newest sample's delay [s].
+
+    The drops and events of :class:`fcev_common.coupling.CouplingReceiver`: stamped too
+    far ahead, out of range, from a foreign publisher, dropped at a ``seq`` jump; the
+    numbering or publisher taken up again (``restarts``) and sender clock steps.
+    """
 
     received: int
     accepted: int
@@ -164,6 +184,12 @@ class ReceiverCounts(NamedTuple):
     late: int
     gaps: int
     delay_s: float
+    ahead: int = 0
+    out_of_range: int = 0
+    foreign: int = 0
+    seq_jumps: int = 0
+    restarts: int = 0
+    clock_steps: int = 0
 
 
 class LinkHealth(NamedTuple):
@@ -290,8 +316,19 @@ def receiver_status(name: str, counts: ReceiverCounts, stale: bool = False) -> S
     """Status of a site's coupling receiver (``<site>: coupling input``)."""
     c = counts
     level, message = OK, 'ok'
+    hostile = (
+        ('ahead', c.ahead),
+        ('out of range', c.out_of_range),
+        ('foreign', c.foreign),
+        ('seq jumps', c.seq_jumps),
+        ('restarts', c.restarts),
+        ('clock steps', c.clock_steps),
+        ('late', c.late),
+    )
     if c.invalid or c.gaps:
         level, message = WARN, f'{c.invalid} invalid samples dropped, {c.gaps} gaps'
+    elif any(n for _, n in hostile):
+        level, message = WARN, ', '.join(f'{n} {what}' for what, n in hostile if n)
     if stale:
         level, message = ERROR, 'no samples: link down'
     values = (
@@ -301,6 +338,7 @@ def receiver_status(name: str, counts: ReceiverCounts, stale: bool = False) -> S
         str(c.late),
         str(c.gaps),
         _seconds(c.delay_s),
+        *(str(n) for n in c[6:]),
     )
     return Status(level, name, message, 'coupling', tuple(zip(RECEIVER_KEYS, values)))
 

@@ -20,16 +20,108 @@ clock are compared. The age check compares the sender's stamps with the receiver
 clock, so it needs synchronised clocks (as the observers' delay measurement does); with
 ``check_age`` off the resume is stamp-free too. Times are integer nanoseconds. No ROS
 import: the site nodes and the tests use it alike.
+
+What a genuine stream can carry is here too: how far a stamp may lead the receiving
+clock, how far ``seq`` may move, and each coupling signal's physical range
+(:func:`coupling_ranges`), for the receivers of both engines.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
-__all__ = ['LINK_DOWN', 'LINK_UP', 'LinkMonitor']
+__all__ = [
+    'ANY_VALUE',
+    'LINK_DOWN',
+    'LINK_UP',
+    'MAX_SEQ_STEP',
+    'RANGE_MARGIN',
+    'REANCHOR_SAMPLES',
+    'STAMP_TOLERANCE_NS',
+    'VALUE_LIMIT',
+    'LinkMonitor',
+    'SignalRange',
+    'coupling_ranges',
+]
 
 LINK_UP = 'up'
 LINK_DOWN = 'down'
+
+# What a genuine stream can carry (docs/design.md, "Hostile input on the coupling
+# topics"): the receivers of the site nodes (fcev_common.coupling.CouplingReceiver) and
+# the compensators (fcev_observer.compensators) of both engines drop what is outside.
+#: How far a sample's stamp may lead the receiving clock [ns]: clock offset between the
+#: sites plus the lead of an estimate (stamped for the next step). A sample stamped
+#: further ahead is dropped and counted (``ahead``): it would hold off every genuine one.
+STAMP_TOLERANCE_NS = 500_000_000
+#: Largest forward step of ``seq`` between two accepted samples of one stream [-]
+#: (100 000 steps: 1000 s without a sample at 10 ms). A larger step, or a step back by more,
+#: is a jump: the sample is dropped and counted (``seq_jumps``); the numbering is taken
+#: up again at :data:`REANCHOR_SAMPLES` samples in a row that follow each other.
+MAX_SEQ_STEP = 100_000
+#: Samples in a row, each following the previous one, that re-anchor a jumped numbering.
+REANCHOR_SAMPLES = 2
+#: Largest magnitude of a coupling value where no range is configured [signal unit]: far
+#: beyond any signal of the car (powers are below 1e6 W), far below overflow.
+VALUE_LIMIT = 1e9
+#: Factor between a signal's physical envelope and its accepted range [-].
+RANGE_MARGIN = 2.0
+
+
+class SignalRange(NamedTuple):
+    """Accepted values of one coupling signal, ``low <= x <= high`` [signal unit]."""
+
+    low: float
+    high: float
+
+    def contains(self, value: float) -> bool:
+        """Whether ``value`` is finite and inside the range."""
+        return self.low <= value <= self.high
+
+
+#: The range of a signal without a configured one.
+ANY_VALUE = SignalRange(-VALUE_LIMIT, VALUE_LIMIT)
+
+
+def coupling_ranges(site: str, params: Any) -> dict[str, SignalRange]:
+    """Physical range of each coupling signal ``site`` receives, from its own parameters.
+
+    Each bound is :data:`RANGE_MARGIN` times the car's envelope as the receiving site's
+    parameters give it (a pure function of them):
+
+    * at ``site1`` (``params``: ``Site1Params``, the driver's vehicle and motor data):
+      ``|vehicle_speed| <= r w_max / i`` [m/s] (motor top speed at the wheels) and
+      ``|power_request| <= n P_peak / eta_t`` [W] (all motors at peak power);
+    * at ``site2`` (``params``: ``Site2Params``): ``torque_demand`` from
+      ``-(F_friction r / i + n P_peak / w_base)`` to ``n P_peak / w_base`` [N m] (friction
+      brakes plus regeneration; peak drive torque) and ``|source_power| <= n P_peak /
+      eta_min`` [W] (the motors' peak electrical power).
+
+    Raises
+    ------
+    ValueError
+        ``site`` is not ``site1`` or ``site2``.
+    """
+    m = RANGE_MARGIN
+    if site == 'site1':
+        d = params.driver
+        speed = d.motor_max_speed_rad_s * d.tyre_radius_m / d.transmission_ratio
+        power = d.n_motors * d.motor_peak_power_w / d.transmission_efficiency
+        return {
+            'vehicle_speed': SignalRange(-m * speed, m * speed),
+            'power_request': SignalRange(-m * power, m * power),
+        }
+    if site == 'site2':
+        motor, v = params.motor, params.vehicle
+        drive = motor.n_motors * motor.peak_power_w / motor.base_speed_rad_s
+        brake = params.brake.friction_max_force_n * v.tyre_radius_m / v.transmission_ratio
+        power = motor.n_motors * motor.peak_power_w / motor.efficiency_min
+        return {
+            'torque_demand': SignalRange(-m * (brake + drive), m * drive),
+            'source_power': SignalRange(-m * power, m * power),
+        }
+    raise ValueError(f"site = {site!r}: must be 'site1' or 'site2' [-]")
 
 
 @dataclass

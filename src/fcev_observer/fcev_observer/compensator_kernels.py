@@ -45,6 +45,15 @@ The delay ``t_d`` is implicit: the age of the newest sample. Adaptive gain:
 delay ``arrival - stamp`` smoothed by a first-order filter of time constant
 ``delay_filter_s`` (per sample: ``alpha = 1 - exp(-(t_s - t_s')/delay_filter_s)``).
 
+Hostile input (docs/design.md, "Hostile input on the coupling topics"): a sample outside
+``[low, high]`` or stamped more than ``stamp_tolerance_s`` ahead of its arrival is
+dropped and counted; :data:`REANCHOR_SAMPLES` samples in a row, each stamped more than
+``stamp_tolerance_s`` behind the newest accepted one and newer than the one before, are a
+sender clock step back: the samples of the old time line are forgotten and the stream is
+followed on the new stamps. A delay ``arrival - stamp < 0`` (the sender's clock ahead) is
+not measured: the smoothed delay and the adaptive gain stay, so ``lambda * t_d_meas <=
+lambda_delay_product`` always. Every estimate is clamped to ``[low, high]``.
+
 Model-based: the residual ``r = x_s - x_model(t_s)`` (model history at the stamp) is
 held (``filter_s = 0``) or low-pass filtered with time constant ``filter_s``; the
 estimate is ``x_model(t_k) + r_f``.
@@ -67,8 +76,11 @@ from .errors import ParameterError
 
 __all__ = [
     'COUNTER_NAMES',
+    'CT_AHEAD',
+    'CT_CLOCK_STEPS',
     'CT_INVALID',
     'CT_LATE',
+    'CT_OUT_OF_RANGE',
     'CT_SAMPLES',
     'CompensatorBuffers',
     'CompensatorKernel',
@@ -79,6 +91,7 @@ __all__ = [
     'N_COUNTERS',
     'N_SCRATCH',
     'N_STATE',
+    'REANCHOR_SAMPLES',
     'STATE_NAMES',
     'ST_DELAY_S',
     'ST_ESTIMATE',
@@ -122,7 +135,12 @@ CT_USED_STAMP_NS = 8  # stamp of the newest sample at the previous estimate (sli
 # model_based: the sample last used for the residual)
 CT_STARTED = 9  # estimate called at least once
 CT_HIST_MISSES = 10  # lookups older than the history kept
-N_COUNTERS = 11
+CT_OUT_OF_RANGE = 11  # dropped: value outside [low, high]
+CT_AHEAD = 12  # dropped: stamp more than stamp_tolerance_s ahead of the arrival
+CT_CLOCK_STEPS = 13  # re-anchored on a sender clock step back
+CT_BEHIND = 14  # far-behind samples in a row, each newer than the one before
+CT_BEHIND_STAMP_NS = 15  # stamp of the last far-behind sample
+N_COUNTERS = 16
 COUNTER_NAMES = (
     'samples',
     'ring_count',
@@ -135,8 +153,15 @@ COUNTER_NAMES = (
     'used_stamp_ns',
     'started',
     'history_misses',
+    'out_of_range',
+    'ahead',
+    'clock_steps',
+    'behind',
+    'behind_stamp_ns',
 )
 N_SCRATCH = 32
+#: Far-behind samples in a row that re-anchor the stream on a sender clock step back.
+REANCHOR_SAMPLES = 2
 _NO_STAMP = np.iinfo(np.int64).min
 
 
@@ -155,6 +180,9 @@ class CompensatorKernel(NamedTuple):
     dt_s: float
     ring_size: int
     history_size: int
+    low: float
+    high: float
+    stamp_tolerance_s: float
 
 
 class CompensatorBuffers(NamedTuple):
@@ -225,19 +253,46 @@ def compensator_receive(p, buf, b, value, stamp_ns, arrival_ns):
     -------
     int
         1 accepted, 0 dropped as late (stamp not newer than the newest accepted),
-        -1 dropped as invalid (NaN/inf).
+        -1 dropped as invalid (NaN/inf), -2 dropped as out of range, -3 dropped as
+        stamped more than ``stamp_tolerance_s`` ahead of its arrival.
     """
     if not np.isfinite(value):
         buf.counters[b, CT_INVALID] += 1
         return -1
+    if value < p.low or value > p.high:
+        buf.counters[b, CT_OUT_OF_RANGE] += 1
+        return -2
+    if (stamp_ns - arrival_ns) * 1e-9 > p.stamp_tolerance_s:
+        buf.counters[b, CT_AHEAD] += 1
+        return -3
     count = buf.counters[b, CT_RING_COUNT]
     head = buf.counters[b, CT_RING_HEAD]
     if count > 0 and stamp_ns <= buf.sample_ns[b, head]:
-        buf.counters[b, CT_LATE] += 1
-        return 0
+        if (buf.sample_ns[b, head] - stamp_ns) * 1e-9 <= p.stamp_tolerance_s:
+            buf.counters[b, CT_BEHIND] = 0
+            buf.counters[b, CT_LATE] += 1
+            return 0
+        # far behind: a sender clock step back once REANCHOR_SAMPLES come in a row
+        if buf.counters[b, CT_BEHIND] > 0 and stamp_ns > buf.counters[b, CT_BEHIND_STAMP_NS]:
+            buf.counters[b, CT_BEHIND] += 1
+        else:
+            buf.counters[b, CT_BEHIND] = 1
+        buf.counters[b, CT_BEHIND_STAMP_NS] = stamp_ns
+        if buf.counters[b, CT_BEHIND] < REANCHOR_SAMPLES:
+            buf.counters[b, CT_LATE] += 1
+            return 0
+        # re-anchor on the new stamps: forget the samples of the old time line
+        buf.counters[b, CT_CLOCK_STEPS] += 1
+        count = 0
+        buf.counters[b, CT_RING_COUNT] = 0
+        if buf.counters[b, CT_USED_STAMP_NS] != _NO_STAMP:
+            buf.counters[b, CT_USED_STAMP_NS] = stamp_ns - 1
+    buf.counters[b, CT_BEHIND] = 0
     delay_s = (arrival_ns - stamp_ns) * 1e-9
     buf.state[b, ST_LAST_DELAY_S] = delay_s
-    if count == 0 or not np.isfinite(buf.state[b, ST_DELAY_S]):
+    if delay_s < 0.0:
+        pass  # arrived before it was sent: the clocks disagree, no delay measured
+    elif count == 0 or not np.isfinite(buf.state[b, ST_DELAY_S]):
         buf.state[b, ST_DELAY_S] = delay_s
     else:
         if p.delay_filter_s > 0.0:
@@ -245,7 +300,7 @@ def compensator_receive(p, buf, b, value, stamp_ns, arrival_ns):
         else:
             alpha = 1.0
         buf.state[b, ST_DELAY_S] += alpha * (delay_s - buf.state[b, ST_DELAY_S])
-    if p.adaptive != 0:
+    if p.adaptive != 0 and np.isfinite(buf.state[b, ST_DELAY_S]):
         td = buf.state[b, ST_DELAY_S]
         if td < p.dt_s:
             td = p.dt_s
@@ -370,6 +425,18 @@ def _extrapolate(p, buf, b, target_ns):
 
 
 @numba.njit(cache=True)
+def _in_range(p, y, fallback):
+    """``y`` clamped to ``[low, high]``; ``fallback`` (clamped) if ``y`` is NaN."""
+    if y != y:
+        y = fallback
+    if y < p.low:
+        return p.low
+    if y > p.high:
+        return p.high
+    return y
+
+
+@numba.njit(cache=True)
 def compensator_estimate(p, buf, b, target_ns, model_now):
     """Estimate of the remote signal FOR ``target_ns`` from the samples received so far.
 
@@ -388,14 +455,15 @@ def compensator_estimate(p, buf, b, target_ns, model_now):
     Returns
     -------
     float
-        Estimate [signal unit] (also stored in ``state[b, ST_ESTIMATE]``).
+        Estimate [signal unit] (also stored in ``state[b, ST_ESTIMATE]``), clamped to
+        ``[low, high]`` (a NaN keeps the last estimate).
     """
     started = buf.counters[b, CT_STARTED] != 0
     last_target = buf.counters[b, CT_LAST_TARGET_NS]
     if started and target_ns <= last_target:
         # clock did not advance: nothing to integrate, keep the last estimate
         if p.kind == KIND_MODEL_BASED:
-            return model_now + buf.state[b, ST_RESIDUAL]
+            return _in_range(p, model_now + buf.state[b, ST_RESIDUAL], buf.state[b, ST_ESTIMATE])
         return buf.state[b, ST_ESTIMATE]
     h = (target_ns - last_target) * 1e-9 if started else p.dt_s
     count = buf.counters[b, CT_RING_COUNT]
@@ -417,6 +485,7 @@ def compensator_estimate(p, buf, b, target_ns, model_now):
             y = x_prev + increment - h * buf.state[b, ST_LAMBDA] * (x_hat_s - x_s)
         else:
             y = x_prev
+        y = _in_range(p, y, x_prev)
         _history_push(buf, b, target_ns, y)
     elif kind == KIND_EXTRAPOLATION:
         y = _extrapolate(p, buf, b, target_ns)
@@ -438,6 +507,7 @@ def compensator_estimate(p, buf, b, target_ns, model_now):
                 buf.state[b, ST_RESIDUAL] += alpha * (r - buf.state[b, ST_RESIDUAL])
                 buf.counters[b, CT_USED_STAMP_NS] = t_s
         y = model_now + buf.state[b, ST_RESIDUAL]
+    y = _in_range(p, y, buf.state[b, ST_ESTIMATE])
     buf.state[b, ST_ESTIMATE] = y
     buf.counters[b, CT_LAST_TARGET_NS] = target_ns
     buf.counters[b, CT_STARTED] = 1

@@ -37,12 +37,16 @@ from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from fcev_common.contract import COMPENSATOR_KINDS
+from fcev_common.link_health import STAMP_TOLERANCE_NS, VALUE_LIMIT, SignalRange
 
 from . import compensator_kernels
 from .compensator_kernels import (
+    CT_AHEAD,
+    CT_CLOCK_STEPS,
     CT_INVALID,
     CT_LAST_TARGET_NS,
     CT_LATE,
+    CT_OUT_OF_RANGE,
     CT_RING_COUNT,
     CT_RING_HEAD,
     CT_SAMPLES,
@@ -110,6 +114,9 @@ _KEYS = (
     'initial_value',
     'history_s',
     'allow_unstable',
+    'low',
+    'high',
+    'stamp_tolerance_s',
 )
 
 
@@ -145,6 +152,13 @@ class CompensatorConfig:
         Estimate/model history kept [s], default 5.0; must exceed the largest delay.
     allow_unstable : bool
         Accept a gain outside the stable range (research use).
+    low, high : float
+        Accepted range of the signal [signal unit] (``fcev_common.link_health.
+        coupling_ranges``), default +-1e9 (``VALUE_LIMIT``): samples outside are dropped,
+        estimates clamped.
+    stamp_tolerance_s : float
+        How far a stamp may lead its arrival [s], default 0.5; also how far behind the
+        newest one a stamp must be to count towards a sender clock step.
     name : str
         Name used in error messages.
     """
@@ -160,6 +174,9 @@ class CompensatorConfig:
     initial_value: float = 0.0
     history_s: float = 5.0
     allow_unstable: bool = False
+    low: float = -VALUE_LIMIT
+    high: float = VALUE_LIMIT
+    stamp_tolerance_s: float = STAMP_TOLERANCE_NS * 1e-9
     name: str = 'compensator'
 
     @classmethod
@@ -201,6 +218,12 @@ class CompensatorConfig:
             window = _number(d, 'window', name, '-', order + 1, 10000, window_default, integer=True)
         else:
             window = window_default
+        low = _number(d, 'low', name, '-', -1e300, 1e300, -VALUE_LIMIT)
+        high = _number(d, 'high', name, '-', -1e300, 1e300, VALUE_LIMIT)
+        if high <= low:
+            raise ParameterError(
+                f'{name}.high', high, '-', f'a number > {name}.low = {low:g} (the range)'
+            )
         return cls(
             type=ctype,
             lambda_per_s=lam,
@@ -213,8 +236,20 @@ class CompensatorConfig:
             initial_value=_number(d, 'initial_value', name, '-', -1e300, 1e300, 0.0),
             history_s=_number(d, 'history_s', name, 's', 0.0, 3600.0, 5.0, lo_open=True),
             allow_unstable=allow,
+            low=low,
+            high=high,
+            stamp_tolerance_s=_number(
+                d, 'stamp_tolerance_s', name, 's', 0.0, 3600.0, STAMP_TOLERANCE_NS * 1e-9
+            ),
             name=name,
         )
+
+    def with_range(self, signal_range: SignalRange) -> CompensatorConfig:
+        """This configuration with the accepted range of its signal (``coupling_ranges``)."""
+        low, high = float(signal_range.low), float(signal_range.high)
+        if not low < high:
+            raise ParameterError(f'{self.name}.high', high, '-', f'a number > low = {low:g}')
+        return replace(self, low=low, high=high)
 
     def as_dict(self) -> dict[str, Any]:
         """Configuration mapping (keys as accepted by :meth:`from_dict`)."""
@@ -259,6 +294,9 @@ class CompensatorConfig:
             dt_s=dt,
             ring_size=max(int(self.window), 2) + 1,
             history_size=history if self.type in ('sliding', 'model_based') else 2,
+            low=float(self.low),
+            high=float(self.high),
+            stamp_tolerance_s=float(self.stamp_tolerance_s),
         )
 
 
@@ -323,12 +361,14 @@ class Compensator:
             new.receive(float(self.buffers.sample_value[0, j]), stamp, stamp + delay_ns)
         for column in (ST_DELAY_S, ST_LAST_DELAY_S):
             new.buffers.state[0, column] = old_state[column]
-        for column in (CT_SAMPLES, CT_LATE, CT_INVALID, CT_STARTED, CT_LAST_TARGET_NS):
+        counted = (CT_SAMPLES, CT_LATE, CT_INVALID, CT_OUT_OF_RANGE, CT_AHEAD, CT_CLOCK_STEPS)
+        for column in (*counted, CT_STARTED, CT_LAST_TARGET_NS):
             new.buffers.counters[0, column] = old_counters[column]
         return new
 
     def receive(self, value: float, stamp_ns: int, arrival_ns: int) -> bool:
-        """Hand over a received sample; False if dropped (late or NaN/inf)."""
+        """Hand over a received sample; False if dropped (late, NaN/inf, out of range or
+        stamped too far ahead)."""
         return (
             compensator_receive(
                 self.kernel, self.buffers, 0, float(value), int(stamp_ns), int(arrival_ns)
@@ -361,8 +401,16 @@ class Compensator:
 
     @property
     def stable(self) -> bool:
-        """True while gain*measured delay is inside (0, pi/2) (always True without a gain)."""
-        if self.kernel.kind != KIND_SLIDING or not math.isfinite(self.delay_s) or self.delay_s <= 0:
+        """True while gain*measured delay is inside (0, pi/2) (always True without a gain).
+
+        False while the newest sample arrived before its stamp (the sender's clock is
+        ahead: the delay cannot be measured, so stability cannot be confirmed).
+        """
+        if self.kernel.kind != KIND_SLIDING:
+            return True
+        if self.buffers.state[0, ST_LAST_DELAY_S] < 0.0:
+            return False
+        if not math.isfinite(self.delay_s) or self.delay_s <= 0:
             return True
         return is_stable(self.gain_per_s, self.delay_s)
 
@@ -380,6 +428,9 @@ class Compensator:
             'samples': int(c[CT_SAMPLES]),
             'late': int(c[CT_LATE]),
             'invalid': int(c[CT_INVALID]),
+            'out_of_range': int(c[CT_OUT_OF_RANGE]),
+            'ahead': int(c[CT_AHEAD]),
+            'clock_steps': int(c[CT_CLOCK_STEPS]),
         }
 
 

@@ -309,6 +309,9 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec):
         site1_step(p1, state1, v_now, v_next, rx_speed, rx_preq, dt, out1)
         site2_step(p2, state2, rx_torque, rx_power, dt, out2)
         # the samples they send, and the run integrals
+        a[12],
+        a[13],
+        a[14],
         for b in range(batch):
             sent[0, b, k, 0] = out1[b, Y1_TORQUE_DEMAND]
             sent[0, b, k, 1] = out1[b, Y1_SOURCE_POWER]
