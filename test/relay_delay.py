@@ -82,6 +82,7 @@ def _wall_clock_parameters(tmp_path: Path) -> dict[str, dict]:
             'step_s': 0.01,
             'link': {'model': 'constant', 'delay_s': [DELAY_S]},
             'compensation': [{'compensator': 'none'}],
+            'reference': False,  # the delayed run only
         }
     )
     params = node_parameters(

@@ -94,6 +94,7 @@ def runs():
                 {'compensator': 'sliding', 'lambda': [0.5, 1.0, 1.5]},
             ],
             'extra': EXTRA,
+            'reference': False,  # the delayed runs only
         }
     )
     result = simulate(exp)

@@ -90,6 +90,9 @@ class RunSpec:
         ``graph`` for the live ROS graph).
     mode : str or None
         Time mode of a graph run (manifest key ``mode``, e.g. ``lockstep``), else None.
+    reference : bool or None
+        Manifest key ``reference``: the experiment's ideal-link reference run (no delay,
+        jitter or loss); None when the description has no such key.
     """
 
     run_id: str
@@ -99,6 +102,7 @@ class RunSpec:
     lam: float | None
     engine: str = 'offline'
     mode: str | None = None
+    reference: bool | None = None
 
     @property
     def delay_label(self) -> str:
@@ -115,7 +119,7 @@ class RunSpec:
 
     @property
     def is_reference(self) -> bool:
-        """True for the no-delay run."""
+        """True for a no-delay run (the marked reference is :attr:`RunSet.reference`)."""
         return self.delay_s == (0.0, 0.0)
 
 
@@ -170,10 +174,15 @@ class RunSet:
 
     @property
     def reference(self) -> Run:
-        """The no-delay run (the first one without delay and compensation, else any)."""
+        """The reference run of every ``p_n`` and check.
+
+        The run the manifest marks as the experiment's ideal-link reference, else the
+        first run without delay and compensation, else any no-delay run.
+        """
+        marked = [r for r in self.runs if r.spec.reference]
         refs = [r for r in self.runs if r.spec.is_reference]
         plain = [r for r in refs if r.spec.compensator == 'none']
-        return (plain or refs)[0]
+        return (marked or plain or refs)[0]
 
     @property
     def delays(self) -> list[tuple[float, float]]:
@@ -302,6 +311,7 @@ def load_run_specs(directory: str | Path, runs_file: str | Path | None = None) -
                 lam=None if lam is None or comp == 'none' else float(lam),
                 engine=str(entry.get('engine') or 'offline'),
                 mode=None if entry.get('mode') is None else str(entry['mode']),
+                reference=None if 'reference' not in entry else bool(entry['reference']),
             )
         )
     ids = [s.run_id for s in specs]

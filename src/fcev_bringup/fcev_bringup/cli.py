@@ -70,6 +70,36 @@ __all__ = ['main']
 EXIT_USAGE = 2
 _FORCE_HELP = 'replace existing bag directories of the runs to run (never deleted without it)'
 EXIT_INTERRUPTED = 130
+#: Options of both ``fcev experiment`` and ``fcev run``: (flags, keyword arguments).
+EXPERIMENT_OPTIONS: tuple[tuple[tuple[str, ...], dict[str, Any]], ...] = (
+    (
+        ('file',),
+        {
+            'nargs': '?',
+            'type': Path,
+            'default': None,
+            'help': 'experiment YAML (default: config/experiments/paper.yaml)',
+        },
+    ),
+    (('--out',), {'required': True, 'type': Path, 'help': 'results directory'}),
+    (
+        ('--resume',),
+        {
+            'action': 'store_true',
+            'help': 'keep the finished runs of an existing manifest and run the others',
+        },
+    ),
+    (('--force',), {'action': 'store_true', 'help': _FORCE_HELP}),
+    (
+        ('--duration',),
+        {
+            'type': float,
+            'default': None,
+            'metavar': 'S',
+            'help': 'run only the first S seconds of the cycle segment',
+        },
+    ),
+)
 
 
 def _error_types() -> tuple[type[BaseException], ...]:
@@ -80,50 +110,29 @@ def _error_types() -> tuple[type[BaseException], ...]:
     return (FcevBringupError, FcevSite1Error, FcevSite2Error, FcevObserverError)
 
 
+def _experiment_command(sub: Any, name: str, text: str) -> argparse.ArgumentParser:
+    """Sub-command ``name`` with the :data:`EXPERIMENT_OPTIONS`."""
+    command = sub.add_parser(name, help=text)
+    for flags, options in EXPERIMENT_OPTIONS:
+        command.add_argument(*flags, **options)
+    return command
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='fcev',
         description='FCEV distributed test platform: offline experiments and analysis.',
     )
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
-    exp = sub.add_parser('experiment', help='run an experiment file with the offline engine')
-    exp.add_argument(
-        'file',
-        nargs='?',
-        type=Path,
-        default=None,
-        help='experiment YAML (default: config/experiments/paper.yaml)',
-    )
-    exp.add_argument('--out', required=True, type=Path, help='results directory')
+    exp = _experiment_command(sub, 'experiment', 'run an experiment file with the offline engine')
     exp.add_argument(
         '--jobs',
         type=int,
         default=None,
         help='worker processes (default: number of CPUs, at most the number of runs)',
     )
-    exp.add_argument(
-        '--resume',
-        action='store_true',
-        help='keep the finished runs of an existing manifest and run the others',
-    )
-    exp.add_argument('--force', action='store_true', help=_FORCE_HELP)
     exp.add_argument('--no-progress', action='store_true', help='no progress bars')
-    exp.add_argument(
-        '--duration',
-        type=float,
-        default=None,
-        metavar='S',
-        help='run only the first S seconds of the cycle segment',
-    )
-    run = sub.add_parser('run', help='run an experiment file through the live ROS 2 graph')
-    run.add_argument(
-        'file',
-        nargs='?',
-        type=Path,
-        default=None,
-        help='experiment YAML (default: config/experiments/paper.yaml)',
-    )
-    run.add_argument('--out', required=True, type=Path, help='results directory')
+    run = _experiment_command(sub, 'run', 'run an experiment file through the live ROS 2 graph')
     run.add_argument(
         '--mode',
         choices=('lockstep', 'paced'),
@@ -140,20 +149,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         '--runs', nargs='+', default=None, metavar='ID', help='only these run ids of the experiment'
     )
-    run.add_argument(
-        '--resume',
-        action='store_true',
-        help='keep the finished runs of an existing manifest and run the others',
-    )
-    run.add_argument('--force', action='store_true', help=_FORCE_HELP)
     run.add_argument('--no-progress', action='store_true', help='no progress line')
-    run.add_argument(
-        '--duration',
-        type=float,
-        default=None,
-        metavar='S',
-        help='run only the first S seconds of the cycle segment',
-    )
     run.add_argument(
         '--namespace',
         default=None,

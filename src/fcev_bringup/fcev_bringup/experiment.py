@@ -18,21 +18,32 @@ An experiment file is YAML::
     compensation:                        # one entry per compensator variant
       - {compensator: none}
       - {compensator: sliding, lambda: [0.5, 1.0, 1.5]}
-    seeds: [1]
+      - {compensator: model_based, model_copy: {site2: {scale: {vehicle.mass_kg: 1.1}}}}
+    seeds: [1]                           # or {first: 1, count: 64}
+    reference: true                      # one ideal-link reference run (default true)
+    bags: true                           # false: metrics only (manifest summaries)
     extra:                               # more rows, added to the matrix (not crossed with it)
       - {delay_s: 0.4, compensator: extrapolation}
 
 Sweep axes (lists): ``link.delay_s`` (both directions at once), ``link.<direction>.delay_s``,
-``compensation[i].lambda`` and ``seeds``; the runs are their Cartesian product, in file
-order, followed by the ``extra`` rows (each crossed with ``seeds`` only). Every other value
-is a scalar. All runs of one experiment share the cycle, the step and the model parameters,
-so the engine can batch them.
+``link.jitter``, ``link.loss``, ``compensation[i].lambda``, ``compensation[i].model_copy``,
+the draws of ``compensation[i].mismatch`` and ``seeds``
+(:mod:`fcev_bringup.experiment_axes`); the runs are their Cartesian product, in file
+order, followed by the ``extra`` rows (each crossed with the jitter, loss and seed axes
+only). Every other value is a scalar. All runs of one experiment share the cycle, the
+step and the sites' parameters, so the engine can batch them (those whose model copies
+have the same parameters).
+
+Reference: unless ``reference: false``, the experiment has one run on an ideal link
+(constant, no delay, no loss) without compensation, shared by all rows and seeds: the
+first such row, else a run ``reference`` added first (``docs/design.md``).
 
 Compensators: ``none`` (zero-order hold of the newest sample), ``sliding`` (the study's
 sliding-surface observer, gain ``lambda`` [1/s], or ``adaptive_product`` for
 ``lambda = product / measured delay``), ``extrapolation`` (linear extrapolation over the
 measured delay; ``order``, ``window``) and ``model_based`` (a local copy of the remote
-site's model driven by the local signals, corrected by the delayed samples; ``filter_s``).
+site's model driven by the local signals, corrected by the delayed samples; ``filter_s``;
+``model_copy`` and ``mismatch`` give the copies parameters of their own).
 A sliding gain with ``lambda * t_d >= pi/2`` for the nominal delay ``t_d`` of its receiving
 direction is refused unless ``allow_unstable: true``.
 
@@ -47,7 +58,6 @@ import itertools
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -56,11 +66,26 @@ import yaml
 from fcev_common.contract import COMPENSATOR_KINDS, DIRECTION_NAMES, SITE2_TO_SITE1
 
 from .errors import CHECKS, ExperimentError, ParameterError
+from .experiment_axes import SITE_KEYS, CopyVariant, axis, copy_variants, seed_axis, site_source
+from .experiment_types import (
+    BUILTIN_CYCLES,
+    NS_PER_S,
+    CompensatorChoice,
+    CycleConfig,
+    Experiment,
+    RunConfig,
+    SiteConfig,
+    default_experiment_path,
+    is_ideal_link,
+    load_site,
+)
 
-# The site and observer packages (numba kernels) are imported where they are used: importing
-# this module, as the fcev command line does for every subcommand, loads no numba kernel.
+# The observer package (numba kernels) is imported where it is used: importing this module,
+# as the fcev command line does for every subcommand, loads no numba kernel.
 
 __all__ = [
+    'REFERENCE_ID',
+    'TOP_KEYS',
     'CompensatorChoice',
     'CycleConfig',
     'Experiment',
@@ -72,10 +97,8 @@ __all__ = [
     'parse_experiment',
 ]
 
-#: Built-in drive cycles.
-BUILTIN_CYCLES = ('wltc_class3b',)
-
-_TOP_KEYS = (
+#: Keys of an experiment file.
+TOP_KEYS = (
     'name',
     'description',
     'cycle',
@@ -87,322 +110,38 @@ _TOP_KEYS = (
     'link',
     'compensation',
     'seeds',
+    'reference',
+    'bags',
     'extra',
 )
+#: Id of the reference run added when no row is an ideal, uncompensated one.
+REFERENCE_ID = 'reference'
 _CYCLE_KEYS = ('name', 'file', 'start_s', 'end_s')
-_SITE_KEYS = ('preset', 'file', 'overrides')
 _LINK_KEYS = ('model', 'delay_s', 'jitter', 'trace', 'loss', 'reorder', 'seed')
 _OPTION_KEYS = ('order', 'window', 'filter_s', 'delay_filter_s', 'history_s')
-_COMPENSATION_KEYS = ('compensator', 'lambda', 'adaptive_product', 'allow_unstable', *_OPTION_KEYS)
+_COMPENSATION_KEYS = (
+    'compensator',
+    'lambda',
+    'adaptive_product',
+    'allow_unstable',
+    'model_copy',
+    'mismatch',
+    *_OPTION_KEYS,
+)
 _EXTRA_KEYS = ('delay_s', *DIRECTION_NAMES, *_COMPENSATION_KEYS)
 _HALF_PI = math.pi / 2.0
-_NS_PER_S = 1_000_000_000
 
-
-def default_experiment_path() -> Path:
-    """Path of the default experiment ``config/experiments/paper.yaml``.
-
-    Returns
-    -------
-    pathlib.Path
-        The source tree's file if present, else the installed share directory's.
-    """
-    here = Path(__file__).resolve().parents[1] / 'config' / 'experiments' / 'paper.yaml'
-    if here.is_file():
-        return here
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        candidate = (
-            Path(prefix) / 'share' / 'fcev_bringup' / 'config' / 'experiments' / 'paper.yaml'
-        )
-        if prefix and candidate.is_file():
-            return candidate
-    return here
-
-
-def _axis(value: object, name: str) -> list[Any]:
-    if isinstance(value, list):
-        if not value:
-            raise ParameterError(name, value, '-', 'a value or a non-empty list of values')
-        return list(value)
-    return [value]
-
-
-@dataclass(frozen=True)
-class CycleConfig:
-    """Drive cycle of an experiment.
-
-    Attributes
-    ----------
-    name : str or None
-        Built-in cycle (``wltc_class3b``), or ``None`` when ``file`` is given.
-    file : str or None
-        CSV file (time [s], speed [km/h]), absolute path.
-    start_s, end_s : float or None
-        Segment of the cycle to run [s] (``None``: from the start / to the end).
-    """
-
-    name: str | None = 'wltc_class3b'
-    file: str | None = None
-    start_s: float | None = None
-    end_s: float | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain mapping (for the manifest)."""
-        return {'name': self.name, 'file': self.file, 'start_s': self.start_s, 'end_s': self.end_s}
-
-
-@dataclass(frozen=True)
-class SiteConfig:
-    """Parameter source of one site: ROS parameter file, preset and overrides.
-
-    Attributes
-    ----------
-    preset : str or None
-        Preset name (``None``: the file's, else ``default``).
-    file : str or None
-        ROS 2 parameter file (``None``: the package's default file).
-    overrides : mapping
-        ``{dotted name: value}`` applied last.
-    """
-
-    preset: str | None = None
-    file: str | None = None
-    overrides: Mapping[str, Any] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain mapping (for the manifest)."""
-        return {'preset': self.preset, 'file': self.file, 'overrides': dict(self.overrides)}
-
-
-@dataclass(frozen=True)
-class CompensatorChoice:
-    """The compensator a run uses at both receiving sides (one instance per received signal).
-
-    An experiment row's choice; :meth:`observer_config` turns it into the observer's
-    kernel configuration (:class:`fcev_observer.compensators.CompensatorConfig`) for
-    one signal.
-
-    Attributes
-    ----------
-    kind : str
-        One of :data:`fcev_common.contract.COMPENSATOR_KINDS`.
-    lambda_per_s : float
-        Gain of the ``sliding`` observer [1/s]; 0 for the other kinds. In the adaptive
-        mode: the gain at the nominal delay of direction ``site2_to_site1``
-        (informational; the observer adapts it to the measured delay).
-    adaptive_product : float or None
-        ``lambda * t_d`` kept by the delay-adaptive mode [-], else ``None``.
-    allow_unstable : bool
-        Accept ``lambda * t_d >= pi/2``.
-    options : mapping
-        Further keys of ``fcev_observer.compensators.CompensatorConfig``: ``order`` and
-        ``window`` (extrapolation), ``filter_s`` (model-based residual low-pass [s]),
-        ``delay_filter_s`` [s], ``history_s`` [s].
-    """
-
-    kind: str = 'none'
-    lambda_per_s: float = 0.0
-    adaptive_product: float | None = None
-    allow_unstable: bool = False
-    options: Mapping[str, Any] = field(default_factory=dict)
-
-    @property
-    def label(self) -> str:
-        """Run-id part, e.g. ``sliding_l0.5``, ``none``, ``sliding_adaptive_p0.368``."""
-        if self.adaptive_product is not None:
-            text = f'{self.kind}_adaptive_p{self.adaptive_product:g}'
-        elif self.kind == 'sliding':
-            text = f'{self.kind}_l{self.lambda_per_s:g}'
-        else:
-            text = self.kind
-        for key, short in (
-            ('order', 'o'),
-            ('window', 'w'),
-            ('filter_s', 'f'),
-            ('delay_filter_s', 'df'),
-        ):
-            if key in self.options:
-                text += f'_{short}{self.options[key]:g}'
-        return text
-
-    def observer_config(self, signal: str) -> Any:
-        """``fcev_observer`` configuration of the compensator of one received signal.
-
-        Parameters
-        ----------
-        signal : str
-            Name used in error messages (e.g. ``site2.torque_demand``).
-        """
-        from fcev_observer.compensators import (  # noqa: PLC0415 -- cold start: numba kernels
-            CompensatorConfig as ObserverConfig,
-        )
-
-        d: dict[str, Any] = {
-            'type': self.kind,
-            'allow_unstable': self.allow_unstable,
-            **self.options,
-        }
-        if self.kind == 'sliding':
-            if self.adaptive_product is not None:
-                d.update(adaptive=True, lambda_delay_product=self.adaptive_product)
-            else:
-                d['lambda'] = self.lambda_per_s
-        return ObserverConfig.from_dict(d, name=signal)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain mapping with the keys of an experiment file's row (for the manifest)."""
-        keys = {'kind': 'compensator', 'lambda_per_s': 'lambda'}
-        out = {keys.get(f.name, f.name): getattr(self, f.name) for f in fields(self)}
-        out.update(out.pop('options'))
-        return out
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """One run of an experiment.
-
-    Attributes
-    ----------
-    id : str
-        Run identifier, e.g. ``d400_sliding_l0.5`` (unique within the experiment).
-    seed : int
-        Seed of the run [-].
-    links : mapping of str to fcev_observer.link.LinkConfig
-        Link of each direction of :data:`fcev_common.contract.DIRECTION_NAMES`.
-    compensator : CompensatorChoice
-        Compensator at both receiving sides.
-    """
-
-    id: str
-    seed: int
-    links: Mapping[str, Any]
-    compensator: CompensatorChoice
-
-    @property
-    def delay_s(self) -> dict[str, float]:
-        """Nominal one-way delay per direction [s]."""
-        return {d: float(self.links[d].nominal_delay_s()) for d in DIRECTION_NAMES}
-
-
-@dataclass(frozen=True)
-class Experiment:
-    """A validated experiment: shared settings and the expanded runs.
-
-    Attributes
-    ----------
-    name : str
-        Experiment name.
-    source : str or None
-        File the experiment was read from.
-    cycle : CycleConfig
-        Drive cycle.
-    step_s : float
-        Engine step ``dt`` [s].
-    recording_period_s : float
-        Recording period of the state topics [s], a multiple of ``step_s``.
-    diagnostics_period_s : float
-        Period of ``/diagnostics`` and ``/link/statistics`` [s], a multiple of ``step_s``.
-    site1, site2 : SiteConfig
-        Parameter sources of the sites.
-    runs : tuple of RunConfig
-        The runs, in order.
-    """
-
-    name: str
-    source: str | None
-    cycle: CycleConfig
-    step_s: float
-    recording_period_s: float
-    diagnostics_period_s: float
-    site1: SiteConfig
-    site2: SiteConfig
-    runs: tuple[RunConfig, ...]
-
-    @property
-    def dt_ns(self) -> int:
-        """Step [ns]."""
-        return round(self.step_s * _NS_PER_S)
-
-    def run(self, run_id: str) -> RunConfig:
-        """The run named ``run_id``."""
-        for run in self.runs:
-            if run.id == run_id:
-                return run
-        msg = (
-            f'run {run_id!r} not in experiment {self.name!r}; '
-            f'runs: {", ".join(r.id for r in self.runs)}'
-        )
-        raise ExperimentError(msg)
-
-    def resolved(self, run: RunConfig) -> dict[str, Any]:
-        """Full resolved configuration of a run (the manifest's ``config``).
-
-        Returns
-        -------
-        dict
-            Cycle, step, periods, site parameter sources and resolved values, both links
-            (every field of their configuration) and the compensator.
-        """
-
-        def site_values(loader_name: str, site: SiteConfig) -> dict[str, Any]:
-            params = load_site(loader_name, site, self.cycle)
-            values = params.to_flat() if hasattr(params, 'to_flat') else params.as_dict()
-            return {**site.to_dict(), 'values': values}
-
-        return {
-            'experiment': self.name,
-            'source': self.source,
-            'run_id': run.id,
-            'cycle': self.cycle.to_dict(),
-            'step_s': self.step_s,
-            'recording_period_s': self.recording_period_s,
-            'diagnostics_period_s': self.diagnostics_period_s,
-            'site1': site_values('site1', self.site1),
-            'site2': site_values('site2', self.site2),
-            'link': {d: asdict(run.links[d]) for d in DIRECTION_NAMES},
-            'compensator': run.compensator.to_dict(),
-            'seed': run.seed,
-        }
-
-
-def load_site(which: str, site: SiteConfig, cycle: CycleConfig | None = None) -> Any:
-    """Validated parameters of a site (site 1's ``drive_cycle`` follows the experiment's cycle)."""
-    overrides = dict(site.overrides)
-    if which == 'site1':
-        from fcev_site1.site import load_site1_params  # noqa: PLC0415 -- cold start: numba kernels
-
-        if cycle is not None:
-            overrides['drive_cycle'] = cycle.file if cycle.file is not None else str(cycle.name)
-        return load_site1_params(
-            site.file, preset=site.preset or 'default', overrides=overrides or None
-        )
-    from fcev_site2.params import load_site2_params  # noqa: PLC0415 -- cold start: numba kernels
-
-    return load_site2_params(
-        site.file, preset=site.preset or 'default', overrides=overrides or None
-    )
-
-
-def _site(section: object, name: str, base: Path) -> SiteConfig:
-    d = CHECKS.keys(section, _SITE_KEYS, name)
-    preset = d.get('preset')
-    if preset is not None and not isinstance(preset, str):
-        raise ParameterError(f'{name}.preset', preset, '-', 'a preset name (string)')
-    file = d.get('file')
-    if file is not None:
-        path = (base / str(file)).resolve()
-        if not path.is_file():
-            raise ParameterError(
-                f'{name}.file',
-                str(file),
-                '-',
-                f'an existing ROS parameter file (not found: {path})',
-            )
-        file = str(path)
-    overrides = d.get('overrides') or {}
-    if not isinstance(overrides, Mapping):
-        raise ParameterError(f'{name}.overrides', overrides, '-', 'a mapping {dotted name: value}')
-    return SiteConfig(preset, file, dict(overrides))
+#: One row before the seeds: (link, shared delay, per-direction keys, entry, lambda,
+#: model-copy variant, name).
+_Row = tuple[
+    Mapping[str, Any],
+    object,
+    dict[str, Mapping[str, Any]],
+    Mapping[str, Any],
+    object,
+    CopyVariant,
+    str,
+]
 
 
 def _cycle(section: object, base: Path) -> CycleConfig:
@@ -446,11 +185,14 @@ def _period(d: Mapping[str, Any], key: str, default: float, step_s: float) -> fl
     return value
 
 
-def _compensator(entry: Mapping[str, Any], lam: object, name: str) -> CompensatorChoice:
+def _compensator(
+    entry: Mapping[str, Any], lam: object, variant: CopyVariant, name: str
+) -> CompensatorChoice:
     kind = CHECKS.choice(entry.get('compensator', 'none'), f'{name}.compensator', COMPENSATOR_KINDS)
     allow = CHECKS.flag(entry.get('allow_unstable', False), f'{name}.allow_unstable')
     options = {key: entry[key] for key in _OPTION_KEYS if key in entry}
     product = entry.get('adaptive_product')
+    label, copies = variant
     if kind != 'sliding':
         for key, value, unit in (('lambda', lam, '1/s'), ('adaptive_product', product, '-')):
             if value is not None:
@@ -460,7 +202,7 @@ def _compensator(entry: Mapping[str, Any], lam: object, name: str) -> Compensato
                     unit,
                     f'absent for compensator {kind} (only sliding has a gain)',
                 )
-        comp = CompensatorChoice(kind, 0.0, None, allow, options)
+        comp = CompensatorChoice(kind, 0.0, None, allow, options, copies, label)
     elif product is not None:
         if lam is not None:
             raise ParameterError(
@@ -475,9 +217,7 @@ def _compensator(entry: Mapping[str, Any], lam: object, name: str) -> Compensato
             )
         gain = CHECKS.number(lam, f'{name}.lambda', '1/s', 0.0, 1000.0, low_open=True)
         comp = CompensatorChoice(kind, gain, None, allow, options)
-    comp.observer_config(
-        name
-    )  # validates the options (fcev_observer's ParameterError names the key)
+    comp.observer_config(name)  # validates the options (fcev_observer's ParameterError)
     return comp
 
 
@@ -545,6 +285,40 @@ def _delay_id(delays: Mapping[str, float]) -> str:
     return f'd{ms[0]}' if ms[0] == ms[1] else f'd{ms[0]}-{ms[1]}'
 
 
+def _link_variants(link: Mapping[str, Any]) -> list[tuple[str, Mapping[str, Any]]]:
+    """The shared link keys with one value of each of the jitter and loss axes."""
+    jitters = axis(link['jitter'], 'link.jitter') if 'jitter' in link else [None]
+    losses = axis(link['loss'], 'link.loss') if 'loss' in link else [None]
+    out = []
+    for (i, jitter), (j, loss) in itertools.product(enumerate(jitters), enumerate(losses)):
+        variant = dict(link)
+        label = ''
+        for key, value, index, n, short in (
+            ('jitter', jitter, i, len(jitters), 'j'),
+            ('loss', loss, j, len(losses), 'x'),
+        ):
+            if value is not None:
+                variant[key] = value
+            if n > 1:
+                label += f'_{short}{index}'
+        out.append((label, variant))
+    return out
+
+
+def _with_reference(runs: list[RunConfig], seed: int, base: Path) -> list[RunConfig]:
+    """Mark the first ideal, uncompensated run as the reference, or add one first."""
+    for i, run in enumerate(runs):
+        ideal = all(is_ideal_link(run.links[d]) for d in DIRECTION_NAMES)
+        if ideal and run.compensator.kind == 'none' and not run.compensator.model_copy:
+            return [*runs[:i], run.as_reference(), *runs[i + 1 :]]
+    if any(run.id == REFERENCE_ID for run in runs):
+        raise ParameterError(
+            'reference', True, '-', f'false, or no other run named {REFERENCE_ID!r}'
+        )
+    links = _link_configs({'model': 'constant'}, 0.0, {}, seed, base)
+    return [RunConfig(REFERENCE_ID, seed, links, CompensatorChoice(), reference=True), *runs]
+
+
 def parse_experiment(
     data: Mapping[str, Any],
     base_dir: str | os.PathLike[str] | None = None,
@@ -574,37 +348,35 @@ def parse_experiment(
         ``ParameterError`` of ``fcev_observer`` / ``fcev_site1`` / ``fcev_site2``.
     """
     base = Path(base_dir) if base_dir is not None else Path.cwd()
-    d = CHECKS.keys(data, _TOP_KEYS, '')
+    d = CHECKS.keys(data, TOP_KEYS, '')
     name = str(d.get('name', Path(source).stem if source else 'experiment'))
     cycle = _cycle(d.get('cycle'), base)
     step_s = CHECKS.number(d.get('step_s', 0.01), 'step_s', 's', 0.0, 1.0, low_open=True)
-    if abs(step_s * _NS_PER_S - round(step_s * _NS_PER_S)) > 1e-3:
+    if abs(step_s * NS_PER_S - round(step_s * NS_PER_S)) > 1e-3:
         raise ParameterError('step_s', step_s, 's', 'a whole number of nanoseconds in (0, 1]')
     recording = _period(d, 'recording_period_s', 0.1, step_s)
     diagnostics = _period(d, 'diagnostics_period_s', 1.0, step_s)
-    site1 = _site(d.get('site1'), 'site1', base)
-    site2 = _site(d.get('site2'), 'site2', base)
+    site1 = site_source(d.get('site1'), 'site1', base, SITE_KEYS)
+    site2 = site_source(d.get('site2'), 'site2', base, SITE_KEYS)
+    reference = CHECKS.flag(d.get('reference', True), 'reference')
+    bags = CHECKS.flag(d.get('bags', True), 'bags')
 
     link = CHECKS.keys(d.get('link'), (*_LINK_KEYS, *DIRECTION_NAMES), 'link')
     per_dir_raw = {
         direction: CHECKS.keys(link.get(direction), _LINK_KEYS, f'link.{direction}')
         for direction in DIRECTION_NAMES
     }
-    shared_delays = _axis(link.get('delay_s', 0.0), 'link.delay_s')
+    shared_delays = axis(link.get('delay_s', 0.0), 'link.delay_s')
     for value in shared_delays:
         CHECKS.number(value, 'link.delay_s', 's', 0.0, 3600.0)
     dir_axes = {
-        direction: _axis(per_dir_raw[direction]['delay_s'], f'link.{direction}.delay_s')
+        direction: axis(per_dir_raw[direction]['delay_s'], f'link.{direction}.delay_s')
         if 'delay_s' in per_dir_raw[direction]
         else [None]
         for direction in DIRECTION_NAMES
     }
-    seeds_raw = _axis(d.get('seeds', [1]), 'seeds')
-    seeds: list[int] = []
-    for seed in seeds_raw:
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ParameterError('seeds', seed, '-', 'an integer >= 0 or a list of them')
-        seeds.append(seed)
+    link_variants = _link_variants(link)
+    seeds = seed_axis(d.get('seeds', [1]))
 
     compensation = d.get('compensation', [{'compensator': 'none'}])
     if isinstance(compensation, Mapping):
@@ -613,28 +385,30 @@ def parse_experiment(
         raise ParameterError(
             'compensation', compensation, '-', 'a non-empty list of {compensator, lambda, ...}'
         )
-    variants: list[tuple[Mapping[str, Any], object, str]] = []
+    variants: list[tuple[Mapping[str, Any], object, CopyVariant, str]] = []
     for i, entry in enumerate(compensation):
         entry_name = f'compensation[{i}]'
         entry = CHECKS.keys(entry, _COMPENSATION_KEYS, entry_name)
-        for lam in _axis(entry.get('lambda'), f'{entry_name}.lambda'):
-            variants.append((entry, lam, entry_name))
+        kind = CHECKS.choice(
+            entry.get('compensator', 'none'), f'{entry_name}.compensator', COMPENSATOR_KINDS
+        )
+        for lam in axis(entry.get('lambda'), f'{entry_name}.lambda'):
+            for variant in copy_variants(entry, kind, entry_name, base):
+                variants.append((entry, lam, variant, entry_name))
 
-    rows: list[
-        tuple[
-            Mapping[str, Any], object, dict[str, Mapping[str, Any]], Mapping[str, Any], object, str
-        ]
-    ] = []
-    for shared in shared_delays:
-        for dir_delays in itertools.product(*(dir_axes[d] for d in DIRECTION_NAMES)):
-            per_dir: dict[str, Mapping[str, Any]] = {}
-            for direction, value in zip(DIRECTION_NAMES, dir_delays):
-                entry = {k: v for k, v in per_dir_raw[direction].items() if k != 'delay_s'}
-                if value is not None:
-                    entry['delay_s'] = value
-                per_dir[direction] = entry
-            for entry, lam, entry_name in variants:
-                rows.append((link, shared, per_dir, entry, lam, entry_name))
+    rows: list[tuple[str, _Row]] = []
+    for link_label, link_d in link_variants:
+        for shared in shared_delays:
+            for dir_delays in itertools.product(*(dir_axes[d] for d in DIRECTION_NAMES)):
+                per_dir: dict[str, Mapping[str, Any]] = {}
+                for direction, value in zip(DIRECTION_NAMES, dir_delays):
+                    entry = {k: v for k, v in per_dir_raw[direction].items() if k != 'delay_s'}
+                    if value is not None:
+                        entry['delay_s'] = value
+                    per_dir[direction] = entry
+                for entry, lam, variant, entry_name in variants:
+                    row = (link_d, shared, per_dir, entry, lam, variant, entry_name)
+                    rows.append((link_label, row))
     extra = d.get('extra') or []
     if not isinstance(extra, list):
         raise ParameterError('extra', extra, '-', 'a list of {delay_s, compensator, lambda, ...}')
@@ -658,17 +432,27 @@ def parse_experiment(
             raise ParameterError(
                 f'{entry_name}.lambda', lam, '1/s', 'a number (extra rows are not sweeps)'
             )
-        rows.append((link, shared, per_dir, entry, lam, entry_name))
+        kind = CHECKS.choice(
+            entry.get('compensator', 'none'), f'{entry_name}.compensator', COMPENSATOR_KINDS
+        )
+        for variant in copy_variants(entry, kind, entry_name, base):
+            for link_label, link_d in link_variants:
+                rows.append(
+                    (link_label, (link_d, shared, per_dir, entry, lam, variant, entry_name))
+                )
 
     runs: list[RunConfig] = []
     seen: set[str] = set()
-    for seed, (link_d, shared, per_dir, entry, lam, entry_name) in itertools.product(seeds, rows):
+    for seed, (link_label, row) in itertools.product(seeds, rows):
+        link_d, shared, per_dir, entry, lam, variant, entry_name = row
         links = _link_configs(link_d, shared, per_dir, seed, base)
         delays = {d: float(links[d].nominal_delay_s()) for d in DIRECTION_NAMES}
-        comp = _check_stability(_compensator(entry, lam, entry_name), delays, entry_name)
+        comp = _check_stability(_compensator(entry, lam, variant, entry_name), delays, entry_name)
         for direction in DIRECTION_NAMES:  # e.g. history_s must exceed the delay (observer's check)
             comp.observer_config(f'{entry_name}.{direction}').validate_for_delay(delays[direction])
-        run_id = f'{_delay_id(delays)}_{comp.label}' + (f'_s{seed}' if len(seeds) > 1 else '')
+        run_id = f'{_delay_id(delays)}{link_label}_{comp.label}' + (
+            f'_s{seed}' if len(seeds) > 1 else ''
+        )
         if run_id in seen:
             raise ParameterError(
                 entry_name,
@@ -678,11 +462,16 @@ def parse_experiment(
             )
         seen.add(run_id)
         runs.append(RunConfig(run_id, seed, links, comp))
+    if reference:
+        runs = _with_reference(runs, seeds[0], base)
     experiment = Experiment(
-        name, source, cycle, step_s, recording, diagnostics, site1, site2, tuple(runs)
+        name, source, cycle, step_s, recording, diagnostics, site1, site2, tuple(runs), bags
     )
     for which, site in (('site1', site1), ('site2', site2)):
         load_site(which, site, cycle)  # raises the site package's ParameterError naming the key
+    for run in runs:
+        for which in run.compensator.model_copy:
+            experiment.copy_params(run, which)  # the copies' keys, named likewise
     return experiment
 
 
@@ -722,8 +511,7 @@ def load_experiment(path: str | os.PathLike[str] | None = None) -> Experiment:
         raise ExperimentError(msg) from None
     if not isinstance(data, Mapping):
         msg = (
-            f'{file}: an experiment file must be a YAML mapping with the keys '
-            f'{", ".join(_TOP_KEYS)}'
+            f'{file}: an experiment file must be a YAML mapping with the keys {", ".join(TOP_KEYS)}'
         )
         raise ExperimentError(msg)
     return parse_experiment(data, base_dir=file.resolve().parent, source=str(file))

@@ -331,7 +331,7 @@ def run_graph(
     cfg_dir.mkdir(parents=True, exist_ok=True)
     if run.compensator.kind == 'model_based':
         for other in ('site1', 'site2'):
-            site = load_site(other, getattr(experiment, other), experiment.cycle)
+            site = experiment.copy_params(run, other)  # the model copy (mismatch) of it
             _write_params(bag_path.parent / f'.{run.id}_{other}.yaml', other, site.to_flat())
     environ = dict(os.environ if env is None else env)
     environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

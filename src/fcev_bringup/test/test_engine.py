@@ -126,6 +126,7 @@ def test_same_seed_gives_identical_traces_other_seed_differs():
         },
         'compensation': [{'compensator': 'sliding', 'lambda': 1.0}],
         'recording_period_s': 0.1,
+        'reference': False,  # the jittery, lossy run only
     }
     a = simulate(_experiment(seeds=[5], **doc))
     b = simulate(_experiment(seeds=[5], **doc))

@@ -35,6 +35,7 @@ DOC = {
         {'compensator': 'extrapolation', 'window': 50},
         {'compensator': 'model_based'},
     ],
+    'reference': False,  # the jittery, lossy runs only
 }
 
 

@@ -60,6 +60,7 @@ def test_seeds_and_asymmetric_delays_expand_to_runs_and_link_seeds():
             'link': {'delay_s': 0.25, 'site2_to_site1': {'delay_s': [0.1, 0.3]}},
             'compensation': [{'compensator': 'none'}],
             'seeds': [3, 4],
+            'reference': False,
         }
     )
     assert [r.id for r in exp.runs] == [
@@ -123,7 +124,7 @@ def test_unstable_lambda_is_accepted_when_allowed():
             'compensation': [{'compensator': 'sliding', 'lambda': 4.0, 'allow_unstable': True}],
         }
     )
-    assert exp.runs[0].compensator.lambda_per_s * 0.5 > math.pi / 2
+    assert exp.runs[-1].compensator.lambda_per_s * 0.5 > math.pi / 2
 
 
 def test_missing_file_and_yaml_syntax_errors(tmp_path, capsys):

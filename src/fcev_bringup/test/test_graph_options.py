@@ -90,6 +90,7 @@ def engine_bag(tmp_path_factory):
             'step_s': 0.01,
             'link': {'delay_s': [0.4]},
             'compensation': [{'compensator': 'sliding', 'lambda': 0.5}],
+            'reference': False,
         }
     )
     out = tmp_path_factory.mktemp('engine')

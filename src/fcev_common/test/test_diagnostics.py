@@ -56,6 +56,7 @@ DOC = {
         {'compensator': 'sliding', 'lambda': 1.0},
         {'compensator': 'sliding', 'lambda': 5.0, 'allow_unstable': True},  # 5 * 0.4 > pi/2
     ],
+    'reference': False,  # the lossy runs only
 }
 UNSTABLE = 'd400_sliding_l5'
 

@@ -20,7 +20,7 @@ runs the steps, whose semantics are in :mod:`fcev_bringup.engine`.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -166,12 +166,16 @@ class Copies(NamedTuple):
         Copies of the site-2 kernel at site 1 (predict speed and power request).
     of_site1 : CopyBuffers
         Copies of the site-1 kernel at site 2 (predict torque demand and source power).
+    site2_kernel, site1_kernel : Site2Kernel, Site1Kernel
+        Parameters of the copies (the sites' own, or a mismatch of the experiment's).
     """
 
     run: np.ndarray
     index: np.ndarray
     of_site2: CopyBuffers
     of_site1: CopyBuffers
+    site2_kernel: Any
+    site1_kernel: Any
 
 
 class Compensation(NamedTuple):
@@ -248,6 +252,9 @@ def kernel_row(params, r):
         a[9],
         int(a[10]),
         int(a[11]),
+        a[12],
+        a[13],
+        a[14],
     )
 
 
@@ -309,9 +316,6 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec):
         site1_step(p1, state1, v_now, v_next, rx_speed, rx_preq, dt, out1)
         site2_step(p2, state2, rx_torque, rx_power, dt, out2)
         # the samples they send, and the run integrals
-        a[12],
-        a[13],
-        a[14],
         for b in range(batch):
             sent[0, b, k, 0] = out1[b, Y1_TORQUE_DEMAND]
             sent[0, b, k, 1] = out1[b, Y1_SOURCE_POWER]
@@ -340,8 +344,8 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec):
                 c2_u2[m] = out1[b, Y1_SOURCE_POWER]
                 c1_u1[m] = out2[b, OUT_VEHICLE_SPEED]
                 c1_u2[m] = out2[b, OUT_POWER_REQUEST]
-            advance_site2_copy(p2, of_site2, dt)
-            advance_site1_copy(p1, of_site1, v_ref, k, dt)
+            advance_site2_copy(copies.site2_kernel, of_site2, dt)
+            advance_site1_copy(copies.site1_kernel, of_site1, v_ref, k, dt)
         # compensators: samples arrived by t_k -> estimates for t_{k+1}
         target = t_ns + dt_ns
         for b in range(batch):

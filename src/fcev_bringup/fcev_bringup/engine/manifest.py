@@ -94,8 +94,10 @@ def manifest_entry(
     Returns
     -------
     dict
-        ``id``, ``delay_s``, ``compensator``, ``lambda``, ``seed``, ``bag`` (relative
-        path), ``wall_time_s``, ``config`` (the resolved configuration) and ``summary``.
+        ``id``, ``delay_s``, ``compensator``, ``lambda``, ``seed``, ``reference`` (the
+        experiment's ideal-link reference run), ``bag`` (relative path, ``None`` for an
+        experiment without bags), ``wall_time_s``, ``config`` (the resolved
+        configuration) and ``summary``.
     """
     entry = {
         'id': run.id,
@@ -103,7 +105,8 @@ def manifest_entry(
         'compensator': run.compensator.kind,
         'lambda': run.compensator.lambda_per_s,
         'seed': run.seed,
-        'bag': f'bags/{run.id}',
+        'reference': run.reference,
+        'bag': f'bags/{run.id}' if experiment.bags else None,
         'wall_time_s': round(float(wall_time_s), 6),
         'config': experiment.resolved(run),
     }

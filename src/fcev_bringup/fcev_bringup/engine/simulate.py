@@ -8,6 +8,7 @@ an :class:`EngineResult`; :func:`balance_errors` evaluates its physics checks.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -72,6 +73,7 @@ __all__ = [
     'balance_errors',
     'compensation',
     'copies',
+    'copy_groups',
     'links',
     'reference_speed',
     'simulate',
@@ -302,7 +304,9 @@ def copies(
 ) -> Copies:
     """Model copies of the ``model_based`` runs, advanced to ``t_1`` (:class:`Copies`).
 
-    ``v_ref`` is the extended reference speed (``n_steps + 2`` values).
+    ``site1_params`` and ``site2_params`` are the parameters of the copies (those of the
+    sites, or the runs' ``model_copy``); ``v_ref`` is the extended reference speed
+    (``n_steps + 2`` values).
     """
     mb = [b for b, run in enumerate(runs) if run.compensator.kind == 'model_based']
     index = np.full(len(runs), -1, np.int64)
@@ -312,6 +316,8 @@ def copies(
         index=index,
         of_site2=copy_buffers('site1', site2_params, len(mb)),
         of_site1=copy_buffers('site2', site1_params, len(mb)),
+        site2_kernel=site2_params.kernel(),
+        site1_kernel=site1_params.kernel(),
     )
     if mb:  # advance the copies once with the initial (zero) inputs: state at t_1
         advance_site2_copy(site2_params.kernel(), out.of_site2, dt_s)
@@ -338,6 +344,40 @@ def hold_status(rec: Recording, cs: Compensation, lk: Links, dt_ns: int) -> None
                 rec.status[b, :, c, CS_INVALID] = 0.0
 
 
+#: EngineResult fields with the batch as their first axis.
+_BATCH_FIELDS = (
+    'site1',
+    'site2',
+    'estimates',
+    'coupling12',
+    'coupling21',
+    'arrival12',
+    'arrival21',
+    'status',
+    'site1_state',
+    'site2_state',
+    'totals',
+)
+
+
+def copy_groups(runs: Sequence[RunConfig]) -> list[list[RunConfig]]:
+    """The runs in groups whose model copies have the same parameters.
+
+    The runs without a model copy join the first group; one group when no run has a
+    ``model_copy`` of its own.
+    """
+    groups: dict[str, list[RunConfig]] = {}
+    plain: list[RunConfig] = []
+    for run in runs:
+        if run.compensator.kind == 'model_based':
+            groups.setdefault(run.compensator.copy_key, []).append(run)
+        else:
+            plain.append(run)
+    out = list(groups.values()) or [[]]
+    out[0] = plain + out[0]
+    return out
+
+
 def simulate(
     experiment: Experiment,
     runs: Sequence[RunConfig] | None = None,
@@ -347,6 +387,9 @@ def simulate(
 ) -> EngineResult:
     """Run a batch of runs of an experiment.
 
+    Runs whose model copies differ (``model_copy``) are simulated one group after the
+    other (:func:`copy_groups`); the result lists the runs in the order given.
+
     Parameters
     ----------
     experiment : Experiment
@@ -354,7 +397,8 @@ def simulate(
     runs : sequence of RunConfig, optional
         Runs to batch (default: all runs of the experiment).
     progress : callable, optional
-        Called as ``progress(done_steps, n_steps)`` after each segment of the loop.
+        Called as ``progress(done_steps, n_steps)`` after each segment of the loop (over
+        all groups: ``n_steps`` times the number of groups).
     segments : int
         Number of loop segments (granularity of ``progress``).
 
@@ -366,11 +410,46 @@ def simulate(
     runs = tuple(experiment.runs if runs is None else runs)
     if not runs:
         raise ParameterError('runs', [], '-', 'at least one run')
+    groups = copy_groups(runs)
+    if len(groups) == 1:
+        return _simulate_group(experiment, runs, progress, segments, 0, 1)
+    parts = [
+        _simulate_group(experiment, tuple(g), progress, segments, i, len(groups))
+        for i, g in enumerate(groups)
+    ]
+    where = {run.id: (p, i) for p, part in enumerate(parts) for i, run in enumerate(part.runs)}
+    picks = [where[run.id] for run in runs]
+    merged = {
+        name: np.stack([getattr(parts[p], name)[i] for p, i in picks]) for name in _BATCH_FIELDS
+    }
+    first = parts[0]
+    return dataclasses.replace(
+        first,
+        runs=runs,
+        **merged,
+        simulation_wall_s=sum(p.simulation_wall_s for p in parts),
+        compile_wall_s=sum(p.compile_wall_s for p in parts),
+    )
+
+
+def _simulate_group(
+    experiment: Experiment,
+    runs: tuple[RunConfig, ...],
+    progress: ProgressCallback | None,
+    segments: int,
+    group: int,
+    n_groups: int,
+) -> EngineResult:
     batch = len(runs)
     dt = experiment.step_s
     dt_ns = experiment.dt_ns
     site1_params = load_site('site1', experiment.site1, experiment.cycle)
     site2_params = load_site('site2', experiment.site2, experiment.cycle)
+    copied = next((r for r in runs if r.compensator.kind == 'model_based'), None)
+    copy1, copy2 = site1_params, site2_params
+    if copied is not None and copied.compensator.model_copy:
+        copy1 = experiment.copy_params(copied, 'site1')
+        copy2 = experiment.copy_params(copied, 'site2')
     p1 = site1_params.kernel()
     p2 = site2_params.kernel()
     v_grid = reference_speed(experiment)
@@ -398,7 +477,7 @@ def simulate(
     )
     lk = links(runs, n_steps, dt_ns)
     cs = compensation(runs, dt)
-    cp = copies(runs, site1_params, site2_params, v_ref, dt)
+    cp = copies(runs, copy1, copy2, v_ref, dt)
     rec = Recording(
         record_every=record_every,
         site1=np.zeros((batch, n_rec, NO1)),
@@ -422,7 +501,7 @@ def simulate(
         engine_loop(p1, p2, int(k0), int(k1), sites, lk, cp, cs, rec)
         loop_wall += time.perf_counter() - start
         if progress is not None:
-            progress(int(k1), n_steps)
+            progress(group * n_steps + int(k1), n_groups * n_steps)
     hold_status(rec, cs, lk, dt_ns)
     return EngineResult(
         runs=runs,
