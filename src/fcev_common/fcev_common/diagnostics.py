@@ -16,7 +16,9 @@ The contract (names, levels, keys) is ``docs/design.md``, "Diagnostics":
     have been dropped; OK otherwise.
 ``fcev/observer/<site>`` (observer node of ``<site>``; offline engine), :func:`observer_status`
     ERROR while the sliding gain times the measured delay is outside ``(0, pi/2)``; WARN
-    when invalid samples have been dropped or sequence numbers were missing; OK otherwise.
+    when invalid samples have been dropped or sequence numbers were missing, or samples
+    were rejected (out of range, stamped ahead) or the sender's clock stepped; OK
+    otherwise.
 ``<site>: coupling input`` (site node), :func:`receiver_status`
     WARN when samples have been dropped (invalid, late, stamped ahead, out of range,
     foreign, at a ``seq`` jump), sequence numbers were missing, the numbering or the
@@ -85,6 +87,7 @@ OBSERVER_KEYS = (
     'late',
     'invalid',
     'gaps',
+    'rejected',
 )
 RECEIVER_KEYS = (
     'received',
@@ -157,6 +160,9 @@ class ObserverCounts(NamedTuple):
         Whether gain times delay is inside the stable range (always true without a gain).
     samples, late, invalid, gaps : int
         Accepted samples, samples dropped as late or invalid, missing sequence numbers.
+    rejected : int
+        Samples dropped as out of range or stamped too far ahead, and sender clock
+        steps (docs/design.md, "Hostile input on the coupling topics").
     """
 
     compensator: str
@@ -168,6 +174,7 @@ class ObserverCounts(NamedTuple):
     late: int
     invalid: int
     gaps: int
+    rejected: int = 0
 
 
 class ReceiverCounts(NamedTuple):
@@ -264,7 +271,8 @@ def observer_counts(
     """The counts of a site's compensators from their status dictionaries.
 
     ``statuses`` are the ``Compensator.status()`` of each received signal (keys
-    ``compensator``, ``gain``, ``delay``, ``stable``, ``samples``, ``late``, ``invalid``).
+    ``compensator``, ``gain``, ``delay``, ``stable``, ``samples``, ``late``, ``invalid``;
+    ``out_of_range``, ``ahead`` and ``clock_steps`` where present).
     Over the signals: gain and delay of the first (the signals share stamps and arrivals),
     stable only if all are, the fewest accepted samples and the most dropped ones.
     """
@@ -279,6 +287,9 @@ def observer_counts(
         late=max(s['late'] for s in statuses),
         invalid=max(s['invalid'] for s in statuses),
         gaps=gaps,
+        rejected=max(
+            s.get('out_of_range', 0) + s.get('ahead', 0) + s.get('clock_steps', 0) for s in statuses
+        ),
     )
 
 
@@ -291,6 +302,9 @@ def observer_status(site: str, counts: ObserverCounts) -> Status:
         message = f'{c.compensator}: gain*delay {product:.3g} outside (0, pi/2)'
     elif c.invalid or c.gaps:
         level, message = WARN, f'{c.invalid} invalid samples dropped, {c.gaps} gaps'
+    elif c.rejected:
+        level = WARN
+        message = f'{c.rejected} samples out of range or stamped ahead, or clock steps'
     elif c.compensator == 'sliding':
         level, message = OK, f'sliding, gain {c.gain_per_s:.4g} 1/s, delay {c.delay_s:.3f} s'
     else:
@@ -306,6 +320,7 @@ def observer_status(site: str, counts: ObserverCounts) -> Status:
         str(int(c.late)),
         str(int(c.invalid)),
         str(int(c.gaps)),
+        str(int(c.rejected)),
     )
     return Status(
         level, f'fcev/observer/{site}', message, 'observer', tuple(zip(OBSERVER_KEYS, values))

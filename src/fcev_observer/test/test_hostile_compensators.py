@@ -17,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fcev_common.coupling import STAMP_TOLERANCE_NS, coupling_ranges
+from fcev_common.diagnostics import WARN, observer_counts, observer_status
 from fcev_observer.compensators import Compensator, CompensatorConfig
 from fcev_observer.errors import ParameterError
 from fcev_observer.stability import FASTEST_PRODUCT, STABLE_PRODUCT_MAX
@@ -175,3 +176,15 @@ def test_a_genuine_stream_that_resumes_is_followed_within_the_tolerance_plus_one
         t = t0 + i * DT
         comp.receive(_genuine(i), t, t + DELAY)
         assert comp.estimate(t + DELAY + DT, 0.0) == _genuine(i), i
+
+
+def test_rejected_samples_raise_warn_on_the_observers_diagnostics():
+    comps = [_compensator('sliding'), _compensator('sliding')]
+    for k in range(10):
+        for comp in comps:
+            _step(comp, k)
+    assert not comps[0].receive(1e308, 10 * DT, 10 * DT + DELAY)
+    assert not comps[1].receive(1.0, 3600 * S, 10 * DT + DELAY)
+    counts = observer_counts([c.status() for c in comps], ('speed', 'power'), 0)
+    status = observer_status('site1', counts)
+    assert (status.level, status.value('rejected')) == (WARN, '1')
