@@ -1,12 +1,15 @@
 # SPDX-License-Identifier: Apache-2.0
 """The ``fcev`` command line.
 
-``fcev experiment [FILE] --out DIR [--jobs N] [--resume] [--force] [--duration S]``
+``fcev experiment [FILE] --out DIR [--jobs N] [--scheduler tcp://HOST:PORT] [--resume] [--force]
+[--duration S]``
     Validate an experiment file (default: ``config/experiments/paper.yaml``), run it with
     the offline engine and write ``DIR/manifest.json``, ``DIR/bags/<id>/`` and
     ``DIR/report/``. Progress bars per run and overall, a summary table at the end.
     Ctrl-C keeps the finished runs (the manifest lists exactly the complete bags) and
-    removes the unfinished bag directories.
+    removes the unfinished bag directories. The batches run on Dask: its local process
+    scheduler with ``--jobs N`` workers, a ``LocalCluster`` for a large sweep, or the
+    cluster of ``--scheduler`` (``docs/sweeps.md``).
 ``fcev run [FILE] --out DIR [--mode lockstep|paced] [--real-time-factor X] [--duration S]
 [--namespace NS] [--resume] [--force]``
     Run the same experiment file through the live ROS 2 graph on this host (a process
@@ -130,6 +133,12 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help='worker processes (default: number of CPUs, at most the number of runs)',
+    )
+    exp.add_argument(
+        '--scheduler',
+        default=None,
+        metavar='tcp://HOST:PORT',
+        help='run on this Dask cluster (its workers need --out on a shared filesystem)',
     )
     exp.add_argument('--no-progress', action='store_true', help='no progress bars')
     run = _experiment_command(sub, 'run', 'run an experiment file through the live ROS 2 graph')
@@ -339,7 +348,13 @@ def _experiment(args: argparse.Namespace) -> int:
     )
     try:
         entries = run_experiment(
-            experiment, out, jobs=jobs, resume=args.resume, force=args.force, progress=bars
+            experiment,
+            out,
+            jobs=jobs,
+            resume=args.resume,
+            force=args.force,
+            progress=bars,
+            scheduler=args.scheduler,
         )
     except KeyboardInterrupt:
         bars.close()
