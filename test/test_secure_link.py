@@ -207,6 +207,87 @@ def secure_run(tmp_path_factory, keys):
     return experiment, result, _read(result.bag), simulate(experiment), work
 
 
+# -- the tunnel beneath DDS: the link delay of tiny processes, plain and secured ----------
+
+PROBE = """
+import json, sys, time
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+
+role, count = sys.argv[1], int(sys.argv[2])
+rclpy.init()
+node = Node("probe_" + role)
+qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+if role == "pub":
+    pub = node.create_publisher(Header, "/probe", qos)
+    def tick():
+        h = Header()
+        h.stamp = node.get_clock().now().to_msg()
+        pub.publish(h)
+    node.create_timer(0.02, tick)
+    try:
+        rclpy.spin(node)
+    except KeyboardInterrupt:
+        pass
+else:
+    delays = []
+    def on(msg):
+        now = node.get_clock().now().nanoseconds
+        delays.append(now - (msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec))
+    node.create_subscription(Header, "/probe", on, qos)
+    start = time.monotonic()
+    while len(delays) < count and time.monotonic() - start < 120.0:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    print(json.dumps(delays), flush=True)
+"""
+PROBE_COUNT = 150
+#: Median extra delay of the probes allowed over the injected one [s] (test_two_hosts: 5 ms
+#: idle; the machine here ran other live graphs at a load average of 16 to 19).
+EXTRA_MEDIAN_PROBE_S = 0.025
+#: What the tunnel (two wireguard-go hops) may add to the probes' median delay [s].
+TUNNEL_EXTRA_S = 0.010
+
+
+@pytest.fixture(scope='module')
+def probe_delays(tmp_path_factory, keys):
+    """Delays (arrival - stamp) of 150 stamped messages from site 1 to site 2, over the
+    plain link and over the secured one, one after the other."""
+    work = tmp_path_factory.mktemp('probe')
+    script = work / 'probe.py'
+    script.write_text(PROBE)
+    delays = {}
+    for name, secure in (('plain', None), ('secured', keys)):
+        with TwoHosts(work / name, DELAYS, secure=secure) as hosts:
+            sub = hosts.start(
+                'site2', 'sub', [sys.executable, str(script), 'sub', str(PROBE_COUNT)]
+            )
+            hosts.start('site1', 'pub', [sys.executable, str(script), 'pub', '0'])
+            sub.wait(timeout=150)
+        lines = (work / name / 'sub.log').read_text().strip().splitlines()
+        delays[name] = np.array(json.loads(lines[-1])) / NS
+    return delays
+
+
+@pytest.mark.parametrize('name', ['plain', 'secured'])
+def test_the_link_adds_the_configured_delay_with_and_without_the_tunnel(probe_delays, name):
+    steady = probe_delays[name][PROBE_COUNT // 5 :]  # after discovery and the handshake
+    print(
+        f'{name}: median {np.median(steady) * 1e3:.2f} ms, min {steady.min() * 1e3:.2f} ms, '
+        f'max {steady.max() * 1e3:.2f} ms'
+    )
+    assert probe_delays[name].size == PROBE_COUNT
+    assert steady.min() >= DELAY_S - 5e-4
+    assert np.median(steady) - DELAY_S < EXTRA_MEDIAN_PROBE_S
+
+
+def test_the_tunnel_adds_little_to_the_link_delay(probe_delays):
+    plain, secured = (np.median(probe_delays[k][PROBE_COUNT // 5 :]) for k in ('plain', 'secured'))
+    print(f'the tunnel adds {(secured - plain) * 1e3:+.2f} ms to the median one-way delay')
+    assert secured - plain < TUNNEL_EXTRA_S
+
+
 # -- the 250 ms run over the secured link ------------------------------------------------
 
 
