@@ -32,9 +32,26 @@ if TYPE_CHECKING:
 
     from .report import AnalysisResult
 
-__all__ = ['PARAMETERS', 'SUMMARY_QOS', 'AnalysisNode', 'main', 'summary_message']
+__all__ = [
+    'ENERGY_MESSAGE_FIELDS',
+    'PARAMETERS',
+    'SUMMARY_QOS',
+    'AnalysisNode',
+    'main',
+    'summary_message',
+]
 
 SERVICE = '/analysis/analyze'
+#: Each field of the summary's ``fcev_msgs/EnergyRow`` and the field of
+#: :class:`fcev_analysis.energy.EnergyRow` (column of the report's energy table) it carries.
+ENERGY_MESSAGE_FIELDS = {
+    'hydrogen': 'hydrogen_g',
+    'fuel_cell_energy': 'fuel_cell_energy_kj',
+    'battery_energy': 'battery_energy_kj',
+    'source_energy': 'source_energy_kj',
+    'final_soc': 'final_soc',
+    'distance': 'distance_m',
+}
 SUMMARY_TOPIC = '/analysis/summary'
 
 PARAMETERS = (
@@ -98,15 +115,7 @@ def summary_message(result: AnalysisResult) -> AnalysisSummary:
         for r in result.indicators
     ]
     msg.energy = [
-        EnergyRow(
-            run_id=r.run_id,
-            hydrogen=r.hydrogen_g,
-            fuel_cell_energy=r.fuel_cell_energy_kj,
-            battery_energy=r.battery_energy_kj,
-            source_energy=r.source_energy_kj,
-            final_soc=r.final_soc,
-            distance=r.distance_m,
-        )
+        EnergyRow(run_id=r.run_id, **{m: getattr(r, f) for m, f in ENERGY_MESSAGE_FIELDS.items()})
         for r in result.energy
     ]
     return msg
