@@ -18,6 +18,7 @@
   <exec_depend>fcev_site2</exec_depend>
   <exec_depend>fcev_observer</exec_depend>
   <exec_depend>fcev_analysis</exec_depend>
+  <exec_depend>fcev_rig</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -79,6 +79,7 @@ from .experiment_types import (
     is_ideal_link,
     load_site,
 )
+from .rigs import parse_rigs
 
 # The observer package (numba kernels) is imported where it is used: importing this module,
 # as the fcev command line does for every subcommand, loads no numba kernel.
@@ -113,6 +114,7 @@ TOP_KEYS = (
     'reference',
     'bags',
     'extra',
+    'rigs',
 )
 #: Id of the reference run added when no row is an ideal, uncompensated one.
 REFERENCE_ID = 'reference'
@@ -465,7 +467,17 @@ def parse_experiment(
     if reference:
         runs = _with_reference(runs, seeds[0], base)
     experiment = Experiment(
-        name, source, cycle, step_s, recording, diagnostics, site1, site2, tuple(runs), bags
+        name,
+        source,
+        cycle,
+        step_s,
+        recording,
+        diagnostics,
+        site1,
+        site2,
+        tuple(runs),
+        bags,
+        parse_rigs(d.get('rigs'), step_s),
     )
     for which, site in (('site1', site1), ('site2', site2)):
         load_site(which, site, cycle)  # raises the site package's ParameterError naming the key

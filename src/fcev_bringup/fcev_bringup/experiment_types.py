@@ -303,6 +303,8 @@ class Experiment:
         The runs, in order.
     bags : bool
         Write a bag per run (``False``: metrics only).
+    rigs : tuple of fcev_bringup.rigs.RigConfig
+        The components that are rigs, with their parameters (empty: all models).
     """
 
     name: str
@@ -315,6 +317,7 @@ class Experiment:
     site2: SiteConfig
     runs: tuple[RunConfig, ...]
     bags: bool = True
+    rigs: tuple = ()
 
     @property
     def dt_ns(self) -> int:

@@ -54,6 +54,7 @@ from .engine import manifest_entry, read_manifest, reference_speed, write_manife
 from .engine.manifest import check_bags_replaceable, holding_results_lock, jsonable
 from .errors import FcevBringupError, ParameterError
 from .experiment import load_site
+from .rigs import add_rig_parameters, rig_nodes
 
 __all__ = [
     'GRAPH_TOPICS',
@@ -260,6 +261,7 @@ def node_parameters(
             p['model.cycle_start_s'] = segment['cycle_start_s']
             p['model.cycle_end_s'] = segment['cycle_end_s']
         params[f'observer_{site}'] = p
+    add_rig_parameters(params, experiment.rigs, common)
     return params
 
 
@@ -343,7 +345,7 @@ def run_graph(
     stepping_wall = float('nan')
     interrupted = False
     try:
-        for node, (package, exe) in NODES.items():
+        for node, (package, exe) in {**NODES, **rig_nodes(experiment.rigs)}.items():
             file = cfg_dir / f'{node}.yaml'
             _write_params(file, f'{ns}/{node}', params[node])
             cmd = [

@@ -102,6 +102,16 @@ class SiteNode(ManagedNode):
         """The site is in its safe state (the ``safe_state`` value of ``/diagnostics``)."""
         return self.safety.supervisor.safe
 
+    def step_rigs(self, t_ns: int, released: dict[str, list]) -> bool:
+        """Take the rigs' measurements released to the step; False while a rig is down,
+        which puts the site in its safe state as a silent link does (docs/design.md,
+        "Rig seam"). No rigs: True."""
+        return True
+
+    def rig_statuses(self) -> list:
+        """The rigs' ``DiagnosticStatus`` messages (none without rigs)."""
+        return []
+
     # -- wiring ---------------------------------------------------------------------
     def wire(
         self,
@@ -198,7 +208,8 @@ class SiteNode(ManagedNode):
         if k == 0:
             inp.start(t_ns)
         values, link_changed = inp.step(t_ns, released)
-        safety_changed = self.safety.update(t_ns, inp.link_up, inp.remote_status, self.active)
+        link_up = self.step_rigs(t_ns, released) and inp.link_up
+        safety_changed = self.safety.update(t_ns, link_up, inp.remote_status, self.active)
         self.step_model(k, t_ns, values, safety_changed)
         # a log line costs milliseconds (rclpy finds its caller): after the samples are out
         if link_changed:
@@ -225,4 +236,5 @@ class SiteNode(ManagedNode):
             )
         )
         diag.status.append(self.safety.diagnostic())
+        diag.status.extend(self.rig_statuses())
         self._pub_diag.publish(diag)

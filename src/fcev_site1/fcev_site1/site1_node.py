@@ -30,15 +30,29 @@ Topics are relative to the node namespace (``/a/site1/coupling/out`` under ``/a`
 node runs (:class:`fcev_common.parameters.LiveParameters`); every other parameter is
 read-only, and the model parameters hold the values in force (the preset's where the
 user set none).
+
+Fuel cell as a rig (``fuel_cell.source:=rig``, docs/design.md "Rig seam"): the node
+publishes the set-point on ``/site1/fuel_cell/command`` every step and takes the fuel
+cell's outputs from the rig's measurements on ``/site1/fuel_cell/state`` (which it no
+longer publishes itself) through :class:`fcev_common.rig_seam.MeasurementGate`: the
+newest measurement not older than ``rig.max_age_s`` is used; non-finite, out-of-range
+and stale ones are counted and dropped; after ``rig.timeout_s`` without one the site is
+in its safe state as for a silent link, with ERROR in ``site1: rig fuel_cell`` on
+``/diagnostics``. In lock-step the measurement of the rig's step ``k-1`` (node
+``rig.upstream``) is used at step ``k``.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from sensor_msgs.msg import BatteryState
 
+from fcev_common import qos
+from fcev_common.contract import relative
+from fcev_common.diagnostics import to_message
 from fcev_common.entry import run_nodes
-from fcev_common.lockstep import ns_to_time
+from fcev_common.lockstep import ns_to_time, time_to_ns
 from fcev_common.node_parameters import safe_state_parameter, site_node_parameters
 from fcev_common.parameters import (
     ConfigError,
@@ -47,8 +61,16 @@ from fcev_common.parameters import (
     model_params,
     with_defaults,
 )
+from fcev_common.rig_seam import COMPONENTS, SOURCES, MeasurementGate
 from fcev_common.site_node import SiteNode
-from fcev_msgs.msg import BatteryPower, DriverState, FuelCellState, Site1Coupling, Site2Coupling
+from fcev_msgs.msg import (
+    BatteryPower,
+    DriverState,
+    FuelCellCommand,
+    FuelCellState,
+    Site1Coupling,
+    Site2Coupling,
+)
 from fcev_site1 import site as s1
 from fcev_site1.cycle import load_cycle, reference_speed
 from fcev_site1.errors import FcevSite1Error
@@ -73,6 +95,30 @@ NODE_PARAMETERS = site_node_parameters(
         ),
     ),
 )
+RIG_PARAMETERS = (
+    Param(
+        'fuel_cell.source',
+        'model',
+        'The fuel cell system: the in-process model, or a rig process (a bench, or '
+        'fcev_rig) on /site1/fuel_cell/command and /site1/fuel_cell/state [-].',
+        choices=SOURCES,
+    ),
+    Param(
+        'rig.timeout_s',
+        0.5,
+        'Rig: safe state after this long without a valid measurement [s].',
+        low=1e-3,
+        high=3600.0,
+    ),
+    Param('rig.max_age_s', 0.05, 'Rig: oldest usable measurement [s].', low=1e-4, high=60.0),
+    Param(
+        'rig.upstream',
+        'rig',
+        'Lock-step: node of the fuel cell rig; relative to the node namespace unless it '
+        'starts with / [-].',
+    ),
+)
+NODE_PARAMETERS = NODE_PARAMETERS + RIG_PARAMETERS
 MODEL_PARAMETERS = model_params(s1.Site1Params.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
 
@@ -117,12 +163,58 @@ class Site1Node(SiteNode):
         self._torque = np.zeros(1)
         self._load = np.zeros(1)
         self._safe = SafeState1(round(p['safe_state.ramp_s'] * 1e9))
+        self._fc_measured = np.zeros((1, len(COMPONENTS['fuel_cell'].fields)))
         self._warm_up()
         self.wire(p, PARAMETERS, Site2Coupling, Site1Coupling, s1.SITE1_OUTPUTS)
-        self._pub_fc = self.state_filler(FuelCellState, 'fuel_cell')
+        self._rig = None
+        if p['fuel_cell.source'] == 'rig':
+            self._wire_rig(p)
+        else:
+            self._pub_fc = self.state_filler(FuelCellState, 'fuel_cell')
         self._pub_bat = self.state_publisher(BatteryState, 'battery')
         self._pub_bat_power = self.state_filler(BatteryPower, 'battery_power')
         self._pub_driver = self.state_filler(DriverState, 'driver')
+
+    def _wire_rig(self, p: dict) -> None:
+        """Command publisher, measurement input and gate of the fuel cell rig."""
+        component = COMPONENTS['fuel_cell']
+        try:
+            self._rig = MeasurementGate(
+                component, round(p['rig.max_age_s'] * 1e9), round(p['rig.timeout_s'] * 1e9)
+            )
+        except ValueError as err:
+            raise ConfigError(f'parameter {err}') from None
+        self._pub_command = self.stepper.counted(
+            self.create_publisher(FuelCellCommand, relative(component.command_topic), qos.STATE)
+        )
+        topic = relative(component.state_topic)
+        self._rig_topic = topic
+        self.stepper.add_input(topic, p['rig.upstream'], 1)  # answers the previous command
+        self.create_subscription(
+            FuelCellState, topic, lambda msg: self.stepper.receive(topic, msg), qos.STATE
+        )
+
+    def step_rigs(self, t_ns: int, released: dict[str, list]) -> bool:
+        if self._rig is None:
+            return True
+        fields = self._rig.component.fields
+        samples = [
+            (time_to_ns(m.header.stamp), tuple(getattr(m, f) for f in fields))
+            for m in released.get(self._rig_topic, ())
+        ]
+        changed = self._rig.step(t_ns, samples)
+        self._fc_measured[0] = self._rig.values
+        if changed:
+            if self._rig.down:
+                self.get_logger().error('fuel cell rig down: no valid measurement')
+            else:
+                self.get_logger().info('fuel cell rig up again')
+        return not self._rig.down
+
+    def rig_statuses(self) -> list:
+        if self._rig is None:
+            return []
+        return [to_message(self._rig.status('site1'), DiagnosticStatus, KeyValue)]
 
     def apply_changes(self, changes: dict) -> None:
         """A new ramp time applies from the next entry into the safe state."""
@@ -157,6 +249,14 @@ class Site1Node(SiteNode):
             self._dt,
             self._out,
         )
+        fc = self._fc_measured
+        args = (self._kernel, state, self._vnow)
+        s1.site1_rig_step(
+            *args, self._vnext, self._rx_speed, self._rx_preq, fc, self._dt, self._out
+        )
+        s1.site1_rig_safe_step(
+            *args, self._torque, self._rx_speed, self._load, fc, self._dt, self._out
+        )
         self._out[:] = 0.0
 
     def step_model(self, k: int, t_ns: int, values: list, safety_changed: bool) -> None:
@@ -173,6 +273,9 @@ class Site1Node(SiteNode):
                 )
             else:
                 self._safe.leave()
+        if self._rig is not None:
+            self._step_with_rig(k, t_ns)
+            return
         if self._safe.active:
             self._torque[0], self._load[0] = self._safe.values(t_ns)
             s1.site1_safe_step(
@@ -199,6 +302,48 @@ class Site1Node(SiteNode):
         y, stamp = self._out[0], ns_to_time(t_ns)
         self.publish_sample(k, stamp, y)
         self._pub_fc(y, stamp)
+        self._pub_bat(battery_state(self.params, y, stamp))
+        self._pub_bat_power(y, stamp)
+        self._pub_driver(y, stamp)
+
+    def _step_with_rig(self, k: int, t_ns: int) -> None:
+        """The step with the fuel cell as a rig: its measurement in the kernel, the
+        set-point out on the command topic (the rig publishes the fuel cell state)."""
+        fc = self._fc_measured
+        if self._safe.active:
+            self._torque[0], self._load[0] = self._safe.values(t_ns)
+            s1.site1_rig_safe_step(
+                self._kernel,
+                self._state,
+                self._vnow,
+                self._torque,
+                self._rx_speed,
+                self._load,
+                fc,
+                self._dt,
+                self._out,
+            )
+        else:
+            s1.site1_rig_step(
+                self._kernel,
+                self._state,
+                self._vnow,
+                self._vnext,
+                self._rx_speed,
+                self._rx_preq,
+                fc,
+                self._dt,
+                self._out,
+            )
+        y, stamp = self._out[0], ns_to_time(t_ns)
+        command = FuelCellCommand(
+            seq=k,
+            power_setpoint=float(y[s1.Y1_FC_POWER_SETPOINT]),
+            power_command=float(y[s1.Y1_FC_POWER_COMMAND]),
+        )
+        command.header.stamp = stamp
+        self._pub_command(command)
+        self.publish_sample(k, stamp, y)
         self._pub_bat(battery_state(self.params, y, stamp))
         self._pub_bat_power(y, stamp)
         self._pub_driver(y, stamp)

@@ -362,22 +362,21 @@ def write_bag(
             )
             tick()
         header = {'header.stamp': t_rec}
+        fc = {
+            'stack_voltage': col1['fc_voltage'],
+            'current': col1['fc_current'],
+            'power': col1['fc_power'],
+            'h2_mass_flow': col1['h2_mass_flow'],
+            'h2_consumed': col1['h2_consumed'],
+            'efficiency': col1['fc_efficiency'],
+        }
+        rig = result.fuel_cell_rig
+        if rig is not None and rig.shape[1]:  # a rig's measurement is the fuel cell state
+            fc = {name: rig[index][:, i] for i, name in enumerate(fc)}
         bag.write_fixed(
             STATES.fuel_cell,
             t_rec,
-            lay.fuel_cell.serialize(
-                n,
-                {
-                    **header,
-                    'stack_voltage': col1['fc_voltage'],
-                    'current': col1['fc_current'],
-                    'power': col1['fc_power'],
-                    'power_command': col1['fc_power_command'],
-                    'h2_mass_flow': col1['h2_mass_flow'],
-                    'h2_consumed': col1['h2_consumed'],
-                    'efficiency': col1['fc_efficiency'],
-                },
-            ),
+            lay.fuel_cell.serialize(n, {**header, **fc, 'power_command': col1['fc_power_command']}),
         )
         tick()
         battery = battery_state_fields(result.site1_params, col1)

@@ -10,7 +10,9 @@ bundled by concern, like :class:`fcev_observer.compensators.CompensatorBuffers`:
 * :class:`Copies`: the model copies of the ``model_based`` runs
   (:mod:`fcev_observer.model_copy`);
 * :class:`Compensation`: one compensator per received signal;
-* :class:`Recording`: what is kept for the bags and the physics checks.
+* :class:`Recording`: what is kept for the bags and the physics checks;
+* :class:`Rigs`: the components that are rigs (``docs/design.md``, "Rig seam"): the rig
+  physics of :mod:`fcev_rig.model` (noise off) and the measurement each site step uses.
 
 Each bundle is built and checked on its own (:mod:`fcev_bringup.engine.simulate`:
 ``links``, ``compensation``, ``copies``); the loop reads their arrays once per call and
@@ -28,14 +30,17 @@ import numpy as np
 from fcev_common.contract import DIRECTIONS
 from fcev_observer import compensators as comp
 from fcev_observer.model_copy import CopyBuffers, advance_site1_copy, advance_site2_copy
+from fcev_rig.model import RIG_OUTPUTS, RigKernel, RigParams, rig_step
 from fcev_site1.site import (
     Y1_BAT_POWER,
     Y1_FC_CURRENT,
     Y1_FC_POWER,
+    Y1_FC_POWER_SETPOINT,
     Y1_POWER_REQUEST,
     Y1_SOURCE_POWER,
     Y1_TORQUE_DEMAND,
     Y1_UNSERVED_POWER,
+    site1_rig_step,
     site1_step,
 )
 from fcev_site2.site import OUT_POWER_REQUEST, OUT_VEHICLE_SPEED, site2_step
@@ -49,9 +54,11 @@ __all__ = [
     'Copies',
     'Links',
     'Recording',
+    'Rigs',
     'Sites',
     'engine_loop',
     'kernel_row',
+    'rig_buffers',
 ]
 
 #: Received signals, one compensator each: (receiving site, name), direction by direction
@@ -231,6 +238,56 @@ class Recording(NamedTuple):
     totals: np.ndarray
 
 
+class Rigs(NamedTuple):
+    """The components of a batch that are rigs (all runs alike).
+
+    Attributes
+    ----------
+    fuel_cell : bool
+        Site 1's fuel cell is a rig: site 1 steps :func:`fcev_site1.site.site1_rig_step`
+        with the rig's measurement of the previous step, and the rig steps after it with
+        this step's set-point (the lock-step exchange: command lag 0, measurement lag 1).
+    kernel : RigKernel
+        The fuel cell rig's kernel parameters (its own stack and actuator).
+    state : numpy.ndarray
+        Rig state ``(B, len(RIG_STATE))``; advanced.
+    command : numpy.ndarray
+        Set-point sent this step ``(B,)`` [W].
+    out : numpy.ndarray
+        Rig outputs of this step ``(B, len(RIG_OUTPUTS))``.
+    measured : numpy.ndarray
+        Measurement the next site step uses ``(B, len(RIG_OUTPUTS))`` (zeros before the
+        first, as the site's measurement gate holds).
+    record : numpy.ndarray
+        Rig outputs on the recording grid ``(B, n_rec, len(RIG_OUTPUTS))`` (the
+        measurement topic); zero rows without a rig.
+    """
+
+    fuel_cell: bool
+    kernel: RigKernel
+    state: np.ndarray
+    command: np.ndarray
+    out: np.ndarray
+    measured: np.ndarray
+    record: np.ndarray
+
+
+def rig_buffers(fuel_cell: RigParams | None, batch: int, n_rec: int) -> Rigs:
+    """:class:`Rigs` of a batch: ``fuel_cell`` the rig's parameters, ``None`` for the model."""
+    active = fuel_cell is not None
+    params = fuel_cell if active else RigParams()
+    n_out = len(RIG_OUTPUTS)
+    return Rigs(
+        fuel_cell=active,
+        kernel=params.kernel(),
+        state=params.initial_state(batch),
+        command=np.zeros(batch),
+        out=np.zeros((batch, n_out)),
+        measured=np.zeros((batch, n_out)),
+        record=np.zeros((batch, n_rec if active else 0, n_out)),
+    )
+
+
 @numba.njit(cache=True)
 def kernel_row(params, r):
     """Compensator kernel parameters of buffer row ``r`` (stored as floats).
@@ -259,7 +316,7 @@ def kernel_row(params, r):
 
 
 @numba.njit(cache=True)
-def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec):
+def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec, rigs):
     """Advance a batch of coupled runs from step ``k_start`` to ``k_stop`` (exclusive).
 
     Parameters
@@ -278,6 +335,8 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec):
         Compensators and the estimates; updated.
     rec : Recording
         Recorded outputs, estimates, status and integrals; written.
+    rigs : Rigs
+        Components that are rigs; advanced.
 
     Notes
     -----
@@ -299,6 +358,8 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec):
     hold, params, buf, est = cs.hold, cs.params, cs.buffers, cs.estimate
     record_every, rec1, rec2, rec_est = rec.record_every, rec.site1, rec.site2, rec.estimates
     diag_every, status, totals = rec.diag_every, rec.status, rec.totals
+    fc_rig, fc_state, fc_command = rigs.fuel_cell, rigs.state, rigs.command
+    fc_out, fc_measured, fc_record = rigs.out, rigs.measured, rigs.record
     batch = state1.shape[0]
     n_copy = copy_run.shape[0]
     n_rec = rec1.shape[1]
@@ -313,7 +374,22 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec):
             rx_power[b] = est[b, C_SOURCE_POWER]
             rx_speed[b] = est[b, C_SPEED]
             rx_preq[b] = est[b, C_POWER_REQUEST]
-        site1_step(p1, state1, v_now, v_next, rx_speed, rx_preq, dt, out1)
+        if fc_rig:
+            site1_rig_step(p1, state1, v_now, v_next, rx_speed, rx_preq, fc_measured, dt, out1)
+            # the rig steps with this step's set-point; its measurement is used next step
+            for b in range(batch):
+                fc_command[b] = out1[b, Y1_FC_POWER_SETPOINT]
+            rig_step(rigs.kernel, fc_state, fc_command, dt, fc_out)
+            for b in range(batch):
+                for c in range(fc_out.shape[1]):
+                    fc_measured[b, c] = fc_out[b, c]
+            if k % record_every == 0:
+                i = k // record_every
+                for b in range(batch):
+                    for c in range(fc_out.shape[1]):
+                        fc_record[b, i, c] = fc_out[b, c]
+        else:
+            site1_step(p1, state1, v_now, v_next, rx_speed, rx_preq, dt, out1)
         site2_step(p2, state2, rx_torque, rx_power, dt, out2)
         # the samples they send, and the run integrals
         for b in range(batch):

@@ -44,6 +44,7 @@ from fcev_site2.site import (
 
 from ..errors import ParameterError
 from ..experiment import load_site
+from ..rigs import rig_config
 from .loop import (
     COMPENSATED_SIGNALS,
     CS_DELAY,
@@ -62,6 +63,7 @@ from .loop import (
     Recording,
     Sites,
     engine_loop,
+    rig_buffers,
 )
 
 if TYPE_CHECKING:
@@ -143,6 +145,9 @@ class EngineResult:
     compile_wall_s : float
         Wall time of the first call that compiled or loaded the loop [s] (0 if it was
         already loaded in this process).
+    fuel_cell_rig : numpy.ndarray or None
+        The fuel cell rig's outputs (its measurement topic) ``(B, n_rec, 6)`` when the
+        fuel cell is a rig (``fcev_rig.model.RIG_OUTPUTS``), else ``(B, 0, 6)``.
     """
 
     runs: tuple[RunConfig, ...]
@@ -167,6 +172,7 @@ class EngineResult:
     site2_params: Any
     simulation_wall_s: float
     compile_wall_s: float
+    fuel_cell_rig: np.ndarray | None = None
 
     @property
     def n_records(self) -> int:
@@ -357,6 +363,7 @@ _BATCH_FIELDS = (
     'site1_state',
     'site2_state',
     'totals',
+    'fuel_cell_rig',
 )
 
 
@@ -488,17 +495,19 @@ def _simulate_group(
         totals=np.zeros((batch, N_TOTALS)),
     )
 
+    fc_rig = rig_config(experiment.rigs, 'fuel_cell')
+    rigs = rig_buffers(None if fc_rig is None else fc_rig.params, batch, n_rec)
     bounds = np.unique(np.linspace(0, n_steps, max(1, segments) + 1).round().astype(np.int64))
     compile_wall = 0.0
     loop_wall = 0.0
     if not engine_loop.signatures:
         # compile (or load from the cache) on an empty range, timed separately
         start = time.perf_counter()
-        engine_loop(p1, p2, 0, 0, sites, lk, cp, cs, rec)
+        engine_loop(p1, p2, 0, 0, sites, lk, cp, cs, rec, rigs)
         compile_wall = time.perf_counter() - start
     for k0, k1 in zip(bounds[:-1], bounds[1:]):
         start = time.perf_counter()
-        engine_loop(p1, p2, int(k0), int(k1), sites, lk, cp, cs, rec)
+        engine_loop(p1, p2, int(k0), int(k1), sites, lk, cp, cs, rec, rigs)
         loop_wall += time.perf_counter() - start
         if progress is not None:
             progress(group * n_steps + int(k1), n_groups * n_steps)
@@ -526,4 +535,5 @@ def _simulate_group(
         site2_params=site2_params,
         simulation_wall_s=loop_wall,
         compile_wall_s=compile_wall,
+        fuel_cell_rig=rigs.record,
     )

@@ -1,0 +1,118 @@
+# SPDX-License-Identifier: Apache-2.0
+"""A lock-step run with the fuel cell as a rig process equals the offline engine with the
+same rig parameters (sensor noise off), on every state topic, to within 1e-9 relative.
+
+The headline segment (400 ms both ways, sliding observer lambda 0.5 1/s) with a bench whose
+stack has 10 % more ohmic resistance than site 1's model, a 0.1 s actuator lag and a
+5 kW/s rate limit: real processes (site1, site2, relay, observers, the ``fcev_rig`` rig,
+clock, recorder) against the compiled engine. The bag also holds the command topic, and
+site 1 consumed the rig's measurements: its bus balances with the measured power.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from rosbags.highlevel import AnyReader
+
+STATE_TOPICS = (
+    '/site1/fuel_cell/state',
+    '/site1/battery/power',
+    '/site1/battery/state',
+    '/site1/driver/state',
+    '/site2/motor/state',
+    '/site2/vehicle/state',
+    '/site1/coupling/out',
+    '/site2/coupling/out',
+)
+RUN = 'd400_sliding_l0.5'
+RIG = {
+    'timeout_s': 0.5,
+    'max_age_s': 0.05,
+    'actuator': {'lag_s': 0.1, 'rate_limit_w_per_s': 5000.0},
+    'fuel_cell': {'ohmic_resistance_ohm': 0.00033, 'peak_power_w': 6300.0},
+}
+
+
+def _experiment():
+    from fcev_bringup.experiment import parse_experiment
+
+    return parse_experiment(
+        {
+            'name': 'rig_lockstep',
+            'cycle': {'name': 'wltc_class3b', 'start_s': 589.0, 'end_s': 609.0},
+            'step_s': 0.01,
+            'link': {'delay_s': 0.4},
+            'compensation': [{'compensator': 'sliding', 'lambda': 0.5}],
+            'reference': False,
+            'rigs': {'fuel_cell': RIG},
+        }
+    )
+
+
+def _messages(bag: Path, topic: str) -> dict[int, dict[str, float]]:
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        assert conns, f'{bag}: no topic {topic}'
+        out = {}
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            out[stamp] = {
+                name: getattr(msg, name)
+                for name in msg.__dataclass_fields__
+                if isinstance(getattr(msg, name), float)
+            }
+    return out
+
+
+@pytest.fixture(scope='module')
+def both(tmp_path_factory, ros_env_factory):
+    from fcev_bringup.engine import run_experiment
+    from fcev_bringup.graph import run_graph
+
+    experiment = _experiment()
+    (run,) = [r for r in experiment.runs if r.id == RUN]
+    offline = tmp_path_factory.mktemp('offline')
+    run_experiment(experiment, offline, jobs=1)
+    live = tmp_path_factory.mktemp('live')
+    env = ros_env_factory(live / 'log')
+    result = run_graph(
+        experiment, run, live / 'bags' / RUN, mode='lockstep', env=env, timeout_s=600
+    )
+    assert not result.interrupted
+    return offline / 'bags' / RUN, live / 'bags' / RUN
+
+
+@pytest.mark.parametrize('topic', STATE_TOPICS)
+def test_every_state_topic_equals_the_engine_with_the_same_rig(both, topic):
+    offline, live = both
+    engine, graph = _messages(offline, topic), _messages(live, topic)
+    assert sorted(graph) == sorted(engine) and len(engine) >= 200
+    worst = 0.0
+    for stamp, fields in engine.items():
+        for name, value in fields.items():
+            other = graph[stamp][name]
+            scale = max(abs(value), abs(other))
+            if scale > 0.0:
+                worst = max(worst, abs(other - value) / scale)
+    assert worst <= 1e-9, f'{topic}: largest relative difference {worst:.3g}'
+
+
+def test_the_bag_holds_the_command_and_the_site_consumed_the_measurements(both):
+    _, live = both
+    command = _messages(live, '/site1/fuel_cell/command')
+    state = _messages(live, '/site1/fuel_cell/state')
+    assert sorted(command) == sorted(state)
+    assert max(c['power_setpoint'] for c in command.values()) > 2000.0
+    battery = _messages(live, '/site1/battery/power')
+    out = _messages(live, '/site1/coupling/out')
+    # on the recording grid: the bus energy the site delivered is the measured fuel cell
+    # energy (the rig's topic) plus the battery's, to within 0.5 % (the site uses each
+    # measurement one step after it was taken)
+    source = sum(out[t]['source_power'] for t in out)
+    parts = sum(state[t]['power'] + battery[t]['power'] for t in out)
+    fuel_cell = sum(state[t]['power'] for t in out)
+    assert fuel_cell > 0.2 * source
+    assert abs(parts - source) <= 5e-3 * abs(source)
