@@ -301,3 +301,37 @@ def test_gate_checks_the_profile_and_the_discovery_range(tmp_path, monkeypatch):
     for case, message in cases:
         with pytest.raises(WireGuardError, match=message):
             require_secure_start('wg0', '10.8.0.1', case)
+
+
+# -- the findings of docs/two_sites.md -----------------------------------------------------
+
+DOCS = Path(__file__).resolve().parents[3] / 'docs' / 'two_sites.md'
+
+
+@pytest.mark.skipif(not DOCS.is_file(), reason='docs/two_sites.md is not in this tree')
+def test_the_documented_firewall_ends_in_a_drop_policy_and_is_the_generated_one():
+    text = DOCS.read_text()
+    start = text.index('```\ntable inet fcev_link\n') + 4
+    documented = text[start : text.index('```', start)]
+    assert 'chain input {\n        type filter hook input priority filter; policy drop;' in (
+        documented
+    )
+    link = SiteLink(
+        'site1', 'wg0', '10.8.0.1', '10.8.0.2', Path('k'), Path('p'), '192.0.2.2:51820', 'eth0'
+    )
+    assert documented == firewall_ruleset(link).replace('192.0.2.2', '<B>')
+
+
+def _fastdds_library() -> Path | None:
+    found = sorted(Path(sys.prefix, 'lib').glob('libfastrtps.so.*'))
+    return found[-1] if found else None
+
+
+@pytest.mark.skipif(_fastdds_library() is None, reason='libfastrtps is not in the venv')
+def test_sros2_is_unavailable_as_the_pinned_fast_dds_has_no_security_plugins():
+    """A Fast DDS built with security names its builtin plugins (``builtin.PKI-DH``,
+    ``builtin.AES-GCM-GMAC``) in the library; the docs must not offer SROS2 on it."""
+    data = _fastdds_library().read_bytes()
+    assert b'TRANSPORT_UDPV4' in data  # the search reads the right library
+    assert b'builtin.PKI-DH' not in data and b'builtin.AES-GCM-GMAC' not in data
+    assert 'built without the security plugins' in DOCS.read_text()
