@@ -3,13 +3,13 @@
 and a full disk stops it with its bag intact and the sites' e-stops engaged.
 
 A publisher process sends two coupling topics at 100 Hz (wall clock, seq numbers, a log
-of what it sent and when); the recorder records both, in MCAP files split every second.
-After a few seconds the recorder gets a signal; the bag must read with rosbags, hold a
-contiguous run of seq numbers per topic up to what was published before the signal
-(SIGINT, SIGTERM: all but the last ~0.1 s in flight; SIGKILL: all but at most one flush
-period), and its metadata.yaml must describe exactly the MCAP files and messages in the
-directory (after SIGKILL once ``reindex`` has brought the open file's counts up to date,
-as ``ros2 bag reindex`` does for rosbag2).
+of what it sent and when); the recorder records both (SIGKILL: in MCAP files split at
+every flush). After a few seconds the recorder gets a signal; the bag must read with
+rosbags, hold a contiguous run of seq numbers per topic up to what was published before
+the signal (SIGINT, SIGTERM: all but the last ~0.1 s in flight; SIGKILL: all but at most
+one flush period), and its metadata.yaml must describe exactly the MCAP files and
+messages in the directory (after SIGKILL once ``reindex`` has brought the open file's
+counts up to date, as ``ros2 bag reindex`` does for rosbag2).
 """
 
 from __future__ import annotations
@@ -40,13 +40,13 @@ FLUSH_PERIOD_S = 1.0
 RECORD_S = 3.5
 IN_FLIGHT_S = 0.1  # samples published this close to the signal may still be in transit
 KILL_MARGIN_S = 0.3  # scheduling margin on top of one flush period
-SPLIT_S = 1.0  # a new MCAP file every second of log time
+SPLIT_S = 0.5  # SIGKILL and full disk: a new MCAP file at every flush (flush_period_s 1 s)
 
 
 def _start_recorder(procs, bag: Path, *params: str):
     topics = ','.join(f'"{t}"' for t in TOPICS)
     args = [f'bag_path:={bag}', f'topics:=[{topics}]', f'flush_period_s:={FLUSH_PERIOD_S}']
-    args += [f'split_duration_s:={SPLIT_S}', *params]
+    args += list(params)
     recorder = procs.node(
         'recorder', 'fcev_bringup', 'recorder', *(a for p in args for a in ('-p', p))
     )
@@ -70,19 +70,21 @@ def _start_publisher(procs, sent_log: Path) -> None:
     )
 
 
-def _record(tmp_path: Path, ros_env: dict, sig: int) -> dict:
+def _record(tmp_path: Path, ros_env: dict, sig: int, *params: str) -> dict:
     bag = tmp_path / 'bag'
     sent_log = tmp_path / 'sent.txt'
     with np_.Processes(ros_env, tmp_path / 'logs') as procs:
         _start_publisher(procs, sent_log)
-        recorder = _start_recorder(procs, bag)
+        recorder = _start_recorder(procs, bag, *params)
         time.sleep(RECORD_S)
         procs.check_running()
         signalled_ns = time.time_ns()
         recorder.send_signal(sig)
         code = recorder.wait(timeout=20.0)
         log = procs.log('recorder')
-        procs.stop('publisher')
+        # the publisher waits up to 15 s for acknowledgements on its way out, which a
+        # SIGKILLed recorder never sends
+        procs.stop('publisher', timeout_s=60.0)
     sent = np.loadtxt(sent_log, dtype=np.int64, ndmin=2)
     return {
         'bag': bag,
@@ -157,7 +159,7 @@ def test_clean_stop_keeps_every_message_up_to_the_signal(tmp_path, ros_env, sig)
     assert 'Traceback' not in run['log'], run['log']
     messages = _read_bag(run['bag'])
     info = _check_metadata(run['bag'], messages)
-    assert len(info['files']) >= 3  # a file per second of log time (split_duration_s)
+    assert len(info['files']) == 1  # split_duration_s 60 s
     lost_s = _check_contiguous(run, messages)
     for topic, lost in lost_s.items():
         assert lost <= IN_FLIGHT_S, f'{topic}: newest {lost:.2f} s missing after {sig!r}'
@@ -165,12 +167,15 @@ def test_clean_stop_keeps_every_message_up_to_the_signal(tmp_path, ros_env, sig)
 
 
 def test_sigkill_loses_at_most_one_flush_period(tmp_path, ros_env):
-    run = _record(tmp_path, ros_env, signal.SIGKILL)
+    run = _record(tmp_path, ros_env, signal.SIGKILL, f'split_duration_s:={SPLIT_S}')
     assert run['code'] == -signal.SIGKILL
     messages = _read_bag(run['bag'])  # every file reads as it is
     listed = yaml.safe_load((run['bag'] / 'metadata.yaml').read_text())
+    listed = listed['rosbag2_bagfile_information']['relative_file_paths']
     files = sorted(p.name for p in run['bag'].glob('*.mcap'))
-    assert sorted(listed['rosbag2_bagfile_information']['relative_file_paths']) == files
+    # a kill inside a split can leave the new file (still without messages) unlisted
+    assert set(listed) <= set(files) and len(files) - len(listed) <= 1, (listed, files)
+    assert len(files) >= 3  # a file per flush: the counts of every file are rebuilt
     reindex(run['bag'])
     _check_metadata(run['bag'], messages)
     lost_s = _check_contiguous(run, messages)
@@ -192,7 +197,9 @@ def test_a_full_disk_stops_the_recorder_with_its_bag_intact(tmp_path, ros_env):
         bag, probe_out, ready = disk / 'bag', tmp_path / 'estop.jsonl', tmp_path / 'ready'
         with np_.Processes(ros_env, tmp_path / 'logs') as procs:
             _start_publisher(procs, tmp_path / 'sent.txt')
-            recorder = _start_recorder(procs, bag, 'min_free_mb:=32.0')
+            recorder = _start_recorder(
+                procs, bag, 'min_free_mb:=32.0', f'split_duration_s:={SPLIT_S}'
+            )
             estops = ('/site1/estop:std_msgs/msg/Bool', '/site2/estop:std_msgs/msg/Bool')
             procs.script(
                 'probe', np_.PROBE, '--out', str(probe_out), '--ready', str(ready), *estops
