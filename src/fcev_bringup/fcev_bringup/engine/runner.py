@@ -250,11 +250,15 @@ def run_experiment(
         shutil.rmtree(out / 'bags' / run.id, ignore_errors=True)
     write_manifest(out, sorted(entries.values(), key=lambda e: order[e['id']]))
 
-    def handle(event: _Event) -> None:
+    def flush() -> None:
+        write_manifest(out, sorted(entries.values(), key=lambda e: order[e['id']]))
+
+    def handle(event: _Event, write: bool = True) -> None:
         kind, run_ids, done, total = event
         if kind == 'done':
             entries[run_ids] = done
-            write_manifest(out, sorted(entries.values(), key=lambda e: order[e['id']]))
+            if write:
+                flush()
         if progress is not None:
             for run_id in (run_ids,) if isinstance(run_ids, str) else run_ids:
                 progress(kind, run_id, done, total)
@@ -265,7 +269,7 @@ def run_experiment(
         if cluster is None:
             cluster = len(todo) > CLUSTER_RUNS
         if scheduler is not None or cluster:
-            _run_cluster(experiment, todo, out, handle, scheduler, jobs)
+            _run_cluster(experiment, todo, out, handle, flush, scheduler, jobs)
         else:
             batches = _split(todo, jobs)
             if len(batches) == 1:
@@ -352,11 +356,16 @@ def _run_cluster(
     experiment: Experiment,
     runs: Sequence[RunConfig],
     out: Path,
-    handle: Callable[[_Event], None],
+    handle: Callable[..., None],
+    flush: Callable[[], None],
     scheduler: str | None,
     jobs: int,
 ) -> None:
-    """Tasks of at most :data:`CLUSTER_BATCH` runs on a Dask cluster; events to ``handle``."""
+    """Tasks of at most :data:`CLUSTER_BATCH` runs on a Dask cluster; events to ``handle``.
+
+    The manifest is written once per finished task (``flush``), not once per run: a
+    sweep's manifest grows to megabytes, and each write is synced to the disk.
+    """
     # optional dependency: only sweeps on a cluster load distributed (about 1 s)
     from distributed import Client, LocalCluster, Queue  # noqa: PLC0415
 
@@ -390,7 +399,8 @@ def _run_cluster(
                     handle(event)
                 for future in done:
                     for event in future.result():
-                        handle(event)
+                        handle(event, write=False)
+                    flush()
                 if not done:
                     time.sleep(_POLL_S)
             for event in queue.get(batch=True):
