@@ -278,13 +278,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar='TAP:NETNS',
         help='a TAP device to create and the namespace to move it into (twice: a, then b)',
     )
-    parser.add_argument('--delay-ms', type=float, required=True, help='one-way delay a -> b [ms]')
-    parser.add_argument(
-        '--delay-back-ms',
-        type=float,
-        default=None,
-        help='one-way delay b -> a [ms] (default: --delay-ms)',
-    )
+    for flag, way in (('--delay-ms', 'a -> b'), ('--delay-back-ms', 'b -> a')):
+        back = flag == '--delay-back-ms'
+        parser.add_argument(
+            flag,
+            type=float,
+            required=not back,
+            help=f'one-way delay {way} [ms]' + (' (default: --delay-ms)' if back else ''),
+        )
     try:
         args = parser.parse_args(argv)
         if len(args.end) != 2:

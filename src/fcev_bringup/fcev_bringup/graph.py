@@ -48,6 +48,7 @@ from fcev_common.contract import (
     relative,
     site_topics,
 )
+from fcev_observer.observer_node import COMPENSATOR_OPTIONS
 
 from .bagwriter import write_atomic
 from .engine import manifest_entry, read_manifest, reference_speed, write_manifest
@@ -242,18 +243,7 @@ def node_parameters(
             'status_period_s': experiment.diagnostics_period_s,
             'compensator.delay_s': float(delays[direction]),
         }
-        for key in (
-            'type',
-            'lambda',
-            'adaptive',
-            'lambda_delay_product',
-            'order',
-            'window',
-            'filter_s',
-            'delay_filter_s',
-            'history_s',
-            'allow_unstable',
-        ):
+        for key in COMPENSATOR_OPTIONS:
             value = config[key]
             p[f'compensator.{key}'] = float(value) if isinstance(value, float) else value
         if comp.kind == 'model_based':

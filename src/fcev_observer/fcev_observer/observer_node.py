@@ -66,7 +66,7 @@ from fcev_site1.cycle import load_cycle, reference_speed
 from fcev_site1.site import load_site1_params
 from fcev_site2.params import load_site2_params
 
-__all__ = ['ObserverNode', 'main']
+__all__ = ['COMPENSATOR_OPTIONS', 'ObserverNode', 'main']
 
 
 def _message_class(type_name: str) -> type:
@@ -172,6 +172,15 @@ PARAMETERS = (
     Param(
         'model.cycle_end_s', 0.0, 'Site-2 copy of site 1: cycle segment end [s]; 0 = end.', low=0.0
     ),
+)
+
+#: Compensator options the node takes from a compensator configuration
+#: (:class:`fcev_observer.compensators.CompensatorConfig`) as ``compensator.<key>``
+#: parameters; ``compensator.delay_s`` is the nominal delay of the run, not an option.
+COMPENSATOR_OPTIONS = tuple(
+    q.name.removeprefix('compensator.')
+    for q in PARAMETERS
+    if q.name.startswith('compensator.') and q.name != 'compensator.delay_s'
 )
 
 

@@ -195,6 +195,11 @@ def link_config_from_parameters(values: dict, direction: str) -> LinkConfig:
         raise ConfigError(str(err)) from None
 
 
+#: Counters of each direction since the start, as in fcev_msgs/LinkStatistics and
+#: fcev_common.diagnostics.LinkCounts (which adds ``blocked``).
+COUNTERS = ('received', 'delivered', 'lost', 'invalid', 'gaps', 'late')
+
+
 @dataclass
 class _Direction:
     name: str
@@ -203,12 +208,7 @@ class _Direction:
     publish: object = None
     pending: list = field(default_factory=list)
     order: int = 0
-    received: int = 0
-    delivered: int = 0
-    lost: int = 0
-    invalid: int = 0
-    gaps: int = 0
-    late: int = 0
+    counts: dict = field(default_factory=lambda: dict.fromkeys(COUNTERS, 0))
     last_seq: int = -1
     last_delivered_stamp: int = -1
     delays_ns: deque = field(default_factory=deque)
@@ -342,20 +342,21 @@ class DelayRelayNode(ManagedNode):
 
     def _accept(self, d: _Direction, msg) -> int | None:
         """Count, check and schedule a sample; return its arrival time [ns] or None."""
-        d.received += 1
+        counts = d.counts
+        counts['received'] += 1
         # An invalid sample was received: it is counted as invalid, not as a gap.
         if d.last_seq >= 0 and msg.seq > d.last_seq + 1:
-            d.gaps += msg.seq - d.last_seq - 1
+            counts['gaps'] += msg.seq - d.last_seq - 1
         d.last_seq = max(d.last_seq, msg.seq)
         if not self.active:
             d.blocked += 1
             return None
         if not all(math.isfinite(getattr(msg, f)) for f in d.fields):
-            d.invalid += 1
+            counts['invalid'] += 1
             return None
         arrival = d.channel.send(time_to_ns(msg.header.stamp))
         if arrival is None:
-            d.lost += 1
+            counts['lost'] += 1
             return None
         heapq.heappush(d.pending, (arrival, d.order, msg))
         d.order += 1
@@ -373,11 +374,11 @@ class DelayRelayNode(ManagedNode):
             _, _, msg = heapq.heappop(d.pending)
             stamp = time_to_ns(msg.header.stamp)
             if stamp < d.last_delivered_stamp:
-                d.late += 1
+                d.counts['late'] += 1
             d.last_delivered_stamp = max(d.last_delivered_stamp, stamp)
             if record:
                 d.delays_ns.append(now_ns - stamp)
-            d.delivered += 1
+            d.counts['delivered'] += 1
             out.append(msg)
         return out
 
@@ -453,15 +454,7 @@ class DelayRelayNode(ManagedNode):
         for d in self._dirs.values():
             with self._lock:
                 delays = np.asarray(d.delays_ns, dtype=np.int64) * 1e-9
-            stats = LinkStatistics(
-                direction=d.name,
-                received=d.received,
-                delivered=d.delivered,
-                lost=d.lost,
-                invalid=d.invalid,
-                gaps=d.gaps,
-                late=d.late,
-            )
+            stats = LinkStatistics(direction=d.name, **d.counts)
             stats.header.stamp = now.to_msg()
             if delays.size:
                 stats.delay_last = float(delays[-1])
@@ -472,15 +465,10 @@ class DelayRelayNode(ManagedNode):
             self._stats_pub.publish(stats)
             nan = math.nan
             counts = LinkCounts(
-                d.received,
-                d.delivered,
-                d.lost,
-                d.invalid,
-                d.gaps,
-                d.late,
-                stats.delay_last if delays.size else nan,
-                stats.delay_mean if delays.size else nan,
-                stats.delay_p99 if delays.size else nan,
+                **d.counts,
+                delay_last_s=stats.delay_last if delays.size else nan,
+                delay_mean_s=stats.delay_mean if delays.size else nan,
+                delay_p99_s=stats.delay_p99 if delays.size else nan,
                 blocked=d.blocked,
             )
             status = link_status(d.name, counts, d.reported, active=self.active)
