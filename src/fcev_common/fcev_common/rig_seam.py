@@ -5,10 +5,11 @@ A component that a lab may own as hardware is ``model`` (in-process, the default
 ``rig`` (an external process: a test stand or the ``fcev_rig`` emulator) per site. The
 site publishes the component's command every step and consumes the rig's measurement
 through a :class:`MeasurementGate`, which checks each measurement (finite, within the
-component's plausibility ranges, stamp within ``[t_k - max_age, t_k]``), counts and drops
-the rejected ones, holds the newest accepted one and declares the rig down after
-``timeout`` without an accepted measurement, whereupon the site enters its safe state as
-for a silent link. The contract is ``docs/design.md``, "Rig seam". No ``rclpy`` here.
+component's plausibility ranges, stamp within ``[t_k - max_age, t_k]``; one stamped up
+to ``max_age`` after ``t_k`` waits for its step), counts and drops the rejected ones,
+holds the newest accepted one and declares the rig down after ``timeout`` without an
+accepted measurement, whereupon the site enters its safe state as for a silent link.
+The contract is ``docs/design.md``, "Rig seam". No ``rclpy`` here.
 
 Components (:data:`COMPONENTS`)
     ``fuel_cell`` (site 1): command ``/site1/fuel_cell/command``
@@ -137,6 +138,7 @@ class MeasurementGate:
         self._t0_ns: int | None = None
         self._last_stamp_ns: int | None = None
         self._now_ns: int | None = None
+        self._early: list[tuple[int, Sequence[float]]] = []
         self.down = False
         self.outages = 0
 
@@ -145,15 +147,22 @@ class MeasurementGate:
         """Measurements rejected so far."""
         return self.nonfinite + self.out_of_range + self.stale
 
-    def _check(self, stamp_ns: int, values: Sequence[float], t_ns: int) -> str:
+    def _check_values(self, values: Sequence[float]) -> str:
         if not all(math.isfinite(v) for v in values):
             return 'nonfinite'
         if not all(lo <= v <= hi for v, (lo, hi) in zip(values, self.component.ranges)):
             return 'out_of_range'
-        newest = self._last_stamp_ns
-        if stamp_ns > t_ns or t_ns - stamp_ns > self.max_age_ns:
+        return ''
+
+    def _check_time(self, stamp_ns: int, t_ns: int) -> str:
+        """'' (usable now), 'early' (stamped after t_k: for a later step) or 'stale'."""
+        if stamp_ns > t_ns:
+            # paced: a bench on its own clock may sample between t_k and the moment step k
+            # runs; such a sample waits for its step, one far ahead is a clock fault
+            return 'stale' if stamp_ns - t_ns > self.max_age_ns else 'early'
+        if t_ns - stamp_ns > self.max_age_ns:
             return 'stale'
-        if newest is not None and stamp_ns <= newest:
+        if self._last_stamp_ns is not None and stamp_ns <= self._last_stamp_ns:
             return 'stale'  # not newer than the one held
         return ''
 
@@ -163,16 +172,30 @@ class MeasurementGate:
 
         Each sample is ``(stamp_ns, values)`` with the values in the order of
         ``component.fields``. The newest sample that passes the checks is held; every
-        rejected one is counted by its reason.
+        rejected one is counted by its reason. Samples taken before the run (older than
+        ``max_age`` at the first step: a bench that published before the site started)
+        are ignored.
         """
         if self._t0_ns is None:
             self._t0_ns = t_ns
         self._now_ns = t_ns
-        for stamp_ns, values in sorted(samples, key=lambda s: s[0]):
+        candidates, self._early = self._early, []
+        for stamp_ns, values in samples:
+            if stamp_ns < self._t0_ns - self.max_age_ns:
+                continue  # sampled before the run: a bench's backlog, not part of it
             self.received += 1
-            reason = self._check(stamp_ns, values, t_ns)
+            reason = self._check_values(values)
             if reason:
                 setattr(self, reason, getattr(self, reason) + 1)
+            else:
+                candidates.append((stamp_ns, values))
+        for stamp_ns, values in sorted(candidates, key=lambda s: s[0]):
+            reason = self._check_time(stamp_ns, t_ns)
+            if reason == 'early':
+                self._early.append((stamp_ns, values))
+                continue
+            if reason:
+                self.stale += 1
                 continue
             self.accepted += 1
             self._last_stamp_ns = stamp_ns

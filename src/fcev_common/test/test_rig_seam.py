@@ -54,13 +54,15 @@ def test_an_invalid_measurement_is_counted_and_dropped(index, value, counter):
 
 
 @pytest.mark.parametrize(
-    'stamp_ns', [-6 * DT, 3 * DT, 0], ids=['older-than-max-age', 'from-the-future', 'not-newer']
+    'now_ns,stamp_ns',
+    [(10 * DT, 3 * DT), (2 * DT, 100 * DT), (2 * DT, 0)],
+    ids=['older-than-max-age', 'far-ahead', 'not-newer'],
 )
-def test_a_stale_measurement_is_counted_and_dropped(stamp_ns):
+def test_a_stale_measurement_is_counted_and_dropped(now_ns, stamp_ns):
     gate = _gate(max_age_s=0.05)
     gate.step(DT, [(0, GOOD)])
     later = tuple(v * 1.1 for v in GOOD)
-    gate.step(2 * DT if stamp_ns >= 0 else DT, [(stamp_ns, later)])
+    gate.step(now_ns, [(stamp_ns, later)])
     assert gate.stale == 1 and gate.accepted == 1
     assert gate.values == list(GOOD)
 
@@ -94,3 +96,21 @@ def test_a_rig_that_never_answers_is_down_a_timeout_after_the_start():
 def test_a_timeout_below_the_age_limit_is_refused_naming_both():
     with pytest.raises(ValueError, match='rig.timeout_s = 0.01.*rig.max_age_s = 0.05'):
         _gate(max_age_s=0.05, timeout_s=0.01)
+
+
+def test_a_measurement_stamped_just_after_the_step_waits_for_the_next_step():
+    """Paced: a bench on its own clock samples between t_k and the moment step k runs."""
+    gate = _gate(max_age_s=0.05)
+    gate.step(DT, [(0, GOOD)])
+    later = tuple(v * 1.1 for v in GOOD)
+    gate.step(2 * DT, [(2 * DT + DT // 2, later)])
+    assert gate.values == list(GOOD) and gate.stale == 0
+    gate.step(3 * DT, [])
+    assert gate.values == list(later) and gate.accepted == 2 and gate.received == 2
+
+
+def test_what_a_bench_published_before_the_run_is_ignored_not_counted():
+    gate = _gate(max_age_s=0.05)
+    backlog = [(-k * DT, GOOD) for k in range(100, 6, -1)]
+    gate.step(0, [*backlog, (-DT, GOOD)])
+    assert gate.received == 1 and gate.accepted == 1 and gate.dropped == 0

@@ -1,0 +1,106 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The minimal rig driver of docs/rigs.md runs against a site: extracted from the page as it
+stands, started as its own process next to site 1 (fuel cell as a rig, paced on the wall
+clock), it is matched, its measurements pass every check and the site's bus uses them.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import time
+from pathlib import Path
+
+import pytest
+
+_spec = importlib.util.spec_from_file_location(
+    'node_processes', Path(__file__).with_name('node_processes.py')
+)
+np_ = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(np_)
+
+DOC = Path(__file__).resolve().parents[1] / 'docs' / 'rigs.md'
+
+
+def driver_source() -> str:
+    """The Python block between the driver markers of docs/rigs.md."""
+    text = DOC.read_text()
+    match = re.search(
+        r'<!-- driver:begin -->\s*```python\n(.*?)```\s*<!-- driver:end -->', text, re.S
+    )
+    assert match, f'{DOC}: no driver block between the markers'
+    return match.group(1)
+
+
+@pytest.fixture(scope='module')
+def run(tmp_path_factory, ros_env_factory):
+    tmp = tmp_path_factory.mktemp('rig_driver')
+    script = tmp / 'driver.py'
+    script.write_text(driver_source())
+    probe = tmp / 'probe.jsonl'
+    params = np_.write_params(
+        tmp / 'site1.yaml',
+        'site1',
+        {
+            'use_sim_time': False,
+            'start_time_s': time.time() + 25.0,  # started and matched before step 0
+            'fuel_cell.source': 'rig',
+            'rig.max_age_s': 0.2,
+            'link.timeout_s': 0.0,  # no site 2 here
+            'diagnostics_period_s': 0.5,
+            'cycle_start_s': 589.0,
+        },
+    )
+    with np_.Processes(ros_env_factory(tmp / 'log'), tmp / 'logs') as procs:
+        procs.script(
+            'probe',
+            np_.PROBE,
+            '--out',
+            str(probe),
+            '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
+            '/site1/battery/power:fcev_msgs/msg/BatteryPower',
+        )
+        procs.script('driver', script)
+        procs.node('site1', 'fcev_site1', 'site1', '--params-file', str(params))
+        deadline = time.monotonic() + 90.0
+        while time.monotonic() < deadline:
+            procs.check_running()
+            lines = np_.read_lines(probe) if probe.exists() else []
+            if sum(x['topic'] == '/site1/battery/power' for x in lines) > 400:
+                break
+            time.sleep(0.2)
+        for name in ('site1', 'driver', 'probe'):
+            procs.stop(name)
+    return np_.read_lines(probe)
+
+
+def _rig_statuses(lines):
+    for x in lines:
+        for status in x['msg'].get('status', []) if x['topic'] == '/diagnostics' else []:
+            if status['name'] == 'site1: rig fuel_cell':
+                level = status['level']  # a byte: a list of one integer in the probe's JSON
+                level = level[0] if isinstance(level, list) else level
+                yield level, {kv['key']: kv['value'] for kv in status['values']}
+
+
+def test_the_doc_block_is_a_driver_of_the_contract_topics():
+    source = driver_source()
+    assert "'/site1/fuel_cell/command'" in source and "'/site1/fuel_cell/state'" in source
+    compile(source, str(DOC), 'exec')
+
+
+def test_the_docs_driver_feeds_the_site_with_valid_measurements(run):
+    statuses = list(_rig_statuses(run))
+    assert statuses, 'no rig status on /diagnostics'
+    level, last = statuses[-1]
+    assert level == 0 and last['state'] == 'up'
+    assert int(last['nonfinite']) == 0 and int(last['out_of_range']) == 0
+    assert int(last['accepted']) > 300
+    assert int(last['stale']) <= 0.01 * int(last['received'])
+
+
+def test_the_site_bus_runs_on_the_benchs_power(run):
+    # no site 2: the request is 0, so the battery absorbs what the bench delivers
+    used = [-x['msg']['power'] for x in run if x['topic'] == '/site1/battery/power']
+    assert len(used) > 400
+    assert sum(250.0 < p < 400.0 for p in used[50:]) > 0.95 * len(used[50:])
