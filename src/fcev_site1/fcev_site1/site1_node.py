@@ -167,8 +167,13 @@ class Site1Node(SiteNode):
         self._warm_up()
         self.wire(p, PARAMETERS, Site2Coupling, Site1Coupling, s1.SITE1_OUTPUTS)
         self._rig = None
+        # the kernels of the step, and the measured fuel cell they take with a rig
+        self._kernels = (s1.site1_step, s1.site1_safe_step)
+        self._measured: tuple = ()
         if p['fuel_cell.source'] == 'rig':
             self._wire_rig(p)
+            self._kernels = (s1.site1_rig_step, s1.site1_rig_safe_step)
+            self._measured = (self._fc_measured,)
         else:
             self._pub_fc = self.state_filler(FuelCellState, 'fuel_cell')
         self._pub_bat = self.state_publisher(BatteryState, 'battery')
@@ -273,77 +278,46 @@ class Site1Node(SiteNode):
                 )
             else:
                 self._safe.leave()
+        step, safe_step = self._kernels
+        if self._safe.active:
+            self._torque[0], self._load[0] = self._safe.values(t_ns)
+            safe_step(
+                self._kernel,
+                self._state,
+                self._vnow,
+                self._torque,
+                self._rx_speed,
+                self._load,
+                *self._measured,
+                self._dt,
+                self._out,
+            )
+        else:
+            step(
+                self._kernel,
+                self._state,
+                self._vnow,
+                self._vnext,
+                self._rx_speed,
+                self._rx_preq,
+                *self._measured,
+                self._dt,
+                self._out,
+            )
+        y, stamp = self._out[0], ns_to_time(t_ns)
         if self._rig is not None:
-            self._step_with_rig(k, t_ns)
-            return
-        if self._safe.active:
-            self._torque[0], self._load[0] = self._safe.values(t_ns)
-            s1.site1_safe_step(
-                self._kernel,
-                self._state,
-                self._vnow,
-                self._torque,
-                self._rx_speed,
-                self._load,
-                self._dt,
-                self._out,
+            # the fuel cell is the rig's: its set-point out, its state published by the rig
+            command = FuelCellCommand(
+                seq=k,
+                power_setpoint=float(y[s1.Y1_FC_POWER_SETPOINT]),
+                power_command=float(y[s1.Y1_FC_POWER_COMMAND]),
             )
+            command.header.stamp = stamp
+            self._pub_command(command)
+            self.publish_sample(k, stamp, y)
         else:
-            s1.site1_step(
-                self._kernel,
-                self._state,
-                self._vnow,
-                self._vnext,
-                self._rx_speed,
-                self._rx_preq,
-                self._dt,
-                self._out,
-            )
-        y, stamp = self._out[0], ns_to_time(t_ns)
-        self.publish_sample(k, stamp, y)
-        self._pub_fc(y, stamp)
-        self._pub_bat(battery_state(self.params, y, stamp))
-        self._pub_bat_power(y, stamp)
-        self._pub_driver(y, stamp)
-
-    def _step_with_rig(self, k: int, t_ns: int) -> None:
-        """The step with the fuel cell as a rig: its measurement in the kernel, the
-        set-point out on the command topic (the rig publishes the fuel cell state)."""
-        fc = self._fc_measured
-        if self._safe.active:
-            self._torque[0], self._load[0] = self._safe.values(t_ns)
-            s1.site1_rig_safe_step(
-                self._kernel,
-                self._state,
-                self._vnow,
-                self._torque,
-                self._rx_speed,
-                self._load,
-                fc,
-                self._dt,
-                self._out,
-            )
-        else:
-            s1.site1_rig_step(
-                self._kernel,
-                self._state,
-                self._vnow,
-                self._vnext,
-                self._rx_speed,
-                self._rx_preq,
-                fc,
-                self._dt,
-                self._out,
-            )
-        y, stamp = self._out[0], ns_to_time(t_ns)
-        command = FuelCellCommand(
-            seq=k,
-            power_setpoint=float(y[s1.Y1_FC_POWER_SETPOINT]),
-            power_command=float(y[s1.Y1_FC_POWER_COMMAND]),
-        )
-        command.header.stamp = stamp
-        self._pub_command(command)
-        self.publish_sample(k, stamp, y)
+            self.publish_sample(k, stamp, y)
+            self._pub_fc(y, stamp)
         self._pub_bat(battery_state(self.params, y, stamp))
         self._pub_bat_power(y, stamp)
         self._pub_driver(y, stamp)
