@@ -2,6 +2,9 @@
 """The minimal rig driver of docs/rigs.md runs against a site: extracted from the page as it
 stands, started as its own process next to site 1 (fuel cell as a rig, paced on the wall
 clock), it is matched, its measurements pass every check and the site's bus uses them.
+A driver that publishes best effort and volatile is received once the site's measurement
+subscription is overridden (``qos_overrides./site1/fuel_cell/state.subscription.
+reliability: best_effort``), and not without.
 """
 
 from __future__ import annotations
@@ -32,11 +35,21 @@ def driver_source() -> str:
     return match.group(1)
 
 
-@pytest.fixture(scope='module')
-def run(tmp_path_factory, ros_env_factory):
+PUBLISHER = "self.create_publisher(FuelCellState, '/site1/fuel_cell/state', 10)"
+BEST_EFFORT = (
+    "self.create_publisher(FuelCellState, '/site1/fuel_cell/state', rclpy.qos.QoSProfile("
+    'depth=10, reliability=rclpy.qos.ReliabilityPolicy.BEST_EFFORT, '
+    'durability=rclpy.qos.DurabilityPolicy.VOLATILE))'
+)
+OVERRIDE = {'qos_overrides./site1/fuel_cell/state.subscription.reliability': 'best_effort'}
+
+
+def _start(tmp_path_factory, ros_env_factory, best_effort: bool, override: bool):
     tmp = tmp_path_factory.mktemp('rig_driver')
     script = tmp / 'driver.py'
-    script.write_text(driver_source())
+    source = driver_source()
+    assert PUBLISHER in source
+    script.write_text(source.replace(PUBLISHER, BEST_EFFORT) if best_effort else source)
     probe = tmp / 'probe.jsonl'
     params = np_.write_params(
         tmp / 'site1.yaml',
@@ -49,6 +62,7 @@ def run(tmp_path_factory, ros_env_factory):
             'link.timeout_s': 0.0,  # no site 2 here
             'diagnostics_period_s': 0.5,
             'cycle_start_s': 589.0,
+            **(OVERRIDE if override else {}),
         },
     )
     with np_.Processes(ros_env_factory(tmp / 'log'), tmp / 'logs') as procs:
@@ -69,9 +83,25 @@ def run(tmp_path_factory, ros_env_factory):
             if sum(x['topic'] == '/site1/battery/power' for x in lines) > 400:
                 break
             time.sleep(0.2)
+        time.sleep(1.0)  # the next diagnostics
         for name in ('site1', 'driver', 'probe'):
             procs.stop(name)
     return np_.read_lines(probe)
+
+
+@pytest.fixture(scope='module')
+def run(tmp_path_factory, ros_env_factory):
+    """The driver as the page has it (rclpy's default QoS: reliable, volatile)."""
+    return _start(tmp_path_factory, ros_env_factory, best_effort=False, override=False)
+
+
+@pytest.fixture(scope='module')
+def best_effort_runs(tmp_path_factory, ros_env_factory):
+    """The driver publishing best effort, with and without the site's QoS override."""
+    return {
+        override: _start(tmp_path_factory, ros_env_factory, best_effort=True, override=override)
+        for override in (True, False)
+    }
 
 
 def _rig_statuses(lines):
@@ -93,10 +123,11 @@ def test_the_docs_driver_feeds_the_site_with_valid_measurements(run):
     statuses = list(_rig_statuses(run))
     assert statuses, 'no rig status on /diagnostics'
     level, last = statuses[-1]
-    assert level == 0 and last['state'] == 'up'
+    assert last['state'] == 'up' and int(last['accepted']) > 300
     assert int(last['nonfinite']) == 0 and int(last['out_of_range']) == 0
-    assert int(last['accepted']) > 300
+    # on a loaded machine a sample may arrive later than rig.max_age_s (WARN): rarely
     assert int(last['stale']) <= 0.01 * int(last['received'])
+    assert level == (1 if int(last['stale']) else 0)
 
 
 def test_the_site_bus_runs_on_the_benchs_power(run):
@@ -104,3 +135,14 @@ def test_the_site_bus_runs_on_the_benchs_power(run):
     used = [-x['msg']['power'] for x in run if x['topic'] == '/site1/battery/power']
     assert len(used) > 400
     assert sum(250.0 < p < 400.0 for p in used[50:]) > 0.95 * len(used[50:])
+
+
+@pytest.mark.parametrize('override', [True, False], ids=['with-override', 'without'])
+def test_a_best_effort_driver_is_received_once_the_subscription_is_overridden(
+    best_effort_runs, override
+):
+    _, last = list(_rig_statuses(best_effort_runs[override]))[-1]
+    if override:
+        assert last['state'] == 'up' and int(last['accepted']) > 300
+    else:  # a reliable subscription does not match a best-effort publisher
+        assert last['state'] == 'down' and int(last['received']) == 0

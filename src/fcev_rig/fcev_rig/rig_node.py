@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from fcev_common import qos
 from fcev_common.contract import relative
@@ -78,7 +79,11 @@ class RigNode(Node):
         self._stepper.add_input(topic, p['command_upstream'], 0)
         self._command_topic = topic
         self.create_subscription(
-            FuelCellCommand, topic, lambda msg: self._stepper.receive(topic, msg), qos.STATE
+            FuelCellCommand,
+            topic,
+            lambda msg: self._stepper.receive(topic, msg),
+            qos.STATE,
+            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
         )
         self._pub = self._stepper.counted(
             self.create_publisher(FuelCellState, relative(self.component.state_topic), qos.STATE)

@@ -35,7 +35,10 @@ Fuel cell as a rig (``fuel_cell.source:=rig``, docs/design.md "Rig seam"): the n
 publishes the set-point on ``/site1/fuel_cell/command`` every step and takes the fuel
 cell's outputs from the rig's measurements on ``/site1/fuel_cell/state`` (which it no
 longer publishes itself) through :class:`fcev_common.rig_seam.MeasurementGate`: the
-newest measurement not older than ``rig.max_age_s`` is used; non-finite, out-of-range
+newest measurement not older than ``rig.max_age_s`` is used (the measurement
+subscription takes QoS overrides, e.g.
+``qos_overrides./site1/fuel_cell/state.subscription.reliability:=best_effort`` for a
+best-effort driver); non-finite, out-of-range
 and stale ones are counted and dropped; after ``rig.timeout_s`` without one the site is
 in its safe state as for a silent link, with ERROR in ``site1: rig fuel_cell`` on
 ``/diagnostics``. In lock-step the measurement of the rig's step ``k-1`` (node
@@ -46,6 +49,7 @@ from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import BatteryState
 
 from fcev_common import qos
@@ -196,7 +200,12 @@ class Site1Node(SiteNode):
         self._rig_topic = topic
         self.stepper.add_input(topic, p['rig.upstream'], 1)  # answers the previous command
         self.create_subscription(
-            FuelCellState, topic, lambda msg: self.stepper.receive(topic, msg), qos.STATE
+            FuelCellState,
+            topic,
+            lambda msg: self.stepper.receive(topic, msg),
+            qos.STATE,
+            # a bench's driver may publish best effort: qos_overrides.<topic>.subscription.*
+            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
         )
 
     def step_rigs(self, t_ns: int, released: dict[str, list]) -> bool:
