@@ -104,6 +104,8 @@ _QUEUE: Any = None
 _LAST_EVENTS_S = 30.0
 #: Polling period of the tasks on a cluster [s].
 _POLL_S = 0.05
+#: Least time between two progress events of a task on a cluster [s].
+_PROGRESS_S = 0.5
 
 
 def _init_worker(queue: Any) -> None:
@@ -128,11 +130,16 @@ def _cluster_worker(
 
     progress = Queue(queue_name)
     done: list[_Event] = []
+    last = [-math.inf]
 
     def emit(event: _Event) -> None:
+        # each put is a round trip through the scheduler: at most one per PROGRESS_S,
+        # besides the last event of a simulation or a bag
+        now = time.monotonic()
         if event[0] == 'done':
             done.append(event)
-        elif event[0] == 'simulate' or event[2] == event[3]:  # a bag's last event only
+        elif event[2] == event[3] or now - last[0] >= _PROGRESS_S:
+            last[0] = now
             progress.put(event)
 
     _batch_runs(experiment, [experiment.run(r) for r in run_ids], Path(out_dir), emit)
