@@ -373,8 +373,8 @@ def _run_cluster(
     The manifest is written once per finished task (``flush``), not once per run: a
     sweep's manifest grows to megabytes, and each write is synced to the disk.
     """
-    # optional dependency: only sweeps on a cluster load distributed (about 1 s)
-    from distributed import Client, LocalCluster, Queue  # noqa: PLC0415
+    # only sweeps on a cluster load distributed (about 1 s to import)
+    from distributed import Client, LocalCluster, Queue  # noqa: PLC0415 -- optional dependency
 
     cluster = None
     if scheduler is None:
