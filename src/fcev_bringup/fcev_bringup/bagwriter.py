@@ -27,17 +27,12 @@ the process is killed). The bag is split into a new MCAP file once the open one 
 ``split_bytes`` or ``split_duration_ns``, as rosbag2 splits; ``metadata.yaml``, which
 lists every file, is rewritten at splits, when topics were added, and on close only, so
 the cost of a flush depends on the size of the open file, never on the length of the
-run. After a crash the last file's counts in ``metadata.yaml`` may be stale:
-:func:`reindex` rebuilds it from the files, as ``ros2 bag reindex`` does. Every rewrite
-of ``metadata.yaml`` is atomic and durable (:func:`write_atomic`: temporary file, fsync,
-rename, fsync of the directory), and the MCAP files are fsync'd before it lists them;
-between those points a flush leaves the data to the operating system's write-back (an
-fsync per second cost 100-150 ms of the recorder's thread on this machine under load).
+run. After a crash, and for how metadata is made durable, see
+:mod:`fcev_bringup.bag_index`.
 """
 
 from __future__ import annotations
 
-import copy
 import os
 import shutil
 import struct
@@ -46,11 +41,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import yaml
 
 from fcev_common import codec
 from fcev_common.typestore import fcev_msg_dir, fcev_typestore
 
+from .bag_index import DEFAULT_QOS, dump_yaml, file_entry, reindex, topic_entry, write_atomic
 from .errors import BagWriterError
 
 if TYPE_CHECKING:
@@ -59,35 +54,11 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike, NDArray
     from rosbags.typesys.store import Typestore
 
-__all__ = [
-    'BagWriter',
-    'FixedLayout',
-    'fcev_msg_dir',
-    'fcev_typestore',
-    'reindex',
-    'write_atomic',
-]
+__all__ = ['BagWriter', 'FixedLayout', 'fcev_msg_dir', 'fcev_typestore', 'reindex', 'write_atomic']
 
 #: Bytes of a message record before its payload: opcode, length, channel id, sequence,
 #: log time, publish time.
 _MESSAGE_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8
-
-# Default QoS offered by the engine's publishers (rosbag2 v9 notation, rclpy defaults:
-# keep last 10, reliable, volatile, infinite durations).
-_INFINITE = {'sec': 9223372036, 'nsec': 854775807}
-_DEFAULT_QOS: list[dict[str, Any]] = [
-    {
-        'history': 'keep_last',
-        'depth': 10,
-        'reliability': 'reliable',
-        'durability': 'volatile',
-        'deadline': dict(_INFINITE),
-        'lifespan': dict(_INFINITE),
-        'liveliness': 'automatic',
-        'liveliness_lease_duration': dict(_INFINITE),
-        'avoid_ros_namespace_conventions': False,
-    },
-]
 
 
 class FixedLayout(codec.FixedLayout):
@@ -100,16 +71,9 @@ class FixedLayout(codec.FixedLayout):
     error = BagWriterError
 
 
-def _u16(value: int) -> bytes:
-    return struct.pack('<H', value)
-
-
-def _u32(value: int) -> bytes:
-    return struct.pack('<I', value)
-
-
-def _u64(value: int) -> bytes:
-    return struct.pack('<Q', value)
+_u16 = struct.Struct('<H').pack
+_u32 = struct.Struct('<I').pack
+_u64 = struct.Struct('<Q').pack
 
 
 def _string(text: str) -> bytes:
@@ -119,40 +83,6 @@ def _string(text: str) -> bytes:
 
 def _record(opcode: int, body: bytes) -> bytes:
     return bytes((opcode,)) + _u64(len(body)) + body
-
-
-#: libyaml's emitter when PyYAML has it (same text, a tenth of the time: a flush writes the
-#: open file's metadata record), else PyYAML's own
-_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
-
-
-def _dump(data: Any, *, sort_keys: bool = False) -> str:
-    return yaml.dump(data, Dumper=_DUMPER, default_flow_style=False, sort_keys=sort_keys)
-
-
-def _fsync_directory(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def write_atomic(path: str | os.PathLike[str], text: str) -> None:
-    """Replace ``path`` by ``text`` atomically and durably.
-
-    The text goes to ``<path>.tmp``, which is fsync'd and renamed over ``path``; the
-    directory is fsync'd after the rename, so after a crash or a power cut the file is
-    either the old or the new one, complete.
-    """
-    path = Path(path)
-    tmp = path.with_name(path.name + '.tmp')
-    with tmp.open('w', encoding='utf-8') as fobj:
-        fobj.write(text)
-        fobj.flush()
-        os.fsync(fobj.fileno())
-    os.replace(tmp, path)
-    _fsync_directory(path.parent)
 
 
 @dataclass
@@ -310,7 +240,7 @@ class BagWriter:
         return record
 
     def _new_channel_record(self, topic: _Topic) -> bytes:
-        qos = _dump(_DEFAULT_QOS, sort_keys=True).strip()
+        qos = dump_yaml(DEFAULT_QOS, sort_keys=True).strip()
         metadata = _string('offered_qos_profiles') + _string(qos)
         return _record(
             codec.OP_CHANNEL,
@@ -584,16 +514,7 @@ class BagWriter:
         duration = (max(f.end_ns for f in used) - start) if used else 0
         counts = {name: sum(f.counts.get(name, 0) for f in files) for name in self._topics}
         topics = [
-            {
-                'topic_metadata': {
-                    'name': t.name,
-                    'type': t.msgtype,
-                    'serialization_format': 'cdr',
-                    'offered_qos_profiles': copy.deepcopy(_DEFAULT_QOS),
-                    'type_description_hash': t.type_hash,
-                },
-                'message_count': counts[t.name],
-            }
+            topic_entry(t.name, t.msgtype, t.type_hash, counts[t.name])
             for t in self._topics.values()
         ]
         return {
@@ -607,12 +528,9 @@ class BagWriter:
             'compression_format': '',
             'compression_mode': '',
             'files': [
-                {
-                    'path': f.name,
-                    'starting_time': {'nanoseconds_since_epoch': max(f.start_ns, 0)},
-                    'duration': {'nanoseconds': max(f.end_ns - f.start_ns, 0)},
-                    'message_count': f.message_count,
-                }
+                file_entry(
+                    f.name, max(f.start_ns, 0), max(f.end_ns - f.start_ns, 0), f.message_count
+                )
                 for f in files
             ],
             'custom_data': dict(self.custom_data),
@@ -628,7 +546,7 @@ class BagWriter:
         """
         metadata_offset = self._position
         if final:
-            serialized = _dump(self._metadata(self._files[-1:])).strip()
+            serialized = dump_yaml(self._metadata(self._files[-1:])).strip()
             entries = _string('serialized_metadata') + _string(serialized)
             record = _string('rosbag2') + _u32(len(entries)) + entries
             self._emit(_record(codec.OP_METADATA, record))
@@ -712,7 +630,7 @@ class BagWriter:
     def _write_bag_metadata(self) -> int:
         """Rewrite ``metadata.yaml`` (every file); return its size [bytes]."""
         info = self._metadata(self._files)
-        text = _dump({'rosbag2_bagfile_information': info})
+        text = dump_yaml({'rosbag2_bagfile_information': info})
         write_atomic(self.path / 'metadata.yaml', text)
         self._listed_topics = len(self._topics)
         self.metadata_writes += 1
@@ -779,142 +697,3 @@ class BagWriter:
             self.close()
         else:
             self.abort()
-
-
-def _read_string(data: bytes, at: int) -> tuple[str, int]:
-    (size,) = struct.unpack_from('<I', data, at)
-    return data[at + 4 : at + 4 + size].decode(), at + 4 + size
-
-
-def _file_counts(path: Path) -> tuple[dict[str, tuple[str, int]], int, int]:
-    """Per topic ``(type, messages)``, first and last log time [ns] of an MCAP file
-    written by :class:`BagWriter`, from its summary (schemas, channels, statistics)."""
-    footer_size = 1 + 8 + 8 + 8 + 4
-    with path.open('rb') as fobj:
-        size = fobj.seek(0, os.SEEK_END)
-        if size < len(codec.MCAP_MAGIC) * 2 + footer_size:
-            msg = f'{path}: too short for an MCAP file ({size} bytes)'
-            raise BagWriterError(msg)
-        fobj.seek(size - footer_size - len(codec.MCAP_MAGIC))
-        footer = fobj.read(footer_size + len(codec.MCAP_MAGIC))
-        if footer[0] != codec.OP_FOOTER or footer[footer_size:] != codec.MCAP_MAGIC:
-            msg = f'{path}: no MCAP footer (the file was cut short while it was written)'
-            raise BagWriterError(msg)
-        summary_start, offsets_start = struct.unpack_from('<QQ', footer, 9)
-        fobj.seek(summary_start)
-        summary = fobj.read(offsets_start - summary_start)
-    schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, int]] = {}
-    counts: dict[int, int] = {}
-    start = end = 0
-    at = 0
-    while at < len(summary):
-        opcode = summary[at]
-        (length,) = struct.unpack_from('<Q', summary, at + 1)
-        body = at + 9
-        if opcode == codec.OP_SCHEMA:
-            (schema_id,) = struct.unpack_from('<H', summary, body)
-            schemas[schema_id], _ = _read_string(summary, body + 2)
-        elif opcode == codec.OP_CHANNEL:
-            channel_id, schema_id = struct.unpack_from('<HH', summary, body)
-            topic, _ = _read_string(summary, body + 4)
-            channels[channel_id] = (topic, schema_id)
-        elif opcode == codec.OP_STATISTICS:
-            # message count u64, schema count u16, four u32 counts, then the times
-            start, end, pairs_size = struct.unpack_from('<QQI', summary, body + 26)
-            pairs = summary[body + 46 : body + 46 + pairs_size]
-            for pos in range(0, pairs_size, 10):
-                channel_id, count = struct.unpack_from('<HQ', pairs, pos)
-                counts[channel_id] = count
-        at = body + length
-    topics = {
-        topic: (schemas[schema_id], counts.get(channel_id, 0))
-        for channel_id, (topic, schema_id) in channels.items()
-    }
-    return topics, start, end
-
-
-def reindex(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Rebuild the counts and times of ``metadata.yaml`` of a bag written by
-    :class:`BagWriter` from its MCAP files.
-
-    After a crash (SIGKILL, power cut), ``metadata.yaml`` lists every file and topic of the
-    bag but the counts of the open file date from the last split. Each file's summary holds
-    its counts as of its last flush; this rewrites ``metadata.yaml`` from them
-    (:func:`write_atomic`), keeping the topics' metadata (type hash, QoS) it had.
-
-    Returns
-    -------
-    dict
-        The bag information written.
-
-    Raises
-    ------
-    BagWriterError
-        The directory has no MCAP file, or one of them was cut short while it was
-        written (its footer is missing).
-    """
-    path = Path(path)
-    names = sorted(
-        (p.name for p in path.glob(f'{path.name}_*.mcap')),
-        key=lambda n: int(n[len(path.name) + 1 : -len('.mcap')]),
-    )
-    if not names:
-        msg = f'{path}: no MCAP file {path.name}_<i>.mcap to reindex'
-        raise BagWriterError(msg)
-    try:
-        old = yaml.safe_load((path / 'metadata.yaml').read_text(encoding='utf-8'))
-        old = old['rosbag2_bagfile_information']
-    except (OSError, yaml.YAMLError, KeyError, TypeError):
-        old = {'version': 9, 'storage_identifier': 'mcap', 'topics_with_message_count': []}
-    topics = {
-        item['topic_metadata']['name']: {**item, 'message_count': 0}
-        for item in old.get('topics_with_message_count', [])
-    }
-    files = []
-    for name in names:
-        counts, start, end = _file_counts(path / name)
-        for topic, (msgtype, count) in counts.items():
-            entry = topics.setdefault(
-                topic,
-                {
-                    'topic_metadata': {
-                        'name': topic,
-                        'type': msgtype,
-                        'serialization_format': 'cdr',
-                        'offered_qos_profiles': copy.deepcopy(_DEFAULT_QOS),
-                        'type_description_hash': '',
-                    },
-                    'message_count': 0,
-                },
-            )
-            entry['message_count'] += count
-        total = sum(count for _, count in counts.values())
-        files.append(
-            {
-                'path': name,
-                'starting_time': {'nanoseconds_since_epoch': start if total else 0},
-                'duration': {'nanoseconds': end - start if total else 0},
-                'message_count': total,
-            }
-        )
-    used = [f for f in files if f['message_count']]
-    start = min((f['starting_time']['nanoseconds_since_epoch'] for f in used), default=0)
-    end = max(
-        (
-            f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
-            for f in used
-        ),
-        default=0,
-    )
-    bag = {
-        **old,
-        'relative_file_paths': names,
-        'duration': {'nanoseconds': end - start},
-        'starting_time': {'nanoseconds_since_epoch': start},
-        'message_count': sum(f['message_count'] for f in files),
-        'topics_with_message_count': list(topics.values()),
-        'files': files,
-    }
-    write_atomic(path / 'metadata.yaml', _dump({'rosbag2_bagfile_information': bag}))
-    return bag
