@@ -262,21 +262,10 @@ def rig_core(k, power_w, rc_voltage_v, h2_consumed_kg, command_w, dt):
 
 @numba.njit(cache=True)
 def rig_step(k, state, command_w, dt, out):
-    """Step a batch of rigs (outputs at ``t_k``, state advanced to ``t_k + dt``).
-
-    Parameters
-    ----------
-    k : RigKernel
-        Kernel parameters.
-    state : ndarray, shape (batch, len(RIG_STATE))
-        Updated in place.
-    command_w : ndarray, shape (batch,)
-        Power set-point received for the step [W].
-    dt : float
-        Step [s].
-    out : ndarray, shape (batch, len(RIG_OUTPUTS))
-        Receives the outputs.
-    """
+    """Step a batch of rigs by ``dt`` [s]: :func:`rig_core` on each row of ``state``
+    (``RIG_STATE`` columns of a ``RigKernel`` run, updated in place) with the power
+    set-point ``command_w[b]`` [W] received for the step; the outputs at ``t_k`` go to
+    the row of ``out`` (``RIG_OUTPUTS`` columns)."""
     for b in range(state.shape[0]):
         u, i, p, mdot, h2, eff, p_next, rc_next, h2_next = rig_core(
             k,

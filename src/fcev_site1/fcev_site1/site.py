@@ -380,6 +380,35 @@ def site1_parameter_file(params: Site1Params, header: str = '') -> str:
 
 
 @numba.njit(cache=True)
+def _drive(p, state, b, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt):
+    """Driver and ECU of run ``b`` in normal operation.
+
+    Returns the control tuple of the sources' step: torque demand [N*m], the driver's
+    next integrator, reference and received speed [m/s], power request [W], the ECU's
+    command and its rate-limited set-point [W].
+    """
+    torque, _t_ff, integral_next = driver_core(
+        p.driver, state[b, S1_DRIVER_INTEGRAL], v_ref_now[b], v_ref_next[b], rx_speed[b], dt
+    )
+    p_req = rx_power_request[b]
+    command, setpoint = ecu_core(p.ecu, state[b, S1_FC_SETPOINT], p_req, state[b, S1_SOC], dt)
+    return (torque, integral_next, v_ref_now[b], rx_speed[b], p_req, command, setpoint)
+
+
+@numba.njit(cache=True)
+def _hold(p, state, b, v_ref_now, torque_demand, rx_speed, bus_load, dt):
+    """Control tuple (see :func:`_drive`) of run ``b`` in the safe state: the given torque
+    demand, the integrator frozen, the fuel cell commanded to idle through its rate limit,
+    the sources serving ``bus_load``."""
+    idle = p.ecu.fc_min_power_w
+    step = p.ecu.fc_rate_limit_w_per_s * dt
+    previous = state[b, S1_FC_SETPOINT]
+    setpoint = previous + min(max(idle - previous, -step), step)
+    integral = state[b, S1_DRIVER_INTEGRAL]
+    return (torque_demand[b], integral, v_ref_now[b], rx_speed[b], bus_load[b], idle, setpoint)
+
+
+@numba.njit(cache=True)
 def site1_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt, out):
     """Step a batch of site-1 models (outputs ``y_k``, state ``x_k -> x_{k+1}``).
 
@@ -401,25 +430,8 @@ def site1_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt, 
         Receives the outputs (columns ``Y1_*``, names :data:`SITE1_OUTPUTS`).
     """
     for b in range(state.shape[0]):
-        torque, _t_ff, integral_next = driver_core(
-            p.driver, state[b, S1_DRIVER_INTEGRAL], v_ref_now[b], v_ref_next[b], rx_speed[b], dt
-        )
-        p_req = rx_power_request[b]
-        command, setpoint = ecu_core(p.ecu, state[b, S1_FC_SETPOINT], p_req, state[b, S1_SOC], dt)
-        _sources_step(
-            p,
-            state,
-            b,
-            torque,
-            integral_next,
-            v_ref_now[b],
-            rx_speed[b],
-            p_req,
-            command,
-            setpoint,
-            dt,
-            out,
-        )
+        control = _drive(p, state, b, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt)
+        _sources_step(p, state, b, control, dt, out)
 
 
 @numba.njit(cache=True)
@@ -450,75 +462,27 @@ def site1_safe_step(p, state, v_ref_now, torque_demand, rx_speed, bus_load, dt, 
     out : ndarray, shape (batch, NO1)
         Receives the outputs.
     """
-    idle = p.ecu.fc_min_power_w
-    step = p.ecu.fc_rate_limit_w_per_s * dt
     for b in range(state.shape[0]):
-        previous = state[b, S1_FC_SETPOINT]
-        setpoint = previous + min(max(idle - previous, -step), step)
-        _sources_step(
-            p,
-            state,
-            b,
-            torque_demand[b],
-            state[b, S1_DRIVER_INTEGRAL],
-            v_ref_now[b],
-            rx_speed[b],
-            bus_load[b],
-            idle,
-            setpoint,
-            dt,
-            out,
-        )
+        control = _hold(p, state, b, v_ref_now, torque_demand, rx_speed, bus_load, dt)
+        _sources_step(p, state, b, control, dt, out)
 
 
 @numba.njit(cache=True)
-def _sources_step(
-    p, state, b, torque, integral_next, v_ref_now, rx_speed, p_req, command, setpoint, dt, out
-):
-    """Fuel cell, battery and bus of run ``b`` for a given torque demand and set-point."""
+def _sources_step(p, state, b, control, dt, out):
+    """Fuel cell, battery and bus of run ``b`` for the control tuple ``control``
+    (:func:`_drive` or :func:`_hold`)."""
     h2 = state[b, S1_H2_CONSUMED]
     u_fc, i_fc, p_fc, mdot, eff, rc_next, h2_next = fuel_cell_core(
-        p.fuel_cell, state[b, S1_FC_RC_VOLTAGE], h2, setpoint, dt
+        p.fuel_cell, state[b, S1_FC_RC_VOLTAGE], h2, control[6], dt
     )
-    _bus_step(
-        p,
-        state,
-        b,
-        torque,
-        integral_next,
-        v_ref_now,
-        rx_speed,
-        p_req,
-        command,
-        setpoint,
-        (u_fc, i_fc, p_fc, mdot, h2, eff),
-        rc_next,
-        h2_next,
-        dt,
-        out,
-    )
+    _bus_step(p, state, b, control, (u_fc, i_fc, p_fc, mdot, h2, eff), rc_next, h2_next, dt, out)
 
 
 @numba.njit(cache=True)
-def _bus_step(
-    p,
-    state,
-    b,
-    torque,
-    integral_next,
-    v_ref_now,
-    rx_speed,
-    p_req,
-    command,
-    setpoint,
-    fc,
-    rc_next,
-    h2_next,
-    dt,
-    out,
-):
+def _bus_step(p, state, b, control, fc, rc_next, h2_next, dt, out):
     """Battery and bus of run ``b`` with the fuel cell's outputs ``fc`` (model or rig):
     ``(voltage, current, power, h2_mass_flow, h2_consumed, efficiency)``."""
+    torque, integral_next, v_ref_now, rx_speed, p_req, command, setpoint = control
     u_fc, i_fc, p_fc, mdot, h2, eff = fc
     soc = state[b, S1_SOC]
     temp = state[b, S1_BAT_TEMPERATURE]
@@ -558,27 +522,10 @@ def _bus_step(
 
 
 @numba.njit(cache=True)
-def _measured_step(
-    p, state, b, torque, integral_next, v_ref_now, rx_speed, p_req, command, setpoint, fc, dt, out
-):
+def _measured_step(p, state, b, control, fc, dt, out):
     """Battery and bus of run ``b`` with the fuel cell's measured outputs ``fc[b]``."""
-    _bus_step(
-        p,
-        state,
-        b,
-        torque,
-        integral_next,
-        v_ref_now,
-        rx_speed,
-        p_req,
-        command,
-        setpoint,
-        (fc[b, 0], fc[b, 1], fc[b, 2], fc[b, 3], fc[b, 4], fc[b, 5]),
-        state[b, S1_FC_RC_VOLTAGE],
-        fc[b, 4],
-        dt,
-        out,
-    )
+    measured = (fc[b, 0], fc[b, 1], fc[b, 2], fc[b, 3], fc[b, 4], fc[b, 5])
+    _bus_step(p, state, b, control, measured, state[b, S1_FC_RC_VOLTAGE], fc[b, 4], dt, out)
 
 
 @numba.njit(cache=True)
@@ -601,52 +548,17 @@ def site1_rig_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, 
         current [A], power [W], H2 mass flow [kg/s], H2 consumed [kg], efficiency [-].
     """
     for b in range(state.shape[0]):
-        torque, _t_ff, integral_next = driver_core(
-            p.driver, state[b, S1_DRIVER_INTEGRAL], v_ref_now[b], v_ref_next[b], rx_speed[b], dt
-        )
-        p_req = rx_power_request[b]
-        command, setpoint = ecu_core(p.ecu, state[b, S1_FC_SETPOINT], p_req, state[b, S1_SOC], dt)
-        _measured_step(
-            p,
-            state,
-            b,
-            torque,
-            integral_next,
-            v_ref_now[b],
-            rx_speed[b],
-            p_req,
-            command,
-            setpoint,
-            fc,
-            dt,
-            out,
-        )
+        control = _drive(p, state, b, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt)
+        _measured_step(p, state, b, control, fc, dt, out)
 
 
 @numba.njit(cache=True)
 def site1_rig_safe_step(p, state, v_ref_now, torque_demand, rx_speed, bus_load, fc, dt, out):
     """:func:`site1_safe_step` with the fuel cell as a rig (measurement ``fc``, see
     :func:`site1_rig_step`): the idle set-point is the command sent to the rig."""
-    idle = p.ecu.fc_min_power_w
-    step = p.ecu.fc_rate_limit_w_per_s * dt
     for b in range(state.shape[0]):
-        previous = state[b, S1_FC_SETPOINT]
-        setpoint = previous + min(max(idle - previous, -step), step)
-        _measured_step(
-            p,
-            state,
-            b,
-            torque_demand[b],
-            state[b, S1_DRIVER_INTEGRAL],
-            v_ref_now[b],
-            rx_speed[b],
-            bus_load[b],
-            idle,
-            setpoint,
-            fc,
-            dt,
-            out,
-        )
+        control = _hold(p, state, b, v_ref_now, torque_demand, rx_speed, bus_load, dt)
+        _measured_step(p, state, b, control, fc, dt, out)
 
 
 #: ``sensor_msgs/BatteryState`` constants used by :func:`battery_state_fields`.

@@ -243,35 +243,22 @@ class Site1Node(SiteNode):
         """Load the compiled kernels now, not at the first step (or the first outage),
         where it would cost a few hundred ms of real time."""
         state = self.params.initial_state(1)
-        s1.site1_step(
-            self._kernel,
-            state,
-            self._vnow,
-            self._vnext,
-            self._rx_speed,
-            self._rx_preq,
-            self._dt,
-            self._out,
-        )
-        s1.site1_safe_step(
-            self._kernel,
-            state,
-            self._vnow,
-            self._torque,
-            self._rx_speed,
-            self._load,
-            self._dt,
-            self._out,
-        )
-        fc = self._fc_measured
-        args = (self._kernel, state, self._vnow)
-        s1.site1_rig_step(
-            *args, self._vnext, self._rx_speed, self._rx_preq, fc, self._dt, self._out
-        )
-        s1.site1_rig_safe_step(
-            *args, self._torque, self._rx_speed, self._load, fc, self._dt, self._out
-        )
+        for kernel, inputs, measured in (
+            (s1.site1_step, self._inputs(False), ()),
+            (s1.site1_safe_step, self._inputs(True), ()),
+            (s1.site1_rig_step, self._inputs(False), (self._fc_measured,)),
+            (s1.site1_rig_safe_step, self._inputs(True), (self._fc_measured,)),
+        ):
+            kernel(self._kernel, state, self._vnow, *inputs, *measured, self._dt, self._out)
         self._out[:] = 0.0
+
+    def _inputs(self, safe: bool) -> tuple:
+        """The step kernel's inputs after ``v_ref_now``: (``v_ref_next``, received speed,
+        received power request) in normal operation, (torque demand, held speed, bus
+        load) in the safe state."""
+        if safe:
+            return (self._torque, self._rx_speed, self._load)
+        return (self._vnext, self._rx_speed, self._rx_preq)
 
     def step_model(self, k: int, t_ns: int, values: list, safety_changed: bool) -> None:
         kk = min(k, self.n_steps)
@@ -287,32 +274,19 @@ class Site1Node(SiteNode):
                 )
             else:
                 self._safe.leave()
-        step, safe_step = self._kernels
-        if self._safe.active:
+        safe = self._safe.active
+        if safe:
             self._torque[0], self._load[0] = self._safe.values(t_ns)
-            safe_step(
-                self._kernel,
-                self._state,
-                self._vnow,
-                self._torque,
-                self._rx_speed,
-                self._load,
-                *self._measured,
-                self._dt,
-                self._out,
-            )
-        else:
-            step(
-                self._kernel,
-                self._state,
-                self._vnow,
-                self._vnext,
-                self._rx_speed,
-                self._rx_preq,
-                *self._measured,
-                self._dt,
-                self._out,
-            )
+        kernel = self._kernels[1] if safe else self._kernels[0]
+        kernel(
+            self._kernel,
+            self._state,
+            self._vnow,
+            *self._inputs(safe),
+            *self._measured,
+            self._dt,
+            self._out,
+        )
         y, stamp = self._out[0], ns_to_time(t_ns)
         if self._rig is not None:
             # the fuel cell is the rig's: its set-point out, its state published by the rig

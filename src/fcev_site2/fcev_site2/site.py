@@ -142,6 +142,22 @@ NO2 = len(SITE2_OUTPUTS)
 
 
 @numba.njit(cache=True)
+def _efficiency(p, torque_nm, speed_rad_s):
+    """:func:`motor_efficiency` of one motor of ``p`` at ``torque_nm`` [N*m] and
+    ``speed_rad_s`` [rad/s]."""
+    return motor_efficiency(
+        torque_nm,
+        speed_rad_s,
+        p.k_copper,
+        p.k_iron,
+        p.k_windage,
+        p.constant_loss_w,
+        p.efficiency_min,
+        p.efficiency_max,
+    )
+
+
+@numba.njit(cache=True)
 def _regen_torque(p, torque_wanted_nm, speed_rad_s):
     """Total generating torque magnitude within the electrical regeneration limit [N·m].
 
@@ -156,16 +172,7 @@ def _regen_torque(p, torque_wanted_nm, speed_rad_s):
     w = speed_rad_s
     t_wanted = torque_wanted_nm / n
     p_1 = p.regen_power_max_w / n
-    eta = motor_efficiency(
-        -t_wanted,
-        w,
-        p.k_copper,
-        p.k_iron,
-        p.k_windage,
-        p.constant_loss_w,
-        p.efficiency_min,
-        p.efficiency_max,
-    )
+    eta = _efficiency(p, -t_wanted, w)
     if t_wanted * w * eta <= p_1:
         return torque_wanted_nm
     c = p_1 + p.k_iron * w + p.k_windage * w * w * w + p.constant_loss_w
@@ -173,16 +180,7 @@ def _regen_torque(p, torque_wanted_nm, speed_rad_s):
     t = t_wanted
     if disc >= 0.0:
         t = 2.0 * c / (w + math.sqrt(disc))
-    eta = motor_efficiency(
-        -t,
-        w,
-        p.k_copper,
-        p.k_iron,
-        p.k_windage,
-        p.constant_loss_w,
-        p.efficiency_min,
-        p.efficiency_max,
-    )
+    eta = _efficiency(p, -t, w)
     if abs(t * w * eta - p_1) > 1e-9 * p_1:
         t = p_1 / (w * eta)
     return min(t, t_wanted) * n
@@ -229,16 +227,7 @@ def site2_step(p, state, rx_torque_demand, rx_source_power, dt, out):
             f_brake = min(
                 (-t_dem - t_gen) * gear / p.transmission_efficiency, p.friction_max_force_n
             )
-        eta = motor_efficiency(
-            torque / n,
-            w,
-            p.k_copper,
-            p.k_iron,
-            p.k_windage,
-            p.constant_loss_w,
-            p.efficiency_min,
-            p.efficiency_max,
-        )
+        eta = _efficiency(p, torque / n, w)
         p_mech = torque * w
         p_elec = motor_electrical_power(p_mech, eta)
         f_drive = drive_force(
