@@ -424,17 +424,32 @@ def test_link_cut_is_detected_within_the_timeout_plus_one_step(cut_run, site):
 
 
 def _episode(result, data, site: str) -> tuple[int, int]:
-    """Steps (from the start) of entering and leaving the safe state."""
+    """Steps (from the start) of entering and leaving the safe state.
+
+    Entry is the step ``/diagnostics`` names (``down_since_s``). The last step in the
+    safe state is the last whose coupling sample says so (each sample carries the state
+    its step ran in); the diagnostics' report of the return, timed by its arrival at the
+    recorder, must agree with it to within two steps.
+    """
+    from fcev_common.contract import COUPLING_STATUS
+
     start_ns = round(result.start_time_s * NS)
     diags = _link_diagnostics(data, site)
     down = next(s for _, s in diags if s.level == ERROR)
     enter = round((float(_value(down, 'down_since_s')) * NS - start_ns) / DT_NS)
+    k, out = _steps(data[f'/{site}/coupling/out'], start_ns)
+    assert np.array_equal(k, np.arange(k.size)), f'{site}: steps missing'
+    status = np.array([m.status for m in out])
+    safe = COUPLING_STATUS.index('safe_state')
+    assert status[enter] == safe and status[enter - 1] != safe
+    leave = enter + int(np.argmax(status[enter:] != safe))
+    assert leave > enter
     up_t = next(
         t
         for t, s in diags
         if t > round(float(_value(down, 'down_since_s')) * NS) and s.level != ERROR
     )
-    leave = (up_t - start_ns) // DT_NS
+    assert abs((up_t - start_ns) // DT_NS - leave) <= 2
     return enter, leave
 
 
