@@ -34,6 +34,9 @@ OFFLINE_S = 30.0
 LIVE_S = 5.0
 
 #: Documented commands that do not run here, and why.
+#: docs/sweeps.md: a Dask cluster of several hosts on a shared filesystem;
+#: src/fcev_bringup/test/test_runner_dask.py runs the same distributed path on a LocalCluster.
+CLUSTER = 'needs a cluster; test_runner_dask.py runs the distributed path on a LocalCluster'
 NOT_HERE = {
     'make demo': 'the demonstration itself (minutes); run by users, not by the suite',
     'make test': 'the test command that runs this test',
@@ -46,6 +49,10 @@ NOT_HERE = {
     'colcon build --symlink-install --base-paths src/fcev/src': 'a full ROS install',
     'source install/setup.bash': 'a full ROS install',
     'ros2 interface show fcev_msgs/msg/Site1Coupling': 'ros2cli is not in the wheels',
+    'tools/run dask scheduler --port 8786': CLUSTER,
+    'tools/run dask worker tcp://SCHEDULER:8786 --nworkers 2 --nthreads 1': CLUSTER,
+    'tools/run fcev experiment src/fcev_bringup/config/experiments/sweep.yaml '
+    '--out /shared/results/sweep --scheduler tcp://SCHEDULER:8786': CLUSTER,
 }
 #: docs/two_sites.md: the per-host set-up of a real two-lab test (network, firewall,
 #: discovery server, one site per host); test/test_two_hosts.py runs the same nodes with the
