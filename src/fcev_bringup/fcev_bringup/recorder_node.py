@@ -225,9 +225,10 @@ class BagSink:
 
     def _write_pending(self) -> None:
         writer = self.writer
-        for name, items in self._pending.items():
-            if not items:
+        for name, pending in self._pending.items():
+            if not pending:
                 continue
+            items = pending
             times = np.fromiter((t for t, _ in items), dtype=np.int64, count=len(items))
             order = np.argsort(times, kind='stable')
             if np.any(np.diff(order) != 1):  # reception times of one topic out of order
@@ -236,7 +237,7 @@ class BagSink:
             # a late sample of the previous flush's last time keeps its order in the bag
             np.maximum(times, writer.last_time_ns(name), out=times)
             writer.write_serialized(name, times, [d for _, d in items])
-            items.clear()
+            pending.clear()  # the topic's own list: ``items`` may be a sorted copy
 
     def flush(self) -> None:
         """Write the pending messages and make them durable (see the module doc).

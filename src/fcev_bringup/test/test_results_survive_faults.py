@@ -134,6 +134,22 @@ def test_a_split_bag_reads_with_rosbags_and_the_analysis(tmp_path, layout):
     np.testing.assert_array_equal(data.log_time_ns, expected)
 
 
+def test_messages_received_out_of_order_are_written_once_and_in_order(tmp_path, layout):
+    """Kept TRANSIENT_LOCAL messages of several writers arrive out of order; each is
+    written in the flush after it arrived, never again in later flushes."""
+    sink = _sink(tmp_path / 'bag')
+    stamps = np.array([3, 1, 2, 0], dtype=np.int64) * (NS // RATE_HZ)
+    payloads = layout.serialize(stamps.size, {'header.stamp': stamps, 'seq': stamps // 10**7})
+    for stamp, data in zip(stamps, payloads, strict=True):
+        sink.write(TOPICS[0], int(stamp), data.tobytes())
+    for _ in range(3):
+        sink.flush()
+    sink.close()
+    with Reader(tmp_path / 'bag') as reader:
+        logged = [t for c, t, _ in reader.messages() if c.topic == TOPICS[0]]
+    assert logged == sorted(stamps.tolist())
+
+
 def test_a_bag_cut_off_after_a_flush_reads_and_reindex_restores_its_counts(tmp_path, layout):
     """The process dies (no close): every flushed message reads, reindex fixes the counts."""
     sink = _sink(tmp_path / 'bag')
