@@ -26,6 +26,7 @@ MESSAGE_TYPES = (
     'Site1Coupling',
     'Site2Coupling',
     'FuelCellState',
+    'FuelCellCommand',
     'BatteryPower',
     'DriverState',
     'MotorState',
