@@ -155,6 +155,10 @@ def session(tmp_path_factory, ros_env_factory):
                 'a status with the measured delay',
                 procs,
             )
+            # the bag must hold statuses from before the first change: the recorder has
+            # subscribed to both topics, and a few status periods pass
+            procs.wait_for_log('recorder', 'recording 2 topics', 120.0)
+            client.spin_for(1.0)
             out['model'] = client.get(
                 '/site2',
                 [
