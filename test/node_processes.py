@@ -36,6 +36,26 @@ NS = 1_000_000_000
 START_S = 120.0
 
 
+def stamp_ns(msg) -> int:
+    """``header.stamp`` of a message [ns]."""
+    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+
+
+def read_bag(bag: Path) -> dict[str, list]:
+    """Every message of a bag: ``{topic: [(log_time_ns, message), ...]}`` in log order."""
+    from rosbags.highlevel import AnyReader
+
+    from fcev_bringup.bagwriter import fcev_typestore
+
+    data: dict[str, list] = {}
+    with AnyReader([bag], default_typestore=fcev_typestore()) as reader:
+        for conn, log_time, raw in reader.messages():
+            data.setdefault(conn.topic, []).append(
+                (log_time, reader.deserialize(raw, conn.msgtype))
+            )
+    return data
+
+
 def executable(package: str, name: str) -> str:
     """Path of ``ros2 run package name``."""
     from ament_index_python.packages import get_package_prefix

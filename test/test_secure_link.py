@@ -40,6 +40,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import node_processes as np_
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -128,24 +129,6 @@ print(json.dumps({"genuine": genuine, "selftest": own["selftest"], "forged": seq
 '''
 
 
-def _stamp(msg) -> int:
-    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
-
-
-def _read(bag: Path) -> dict[str, list]:
-    from rosbags.highlevel import AnyReader
-
-    from fcev_bringup.bagwriter import fcev_typestore
-
-    data: dict[str, list] = {}
-    with AnyReader([bag], default_typestore=fcev_typestore()) as reader:
-        for conn, log_time, raw in reader.messages():
-            data.setdefault(conn.topic, []).append(
-                (log_time, reader.deserialize(raw, conn.msgtype))
-            )
-    return data
-
-
 @pytest.fixture(scope='module')
 def keys(tmp_path_factory):
     """Both sites' key pairs, made by ``fcev keys``."""
@@ -204,7 +187,7 @@ def secure_run(tmp_path_factory, keys):
         start_lead_s=START_LEAD_S,
     )
     work = out / 'hosts' / f'{run.id}_work'
-    return experiment, result, _read(result.bag), simulate(experiment), work
+    return experiment, result, np_.read_bag(result.bag), simulate(experiment), work
 
 
 # -- the tunnel beneath DDS: the link delay of tiny processes, plain and secured ----------
@@ -304,7 +287,9 @@ def test_coupling_samples_cross_the_secured_link_with_the_link_delay(
 ):
     _, result, data, _, _ = secure_run
     received = data[in_topic]
-    delay_s = (np.array([t for t, _ in received]) - np.array([_stamp(m) for _, m in received])) / NS
+    delay_s = (
+        np.array([t for t, _ in received]) - np.array([np_.stamp_ns(m) for _, m in received])
+    ) / NS
     seqs = np.array([m.seq for _, m in received])
     np.testing.assert_array_equal(seqs, np.arange(seqs.size))  # every sample, in order
     assert seqs.size >= SEGMENT_S / DT
@@ -339,7 +324,7 @@ def test_energies_over_the_secured_link_agree_with_the_relay_emulated_run(secure
 
     def steps(topic):
         msgs = [m for _, m in data[topic]]
-        k = np.round([(_stamp(m) - start_ns) / DT_NS for m in msgs]).astype(np.int64)
+        k = np.round([(np_.stamp_ns(m) - start_ns) / DT_NS for m in msgs]).astype(np.int64)
         np.testing.assert_array_equal(k[: n + 1], np.arange(n + 1), err_msg=topic)
         return msgs
 
@@ -372,7 +357,7 @@ def test_outsider_without_a_key_gets_no_sample_into_either_site(secure_run):
     assert report['genuine'] == {'/site1/coupling/out': 0, '/site2/coupling/out': 0}
     assert report['nodes'] == ['outsider']
     for site, bag in result.site_bags.items():
-        data = _read(bag)
+        data = np_.read_bag(bag)
         for topic in ('/site1/coupling/out', '/site2/coupling/out'):
             seqs = np.array([m.seq for _, m in data[topic]])
             assert seqs.size >= SEGMENT_S / DT
@@ -553,7 +538,7 @@ def secure_cut_run(tmp_path_factory, keys):
         secure=keys,
         start_lead_s=START_LEAD_S,
     )
-    return result, _read(result.bag)
+    return result, np_.read_bag(result.bag)
 
 
 def _value(status, key: str) -> str:
@@ -567,7 +552,7 @@ def test_a_cut_of_the_secured_link_is_detected_and_recovered_as_on_the_plain_lin
     result, data = secure_cut_run
     cut_s, restore_s = result.cut_times_s
     diags = [
-        (_stamp(msg), s)
+        (np_.stamp_ns(msg), s)
         for _, msg in data['/diagnostics']
         for s in msg.status
         if s.name == f'{site}: link'

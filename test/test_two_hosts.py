@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
+import node_processes as np_
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -85,24 +85,6 @@ else:
 node.destroy_node()
 rclpy.try_shutdown()
 '''
-
-
-def _stamp(msg) -> int:
-    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
-
-
-def _read(bag: Path) -> dict[str, list]:
-    from rosbags.highlevel import AnyReader
-
-    from fcev_bringup.bagwriter import fcev_typestore
-
-    data: dict[str, list] = {}
-    with AnyReader([bag], default_typestore=fcev_typestore()) as reader:
-        for conn, log_time, raw in reader.messages():
-            data.setdefault(conn.topic, []).append(
-                (log_time, reader.deserialize(raw, conn.msgtype))
-            )
-    return data
 
 
 PROBE_DELAYS_S = {'site1_to_site2': 0.25, 'site2_to_site1': 0.10}
@@ -206,7 +188,7 @@ def _run_id(experiment, delay_s: float, kind: str) -> object:
 
 def _steps(samples, start_ns: int) -> tuple[np.ndarray, list]:
     """Step index (from the common start) of every sample, and the messages."""
-    k = np.array([(_stamp(m) - start_ns) / DT_NS for _, m in samples])
+    k = np.array([(np_.stamp_ns(m) - start_ns) / DT_NS for _, m in samples])
     assert_allclose(k, np.round(k), atol=1e-6)  # stamps on the common grid
     return np.round(k).astype(np.int64), [m for _, m in samples]
 
@@ -224,7 +206,7 @@ def wltc_run(tmp_path_factory):
     # relay's link and the nodes' kernels; test_graph_vs_engine: identical to the
     # lock-step graph with the delay_relay node), and its references.
     reference = simulate(experiment)
-    return experiment, result, _read(result.bag), reference
+    return experiment, result, np_.read_bag(result.bag), reference
 
 
 @pytest.mark.parametrize(
@@ -239,7 +221,7 @@ def test_coupling_samples_arrive_with_the_link_delay(wltc_run, in_topic, out_top
     _, result, data, _ = wltc_run
     received = data[in_topic]
     arrival_ns = np.array([t for t, _ in received])
-    delay_s = (arrival_ns - np.array([_stamp(m) for _, m in received])) / NS
+    delay_s = (arrival_ns - np.array([np_.stamp_ns(m) for _, m in received])) / NS
     seqs = np.array([m.seq for _, m in received])
     # Reliable coupling across the link: every sample from step 0 on, in order, none lost.
     np.testing.assert_array_equal(seqs, np.arange(seqs.size))
@@ -382,7 +364,7 @@ def cut_run(tmp_path_factory):
         CUT_END_S - CYCLE['start_s'],
         link_cut=(CUT_AT_S, CUT_LENGTH_S),
     )
-    return experiment, result, _read(result.bag)
+    return experiment, result, np_.read_bag(result.bag)
 
 
 def _link_diagnostics(data, site: str) -> list[tuple[int, object]]:
@@ -390,7 +372,7 @@ def _link_diagnostics(data, site: str) -> list[tuple[int, object]]:
     for _, msg in data['/diagnostics']:
         for status in msg.status:
             if status.name == f'{site}: link':
-                out.append((_stamp(msg), status))
+                out.append((np_.stamp_ns(msg), status))
     return out
 
 
@@ -552,12 +534,12 @@ def estop_run(tmp_path_factory):
         ESTOP_END_S - ESTOP_START_S,
         estop=((ESTOP_AT_S, 'site1', 'engage'), (RESET_AT_S, 'site1', 'reset')),
     )
-    return experiment, result, _read(result.bag)
+    return experiment, result, np_.read_bag(result.bag)
 
 
 def _estop_diagnostics(data, site: str) -> list[dict]:
     return [
-        {kv.key: kv.value for kv in s.values} | {'level': s.level, 't': _stamp(msg) / NS}
+        {kv.key: kv.value for kv in s.values} | {'level': s.level, 't': np_.stamp_ns(msg) / NS}
         for _, msg in data['/diagnostics']
         for s in msg.status
         if s.name == f'{site}: e-stop'
