@@ -18,16 +18,10 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-STATE_TOPICS = (
-    '/site1/fuel_cell/state',
-    '/site1/battery/power',
-    '/site1/battery/state',
-    '/site1/driver/state',
-    '/site2/motor/state',
-    '/site2/vehicle/state',
-    '/site1/coupling/out',
-    '/site2/coupling/out',
-)
+from fcev_common.contract import STATES, site_topics
+
+#: The sites' model states and coupling outputs (the contract's names).
+STATE_TOPICS = (*STATES, site_topics('site1').out, site_topics('site2').out)
 
 
 def _experiment():
