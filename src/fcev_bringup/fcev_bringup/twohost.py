@@ -116,16 +116,20 @@ def site_parameters(
     The graph's parameters (:func:`fcev_bringup.graph.node_parameters`) on the wall clock
     (``use_sim_time: false``, ``lockstep: false``), with the start time ``start_time_s``
     (UNIX time [s], 0: each node starts when ready) for the site and the observer; the
-    observer's nominal delay is the delay injected on the link towards it; the recorder
-    writes :data:`LOCAL_TOPICS`. ``site_overrides`` are set on the site node last (e.g.
-    ``link.timeout_s``).
+    observer's nominal delay is the delay injected on the link towards it; the sites
+    publish their states at every step (:mod:`fcev_bringup.link_replay` reads the inputs
+    they used from them); the recorder writes :data:`LOCAL_TOPICS`. ``site_overrides`` are
+    set on the site node last (e.g. ``link.timeout_s``).
     """
     if site not in SITES:
         raise ParameterError('site', site, '-', 'site1 or site2')
     graph = node_parameters(experiment, run, mode='paced', bag_path=Path(bag_path))
     delays = dict(run.delay_s if delay_s is None else delay_s)
     start = {'use_sim_time': False, 'lockstep': False, 'start_time_s': float(start_time_s)}
-    node = {**graph[site], **start, **dict(site_overrides or {})}
+    node = {**graph[site], **start}
+    if 'state_period_s' in node:  # every step's states: link_replay reads the inputs used
+        node['state_period_s'] = 0.0
+    node.update(site_overrides or {})
     observer = {**graph[f'observer_{site}'], **start}
     observer['compensator.delay_s'] = float(delays[received_by(site).name])
     if 'model.params_file' in observer:
