@@ -48,7 +48,7 @@ from fcev_common.contract import (
     relative,
     site_topics,
 )
-from fcev_observer.observer_node import COMPENSATOR_OPTIONS
+from fcev_observer.observer_node import COMPENSATOR_OPTIONS, range_parameters
 
 from .bagwriter import write_atomic
 from .engine import manifest_entry, read_manifest, reference_speed, write_manifest
@@ -246,6 +246,7 @@ def node_parameters(
         for key in COMPENSATOR_OPTIONS:
             value = config[key]
             p[f'compensator.{key}'] = float(value) if isinstance(value, float) else value
+        p.update(range_parameters(site, site1 if site == 'site1' else site2))
         if comp.kind == 'model_based':
             p['model.params_file'] = str(bag_path.parent / f'.{run.id}_{other}.yaml')
             p['model.cycle_start_s'] = segment['cycle_start_s']

@@ -11,6 +11,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 from fcev_common.contract import relative, site_topics
 from fcev_common.diagnostics import (
+    RECEIVER_COUNTERS,
     LinkHealth,
     ReceiverCounts,
     coupling_input_name,
@@ -41,6 +42,7 @@ __all__ = [
     'REANCHOR_SAMPLES',
     'STAMP_TOLERANCE_NS',
     'VALUE_LIMIT',
+    'WITHHELD',
     'CouplingReceiver',
     'SignalRange',
     'SiteInput',
@@ -50,6 +52,10 @@ __all__ = [
 
 #: Period of a site input's check of the publishers on its topics [s] (node clock).
 PIN_CHECK_PERIOD_S = 0.2
+#: Drops of :meth:`CouplingReceiver.accept` that only the receiver can judge (a
+#: compensator knows no ``seq`` and no publisher): an observer keeps such samples from its
+#: compensators, and passes the others on for the compensators to drop and count.
+WITHHELD = ('foreign', 'seq_jumps')
 
 
 @dataclass
@@ -88,6 +94,9 @@ class CouplingReceiver:
         How far a stamp may lead the arrival [ns] (:data:`STAMP_TOLERANCE_NS`).
     values : list of float
         Newest accepted values, initially 0 (docs/design.md, Step and exchange semantics, 5).
+    dropped : str
+        Counter of the newest sample's drop (``ahead``, ``seq_jumps``, ...), ``''`` if it
+        was taken.
     sender_status : int
         Coupling status (``status`` field) of the newest sample (by stamp, or by ``seq``
         after a clock step) that passed checks 1 to 3, valid values or not: an e-stop is
@@ -118,6 +127,7 @@ class CouplingReceiver:
     status_stamp_ns: int = -1
     publisher: Any = None
     foreign_publishers: int = 0
+    dropped: str = ''
     _candidate_seq: int = -1
     _candidate_run: int = 0
 
@@ -138,20 +148,25 @@ class CouplingReceiver:
         """Take ``msg`` if it passes the checks of the class; return whether it was taken.
 
         ``publisher`` identifies the sample's publisher (its GID) where the middleware
-        gives it; None: not known.
+        gives it; None: not known. A dropped sample's counter is named in
+        :attr:`dropped` (``''`` if taken). A duplicate ``seq`` is dropped as ``late``.
         """
         self.received += 1
+        self.dropped = ''
         if self.foreign_publishers or (
             publisher is not None and self.publisher is not None and publisher != self.publisher
         ):
             self.foreign += 1
+            self.dropped = 'foreign'
             return False
         stamp = time_to_ns(msg.header.stamp)
         if stamp - arrival_ns > self.tolerance_ns:
             self.ahead += 1
+            self.dropped = 'ahead'
             return False
         follows = self._sequence(int(msg.seq), stamp)
         if follows is None:
+            self.dropped = 'seq_jumps'
             return False
         if stamp > self.status_stamp_ns or follows:
             self.sender_status = msg.status
@@ -159,13 +174,16 @@ class CouplingReceiver:
         vals = [getattr(msg, f) for f in self.fields]
         if not all(math.isfinite(v) for v in vals):
             self.invalid += 1
+            self.dropped = 'invalid'
             return False
         if not all(r.contains(v) for r, v in zip(self.ranges, vals)):
             self.out_of_range += 1
+            self.dropped = 'out_of_range'
             return False
         if stamp <= self.last_stamp_ns:
             if not (follows and self.accepted):
                 self.late += 1
+                self.dropped = 'late'
                 return False
             self.clock_steps += 1  # newer by seq, older by stamp: re-anchored
         if publisher is not None and self.publisher is None:
@@ -228,20 +246,10 @@ class CouplingReceiver:
         return not self.foreign_publishers
 
     def counts(self) -> ReceiverCounts:
-        """The counters and the newest sample's delay [s], for the diagnostics."""
+        """The counters (:data:`fcev_common.diagnostics.RECEIVER_COUNTERS`, attributes of the
+        same names) and the newest sample's delay [s], for the diagnostics."""
         return ReceiverCounts(
-            self.received,
-            self.accepted,
-            self.invalid,
-            self.late,
-            self.gaps,
-            self.last_delay_ns * 1e-9,
-            ahead=self.ahead,
-            out_of_range=self.out_of_range,
-            foreign=self.foreign,
-            seq_jumps=self.seq_jumps,
-            restarts=self.restarts,
-            clock_steps=self.clock_steps,
+            delay_s=self.last_delay_ns * 1e-9, **{n: getattr(self, n) for n in RECEIVER_COUNTERS}
         )
 
     def status(

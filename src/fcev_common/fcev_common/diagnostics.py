@@ -42,6 +42,7 @@ __all__ = [
     'LINK_KEYS',
     'OBSERVER_KEYS',
     'OK',
+    'RECEIVER_COUNTERS',
     'RECEIVER_KEYS',
     'STALE',
     'WARN',
@@ -88,20 +89,6 @@ OBSERVER_KEYS = (
     'invalid',
     'gaps',
     'rejected',
-)
-RECEIVER_KEYS = (
-    'received',
-    'accepted',
-    'invalid',
-    'late',
-    'gaps',
-    'delay_s',
-    'ahead',
-    'out_of_range',
-    'foreign',
-    'seq_jumps',
-    'restarts',
-    'clock_steps',
 )
 _HEALTH_KEYS = ('state', 'outages', 'silent_since_s', 'down_since_s', 'last_arrival_s', 'timeout_s')
 
@@ -161,8 +148,9 @@ class ObserverCounts(NamedTuple):
     samples, late, invalid, gaps : int
         Accepted samples, samples dropped as late or invalid, missing sequence numbers.
     rejected : int
-        Samples dropped as out of range or stamped too far ahead, and sender clock
-        steps (docs/design.md, "Hostile input on the coupling topics").
+        Samples dropped as out of range or stamped too far ahead, as foreign or at a
+        ``seq`` jump, and sender clock steps (docs/design.md, "Hostile input on the
+        coupling topics").
     """
 
     compensator: str
@@ -197,6 +185,13 @@ class ReceiverCounts(NamedTuple):
     seq_jumps: int = 0
     restarts: int = 0
     clock_steps: int = 0
+
+
+#: Keys of a receiver's status, in message order: the :class:`ReceiverCounts` fields.
+RECEIVER_KEYS = ReceiverCounts._fields
+#: Counters of a coupling receiver, the :class:`ReceiverCounts` fields but the delay: also
+#: the names of the :class:`fcev_common.coupling.CouplingReceiver` attributes that count.
+RECEIVER_COUNTERS = tuple(k for k in RECEIVER_KEYS if k != 'delay_s')
 
 
 class LinkHealth(NamedTuple):
@@ -266,7 +261,7 @@ def link_status(
 
 
 def observer_counts(
-    statuses: Sequence[dict[str, Any]], signals: Sequence[str], gaps: int
+    statuses: Sequence[dict[str, Any]], signals: Sequence[str], gaps: int, withheld: int = 0
 ) -> ObserverCounts:
     """The counts of a site's compensators from their status dictionaries.
 
@@ -275,6 +270,9 @@ def observer_counts(
     ``out_of_range``, ``ahead`` and ``clock_steps`` where present).
     Over the signals: gain and delay of the first (the signals share stamps and arrivals),
     stable only if all are, the fewest accepted samples and the most dropped ones.
+    ``withheld`` are the samples the observer's receiver kept from the compensators as
+    foreign or at a ``seq`` jump (:meth:`fcev_common.coupling.CouplingReceiver.admits`),
+    added to ``rejected``.
     """
     first = statuses[0]
     return ObserverCounts(
@@ -287,7 +285,8 @@ def observer_counts(
         late=max(s['late'] for s in statuses),
         invalid=max(s['invalid'] for s in statuses),
         gaps=gaps,
-        rejected=max(
+        rejected=withheld
+        + max(
             s.get('out_of_range', 0) + s.get('ahead', 0) + s.get('clock_steps', 0) for s in statuses
         ),
     )
@@ -346,15 +345,7 @@ def receiver_status(name: str, counts: ReceiverCounts, stale: bool = False) -> S
         level, message = WARN, ', '.join(f'{n} {what}' for what, n in hostile if n)
     if stale:
         level, message = ERROR, 'no samples: link down'
-    values = (
-        str(c.received),
-        str(c.accepted),
-        str(c.invalid),
-        str(c.late),
-        str(c.gaps),
-        _seconds(c.delay_s),
-        *(str(n) for n in c[6:]),
-    )
+    values = tuple(_seconds(v) if k == 'delay_s' else str(v) for k, v in zip(RECEIVER_KEYS, c))
     return Status(level, name, message, 'coupling', tuple(zip(RECEIVER_KEYS, values)))
 
 

@@ -65,8 +65,13 @@ REANCHOR_SAMPLES = 2
 #: Largest magnitude of a coupling value where no range is configured [signal unit]: far
 #: beyond any signal of the car (powers are below 1e6 W), far below overflow.
 VALUE_LIMIT = 1e9
-#: Factor between a signal's physical envelope and its accepted range [-].
-RANGE_MARGIN = 2.0
+#: Factor between a signal's physical envelope and its accepted range [-]. The range also
+#: clamps the compensators' estimates, which overshoot the envelope: the sliding observer
+#: of the paper experiment at 500 ms and lambda 1.5 1/s (lambda t_d = 0.75) estimates a
+#: torque demand of 2.9 times the peak drive torque, the extrapolation over 50 samples
+#: at 400 ms a source power of 1.8 times the motors' peak. Four times the envelope leaves
+#: every shipped experiment unclamped (numbers unchanged) and still drops huge values.
+RANGE_MARGIN = 4.0
 
 
 class SignalRange(NamedTuple):

@@ -33,7 +33,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from fcev_common import qos
 from fcev_common.contract import DIAGNOSTICS_TOPIC, STATES, received_by, relative, sent_by
-from fcev_common.coupling import SiteInput
+from fcev_common.coupling import SiteInput, coupling_ranges
 from fcev_common.lockstep import Stepper
 from fcev_common.managed import ManagedNode
 from fcev_common.parameters import LiveParameters, Param
@@ -123,6 +123,10 @@ class SiteNode(ManagedNode):
     ) -> None:
         """Build the stepper, coupling input and output, diagnostics and live parameters.
 
+        The coupling input accepts each received signal in its physical range from the
+        site's own model parameters, ``self.params`` (set by :meth:`configure` before;
+        :func:`fcev_common.coupling.coupling_ranges`).
+
         Parameters
         ----------
         p : dict
@@ -142,15 +146,18 @@ class SiteNode(ManagedNode):
             step=self._on_step,
             start_time_ns=round(p['start_time_s'] * 1e9) or None,
         )
+        fields = received_by(self.site).fields
+        ranges = coupling_ranges(self.site, self.params)
         self.coupling_input = SiteInput(
             self,
             self.stepper,
             self.site,
             received,
-            received_by(self.site).fields,
+            fields,
             p,
             profile,
             p['input_upstream'],
+            tuple(ranges[f] for f in fields),
         )
         direction = sent_by(self.site)
         self._sent = (sent, columns(direction.fields, outputs))

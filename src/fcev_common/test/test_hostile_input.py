@@ -204,10 +204,10 @@ def test_the_physical_ranges_hold_the_site_envelope_and_exclude_huge_values(site
     assert set(ranges) == received[site]
     for r in ranges.values():
         assert r.low < 0.0 < r.high < 1e7 and not r.contains(1e308)
-    if site == 'site1':  # 150 rad/s * 0.3 m: 45 m/s top speed, twice that accepted
-        assert ranges['vehicle_speed'] == SignalRange(-90.0, 90.0)
+    if site == 'site1':  # 150 rad/s * 0.3 m: 45 m/s top speed, four times that accepted
+        assert ranges['vehicle_speed'] == SignalRange(-180.0, 180.0)
     else:  # 4 motors * 25 kW / 80 rad/s: 1250 N m peak drive torque
-        assert ranges['torque_demand'].high == 2500.0
+        assert ranges['torque_demand'].high == 5000.0
 
 
 def test_coupling_ranges_names_the_site_it_does_not_know():

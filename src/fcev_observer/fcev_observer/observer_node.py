@@ -14,6 +14,17 @@ source power; at site 2 a copy of site 1 (driver, ECU, sources, with the drive c
 predicts torque demand and source power. The copy's parameters are read from the
 remote site's parameter file (``model.params_file``, ``model.preset``).
 
+Every received sample passes the shared receive checks first
+(:class:`fcev_common.coupling.CouplingReceiver`; docs/design.md, "Hostile input on the
+coupling topics"). They count the missing sequence numbers (``gaps``), pin the publisher
+in paced mode, and keep the newest valid sample (the inactive fallback) and its coupling
+status: not a sample stamped too far ahead, NaN or infinite, or outside the signal's
+physical range (``range.<signal>.low/high``). Samples from a foreign publisher or at a
+``seq`` jump do not reach the compensators; the others do, and the compensators drop and
+count what is invalid, out of that range or stamped ahead themselves (``samples``,
+``late`` and ``invalid`` of the status keep their meaning), their estimates clamped to
+the range.
+
 A sliding-observer gain outside the stable range for ``compensator.delay_s`` stops the
 node at start (unless ``compensator.allow_unstable``). Status goes to
 ``/<site>/observer/status`` (fcev_msgs/ObserverStatus, one message per received signal,
@@ -51,6 +62,13 @@ from fcev_common.contract import (
     sent_by,
     site_topics,
 )
+from fcev_common.coupling import (
+    PIN_CHECK_PERIOD_S,
+    WITHHELD,
+    CouplingReceiver,
+    SignalRange,
+    coupling_ranges,
+)
 from fcev_common.diagnostics import observer_counts, observer_status, to_message
 from fcev_common.entry import run_node
 from fcev_common.lockstep import Stepper, ns_to_time, time_to_ns
@@ -66,7 +84,7 @@ from fcev_site1.cycle import load_cycle, reference_speed
 from fcev_site1.site import load_site1_params
 from fcev_site2.params import load_site2_params
 
-__all__ = ['COMPENSATOR_OPTIONS', 'ObserverNode', 'main']
+__all__ = ['COMPENSATOR_OPTIONS', 'ObserverNode', 'main', 'range_parameters']
 
 
 def _message_class(type_name: str) -> type:
@@ -168,6 +186,18 @@ PARAMETERS = (
         'Parameter file of the remote site for the model copy [path]; empty uses the preset.',
     ),
     Param('model.preset', 'default', 'Preset of the remote site model copy [-].'),
+    *(
+        Param(
+            f'range.{f}.{end}',
+            None,
+            f'Observer of {site}: {end} end of the accepted {f} [signal unit]; unset: '
+            f"the physical range from {site}'s default parameters (coupling_ranges).",
+            kind=float,
+        )
+        for site in SITES
+        for f in received_by(site).fields
+        for end in ('low', 'high')
+    ),
     Param('model.cycle_start_s', 0.0, 'Site-2 copy of site 1: cycle segment start [s].', low=0.0),
     Param(
         'model.cycle_end_s', 0.0, 'Site-2 copy of site 1: cycle segment end [s]; 0 = end.', low=0.0
@@ -196,6 +226,44 @@ def compensator_config(p: dict) -> CompensatorConfig:
     return CompensatorConfig.from_dict(d, name='compensator')
 
 
+def range_parameters(site: str, params: object) -> dict[str, float]:
+    """The ``range.<signal>.low/high`` parameters of the observer of ``site`` from the
+    site's own model parameters ``params`` (:func:`fcev_common.link_health.coupling_ranges`,
+    the ranges the site node and the offline engine use)."""
+    ranges = coupling_ranges(site, params)
+    return {
+        f'range.{f}.{end}': float(getattr(ranges[f], end))
+        for f in received_by(site).fields
+        for end in ('low', 'high')
+    }
+
+
+def signal_ranges(site: str, p: dict) -> tuple[SignalRange, ...]:
+    """Accepted range of each signal ``site`` receives: the ``range.<signal>.low/high``
+    parameters where set, else the physical range from the site's default parameters
+    (:func:`fcev_common.link_health.coupling_ranges`).
+
+    Raises
+    ------
+    ConfigError
+        A range whose high end is not above its low end.
+    """
+    params = load_site1_params() if site == 'site1' else load_site2_params()
+    physical = coupling_ranges(site, params)
+    out = []
+    for f in received_by(site).fields:
+        low, high = (p[f'range.{f}.{end}'] for end in ('low', 'high'))
+        r = SignalRange(
+            physical[f].low if low is None else low, physical[f].high if high is None else high
+        )
+        if not r.low < r.high:
+            raise ConfigError(
+                f'parameter range.{f}.high = {r.high:g}: must be > range.{f}.low = {r.low:g}'
+            )
+        out.append(r)
+    return tuple(out)
+
+
 def model_copy(site: str, p: dict, dt_s: float) -> ModelCopy:
     """The model copy of the remote site, from the ``model.*`` parameters."""
     path = p['model.params_file'] or None
@@ -214,7 +282,13 @@ def model_copy(site: str, p: dict, dt_s: float) -> ModelCopy:
 
 
 class ObserverNode(ManagedNode):
-    """One compensator per received signal; publishes the estimate for the next step."""
+    """One compensator per received signal; publishes the estimate for the next step.
+
+    Attributes
+    ----------
+    receiver : CouplingReceiver
+        The shared receive checks of the received samples (after configure).
+    """
 
     def __init__(self) -> None:
         super().__init__('observer')
@@ -227,11 +301,11 @@ class ObserverNode(ManagedNode):
         in_type, self._fields, own_type, self._own_fields = SITES[self._site]
         self._dt_ns = round(p['step_period_s'] * 1e9)
         delay = p['compensator.delay_s'] if p['compensator.delay_s'] >= 0 else None
+        ranges = signal_ranges(self._site, p)
         try:
             config = compensator_config(p)
             self._comps = [
-                make_compensator(config, p['step_period_s'], delay, name=f'compensator.{f}')
-                for f in self._fields
+                make_compensator(config.with_range(r), p['step_period_s'], delay) for r in ranges
             ]
             self._model = (
                 model_copy(self._site, p, p['step_period_s'])
@@ -245,12 +319,10 @@ class ObserverNode(ManagedNode):
         self._delay_s = delay
         self._warm_up(config, p['step_period_s'], delay)
         self._est_type = in_type
-        self._gaps = 0
-        self._last_seq = -1
+        # the shared receive checks: gaps, the newest sample and its status, and which
+        # samples reach the compensators (they check values and stamps themselves)
+        self.receiver = CouplingReceiver(f'observer_{self._site}', self._fields, ranges)
         self._local = (0.0, 0.0)
-        self._newest_stamp = -1
-        self._newest = [0.0] * len(self._fields)
-        self._sender_status = 0
         profile = qos.coupling_profile(p['coupling_reliability'])
         topics = site_topics(self._site)
         topic_in, topic_own = relative(topics.incoming), relative(topics.out)
@@ -271,6 +343,8 @@ class ObserverNode(ManagedNode):
                 own_type, topic_own, lambda m: self._on_message(topic_own, m), profile
             )
         self._topic_in, self._topic_own = topic_in, topic_own
+        if not p['lockstep']:  # pin the publisher of the received samples
+            self.create_timer(PIN_CHECK_PERIOD_S, self._check_publishers)
         self._pub_est = self._stepper.counted(
             self.create_publisher(in_type, relative(topics.estimate), profile)
         )
@@ -349,16 +423,30 @@ class ObserverNode(ManagedNode):
             self._local = tuple(getattr(msg, f) for f in self._own_fields)
 
     def _feed(self, msg, arrival_ns: int) -> None:
-        if self._last_seq >= 0 and msg.seq > self._last_seq + 1:
-            self._gaps += msg.seq - self._last_seq - 1
-        self._last_seq = max(self._last_seq, msg.seq)
+        """Hand a received sample to the compensators unless the shared receive checks
+        withhold it (foreign, at a ``seq`` jump: :data:`fcev_common.coupling.WITHHELD`);
+        the compensators drop and count the others themselves."""
+        if not self.receiver.accept(msg, arrival_ns) and self.receiver.dropped in WITHHELD:
+            return
         stamp = time_to_ns(msg.header.stamp)
         for comp, f in zip(self._comps, self._fields):
             comp.receive(getattr(msg, f), stamp, arrival_ns)
-        if stamp > self._newest_stamp:
-            self._newest_stamp = stamp
-            self._newest = [getattr(msg, f) for f in self._fields]
-            self._sender_status = msg.status
+
+    @property
+    def gaps(self) -> int:
+        """Missing sequence numbers of the received stream [-]."""
+        return self.receiver.gaps
+
+    @property
+    def compensators(self) -> tuple:
+        """The compensators, one per received signal (contract order)."""
+        return tuple(self._comps)
+
+    def _check_publishers(self) -> None:
+        """Samples from a second publisher on the input topic are foreign
+        (:meth:`fcev_common.coupling.CouplingReceiver.check_publishers`)."""
+        infos = self.get_publishers_info_by_topic(self.resolve_topic_name(self._topic_in))
+        self.receiver.check_publishers([bytes(i.endpoint_gid) for i in infos])
 
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
         if self._stepper.lockstep:
@@ -371,8 +459,8 @@ class ObserverNode(ManagedNode):
         if self._model is not None:
             model = self._model.advance(k, *self._local)
         target = t_ns + self._dt_ns
-        est = self._est_type(seq=k + 1, status=self._sender_status)
-        for comp, f, m, newest in zip(self._comps, self._fields, model, self._newest):
+        est = self._est_type(seq=k + 1, status=self.receiver.sender_status)
+        for comp, f, m, newest in zip(self._comps, self._fields, model, self.receiver.values):
             value = comp.estimate(target, m)  # inactive too: the compensator keeps its state
             setattr(est, f, value if self.active else newest)
         est.header.stamp = ns_to_time(target)
@@ -394,14 +482,20 @@ class ObserverNode(ManagedNode):
                 ),
                 stable=bool(s['stable']),
                 samples=s['samples'],
-                gaps=self._gaps,
+                gaps=self.gaps,
                 late=s['late'],
                 invalid=s['invalid'],
             )
             msg.header.stamp = now
             self._pub_status.publish(msg)
         # one /diagnostics status for the site's compensators (fcev_common.diagnostics)
-        counts = observer_counts([comp.status() for comp in self._comps], self._fields, self._gaps)
+        rx = self.receiver
+        counts = observer_counts(
+            [comp.status() for comp in self._comps],
+            self._fields,
+            rx.gaps,
+            rx.seq_jumps + rx.foreign,
+        )
         diag.status.append(
             to_message(observer_status(self._site, counts), DiagnosticStatus, KeyValue)
         )

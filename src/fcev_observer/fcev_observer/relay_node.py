@@ -15,7 +15,14 @@ delivery thread sleeps to the earliest arrival time and publishes there, outside
 executor, so neither the executor's wake-up latency nor the callbacks it is running
 (samples in, statistics) delay a delivery.
 
-Samples with a NaN or infinite field are dropped and counted. Statistics per direction
+Every received sample passes the shared receive checks
+(:class:`fcev_common.coupling.CouplingReceiver`, without ranges; docs/design.md, "Hostile
+input on the coupling topics"), which count the missing sequence numbers (``gaps``)
+whatever a forged ``seq`` says. Samples they drop other than as late, with a NaN or
+infinite field, stamped too far ahead of their arrival at the relay, out of
+:data:`fcev_common.link_health.ANY_VALUE` or at a ``seq`` jump, are not relayed and are
+counted as ``invalid``; a late one (a duplicate) is relayed as before. Statistics per
+direction
 go to ``/link/statistics`` (fcev_msgs/LinkStatistics) and ``/diagnostics`` every
 ``statistics_period_s``.
 
@@ -37,6 +44,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from fcev_common import contract, qos
+from fcev_common.coupling import CouplingReceiver
 from fcev_common.diagnostics import LinkCounts, link_status, to_message
 from fcev_common.entry import run_node
 from fcev_common.lockstep import Stepper, announce_ready, time_to_ns
@@ -209,7 +217,7 @@ class _Direction:
     pending: list = field(default_factory=list)
     order: int = 0
     counts: dict = field(default_factory=lambda: dict.fromkeys(COUNTERS, 0))
-    last_seq: int = -1
+    receiver: CouplingReceiver | None = None
     last_delivered_stamp: int = -1
     delays_ns: deque = field(default_factory=deque)
     reported: LinkCounts | None = None  # counts of the previous /diagnostics
@@ -253,7 +261,13 @@ class DelayRelayNode(ManagedNode):
                 channel = Channel(config)
             except FcevObserverError as err:
                 raise ConfigError(str(err)) from None
-            d = _Direction(name, channel, fields, delays_ns=deque(maxlen=self._window))
+            d = _Direction(
+                name,
+                channel,
+                fields,
+                delays_ns=deque(maxlen=self._window),
+                receiver=CouplingReceiver(f'fcev/link/{name}', fields),
+            )
             pub = self.create_publisher(msg_type, topic_out, profile)
             if self._lockstep:
                 d.publish = self._stepper.counted(pub)
@@ -317,6 +331,11 @@ class DelayRelayNode(ManagedNode):
             self._thread.join(timeout=2.0)
             self._thread = None
 
+    def counts(self) -> dict[str, dict[str, int]]:
+        """The counters of each relayed direction (:data:`COUNTERS`) by direction name."""
+        with self._lock:
+            return {d.name: dict(d.counts) for d in self._dirs.values()}
+
     # -- samples in ----------------------------------------------------------
     def _on_sample(self, topic: str, msg) -> None:
         if self._lockstep:
@@ -324,34 +343,35 @@ class DelayRelayNode(ManagedNode):
         elif self._thread is not None:
             with self._lock:
                 head = self._next_due()
-                arrival = self._accept(self._dirs[topic], msg)
+                arrival = self._accept(self._dirs[topic], msg, self.get_clock().now().nanoseconds)
                 if arrival is not None and (head is None or arrival < head):
                     self._lock.notify()  # the delivery thread sleeps for a later arrival
         else:
             d = self._dirs[topic]
-            arrival = self._accept(d, msg)
+            now_ns = self.get_clock().now().nanoseconds
+            arrival = self._accept(d, msg, now_ns)
             if arrival is not None:
                 self._arm_timer(d, arrival)
             # A sender steps periodically, so its new sample often comes in just when an
             # older one falls due: deliver now rather than one executor pass later.
-            now_ns = self.get_clock().now().nanoseconds
             for other in self._dirs.values():
                 if other.pending and other.pending[0][0] <= now_ns:
                     self._deliver_due(other, now_ns)
                     self._rearm(other)
 
-    def _accept(self, d: _Direction, msg) -> int | None:
-        """Count, check and schedule a sample; return its arrival time [ns] or None."""
+    def _accept(self, d: _Direction, msg, now_ns: int) -> int | None:
+        """Count, check and schedule a sample received at ``now_ns``; return its arrival
+        time [ns] at the receiver or None."""
         counts = d.counts
         counts['received'] += 1
         # An invalid sample was received: it is counted as invalid, not as a gap.
-        if d.last_seq >= 0 and msg.seq > d.last_seq + 1:
-            counts['gaps'] += msg.seq - d.last_seq - 1
-        d.last_seq = max(d.last_seq, msg.seq)
+        rx = d.receiver
+        taken = rx.accept(msg, now_ns)
+        counts['gaps'] = rx.gaps
         if not self.active:
             d.blocked += 1
             return None
-        if not all(math.isfinite(getattr(msg, f)) for f in d.fields):
+        if not taken and rx.dropped != 'late':
             counts['invalid'] += 1
             return None
         arrival = d.channel.send(time_to_ns(msg.header.stamp))
@@ -422,7 +442,7 @@ class DelayRelayNode(ManagedNode):
         for topic, msgs in released.items():
             d = self._dirs[topic]
             for msg in msgs:
-                self._accept(d, msg)
+                self._accept(d, msg, t_ns)
         for d in self._dirs.values():
             self._deliver_due(d, t_ns)
 

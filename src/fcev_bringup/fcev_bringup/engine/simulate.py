@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fcev_common.contract import DIRECTION_NAMES
+from fcev_common.link_health import SignalRange, coupling_ranges
 from fcev_observer import compensators as comp
 from fcev_observer.link import Channel, delivery_order, newest_usable
 from fcev_observer.link_statistics import link_statistics
@@ -78,6 +79,7 @@ __all__ = [
     'copy_groups',
     'links',
     'reference_speed',
+    'signal_ranges',
     'simulate',
 ]
 
@@ -276,13 +278,32 @@ def links(runs: Sequence[RunConfig], n_steps: int, dt_ns: int) -> Links:
     )
 
 
-def compensation(runs: Sequence[RunConfig], dt_s: float) -> Compensation:
-    """One compensator per received signal of every run, reset (:class:`Compensation`)."""
+def signal_ranges(site1_params: Any, site2_params: Any) -> dict[tuple[str, str], SignalRange]:
+    """Physical range of each received signal, ``(site, signal)`` as in
+    :data:`COMPENSATED_SIGNALS`, from the receiving site's parameters
+    (:func:`fcev_common.link_health.coupling_ranges`, as the observer nodes take them)."""
+    params = {'site1': site1_params, 'site2': site2_params}
+    return {(s, f): coupling_ranges(s, params[s])[f] for s, f in COMPENSATED_SIGNALS}
+
+
+def compensation(
+    runs: Sequence[RunConfig],
+    dt_s: float,
+    ranges: Mapping[tuple[str, str], SignalRange] | None = None,
+) -> Compensation:
+    """One compensator per received signal of every run, reset (:class:`Compensation`).
+
+    ``ranges``: accepted range of each received signal (:func:`signal_ranges`); default
+    the compensators' own (``VALUE_LIMIT``).
+    """
     params = np.zeros((N_SIGNALS * len(runs), N_KERNEL_PARAMS))
     kernels = []
     for b, run in enumerate(runs):
         for c, (site, signal) in enumerate(COMPENSATED_SIGNALS):
-            kernel = run.compensator.observer_config(f'{site}.{signal}').kernel(dt_s)
+            config = run.compensator.observer_config(f'{site}.{signal}')
+            if ranges is not None:
+                config = config.with_range(ranges[site, signal])
+            kernel = config.kernel(dt_s)
             params[N_SIGNALS * b + c] = np.asarray(tuple(kernel), dtype=np.float64)
             kernels.append(kernel)
     rows = len(kernels)
@@ -483,7 +504,7 @@ def _simulate_group(
         rx_power=np.empty(batch),
     )
     lk = links(runs, n_steps, dt_ns)
-    cs = compensation(runs, dt)
+    cs = compensation(runs, dt, signal_ranges(site1_params, site2_params))
     cp = copies(runs, copy1, copy2, v_ref, dt)
     rec = Recording(
         record_every=record_every,
