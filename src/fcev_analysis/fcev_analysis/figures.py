@@ -22,9 +22,10 @@ if TYPE_CHECKING:
 
     from .compare import Comparison
     from .coupling_fidelity import RankCorrelation
+    from .distribution import Spread
     from .energy import EnergyRow
     from .indicators import IndicatorRow
-    from .runs import RunSet
+    from .runs import RunSet, RunSpec
     from .transparency import TransparencyResult
 
 __all__ = [
@@ -32,6 +33,7 @@ __all__ = [
     'energy_bars',
     'fidelity_correlation',
     'indicator_heatmap',
+    'pn_distribution',
     'stability_map',
     'time_series',
     'transparency_overview',
@@ -145,6 +147,61 @@ def indicator_heatmap(
     bar.ax.yaxis.set_major_locator(ticker.FixedLocator(ticks))
     bar.ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f'{v:g}'))
     bar.ax.yaxis.set_minor_locator(ticker.NullLocator())
+    return _save(fig, out_dir, stem)
+
+
+#: The p_n distribution figure uses a log scale where its values span more than this [-].
+_LOG_SPAN = 5.0
+
+
+def pn_distribution(
+    spreads: Sequence[Spread], out_dir: Path, stem: str = 'pn_distribution'
+) -> bytes:
+    """Median p_n (marker) and its 5-95 % band (bar) per compensator over the delays.
+
+    One panel per signal, p_n = 1 (no compensation) dashed, a log scale where the values
+    span more than a factor of :data:`_LOG_SPAN`; the compensators side by side at each
+    delay, the number of runs in the legend.
+    """
+    plt = _plt()
+    from matplotlib import ticker  # noqa: PLC0415 -- cold start: matplotlib on first use
+
+    shown = [s for s in spreads if s.config != 'none' and s.runs > 0]
+    delays = list(dict.fromkeys(s.delay for s in spreads))
+    configs = list(dict.fromkeys(s.config for s in shown))
+    runs = {c: max(s.runs for s in shown if s.config == c) for c in configs}
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True, layout='constrained')
+    width = 0.8 / max(1, len(configs))
+    for ax, signal in zip(axes.flat, SIGNALS, strict=True):
+        for k, config in enumerate(configs):
+            mine = [s for s in shown if s.config == config and s.signal == signal]
+            x = (
+                np.array([delays.index(s.delay) for s in mine])
+                + (k - (len(configs) - 1) / 2) * width
+            )
+            mid = np.array([s.median for s in mine])
+            err = np.array([[s.median - s.p5 for s in mine], [s.p95 - s.median for s in mine]])
+            ax.errorbar(
+                x, mid, yerr=err, fmt='o', ms=5, capsize=3, label=f'{config} ({runs[config]} runs)'
+            )
+        ax.axhline(1.0, color='k', ls='--', lw=0.8)
+        values = [v for s in shown if s.signal == signal for v in (s.p5, s.p95) if v > 0]
+        if values and max(*values, 1.0) / min(*values, 1.0) > _LOG_SPAN:
+            ax.set_yscale('log')
+            ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f'{v:g}'))
+            ax.yaxis.set_minor_formatter(ticker.NullFormatter())
+        ax.set_title(f'p_n {signal}', fontsize=10)
+        ax.set_xticks(range(len(delays)), delays)
+        ax.grid(alpha=0.3, which='both')
+        ax.set_ylabel('p_n [-]')
+    fig.legend(
+        *axes.flat[0].get_legend_handles_labels(),
+        loc='outside upper center',
+        fontsize=8,
+        ncol=min(max(1, len(configs)), 4),
+        title='median and 5–95 % band over the runs; dashed: no compensation (p_n = 1)',
+        title_fontsize=9,
+    )
     return _save(fig, out_dir, stem)
 
 
@@ -272,15 +329,15 @@ def _closed_loop():  # noqa: ANN202
     return loop_stability
 
 
-def stability_map(runset: RunSet, out_dir: Path, stem: str = 'stability') -> bytes:
+def stability_map(specs: Sequence[RunSpec], out_dir: Path, stem: str = 'stability') -> bytes:
     """Decay rate of the sliding observer's error over (t_d, lambda) with the Lambert-W bounds,
     the closed loop's stable gains (driver PI, vehicle, both delays, observers) and the runs."""
     plt = _plt()
     stable_max, fastest, root = _boundaries()
-    runs = [r for r in runset.runs if r.spec.lam is not None and not r.spec.is_reference]
-    td_max = max([0.6] + [max(r.spec.delay_s) * 1.2 for r in runs])
+    runs = [s for s in specs if s.lam is not None and not s.is_reference]
+    td_max = max([0.6] + [max(r.delay_s) * 1.2 for r in runs])
     # Tall enough to show the stability limit lambda = (pi/2) / t_d at the largest delay.
-    lam_max = max([2.0, 1.1 * stable_max / td_max] + [r.spec.lam * 1.2 for r in runs])  # type: ignore[operator]
+    lam_max = max([2.0, 1.1 * stable_max / td_max] + [r.lam * 1.2 for r in runs])  # type: ignore[operator]
     tds = np.linspace(td_max / 80, td_max, 80)
     lams = np.linspace(lam_max / 80, lam_max, 80)
     rate = np.array([[root(lam, td).real for td in tds] for lam in lams])
@@ -335,10 +392,10 @@ def stability_map(runset: RunSet, out_dir: Path, stem: str = 'stability') -> byt
         ('x', f'run, {verdict} unstable', False),
     ):
         pts = [
-            (max(r.spec.delay_s), r.spec.lam)
+            (max(r.delay_s), r.lam)
             for r in runs
-            if stable(r.spec.delay_s, r.spec.lam) == inside_loop
-        ]  # type: ignore[arg-type]
+            if stable(r.delay_s, r.lam) == inside_loop  # type: ignore[arg-type]
+        ]
         if pts:
             ax.plot(*zip(*pts, strict=True), marker, color='k', ms=7, ls='none', label=label)
     ax.set_ylim(0, lam_max)

@@ -78,6 +78,7 @@ __all__ = [
     'Oscillation',
     'RunCheck',
     'Verdict',
+    'best_compensators',
     'dominant_oscillation',
     'oscillation',
     'oscillations',
@@ -399,7 +400,8 @@ def oscillations(runset: RunSet) -> list[Oscillation]:
     ]
 
 
-def _best(indicators: Sequence[IndicatorRow]) -> list[Best]:
+def best_compensators(indicators: Sequence[IndicatorRow]) -> list[Best]:
+    """The lowest ``p_n`` per delay and signal (``n/a`` where every ``p_n`` is NaN)."""
     best: dict[tuple[str, str], IndicatorRow] = {}
     for row in indicators:
         key = (row.delay, row.signal)
@@ -506,4 +508,4 @@ def summarize(
         )
         for t in transparency
     ]
-    return Findings(tuple(_best(indicators)), tuple(checks), tuple(verdicts), reference)
+    return Findings(tuple(best_compensators(indicators)), tuple(checks), tuple(verdicts), reference)

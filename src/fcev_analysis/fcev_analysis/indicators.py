@@ -2,7 +2,8 @@
 """Fidelity indicators p and p_n (docs/models.md, Analysis indicators).
 
 For a signal ``v`` of a delayed, compensated run, the no-delay reference ``v_i`` and the
-uncompensated run ``v_d`` at the same delay:
+uncompensated run ``v_d`` at the same delay (on the same link where several uncompensated
+runs share the delay, :func:`fcev_analysis.runs.same_link`):
 
     p   = ||v - v_i||_2
     p_n = ||v - v_i||_2 / ||v_d - v_i||_2
@@ -19,6 +20,10 @@ interpolation. ``p`` therefore has the unit of the signal times sqrt(s) (e.g.
 m/s*sqrt(s)); ``p_n`` is dimensionless and, being a ratio of two norms on the same
 grid, nearly independent of the grid spacing. ``p_n < 1``: the compensator brings the
 run closer to the reference than no compensation; ``> 1``: it hurts.
+
+An experiment without bags records ``p`` of every run in its manifest
+(:func:`reference_distances`, computed by the engine on the recording grid), and
+``p_n`` is the ratio of two of them (:mod:`fcev_analysis.metrics`).
 """
 
 from __future__ import annotations
@@ -31,9 +36,17 @@ import numpy as np
 from .runs import SIGNALS
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     from .runs import RunSet
 
-__all__ = ['IndicatorRow', 'compute_indicators', 'l2_norm', 'normalized_indicator']
+__all__ = [
+    'IndicatorRow',
+    'compute_indicators',
+    'l2_norm',
+    'normalized_indicator',
+    'reference_distances',
+]
 
 
 def l2_norm(error: np.ndarray, time_s: np.ndarray) -> float:
@@ -79,6 +92,29 @@ def normalized_indicator(
     return p, (p / den if den > 0 else float('nan'))
 
 
+def reference_distances(
+    values: Mapping[str, np.ndarray], reference: Mapping[str, np.ndarray], time_s: np.ndarray
+) -> dict[str, float]:
+    """``p`` of every signal of :data:`~fcev_analysis.runs.SIGNALS` from samples on one grid.
+
+    Parameters
+    ----------
+    values, reference : Mapping[str, numpy.ndarray]
+        Samples of the run and of the reference per signal name [unit].
+    time_s : numpy.ndarray
+        Their common sample times [s].
+
+    Returns
+    -------
+    dict[str, float]
+        ``||v - v_i||_2`` per signal [unit*sqrt(s)].
+    """
+    return {
+        signal: l2_norm(np.asarray(values[signal]) - np.asarray(reference[signal]), time_s)
+        for signal in SIGNALS
+    }
+
+
 @dataclass(frozen=True)
 class IndicatorRow:
     """One indicator: run, signal, p [unit*sqrt(s)], p_n [-], unit of p."""
@@ -117,10 +153,10 @@ def compute_indicators(
     ref = runset.reference
     rows = []
     for delay in runset.delays:
-        plain = runset.uncompensated(delay)
         for run in runset.runs:
             if run.spec.delay_s != delay:
                 continue
+            plain = runset.uncompensated(delay, run.spec.link)
             for signal, (_, _, unit) in SIGNALS.items():
                 v_i = runset.resampled(ref, signal, grid)
                 v_d = runset.resampled(plain, signal, grid)

@@ -20,6 +20,18 @@ energy figures, draws the figures and writes under ``<out>/report/``:
 - the section "The study side by side" (:mod:`fcev_analysis.study`): every cell of the
   study's published Tables 5-15 beside ours, table ``study_comparison``; when the study
   file is absent the section says where it was looked for;
+- the distribution of ``p_n`` over the runs of each compensator and delay (seeds, jitter,
+  loss, mismatch draws; :mod:`fcev_analysis.distribution`): table and figure
+  ``pn_distribution`` (median and 5-95 % band); the heatmap then shows the medians;
+- the disk used per run (bag and manifest share, :func:`fcev_analysis.metrics.disk_per_run`),
+  in the intro and the ``runs`` table.
+
+A results directory recorded without bags (``bags: false``, every manifest entry with
+``"bag": null``) is reported from the manifest's metrics alone
+(:mod:`fcev_analysis.metrics`): ``p_n``, energies, checks, the distribution, the disk
+used and the stability map; the sections that need the traces (time series,
+transparency, oscillation flags, the reference-free coupling fidelity, the study side by
+side) say so instead.
 - with ``compare``: the table ``comparison`` (section "Live graph vs offline engine",
   see :mod:`fcev_analysis.compare`) and the figure ``comparison_speed``.
 
@@ -51,12 +63,37 @@ from .coupling_fidelity import (
     unavailable,
 )
 from .defaults import STUDY_LAMBDA_PER_S, STUDY_RELATIVE_PATH, default_study_path
+from .distribution import (
+    BAND_PERCENT,
+    Spread,
+    distribution_lines,
+    distribution_table,
+    is_monte_carlo,
+    median_rows,
+    pn_distribution,
+)
 from .energy import EnergyRow, compute_energy
 from .errors import ParameterError, RunSetError, TopicError
-from .findings import Findings, oscillations, summarize
+from .findings import Findings, best_compensators, oscillations, summarize
 from .indicators import IndicatorRow, compute_indicators
+from .metrics import (
+    DiskUse,
+    disk_lines,
+    disk_per_run,
+    manifest_delays,
+    manifest_energy,
+    manifest_indicators,
+    metrics_only,
+)
 from .report_page import BEST_STEM, ReportTable, render_page, write_table
-from .runs import SIGNALS, load_run_specs, load_runs
+from .runs import (
+    SIGNALS,
+    description_file,
+    load_run_specs,
+    load_runs,
+    reference_spec,
+    same_link,
+)
 from .study import StudyComparison, StudyTables, compare_study, load_study
 from .transparency import TransparencyResult, transparency_test
 
@@ -79,6 +116,21 @@ INDEPENDENCE_CAVEAT = (
 #: File name of the HTML report inside the report directory.
 REPORT_HTML = 'report.html'
 
+#: What the report says where a section needs the runs' traces and there are no bags.
+NO_TRACES = (
+    'The runs were recorded without bags (bags: false): this needs the traces, which only '
+    'a bag holds; run the experiment with bags: true for it.'
+)
+
+#: How a report of runs without bags is computed.
+METRICS_NOTE = (
+    'Recorded without bags (bags: false): the report is built from the manifest alone. p of '
+    'each run is the distance ||v − v_i||₂ from the reference that the engine computed on '
+    "the recording grid and wrote into the run's summary; p_n = p / p of the uncompensated "
+    'run at the same delay on the same link. Energies, final SOC and distance are the '
+    "engine's totals (integrated every step)."
+)
+
 
 @dataclass(frozen=True)
 class AnalysisResult:
@@ -94,6 +146,8 @@ class AnalysisResult:
     fidelity: tuple[FidelityRow, ...] = ()
     correlations: tuple[RankCorrelation, ...] = ()
     study: StudyComparison | None = None
+    distribution: tuple[Spread, ...] = ()
+    disk: tuple[DiskUse, ...] = ()
 
     @property
     def html(self) -> Path:
@@ -291,89 +345,118 @@ def analyze(
     directory = Path(directory)
     study_tables, study_missing = _study_file(study)
     specs = load_run_specs(directory, runs_file)
-    runset = load_runs(specs)
-    if window_s is None:
-        window_s = DEFAULT_WINDOW_S if DEFAULT_WINDOW_S[0] < runset.span_s[1] else runset.span_s
-    if not (
-        len(window_s) == 2
-        and all(math.isfinite(x) for x in window_s)
-        and 0 <= window_s[0] < window_s[1]
-    ):
-        raise ParameterError(
-            'window_s', tuple(window_s), 's', 'a pair (start, stop) with 0 <= start < stop'
-        )
-    if window_s[0] >= runset.span_s[1]:
-        raise ParameterError(
-            'window_s',
-            tuple(window_s),
-            's',
-            f'inside the common span of the runs [{runset.span_s[0]:g}, {runset.span_s[1]:g}]',
-        )
+    runset = None if metrics_only(specs) else load_runs(specs)
+    if runset is not None:
+        window_s = _window(runset, window_s)
+    if runset is None and (compare is not None or groups):
+        option = '--compare' if compare is not None else '--groups'
+        msg = f'{directory}: recorded without bags (bags: false): {option} needs the bags'
+        raise RunSetError(msg)
     comparison = (
         compare_directories(runset, directory, compare, specs) if compare is not None else None
     )
-    indicators = compute_indicators(runset)
-    energy = compute_energy(runset)
-    sets = {'study': study_groups(runset, study_lambda)}
-    if groups:
-        sets['user'] = resolve_groups(runset, groups)
-    if len(sets['study']) < 2:
-        msg = 'the study group set needs at least one delayed run'
-        raise RunSetError(msg)
-    transparency = _transparency(runset, sets)
-    fidelity = [_fidelity(r.spec) for r in runset.runs]
+    if runset is not None:
+        indicators = compute_indicators(runset)
+        energy = compute_energy(runset)
+    else:
+        indicators = manifest_indicators(specs)
+        energy = manifest_energy(specs)
+    reference = reference_spec(specs)
+    sets: dict[str, list[Run]] = {}
+    transparency: list[TransparencyResult] = []
+    if runset is not None:
+        sets['study'] = study_groups(runset, study_lambda)
+        if groups:
+            sets['user'] = resolve_groups(runset, groups)
+        if len(sets['study']) < 2:
+            msg = 'the study group set needs at least one delayed run'
+            raise RunSetError(msg)
+        transparency = _transparency(runset, sets)
+        fidelity = [_fidelity(s) for s in specs]
+    else:
+        fidelity = [unavailable(s, 'no bag (bags: false)') for s in specs]
     plain = {
-        r.spec.run_id: runset.uncompensated(r.spec.delay_s).spec.run_id
-        for r in runset.runs
-        if not r.spec.is_reference
+        s.run_id: same_link(specs, s.delay_s, s.link).run_id for s in specs if not s.is_reference
     }
     correlations = rank_correlations(fidelity, indicators, plain)
+    spreads = pn_distribution(indicators)
+    monte_carlo = is_monte_carlo(spreads)
+    # with several runs per compensator and delay, the heatmap and the p_n tables show medians
+    shown = median_rows(indicators, spreads) if monte_carlo else indicators
+    median = ' (median over the runs of each compensator and delay)' if monte_carlo else ''
+    disk = disk_per_run(specs, description_file(directory, runs_file))
+    simulated = (reference.summary or {}).get('simulated_s')
+    if simulated is None and runset is not None:
+        simulated = runset.span_s[1] - runset.span_s[0]
 
     report = Path(out if out is not None else directory) / 'report'
     report.mkdir(parents=True, exist_ok=True)
     # Overviews first (they carry the summary's numbers), then the signals per delay.
     figs: list[tuple[str, str, bytes]] = [
-        ('p_n heatmap', 'pn_heatmap', figures.indicator_heatmap(indicators, report)),
-        ('Energy', 'energy', figures.energy_bars(energy, report)),
-        (
-            'Transparency overview',
-            'transparency',
-            figures.transparency_overview(transparency, report),
-        ),
-        ('Observer stability map', 'stability', figures.stability_map(runset, report)),
-        (
-            "Reference-free coupling fidelity against p_n (Spearman's rho)",
-            'fidelity_correlation',
-            figures.fidelity_correlation(correlations, report),
-        ),
+        (f'p_n heatmap{median}', 'pn_heatmap', figures.indicator_heatmap(shown, report)),
     ]
-    for delay in runset.delays:
-        label = next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == delay)
-        stem = 'timeseries_' + label.replace(' ', '').replace('/', '_')
+    if monte_carlo:
         figs.append(
             (
-                f'Signals at {label}, {window_s[0]:g}–{window_s[1]:g} s',
-                stem,
-                figures.time_series(runset, delay, window_s, report, stem),
+                f'p_n distribution per compensator and delay (median, '
+                f'{BAND_PERCENT[0]:g}–{BAND_PERCENT[1]:g} % band)',
+                'pn_distribution',
+                figures.pn_distribution(spreads, report),
             )
         )
+    figs.append(('Energy', 'energy', figures.energy_bars(energy, report)))
+    if runset is not None:
+        figs.append(
+            (
+                'Transparency overview',
+                'transparency',
+                figures.transparency_overview(transparency, report),
+            )
+        )
+    figs.append(('Observer stability map', 'stability', figures.stability_map(specs, report)))
+    if runset is not None:
+        figs.append(
+            (
+                "Reference-free coupling fidelity against p_n (Spearman's rho)",
+                'fidelity_correlation',
+                figures.fidelity_correlation(correlations, report),
+            )
+        )
+        for delay in runset.delays:
+            label = next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == delay)
+            stem = 'timeseries_' + label.replace(' ', '').replace('/', '_')
+            figs.append(
+                (
+                    f'Signals at {label}, {window_s[0]:g}–{window_s[1]:g} s',
+                    stem,
+                    figures.time_series(runset, delay, window_s, report, stem),
+                )
+            )
     if comparison is not None and comparison.common:
-        shown = _comparison_runs(comparison, sets['study'])
+        shown_runs = _comparison_runs(comparison, sets['study'])
         figs.append(
             (
                 f'Vehicle speed, {comparison.label_a} vs {comparison.label_b}, '
                 f'{window_s[0]:g}–{window_s[1]:g} s',
                 'comparison_speed',
-                figures.comparison_speed(comparison, shown, window_s, report),
+                figures.comparison_speed(comparison, shown_runs, window_s, report),
             )
         )
 
     summary = summarize(
-        indicators, energy, oscillations(runset), transparency, runset.reference.spec.run_id
+        indicators,
+        energy,
+        oscillations(runset) if runset is not None else [],
+        transparency,
+        reference.run_id,
     )
+    if monte_carlo:  # the best compensator by its median p_n, not by its best run
+        summary = dataclasses.replace(summary, best=tuple(best_compensators(shown)))
+    if runset is None and study_tables is not None:
+        study_tables, study_missing = None, f'The study side by side: {NO_TRACES}'
     side = (
         None
-        if study_tables is None
+        if study_tables is None or runset is None
         else compare_study(
             study_tables,
             runset,
@@ -392,15 +475,17 @@ def analyze(
         ReportTable(
             'Runs',
             'runs',
-            ['run_id', 'delay', 'config', 'bag'],
+            ['run_id', 'delay', 'config', 'bag', 'bag_mb', 'manifest_kb'],
             [
                 [
-                    r.spec.run_id,
-                    r.spec.delay_label,
-                    r.spec.config_label,
-                    os.path.relpath(r.spec.bag, root),
+                    s.run_id,
+                    s.delay_label,
+                    s.config_label,
+                    '-' if s.bag is None else os.path.relpath(s.bag, root),
+                    d.bag_bytes / 1e6,
+                    d.manifest_bytes / 1e3,
                 ]
-                for r in runset.runs
+                for s, d in zip(specs, disk, strict=True)
             ],
         )
     )
@@ -408,34 +493,44 @@ def analyze(
         ReportTable('Run checks against the 0 ms reference', 'checks', *summary.checks_table())
     )
     tables += [
-        ReportTable(f'p_n {signal} [-]', f'p_n_{signal}', *_pivot(indicators, signal, 'p_n'))
+        ReportTable(f'p_n {signal} [-]{median}', f'p_n_{signal}', *_pivot(shown, signal, 'p_n'))
         for signal in SIGNALS
     ]
+    tables.append(
+        ReportTable(
+            f'p_n distribution over the runs of each compensator and delay (median and '
+            f'{BAND_PERCENT[0]:g}–{BAND_PERCENT[1]:g} % band) [-]',
+            'pn_distribution',
+            *distribution_table(spreads),
+            collapsed=not monte_carlo,
+        )
+    )
     en_fields = [f.name for f in dataclasses.fields(EnergyRow)]
     tables.append(
         ReportTable('Energy', 'energy', en_fields, [list(dataclasses.astuple(r)) for r in energy])
     )
-    tables.append(
-        ReportTable(
-            'Reference-free coupling fidelity (normalised RMS coupling error per '
-            'coupling signal, DC bus energy mismatch)',
-            'coupling_fidelity',
-            *fidelity_table(fidelity),
+    if runset is not None:
+        tables.append(
+            ReportTable(
+                'Reference-free coupling fidelity (normalised RMS coupling error per '
+                'coupling signal, DC bus energy mismatch)',
+                'coupling_fidelity',
+                *fidelity_table(fidelity),
+            )
         )
-    )
-    tables.append(
-        ReportTable(
-            "Rank correlation of the reference-free figures with p_n (Spearman's "
-            'rho, compensated delayed runs)',
-            'fidelity_correlation',
-            *correlation_table(correlations),
+        tables.append(
+            ReportTable(
+                "Rank correlation of the reference-free figures with p_n (Spearman's "
+                'rho, compensated delayed runs)',
+                'fidelity_correlation',
+                *correlation_table(correlations),
+            )
         )
-    )
     tables += [
         ReportTable(
-            f'p {signal} [{unit}·√s]',
+            f'p {signal} [{unit}·√s]{median}',
             f'p_{signal}',
-            *_pivot(indicators, signal, 'p'),
+            *_pivot(shown, signal, 'p'),
             collapsed=True,
         )
         for signal, (_, _, unit) in SIGNALS.items()
@@ -450,7 +545,139 @@ def analyze(
             collapsed=True,
         )
     )
-    tables.append(
+    if transparency:
+        tables += _transparency_tables(transparency)
+    for table in tables:
+        write_table(report, table.stem, table.header, table.body)
+    write_table(report, BEST_STEM, *summary.best_table())
+    if comparison is not None:
+        write_table(report, 'comparison', *comparison.table())
+    if side is not None:
+        write_table(report, 'study_comparison', *side.table())
+        sections = [side.render()]
+        study_lines = side.summary_lines()
+    else:
+        sections = [
+            (
+                f'<section id="study"><h2>The study side by side</h2><p>'
+                f'{html.escape(study_missing)}</p></section>',
+                ['## The study side by side', '', study_missing, ''],
+            )
+        ]
+        study_lines = [study_missing]
+
+    title = f'FCEV distributed test analysis: {root.name}'
+    if runset is not None:
+        groups_line = (
+            f'Study group set ({", ".join(r.spec.run_id for r in sets["study"])}): 0 ms, '
+            'the smallest delay without observer and every delay with the sliding '
+            f'observer at λ = {study_lambda:g} 1/s (--study-lambda; default '
+            f"{STUDY_LAMBDA_PER_S:g}, the gain of the study's Tables 9-12; the first "
+            'compensated run of a delay without that gain).'
+        )
+    else:
+        groups_line = f'Transparency (Kruskal-Wallis, Dunn on the time series): {NO_TRACES}'
+    delays = [next(s.delay_label for s in specs if s.delay_s == d) for d in manifest_delays(specs)]
+    disk_text = disk_lines(disk, float('nan') if simulated is None else float(simulated))
+    if runset is not None:
+        intro = (
+            f'{len(specs)} runs, reference {reference.run_id}, delays '
+            f'{", ".join(delays)}; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s '
+            f'every {runset.period_s:g} s. Paths are relative to the results directory; every '
+            'table is also a CSV and a JSON file beside this report.'
+        )
+    else:
+        intro = (
+            f'{len(specs)} runs, reference {reference.run_id}, delays {", ".join(delays)}; '
+            'recorded without bags (bags: false), so this report is built from the '
+            "manifest's metrics alone. Every table is also a CSV and a JSON file beside "
+            'this report.'
+        )
+    pn_note = (
+        'p = ||v − v_i||₂, p_n = ||v − v_i||₂ / ||v_d − v_i||₂ with ||e||₂ = sqrt(∫ e² dt) '
+        '(exact for the piecewise-linear interpolant on the common grid); p has the unit of the '
+        'signal times √s. p_n < 1: the compensator helps. v_d is the uncompensated run at the '
+        'same delay, on the same link (jitter, loss, seed) where there are several.'
+    )
+    spread_note = (
+        f'p_n distribution: per compensator, delay and signal the median and the '
+        f"{BAND_PERCENT[0]:g}–{BAND_PERCENT[1]:g} % band of the runs' p_n (numpy.percentile, "
+        'linear interpolation); the band is the spread of the runs, not a confidence interval.'
+    )
+    if runset is not None:
+        notes = [
+            'Time base: header.stamp of the state topics (sample time), relative to the first '
+            f'vehicle state sample; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s '
+            f'every {runset.period_s:g} s (linear interpolation).',
+            pn_note,
+            spread_note,
+            'Energy: fuel cell and battery output energies are trapezoidal integrals of the '
+            'recorded powers; hydrogen is the final cumulative consumption.',
+            INDEPENDENCE_CAVEAT,
+            groups_line,
+            METHOD_NOTE,
+        ]
+        fidelity_lines = correlation_lines(correlations)
+    else:
+        notes = [METRICS_NOTE, pn_note, spread_note, f'Oscillation flags: {NO_TRACES}']
+        fidelity_lines = [f'Reference-free coupling fidelity: {NO_TRACES}']
+    extra = [
+        (
+            f'p_n distribution over the runs (median, {BAND_PERCENT[0]:g}–{BAND_PERCENT[1]:g} %)',
+            distribution_lines(spreads),
+        ),
+        ("Fidelity without a reference (Spearman's rho with p_n)", fidelity_lines),
+        ('The study side by side (Tables 5-15)', study_lines),
+        ('Disk used per run', disk_text),
+    ]
+    page, md = render_page(
+        title, intro, summary, figs, tables, comparison, notes, groups_line, extra, sections
+    )
+    result = AnalysisResult(
+        directory,
+        report,
+        tuple(indicators),
+        tuple(energy),
+        tuple(transparency),
+        comparison,
+        summary,
+        tuple(fidelity),
+        tuple(correlations),
+        side,
+        tuple(spreads),
+        tuple(disk),
+    )
+    result.html.write_text(page)
+    (report / 'report.md').write_text(md)
+    return result
+
+
+def _window(runset: RunSet, window_s: tuple[float, float] | None) -> tuple[float, float]:
+    """The time window of the time-series figures, checked against the runs' span."""
+    if window_s is None:
+        window_s = DEFAULT_WINDOW_S if DEFAULT_WINDOW_S[0] < runset.span_s[1] else runset.span_s
+    if not (
+        len(window_s) == 2
+        and all(math.isfinite(x) for x in window_s)
+        and 0 <= window_s[0] < window_s[1]
+    ):
+        raise ParameterError(
+            'window_s', tuple(window_s), 's', 'a pair (start, stop) with 0 <= start < stop'
+        )
+    if window_s[0] >= runset.span_s[1]:
+        raise ParameterError(
+            'window_s',
+            tuple(window_s),
+            's',
+            f'inside the common span of the runs [{runset.span_s[0]:g}, {runset.span_s[1]:g}]',
+        )
+    return window_s
+
+
+def _transparency_tables(transparency: Sequence[TransparencyResult]) -> list[ReportTable]:
+    """The Kruskal-Wallis and Dunn tables (collapsed)."""
+    dunn_fields = [f.name for f in dataclasses.fields(transparency[0].pairs[0])]
+    return [
         ReportTable(
             'Kruskal-Wallis',
             'kruskal_wallis',
@@ -480,10 +707,7 @@ def analyze(
                 for t in transparency
             ],
             collapsed=True,
-        )
-    )
-    dunn_fields = [f.name for f in dataclasses.fields(transparency[0].pairs[0])]
-    tables.append(
+        ),
         ReportTable(
             'Dunn pairwise comparisons (Bonferroni)',
             'dunn',
@@ -494,76 +718,5 @@ def analyze(
                 for p in t.pairs
             ],
             collapsed=True,
-        )
-    )
-    for table in tables:
-        write_table(report, table.stem, table.header, table.body)
-    write_table(report, BEST_STEM, *summary.best_table())
-    if comparison is not None:
-        write_table(report, 'comparison', *comparison.table())
-    if side is not None:
-        write_table(report, 'study_comparison', *side.table())
-        sections = [side.render()]
-        study_lines = side.summary_lines()
-    else:
-        sections = [
-            (
-                f'<section id="study"><h2>The study side by side</h2><p>'
-                f'{html.escape(study_missing)}</p></section>',
-                ['## The study side by side', '', study_missing, ''],
-            )
-        ]
-        study_lines = [study_missing]
-
-    title = f'FCEV distributed test analysis: {root.name}'
-    groups_line = (
-        f'Study group set ({", ".join(r.spec.run_id for r in sets["study"])}): 0 ms, '
-        'the smallest delay without observer and every delay with the sliding '
-        f'observer at λ = {study_lambda:g} 1/s (--study-lambda; default '
-        f"{STUDY_LAMBDA_PER_S:g}, the gain of the study's Tables 9-12; the first "
-        'compensated run of a delay without that gain).'
-    )
-    delays = [
-        next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == d) for d in runset.delays
+        ),
     ]
-    intro = (
-        f'{len(runset.runs)} runs, reference {runset.reference.spec.run_id}, delays '
-        f'{", ".join(delays)}; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s every '
-        f'{runset.period_s:g} s. Paths are relative to the results directory; every table is '
-        'also a CSV and a JSON file beside this report.'
-    )
-    notes = [
-        'Time base: header.stamp of the state topics (sample time), relative to the first '
-        f'vehicle state sample; common grid {runset.span_s[0]:g}–{runset.span_s[1]:g} s every '
-        f'{runset.period_s:g} s (linear interpolation).',
-        'p = ||v − v_i||₂, p_n = ||v − v_i||₂ / ||v_d − v_i||₂ with ||e||₂ = sqrt(∫ e² dt) '
-        '(exact for the piecewise-linear interpolant on the common grid); p has the unit of the '
-        'signal times √s. p_n < 1: the compensator helps.',
-        'Energy: fuel cell and battery output energies are trapezoidal integrals of the recorded '
-        'powers; hydrogen is the final cumulative consumption.',
-        INDEPENDENCE_CAVEAT,
-        groups_line,
-        METHOD_NOTE,
-    ]
-    extra = [
-        ("Fidelity without a reference (Spearman's rho with p_n)", correlation_lines(correlations)),
-        ('The study side by side (Tables 5-15)', study_lines),
-    ]
-    page, md = render_page(
-        title, intro, summary, figs, tables, comparison, notes, groups_line, extra, sections
-    )
-    result = AnalysisResult(
-        directory,
-        report,
-        tuple(indicators),
-        tuple(energy),
-        tuple(transparency),
-        comparison,
-        summary,
-        tuple(fidelity),
-        tuple(correlations),
-        side,
-    )
-    result.html.write_text(page)
-    (report / 'report.md').write_text(md)
-    return result

@@ -14,6 +14,9 @@ directory, or any file given explicitly)::
         compensator: none # none, sliding, extrapolation, model_based, ...
         lambda: null      # observer gain [1/s] (null without a gain)
 
+A manifest entry with ``"bag": null`` (an experiment with ``bags: false``) has no bag: its
+run is described by the manifest's metrics alone (:mod:`fcev_analysis.metrics`).
+
 Time base: the ``header.stamp`` of the state topics (the sample time), relative to the
 run's first vehicle state sample, so that runs recorded at different wall-clock times
 line up. Signals are linearly interpolated onto a common grid that spans the overlap of
@@ -25,7 +28,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -44,8 +47,11 @@ __all__ = [
     'Run',
     'RunSet',
     'RunSpec',
+    'description_file',
     'load_run_specs',
     'load_runs',
+    'reference_spec',
+    'same_link',
 ]
 
 #: Compared signals: name -> (topic, field, unit).
@@ -77,8 +83,8 @@ class RunSpec:
     ----------
     run_id : str
         Run identifier.
-    bag : pathlib.Path
-        Bag directory.
+    bag : pathlib.Path or None
+        Bag directory; None for a run recorded without a bag (manifest ``"bag": null``).
     delay_s : tuple[float, float]
         One-way delays (site1_to_site2, site2_to_site1) [s].
     compensator : str
@@ -93,16 +99,28 @@ class RunSpec:
     reference : bool or None
         Manifest key ``reference``: the experiment's ideal-link reference run (no delay,
         jitter or loss); None when the description has no such key.
+    link : str or None
+        The run's link (manifest ``config.link``: model, delay, jitter, loss and seed of
+        both directions) as canonical JSON; None when the description has none. Runs on the
+        same link differ only in their compensation.
+    own_copy : bool
+        The compensator's model copy has parameters of its own (manifest
+        ``config.compensator.model_copy``, e.g. a mismatch draw).
+    summary : Mapping or None
+        The manifest entry's ``summary`` (the engine's metrics of the run), None without.
     """
 
     run_id: str
-    bag: Path
+    bag: Path | None
     delay_s: tuple[float, float]
     compensator: str
     lam: float | None
     engine: str = 'offline'
     mode: str | None = None
     reference: bool | None = None
+    link: str | None = None
+    own_copy: bool = False
+    summary: Mapping[str, Any] | None = field(default=None, compare=False, repr=False)
 
     @property
     def delay_label(self) -> str:
@@ -112,10 +130,10 @@ class RunSpec:
 
     @property
     def config_label(self) -> str:
-        """Compensator and gain as a row label, e.g. ``sliding λ=0.5``."""
-        if self.lam is None:
-            return self.compensator
-        return f'{self.compensator} λ={self.lam:g}'
+        """Compensator and gain as a row label, e.g. ``sliding λ=0.5``; ``(own copy)``
+        marks a model copy with parameters of its own."""
+        label = self.compensator if self.lam is None else f'{self.compensator} λ={self.lam:g}'
+        return f'{label} (own copy)' if self.own_copy else label
 
     @property
     def is_reference(self) -> bool:
@@ -179,23 +197,17 @@ class RunSet:
         The run the manifest marks as the experiment's ideal-link reference, else the
         first run without delay and compensation, else any no-delay run.
         """
-        marked = [r for r in self.runs if r.spec.reference]
-        refs = [r for r in self.runs if r.spec.is_reference]
-        plain = [r for r in refs if r.spec.compensator == 'none']
-        return (marked or plain or refs)[0]
+        return self.by_id[reference_spec([r.spec for r in self.runs]).run_id]
 
     @property
     def delays(self) -> list[tuple[float, float]]:
         """Non-zero delays, sorted."""
         return sorted({r.spec.delay_s for r in self.runs if not r.spec.is_reference})
 
-    def uncompensated(self, delay_s: tuple[float, float]) -> Run:
-        """The run without compensation at a delay."""
-        for run in self.runs:
-            if run.spec.delay_s == delay_s and run.spec.compensator == 'none':
-                return run
-        msg = f'no uncompensated run for delay {delay_s} s'
-        raise RunSetError(msg)
+    def uncompensated(self, delay_s: tuple[float, float], link: str | None = None) -> Run:
+        """The run without compensation at a delay: the one on ``link`` when there is one
+        (:func:`same_link`), else the first at that delay."""
+        return self.by_id[same_link([r.spec for r in self.runs], delay_s, link).run_id]
 
     def grid(self, period_s: float | None = None) -> np.ndarray:
         """Common time grid [s] over :attr:`span_s`.
@@ -216,6 +228,45 @@ class RunSet:
         return np.interp(grid, t, v)
 
 
+def reference_spec(specs: Sequence[RunSpec]) -> RunSpec:
+    """The reference of every ``p_n`` and check among ``specs`` (:attr:`RunSet.reference`).
+
+    Raises
+    ------
+    RunSetError
+        No run without delay.
+    """
+    marked = [s for s in specs if s.reference]
+    refs = [s for s in specs if s.is_reference]
+    plain = [s for s in refs if s.compensator == 'none']
+    if not (marked or refs):
+        msg = 'no no-delay (0 ms) reference run among ' + ', '.join(s.run_id for s in specs)
+        raise RunSetError(msg)
+    return (marked or plain or refs)[0]
+
+
+def same_link(specs: Sequence[RunSpec], delay_s: tuple[float, float], link: str | None) -> RunSpec:
+    """The uncompensated run that normalises ``p_n`` of the runs at ``delay_s`` on ``link``.
+
+    With several uncompensated runs at one delay (seeds, jitter or loss variants of a
+    Monte-Carlo sweep) it is the one on the same link (the same jitter, loss and seeds,
+    :attr:`RunSpec.link`), so that ``p_n`` compares the compensator with no compensation on
+    the same realisation of the link; without link information, or without such a run, the
+    first uncompensated run at the delay.
+
+    Raises
+    ------
+    RunSetError
+        No uncompensated run at ``delay_s``.
+    """
+    plain = [s for s in specs if s.delay_s == delay_s and s.compensator == 'none']
+    if not plain:
+        msg = f'no uncompensated run for delay {delay_s} s'
+        raise RunSetError(msg)
+    pick = next((s for s in plain if link is not None and s.link == link), plain[0])
+    return pick
+
+
 def _delay_pair(value: object, where: str) -> tuple[float, float]:
     if isinstance(value, dict):
         try:
@@ -233,6 +284,33 @@ def _delay_pair(value: object, where: str) -> tuple[float, float]:
         msg = f'{where}: delay_s = {value!r} must be >= 0 [s]'
         raise RunSetError(msg)
     return (round(pair[0], 6), round(pair[1], 6))
+
+
+def description_file(directory: str | Path, runs_file: str | Path | None = None) -> Path:
+    """The file describing the runs: ``runs_file``, else ``manifest.json`` in ``directory``,
+    else ``runs.yaml``/``runs.yml``/``runs.json`` there.
+
+    Raises
+    ------
+    RunSetError
+        If there is none (or ``runs_file`` does not exist).
+    """
+    directory = Path(directory)
+    if runs_file is None:
+        names = ('manifest.json', 'runs.yaml', 'runs.yml', 'runs.json')
+        found = [directory / n for n in names if (directory / n).is_file()]
+        if not found:
+            msg = (
+                f'{directory}: no manifest.json and no run description '
+                '(runs.yaml, runs.yml, runs.json)'
+            )
+            raise RunSetError(msg)
+        return found[0]
+    path = Path(runs_file)
+    if not path.is_file():
+        msg = f'run description {path} does not exist'
+        raise RunSetError(msg)
+    return path
 
 
 def load_run_specs(directory: str | Path, runs_file: str | Path | None = None) -> list[RunSpec]:
@@ -256,22 +334,7 @@ def load_run_specs(directory: str | Path, runs_file: str | Path | None = None) -
     RunSetError
         If no description is found or an entry is malformed.
     """
-    directory = Path(directory)
-    if runs_file is None:
-        names = ('manifest.json', 'runs.yaml', 'runs.yml', 'runs.json')
-        found = [directory / n for n in names if (directory / n).is_file()]
-        if not found:
-            msg = (
-                f'{directory}: no manifest.json and no run description '
-                '(runs.yaml, runs.yml, runs.json)'
-            )
-            raise RunSetError(msg)
-        path = found[0]
-    else:
-        path = Path(runs_file)
-        if not path.is_file():
-            msg = f'run description {path} does not exist'
-            raise RunSetError(msg)
+    path = description_file(directory, runs_file)
     try:
         text = path.read_text()
         if path.suffix == '.json':
@@ -302,16 +365,23 @@ def load_run_specs(directory: str | Path, runs_file: str | Path | None = None) -
                 raise RunSetError(msg)
         lam = entry.get('lambda')
         comp = str(entry['compensator'])
+        bag = entry.get('bag', f'bags/{run_id}')
+        config = entry.get('config') if isinstance(entry.get('config'), dict) else {}
+        link = config.get('link')
+        choice = config.get('compensator')
         specs.append(
             RunSpec(
                 run_id=run_id,
-                bag=(path.parent / str(entry.get('bag', f'bags/{run_id}'))).resolve(),
+                bag=None if bag is None else (path.parent / str(bag)).resolve(),
                 delay_s=_delay_pair(entry['delay_s'], where),
                 compensator=comp,
                 lam=None if lam is None or comp == 'none' else float(lam),
                 engine=str(entry.get('engine') or 'offline'),
                 mode=None if entry.get('mode') is None else str(entry['mode']),
                 reference=None if 'reference' not in entry else bool(entry['reference']),
+                link=None if link is None else json.dumps(link, sort_keys=True),
+                own_copy=isinstance(choice, dict) and bool(choice.get('model_copy')),
+                summary=entry.get('summary') if isinstance(entry.get('summary'), dict) else None,
             )
         )
     ids = [s.run_id for s in specs]
@@ -370,6 +440,9 @@ def load_runs(
             raise RunSetError(msg)
     runs: list[Run] = []
     for spec in specs:
+        if spec.bag is None:
+            msg = f'run {spec.run_id} has no bag (recorded with bags: false)'
+            raise RunSetError(msg)
         if not spec.bag.exists():
             raise BagError(str(spec.bag), f'of run {spec.run_id} does not exist') from None
         topics = read_topics(spec.bag, request)

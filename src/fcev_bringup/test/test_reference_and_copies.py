@@ -105,7 +105,7 @@ def test_the_manifest_marks_the_reference_and_p_n_of_every_row_uses_it(jittery_r
     checked = 0
     for row in rows:
         run = runset.by_id[row.run_id]
-        plain = runset.uncompensated(run.spec.delay_s)
+        plain = runset.uncompensated(run.spec.delay_s, run.spec.link)
         v, v_d = (runset.resampled(r, row.signal, grid) for r in (run, plain))
         _, against_ideal = normalized_indicator(
             v, runset.resampled(ideal, row.signal, grid), v_d, grid

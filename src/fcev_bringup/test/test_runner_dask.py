@@ -114,4 +114,8 @@ def test_an_experiment_without_bags_keeps_the_same_metrics(experiment, results, 
     runs = json.loads((out / 'manifest.json').read_text())['runs']
     assert all(r['bag'] is None for r in runs)
     assert list((out / 'bags').iterdir()) == []
-    assert _summaries(out) == _summaries(base)
+    metrics = _summaries(out)  # and, without bags, each run's distances p from the reference
+    assert {rid: {k: v for k, v in m.items() if k != 'p'} for rid, m in metrics.items()} == (
+        _summaries(base)
+    )
+    assert all(len(m['p']) == 4 for m in metrics.values())

@@ -22,7 +22,10 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
+import numpy as np
+
 from fcev_common.contract import DIRECTION_NAMES
+from fcev_rig.model import RIG_OUTPUTS
 
 from ..bagwriter import write_atomic
 from ..errors import ExperimentError
@@ -38,6 +41,7 @@ __all__ = [
     'jsonable',
     'manifest_entry',
     'read_manifest',
+    'recorded_signals',
     'results_lock',
     'run_summary',
     'summary_rows',
@@ -50,18 +54,54 @@ LOCK_NAME = '.lock'
 _F = TypeVar('_F', bound=Callable[..., Any])
 
 
-def run_summary(result: EngineResult, index: int) -> dict[str, Any]:
+#: The recorded outputs the bag writes as the signals of ``fcev_analysis.runs.SIGNALS``
+#: (``engine/bags.py``): signal -> output name of :meth:`EngineResult.signal`.
+_SIGNAL_OUTPUTS = {
+    'vehicle_speed': 'site2.vehicle_speed',
+    'fuel_cell_power': 'site1.fc_power',
+    'battery_power': 'site1.bat_power',
+    'motor_torque': 'site2.motor_torque',
+}
+
+
+def recorded_signals(result: EngineResult, index: int) -> dict[str, np.ndarray]:
+    """The analysis signals of one run as its bag records them, on the recording grid.
+
+    The fuel cell power is the rig's measurement when the fuel cell is a rig.
+    """
+    out = {name: result.signal(column)[index] for name, column in _SIGNAL_OUTPUTS.items()}
+    rig = result.fuel_cell_rig
+    if rig is not None and rig.shape[1]:
+        out['fuel_cell_power'] = rig[index][:, RIG_OUTPUTS.index('power')]
+    return out
+
+
+def run_summary(
+    result: EngineResult, index: int, reference: dict[str, np.ndarray] | None = None
+) -> dict[str, Any]:
     """Headline numbers of one run (the manifest entry's ``summary``).
+
+    Parameters
+    ----------
+    result : EngineResult
+        The batch the run belongs to.
+    index : int
+        The run's index in it.
+    reference : dict, optional
+        :func:`recorded_signals` of the experiment's reference run: adds ``p``.
 
     Returns
     -------
     dict
         ``distance_m`` [m], ``h2_consumed_g`` [g], ``fc_energy_kj``, ``battery_energy_kj``
-        [kJ], ``final_soc`` [-], ``simulated_s`` [s] and the relative ``balance`` errors of
-        :func:`~fcev_bringup.engine.simulate.balance_errors`.
+        [kJ], ``final_soc`` [-], ``simulated_s`` [s], the relative ``balance`` errors of
+        :func:`~fcev_bringup.engine.simulate.balance_errors` and, with ``reference``,
+        ``p``: per signal of ``fcev_analysis.runs.SIGNALS`` the distance
+        ``||v - v_i||_2`` from the reference on the recording grid
+        (``fcev_analysis.indicators.reference_distances``) [signal unit*sqrt(s)].
     """
     errors = balance_errors(result)
-    return {
+    summary = {
         'distance_m': float(result.final('site2.distance')[index]),
         'h2_consumed_g': float(result.final('site1.h2_consumed')[index] * 1e3),
         'fc_energy_kj': float(result.total('fc_energy')[index] / 1e3),
@@ -70,6 +110,15 @@ def run_summary(result: EngineResult, index: int) -> dict[str, Any]:
         'simulated_s': result.n_steps * result.dt_s,
         'balance': {key: float(value[index]) for key, value in errors.items()},
     }
+    if reference is not None:
+        # fcev works without the analysis package, except for the metrics of runs without bags
+        from fcev_analysis.indicators import (  # noqa: PLC0415 -- optional dependency
+            reference_distances,
+        )
+
+        time_s = result.record_times_ns * 1e-9
+        summary['p'] = reference_distances(recorded_signals(result, index), reference, time_s)
+    return summary
 
 
 def manifest_entry(

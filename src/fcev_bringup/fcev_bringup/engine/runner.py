@@ -43,6 +43,7 @@ from .manifest import (
     jsonable,
     manifest_entry,
     read_manifest,
+    recorded_signals,
     run_summary,
     write_manifest,
 )
@@ -71,15 +72,24 @@ def _batch_runs(
     out_dir: Path,
     emit: Callable[[_Event], None],
 ) -> None:
-    """Simulate a batch and write its bags; ``emit`` receives the progress events."""
+    """Simulate a batch and write its bags; ``emit`` receives the progress events.
+
+    Without bags (metrics only) the batch also simulates the experiment's reference run,
+    so that every summary holds its distance ``p`` from it (:func:`run_summary`).
+    """
     ids = tuple(run.id for run in runs)
 
     def sim_progress(done: int, total: int) -> None:
         emit(('simulate', ids, done, total))
 
-    result = simulate(experiment, runs, progress=sim_progress)
-    share = result.simulation_wall_s / len(runs)
+    ref = None if experiment.bags else experiment.reference
+    extra = [] if ref is None or ref.id in ids else [ref]
+    result = simulate(experiment, [*runs, *extra], progress=sim_progress)
+    signals = None if ref is None else recorded_signals(result, result.index(ref.id))
+    share = result.simulation_wall_s / len(result.runs)
     for index, run in enumerate(result.runs):
+        if run.id not in ids:
+            continue
         start = time.perf_counter()
         if experiment.bags:
             write_bag(
@@ -93,7 +103,7 @@ def _batch_runs(
             (
                 'done',
                 run.id,
-                manifest_entry(experiment, run, wall, run_summary(result, index)),
+                manifest_entry(experiment, run, wall, run_summary(result, index, signals)),
                 result.compile_wall_s,
             )
         )
