@@ -188,6 +188,7 @@ def pn_distribution(
         values = [v for s in shown if s.signal == signal for v in (s.p5, s.p95) if v > 0]
         if values and max(*values, 1.0) / min(*values, 1.0) > _LOG_SPAN:
             ax.set_yscale('log')
+            ax.yaxis.set_major_locator(ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
             ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f'{v:g}'))
             ax.yaxis.set_minor_formatter(ticker.NullFormatter())
         ax.set_title(f'p_n {signal}', fontsize=10)
