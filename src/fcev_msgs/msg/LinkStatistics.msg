@@ -16,7 +16,8 @@ uint64 delivered
 # Samples dropped by the emulated loss model.
 uint64 lost
 
-# Samples dropped because a field was NaN or infinite.
+# Samples dropped by the receiver's checks (fcev_common.coupling.CouplingReceiver): a
+# field non-finite or out of range, a stamp ahead of the receiver's clock, a seq jump.
 uint64 invalid
 
 # Sequence numbers missing at the receiver (gaps), counted once each.
