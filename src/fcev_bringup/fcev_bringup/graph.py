@@ -48,6 +48,7 @@ from fcev_common.contract import (
     relative,
     site_topics,
 )
+from fcev_common.entry import EXECUTOR_ENV
 from fcev_observer.observer_node import COMPENSATOR_OPTIONS, range_parameters
 
 from .bagwriter import write_atomic
@@ -231,6 +232,9 @@ def node_parameters(
         },
     }
     params['site2'].pop('preset', None)
+    if lockstep:  # the state topics on the recording grid only: what the bag keeps
+        for site in SITES:
+            params[site]['state_period_s'] = experiment.recording_period_s
     for direction in DIRECTION_NAMES:
         for key, value in _link_parameters(run.links[direction]).items():
             params['delay_relay'][f'{direction}.{key}'] = value
@@ -329,6 +333,8 @@ def run_graph(
     environ = dict(os.environ if env is None else env)
     environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     environ.setdefault('PYTHONUNBUFFERED', '1')
+    if mode == 'lockstep':  # half the CPU per step (docs/performance.md, "Live graph")
+        environ.setdefault(EXECUTOR_ENV, 'events')
     procs: dict[str, subprocess.Popen] = {}
     logs: dict[str, Path] = {}
     start = time.monotonic()

@@ -3,18 +3,21 @@
 
 Managed nodes (:class:`fcev_common.managed.ManagedNode`) configure and activate
 themselves here when their ``autostart`` parameter is set; a failed transition is a
-start-up error like any other.
+start-up error like any other. The executor is rclpy's ``SingleThreadedExecutor`` unless
+the environment variable ``FCEV_EXECUTOR`` says ``events`` (:data:`EXECUTORS`).
 """
 
 from __future__ import annotations
 
 import gc
+import os
 import signal
 import sys
 from typing import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
@@ -22,7 +25,23 @@ from rclpy.utilities import remove_ros_args
 from fcev_common.managed import ManagedNode
 from fcev_common.parameters import ConfigError, Param, describe
 
-__all__ = ['run_node', 'run_nodes']
+__all__ = ['EXECUTORS', 'EXECUTOR_ENV', 'make_executor', 'run_node', 'run_nodes']
+
+#: Environment variable naming the executor that spins the process's nodes.
+EXECUTOR_ENV = 'FCEV_EXECUTOR'
+#: Its values: rclpy's ``SingleThreadedExecutor`` (rebuilds the wait set in Python for
+#: every callback), or rclpy's C++ ``EventsExecutor`` (callbacks dispatched from the
+#: middleware's events; a lock-step graph's CPU per step about halves, docs/performance.md).
+EXECUTORS = {'single': SingleThreadedExecutor, 'events': EventsExecutor}
+
+
+def make_executor(name: str):
+    """The executor called ``name`` in :data:`EXECUTORS` (after ``rclpy.init``)."""
+    if name not in EXECUTORS:
+        raise ConfigError(
+            f'environment variable {EXECUTOR_ENV} = {name!r}: must be one of {sorted(EXECUTORS)}'
+        )
+    return EXECUTORS[name]()
 
 
 def run_nodes(
@@ -62,6 +81,7 @@ def run_nodes(
     nodes: list[Node] = []
     try:
         try:
+            executor = make_executor(os.environ.get(EXECUTOR_ENV, 'single'))
             nodes = list(factory())
             for node in nodes:
                 if isinstance(node, ManagedNode):
@@ -74,7 +94,6 @@ def run_nodes(
         # for tens of milliseconds.
         gc.collect()
         gc.freeze()
-        executor = SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)
         managed = [node for node in nodes if isinstance(node, ManagedNode)]

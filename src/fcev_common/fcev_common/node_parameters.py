@@ -8,9 +8,9 @@ declares and documents them:
 
 ``autostart``, ``preset``, ``step_period_s``, ``lockstep``, ``input_upstream``,
 ``coupling_reliability``, the site's own segment parameters, ``diagnostics_period_s``,
-the coupling input and link health (:func:`fcev_common.coupling.site_input_parameters`)
-and the site's one safe-state parameter (:func:`safe_state_parameter`, changeable while
-the node runs).
+``state_period_s`` (:data:`STATE_PERIOD`), the coupling input and link health
+(:func:`fcev_common.coupling.site_input_parameters`) and the site's one safe-state
+parameter (:func:`safe_state_parameter`, changeable while the node runs).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from fcev_common.parameters import Param
 __all__ = [
     'COUPLING_RELIABILITY',
     'LOCKSTEP',
+    'STATE_PERIOD',
     'STEP_PERIOD',
     'safe_state_parameter',
     'site_node_parameters',
@@ -41,6 +42,17 @@ COUPLING_RELIABILITY = Param(
     'reliable',
     'QoS reliability of the coupling topics [-].',
     choices=('reliable', 'best_effort'),
+)
+
+#: Opt-in rate of a site's state topics (``fcev_common.site_node.SiteNode.state_publisher``).
+STATE_PERIOD = Param(
+    'state_period_s',
+    0.0,
+    'Publish the state topics only at stamps that are multiples of this period (a '
+    'multiple of step_period_s; a graph run sets its recording period); 0 publishes '
+    'every step [s].',
+    low=0.0,
+    high=3600.0,
 )
 
 
@@ -109,6 +121,7 @@ def site_node_parameters(
         COUPLING_RELIABILITY,
         *segment,
         Param('diagnostics_period_s', 1.0, 'Period of /diagnostics [s].', low=0.01, high=3600.0),
+        STATE_PERIOD,
         *site_input_parameters(site),
         safe_state,
     )

@@ -36,14 +36,37 @@ from fcev_common.contract import DIAGNOSTICS_TOPIC, STATES, received_by, relativ
 from fcev_common.coupling import SiteInput, coupling_ranges
 from fcev_common.lockstep import Stepper
 from fcev_common.managed import ManagedNode
-from fcev_common.parameters import LiveParameters, Param
+from fcev_common.parameters import ConfigError, LiveParameters, Param
 from fcev_common.site_outputs import STATE_FIELDS, columns, filled
 from fcev_common.site_safety import SiteSafety
 
-__all__ = ['LINK_TIMING', 'SiteNode', 'link_timing_change']
+__all__ = ['LINK_TIMING', 'SiteNode', 'link_timing_change', 'on_grid', 'state_period_ns']
 
 #: The link-health parameters that may change while a site node runs.
 LINK_TIMING = ('link.timeout_s', 'link.resume_s')
+
+
+def state_period_ns(p: Mapping[str, Any]) -> int:
+    """``state_period_s`` of the declared parameters ``p`` [ns] (0: every step).
+
+    Raises
+    ------
+    ConfigError
+        It is not a multiple of ``step_period_s``.
+    """
+    period, step = round(p['state_period_s'] * 1e9), round(p['step_period_s'] * 1e9)
+    if period % step:
+        raise ConfigError(
+            f'parameter state_period_s = {p["state_period_s"]:g}: must be 0 or a multiple '
+            f'of step_period_s = {p["step_period_s"]:g}'
+        )
+    return period
+
+
+def on_grid(stamp: Any, period_ns: int) -> bool:
+    """Whether ``stamp`` (``builtin_interfaces/Time``) is a multiple of ``period_ns``
+    (0: every stamp is)."""
+    return not period_ns or (stamp.sec * 1_000_000_000 + stamp.nanosec) % period_ns == 0
 
 
 def link_timing_change(
@@ -160,6 +183,7 @@ class SiteNode(ManagedNode):
             tuple(ranges[f] for f in fields),
         )
         direction = sent_by(self.site)
+        self._state_period_ns = state_period_ns(p)
         self._sent = (sent, columns(direction.fields, outputs))
         self._publish_sent = self.stepper.counted(
             self.create_publisher(sent, relative(direction.topic_out), profile)
@@ -174,17 +198,41 @@ class SiteNode(ManagedNode):
         self.safety.stepping = lambda: self.started
 
     def state_publisher(self, msg_type: type, name: str) -> Callable[[Any], None]:
-        """Counted publisher of state topic ``STATES.<name>`` (``publish(msg)``)."""
+        """Counted publisher of state topic ``STATES.<name>`` (``publish(msg)``); with
+        ``state_period_s`` it publishes the messages stamped on that grid only."""
+        publish = self._counted_state(msg_type, name)
+        if not self._state_period_ns:
+            return publish
+        keep = self._on_state_grid
+
+        def publish_on_grid(msg: Any) -> None:
+            if keep(msg.header.stamp):
+                publish(msg)
+
+        return publish_on_grid
+
+    def state_filler(self, msg_type: type, name: str) -> Callable[[np.ndarray, Any], None]:
+        """``publish(y, stamp)``: state topic ``STATES.<name>`` filled from output row ``y``
+        (:data:`fcev_common.site_outputs.STATE_FIELDS`); off the ``state_period_s`` grid
+        nothing is filled or published."""
+        publish = self._counted_state(msg_type, name)
+        pairs = columns(STATE_FIELDS[name], self._outputs)
+        keep = self._on_state_grid
+
+        def fill(y: np.ndarray, stamp: Any) -> None:
+            if keep(stamp):
+                publish(filled(msg_type, pairs, y, stamp))
+
+        return fill
+
+    def _counted_state(self, msg_type: type, name: str) -> Callable[[Any], None]:
         return self.stepper.counted(
             self.create_publisher(msg_type, relative(getattr(STATES, name)), qos.STATE)
         )
 
-    def state_filler(self, msg_type: type, name: str) -> Callable[[np.ndarray, Any], None]:
-        """``publish(y, stamp)``: state topic ``STATES.<name>`` filled from output row ``y``
-        (:data:`fcev_common.site_outputs.STATE_FIELDS`)."""
-        publish = self.state_publisher(msg_type, name)
-        pairs = columns(STATE_FIELDS[name], self._outputs)
-        return lambda y, stamp: publish(filled(msg_type, pairs, y, stamp))
+    def _on_state_grid(self, stamp: Any) -> bool:
+        """Whether a state message stamped ``stamp`` is published (``state_period_s``)."""
+        return on_grid(stamp, self._state_period_ns)
 
     def publish_sample(self, k: int, stamp: Any, y: np.ndarray) -> None:
         """The coupling sample of step ``k`` from output row ``y``, with the site's status."""
