@@ -11,16 +11,15 @@ from __future__ import annotations
 
 import importlib.util
 import re
-import time
 from pathlib import Path
 
 import pytest
 
 _spec = importlib.util.spec_from_file_location(
-    'node_processes', Path(__file__).with_name('node_processes.py')
+    'rig_harness', Path(__file__).with_name('rig_harness.py')
 )
-np_ = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(np_)
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
 
 DOC = Path(__file__).resolve().parents[1] / 'docs' / 'rigs.md'
 
@@ -50,43 +49,22 @@ def _start(tmp_path_factory, ros_env_factory, best_effort: bool, override: bool)
     source = driver_source()
     assert PUBLISHER in source
     script.write_text(source.replace(PUBLISHER, BEST_EFFORT) if best_effort else source)
-    probe = tmp / 'probe.jsonl'
-    params = np_.write_params(
-        tmp / 'site1.yaml',
-        'site1',
-        {
-            'use_sim_time': False,
-            'start_time_s': time.time() + 25.0,  # started and matched before step 0
-            'fuel_cell.source': 'rig',
-            'rig.max_age_s': 0.2,
-            'link.timeout_s': 0.0,  # no site 2 here
-            'diagnostics_period_s': 0.5,
-            'cycle_start_s': 589.0,
-            **(OVERRIDE if override else {}),
-        },
+    params = harness.site_parameters(
+        'fuel_cell', cycle_start_s=589.0, **(OVERRIDE if override else {})
     )
-    with np_.Processes(ros_env_factory(tmp / 'log'), tmp / 'logs') as procs:
-        procs.script(
-            'probe',
-            np_.PROBE,
-            '--out',
-            str(probe),
-            '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
-            '/site1/battery/power:fcev_msgs/msg/BatteryPower',
-        )
-        procs.script('driver', script)
-        procs.node('site1', 'fcev_site1', 'site1', '--params-file', str(params))
-        deadline = time.monotonic() + 90.0
-        while time.monotonic() < deadline:
-            procs.check_running()
-            lines = np_.read_lines(probe) if probe.exists() else []
-            if sum(x['topic'] == '/site1/battery/power' for x in lines) > 400:
-                break
-            time.sleep(0.2)
-        time.sleep(1.0)  # the next diagnostics
-        for name in ('site1', 'driver', 'probe'):
-            procs.stop(name)
-    return np_.read_lines(probe)
+
+    def done(lines):
+        return sum(x['topic'] == '/site1/battery/power' for x in lines) > 400
+
+    return harness.run_site_with_rig(
+        tmp,
+        ros_env_factory(tmp / 'log'),
+        'fuel_cell',
+        params,
+        [str(script)],
+        ['/site1/battery/power:fcev_msgs/msg/BatteryPower'],
+        done,
+    )
 
 
 @pytest.fixture(scope='module')
@@ -104,15 +82,6 @@ def best_effort_runs(tmp_path_factory, ros_env_factory):
     }
 
 
-def _rig_statuses(lines):
-    for x in lines:
-        for status in x['msg'].get('status', []) if x['topic'] == '/diagnostics' else []:
-            if status['name'] == 'site1: rig fuel_cell':
-                level = status['level']  # a byte: a list of one integer in the probe's JSON
-                level = level[0] if isinstance(level, list) else level
-                yield level, {kv['key']: kv['value'] for kv in status['values']}
-
-
 def test_the_doc_block_is_a_driver_of_the_contract_topics():
     source = driver_source()
     assert "'/site1/fuel_cell/command'" in source and "'/site1/fuel_cell/state'" in source
@@ -120,7 +89,7 @@ def test_the_doc_block_is_a_driver_of_the_contract_topics():
 
 
 def test_the_docs_driver_feeds_the_site_with_valid_measurements(run):
-    statuses = list(_rig_statuses(run))
+    statuses = list(harness.rig_statuses(run, 'fuel_cell'))
     assert statuses, 'no rig status on /diagnostics'
     level, last = statuses[-1]
     assert last['state'] == 'up' and int(last['accepted']) > 300
@@ -141,7 +110,7 @@ def test_the_site_bus_runs_on_the_benchs_power(run):
 def test_a_best_effort_driver_is_received_once_the_subscription_is_overridden(
     best_effort_runs, override
 ):
-    _, last = list(_rig_statuses(best_effort_runs[override]))[-1]
+    _, last = list(harness.rig_statuses(best_effort_runs[override], 'fuel_cell'))[-1]
     if override:
         assert last['state'] == 'up' and int(last['accepted']) > 300
     else:  # a reliable subscription does not match a best-effort publisher

@@ -1,12 +1,14 @@
 # SPDX-License-Identifier: Apache-2.0
-"""A lock-step run with the fuel cell as a rig process equals the offline engine with the
+"""A lock-step run with a component as a rig process equals the offline engine with the
 same rig parameters (sensor noise off), on every state topic, to within 1e-9 relative.
 
-The headline segment (400 ms both ways, sliding observer lambda 0.5 1/s) with a bench whose
-stack has 10 % more ohmic resistance than site 1's model, a 0.1 s actuator lag and a
-5 kW/s rate limit: real processes (site1, site2, relay, observers, the ``fcev_rig`` rig,
-clock, recorder) against the compiled engine. The bag also holds the command topic, and
-site 1 consumed the rig's measurements: its bus balances with the measured power.
+The headline segment (400 ms both ways, sliding observer lambda 0.5 1/s) with, one run
+each, site 1's fuel cell as a bench whose stack has 10 % more ohmic resistance than the
+site's model (0.1 s actuator lag, 5 kW/s rate limit), and site 2's in-wheel motors as a
+bench 5 % less efficient at their rated point (20 ms torque lag, 5 kN*m/s per motor):
+real processes (site1, site2, relay, observers, the ``fcev_rig`` rig, clock, recorder)
+against the compiled engine. The bag also holds the command (and the measurement) topic,
+and the site consumed the rig's measurements: its bus balances with the measured power.
 """
 
 from __future__ import annotations
@@ -21,31 +23,41 @@ from fcev_common.contract import STATES, site_topics
 #: The sites' model states and coupling outputs (the contract's names).
 STATE_TOPICS = (*STATES, site_topics('site1').out, site_topics('site2').out)
 RUN = 'd400_sliding_l0.5'
-RIG = {
-    'timeout_s': 0.5,
-    'max_age_s': 0.05,
-    'actuator': {'lag_s': 0.1, 'rate_limit_w_per_s': 5000.0},
-    'fuel_cell': {'ohmic_resistance_ohm': 0.00033, 'peak_power_w': 6300.0},
+#: The rig of each run: the component's entry of the experiment's ``rigs`` section.
+RIGS = {
+    'fuel_cell': {
+        'timeout_s': 0.5,
+        'max_age_s': 0.05,
+        'actuator': {'lag_s': 0.1, 'rate_limit_w_per_s': 5000.0},
+        'fuel_cell': {'ohmic_resistance_ohm': 0.00033, 'peak_power_w': 6300.0},
+    },
+    'motor': {
+        'timeout_s': 0.5,
+        'max_age_s': 0.05,
+        'actuator': {'lag_s': 0.02, 'rate_limit_nm_per_s': 5000.0},
+        'motor': {'rated_efficiency': 0.874},
+    },
 }
 
 
-def _experiment():
+def _experiment(component: str):
     from fcev_bringup.experiment import parse_experiment
 
     return parse_experiment(
         {
-            'name': 'rig_lockstep',
+            'name': f'rig_lockstep_{component}',
             'cycle': {'name': 'wltc_class3b', 'start_s': 589.0, 'end_s': 609.0},
             'step_s': 0.01,
             'link': {'delay_s': 0.4},
             'compensation': [{'compensator': 'sliding', 'lambda': 0.5}],
             'reference': False,
-            'rigs': {'fuel_cell': RIG},
+            'rigs': {component: RIGS[component]},
         }
     )
 
 
-def _messages(bag: Path, topic: str) -> dict[int, dict[str, float]]:
+def _messages(bag: Path, topic: str) -> dict[int, dict[str, object]]:
+    """Stamp -> the message's float and float-array fields (arrays as lists)."""
     with AnyReader([bag]) as reader:
         conns = [c for c in reader.connections if c.topic == topic]
         assert conns, f'{bag}: no topic {topic}'
@@ -53,35 +65,45 @@ def _messages(bag: Path, topic: str) -> dict[int, dict[str, float]]:
         for conn, _, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            values = {name: getattr(msg, name) for name in msg.__dataclass_fields__}
             out[stamp] = {
-                name: getattr(msg, name)
-                for name in msg.__dataclass_fields__
-                if isinstance(getattr(msg, name), float)
+                name: (value if isinstance(value, float) else [float(x) for x in value])
+                for name, value in values.items()
+                if isinstance(value, float) or getattr(value, 'dtype', None) == 'float64'
             }
     return out
 
 
 @pytest.fixture(scope='module')
-def both(tmp_path_factory, ros_env_factory):
+def runs(tmp_path_factory, ros_env_factory):
+    """``runs(component)``: (offline bag, lock-step bag) of the run with that rig, run once."""
     from fcev_bringup.engine import run_experiment
     from fcev_bringup.graph import run_graph
 
-    experiment = _experiment()
-    (run,) = [r for r in experiment.runs if r.id == RUN]
-    offline = tmp_path_factory.mktemp('offline')
-    run_experiment(experiment, offline, jobs=1)
-    live = tmp_path_factory.mktemp('live')
-    env = ros_env_factory(live / 'log')
-    result = run_graph(
-        experiment, run, live / 'bags' / RUN, mode='lockstep', env=env, timeout_s=600
-    )
-    assert not result.interrupted
-    return offline / 'bags' / RUN, live / 'bags' / RUN
+    done: dict[str, tuple[Path, Path]] = {}
+
+    def both(component: str) -> tuple[Path, Path]:
+        if component not in done:
+            experiment = _experiment(component)
+            (run,) = [r for r in experiment.runs if r.id == RUN]
+            offline = tmp_path_factory.mktemp(f'offline_{component}')
+            run_experiment(experiment, offline, jobs=1)
+            live = tmp_path_factory.mktemp(f'live_{component}')
+            env = ros_env_factory(live / 'log')
+            result = run_graph(
+                experiment, run, live / 'bags' / RUN, mode='lockstep', env=env, timeout_s=600
+            )
+            assert not result.interrupted
+            done[component] = (offline / 'bags' / RUN, live / 'bags' / RUN)
+        return done[component]
+
+    return both
 
 
 @pytest.mark.parametrize('topic', STATE_TOPICS)
-def test_every_state_topic_equals_the_engine_with_the_same_rig(both, topic):
-    offline, live = both
+@pytest.mark.parametrize('component', sorted(RIGS))
+def test_every_state_topic_equals_the_engine_with_the_same_rig(runs, component, topic):
+    offline, live = runs(component)
     engine, graph = _messages(offline, topic), _messages(live, topic)
     assert sorted(graph) == sorted(engine) and len(engine) >= 200
     worst = 0.0
@@ -94,8 +116,8 @@ def test_every_state_topic_equals_the_engine_with_the_same_rig(both, topic):
     assert worst <= 1e-9, f'{topic}: largest relative difference {worst:.3g}'
 
 
-def test_the_bag_holds_the_command_and_the_site_consumed_the_measurements(both):
-    _, live = both
+def test_the_bag_holds_the_command_and_site1_consumed_the_measurements(runs):
+    _, live = runs('fuel_cell')
     command = _messages(live, '/site1/fuel_cell/command')
     state = _messages(live, '/site1/fuel_cell/state')
     assert sorted(command) == sorted(state)
@@ -110,3 +132,23 @@ def test_the_bag_holds_the_command_and_the_site_consumed_the_measurements(both):
     fuel_cell = sum(state[t]['power'] for t in out)
     assert fuel_cell > 0.2 * source
     assert abs(parts - source) <= 5e-3 * abs(source)
+
+
+def test_the_bag_holds_the_motor_topics_and_site2_consumed_the_measurements(runs):
+    _, live = runs('motor')
+    command = _messages(live, '/site2/motor/command')
+    measured = _messages(live, '/site2/motor/measurement')
+    assert sorted(command) == sorted(measured) and len(command) >= 200
+    assert all(len(c['torque_setpoint']) == 4 for c in command.values())
+    assert all(len(m['torque']) == len(m['speed']) == 4 for m in measured.values())
+    assert max(sum(c['torque_setpoint']) for c in command.values()) > 500.0
+    state = _messages(live, '/site2/motor/state')
+    out = _messages(live, '/site2/coupling/out')
+    # the power request site 1 serves is the measured power the site used, step by step
+    assert all(out[t]['power_request'] == state[t]['electrical_power'] for t in out)
+    # on the recording grid: what the site drew is the rig's measured power, to within
+    # 0.5 % (the site uses each measurement one step after it was taken)
+    drawn = sum(state[t]['electrical_power'] for t in out)
+    rig = sum(measured[t]['electrical_power'] for t in out)
+    assert drawn > 1.0e5
+    assert abs(drawn - rig) <= 5e-3 * abs(rig)

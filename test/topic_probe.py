@@ -91,15 +91,22 @@ def main() -> int:
 
     if args.ready:
         ready_timer = node.create_timer(0.05, check_ready)
+    spin(node, out)
+    return 0
+
+
+def spin(node: Node, *files) -> None:
+    """Spin ``node`` until SIGINT/SIGTERM or an external shutdown; then close ``files``,
+    destroy the node and shut rclpy down (every test script's way out)."""
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        out.close()
+        for f in files:
+            f.close()
         node.destroy_node()
         rclpy.try_shutdown()
-    return 0
 
 
 if __name__ == '__main__':

@@ -14,6 +14,8 @@ set(msg_files
   "msg/BatteryPower.msg"
   "msg/DriverState.msg"
   "msg/MotorState.msg"
+  "msg/MotorCommand.msg"
+  "msg/MotorMeasurement.msg"
   "msg/VehicleState.msg"
   "msg/LinkStatistics.msg"
   "msg/ObserverStatus.msg"

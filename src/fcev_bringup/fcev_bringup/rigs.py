@@ -11,10 +11,15 @@
         sensor: {voltage_noise_v: 0.0, seed: 1}
         fuel_cell: {ohmic_resistance_ohm: 0.00033, peak_power_w: 6300.0}   # the bench's stack
 
-The sections ``actuator``, ``sensor`` and ``fuel_cell`` are the rig's own parameters
-(:class:`fcev_rig.model.RigParams`), independent of the site's model. ``fcev run`` starts
-one ``fcev_rig`` process per component listed; the offline engine runs the same rig
-physics with the sensor noise off (docs/design.md, "Rig seam").
+      motor:                      # site 2's in-wheel e-motors on a dynamometer
+        actuator: {lag_s: 0.02, rate_limit_nm_per_s: 5000.0}
+        motor: {rated_efficiency: 0.874}                                   # the bench's motors
+
+The sections besides ``timeout_s`` and ``max_age_s`` are the rig's own parameters
+(``fcev_rig.components.RIG_MODELS``: :class:`fcev_rig.model.RigParams` for the fuel cell,
+:class:`fcev_rig.motor.MotorRigParams` for the motors), independent of the site's model.
+``fcev run`` starts one ``fcev_rig`` process per component listed; the offline engine runs
+the same rig physics with the sensor noise off (docs/design.md, "Rig seam").
 """
 
 from __future__ import annotations
@@ -41,7 +46,6 @@ __all__ = [
 
 #: Keys of a component's entry besides the rig's parameter sections.
 RIG_KEYS = ('timeout_s', 'max_age_s')
-_SECTIONS = ('actuator', 'sensor', 'fuel_cell')
 
 
 @dataclass(frozen=True)
@@ -51,9 +55,9 @@ class RigConfig:
     Attributes
     ----------
     component : str
-        Component name (``fuel_cell``).
-    params : fcev_rig.model.RigParams
-        The rig's own parameters.
+        Component name (``fuel_cell``, ``motor``).
+    params : fcev_rig.model.SectionedParams
+        The rig's own parameters (``fcev_rig.components.RIG_MODELS``).
     timeout_s : float
         The site's ``rig.timeout_s`` [s].
     max_age_s : float
@@ -89,26 +93,28 @@ def parse_rigs(section: object, step_s: float) -> tuple[RigConfig, ...]:
     if section is None:
         return ()
     # an experiment without rigs never loads numba through fcev_rig
-    from fcev_rig.model import RigParams  # noqa: PLC0415 -- cold start: numba kernels
+    from fcev_rig.components import RIG_MODELS  # noqa: PLC0415 -- cold start: numba kernels
 
     rigs = CHECKS.keys(section, tuple(COMPONENTS), 'rigs')
     out = []
     for component, entry in rigs.items():
         name = f'rigs.{component}'
-        entry = CHECKS.keys(entry or {}, (*RIG_KEYS, *_SECTIONS), name)
+        rig_params = RIG_MODELS[component].params
+        sections = tuple(rig_params.SECTIONS)
+        entry = CHECKS.keys(entry or {}, (*RIG_KEYS, *sections), name)
         max_age = CHECKS.number(
             entry.get('max_age_s', 0.05), f'{name}.max_age_s', 's', step_s, 60.0
         )
         timeout = CHECKS.number(
             entry.get('timeout_s', 0.5), f'{name}.timeout_s', 's', max_age, 3600.0
         )
-        raw = {k: entry[k] for k in _SECTIONS if k in entry}
+        raw = {k: entry[k] for k in sections if k in entry}
         for key, value in raw.items():
             if not isinstance(value, Mapping):
                 raise ParameterError(f'{name}.{key}', value, '-', 'a mapping of parameters')
         try:
-            params = RigParams.from_flat(raw, source=name)
-        except CommonParameterError as err:  # the rig's or its stack's (site 1's) checks
+            params = rig_params.from_flat(raw, source=name)
+        except CommonParameterError as err:  # the rig's or its component's (the site's)
             raise ParameterError(f'{name}.{err.name}', err.value, err.unit, err.allowed) from None
         out.append(RigConfig(component, params, float(timeout), float(max_age)))
     return tuple(out)
@@ -137,8 +143,8 @@ def add_rig_parameters(
     Each rig node gets ``common`` (clock, step, mode) and its own parameters; its site
     consumes it (``<component>.source: rig``, the timeout and age limit,
     ``rig.upstream``); the clock and the recorder step with it, and the recorder records
-    the command topic on the recording grid (the measurement is the component's state
-    topic, recorded already).
+    the command topic and the measurement topic (unless that is the component's state
+    topic, recorded already) on the recording grid.
     """
     for rig in rigs:
         component = COMPONENTS[rig.component]
@@ -152,6 +158,7 @@ def add_rig_parameters(
         params['clock']['stepping_nodes'].append(node)
         recorder = params['recorder']
         recorder['stepping_nodes'].append(node)
-        command = relative(component.command_topic)
-        recorder['topics'].append(command)
-        recorder['decimated_topics'].append(command)
+        for topic in (relative(component.command_topic), relative(component.state_topic)):
+            if topic not in recorder['topics']:
+                recorder['topics'].append(topic)
+                recorder['decimated_topics'].append(topic)

@@ -15,6 +15,12 @@ Components (:data:`COMPONENTS`)
     ``fuel_cell`` (site 1): command ``/site1/fuel_cell/command``
     (``fcev_msgs/msg/FuelCellCommand``: power set-point [W]), measurement
     ``/site1/fuel_cell/state`` (``fcev_msgs/msg/FuelCellState``, the site's state topic).
+    ``motor`` (site 2, the in-wheel e-motors on a dynamometer): command
+    ``/site2/motor/command`` (``fcev_msgs/msg/MotorCommand``: torque set-point per motor
+    [N*m], dynamometer speed [rad/s]), measurement ``/site2/motor/measurement``
+    (``fcev_msgs/msg/MotorMeasurement``: torque and speed per motor, electrical power);
+    the gate takes the total torque, the mean speed and the power. The site still
+    publishes its motor state topic, from the measured values.
 """
 
 from __future__ import annotations
@@ -45,6 +51,8 @@ class RigComponent(NamedTuple):
     ----------
     name : str
         Component name (``fuel_cell``), the prefix of its site parameters.
+    title : str
+        What it is, for parameter descriptions and logs (``fuel cell system``).
     site : str
         Site that owns it.
     command_topic, state_topic : str
@@ -61,6 +69,7 @@ class RigComponent(NamedTuple):
     """
 
     name: str
+    title: str
     site: str
     command_topic: str
     state_topic: str
@@ -75,6 +84,7 @@ class RigComponent(NamedTuple):
 COMPONENTS: dict[str, RigComponent] = {
     'fuel_cell': RigComponent(
         name='fuel_cell',
+        title='fuel cell system',
         site='site1',
         command_topic='/site1/fuel_cell/command',
         state_topic=STATES.fuel_cell,
@@ -90,6 +100,18 @@ COMPONENTS: dict[str, RigComponent] = {
             (-1.0e-3, 1.0e4),
             (-0.5, 1.5),
         ),
+    ),
+    'motor': RigComponent(
+        name='motor',
+        title='in-wheel e-motors',
+        site='site2',
+        command_topic='/site2/motor/command',
+        state_topic='/site2/motor/measurement',
+        command_type='fcev_msgs/msg/MotorCommand',
+        state_type='fcev_msgs/msg/MotorMeasurement',
+        fields=('torque', 'speed', 'electrical_power'),
+        units=('N*m', 'rad/s', 'W'),
+        ranges=((-1.0e5, 1.0e5), (-10.0, 1.0e4), (-1.0e7, 1.0e7)),
     ),
 }
 

@@ -30,6 +30,8 @@ MESSAGE_TYPES = (
     'BatteryPower',
     'DriverState',
     'MotorState',
+    'MotorCommand',
+    'MotorMeasurement',
     'VehicleState',
     'LinkStatistics',
     'ObserverStatus',

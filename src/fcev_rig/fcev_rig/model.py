@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from typing import Any, Mapping, NamedTuple
+from typing import Any, ClassVar, Mapping, NamedTuple
 
 import numba
 import numpy as np
@@ -60,6 +60,7 @@ __all__ = [
     'R_RC_VOLTAGE',
     'RigKernel',
     'RigParams',
+    'SectionedParams',
     'Sensor',
     'SensorParams',
     'actuator_core',
@@ -83,10 +84,11 @@ N_RIG_OUT = len(RIG_OUTPUTS)
 
 
 class ActuatorKernel(NamedTuple):
-    """Kernel parameters of the actuator."""
+    """Kernel parameters of an actuator: time constant [s] and rate limit [unit of the
+    actuated quantity per s: W/s for the fuel cell's power, N*m/s for a motor torque]."""
 
     lag_s: float
-    rate_limit_w_per_s: float
+    rate_limit: float
 
 
 class RigKernel(NamedTuple):
@@ -131,29 +133,18 @@ class SensorParams:
         CHECKS.fields(self, 'sensor')
 
 
-_SECTIONS: dict[str, type] = {
-    'actuator': ActuatorParams,
-    'sensor': SensorParams,
-    'fuel_cell': FuelCellParams,
-}
+class SectionedParams:
+    """Parameters of a rig in named sections (a dataclass per section, :attr:`SECTIONS`):
+    the checks, the dotted names and the conversions every rig's parameter set shares.
 
-
-@dataclass(frozen=True)
-class RigParams:
-    """All parameters of a fuel cell rig: actuator, sensor and the rig's own stack.
-
-    The ``fuel_cell`` section is the bench's stack, independent of the model the site
-    would run (e.g. ``fuel_cell.ohmic_resistance_ohm: 0.00033`` for 10 % more ohmic
-    resistance; with it, 22 cells reach 6.36 kW, so ``fuel_cell.peak_power_w`` must be
-    lowered to at most that).
+    A subclass is a frozen dataclass whose fields are the sections, in the order of
+    :attr:`SECTIONS` (section name -> dataclass).
     """
 
-    actuator: ActuatorParams = field(default_factory=ActuatorParams)
-    sensor: SensorParams = field(default_factory=SensorParams)
-    fuel_cell: FuelCellParams = field(default_factory=FuelCellParams)
+    SECTIONS: ClassVar[dict[str, type]] = {}
 
     def __post_init__(self) -> None:
-        for name, cls in _SECTIONS.items():
+        for name, cls in self.SECTIONS.items():
             if not isinstance(getattr(self, name), cls):
                 raise ParameterError(name, getattr(self, name), '-', f'a {cls.__name__}')
 
@@ -161,7 +152,7 @@ class RigParams:
     def parameter_rows(cls) -> list[tuple[str, Any, str, str, str]]:
         """Rows ``(name, default, unit, allowed, description)`` of every parameter."""
         rows: list[tuple[str, Any, str, str, str]] = []
-        for name, sub in _SECTIONS.items():
+        for name, sub in cls.SECTIONS.items():
             rows.extend(field_rows(sub, name))
         return rows
 
@@ -171,25 +162,54 @@ class RigParams:
         return [row[0] for row in cls.parameter_rows()]
 
     @classmethod
-    def from_flat(cls, flat: Mapping[str, Any], source: str = 'rig parameters') -> RigParams:
+    def from_flat(cls, flat: Mapping[str, Any], source: str = 'rig parameters') -> Any:
         """Build from nested or dotted names (an unknown name raises
         :class:`~fcev_rig.errors.UnknownParameterError`)."""
         flat = flatten(flat)
         names = [n for n in flat if n not in ROS_IGNORED_KEYS]
         CHECKS.known(names, cls.known_names(), source)
-        subs: dict[str, dict[str, Any]] = {name: {} for name in _SECTIONS}
+        subs: dict[str, dict[str, Any]] = {name: {} for name in cls.SECTIONS}
         for name in names:
             head, _, tail = name.partition('.')
             subs[head][tail] = flat[name]
-        return cls(**{name: sub(**subs[name]) for name, sub in _SECTIONS.items()})
+        return cls(**{name: sub(**subs[name]) for name, sub in cls.SECTIONS.items()})
 
     def to_flat(self) -> dict[str, Any]:
         """Dotted names and values of every parameter."""
         return {
             f'{name}.{f.name}': getattr(getattr(self, name), f.name)
-            for name in _SECTIONS
+            for name in self.SECTIONS
             for f in fields(getattr(self, name))
         }
+
+
+@dataclass(frozen=True)
+class RigParams(SectionedParams):
+    """All parameters of a fuel cell rig: actuator, sensor and the rig's own stack.
+
+    The ``fuel_cell`` section is the bench's stack, independent of the model the site
+    would run (e.g. ``fuel_cell.ohmic_resistance_ohm: 0.00033`` for 10 % more ohmic
+    resistance; with it, 22 cells reach 6.36 kW, so ``fuel_cell.peak_power_w`` must be
+    lowered to at most that).
+    """
+
+    SECTIONS: ClassVar[dict[str, type]] = {
+        'actuator': ActuatorParams,
+        'sensor': SensorParams,
+        'fuel_cell': FuelCellParams,
+    }
+
+    actuator: ActuatorParams = field(default_factory=ActuatorParams)
+    sensor: SensorParams = field(default_factory=SensorParams)
+    fuel_cell: FuelCellParams = field(default_factory=FuelCellParams)
+
+    def initial_command(self, batch: int = 1) -> np.ndarray:
+        """Command held before the first one arrives: idle power [W], ``(batch,)``."""
+        return np.full(int(batch), self.fuel_cell.min_power_w)
+
+    def sensor_model(self) -> Sensor:
+        """The bench's data acquisition (:class:`Sensor`)."""
+        return Sensor(self.sensor, self.fuel_cell.h2_lower_heating_value_j_per_kg)
 
     def kernel(self) -> RigKernel:
         """Kernel parameters for :func:`rig_step` / :func:`rig_core`."""
@@ -228,7 +248,7 @@ def actuator_core(k, power_w, command_w, dt):
     e = command_w - power_w
     a = abs(e)
     sign = 1.0 if e > 0.0 else -1.0
-    r = k.rate_limit_w_per_s
+    r = k.rate_limit
     tau = k.lag_s
     if a == 0.0:
         return command_w

@@ -4,11 +4,19 @@
 The node plays the component the way a real bench appears on the network
 (docs/design.md, "Rig seam"): it subscribes only to the component's command topic and
 publishes only its measurement topic, every step of its own clock, with its own
-parameters (:class:`fcev_rig.model.RigParams`: actuator lag and rate limit, sensor noise
-and quantisation, the bench's stack). For ``component:=fuel_cell``: commands on
-``/site1/fuel_cell/command`` (``fcev_msgs/FuelCellCommand``), measurements on
-``/site1/fuel_cell/state`` (``fcev_msgs/FuelCellState``), both relative to the node
-namespace. The newest command received is held; before the first one the rig idles.
+parameters (:data:`fcev_rig.components.RIG_MODELS`: actuator lag and rate limit, sensor
+noise and quantisation, the bench's component). Topics are relative to the node
+namespace:
+
+* ``component:=fuel_cell``: commands on ``/site1/fuel_cell/command``
+  (``fcev_msgs/FuelCellCommand``), measurements on ``/site1/fuel_cell/state``
+  (``fcev_msgs/FuelCellState``); parameters :class:`fcev_rig.model.RigParams`;
+* ``component:=motor``: commands on ``/site2/motor/command`` (``fcev_msgs/MotorCommand``),
+  measurements on ``/site2/motor/measurement`` (``fcev_msgs/MotorMeasurement``);
+  parameters :class:`fcev_rig.motor.MotorRigParams` (the ``actuator`` and ``sensor``
+  sections have the motor's names; ``--help`` lists the fuel cell's).
+
+The newest command received is held; before the first one the rig idles.
 
 In lock-step mode (``lockstep:=true``) the rig's step ``k`` takes the command the site
 published in its step ``k`` (``command_upstream``, lag 0) and reports its steps like
@@ -17,6 +25,9 @@ every stepping node, so a lock-step run is reproducible.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -24,15 +35,71 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from fcev_common import qos
 from fcev_common.contract import relative
 from fcev_common.entry import run_nodes
+from fcev_common.errors import FcevError
 from fcev_common.lockstep import Stepper, ns_to_time
 from fcev_common.parameters import ConfigError, Param, declare, model_params, with_defaults
 from fcev_common.rig_seam import COMPONENTS
-from fcev_msgs.msg import FuelCellCommand, FuelCellState
-from fcev_rig.errors import FcevRigError
-from fcev_rig.model import RigParams, Sensor, rig_step
-from fcev_site1.errors import FcevSite1Error
+from fcev_msgs.msg import FuelCellCommand, FuelCellState, MotorCommand, MotorMeasurement
+from fcev_rig.components import RIG_MODELS
 
-__all__ = ['RigNode', 'main']
+__all__ = ['RIG_IO', 'RigIO', 'RigNode', 'main']
+
+
+class RigIO(NamedTuple):
+    """How one component's rig speaks: message types and their conversions.
+
+    Attributes
+    ----------
+    command_type, state_type : type
+        Message classes of the command and the measurement.
+    read_command : callable
+        ``read_command(msg, command)``: the command message into the rig's command row
+        ``command[0]`` (the kernel's command array, batch of one).
+    measurement : callable
+        ``measurement(params, measured, command_msg)``: the measurement message of the
+        sensor's reading ``measured``; ``command_msg`` is the last command (None before
+        the first).
+    """
+
+    command_type: type
+    state_type: type
+    read_command: Callable[[Any, np.ndarray], None]
+    measurement: Callable[[Any, Any, Any], Any]
+
+
+def _fuel_cell_command(msg: FuelCellCommand, command: np.ndarray) -> None:
+    command[0] = msg.power_setpoint
+
+
+def _fuel_cell_state(params: Any, measured: tuple, last: FuelCellCommand | None):
+    u, i, pw, mdot, h2, eff = measured
+    power_command = params.fuel_cell.min_power_w if last is None else last.power_command
+    return FuelCellState(
+        stack_voltage=u,
+        current=i,
+        power=pw,
+        power_command=float(power_command),
+        h2_mass_flow=mdot,
+        h2_consumed=h2,
+        efficiency=eff,
+    )
+
+
+def _motor_command(msg: MotorCommand, command: np.ndarray) -> None:
+    command[0, 0] = float(sum(msg.torque_setpoint))
+    command[0, 1] = msg.speed_setpoint
+
+
+def _motor_measurement(params: Any, measured: tuple, last: MotorCommand | None):
+    torques, speeds, power = measured
+    return MotorMeasurement(torque=torques, speed=speeds, electrical_power=power)
+
+
+#: The messages of every component, by component name.
+RIG_IO: dict[str, RigIO] = {
+    'fuel_cell': RigIO(FuelCellCommand, FuelCellState, _fuel_cell_command, _fuel_cell_state),
+    'motor': RigIO(MotorCommand, MotorMeasurement, _motor_command, _motor_measurement),
+}
 
 NODE_PARAMETERS = (
     Param('component', 'fuel_cell', 'Component this rig plays [-].', choices=tuple(COMPONENTS)),
@@ -45,8 +112,13 @@ NODE_PARAMETERS = (
         'unless it starts with / [-].',
     ),
 )
-MODEL_PARAMETERS = model_params(RigParams.parameter_rows())
-PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
+#: The model parameters of each component's rig.
+MODEL_PARAMETERS: dict[str, tuple[Param, ...]] = {
+    name: model_params(model.params.parameter_rows()) for name, model in RIG_MODELS.items()
+}
+PARAMETERS = NODE_PARAMETERS + tuple(
+    {q.name: q for rows in reversed(MODEL_PARAMETERS.values()) for q in rows}.values()
+)
 
 
 class RigNode(Node):
@@ -55,23 +127,26 @@ class RigNode(Node):
     def __init__(self) -> None:
         super().__init__('rig')
         p = declare(self, NODE_PARAMETERS)
-        defaults = RigParams().to_flat()
-        p.update(declare(self, with_defaults(MODEL_PARAMETERS, defaults)))
+        name = p['component']
+        model, self._io = RIG_MODELS[name], RIG_IO[name]
+        rows = MODEL_PARAMETERS[name]
+        p.update(declare(self, with_defaults(rows, model.params().to_flat())))
         try:
-            self.params = RigParams.from_flat({q.name: p[q.name] for q in MODEL_PARAMETERS})
-        except (FcevRigError, FcevSite1Error) as err:
+            self.params = model.params.from_flat({q.name: p[q.name] for q in rows})
+        except FcevError as err:
             raise ConfigError(str(err)) from None
-        self.component = COMPONENTS[p['component']]
+        self.component = COMPONENTS[name]
+        self._step_kernel = model.step
         self._dt = p['step_period_s']
         self._kernel = self.params.kernel()
         self._state = self.params.initial_state(1)
         self._out = np.zeros((1, len(self.component.fields)))
-        fc = self.params.fuel_cell
-        self._command = np.full(1, fc.min_power_w)
-        self._power_command = fc.min_power_w
+        self._command = self.params.initial_command(1)
+        self._last_command = None
         self._command_seq = -1
-        self._sensor = Sensor(self.params.sensor, fc.h2_lower_heating_value_j_per_kg)
-        rig_step(self._kernel, self.params.initial_state(1), self._command, self._dt, self._out)
+        self._sensor = self.params.sensor_model()
+        # load the compiled kernel now, not at the first step
+        model.step(self._kernel, self.params.initial_state(1), self._command, self._dt, self._out)
         self._stepper = Stepper(
             self, step_period_ns=round(self._dt * 1e9), lockstep=p['lockstep'], step=self._on_step
         )
@@ -79,14 +154,16 @@ class RigNode(Node):
         self._stepper.add_input(topic, p['command_upstream'], 0)
         self._command_topic = topic
         self.create_subscription(
-            FuelCellCommand,
+            self._io.command_type,
             topic,
             lambda msg: self._stepper.receive(topic, msg),
             qos.STATE,
             qos_overriding_options=QoSOverridingOptions.with_default_policies(),
         )
         self._pub = self._stepper.counted(
-            self.create_publisher(FuelCellState, relative(self.component.state_topic), qos.STATE)
+            self.create_publisher(
+                self._io.state_type, relative(self.component.state_topic), qos.STATE
+            )
         )
         self._stepper.ready()
 
@@ -94,19 +171,11 @@ class RigNode(Node):
         for msg in released.get(self._command_topic, ()):
             if msg.seq > self._command_seq or self._command_seq < 0:
                 self._command_seq = msg.seq
-                self._command[0] = msg.power_setpoint
-                self._power_command = msg.power_command
-        rig_step(self._kernel, self._state, self._command, self._dt, self._out)
-        u, i, pw, mdot, h2, eff = self._sensor.measure(self._out[0])
-        msg = FuelCellState(
-            stack_voltage=u,
-            current=i,
-            power=pw,
-            power_command=float(self._power_command),
-            h2_mass_flow=mdot,
-            h2_consumed=h2,
-            efficiency=eff,
-        )
+                self._io.read_command(msg, self._command)
+                self._last_command = msg
+        self._step_kernel(self._kernel, self._state, self._command, self._dt, self._out)
+        measured = self._sensor.measure(self._out[0])
+        msg = self._io.measurement(self.params, measured, self._last_command)
         msg.header.stamp = ns_to_time(t_ns)
         self._pub(msg)
 

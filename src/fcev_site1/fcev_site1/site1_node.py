@@ -48,15 +48,10 @@ in its safe state as for a silent link, with ERROR in ``site1: rig fuel_cell`` o
 from __future__ import annotations
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import BatteryState
 
-from fcev_common import qos
-from fcev_common.contract import relative
-from fcev_common.diagnostics import to_message
 from fcev_common.entry import run_nodes
-from fcev_common.lockstep import ns_to_time, time_to_ns
+from fcev_common.lockstep import ns_to_time
 from fcev_common.node_parameters import safe_state_parameter, site_node_parameters
 from fcev_common.parameters import (
     ConfigError,
@@ -65,7 +60,8 @@ from fcev_common.parameters import (
     model_params,
     with_defaults,
 )
-from fcev_common.rig_seam import COMPONENTS, SOURCES, MeasurementGate
+from fcev_common.rig_input import RigInput, rig_parameters
+from fcev_common.rig_seam import COMPONENTS
 from fcev_common.site_node import SiteNode
 from fcev_msgs.msg import (
     BatteryPower,
@@ -99,29 +95,7 @@ NODE_PARAMETERS = site_node_parameters(
         ),
     ),
 )
-RIG_PARAMETERS = (
-    Param(
-        'fuel_cell.source',
-        'model',
-        'The fuel cell system: the in-process model, or a rig process (a bench, or '
-        'fcev_rig) on /site1/fuel_cell/command and /site1/fuel_cell/state [-].',
-        choices=SOURCES,
-    ),
-    Param(
-        'rig.timeout_s',
-        0.5,
-        'Rig: safe state after this long without a valid measurement [s].',
-        low=1e-3,
-        high=3600.0,
-    ),
-    Param('rig.max_age_s', 0.05, 'Rig: oldest usable measurement [s].', low=1e-4, high=60.0),
-    Param(
-        'rig.upstream',
-        'rig',
-        'Lock-step: node of the fuel cell rig; relative to the node namespace unless it '
-        'starts with / [-].',
-    ),
-)
+RIG_PARAMETERS = rig_parameters('fuel_cell')
 NODE_PARAMETERS = NODE_PARAMETERS + RIG_PARAMETERS
 MODEL_PARAMETERS = model_params(s1.Site1Params.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
@@ -187,48 +161,22 @@ class Site1Node(SiteNode):
     def _wire_rig(self, p: dict) -> None:
         """Command publisher, measurement input and gate of the fuel cell rig."""
         component = COMPONENTS['fuel_cell']
-        try:
-            self._rig = MeasurementGate(
-                component, round(p['rig.max_age_s'] * 1e9), round(p['rig.timeout_s'] * 1e9)
-            )
-        except ValueError as err:
-            raise ConfigError(f'parameter {err}') from None
-        self._pub_command = self.stepper.counted(
-            self.create_publisher(FuelCellCommand, relative(component.command_topic), qos.STATE)
-        )
-        topic = relative(component.state_topic)
-        self._rig_topic = topic
-        self.stepper.add_input(topic, p['rig.upstream'], 1)  # answers the previous command
-        self.create_subscription(
+        fields = component.fields
+        self._rig = RigInput(
+            self,
+            component,
+            p,
+            FuelCellCommand,
             FuelCellState,
-            topic,
-            lambda msg: self.stepper.receive(topic, msg),
-            qos.STATE,
-            # a bench's driver may publish best effort: qos_overrides.<topic>.subscription.*
-            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+            lambda m: tuple(getattr(m, f) for f in fields),
         )
+        self._fc_measured = self._rig.measured
 
     def step_rigs(self, t_ns: int, released: dict[str, list]) -> bool:
-        if self._rig is None:
-            return True
-        fields = self._rig.component.fields
-        samples = [
-            (time_to_ns(m.header.stamp), tuple(getattr(m, f) for f in fields))
-            for m in released.get(self._rig_topic, ())
-        ]
-        changed = self._rig.step(t_ns, samples)
-        self._fc_measured[0] = self._rig.values
-        if changed:
-            if self._rig.down:
-                self.get_logger().error('fuel cell rig down: no valid measurement')
-            else:
-                self.get_logger().info('fuel cell rig up again')
-        return not self._rig.down
+        return True if self._rig is None else self._rig.step(t_ns, released)
 
     def rig_statuses(self) -> list:
-        if self._rig is None:
-            return []
-        return [to_message(self._rig.status('site1'), DiagnosticStatus, KeyValue)]
+        return [] if self._rig is None else [self._rig.status()]
 
     def apply_changes(self, changes: dict) -> None:
         """A new ramp time applies from the next entry into the safe state."""
@@ -296,7 +244,7 @@ class Site1Node(SiteNode):
                 power_command=float(y[s1.Y1_FC_POWER_COMMAND]),
             )
             command.header.stamp = stamp
-            self._pub_command(command)
+            self._rig.publish_command(command)
             self.publish_sample(k, stamp, y)
         else:
             self.publish_sample(k, stamp, y)

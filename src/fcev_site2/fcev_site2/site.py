@@ -28,6 +28,10 @@ State integrals (all [J] except speed and distance) use the discrete update, so
 holds to rounding error (see :mod:`fcev_site2.vehicle`). The motor shaft and
 electrical energies are rectangle-rule sums ``Σ P_k dt``; ``bus_energy_error`` in the
 outputs of step ``k`` is the integral up to ``t_k`` (before step ``k``).
+
+Motors as a rig (docs/design.md, "Rig seam"): :func:`site2_rig_step` keeps the torque
+split and the vehicle and takes the rig's measured torque, speed and electrical power
+where the motor model's would enter.
 """
 
 from __future__ import annotations
@@ -41,7 +45,9 @@ from fcev_site2.motor import motor_efficiency, motor_electrical_power, motor_tor
 from fcev_site2.vehicle import drive_force, regen_fade, road_load_forces, speed_update
 
 __all__ = [
+    'measured_efficiency',
     'site2_step',
+    'site2_rig_step',
     'SITE2_STATE',
     'SITE2_OUTPUTS',
     'NS2',
@@ -187,6 +193,85 @@ def _regen_torque(p, torque_wanted_nm, speed_rad_s):
 
 
 @numba.njit(cache=True)
+def _split(p, v, t_dem):
+    """Torque split of the demand ``t_dem`` [N·m] at the speed ``v`` [m/s]: the motors'
+    total torque (within the envelope and the regeneration limit), the friction brake
+    force [N], the envelope torque [N·m] and the shaft speed [rad/s]."""
+    gear = p.transmission_ratio / p.tyre_radius_m  # motor speed per vehicle speed [rad/m]
+    w = v * gear
+    t_lim = p.n_motors * motor_torque_limit(
+        w, p.motor_max_torque_nm, p.motor_peak_power_w, p.motor_max_speed_rad_s
+    )
+    f_brake = 0.0
+    if t_dem >= 0.0:
+        torque = min(t_dem, t_lim)
+    else:
+        wanted = min(-t_dem, t_lim * regen_fade(v, p.regen_min_speed_m_s))
+        t_gen = _regen_torque(p, wanted, w)
+        torque = -t_gen
+        f_brake = min((-t_dem - t_gen) * gear / p.transmission_efficiency, p.friction_max_force_n)
+    return torque, f_brake, t_lim, w
+
+
+@numba.njit(cache=True)
+def _vehicle_step(p, state, b, t_dem, t_lim, f_brake, motor, p_supply, dt, out):
+    """Vehicle of run ``b`` driven by the motors' ``motor`` = (total torque [N·m], shaft
+    speed [rad/s], efficiency [-], shaft power [W], electrical power [W]), model or rig:
+    the outputs of the step and the state ``x_k -> x_{k+1}``."""
+    m_eff = p.mass_kg * p.rotational_mass_factor
+    torque, w, eta, p_mech, p_elec = motor
+    v = state[b, STATE_SPEED]
+    f_drive = drive_force(torque, p.transmission_ratio, p.transmission_efficiency, p.tyre_radius_m)
+    f_roll, f_aero, f_grade = road_load_forces(
+        v,
+        p.mass_kg,
+        p.gravity_m_s2,
+        p.rolling_resistance,
+        p.air_density_kg_m3,
+        p.drag_coefficient,
+        p.frontal_area_m2,
+        p.road_grade_rad,
+    )
+    f_net = f_drive - f_brake - f_roll - f_aero - f_grade
+    v_next, tau = speed_update(v, f_net, m_eff, dt)
+
+    store_row(
+        out,
+        b,
+        (  # SITE2_OUTPUTS
+            v,
+            p_elec,
+            torque,
+            w,
+            p_elec,
+            eta,
+            (v_next - v) / dt,
+            state[b, STATE_DISTANCE],
+            f_brake,
+            p_supply,
+            state[b, STATE_BUS_ENERGY_ERROR],
+            t_dem,
+            t_lim,
+            f_drive,
+            p_mech,
+        ),
+    )
+
+    travel = 0.5 * (v + v_next) * tau
+    state[b, STATE_SPEED] = v_next
+    state[b, STATE_DISTANCE] += travel
+    state[b, STATE_BUS_ENERGY_ERROR] += (p_elec - p_supply) * dt
+    state[b, STATE_DRIVE_WORK] += f_drive * travel
+    state[b, STATE_BRAKE_WORK] += f_brake * travel
+    state[b, STATE_ROLLING_WORK] += f_roll * travel
+    state[b, STATE_AERO_WORK] += f_aero * travel
+    state[b, STATE_GRADE_WORK] += f_grade * travel
+    state[b, STATE_MOTOR_MECHANICAL_ENERGY] += p_mech * dt
+    state[b, STATE_MOTOR_ELECTRICAL_ENERGY] += p_elec * dt
+    state[b, STATE_SUPPLY_ENERGY] += p_supply * dt
+
+
+@numba.njit(cache=True)
 def site2_step(p, state, rx_torque_demand, rx_source_power, dt, out):
     """Advance site 2 (motors and vehicle) by one step for a batch of runs.
 
@@ -207,77 +292,58 @@ def site2_step(p, state, rx_torque_demand, rx_source_power, dt, out):
     out : numpy.ndarray
         Outputs ``y_k``, shape ``(batch, NO2)``, columns :data:`SITE2_OUTPUTS`; written.
     """
-    m_eff = p.mass_kg * p.rotational_mass_factor
-    gear = p.transmission_ratio / p.tyre_radius_m  # motor speed per vehicle speed [rad/m]
     n = p.n_motors
     for b in range(state.shape[0]):
-        v = state[b, STATE_SPEED]
-        w = v * gear
         t_dem = rx_torque_demand[b]
-        t_lim = n * motor_torque_limit(
-            w, p.motor_max_torque_nm, p.motor_peak_power_w, p.motor_max_speed_rad_s
-        )
-        f_brake = 0.0
-        if t_dem >= 0.0:
-            torque = min(t_dem, t_lim)
-        else:
-            wanted = min(-t_dem, t_lim * regen_fade(v, p.regen_min_speed_m_s))
-            t_gen = _regen_torque(p, wanted, w)
-            torque = -t_gen
-            f_brake = min(
-                (-t_dem - t_gen) * gear / p.transmission_efficiency, p.friction_max_force_n
-            )
+        torque, f_brake, t_lim, w = _split(p, state[b, STATE_SPEED], t_dem)
         eta = _efficiency(p, torque / n, w)
         p_mech = torque * w
         p_elec = motor_electrical_power(p_mech, eta)
-        f_drive = drive_force(
-            torque, p.transmission_ratio, p.transmission_efficiency, p.tyre_radius_m
-        )
-        f_roll, f_aero, f_grade = road_load_forces(
-            v,
-            p.mass_kg,
-            p.gravity_m_s2,
-            p.rolling_resistance,
-            p.air_density_kg_m3,
-            p.drag_coefficient,
-            p.frontal_area_m2,
-            p.road_grade_rad,
-        )
-        f_net = f_drive - f_brake - f_roll - f_aero - f_grade
-        v_next, tau = speed_update(v, f_net, m_eff, dt)
-        p_supply = rx_source_power[b]
+        motor = (torque, w, eta, p_mech, p_elec)
+        _vehicle_step(p, state, b, t_dem, t_lim, f_brake, motor, rx_source_power[b], dt, out)
 
-        store_row(
-            out,
-            b,
-            (  # SITE2_OUTPUTS
-                v,
-                p_elec,
-                torque,
-                w,
-                p_elec,
-                eta,
-                (v_next - v) / dt,
-                state[b, STATE_DISTANCE],
-                f_brake,
-                p_supply,
-                state[b, STATE_BUS_ENERGY_ERROR],
-                t_dem,
-                t_lim,
-                f_drive,
-                p_mech,
-            ),
-        )
 
-        travel = 0.5 * (v + v_next) * tau
-        state[b, STATE_SPEED] = v_next
-        state[b, STATE_DISTANCE] += travel
-        state[b, STATE_BUS_ENERGY_ERROR] += (p_elec - p_supply) * dt
-        state[b, STATE_DRIVE_WORK] += f_drive * travel
-        state[b, STATE_BRAKE_WORK] += f_brake * travel
-        state[b, STATE_ROLLING_WORK] += f_roll * travel
-        state[b, STATE_AERO_WORK] += f_aero * travel
-        state[b, STATE_GRADE_WORK] += f_grade * travel
-        state[b, STATE_MOTOR_MECHANICAL_ENERGY] += p_mech * dt
-        state[b, STATE_MOTOR_ELECTRICAL_ENERGY] += p_elec * dt
-        state[b, STATE_SUPPLY_ENERGY] += p_supply * dt
+@numba.njit(cache=True)
+def measured_efficiency(mechanical_power_w, electrical_power_w):
+    """Efficiency of measured powers [-]: ``P_m / P_e`` motoring, ``P_e / P_m``
+    generating (both of one sign), clipped to ``[0, 1]``; 0 where the shaft power is
+    zero or the signs differ (losses only)."""
+    if mechanical_power_w > 0.0 and electrical_power_w > 0.0:
+        return min(mechanical_power_w / electrical_power_w, 1.0)
+    if mechanical_power_w < 0.0 and electrical_power_w < 0.0:
+        return min(electrical_power_w / mechanical_power_w, 1.0)
+    return 0.0
+
+
+@numba.njit(cache=True)
+def site2_rig_step(p, state, rx_torque_demand, rx_source_power, measured, dt, out, command):
+    """:func:`site2_step` with the motors as a rig: their measurement replaces the model.
+
+    The torque split is the model's; its motor torque is the set-point sent to the rig,
+    with the shaft speed of the vehicle model for the dynamometer (``command``). The
+    vehicle is driven by the measured torque, the shaft power is measured torque times
+    measured speed, and the electrical power drawn from the bus (``power_request``,
+    ``motor_electrical_power``, the bus energy balance) is the measured one. The friction
+    brakes take the rest of the demand as for the model (from the set-point).
+
+    Parameters
+    ----------
+    p, state, rx_torque_demand, rx_source_power, dt, out
+        As for :func:`site2_step`.
+    measured : numpy.ndarray
+        Measured motors ``(batch, 3)`` in the order of
+        ``fcev_common.rig_seam.COMPONENTS['motor'].fields``: total torque [N·m], shaft
+        speed [rad/s], electrical power [W, + from the bus].
+    command : numpy.ndarray
+        Receives the command ``(batch, 2)``: total torque set-point [N·m], shaft speed
+        the dynamometer is to hold [rad/s].
+    """
+    for b in range(state.shape[0]):
+        t_dem = rx_torque_demand[b]
+        torque, f_brake, t_lim, w = _split(p, state[b, STATE_SPEED], t_dem)
+        command[b, 0] = torque
+        command[b, 1] = w
+        t_meas, w_meas, p_elec = measured[b, 0], measured[b, 1], measured[b, 2]
+        p_mech = t_meas * w_meas
+        motor = (t_meas, w_meas, measured_efficiency(p_mech, p_elec), p_mech, p_elec)
+        _vehicle_step(p, state, b, t_dem, t_lim, f_brake, motor, rx_source_power[b], dt, out)

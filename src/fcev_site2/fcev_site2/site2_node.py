@@ -29,9 +29,22 @@ Topics are relative to the node namespace (``/a/site2/coupling/out`` under ``/a`
 while the node runs (:class:`fcev_common.parameters.LiveParameters`; a new deceleration
 applies at once); every other parameter is read-only, and the model parameters hold the
 values in force (the preset's where the user set none).
+
+Motors as a rig (``motor.source:=rig``, docs/design.md "Rig seam"): the node publishes
+each motor's torque set-point and the shaft speed of its vehicle model on
+``/site2/motor/command`` every step and takes the motors' torque, speed and electrical
+power from the rig's measurements on ``/site2/motor/measurement`` through
+:class:`fcev_common.rig_input.RigInput` (the newest not older than ``rig.max_age_s``;
+non-finite, out-of-range, stale and incomplete ones, without one torque and speed per
+motor, are counted and dropped); the vehicle is driven by the measured torque and the
+power request is the measured electrical power. After ``rig.timeout_s`` without a valid
+measurement the site is in its safe state as for a silent link, with ERROR in
+``site2: rig motor`` on ``/diagnostics``.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -39,14 +52,23 @@ from fcev_common.entry import run_nodes
 from fcev_common.lockstep import ns_to_time
 from fcev_common.node_parameters import safe_state_parameter, site_node_parameters
 from fcev_common.parameters import ConfigError, declare, model_params, with_defaults
+from fcev_common.rig_input import RigInput, rig_parameters
+from fcev_common.rig_seam import COMPONENTS
 from fcev_common.site_node import SiteNode
-from fcev_msgs.msg import MotorState, Site1Coupling, Site2Coupling, VehicleState
+from fcev_msgs.msg import (
+    MotorCommand,
+    MotorMeasurement,
+    MotorState,
+    Site1Coupling,
+    Site2Coupling,
+    VehicleState,
+)
 from fcev_site2 import params as p2
 from fcev_site2 import site as s2
 from fcev_site2.errors import FcevSite2Error
 from fcev_site2.safe_state import safe_torque_demand
 
-__all__ = ['Site2Node', 'main']
+__all__ = ['Site2Node', 'main', 'motor_values']
 
 NODE_PARAMETERS = site_node_parameters(
     'site2',
@@ -57,7 +79,7 @@ NODE_PARAMETERS = site_node_parameters(
         'deceleration of the brake to a stop [m/s^2].',
         bounds=(0.1, 10.0),
     ),
-)
+) + rig_parameters('motor')
 MODEL_PARAMETERS = model_params(p2.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
 
@@ -88,19 +110,43 @@ class Site2Node(SiteNode):
         self._rx_torque = np.zeros(1)
         self._rx_power = np.zeros(1)
         self._safe_torque_nm = safe_torque_demand(self._kernel, p['safe_state.deceleration_mps2'])
-        # load the compiled kernel now, not at the first step (a few hundred ms)
-        s2.site2_step(
+        self._measured = np.zeros((1, len(COMPONENTS['motor'].fields)))
+        self._command = np.zeros((1, 2))  # total torque set-point [N*m], shaft speed [rad/s]
+        # load the compiled kernels now, not at the first step (a few hundred ms)
+        state = self.params.initial_state(1)
+        s2.site2_step(self._kernel, state, self._rx_torque, self._rx_power, self._dt, self._out)
+        s2.site2_rig_step(
             self._kernel,
-            self.params.initial_state(1),
+            state,
             self._rx_torque,
             self._rx_power,
+            self._measured,
             self._dt,
             self._out,
+            self._command,
         )
         self._out[:] = 0.0
         self.wire(p, PARAMETERS, Site1Coupling, Site2Coupling, s2.SITE2_OUTPUTS)
+        self._rig = None
+        if p['motor.source'] == 'rig':
+            n = self.params.motor.n_motors
+            self._rig = RigInput(
+                self,
+                COMPONENTS['motor'],
+                p,
+                MotorCommand,
+                MotorMeasurement,
+                lambda m: motor_values(m, n),
+            )
+            self._measured = self._rig.measured
         self._pub_motor = self.state_filler(MotorState, 'motor')
         self._pub_vehicle = self.state_filler(VehicleState, 'vehicle')
+
+    def step_rigs(self, t_ns: int, released: dict[str, list]) -> bool:
+        return True if self._rig is None else self._rig.step(t_ns, released)
+
+    def rig_statuses(self) -> list:
+        return [] if self._rig is None else [self._rig.status()]
 
     def apply_changes(self, changes: dict) -> None:
         """A new deceleration applies at once."""
@@ -113,13 +159,44 @@ class Site2Node(SiteNode):
         self._rx_torque[0], self._rx_power[0] = values
         if self.safety.supervisor.safe:
             self._rx_torque[0] = self._safe_torque_nm
-        s2.site2_step(
-            self._kernel, self._state, self._rx_torque, self._rx_power, self._dt, self._out
-        )
+        if self._rig is None:
+            s2.site2_step(
+                self._kernel, self._state, self._rx_torque, self._rx_power, self._dt, self._out
+            )
+        else:
+            s2.site2_rig_step(
+                self._kernel,
+                self._state,
+                self._rx_torque,
+                self._rx_power,
+                self._measured,
+                self._dt,
+                self._out,
+                self._command,
+            )
         y, stamp = self._out[0], ns_to_time(t_ns)
+        if self._rig is not None:
+            # the motors are the rig's: each motor's share of the set-point, and the speed
+            n = self.params.motor.n_motors
+            command = MotorCommand(
+                seq=k,
+                torque_setpoint=[float(self._command[0, 0]) / n] * n,
+                speed_setpoint=float(self._command[0, 1]),
+            )
+            command.header.stamp = stamp
+            self._rig.publish_command(command)
         self.publish_sample(k, stamp, y)
         self._pub_motor(y, stamp)
         self._pub_vehicle(y, stamp)
+
+
+def motor_values(msg: MotorMeasurement, n_motors: int) -> tuple[float, float, float]:
+    """The gate's values of a motor measurement: total torque [N*m], mean speed [rad/s],
+    electrical power [W]; NaN (dropped as non-finite) unless it has one torque and one
+    speed for each of the site's ``n_motors`` motors."""
+    if len(msg.torque) != n_motors or len(msg.speed) != n_motors:
+        return (math.nan, math.nan, math.nan)
+    return (float(sum(msg.torque)), float(sum(msg.speed)) / n_motors, msg.electrical_power)
 
 
 def main(argv=None) -> int:

@@ -31,6 +31,7 @@ from fcev_common.contract import DIRECTIONS
 from fcev_observer import compensators as comp
 from fcev_observer.model_copy import CopyBuffers, advance_site1_copy, advance_site2_copy
 from fcev_rig.model import RIG_OUTPUTS, RigKernel, RigParams, rig_step
+from fcev_rig.motor import MOTOR_RIG_OUTPUTS, MotorRigKernel, MotorRigParams, motor_rig_step
 from fcev_site1.site import (
     Y1_BAT_POWER,
     Y1_FC_CURRENT,
@@ -43,7 +44,7 @@ from fcev_site1.site import (
     site1_rig_step,
     site1_step,
 )
-from fcev_site2.site import OUT_POWER_REQUEST, OUT_VEHICLE_SPEED, site2_step
+from fcev_site2.site import OUT_POWER_REQUEST, OUT_VEHICLE_SPEED, site2_rig_step, site2_step
 
 __all__ = [
     'COMPENSATED_SIGNALS',
@@ -261,6 +262,15 @@ class Rigs(NamedTuple):
     record : numpy.ndarray
         Rig outputs on the recording grid ``(B, n_rec, len(RIG_OUTPUTS))`` (the
         measurement topic); zero rows without a rig.
+    motor : bool
+        Site 2's motors are a rig: site 2 steps :func:`fcev_site2.site.site2_rig_step`
+        with the rig's measurement of the previous step, and the rig steps after it with
+        this step's command (torque set-point, shaft speed), the same exchange.
+    motor_kernel : MotorRigKernel
+        The motor rig's kernel parameters (its own motors and actuator).
+    motor_state, motor_command, motor_out, motor_measured : numpy.ndarray
+        As ``state``, ``command`` (here ``(B, 2)``), ``out`` and ``measured`` for the
+        motor rig (``fcev_rig.motor.MOTOR_RIG_OUTPUTS`` columns).
     """
 
     fuel_cell: bool
@@ -270,13 +280,24 @@ class Rigs(NamedTuple):
     out: np.ndarray
     measured: np.ndarray
     record: np.ndarray
+    motor: bool
+    motor_kernel: MotorRigKernel
+    motor_state: np.ndarray
+    motor_command: np.ndarray
+    motor_out: np.ndarray
+    motor_measured: np.ndarray
 
 
-def rig_buffers(fuel_cell: RigParams | None, batch: int, n_rec: int) -> Rigs:
-    """:class:`Rigs` of a batch: ``fuel_cell`` the rig's parameters, ``None`` for the model."""
+def rig_buffers(
+    fuel_cell: RigParams | None, batch: int, n_rec: int, motor: MotorRigParams | None = None
+) -> Rigs:
+    """:class:`Rigs` of a batch: ``fuel_cell`` and ``motor`` the rigs' parameters, ``None``
+    for the model."""
     active = fuel_cell is not None
     params = fuel_cell if active else RigParams()
     n_out = len(RIG_OUTPUTS)
+    motor_params = MotorRigParams() if motor is None else motor
+    n_motor_out = len(MOTOR_RIG_OUTPUTS)
     return Rigs(
         fuel_cell=active,
         kernel=params.kernel(),
@@ -285,6 +306,12 @@ def rig_buffers(fuel_cell: RigParams | None, batch: int, n_rec: int) -> Rigs:
         out=np.zeros((batch, n_out)),
         measured=np.zeros((batch, n_out)),
         record=np.zeros((batch, n_rec if active else 0, n_out)),
+        motor=motor is not None,
+        motor_kernel=motor_params.kernel(),
+        motor_state=motor_params.initial_state(batch),
+        motor_command=motor_params.initial_command(batch),
+        motor_out=np.zeros((batch, n_motor_out)),
+        motor_measured=np.zeros((batch, n_motor_out)),
     )
 
 
@@ -360,6 +387,8 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec, rigs):
     diag_every, status, totals = rec.diag_every, rec.status, rec.totals
     fc_rig, fc_state, fc_command = rigs.fuel_cell, rigs.state, rigs.command
     fc_out, fc_measured, fc_record = rigs.out, rigs.measured, rigs.record
+    m_rig, m_state, m_command = rigs.motor, rigs.motor_state, rigs.motor_command
+    m_out, m_measured = rigs.motor_out, rigs.motor_measured
     batch = state1.shape[0]
     n_copy = copy_run.shape[0]
     n_rec = rec1.shape[1]
@@ -390,7 +419,15 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec, rigs):
                         fc_record[b, i, c] = fc_out[b, c]
         else:
             site1_step(p1, state1, v_now, v_next, rx_speed, rx_preq, dt, out1)
-        site2_step(p2, state2, rx_torque, rx_power, dt, out2)
+        if m_rig:
+            site2_rig_step(p2, state2, rx_torque, rx_power, m_measured, dt, out2, m_command)
+            # the rig steps with this step's command; its measurement is used next step
+            motor_rig_step(rigs.motor_kernel, m_state, m_command, dt, m_out)
+            for b in range(batch):
+                for c in range(m_out.shape[1]):
+                    m_measured[b, c] = m_out[b, c]
+        else:
+            site2_step(p2, state2, rx_torque, rx_power, dt, out2)
         # the samples they send, and the run integrals
         for b in range(batch):
             sent[0, b, k, 0] = out1[b, Y1_TORQUE_DEMAND]

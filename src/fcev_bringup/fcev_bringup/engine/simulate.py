@@ -517,7 +517,13 @@ def _simulate_group(
     )
 
     fc_rig = rig_config(experiment.rigs, 'fuel_cell')
-    rigs = rig_buffers(None if fc_rig is None else fc_rig.params, batch, n_rec)
+    motor_rig = rig_config(experiment.rigs, 'motor')
+    rigs = rig_buffers(
+        None if fc_rig is None else fc_rig.params,
+        batch,
+        n_rec,
+        motor=None if motor_rig is None else motor_rig.params,
+    )
     bounds = np.unique(np.linspace(0, n_steps, max(1, segments) + 1).round().astype(np.int64))
     compile_wall = 0.0
     loop_wall = 0.0
