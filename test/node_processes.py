@@ -41,6 +41,23 @@ def stamp_ns(msg) -> int:
     return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
 
 
+def assert_running_throughout(data: Mapping[str, list], topics: Sequence[str]) -> None:
+    """Every sample of the coupling ``topics`` of a bag (:func:`read_bag`) says
+    ``running``: no safe state, no e-stop. The offline engine has neither, so it is a
+    reference for such a run only; the message names the steps that were not and the
+    largest lateness of a sample's log time after its stamp (an overloaded machine)."""
+    from fcev_common.contract import COUPLING_STATUS
+
+    running = COUPLING_STATUS.index('running')
+    for topic in topics:
+        off = sum(1 for _, m in data[topic] if m.status != running)
+        late_s = max((t - stamp_ns(m)) / NS for t, m in data[topic])
+        assert not off, (
+            f'{topic}: {off} samples not running (safe state or e-stop), the largest '
+            f'lateness {late_s:.3f} s: the run is no like-for-like of the engine reference'
+        )
+
+
 def read_bag(bag: Path) -> dict[str, list]:
     """Every message of a bag: ``{topic: [(log_time_ns, message), ...]}`` in log order."""
     from rosbags.highlevel import AnyReader

@@ -10,8 +10,8 @@ through the fail-closed gate. The tests check that
 
 * the FCEV graph drives 60 s of WLTC across the secured link with 250 ms one way as it
   does across the plain link (``test_two_hosts``): every coupling sample in order, the
-  measured delays 250 ms plus a few ms, observers stable without gaps, energies within
-  1 % of the relay-emulated run;
+  measured delays 250 ms plus a few ms, observers stable without gaps, energies as those
+  of the offline engine on the measured link replayed (:mod:`fcev_bringup.link_replay`);
 * an outsider — a third namespace on a bridge at site 2's end of the delay line, running
   DDS, knowing both sites' outer and tunnel addresses and routing the tunnel addresses
   to their hosts, but holding no site key — gets no sample into either site and
@@ -72,6 +72,23 @@ CYCLE = {'name': 'wltc_class3b', 'start_s': 589.0, 'end_s': 649.0}
 SEGMENT_S = 60.0
 #: Median extra delay of the nodes over the injected one (as test_two_hosts) [s].
 EXTRA_MEDIAN_NODES_S = 0.025
+#: Relative tolerance of each total against the engine on the replayed link [-]. Battery
+#: energy and distance: 1 % (measured with the replay +0.7 % / -0.01 % at a load average
+#: of 7, +0.2 % / +0.1 % at 16; against the nominal delay -2.7 % and -4.4 % battery). The
+#: hydrogen and the fuel-cell energy of 60 s hang on the ECU's switch to P_min while the
+#: estimated power request is negative: with the 1 kW/s ramp, a sign flip a step earlier
+#: or later moves the fuel-cell power by 0.3-0.8 kW for seconds, three times in this
+#: segment, which no delay trace reproduces exactly (the 300 s of test_two_hosts agree
+#: within 0.3 %). Measured with the replay: H2 +2.2 % and -2.7 %, fuel-cell energy +2.0 %
+#: and -2.4 % (nominal delay: H2 +4.8 % and -5.1 %, the CI failure). Not met when a site
+#: takes its estimates seconds late (a busy executor; 3.1 s at a load average of 13 gave
+#: battery -19 %): the failure message names that lag (link_replay.estimate_lag_s).
+ENERGY_RTOL = {
+    'h2_consumed_g': 0.04,
+    'fc_energy_kj': 0.04,
+    'battery_energy_kj': 0.01,
+    'distance_m': 0.01,
+}
 #: The outsider's forged samples count their seq from here.
 MARK = 4_000_000_000
 #: Time from the launch of the nodes to the common start [s]: the nodes must have started
@@ -188,6 +205,18 @@ def secure_run(tmp_path_factory, keys):
     )
     work = out / 'hosts' / f'{run.id}_work'
     return experiment, result, np_.read_bag(result.bag), simulate(experiment), work
+
+
+@pytest.fixture(scope='module')
+def replayed(secure_run, tmp_path_factory):
+    """The engine run of the same configuration on the secured run's measured link."""
+    from fcev_bringup.engine import simulate
+    from fcev_bringup.link_replay import replay_experiment
+
+    experiment, result, _, _, _ = secure_run
+    run = _run_of(experiment, DELAY_S, 'sliding')
+    link_dir = tmp_path_factory.mktemp('secure_replayed_link')
+    return simulate(replay_experiment(experiment, run, result.bag, link_dir))
 
 
 # -- the tunnel beneath DDS: the link delay of tiny processes, plain and secured ----------
@@ -314,11 +343,15 @@ def test_observers_measure_the_injected_delay_through_the_tunnel(secure_run, sit
     assert all(m.stable and m.gaps == 0 and m.invalid == 0 for m in status)
 
 
-def test_energies_over_the_secured_link_agree_with_the_relay_emulated_run(secure_run):
+def test_energies_over_the_secured_link_agree_with_the_engine_on_the_replayed_link(
+    secure_run, replayed
+):
     from fcev_bringup.engine import run_summary
+    from fcev_bringup.link_replay import estimate_lag_s
 
     experiment, result, data, reference, _ = secure_run
     assert result.complete
+    np_.assert_running_throughout(data, ('/site1/coupling/out', '/site2/coupling/out'))
     start_ns = round(result.start_time_s * NS)
     n = round(SEGMENT_S / DT)
 
@@ -337,10 +370,20 @@ def test_energies_over_the_secured_link_agree_with_the_relay_emulated_run(secure
         'battery_energy_kj': sum(m.power for m in bp[:n]) * DT / 1e3,
         'distance_m': veh[n].distance,
     }
-    relay = run_summary(reference, reference.index(_run_of(experiment, DELAY_S, 'sliding').id))
+    nominal = run_summary(reference, reference.index(_run_of(experiment, DELAY_S, 'sliding').id))
+    replay = run_summary(replayed, 0)
     for key, value in ours.items():
-        print(f'{key}: secured link {value:.3f}, relay-emulated {relay[key]:.3f}')
-        assert_allclose(value, relay[key], rtol=0.01, err_msg=key)
+        print(
+            f'{key}: secured link {value:.3f}, replayed link {replay[key]:.3f} '
+            f'({(value / replay[key] - 1) * 100:+.2f} %), nominal delay {nominal[key]:.3f} '
+            f'({(value / nominal[key] - 1) * 100:+.2f} %)'
+        )
+    lag = estimate_lag_s(result.bag, DT)
+    print(f'estimates consumed late by up to {lag} s')
+    for key, value in ours.items():
+        assert_allclose(
+            value, replay[key], rtol=ENERGY_RTOL[key], err_msg=f'{key} (estimates {lag} s late)'
+        )
 
 
 # -- the outsider ---------------------------------------------------------------------

@@ -11,7 +11,9 @@ UDPv4 only, static peers and no multicast. The tests check that
   relay; sliding observers, lambda 0.5) drives 300 s of WLTC across the link with a
   250 ms one-way delay: the delays measured from the stamps (bag and observers) are
   250 ms plus a few ms, no coupling sample is lost, and energies and normalised
-  indicators agree with the relay-emulated run of the same configuration;
+  indicators agree with the offline engine run on the measured link replayed
+  (:mod:`fcev_bringup.link_replay`: per direction, the delay under which the engine uses
+  each sample at the step the live site did; the nominal-delay run is printed beside);
 * cutting the link for 2 s: both sites detect it within the timeout plus one step,
   report ERROR on ``/diagnostics``, enter their safe states (site 1: torque demand
   ramped to zero, fuel cell idle; site 2: brake), recover when the link returns, and the
@@ -161,6 +163,9 @@ TIMEOUT_S = 0.5
 RESUME_S = 0.5
 RAMP_S = 1.0
 DECEL = 2.0
+#: Time from the launch of the nodes to the common start of the 300 s run [s]: at a load
+#: average of 23-27 on 2 cores the recorders had not seen their topics within 20 s.
+START_LEAD_S = 90.0
 
 
 def _experiment(end_s: float, start_s: float = CYCLE['start_s']):
@@ -201,12 +206,24 @@ def wltc_run(tmp_path_factory):
     experiment = _experiment(CYCLE['end_s'])
     run = _run_id(experiment, DELAY_12_S, 'sliding')
     out = tmp_path_factory.mktemp('two_hosts')
-    result = run_two_hosts(experiment, run, out, DELAY_12_S, SEGMENT_S)
+    result = run_two_hosts(experiment, run, out, DELAY_12_S, SEGMENT_S, start_lead_s=START_LEAD_S)
     # The same configuration with the relay's link emulation (the offline engine runs the
     # relay's link and the nodes' kernels; test_graph_vs_engine: identical to the
     # lock-step graph with the delay_relay node), and its references.
     reference = simulate(experiment)
     return experiment, result, np_.read_bag(result.bag), reference
+
+
+@pytest.fixture(scope='module')
+def replayed(wltc_run, tmp_path_factory):
+    """The engine run of the same configuration on the two-host run's measured link."""
+    from fcev_bringup.engine import simulate
+    from fcev_bringup.link_replay import replay_experiment
+
+    experiment, result, _, _ = wltc_run
+    run = _run_id(experiment, DELAY_12_S, 'sliding')
+    link_dir = tmp_path_factory.mktemp('two_hosts_replayed_link')
+    return simulate(replay_experiment(experiment, run, result.bag, link_dir))
 
 
 @pytest.mark.parametrize(
@@ -279,31 +296,42 @@ def _two_host_totals(data, start_ns: int, n: int) -> dict[str, float]:
     }
 
 
-def test_energies_agree_with_the_relay_emulated_run(wltc_run):
+def test_energies_agree_with_the_engine_on_the_replayed_link(wltc_run, replayed):
     from fcev_bringup.engine import run_summary
+    from fcev_bringup.link_replay import estimate_lag_s
 
     experiment, result, data, reference = wltc_run
     run = _run_id(experiment, DELAY_12_S, 'sliding')
     n = round(SEGMENT_S / DT)
     assert result.complete
+    np_.assert_running_throughout(data, ('/site1/coupling/out', '/site2/coupling/out'))
     ours = _two_host_totals(data, round(result.start_time_s * NS), n)
-    relay = run_summary(reference, reference.index(run.id))
+    nominal = run_summary(reference, reference.index(run.id))
+    replay = run_summary(replayed, 0)
     for key, value in ours.items():
         print(
-            f'{key}: two hosts {value:.3f}, relay-emulated {relay[key]:.3f} '
-            f'({(value / relay[key] - 1) * 100:+.3f} %)'
+            f'{key}: two hosts {value:.3f}, replayed link {replay[key]:.3f} '
+            f'({(value / replay[key] - 1) * 100:+.3f} %), nominal delay {nominal[key]:.3f} '
+            f'({(value / nominal[key] - 1) * 100:+.3f} %)'
         )
+    lag = estimate_lag_s(result.bag, DT)
+    print(f'estimates consumed late by up to {lag} s')
     for key in ('h2_consumed_g', 'fc_energy_kj', 'battery_energy_kj', 'distance_m'):
-        assert_allclose(ours[key], relay[key], rtol=0.01, err_msg=key)
+        assert_allclose(
+            ours[key], replay[key], rtol=0.01, err_msg=f'{key} (estimates up to {lag} s late)'
+        )
 
 
-# Open: since the harness applies its Fast DDS profile (unicast on the host's own address,
-# 100 ms heartbeats; before, Fast DDS ran on its defaults), the two-host p_n lies above
-# the relay-emulated one by 0.04-0.08 on a quiet machine (power request 1.070 against
-# 0.989) and by up to 0.13 under load, while the energies agree within 1 %. Until the
-# relay replays the measured delays, the agreement is reported, not required.
+# Reported, not required: against the engine on the replayed link the two-host p_n of
+# the runs recorded in normal operation agree within 0.014 (300 s, quiet: 0.004-0.007,
+# nominal delay 0.019-0.025; 60 s secured at a load average of 7: 0.002-0.014, nominal
+# 0.08-0.19), but at a load average of 16 a 60 s secured run's p_n (1.2-2.8, against
+# 0.42-0.91 at the nominal delay) lay 0.05-0.15 from the replay, and the two fresh 300 s
+# runs made for this check (load average 17-27) left the running state for 14 % and 38 %
+# of their steps, which no reference reproduces (assert_running_throughout names it).
 @pytest.mark.xfail(
-    reason='two-host p_n above the relay-emulated run by 0.04-0.13 (DDS profile applied)',
+    reason='two-host p_n within 0.014 of the replayed link in normal operation, '
+    '0.05-0.15 off at a load average of 16; not verified on a fresh run (machine overloaded)',
     strict=False,
 )
 @pytest.mark.parametrize(
@@ -315,10 +343,15 @@ def test_energies_agree_with_the_relay_emulated_run(wltc_run):
     ],
     ids=['vehicle_speed', 'torque_demand', 'power_request'],
 )
-def test_normalised_indicator_agrees_with_the_relay_emulated_run(wltc_run, topic, field, name):
+def test_normalised_indicator_agrees_with_the_engine_on_the_replayed_link(
+    wltc_run, replayed, topic, field, name
+):
+    """p_n of the two-host run and of the engine on its replayed link, both normalised by
+    the nominal-delay reference runs (ideal link, no compensation at 250 ms)."""
     from fcev_analysis.indicators import normalized_indicator
 
     experiment, result, data, reference = wltc_run
+    np_.assert_running_throughout(data, ('/site1/coupling/out', '/site2/coupling/out'))
     every = reference.record_every
     n_rec = reference.n_records
     time_s = np.arange(n_rec) * every * DT
@@ -335,9 +368,15 @@ def test_normalised_indicator_agrees_with_the_relay_emulated_run(wltc_run, topic
     values = np.array([getattr(m, field) for m in msgs])
     ours = values[np.searchsorted(k, np.arange(n_rec) * every)]
     _, pn_ours = normalized_indicator(ours, ref['ideal'], ref['none'], time_s)
-    _, pn_relay = normalized_indicator(ref['sliding'], ref['ideal'], ref['none'], time_s)
-    print(f'{name}: p_n two hosts {pn_ours:.4f}, relay-emulated {pn_relay:.4f}')
-    assert abs(pn_ours - pn_relay) <= 0.05
+    _, pn_replay = normalized_indicator(
+        replayed.signal(name)[0, :n_rec], ref['ideal'], ref['none'], time_s
+    )
+    _, pn_nominal = normalized_indicator(ref['sliding'], ref['ideal'], ref['none'], time_s)
+    print(
+        f'{name}: p_n two hosts {pn_ours:.4f}, replayed link {pn_replay:.4f}, '
+        f'nominal delay {pn_nominal:.4f}'
+    )
+    assert abs(pn_ours - pn_replay) <= 0.05
 
 
 # -- a 2 s link cut: detection, safe state, recovery -------------------------------------

@@ -34,15 +34,20 @@ site step whose consumed estimate was made after ``j`` arrived:
 The replayed arrival is the measured one moved into the engine's window of that step,
 ``a_j = clip(A_j, t_{K_j-2} + 1 ns, t_{K_j-1})`` (kept in order), and the trace is
 ``d_j = max(a_j - t_j, 0)``. A step that ran late, or an estimate the site took late
-(measured: up to 35 steps behind on a loaded 2-core machine), delays the use of the
+(measured: tens of steps behind on a loaded 2-core machine), delays the use of the
 samples, and the trace says so; where nothing was late the measured delay stays as it
 was (the observer's delay measurement and an adaptive gain see the same values).
 
 What a trace cannot hold: a site that consumed the estimate for ``t_{k+1}`` at step ``k``
 (its observer stepped first; about half of the steps with both nodes woken at ``t_k``)
 gets the samples one step earlier in the replay (the same information, a prediction one
-step shorter). On a quiet machine (300 s) the replayed run's p_n lie 0.004-0.007 from the
-two-host ones; nominal-delay runs 0.02-0.03.
+step shorter); nor a safe state (the engine has none: compare runs that stayed
+``running``). Measured, sliding observers at 250 ms: 300 s on a quiet machine, the
+replayed run's p_n lie 0.004-0.007 from the two-host ones (nominal delay 0.02-0.03),
+energies within 0.3 %; 60 s at a load average of 7, p_n 0.002-0.014 (nominal 0.08-0.19),
+hydrogen 2.2 % (nominal 4.8 %), where the ECU's switch to the minimum fuel-cell power
+while the estimated power request is negative makes a step's difference last seconds;
+60 s at 16, p_n 0.05-0.15 (nominal 0.8-1.9), hydrogen 2.7 % (nominal 5.1 %).
 """
 
 from __future__ import annotations
@@ -64,6 +69,7 @@ from .errors import ParameterError
 __all__ = [
     'CONSUMED',
     'consumed_estimates',
+    'estimate_lag_s',
     'first_use_steps',
     'measured_delays',
     'replay_delays',
@@ -261,44 +267,70 @@ def measured_delays(bag: str | os.PathLike[str], step_s: float) -> dict[str, np.
     dt_ns = round(float(step_s) * NS)
     if dt_ns <= 0:
         raise ParameterError('step_s', step_s, 's', 'a number > 0')
+    data = _read(Path(bag), _topics())
+    out = {}
+    for site in CONSUMED:
+        stamp, arrival, est_seq, est_log, step_k, used = _records(data, site, dt_ns)
+        first = first_use_steps(arrival, est_seq, est_log, step_k, used)
+        out[received_by(site).name] = replay_delays(stamp, arrival, first, stamp[0], dt_ns)
+    return out
+
+
+def estimate_lag_s(bag: str | os.PathLike[str], step_s: float) -> dict[str, float]:
+    """Largest lag of the estimate each site consumed behind its step [s], per site.
+
+    ``max_k (k - s_k) dt`` (module notes, item 2): 0 or ``dt`` when the site took the
+    estimate for its step; a busy executor that takes the estimates late shows here.
+    The replay turns such a lag into a later use of the samples, which an observer
+    fed late predicts differently from one fed on time whose estimates are taken late;
+    a lag of seconds (measured at a load average of 13) makes the replay no reference.
+    """
+    dt_ns = round(float(step_s) * NS)
+    if dt_ns <= 0:
+        raise ParameterError('step_s', step_s, 's', 'a number > 0')
+    data = _read(Path(bag), _topics())
+    out = {}
+    for site in CONSUMED:
+        _, _, _, _, step_k, used = _records(data, site, dt_ns)
+        out[site] = float(np.max(step_k - used)) * dt_ns / NS
+    return out
+
+
+def _topics() -> set[str]:
     topics = set()
     for site, (state, _, _) in CONSUMED.items():
         topics |= {site_topics(site).incoming, site_topics(site).estimate, state}
-    data = _read(Path(bag), topics)
-    out = {}
-    for site, (state, field, estimate_field) in CONSUMED.items():
-        topics_of = site_topics(site)
-        received = data[topics_of.incoming]
-        seq = np.array([m.seq for _, m in received], np.int64)
-        if not np.array_equal(seq, np.arange(seq.size)):
-            raise ParameterError(
-                f'bag {topics_of.incoming}',
-                'samples missing or out of order',
-                '-',
-                'every seq from 0 in order',
-            )
-        stamp = np.array([_stamp(m) for _, m in received], np.int64)
-        t0 = int(stamp[0])
-        estimates = sorted(data[topics_of.estimate], key=lambda e: e[1].seq)
-        est_seq = np.array([m.seq for _, m in estimates], np.int64)
-        states = data[state]
-        step_k = np.array([(_stamp(m) - t0) // dt_ns for _, m in states], np.int64)
-        used = consumed_estimates(
-            est_seq,
-            np.array([getattr(m, estimate_field) for _, m in estimates]),
-            step_k,
-            np.array([getattr(m, field) for _, m in states]),
+    return topics
+
+
+def _records(data: Mapping[str, list], site: str, dt_ns: int) -> tuple[np.ndarray, ...]:
+    """Stamps and arrivals of the samples ``site`` received, its observer's estimate
+    ``seq`` and log times, its recorded steps and the estimate consumed at each."""
+    state, field, estimate_field = CONSUMED[site]
+    topics_of = site_topics(site)
+    received = data[topics_of.incoming]
+    seq = np.array([m.seq for _, m in received], np.int64)
+    if not np.array_equal(seq, np.arange(seq.size)):
+        raise ParameterError(
+            f'bag {topics_of.incoming}',
+            'samples missing or out of order',
+            '-',
+            'every seq from 0 in order',
         )
-        first = first_use_steps(
-            np.array([t for t, _ in received], np.int64),
-            est_seq,
-            np.array([t for t, _ in estimates], np.int64),
-            step_k,
-            used,
-        )
-        arrival = np.array([t for t, _ in received], np.int64)
-        out[received_by(site).name] = replay_delays(stamp, arrival, first, t0, dt_ns)
-    return out
+    stamp = np.array([_stamp(m) for _, m in received], np.int64)
+    estimates = sorted(data[topics_of.estimate], key=lambda e: e[1].seq)
+    est_seq = np.array([m.seq for _, m in estimates], np.int64)
+    states = data[state]
+    step_k = np.array([(_stamp(m) - stamp[0]) // dt_ns for _, m in states], np.int64)
+    used = consumed_estimates(
+        est_seq,
+        np.array([getattr(m, estimate_field) for _, m in estimates]),
+        step_k,
+        np.array([getattr(m, field) for _, m in states]),
+    )
+    arrival = np.array([t for t, _ in received], np.int64)
+    est_log = np.array([t for t, _ in estimates], np.int64)
+    return stamp, arrival, est_seq, est_log, step_k, used
 
 
 def trace_link(
