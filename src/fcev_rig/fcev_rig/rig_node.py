@@ -116,9 +116,21 @@ NODE_PARAMETERS = (
 MODEL_PARAMETERS: dict[str, tuple[Param, ...]] = {
     name: model_params(model.params.parameter_rows()) for name, model in RIG_MODELS.items()
 }
-PARAMETERS = NODE_PARAMETERS + tuple(
-    {q.name: q for rows in reversed(MODEL_PARAMETERS.values()) for q in rows}.values()
-)
+
+
+def _every_parameter() -> tuple[Param, ...]:
+    """The node's and every component's parameters, once each: the fuel cell's, then the
+    other components' own (a name two components share is listed with the first one's
+    description)."""
+    unique: dict[str, Param] = {}
+    for rows in MODEL_PARAMETERS.values():
+        for q in rows:
+            unique.setdefault(q.name, q)
+    return NODE_PARAMETERS + tuple(unique.values())
+
+
+#: Every parameter, for ``--help``.
+PARAMETERS = _every_parameter()
 
 
 class RigNode(Node):
