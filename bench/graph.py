@@ -20,7 +20,7 @@ first, so that a change is measured against its baseline under the same machine 
 Variants (:data:`VARIANTS`): ``default`` (the graph as ``fcev run`` starts it) and
 ``executor`` (every node spun by rclpy's executor instead of the lean wait-set loop).
 
-``--profile DIR`` attaches ``py-spy record`` (``pip install py-spy``) to every node
+``--profile DIR`` attaches ``py-spy record`` (pinned in requirements.lock) to every node
 process for the whole run (raw collapsed stacks in ``DIR/<node>.txt``) and prints each
 process's top functions by own time, and the share of its samples under a few
 functions of interest (inclusive).
