@@ -72,21 +72,22 @@ CYCLE = {'name': 'wltc_class3b', 'start_s': 589.0, 'end_s': 649.0}
 SEGMENT_S = 60.0
 #: Median extra delay of the nodes over the injected one (as test_two_hosts) [s].
 EXTRA_MEDIAN_NODES_S = 0.025
-#: Relative tolerance of each total against the engine on the replayed link [-]. Battery
-#: energy and distance: 1 % (measured with the replay +0.7 % / -0.01 % at a load average
-#: of 7, +0.2 % / +0.1 % at 16; against the nominal delay -2.7 % and -4.4 % battery). The
+#: Relative tolerance of each total against the engine on the replayed link [-]. The
 #: hydrogen and the fuel-cell energy of 60 s hang on the ECU's switch to P_min while the
 #: estimated power request is negative: with the 1 kW/s ramp, a sign flip a step earlier
 #: or later moves the fuel-cell power by 0.3-0.8 kW for seconds, three times in this
 #: segment, which no delay trace reproduces exactly (the 300 s of test_two_hosts agree
-#: within 0.3 %). Measured with the replay: H2 +2.2 % and -2.7 %, fuel-cell energy +2.0 %
-#: and -2.4 % (nominal delay: H2 +4.8 % and -5.1 %, the CI failure). Not met when a site
-#: takes its estimates seconds late (a busy executor; 3.1 s at a load average of 13 gave
-#: battery -19 %): the failure message names that lag (link_replay.estimate_lag_s).
+#: within 0.3 %); the battery supplies the rest, so it differs by the same kJ. Measured
+#: with the replay at load averages of 7, 16 and 15-22: H2 +2.2, -2.7, +0.1 %; fuel-cell
+#: energy +2.0, -2.4, +0.05 %; battery +0.7, +0.2, +1.5 %; distance -0.01, +0.1, +0.1 %
+#: (nominal delay: H2 +4.8, -5.1, -1.0 %, battery -2.7, -4.4, +3.2 %; the first is the
+#: CI failure). Not met when a site takes its estimates seconds late (a busy executor;
+#: 3.1 s at a load average of 13 gave battery -19 %): the failure message names that lag
+#: (link_replay.estimate_lag_s).
 ENERGY_RTOL = {
     'h2_consumed_g': 0.04,
     'fc_energy_kj': 0.04,
-    'battery_energy_kj': 0.01,
+    'battery_energy_kj': 0.03,
     'distance_m': 0.01,
 }
 #: The outsider's forged samples count their seq from here.
