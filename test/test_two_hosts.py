@@ -326,9 +326,9 @@ def test_energies_agree_with_the_engine_on_the_replayed_link(wltc_run, replayed)
 # the runs recorded in normal operation agree within 0.014 (300 s, quiet: 0.004-0.007,
 # nominal delay 0.019-0.025; 60 s secured at a load average of 7: 0.002-0.014, nominal
 # 0.08-0.19), but at a load average of 16 a 60 s secured run's p_n (1.2-2.8, against
-# 0.42-0.91 at the nominal delay) lay 0.05-0.15 from the replay, and the two fresh 300 s
-# runs made for this check (load average 17-27) left the running state for 14 % and 38 %
-# of their steps, which no reference reproduces (assert_running_throughout names it).
+# 0.42-0.91 at the nominal delay) lay 0.05-0.15 from the replay, and the three fresh 300 s
+# runs made for this check (load average 12-27) left the running state for 14 %, 38 % and
+# 25 % of their steps, which no reference reproduces (assert_running_throughout names it).
 @pytest.mark.xfail(
     reason='two-host p_n within 0.014 of the replayed link in normal operation, '
     '0.05-0.15 off at a load average of 16; not verified on a fresh run (machine overloaded)',
