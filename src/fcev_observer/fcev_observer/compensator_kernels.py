@@ -62,6 +62,15 @@ Extrapolation: least-squares polynomial of order ``q = min(order, m - 1)`` throu
 newest ``m = min(window, samples)`` samples, in the time ``tau = (t - t_s) / T`` scaled
 by the span ``T`` of the samples, solved by Gaussian elimination with partial pivoting
 (normal equations) and evaluated at the target time.
+
+Speed: the kernels that run once per step and signal (:func:`compensator_receive`,
+:func:`compensator_estimate` and their helpers) allocate nothing and return no array, so
+they are compiled without the numba runtime's reference counting (``_nrt=False``). With
+it, every call increfs and decrefs each array of the ``CompensatorBuffers`` tuple (seven
+atomic operations each way, a tuple of arrays is not pruned), which was most of the time
+of an offline run with observers (docs/performance.md, "Offline engine"). The history
+ring is searched without ``%`` (the ring index wraps by one subtraction). Results are bit
+for bit those of the reference-counted kernels.
 """
 
 from __future__ import annotations
@@ -236,7 +245,7 @@ def init_buffers(p, buf):
         compensator_reset(p, buf, b)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def compensator_receive(p, buf, b, value, stamp_ns, arrival_ns):
     """Hand one received sample to row ``b`` (``p``, ``buf``, ``b``: see the module notes).
 
@@ -316,7 +325,7 @@ def compensator_receive(p, buf, b, value, stamp_ns, arrival_ns):
     return 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _history_push(buf, b, t_ns, value):
     size = buf.history_ns.shape[1]
     head = (buf.counters[b, CT_HIST_HEAD] + 1) % size
@@ -327,7 +336,7 @@ def _history_push(buf, b, t_ns, value):
         buf.counters[b, CT_HIST_COUNT] += 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _history_at(buf, b, t_ns, before_value):
     """History value at ``t_ns`` (linear interpolation); ``before_value`` before it starts."""
     count = buf.counters[b, CT_HIST_COUNT]
@@ -346,13 +355,20 @@ def _history_at(buf, b, t_ns, before_value):
     lo = 0  # history_ns[first + lo] <= t_ns
     hi = count - 1  # history_ns[first + hi] > t_ns
     while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if buf.history_ns[b, (first + mid) % size] <= t_ns:
+        mid = (lo + hi) >> 1
+        i = first + mid
+        if i >= size:
+            i -= size
+        if buf.history_ns[b, i] <= t_ns:
             lo = mid
         else:
             hi = mid
-    i0 = (first + lo) % size
-    i1 = (first + hi) % size
+    i0 = first + lo
+    if i0 >= size:
+        i0 -= size
+    i1 = first + hi
+    if i1 >= size:
+        i1 -= size
     t0 = buf.history_ns[b, i0]
     t1 = buf.history_ns[b, i1]
     v0 = buf.history_value[b, i0]
@@ -362,7 +378,7 @@ def _history_at(buf, b, t_ns, before_value):
     return v0 + w * (buf.history_value[b, i1] - v0)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _extrapolate(p, buf, b, target_ns):
     count = buf.counters[b, CT_RING_COUNT]
     if count == 0:
@@ -424,7 +440,7 @@ def _extrapolate(p, buf, b, target_ns):
     return y
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _in_range(p, y, fallback):
     """``y`` clamped to ``[low, high]``; ``fallback`` (clamped) if ``y`` is NaN."""
     if y != y:
@@ -436,7 +452,7 @@ def _in_range(p, y, fallback):
     return y
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def compensator_estimate(p, buf, b, target_ns, model_now):
     """Estimate of the remote signal FOR ``target_ns`` from the samples received so far.
 

@@ -21,6 +21,11 @@ Stateful outputs (``h2_consumed``, ``soc``, ``bat_temperature``) are the values 
 Fuel cell as a rig (docs/design.md, "Rig seam"): :func:`site1_rig_step` and
 :func:`site1_rig_safe_step` skip step 3 and take the rig's measured outputs instead;
 the battery and the bus (steps 4 and 5) are the same code as for the model.
+
+The step kernels and their per-run helpers allocate nothing and return no array, so they
+are compiled without the numba runtime's reference counting (``_nrt=False``): with it,
+every call increfs and decrefs each array argument (atomic operations; docs/performance.md,
+"Offline engine").
 """
 
 from __future__ import annotations
@@ -379,7 +384,7 @@ def site1_parameter_file(params: Site1Params, header: str = '') -> str:
     return '\n'.join(lines) + '\n'
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _drive(p, state, b, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt):
     """Driver and ECU of run ``b`` in normal operation.
 
@@ -395,7 +400,7 @@ def _drive(p, state, b, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt):
     return (torque, integral_next, v_ref_now[b], rx_speed[b], p_req, command, setpoint)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _hold(p, state, b, v_ref_now, torque_demand, rx_speed, bus_load, dt):
     """Control tuple (see :func:`_drive`) of run ``b`` in the safe state: the given torque
     demand, the integrator frozen, the fuel cell commanded to idle through its rate limit,
@@ -408,7 +413,7 @@ def _hold(p, state, b, v_ref_now, torque_demand, rx_speed, bus_load, dt):
     return (torque_demand[b], integral, v_ref_now[b], rx_speed[b], bus_load[b], idle, setpoint)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def site1_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt, out):
     """Step a batch of site-1 models (outputs ``y_k``, state ``x_k -> x_{k+1}``).
 
@@ -434,7 +439,7 @@ def site1_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt, 
         _sources_step(p, state, b, control, dt, out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def site1_safe_step(p, state, v_ref_now, torque_demand, rx_speed, bus_load, dt, out):
     """Step a batch of site-1 models in the safe state (link down).
 
@@ -467,7 +472,7 @@ def site1_safe_step(p, state, v_ref_now, torque_demand, rx_speed, bus_load, dt, 
         _sources_step(p, state, b, control, dt, out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _sources_step(p, state, b, control, dt, out):
     """Fuel cell, battery and bus of run ``b`` for the control tuple ``control``
     (:func:`_drive` or :func:`_hold`)."""
@@ -478,7 +483,7 @@ def _sources_step(p, state, b, control, dt, out):
     _bus_step(p, state, b, control, (u_fc, i_fc, p_fc, mdot, h2, eff), rc_next, h2_next, dt, out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _bus_step(p, state, b, control, fc, rc_next, h2_next, dt, out):
     """Battery and bus of run ``b`` with the fuel cell's outputs ``fc`` (model or rig):
     ``(voltage, current, power, h2_mass_flow, h2_consumed, efficiency)``."""
@@ -521,14 +526,14 @@ def _bus_step(p, state, b, control, fc, rc_next, h2_next, dt, out):
     )  # SITE1_STATE
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _measured_step(p, state, b, control, fc, dt, out):
     """Battery and bus of run ``b`` with the fuel cell's measured outputs ``fc[b]``."""
     measured = (fc[b, 0], fc[b, 1], fc[b, 2], fc[b, 3], fc[b, 4], fc[b, 5])
     _bus_step(p, state, b, control, measured, state[b, S1_FC_RC_VOLTAGE], fc[b, 4], dt, out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def site1_rig_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, fc, dt, out):
     """:func:`site1_step` with the fuel cell as a rig: its measurement replaces the model.
 
@@ -552,7 +557,7 @@ def site1_rig_step(p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, 
         _measured_step(p, state, b, control, fc, dt, out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def site1_rig_safe_step(p, state, v_ref_now, torque_demand, rx_speed, bus_load, fc, dt, out):
     """:func:`site1_safe_step` with the fuel cell as a rig (measurement ``fc``, see
     :func:`site1_rig_step`): the idle set-point is the command sent to the rig."""
