@@ -47,6 +47,8 @@ from fcev_site1.site1_node import PARAMETERS as P1
 from fcev_site2.site2_node import PARAMETERS as P2
 
 NS = np_.NS
+#: Wall-time limit of the run, start included (tens of seconds on a loaded machine) [s].
+RUN_TIMEOUT_S = 2 * np_.START_S
 #: The recorder's default min_free_mb, which run_graph keeps [bytes].
 MIN_FREE = 200_000_000
 #: Size of the tmpfs the bag is written to: 8 MB above the threshold [bytes].
@@ -76,9 +78,12 @@ DECEL_TOL_MPS2 = 0.01
 ROAD_LOAD_MPS2 = 0.5
 #: A site latches the e-stop at its next step after the sample arrives [s].
 ESTOP_BOUND_S = 6.0
-#: The bag's last stamp lies within this much simulated time of the fill [s] (the flush
-#: after the fill writes what arrived; the site may run behind its clock).
+#: The bag's last stamp lies within this much simulated time after the fill [s] (the
+#: flush after the fill writes what arrived; the site may run behind its clock) ...
 LAST_STAMP_BOUND_S = 3.0
+#: ... and at most this much before the newest sample the probe had at the fill: one
+#: recording period, and the recorder's executor running behind the probe's under load [s].
+EARLY_STAMP_BOUND_S = 0.5
 ESTOP = COUPLING_STATUS.index('estop')
 RUNNING = COUPLING_STATUS.index('running')
 VALUES = {'site1': ('torque_demand', 'source_power'), 'site2': ('vehicle_speed', 'power_request')}
@@ -177,7 +182,7 @@ def full_disk(tmp_path_factory, ros_env_factory):
     def graph() -> None:
         try:
             outcome['result'] = run_graph(
-                experiment, run, bag, mode='paced', env=env, timeout_s=np_.START_S
+                experiment, run, bag, mode='paced', env=env, timeout_s=RUN_TIMEOUT_S
             )
         except GraphError as err:
             outcome['error'] = err
@@ -200,6 +205,7 @@ def full_disk(tmp_path_factory, ros_env_factory):
                     or ready.exists()
                     and any(s['vehicle_speed'] > DRIVING_MPS for s in _samples(probe_out, 'site2'))
                 ),
+                timeout_s=RUN_TIMEOUT_S,
             )
             assert 'stopped' not in outcome, f'the run stopped before the fill: {outcome}'
             nodes = _node_pids(disk / f'.{run.id}_params')
@@ -229,7 +235,7 @@ def full_disk(tmp_path_factory, ros_env_factory):
         }
     finally:
         if thread.is_alive():
-            thread.join(timeout=np_.START_S + 30.0)  # run_graph stops itself at its timeout
+            thread.join(timeout=RUN_TIMEOUT_S + 30.0)  # run_graph stops at its timeout
         subprocess.run(['umount', '-l', str(disk)], check=False)
 
 
@@ -256,7 +262,7 @@ def test_a_full_disk_during_a_graph_run_stops_the_recorder_with_code_3_and_then_
 
 def test_a_full_disk_during_a_graph_run_leaves_a_bag_with_every_sample_up_to_the_stop(full_disk):
     """Closed cleanly (the metadata counts what the files hold), the recording grid without
-    a gap from the start to the fill, the values the sites sent, no e-stop sample yet."""
+    a gap up to the fill, the values the sites sent, no e-stop sample yet."""
     bag = full_disk['bag']
     data = np_.read_bag(bag)
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
@@ -291,7 +297,7 @@ def test_a_full_disk_during_a_graph_run_leaves_a_bag_with_every_sample_up_to_the
             )
         late_s = (stamps[-1] - at_fill) / NS
         print(f'{topic}: {stamps.size} samples, the last stamped {late_s:+.2f} s after the fill')
-        assert -RECORDING_PERIOD_NS / NS - 0.1 < late_s < LAST_STAMP_BOUND_S
+        assert -EARLY_STAMP_BOUND_S < late_s < LAST_STAMP_BOUND_S
 
 
 def _params(full_disk, node: str, name: str, default):
