@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, make_dataclass
 from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -57,9 +57,16 @@ PIN_CHECK_PERIOD_S = 0.2
 #: compensators, and passes the others on for the compensators to drop and count.
 WITHHELD = ('foreign', 'seq_jumps')
 
+#: The counters of a :class:`CouplingReceiver`: an ``int`` attribute, initially 0 and
+#: keyword-only in the constructor, for each name of
+#: :data:`fcev_common.diagnostics.RECEIVER_COUNTERS`, the one list of them.
+_ReceiverCounters = make_dataclass(
+    '_ReceiverCounters', [(n, int, field(default=0)) for n in RECEIVER_COUNTERS], kw_only=True
+)
+
 
 @dataclass
-class CouplingReceiver:
+class CouplingReceiver(_ReceiverCounters):
     """Keeps the newest valid sample of a coupling topic (zero-order hold); hostile input
     cannot move it (docs/design.md, "Hostile input on the coupling topics").
 
@@ -82,6 +89,8 @@ class CouplingReceiver:
        stamps instead of dropping every sample until the clock has caught up.
 
     The delay of the newest sample is ``arrival - stamp`` [ns] on the receiver's clock.
+    The counters (``received``, ``accepted`` and the drops and events above) are ``int``
+    attributes named after :data:`fcev_common.diagnostics.RECEIVER_COUNTERS`.
 
     Attributes
     ----------
@@ -108,17 +117,6 @@ class CouplingReceiver:
     ranges: Sequence[SignalRange] = ()
     tolerance_ns: int = STAMP_TOLERANCE_NS
     values: list = field(default_factory=list)
-    received: int = 0
-    accepted: int = 0
-    invalid: int = 0
-    late: int = 0
-    gaps: int = 0
-    ahead: int = 0
-    out_of_range: int = 0
-    foreign: int = 0
-    seq_jumps: int = 0
-    restarts: int = 0
-    clock_steps: int = 0
     last_seq: int = -1
     last_stamp_ns: int = -1
     last_delay_ns: int = 0

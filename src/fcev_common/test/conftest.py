@@ -1,10 +1,18 @@
 # SPDX-License-Identifier: Apache-2.0
-"""An rclpy context of the tests' own: nodes, a feeder that publishes, a spinning executor."""
+"""An rclpy context of the tests' own: nodes, a feeder that publishes, a spinning executor.
+
+``coupling_samples.py`` (samples for the coupling receiver's tests) is loaded here, once,
+by path (``--import-mode=importlib``: this directory is not on ``sys.path``) and
+registered as the module ``coupling_samples``, which the tests import.
+"""
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 import rclpy
@@ -15,6 +23,13 @@ from rosgraph_msgs.msg import Clock
 
 from fcev_common import qos
 from fcev_common.lockstep import ns_to_time
+
+if 'coupling_samples' not in sys.modules:
+    _spec = importlib.util.spec_from_file_location(
+        'coupling_samples', Path(__file__).with_name('coupling_samples.py')
+    )
+    sys.modules['coupling_samples'] = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(sys.modules['coupling_samples'])
 
 
 class Graph:

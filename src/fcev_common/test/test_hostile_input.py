@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from coupling_samples import FIELDS, MS, S, sample, status_values
 from diagnostic_msgs.msg import DiagnosticStatus
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -25,27 +26,12 @@ from fcev_common.coupling import (
     coupling_ranges,
 )
 from fcev_common.link_health import LinkMonitor
-from fcev_common.lockstep import ns_to_time
-from fcev_msgs.msg import Site1Coupling
 from fcev_site1.site import Site1Params
 from fcev_site2.params import Site2Params
 
-MS = 1_000_000
-S = 1_000_000_000
 DT = 10 * MS
 DELAY = 250 * MS
-FIELDS = ('torque_demand', 'source_power')
 RANGES = (SignalRange(-5000.0, 2500.0), SignalRange(-4e5, 4e5))
-
-
-def _sample(seq: int, stamp_ns: int, torque: float = 1.0, power: float = 2.0) -> Site1Coupling:
-    msg = Site1Coupling(seq=seq, torque_demand=torque, source_power=power)
-    msg.header.stamp = ns_to_time(stamp_ns)
-    return msg
-
-
-def _values(status: DiagnosticStatus) -> dict[str, str]:
-    return {kv.key: kv.value for kv in status.values}
 
 
 def _genuine(rx: CouplingReceiver, first: int, n: int, clock_offset_ns: int = 0) -> int:
@@ -53,7 +39,7 @@ def _genuine(rx: CouplingReceiver, first: int, n: int, clock_offset_ns: int = 0)
     taken = 0
     for seq in range(first, first + n):
         t = seq * DT
-        taken += rx.accept(_sample(seq, t + clock_offset_ns, float(seq)), t + DELAY)
+        taken += rx.accept(sample(seq, t + clock_offset_ns, float(seq)), t + DELAY)
     return taken
 
 
@@ -64,28 +50,28 @@ def _receiver() -> CouplingReceiver:
 def test_a_sample_stamped_an_hour_ahead_does_not_lock_the_receiver():
     rx = _receiver()
     _genuine(rx, 0, 50)
-    forged = _sample(50, 3600 * S, 2000.0)
+    forged = sample(50, 3600 * S, 2000.0)
     assert not rx.accept(forged, 50 * DT + DELAY)
     assert _genuine(rx, 51, 949) == 949  # every later genuine sample is taken
     assert (rx.ahead, rx.late, rx.values[0]) == (1, 0, 999.0)
     status = rx.status()
-    assert status.level == DiagnosticStatus.WARN and _values(status)['ahead'] == '1'
+    assert status.level == DiagnosticStatus.WARN and status_values(status)['ahead'] == '1'
 
 
 def test_a_stamp_within_the_tolerance_ahead_is_taken():
     rx = _receiver()
-    assert rx.accept(_sample(0, STAMP_TOLERANCE_NS), 0)
-    assert not rx.accept(_sample(1, 2 * STAMP_TOLERANCE_NS + 1), STAMP_TOLERANCE_NS)
+    assert rx.accept(sample(0, STAMP_TOLERANCE_NS), 0)
+    assert not rx.accept(sample(1, 2 * STAMP_TOLERANCE_NS + 1), STAMP_TOLERANCE_NS)
     assert (rx.accepted, rx.ahead) == (1, 1)
 
 
 def test_a_forged_seq_of_1e19_does_not_switch_gap_counting_off():
     rx = _receiver()
     _genuine(rx, 0, 10)
-    assert not rx.accept(_sample(10**19, 10 * DT), 10 * DT + DELAY)
+    assert not rx.accept(sample(10**19, 10 * DT), 10 * DT + DELAY)
     assert rx.gaps == 0 and rx.seq_jumps == 1
     for seq in (10, 11, 14, 15, 20):  # 12, 13 and 16 .. 19 are missing
-        rx.accept(_sample(seq, seq * DT), seq * DT + DELAY)
+        rx.accept(sample(seq, seq * DT), seq * DT + DELAY)
     assert rx.gaps == 2 + 4 and rx.last_seq == 20
     assert rx.status().level == DiagnosticStatus.WARN
 
@@ -101,25 +87,25 @@ def test_a_restart_or_wrap_of_seq_is_reported_and_the_new_numbering_taken_up(new
     rx = _receiver()
     _genuine(rx, 1000, 10)
     t = 2000 * DT  # later stamps, a new numbering
-    assert rx.accept(_sample(new_first, t), t + DELAY) == (jumps == 0)
-    assert rx.accept(_sample(new_first + 1, t + DT), t + DT + DELAY)
+    assert rx.accept(sample(new_first, t), t + DELAY) == (jumps == 0)
+    assert rx.accept(sample(new_first + 1, t + DT), t + DT + DELAY)
     assert (rx.seq_jumps, rx.restarts, rx.gaps, rx.last_seq) == (jumps, 1, 0, new_first + 1)
-    assert _values(rx.status())['restarts'] == '1'
+    assert status_values(rx.status())['restarts'] == '1'
 
 
 def test_a_duplicate_seq_is_dropped_as_late():
     rx = _receiver()
     _genuine(rx, 0, 5)
-    assert not rx.accept(_sample(4, 4 * DT, 99.0), 5 * DT + DELAY)
+    assert not rx.accept(sample(4, 4 * DT, 99.0), 5 * DT + DELAY)
     assert (rx.late, rx.values[0]) == (1, 4.0)
 
 
 def test_late_samples_raise_warn():
     rx = _receiver()
     _genuine(rx, 0, 3)
-    rx.accept(_sample(5, 5 * DT), 5 * DT + DELAY)
+    rx.accept(sample(5, 5 * DT), 5 * DT + DELAY)
     rx.gaps = 0  # only the late sample below is left to report
-    assert not rx.accept(_sample(4, 4 * DT), 6 * DT + DELAY)  # overtaken on the link
+    assert not rx.accept(sample(4, 4 * DT), 6 * DT + DELAY)  # overtaken on the link
     status = rx.status()
     assert (status.level, status.message) == (DiagnosticStatus.WARN, '1 late')
 
@@ -127,11 +113,11 @@ def test_late_samples_raise_warn():
 def test_a_1e308_sample_is_rejected_as_out_of_range_with_warn():
     rx = _receiver()
     _genuine(rx, 0, 5)
-    assert not rx.accept(_sample(5, 5 * DT, 1e308), 5 * DT + DELAY)
-    assert not rx.accept(_sample(6, 6 * DT, 1.0, -5e5), 6 * DT + DELAY)  # below -4e5 W
+    assert not rx.accept(sample(5, 5 * DT, 1e308), 5 * DT + DELAY)
+    assert not rx.accept(sample(6, 6 * DT, 1.0, -5e5), 6 * DT + DELAY)  # below -4e5 W
     assert rx.values == [4.0, 2.0] and rx.out_of_range == 2
     status = rx.status()
-    assert status.level == DiagnosticStatus.WARN and _values(status)['out_of_range'] == '2'
+    assert status.level == DiagnosticStatus.WARN and status_values(status)['out_of_range'] == '2'
 
 
 def test_a_sender_clock_step_back_re_anchors_the_stream():
@@ -142,7 +128,7 @@ def test_a_sender_clock_step_back_re_anchors_the_stream():
     assert _genuine(rx, 100, 300, clock_offset_ns=-2 * S) == 300
     assert (rx.late, rx.clock_steps, rx.values[0]) == (0, 1, 399.0)
     assert rx.last_delay_ns == DELAY + 2 * S
-    assert _values(rx.status())['clock_steps'] == '1'
+    assert status_values(rx.status())['clock_steps'] == '1'
 
 
 def test_a_foreign_publisher_is_rejected():
@@ -151,8 +137,8 @@ def test_a_foreign_publisher_is_rejected():
     genuine, forger = b'\x01' * 16, b'\x02' * 16
     for seq in range(20):
         t = seq * DT
-        assert rx.accept(_sample(seq, t, float(seq)), t + DELAY, publisher=genuine)
-        forged = _sample(seq + 1, t + DT // 2, 2000.0)
+        assert rx.accept(sample(seq, t, float(seq)), t + DELAY, publisher=genuine)
+        forged = sample(seq + 1, t + DT // 2, 2000.0)
         assert not rx.accept(forged, t + DT // 2 + DELAY, publisher=forger)
     assert (rx.accepted, rx.foreign, rx.gaps, rx.values[0]) == (20, 20, 0, 19.0)
     assert rx.status().level == DiagnosticStatus.WARN
@@ -168,21 +154,21 @@ def test_a_steady_forged_stream_with_current_stamps_does_not_keep_the_link_up():
     assert rx.check_publishers([genuine])
     for seq in range(50):  # genuine samples until 0.5 s, then only the forger's
         t = seq * DT
-        if rx.accept(_sample(seq, t), t + DELAY):
+        if rx.accept(sample(seq, t), t + DELAY):
             monitor.arrived(t + DELAY, t)
         monitor.check(t + DELAY)
     assert monitor.up
     assert not rx.check_publishers([genuine, forger])
     for seq in range(50, 200):
         t = seq * DT
-        if rx.accept(_sample(seq, t, 2000.0), t + DELAY):
+        if rx.accept(sample(seq, t, 2000.0), t + DELAY):
             monitor.arrived(t + DELAY, t)
         monitor.check(t + DELAY)
     assert not monitor.up and rx.foreign == 150 and rx.values[0] == 1.0
-    assert _values(rx.status())['foreign'] == '150'
+    assert status_values(rx.status())['foreign'] == '150'
     # the forger gone, the pinned publisher's samples count again
     assert rx.check_publishers([genuine])
-    assert rx.accept(_sample(200, 200 * DT), 200 * DT + DELAY)
+    assert rx.accept(sample(200, 200 * DT), 200 * DT + DELAY)
 
 
 def test_a_new_publisher_alone_on_the_topic_after_the_pinned_one_left_is_pinned():
@@ -237,7 +223,7 @@ _hostile = st.lists(
 def test_for_any_samples_the_held_values_stay_finite_and_in_range(samples):
     rx = _receiver()
     for seq, stamp, arrival, torque, power in samples:
-        rx.accept(_sample(seq, stamp, torque, power), arrival)
+        rx.accept(sample(seq, stamp, torque, power), arrival)
         assert all(math.isfinite(v) and r.contains(v) for r, v in zip(RANGES, rx.values))
     assert rx.received == len(samples)
 
@@ -249,13 +235,13 @@ def test_a_genuine_stream_that_resumes_is_followed_within_the_tolerance_plus_one
     is followed again after at most the stamp tolerance plus one step of its samples."""
     rx = _receiver()
     for seq, stamp, arrival, torque, power in samples:
-        rx.accept(_sample(seq, stamp, torque, power), arrival)
+        rx.accept(sample(seq, stamp, torque, power), arrival)
     t0 = 2 * 10**13  # the receiver's clock now: after every hostile arrival
     n = STAMP_TOLERANCE_NS // DT + 2
     start = 10**6
     taken = []
     for i in range(n):
         t = t0 + i * DT
-        taken.append(rx.accept(_sample(start + i, t, float(i)), t + DELAY))
+        taken.append(rx.accept(sample(start + i, t, float(i)), t + DELAY))
     assert all(taken[REANCHOR_SAMPLES - 1 :]), taken  # the first may be a seq jump
     assert rx.values[0] == float(n - 1) and rx.last_stamp_ns == t0 + (n - 1) * DT
