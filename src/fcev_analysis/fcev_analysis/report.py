@@ -35,7 +35,8 @@ side) say so instead.
 - with ``compare``: the table ``comparison`` (section "Live graph vs offline engine",
   see :mod:`fcev_analysis.compare`) and the figure ``comparison_speed``.
 
-The page itself (HTML and Markdown) and the table files are laid out by
+The figures are drawn and the tables built by :mod:`fcev_analysis.report_content`; the
+page itself (HTML and Markdown) and the table files are laid out by
 :mod:`fcev_analysis.report_page`.
 """
 
@@ -49,15 +50,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from . import figures
 from .compare import Comparison, compare_directories
 from .coupling_fidelity import (
     METHOD_NOTE,
     FidelityRow,
     RankCorrelation,
     correlation_lines,
-    correlation_table,
-    fidelity_table,
     rank_correlations,
     read_fidelity,
     unavailable,
@@ -67,7 +65,6 @@ from .distribution import (
     BAND_PERCENT,
     Spread,
     distribution_lines,
-    distribution_table,
     is_monte_carlo,
     median_rows,
     pn_distribution,
@@ -85,7 +82,8 @@ from .metrics import (
     manifest_indicators,
     metrics_only,
 )
-from .report_page import BEST_STEM, ReportTable, render_page, write_table
+from .report_content import report_figures, report_tables
+from .report_page import BEST_STEM, render_page, write_table
 from .runs import (
     SIGNALS,
     description_file,
@@ -234,34 +232,6 @@ def _transparency(runset: RunSet, sets: dict[str, list[Run]]) -> list[Transparen
     return results
 
 
-def _pivot(
-    rows: Sequence[IndicatorRow], signal: str, key: str
-) -> tuple[list[str], list[list[object]]]:
-    delays = list(dict.fromkeys(r.delay for r in rows))
-    configs = list(dict.fromkeys(r.config for r in rows))
-    table = {(r.config, r.delay): getattr(r, key) for r in rows if r.signal == signal}
-    header = ['config', *delays]
-    body = [[c, *[table.get((c, d), float('nan')) for d in delays]] for c in configs]
-    return header, body
-
-
-#: Most panels of the comparison figure.
-_COMPARISON_PANELS = 6
-
-
-def _comparison_runs(comparison: Comparison, study: Sequence[Run]) -> list[str]:
-    """Runs of the comparison figure.
-
-    The compensated runs of both (those of the study set first).
-    """
-    common = comparison.common
-    runs = comparison.runset_a.by_id  # type: ignore[union-attr]
-    comp = [rid for rid in common if runs[rid].spec.compensator != 'none']
-    in_study = [r.spec.run_id for r in study if r.spec.run_id in comp]
-    pick = in_study or comp or common
-    return pick[:_COMPARISON_PANELS]
-
-
 def _fidelity(spec: RunSpec) -> FidelityRow:
     """The run's reference-free figures; NaN, with the reason, when its bag lacks a topic."""
     try:
@@ -391,57 +361,21 @@ def analyze(
 
     report = Path(out if out is not None else directory) / 'report'
     report.mkdir(parents=True, exist_ok=True)
-    # Overviews first (they carry the summary's numbers), then the signals per delay.
-    figs: list[tuple[str, str, bytes]] = [
-        (f'p_n heatmap{median}', 'pn_heatmap', figures.indicator_heatmap(shown, report)),
-    ]
-    if monte_carlo:
-        figs.append(
-            (
-                f'p_n distribution per compensator and delay (median, '
-                f'{BAND_PERCENT[0]:g}–{BAND_PERCENT[1]:g} % band)',
-                'pn_distribution',
-                figures.pn_distribution(spreads, report),
-            )
-        )
-    figs.append(('Energy', 'energy', figures.energy_bars(energy, report)))
-    if runset is not None:
-        figs.append(
-            (
-                'Transparency overview',
-                'transparency',
-                figures.transparency_overview(transparency, report),
-            )
-        )
-    figs.append(('Observer stability map', 'stability', figures.stability_map(specs, report)))
-    if runset is not None:
-        figs.append(
-            (
-                "Reference-free coupling fidelity against p_n (Spearman's rho)",
-                'fidelity_correlation',
-                figures.fidelity_correlation(correlations, report),
-            )
-        )
-        for delay in runset.delays:
-            label = next(r.spec.delay_label for r in runset.runs if r.spec.delay_s == delay)
-            stem = 'timeseries_' + label.replace(' ', '').replace('/', '_')
-            figs.append(
-                (
-                    f'Signals at {label}, {window_s[0]:g}–{window_s[1]:g} s',
-                    stem,
-                    figures.time_series(runset, delay, window_s, report, stem),
-                )
-            )
-    if comparison is not None and comparison.common:
-        shown_runs = _comparison_runs(comparison, sets['study'])
-        figs.append(
-            (
-                f'Vehicle speed, {comparison.label_a} vs {comparison.label_b}, '
-                f'{window_s[0]:g}–{window_s[1]:g} s',
-                'comparison_speed',
-                figures.comparison_speed(comparison, shown_runs, window_s, report),
-            )
-        )
+    figs = report_figures(
+        report,
+        runset=runset,
+        specs=specs,
+        shown=shown,
+        median=median,
+        monte_carlo=monte_carlo,
+        spreads=spreads,
+        energy=energy,
+        transparency=transparency,
+        correlations=correlations,
+        window_s=window_s,
+        comparison=comparison,
+        study_runs=sets.get('study', []),
+    )
 
     summary = summarize(
         indicators,
@@ -470,83 +404,22 @@ def analyze(
         )
     )
     root = directory.resolve()
-    tables: list[ReportTable] = []
-    tables.append(
-        ReportTable(
-            'Runs',
-            'runs',
-            ['run_id', 'delay', 'config', 'bag', 'bag_mb', 'manifest_kb'],
-            [
-                [
-                    s.run_id,
-                    s.delay_label,
-                    s.config_label,
-                    '-' if s.bag is None else os.path.relpath(s.bag, root),
-                    d.bag_bytes / 1e6,
-                    d.manifest_bytes / 1e3,
-                ]
-                for s, d in zip(specs, disk, strict=True)
-            ],
-        )
+    tables = report_tables(
+        root,
+        specs=specs,
+        disk=disk,
+        summary=summary,
+        shown=shown,
+        median=median,
+        monte_carlo=monte_carlo,
+        spreads=spreads,
+        energy=energy,
+        fidelity=fidelity,
+        correlations=correlations,
+        indicators=indicators,
+        transparency=transparency,
+        traces=runset is not None,
     )
-    tables.append(
-        ReportTable('Run checks against the 0 ms reference', 'checks', *summary.checks_table())
-    )
-    tables += [
-        ReportTable(f'p_n {signal} [-]{median}', f'p_n_{signal}', *_pivot(shown, signal, 'p_n'))
-        for signal in SIGNALS
-    ]
-    tables.append(
-        ReportTable(
-            f'p_n distribution over the runs of each compensator and delay (median and '
-            f'{BAND_PERCENT[0]:g}–{BAND_PERCENT[1]:g} % band) [-]',
-            'pn_distribution',
-            *distribution_table(spreads),
-            collapsed=not monte_carlo,
-        )
-    )
-    en_fields = [f.name for f in dataclasses.fields(EnergyRow)]
-    tables.append(
-        ReportTable('Energy', 'energy', en_fields, [list(dataclasses.astuple(r)) for r in energy])
-    )
-    if runset is not None:
-        tables.append(
-            ReportTable(
-                'Reference-free coupling fidelity (normalised RMS coupling error per '
-                'coupling signal, DC bus energy mismatch)',
-                'coupling_fidelity',
-                *fidelity_table(fidelity),
-            )
-        )
-        tables.append(
-            ReportTable(
-                "Rank correlation of the reference-free figures with p_n (Spearman's "
-                'rho, compensated delayed runs)',
-                'fidelity_correlation',
-                *correlation_table(correlations),
-            )
-        )
-    tables += [
-        ReportTable(
-            f'p {signal} [{unit}·√s]{median}',
-            f'p_{signal}',
-            *_pivot(shown, signal, 'p'),
-            collapsed=True,
-        )
-        for signal, (_, _, unit) in SIGNALS.items()
-    ]
-    ind_fields = [f.name for f in dataclasses.fields(IndicatorRow)]
-    tables.append(
-        ReportTable(
-            'Indicators (long form)',
-            'indicators',
-            ind_fields,
-            [list(dataclasses.astuple(r)) for r in indicators],
-            collapsed=True,
-        )
-    )
-    if transparency:
-        tables += _transparency_tables(transparency)
     for table in tables:
         write_table(report, table.stem, table.header, table.body)
     write_table(report, BEST_STEM, *summary.best_table())
@@ -672,51 +545,3 @@ def _window(runset: RunSet, window_s: tuple[float, float] | None) -> tuple[float
             f'inside the common span of the runs [{runset.span_s[0]:g}, {runset.span_s[1]:g}]',
         )
     return window_s
-
-
-def _transparency_tables(transparency: Sequence[TransparencyResult]) -> list[ReportTable]:
-    """The Kruskal-Wallis and Dunn tables (collapsed)."""
-    dunn_fields = [f.name for f in dataclasses.fields(transparency[0].pairs[0])]
-    return [
-        ReportTable(
-            'Kruskal-Wallis',
-            'kruskal_wallis',
-            [
-                'signal',
-                'group_set',
-                'variant',
-                'groups',
-                'n',
-                'thinning_step',
-                'H',
-                'p',
-                'epsilon_squared',
-            ],
-            [
-                [
-                    t.signal,
-                    t.group_set,
-                    t.variant,
-                    ' | '.join(t.groups),
-                    ' | '.join(map(str, t.n)),
-                    t.thinning_step,
-                    t.h,
-                    t.p,
-                    t.epsilon_squared,
-                ]
-                for t in transparency
-            ],
-            collapsed=True,
-        ),
-        ReportTable(
-            'Dunn pairwise comparisons (Bonferroni)',
-            'dunn',
-            ['signal', 'group_set', 'variant', *dunn_fields],
-            [
-                [t.signal, t.group_set, t.variant, *dataclasses.astuple(p)]
-                for t in transparency
-                for p in t.pairs
-            ],
-            collapsed=True,
-        ),
-    ]
