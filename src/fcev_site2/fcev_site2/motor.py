@@ -51,6 +51,8 @@ __all__ = [
     'motor_power_loss',
     'motor_efficiency',
     'motor_electrical_power',
+    'kernel_efficiency',
+    'motors_power',
 ]
 
 
@@ -213,3 +215,35 @@ def motor_electrical_power(mechanical_power_w, efficiency):
     if mechanical_power_w >= 0.0:
         return mechanical_power_w / efficiency
     return mechanical_power_w * efficiency
+
+
+@numba.njit(cache=True, _nrt=False)
+def kernel_efficiency(k, torque_nm, speed_rad_s):
+    """:func:`motor_efficiency` of one motor of the kernel ``k`` at ``torque_nm`` [N·m]
+    and ``speed_rad_s`` [rad/s].
+
+    ``k`` is any kernel NamedTuple with the fields ``k_copper``, ``k_iron``,
+    ``k_windage``, ``constant_loss_w``, ``efficiency_min`` and ``efficiency_max`` (the
+    site's model, a motor rig's bench motors).
+    """
+    return motor_efficiency(
+        torque_nm,
+        speed_rad_s,
+        k.k_copper,
+        k.k_iron,
+        k.k_windage,
+        k.constant_loss_w,
+        k.efficiency_min,
+        k.efficiency_max,
+    )
+
+
+@numba.njit(cache=True, _nrt=False)
+def motors_power(k, torque_nm, speed_rad_s):
+    """The ``k.n_motors`` identical motors of the kernel ``k`` (see
+    :func:`kernel_efficiency`) sharing the total torque ``torque_nm`` [N·m] at the shaft
+    speed ``speed_rad_s`` [rad/s]: efficiency [-], total shaft power ``T w`` [W] and
+    total electrical power [W, + drawn from the bus]."""
+    eta = kernel_efficiency(k, torque_nm / k.n_motors, speed_rad_s)
+    p_mech = torque_nm * speed_rad_s
+    return eta, p_mech, motor_electrical_power(p_mech, eta)

@@ -31,7 +31,15 @@ outputs of step ``k`` is the integral up to ``t_k`` (before step ``k``).
 
 Motors as a rig (docs/design.md, "Rig seam"): :func:`site2_rig_step` keeps the torque
 split and the vehicle and takes the rig's measured torque, speed and electrical power
-where the motor model's would enter.
+where the motor model's would enter. Both steps share the torque split
+(:func:`_split`) and the vehicle (:func:`_vehicle_step`), inlined into each of them
+(``inline='always'``): as calls, each taking the whole kernel tuple, they made the step
+of a batch of 16 runs 1.5 times slower (37 against 24 ns per run-step).
+
+The step kernels and their per-run helpers allocate nothing and return no array, so they
+are compiled without the numba runtime's reference counting (``_nrt=False``): with it,
+every call increfs and decrefs each array argument (docs/performance.md, "Offline
+engine").
 """
 
 from __future__ import annotations
@@ -41,7 +49,7 @@ import math
 import numba
 
 from fcev_common.kernels import store_row
-from fcev_site2.motor import motor_efficiency, motor_electrical_power, motor_torque_limit
+from fcev_site2.motor import kernel_efficiency, motor_torque_limit, motors_power
 from fcev_site2.vehicle import drive_force, regen_fade, road_load_forces, speed_update
 
 __all__ = [
@@ -147,23 +155,7 @@ SITE2_OUTPUTS: tuple[str, ...] = (
 NO2 = len(SITE2_OUTPUTS)
 
 
-@numba.njit(cache=True)
-def _efficiency(p, torque_nm, speed_rad_s):
-    """:func:`motor_efficiency` of one motor of ``p`` at ``torque_nm`` [N*m] and
-    ``speed_rad_s`` [rad/s]."""
-    return motor_efficiency(
-        torque_nm,
-        speed_rad_s,
-        p.k_copper,
-        p.k_iron,
-        p.k_windage,
-        p.constant_loss_w,
-        p.efficiency_min,
-        p.efficiency_max,
-    )
-
-
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _regen_torque(p, torque_wanted_nm, speed_rad_s):
     """Total generating torque magnitude within the electrical regeneration limit [N·m].
 
@@ -178,7 +170,7 @@ def _regen_torque(p, torque_wanted_nm, speed_rad_s):
     w = speed_rad_s
     t_wanted = torque_wanted_nm / n
     p_1 = p.regen_power_max_w / n
-    eta = _efficiency(p, -t_wanted, w)
+    eta = kernel_efficiency(p, -t_wanted, w)
     if t_wanted * w * eta <= p_1:
         return torque_wanted_nm
     c = p_1 + p.k_iron * w + p.k_windage * w * w * w + p.constant_loss_w
@@ -186,21 +178,17 @@ def _regen_torque(p, torque_wanted_nm, speed_rad_s):
     t = t_wanted
     if disc >= 0.0:
         t = 2.0 * c / (w + math.sqrt(disc))
-    eta = _efficiency(p, -t, w)
+    eta = kernel_efficiency(p, -t, w)
     if abs(t * w * eta - p_1) > 1e-9 * p_1:
         t = p_1 / (w * eta)
     return min(t, t_wanted) * n
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False, inline='always')
 def _split(p, v, t_dem):
     """Torque split of the demand ``t_dem`` [N·m] at the speed ``v`` [m/s]: the motors'
     total torque (within the envelope and the regeneration limit), the friction brake
-    force [N], the envelope torque [N·m] and the shaft speed [rad/s].
-
-    The same arithmetic as :func:`site2_step`, which keeps it fused: called from there,
-    the helpers made the model's step 1.5 times slower (148 against 106 ns per run).
-    ``test_site_rig`` checks that the two agree bit for bit."""
+    force [N], the envelope torque [N·m] and the shaft speed [rad/s]."""
     gear = p.transmission_ratio / p.tyre_radius_m  # motor speed per vehicle speed [rad/m]
     w = v * gear
     t_lim = p.n_motors * motor_torque_limit(
@@ -217,7 +205,7 @@ def _split(p, v, t_dem):
     return torque, f_brake, t_lim, w
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False, inline='always')
 def _vehicle_step(p, state, b, t_dem, t_lim, f_brake, motor, p_supply, dt, out):
     """Vehicle of run ``b`` driven by the motors' ``motor`` = (total torque [N·m], shaft
     speed [rad/s], efficiency [-], shaft power [W], electrical power [W]), model or rig:
@@ -275,7 +263,7 @@ def _vehicle_step(p, state, b, t_dem, t_lim, f_brake, motor, p_supply, dt, out):
     state[b, STATE_SUPPLY_ENERGY] += p_supply * dt
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def site2_step(p, state, rx_torque_demand, rx_source_power, dt, out):
     """Advance site 2 (motors and vehicle) by one step for a batch of runs.
 
@@ -296,83 +284,15 @@ def site2_step(p, state, rx_torque_demand, rx_source_power, dt, out):
     out : numpy.ndarray
         Outputs ``y_k``, shape ``(batch, NO2)``, columns :data:`SITE2_OUTPUTS`; written.
     """
-    m_eff = p.mass_kg * p.rotational_mass_factor
-    gear = p.transmission_ratio / p.tyre_radius_m  # motor speed per vehicle speed [rad/m]
-    n = p.n_motors
     for b in range(state.shape[0]):
-        v = state[b, STATE_SPEED]
-        w = v * gear
         t_dem = rx_torque_demand[b]
-        t_lim = n * motor_torque_limit(
-            w, p.motor_max_torque_nm, p.motor_peak_power_w, p.motor_max_speed_rad_s
-        )
-        f_brake = 0.0
-        if t_dem >= 0.0:
-            torque = min(t_dem, t_lim)
-        else:
-            wanted = min(-t_dem, t_lim * regen_fade(v, p.regen_min_speed_m_s))
-            t_gen = _regen_torque(p, wanted, w)
-            torque = -t_gen
-            f_brake = min(
-                (-t_dem - t_gen) * gear / p.transmission_efficiency, p.friction_max_force_n
-            )
-        eta = _efficiency(p, torque / n, w)
-        p_mech = torque * w
-        p_elec = motor_electrical_power(p_mech, eta)
-        f_drive = drive_force(
-            torque, p.transmission_ratio, p.transmission_efficiency, p.tyre_radius_m
-        )
-        f_roll, f_aero, f_grade = road_load_forces(
-            v,
-            p.mass_kg,
-            p.gravity_m_s2,
-            p.rolling_resistance,
-            p.air_density_kg_m3,
-            p.drag_coefficient,
-            p.frontal_area_m2,
-            p.road_grade_rad,
-        )
-        f_net = f_drive - f_brake - f_roll - f_aero - f_grade
-        v_next, tau = speed_update(v, f_net, m_eff, dt)
-        p_supply = rx_source_power[b]
-
-        store_row(
-            out,
-            b,
-            (  # SITE2_OUTPUTS
-                v,
-                p_elec,
-                torque,
-                w,
-                p_elec,
-                eta,
-                (v_next - v) / dt,
-                state[b, STATE_DISTANCE],
-                f_brake,
-                p_supply,
-                state[b, STATE_BUS_ENERGY_ERROR],
-                t_dem,
-                t_lim,
-                f_drive,
-                p_mech,
-            ),
-        )
-
-        travel = 0.5 * (v + v_next) * tau
-        state[b, STATE_SPEED] = v_next
-        state[b, STATE_DISTANCE] += travel
-        state[b, STATE_BUS_ENERGY_ERROR] += (p_elec - p_supply) * dt
-        state[b, STATE_DRIVE_WORK] += f_drive * travel
-        state[b, STATE_BRAKE_WORK] += f_brake * travel
-        state[b, STATE_ROLLING_WORK] += f_roll * travel
-        state[b, STATE_AERO_WORK] += f_aero * travel
-        state[b, STATE_GRADE_WORK] += f_grade * travel
-        state[b, STATE_MOTOR_MECHANICAL_ENERGY] += p_mech * dt
-        state[b, STATE_MOTOR_ELECTRICAL_ENERGY] += p_elec * dt
-        state[b, STATE_SUPPLY_ENERGY] += p_supply * dt
+        torque, f_brake, t_lim, w = _split(p, state[b, STATE_SPEED], t_dem)
+        eta, p_mech, p_elec = motors_power(p, torque, w)
+        motor = (torque, w, eta, p_mech, p_elec)
+        _vehicle_step(p, state, b, t_dem, t_lim, f_brake, motor, rx_source_power[b], dt, out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def measured_efficiency(mechanical_power_w, electrical_power_w):
     """Efficiency of measured powers [-]: ``P_m / P_e`` motoring, ``P_e / P_m``
     generating (both of one sign), clipped to ``[0, 1]``; 0 where the shaft power is
@@ -384,7 +304,7 @@ def measured_efficiency(mechanical_power_w, electrical_power_w):
     return 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def site2_rig_step(p, state, rx_torque_demand, rx_source_power, measured, dt, out, command):
     """:func:`site2_step` with the motors as a rig: their measurement replaces the model.
 

@@ -114,17 +114,8 @@ class Site2Node(SiteNode):
         self._command = np.zeros((1, 2))  # total torque set-point [N*m], shaft speed [rad/s]
         # load the compiled kernels now, not at the first step (a few hundred ms)
         state = self.params.initial_state(1)
-        s2.site2_step(self._kernel, state, self._rx_torque, self._rx_power, self._dt, self._out)
-        s2.site2_rig_step(
-            self._kernel,
-            state,
-            self._rx_torque,
-            self._rx_power,
-            self._measured,
-            self._dt,
-            self._out,
-            self._command,
-        )
+        for rig in (False, True):
+            self._kernel_step(state, rig)
         self._out[:] = 0.0
         self.wire(p, PARAMETERS, Site1Coupling, Site2Coupling, s2.SITE2_OUTPUTS)
         self._rig = None
@@ -141,6 +132,25 @@ class Site2Node(SiteNode):
             self._measured = self._rig.measured
         self._pub_motor = self.state_filler(MotorState, 'motor')
         self._pub_vehicle = self.state_filler(VehicleState, 'vehicle')
+
+    def _kernel_step(self, state: np.ndarray, rig: bool) -> None:
+        """Advance ``state`` by one step from the received inputs into ``self._out``: the
+        motor model (:func:`fcev_site2.site.site2_step`) or, with ``rig``, the rig's
+        measurement (:func:`fcev_site2.site.site2_rig_step`, the set-point into
+        ``self._command``)."""
+        if rig:
+            s2.site2_rig_step(
+                self._kernel,
+                state,
+                self._rx_torque,
+                self._rx_power,
+                self._measured,
+                self._dt,
+                self._out,
+                self._command,
+            )
+        else:
+            s2.site2_step(self._kernel, state, self._rx_torque, self._rx_power, self._dt, self._out)
 
     def step_rigs(self, t_ns: int, released: dict[str, list]) -> bool:
         return True if self._rig is None else self._rig.step(t_ns, released)
@@ -159,21 +169,7 @@ class Site2Node(SiteNode):
         self._rx_torque[0], self._rx_power[0] = values
         if self.safety.supervisor.safe:
             self._rx_torque[0] = self._safe_torque_nm
-        if self._rig is None:
-            s2.site2_step(
-                self._kernel, self._state, self._rx_torque, self._rx_power, self._dt, self._out
-            )
-        else:
-            s2.site2_rig_step(
-                self._kernel,
-                self._state,
-                self._rx_torque,
-                self._rx_power,
-                self._measured,
-                self._dt,
-                self._out,
-                self._command,
-            )
+        self._kernel_step(self._state, self._rig is not None)
         y, stamp = self._out[0], ns_to_time(t_ns)
         if self._rig is not None:
             # the motors are the rig's: each motor's share of the set-point, and the speed

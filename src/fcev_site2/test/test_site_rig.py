@@ -21,6 +21,14 @@ def _demand(k):
     return np.array([900.0 if k < 400 else 150.0 if k < 700 else -1500.0])
 
 
+def _one_run_at(speed_m_s):
+    """Kernel parameters, a state at ``speed_m_s`` [m/s], the outputs and the command of one
+    run."""
+    state = Site2Params().initial_state(1)
+    state[0, s2.STATE_SPEED] = speed_m_s
+    return Site2Params().kernel(), state, np.zeros((1, s2.NO2)), np.zeros((1, 2))
+
+
 def test_the_models_own_motor_values_as_a_measurement_reproduce_the_step_bit_for_bit():
     p = Site2Params().kernel()
     fused, seam = Site2Params().initial_state(1), Site2Params().initial_state(1)
@@ -46,11 +54,7 @@ def test_the_models_own_motor_values_as_a_measurement_reproduce_the_step_bit_for
 
 
 def test_the_power_request_and_the_bus_balance_are_the_measured_electrical_power():
-    p = Site2Params().kernel()
-    state = Site2Params().initial_state(1)
-    state[0, s2.STATE_SPEED] = 10.0
-    out = np.zeros((1, s2.NO2))
-    command = np.zeros((1, 2))
+    p, state, out, command = _one_run_at(10.0)
     measured = np.array([[350.0, 33.0, 12500.0]])
     for _ in range(10):
         s2.site2_rig_step(
@@ -67,11 +71,7 @@ def test_the_power_request_and_the_bus_balance_are_the_measured_electrical_power
 
 
 def test_without_measured_torque_the_vehicle_rolls_out_on_its_road_load():
-    p = Site2Params().kernel()
-    state = Site2Params().initial_state(1)
-    state[0, s2.STATE_SPEED] = 20.0
-    out = np.zeros((1, s2.NO2))
-    command = np.zeros((1, 2))
+    p, state, out, command = _one_run_at(20.0)
     s2.site2_rig_step(p, state, np.array([800.0]), np.zeros(1), np.zeros((1, 3)), DT, out, command)
     y = out[0]
     assert y[s2.OUT_DRIVE_FORCE] == 0.0 and y[s2.OUT_BRAKE_FORCE] == 0.0
