@@ -16,7 +16,7 @@ import pytest
 from fcev_bringup.engine.simulate import balance_errors, simulate
 from fcev_bringup.experiment import parse_experiment
 from fcev_bringup.rigs import rig_config
-from fcev_site2.motor import motor_efficiency, motor_electrical_power
+from fcev_site2.motor import motors_power
 from fcev_site2.params import MotorParams, Site2Params
 from fcev_site2.site import (
     SITE2_OUTPUTS,
@@ -62,20 +62,7 @@ def _column(result, name):
 def _model_power(motor, torque, speed):
     """Electrical power of ``motor`` (MotorParams) for total torques at shaft speeds [W]."""
     p = Site2Params(motor=motor).kernel()
-    eta = [
-        motor_efficiency(
-            t / p.n_motors,
-            w,
-            p.k_copper,
-            p.k_iron,
-            p.k_windage,
-            p.constant_loss_w,
-            p.efficiency_min,
-            p.efficiency_max,
-        )
-        for t, w in zip(torque, speed)
-    ]
-    return np.array([motor_electrical_power(t * w, e) for t, w, e in zip(torque, speed, eta)])
+    return np.array([motors_power(p, t, w)[2] for t, w in zip(torque, speed)])
 
 
 def test_the_rigs_section_takes_the_motor_rigs_own_parameters_naming_the_key():

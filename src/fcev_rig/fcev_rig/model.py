@@ -46,6 +46,7 @@ import numpy as np
 
 from fcev_common.checks import ROS_IGNORED_KEYS, field_rows, flatten, param
 from fcev_common.kernels import store_row
+from fcev_common.rig_seam import COMPONENTS
 from fcev_site1.fuel_cell import FuelCellKernel, FuelCellParams, fuel_cell_core
 
 from .errors import CHECKS, ParameterError
@@ -71,15 +72,8 @@ __all__ = [
 #: Rig state columns: actuator output [W], RC-branch voltage per cell [V], H2 used [kg].
 RIG_STATE: tuple[str, ...] = ('actuator_power', 'rc_voltage', 'h2_consumed')
 R_ACTUATOR_POWER, R_RC_VOLTAGE, R_H2_CONSUMED = range(3)
-#: Rig output columns (= the measured fields of the fuel cell component).
-RIG_OUTPUTS: tuple[str, ...] = (
-    'stack_voltage',
-    'current',
-    'power',
-    'h2_mass_flow',
-    'h2_consumed',
-    'efficiency',
-)
+#: Rig output columns: the measured fields of the fuel cell component.
+RIG_OUTPUTS: tuple[str, ...] = COMPONENTS['fuel_cell'].fields
 N_RIG_OUT = len(RIG_OUTPUTS)
 
 

@@ -44,12 +44,8 @@ import numpy as np
 
 from fcev_common.checks import param
 from fcev_common.kernels import store_row
-from fcev_site2.motor import (
-    loss_coefficients,
-    motor_efficiency,
-    motor_electrical_power,
-    motor_torque_limit,
-)
+from fcev_common.rig_seam import COMPONENTS
+from fcev_site2.motor import motor_torque_limit, motors_power
 from fcev_site2.params import MotorParams
 
 from .errors import CHECKS
@@ -70,8 +66,8 @@ __all__ = [
 
 #: Rig state columns: total shaft torque delivered [N*m].
 MOTOR_RIG_STATE: tuple[str, ...] = ('torque',)
-#: Rig output columns (= the measured fields of the motor component).
-MOTOR_RIG_OUTPUTS: tuple[str, ...] = ('torque', 'speed', 'electrical_power')
+#: Rig output columns: the measured fields of the motor component.
+MOTOR_RIG_OUTPUTS: tuple[str, ...] = COMPONENTS['motor'].fields
 #: Command columns: total torque set-point [N*m], dynamometer speed [rad/s].
 MOTOR_RIG_COMMAND: tuple[str, ...] = ('torque_setpoint', 'speed_setpoint')
 
@@ -155,14 +151,7 @@ class MotorRigParams(SectionedParams):
     def kernel(self) -> MotorRigKernel:
         """Kernel parameters for :func:`motor_rig_step` / :func:`motor_rig_core`."""
         m = self.motor
-        k_c, k_i, k_w, c0 = loss_coefficients(
-            m.rated_power_w,
-            m.base_speed_rad_s,
-            m.rated_efficiency,
-            m.copper_loss_share,
-            m.iron_loss_share,
-            m.windage_loss_share,
-        )
+        k_c, k_i, k_w, c0 = m.loss_coefficients()
         n = float(m.n_motors)
         return MotorRigKernel(
             actuator=ActuatorKernel(self.actuator.lag_s, n * self.actuator.rate_limit_nm_per_s),
@@ -221,17 +210,7 @@ def motor_rig_core(k, torque_nm, command_nm, speed_rad_s, dt):
     limit = n * motor_torque_limit(speed_rad_s, k.max_torque_nm, k.peak_power_w, k.max_speed_rad_s)
     torque_next = actuator_core(k.actuator, torque_nm, command_nm, dt)
     torque_next = min(max(torque_next, -limit), limit)
-    eta = motor_efficiency(
-        torque_next / n,
-        speed_rad_s,
-        k.k_copper,
-        k.k_iron,
-        k.k_windage,
-        k.constant_loss_w,
-        k.efficiency_min,
-        k.efficiency_max,
-    )
-    p_elec = motor_electrical_power(torque_next * speed_rad_s, eta)
+    _eta, _p_mech, p_elec = motors_power(k, torque_next, speed_rad_s)
     return torque_next, speed_rad_s, p_elec, torque_next
 
 

@@ -18,7 +18,7 @@ from fcev_rig.motor import (
     MotorSensorParams,
     motor_rig_step,
 )
-from fcev_site2.motor import motor_efficiency, motor_electrical_power
+from fcev_site2.motor import motors_power
 from fcev_site2.params import MotorParams, Site2Params
 
 DT = 0.01
@@ -38,18 +38,8 @@ def _run(params, commands):
 
 def _site_power(torque, speed):
     """Electrical power site 2's model draws for a total torque at a shaft speed [W]."""
-    p = Site2Params().kernel()
-    eta = motor_efficiency(
-        torque / p.n_motors,
-        speed,
-        p.k_copper,
-        p.k_iron,
-        p.k_windage,
-        p.constant_loss_w,
-        p.efficiency_min,
-        p.efficiency_max,
-    )
-    return motor_electrical_power(torque * speed, eta)
+    _eta, _p_mech, p_elec = motors_power(Site2Params().kernel(), torque, speed)
+    return p_elec
 
 
 #: Operating points (total torque [N*m], shaft speed [rad/s]) inside the envelope,

@@ -162,6 +162,18 @@ class MotorParams:
     efficiency_min: float = param_in(0.5, '-', 'a number in (0, 1]')
     efficiency_max: float = param_in(0.97, '-', 'a number in (0, 1]')
 
+    def loss_coefficients(self) -> tuple[float, float, float, float]:
+        """Loss coefficients ``(k_c, k_i, k_w, C_0)`` of one motor
+        (:func:`fcev_site2.motor.loss_coefficients` of the rated point and the shares)."""
+        return loss_coefficients(
+            self.rated_power_w,
+            self.base_speed_rad_s,
+            self.rated_efficiency,
+            self.copper_loss_share,
+            self.iron_loss_share,
+            self.windage_loss_share,
+        )
+
     def validate(self) -> None:
         """The loss shares leave a non-negative constant loss (after the table's checks)."""
         shares = self.copper_loss_share + self.iron_loss_share + self.windage_loss_share
@@ -272,14 +284,7 @@ class Site2Params:
     def kernel(self) -> Site2Kernel:
         """Kernel parameters for :func:`fcev_site2.site.site2_step`."""
         v, m, b = self.vehicle, self.motor, self.brake
-        k_c, k_i, k_w, c0 = loss_coefficients(
-            m.rated_power_w,
-            m.base_speed_rad_s,
-            m.rated_efficiency,
-            m.copper_loss_share,
-            m.iron_loss_share,
-            m.windage_loss_share,
-        )
+        k_c, k_i, k_w, c0 = m.loss_coefficients()
         return kernel_from(
             Site2Kernel,
             v,
