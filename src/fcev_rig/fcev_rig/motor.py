@@ -46,7 +46,7 @@ from fcev_common.checks import param
 from fcev_common.kernels import store_row
 from fcev_common.rig_seam import COMPONENTS
 from fcev_site2.motor import motor_torque_limit, motors_power
-from fcev_site2.params import MotorParams
+from fcev_site2.params import MotorKernel, MotorParams
 
 from .errors import CHECKS
 from .model import ActuatorKernel, SectionedParams, actuator_core
@@ -76,16 +76,7 @@ class MotorRigKernel(NamedTuple):
     """Kernel parameters of the motor rig (built by :meth:`MotorRigParams.kernel`)."""
 
     actuator: ActuatorKernel
-    n_motors: float
-    max_torque_nm: float
-    peak_power_w: float
-    max_speed_rad_s: float
-    k_copper: float
-    k_iron: float
-    k_windage: float
-    constant_loss_w: float
-    efficiency_min: float
-    efficiency_max: float
+    motor: MotorKernel
 
 
 @dataclass(frozen=True)
@@ -150,21 +141,9 @@ class MotorRigParams(SectionedParams):
 
     def kernel(self) -> MotorRigKernel:
         """Kernel parameters for :func:`motor_rig_step` / :func:`motor_rig_core`."""
-        m = self.motor
-        k_c, k_i, k_w, c0 = m.loss_coefficients()
-        n = float(m.n_motors)
+        rate_limit = self.motor.n_motors * self.actuator.rate_limit_nm_per_s
         return MotorRigKernel(
-            actuator=ActuatorKernel(self.actuator.lag_s, n * self.actuator.rate_limit_nm_per_s),
-            n_motors=n,
-            max_torque_nm=m.max_torque_nm,
-            peak_power_w=m.peak_power_w,
-            max_speed_rad_s=m.max_speed_rad_s,
-            k_copper=k_c,
-            k_iron=k_i,
-            k_windage=k_w,
-            constant_loss_w=c0,
-            efficiency_min=m.efficiency_min,
-            efficiency_max=m.efficiency_max,
+            actuator=ActuatorKernel(self.actuator.lag_s, rate_limit), motor=self.motor.kernel()
         )
 
     def initial_state(self, batch: int = 1) -> np.ndarray:
@@ -206,11 +185,13 @@ def motor_rig_core(k, torque_nm, command_nm, speed_rad_s, dt):
     torque_next : float
         State at ``t_k + dt`` [N*m].
     """
-    n = k.n_motors
-    limit = n * motor_torque_limit(speed_rad_s, k.max_torque_nm, k.peak_power_w, k.max_speed_rad_s)
+    m = k.motor
+    limit = m.n_motors * motor_torque_limit(
+        speed_rad_s, m.max_torque_nm, m.peak_power_w, m.max_speed_rad_s
+    )
     torque_next = actuator_core(k.actuator, torque_nm, command_nm, dt)
     torque_next = min(max(torque_next, -limit), limit)
-    _eta, _p_mech, p_elec = motors_power(k, torque_next, speed_rad_s)
+    _eta, _p_mech, p_elec = motors_power(m, torque_next, speed_rad_s)
     return torque_next, speed_rad_s, p_elec, torque_next
 
 

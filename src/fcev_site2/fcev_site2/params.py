@@ -53,6 +53,7 @@ from fcev_site2.site import NS2
 __all__ = [
     'VehicleParams',
     'MotorParams',
+    'MotorKernel',
     'BrakeParams',
     'Site2Params',
     'Site2Kernel',
@@ -110,6 +111,23 @@ class VehicleParams:
     road_grade_rad: float = param_in(0.0, 'rad', 'a number in [-0.5, 0.5]')
 
 
+class MotorKernel(NamedTuple):
+    """Flat kernel parameters of the ``n_motors`` identical motors (SI units): the
+    envelope of :func:`fcev_site2.motor.motor_torque_limit` and the losses of
+    :func:`fcev_site2.motor.motors_power`."""
+
+    n_motors: float
+    max_torque_nm: float
+    peak_power_w: float
+    max_speed_rad_s: float
+    k_copper: float
+    k_iron: float
+    k_windage: float
+    constant_loss_w: float
+    efficiency_min: float
+    efficiency_max: float
+
+
 @CHECKS.parameter_set(
     'motor',
     ('peak_power_w', '>=', 'rated_power_w'),
@@ -161,6 +179,13 @@ class MotorParams:
     windage_loss_share: float = param_in(0.05, '-', 'a number in [0, 1]')
     efficiency_min: float = param_in(0.5, '-', 'a number in (0, 1]')
     efficiency_max: float = param_in(0.97, '-', 'a number in (0, 1]')
+
+    def kernel(self) -> MotorKernel:
+        """Kernel parameters of the motors alone (e.g. a motor rig's bench motors)."""
+        k_c, k_i, k_w, c0 = self.loss_coefficients()
+        return kernel_from(
+            MotorKernel, self, k_copper=k_c, k_iron=k_i, k_windage=k_w, constant_loss_w=c0
+        )
 
     def loss_coefficients(self) -> tuple[float, float, float, float]:
         """Loss coefficients ``(k_c, k_i, k_w, C_0)`` of one motor
