@@ -406,10 +406,8 @@ class BagWriter:
 
         Parameters
         ----------
-        topic : str
-            A registered topic.
-        log_time_ns : array_like of int
-            Log (= publish) time of each message [ns], non-decreasing.
+        topic, log_time_ns
+            As for :meth:`write_fixed`.
         payloads : sequence of bytes
             CDR messages, e.g. from ``typestore.serialize_cdr``.
         """

@@ -65,16 +65,18 @@ import yaml
 
 from fcev_common.contract import COMPENSATOR_KINDS, DIRECTION_NAMES, SITE2_TO_SITE1
 
+from . import experiment_types
 from .errors import CHECKS, ExperimentError, ParameterError
 from .experiment_axes import SITE_KEYS, CopyVariant, axis, copy_variants, seed_axis, site_source
 from .experiment_types import (
     BUILTIN_CYCLES,
     NS_PER_S,
+    SITES,  # noqa: F401 -- public through __all__
     CompensatorChoice,
     CycleConfig,
     Experiment,
     RunConfig,
-    SiteConfig,
+    SiteConfig,  # noqa: F401 -- public through __all__
     default_experiment_path,
     is_ideal_link,
     load_site,
@@ -84,19 +86,10 @@ from .rigs import parse_rigs
 # The observer package (numba kernels) is imported where it is used: importing this module,
 # as the fcev command line does for every subcommand, loads no numba kernel.
 
-__all__ = [
-    'REFERENCE_ID',
-    'TOP_KEYS',
-    'CompensatorChoice',
-    'CycleConfig',
-    'Experiment',
-    'RunConfig',
-    'SiteConfig',
-    'default_experiment_path',
-    'load_experiment',
-    'load_site',
-    'parse_experiment',
-]
+#: The module's own names, and the experiment types it reads files into (every public name
+#: of :mod:`fcev_bringup.experiment_types`).
+__all__ = ['REFERENCE_ID', 'TOP_KEYS', 'load_experiment', 'parse_experiment']
+__all__ += experiment_types.__all__
 
 #: Keys of an experiment file.
 TOP_KEYS = (

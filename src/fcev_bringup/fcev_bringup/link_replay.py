@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -264,13 +264,8 @@ def measured_delays(bag: str | os.PathLike[str], step_s: float) -> dict[str, np.
         A topic is missing, or the received samples are not every ``seq`` from 0 in
         order (a lost sample has no arrival to replay).
     """
-    dt_ns = round(float(step_s) * NS)
-    if dt_ns <= 0:
-        raise ParameterError('step_s', step_s, 's', 'a number > 0')
-    data = _read(Path(bag), _topics())
     out = {}
-    for site in CONSUMED:
-        stamp, arrival, est_seq, est_log, step_k, used = _records(data, site, dt_ns)
+    for site, dt_ns, (stamp, arrival, est_seq, est_log, step_k, used) in _site_records(bag, step_s):
         first = first_use_steps(arrival, est_seq, est_log, step_k, used)
         out[received_by(site).name] = replay_delays(stamp, arrival, first, stamp[0], dt_ns)
     return out
@@ -285,15 +280,22 @@ def estimate_lag_s(bag: str | os.PathLike[str], step_s: float) -> dict[str, floa
     fed late predicts differently from one fed on time whose estimates are taken late;
     a lag of seconds (measured at a load average of 13) makes the replay no reference.
     """
+    out = {}
+    for site, dt_ns, (_, _, _, _, step_k, used) in _site_records(bag, step_s):
+        out[site] = float(np.max(step_k - used)) * dt_ns / NS
+    return out
+
+
+def _site_records(
+    bag: str | os.PathLike[str], step_s: float
+) -> Iterator[tuple[str, int, tuple[np.ndarray, ...]]]:
+    """``(site, step [ns], its :func:`_records`)`` for each site of :data:`CONSUMED`."""
     dt_ns = round(float(step_s) * NS)
     if dt_ns <= 0:
         raise ParameterError('step_s', step_s, 's', 'a number > 0')
     data = _read(Path(bag), _topics())
-    out = {}
     for site in CONSUMED:
-        _, _, _, _, step_k, used = _records(data, site, dt_ns)
-        out[site] = float(np.max(step_k - used)) * dt_ns / NS
-    return out
+        yield site, dt_ns, _records(data, site, dt_ns)
 
 
 def _topics() -> set[str]:

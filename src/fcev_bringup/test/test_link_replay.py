@@ -61,23 +61,32 @@ def test_equal_estimates_are_taken_as_the_one_for_the_step():
     assert_array_equal(consumed_estimates(seq, values, k, np.zeros(k.size)), np.maximum(k, 1))
 
 
+#: Samples of :func:`_arrivals_and_estimates`.
+N_SAMPLES = 300
+
+
+def _arrivals_and_estimates() -> tuple[np.ndarray, ...]:
+    """Arrivals of :data:`N_SAMPLES` samples 256 ms after their stamps, the seq and log time
+    of the observer's estimates (published 2 ms after each step) and the steps."""
+    stamp = T0_NS + np.arange(N_SAMPLES) * DT_NS
+    arrival = stamp + 256_000_000
+    est_seq = np.arange(1, N_SAMPLES + 30)
+    est_log = T0_NS + (est_seq - 1) * DT_NS + 2_000_000
+    return arrival, est_seq, est_log, np.arange(N_SAMPLES + 28)
+
+
 def test_a_site_that_took_its_estimates_late_uses_the_samples_late():
     """Samples arrive 256 ms after their stamps; the observer publishes 2 ms after each
     step; the site consumed the estimate for t_k at step k, except for steps 100-139,
     when it fell behind by up to 18 estimates."""
-    n = 300
-    stamp = T0_NS + np.arange(n) * DT_NS
-    arrival = stamp + 256_000_000
-    est_seq = np.arange(1, n + 30)
-    est_log = T0_NS + (est_seq - 1) * DT_NS + 2_000_000
-    k = np.arange(n + 28)
+    arrival, est_seq, est_log, k = _arrivals_and_estimates()
     behind = np.zeros(k.size, np.int64)
     behind[100:140] = np.minimum(np.arange(40), 18)
     consumed = np.maximum.accumulate(np.maximum(k - behind, 1))
     first = first_use_steps(arrival, est_seq, est_log, k, consumed)
     # on time: the sample is fed at step j + 26 (the first after its arrival) and its
     # estimate (seq j + 27) is used at step j + 27
-    j = np.arange(n)
+    j = np.arange(N_SAMPLES)
     on_time = (first < 100) | (first > 160)
     assert_array_equal(first[on_time], (j + 27)[on_time])
     assert np.all(first >= j + 27)
@@ -87,18 +96,13 @@ def test_a_site_that_took_its_estimates_late_uses_the_samples_late():
 def test_states_on_a_coarser_grid_give_the_steps_of_use_of_every_step():
     """Consumed inputs recorded every 10th step only: the lag of each record holds until
     the next one, so a site on time (or one step early throughout) keeps its steps."""
-    n = 300
-    stamp = T0_NS + np.arange(n) * DT_NS
-    arrival = stamp + 256_000_000
-    est_seq = np.arange(1, n + 30)
-    est_log = T0_NS + (est_seq - 1) * DT_NS + 2_000_000
-    k = np.arange(n + 28)
+    arrival, est_seq, est_log, k = _arrivals_and_estimates()
     for lead in (0, 1):
         consumed = np.maximum(k + lead, 1)
         full = first_use_steps(arrival, est_seq, est_log, k, consumed)
         coarse = first_use_steps(arrival, est_seq, est_log, k[::10], consumed[::10])
         assert_array_equal(coarse[full <= k[::10][-1]], full[full <= k[::10][-1]])
-        assert_array_equal(full, np.arange(n) + 27 - lead)
+        assert_array_equal(full, np.arange(N_SAMPLES) + 27 - lead)
 
 
 @pytest.mark.parametrize(
