@@ -99,16 +99,24 @@ START_LEAD_S = 90.0
 
 OUTSIDER = '''
 """An outsider on the link: forges both sites' coupling samples and listens for theirs."""
-import json, sys
+import json, signal, sys
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from fcev_msgs.msg import Site1Coupling, Site2Coupling
 from std_msgs.msg import Header
 
 MARK = int(sys.argv[1])
-rclpy.init()
+# SIGINT (the harness's stop) raises KeyboardInterrupt instead of shutting the context down
+# under the loop: a graph query in the instant after such a shutdown raised RCLError, and
+# the report was never printed. The handler is set here, whatever the process inherited.
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+signal.signal(signal.SIGINT, _interrupt)
+signal.signal(signal.SIGTERM, _interrupt)
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
 node = Node("outsider")
 qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 topics = {"/site1/coupling/out": Site1Coupling, "/site2/coupling/out": Site2Coupling}
