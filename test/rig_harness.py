@@ -10,17 +10,12 @@ from what the probe recorded.
 
 from __future__ import annotations
 
-import importlib.util
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-_spec = importlib.util.spec_from_file_location(
-    'node_processes', Path(__file__).with_name('node_processes.py')
-)
-node_processes = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(node_processes)
+import node_processes
 
 #: The site that owns each component, and its package.
 SITES = {'fuel_cell': 'site1', 'motor': 'site2'}

@@ -12,15 +12,10 @@ safe state. Once the forger has gone, the link comes back up.
 
 from __future__ import annotations
 
-import importlib.util
 import time
 from pathlib import Path
 
-_spec = importlib.util.spec_from_file_location(
-    'node_processes', Path(__file__).with_name('node_processes.py')
-)
-np_ = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(np_)
+import node_processes as np_
 
 REPORT_PERIOD_S = 0.25
 TIMEOUT_S = 1.5  # link timeout: a loaded machine's stalls of the genuine stream stay below

@@ -21,7 +21,6 @@ numeric field of its schema) are checked without processes.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 import socket
@@ -30,6 +29,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import node_processes as np_
 import numpy as np
 import pytest
 from ament_index_python.packages import get_package_share_directory
@@ -46,12 +46,6 @@ from fcev_bringup.live_channels import (
 )
 from fcev_common.contract import BAG_TOPICS, DIRECTIONS
 from fcev_msgs.msg import VehicleState
-
-_spec = importlib.util.spec_from_file_location(
-    'node_processes', Path(__file__).with_name('node_processes.py')
-)
-np_ = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(np_)
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / 'src' / 'fcev_bringup' / 'config' / 'foxglove_layout.json'

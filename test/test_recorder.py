@@ -14,25 +14,19 @@ counts up to date, as ``ros2 bag reindex`` does for rosbag2).
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import signal
 import subprocess
 import time
 from pathlib import Path
 
+import node_processes as np_
 import numpy as np
 import pytest
 import yaml
 
 from fcev_bringup.bagwriter import reindex
 from fcev_bringup.recorder_node import EXIT_DISK_FULL
-
-_spec = importlib.util.spec_from_file_location(
-    'node_processes', Path(__file__).with_name('node_processes.py')
-)
-np_ = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(np_)
 
 TOPICS = {'/site1/coupling/out': 'Site1Coupling', '/site2/coupling/out': 'Site2Coupling'}
 RATE_HZ = 100.0
