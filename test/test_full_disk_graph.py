@@ -246,7 +246,7 @@ def test_a_full_disk_during_a_graph_run_stops_the_recorder_with_code_3_and_then_
     assert err is not None, f'the run went on: {full_disk["outcome"]}'
     assert f'node recorder stopped early (exit {EXIT_DISK_FULL})' in str(err), str(err)
     log = full_disk['logs']['recorder']
-    assert 'below min_free_mb = 200' in log and 'e-stop engaged on' in log, log
+    assert 'below min_free_mb = 200' in log and 'e-stop sent on' in log, log
     [error] = [line for line in log.splitlines() if line.startswith('[ERROR]')]
     logged_s = (float(error.split('] [')[1]) * NS - full_disk['filled_ns']) / NS
     exited = dict(full_disk['exited'])

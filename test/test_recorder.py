@@ -209,7 +209,7 @@ def test_a_full_disk_stops_the_recorder_with_its_bag_intact(tmp_path, ros_env):
             procs.stop('probe')
             procs.stop('publisher')
         assert code == EXIT_DISK_FULL, log
-        assert 'below min_free_mb = 32' in log and 'e-stop engaged' in log, log
+        assert 'below min_free_mb = 32' in log and 'e-stop sent on' in log, log
         messages = _read_bag(bag)
         _check_metadata(bag, messages)  # closed cleanly: exact counts, no reindex needed
         for topic, items in messages.items():

@@ -46,6 +46,7 @@ from __future__ import annotations
 import importlib
 import shutil
 import struct
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -348,10 +349,21 @@ class RecorderNode(ManagedNode):
         """Engage the sites' e-stops, report and exit (:data:`EXIT_DISK_FULL`)."""
         for publisher in self._estops:
             publisher.publish(Bool(data=True))
+        # one deadline for all: the sites act on the sample within milliseconds, the
+        # acknowledgement comes with the writer's next heartbeat (Fast DDS: up to 3 s)
+        deadline = time.monotonic() + _ESTOP_ACK_S
+        acked, unacked = [], []
         for publisher in self._estops:
-            publisher.wait_for_all_acked(Duration(seconds=_ESTOP_ACK_S))
-        topics = ', '.join(p.topic_name for p in self._estops) or 'none'
-        self.get_logger().error(f'disk space: {reason}; e-stop engaged on {topics}; stopping')
+            left = max(0.0, deadline - time.monotonic())
+            done = publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            (acked if done else unacked).append(publisher.topic_name)
+        sent = ', '.join(p.topic_name for p in self._estops) or 'none'
+        line = f'disk space: {reason}; e-stop sent on {sent}'
+        if acked:
+            line += f'; acknowledged on {", ".join(acked)}'
+        if unacked:
+            line += f'; not acknowledged within {_ESTOP_ACK_S:g} s on {", ".join(unacked)}'
+        self.get_logger().error(f'{line}; stopping')
         # ends the spin loop of fcev_common.entry.run_nodes, which closes the node
         raise SystemExit(EXIT_DISK_FULL)
 
