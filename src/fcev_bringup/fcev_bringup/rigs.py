@@ -142,9 +142,9 @@ def add_rig_parameters(
 
     Each rig node gets ``common`` (clock, step, mode) and its own parameters; its site
     consumes it (``<component>.source: rig``, the timeout and age limit,
-    ``rig.upstream``); the clock and the recorder step with it, and the recorder records
-    the command topic and the measurement topic (unless that is the component's state
-    topic, recorded already) on the recording grid.
+    ``rig.<component>.upstream``); the clock and the recorder step with it, and the
+    recorder records the command topic and the measurement topic (unless that is the
+    component's state topic, recorded already) on the recording grid.
     """
     for rig in rigs:
         component = COMPONENTS[rig.component]
@@ -154,7 +154,8 @@ def add_rig_parameters(
             'command_upstream': component.site,
             **rig.node_parameters(),
         }
-        params[component.site].update(rig.site_parameters(), **{'rig.upstream': node})
+        upstream = {f'rig.{rig.component}.upstream': node}
+        params[component.site].update(rig.site_parameters(), **upstream)
         params['clock']['stepping_nodes'].append(node)
         recorder = params['recorder']
         recorder['stepping_nodes'].append(node)

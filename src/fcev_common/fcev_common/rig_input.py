@@ -7,7 +7,7 @@ allowed: a bench's driver may publish best effort), passes the measurements rele
 each step through a :class:`fcev_common.rig_seam.MeasurementGate` into an array the
 site's kernel reads, logs when the rig goes down or comes back and gives its
 ``/diagnostics`` status. In lock-step the measurement of the rig's step ``k-1`` (node
-``rig.upstream``) is used at step ``k``: a bench answers the previous command.
+``rig.<component>.upstream``) is used at step ``k``: a bench answers the previous command.
 """
 
 from __future__ import annotations
@@ -29,18 +29,32 @@ from fcev_common.rig_seam import COMPONENTS, SOURCES, MeasurementGate, RigCompon
 __all__ = ['RigInput', 'rig_parameters']
 
 
-def rig_parameters(component: str) -> tuple[Param, ...]:
-    """The site node parameters of a component that may be a rig: ``<component>.source``
-    and the site's ``rig.*`` (timeout, age limit, lock-step upstream)."""
-    c = COMPONENTS[component]
+def rig_parameters(*components: str) -> tuple[Param, ...]:
+    """The site node parameters of the components that may be rigs: ``<component>.source``
+    and the lock-step upstream ``rig.<component>.upstream`` of each, and the site's
+    ``rig.timeout_s`` and ``rig.max_age_s`` (one pair for all its rigs)."""
+    sources, upstreams = [], []
+    for name in components:
+        c = COMPONENTS[name]
+        sources.append(
+            Param(
+                f'{c.name}.source',
+                'model',
+                f'The {c.title}: the in-process model, or a rig process (a bench, or '
+                f'fcev_rig) on {c.command_topic} and {c.state_topic} [-].',
+                choices=SOURCES,
+            )
+        )
+        upstreams.append(
+            Param(
+                f'rig.{c.name}.upstream',
+                'rig',
+                f'Lock-step: node of the {c.title} rig; relative to the node namespace '
+                'unless it starts with / [-].',
+            )
+        )
     return (
-        Param(
-            f'{c.name}.source',
-            'model',
-            f'The {c.title}: the in-process model, or a rig process (a bench, or '
-            f'fcev_rig) on {c.command_topic} and {c.state_topic} [-].',
-            choices=SOURCES,
-        ),
+        *sources,
         Param(
             'rig.timeout_s',
             0.5,
@@ -49,12 +63,7 @@ def rig_parameters(component: str) -> tuple[Param, ...]:
             high=3600.0,
         ),
         Param('rig.max_age_s', 0.05, 'Rig: oldest usable measurement [s].', low=1e-4, high=60.0),
-        Param(
-            'rig.upstream',
-            'rig',
-            f'Lock-step: node of the {c.title} rig; relative to the node namespace unless '
-            'it starts with / [-].',
-        ),
+        *upstreams,
     )
 
 
@@ -68,7 +77,7 @@ class RigInput:
     component : RigComponent
         The component.
     p : dict
-        The node's declared parameters (``rig.*``).
+        The node's declared parameters (``rig.*``, ``rig.<component>.upstream``).
     command_type, state_type : type
         Message classes of the command and the measurement.
     values : callable
@@ -106,7 +115,8 @@ class RigInput:
         )
         topic = relative(component.state_topic)
         self._topic = topic
-        node.stepper.add_input(topic, p['rig.upstream'], 1)  # answers the previous command
+        upstream = p[f'rig.{component.name}.upstream']
+        node.stepper.add_input(topic, upstream, 1)  # answers the previous command
         node.create_subscription(
             state_type,
             topic,

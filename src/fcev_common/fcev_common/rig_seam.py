@@ -21,6 +21,10 @@ Components (:data:`COMPONENTS`)
     (``fcev_msgs/msg/MotorMeasurement``: torque and speed per motor, electrical power);
     the gate takes the total torque, the mean speed and the power. The site still
     publishes its motor state topic, from the measured values.
+    ``road_load`` (site 2, the road load and the car's inertia on a chassis dynamometer):
+    command ``/site2/road_load/command`` (``fcev_msgs/msg/RoadLoadCommand``: wheel torque
+    [N*m]), measurement ``/site2/road_load/measurement`` (``geometry_msgs/msg/TwistStamped``:
+    ``twist.linear.x`` the vehicle speed [m/s]); the site's vehicle takes the measured speed.
 """
 
 from __future__ import annotations
@@ -112,6 +116,18 @@ COMPONENTS: dict[str, RigComponent] = {
         fields=('torque', 'speed', 'electrical_power'),
         units=('N*m', 'rad/s', 'W'),
         ranges=((-1.0e5, 1.0e5), (-10.0, 1.0e4), (-1.0e7, 1.0e7)),
+    ),
+    'road_load': RigComponent(
+        name='road_load',
+        title='chassis dynamometer (road load)',
+        site='site2',
+        command_topic='/site2/road_load/command',
+        state_topic='/site2/road_load/measurement',
+        command_type='fcev_msgs/msg/RoadLoadCommand',
+        state_type='geometry_msgs/msg/TwistStamped',
+        fields=('speed',),
+        units=('m/s',),
+        ranges=((-1.0, 100.0),),
     ),
 }
 
