@@ -12,6 +12,7 @@ set(msg_files
   "msg/FuelCellState.msg"
   "msg/FuelCellCommand.msg"
   "msg/BatteryPower.msg"
+  "msg/BatteryCommand.msg"
   "msg/DriverState.msg"
   "msg/MotorState.msg"
   "msg/MotorCommand.msg"

@@ -28,6 +28,7 @@ MESSAGE_TYPES = (
     'FuelCellState',
     'FuelCellCommand',
     'BatteryPower',
+    'BatteryCommand',
     'DriverState',
     'MotorState',
     'MotorCommand',
