@@ -15,6 +15,11 @@ Components (:data:`COMPONENTS`)
     ``fuel_cell`` (site 1): command ``/site1/fuel_cell/command``
     (``fcev_msgs/msg/FuelCellCommand``: power set-point [W]), measurement
     ``/site1/fuel_cell/state`` (``fcev_msgs/msg/FuelCellState``, the site's state topic).
+    ``battery`` (site 1, the pack on a battery cycler): command ``/site1/battery/command``
+    (``fcev_msgs/msg/BatteryCommand``: terminal power set-point [W, + discharging]),
+    measurement ``/site1/battery/state`` (``sensor_msgs/msg/BatteryState``, the site's
+    state topic); the gate takes ``voltage`` [V], ``current`` [A, < 0 discharging: the
+    message's sign], ``percentage`` (the SOC in [0, 1]) and ``temperature`` [deg C].
     ``motor`` (site 2, the in-wheel e-motors on a dynamometer): command
     ``/site2/motor/command`` (``fcev_msgs/msg/MotorCommand``: torque set-point per motor
     [N*m], dynamometer speed [rad/s]), measurement ``/site2/motor/measurement``
@@ -104,6 +109,18 @@ COMPONENTS: dict[str, RigComponent] = {
             (-1.0e-3, 1.0e4),
             (-0.5, 1.5),
         ),
+    ),
+    'battery': RigComponent(
+        name='battery',
+        title='battery pack',
+        site='site1',
+        command_topic='/site1/battery/command',
+        state_topic=STATES.battery,
+        command_type='fcev_msgs/msg/BatteryCommand',
+        state_type='sensor_msgs/msg/BatteryState',
+        fields=('voltage', 'current', 'percentage', 'temperature'),
+        units=('V', 'A', '-', 'degC'),
+        ranges=((-10.0, 2000.0), (-1.0e5, 1.0e5), (-0.05, 1.05), (-60.0, 200.0)),
     ),
     'motor': RigComponent(
         name='motor',
