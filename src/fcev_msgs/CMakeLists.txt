@@ -17,6 +17,7 @@ set(msg_files
   "msg/MotorState.msg"
   "msg/MotorCommand.msg"
   "msg/MotorMeasurement.msg"
+  "msg/RoadLoadCommand.msg"
   "msg/VehicleState.msg"
   "msg/LinkStatistics.msg"
   "msg/ObserverStatus.msg"

@@ -33,6 +33,7 @@ MESSAGE_TYPES = (
     'MotorState',
     'MotorCommand',
     'MotorMeasurement',
+    'RoadLoadCommand',
     'VehicleState',
     'LinkStatistics',
     'ObserverStatus',
