@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
+from .battery import BatteryRigParams, battery_rig_step
 from .model import RigParams, rig_step
 from .motor import MotorRigParams, motor_rig_step
 
@@ -38,5 +39,6 @@ class RigModel(NamedTuple):
 #: The rig physics of every component, by component name.
 RIG_MODELS: dict[str, RigModel] = {
     'fuel_cell': RigModel(RigParams, rig_step),
+    'battery': RigModel(BatteryRigParams, battery_rig_step),
     'motor': RigModel(MotorRigParams, motor_rig_step),
 }

@@ -11,6 +11,10 @@ namespace:
 * ``component:=fuel_cell``: commands on ``/site1/fuel_cell/command``
   (``fcev_msgs/FuelCellCommand``), measurements on ``/site1/fuel_cell/state``
   (``fcev_msgs/FuelCellState``); parameters :class:`fcev_rig.model.RigParams`;
+* ``component:=battery`` (a battery cycler): commands on ``/site1/battery/command``
+  (``fcev_msgs/BatteryCommand``: power set-point), measurements on
+  ``/site1/battery/state`` (``sensor_msgs/BatteryState``, current < 0 discharging);
+  parameters :class:`fcev_rig.battery.BatteryRigParams`;
 * ``component:=motor``: commands on ``/site2/motor/command`` (``fcev_msgs/MotorCommand``),
   measurements on ``/site2/motor/measurement`` (``fcev_msgs/MotorMeasurement``);
   parameters :class:`fcev_rig.motor.MotorRigParams` (the ``actuator`` and ``sensor``
@@ -31,6 +35,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from sensor_msgs.msg import BatteryState
 
 from fcev_common import qos
 from fcev_common.contract import relative
@@ -39,7 +44,14 @@ from fcev_common.errors import FcevError
 from fcev_common.lockstep import Stepper, ns_to_time
 from fcev_common.parameters import ConfigError, Param, declare, model_params, with_defaults
 from fcev_common.rig_seam import COMPONENTS
-from fcev_msgs.msg import FuelCellCommand, FuelCellState, MotorCommand, MotorMeasurement
+from fcev_msgs.msg import (
+    BatteryCommand,
+    FuelCellCommand,
+    FuelCellState,
+    MotorCommand,
+    MotorMeasurement,
+)
+from fcev_rig.battery import battery_measurement_fields
 from fcev_rig.components import RIG_MODELS
 
 __all__ = ['RIG_IO', 'RigIO', 'RigNode', 'main']
@@ -85,6 +97,19 @@ def _fuel_cell_state(params: Any, measured: tuple, last: FuelCellCommand | None)
     )
 
 
+def _battery_command(msg: BatteryCommand, command: np.ndarray) -> None:
+    command[0] = msg.power_setpoint
+
+
+def _battery_state(params: Any, measured: tuple, last: BatteryCommand | None):
+    fields = battery_measurement_fields(params.battery, *measured)
+    return BatteryState(
+        present=True,
+        location='site1',
+        **{k: (int(v) if k.startswith('power_supply') else float(v)) for k, v in fields.items()},
+    )
+
+
 def _motor_command(msg: MotorCommand, command: np.ndarray) -> None:
     command[0, 0] = float(sum(msg.torque_setpoint))
     command[0, 1] = msg.speed_setpoint
@@ -98,6 +123,7 @@ def _motor_measurement(params: Any, measured: tuple, last: MotorCommand | None):
 #: The messages of every component, by component name.
 RIG_IO: dict[str, RigIO] = {
     'fuel_cell': RigIO(FuelCellCommand, FuelCellState, _fuel_cell_command, _fuel_cell_state),
+    'battery': RigIO(BatteryCommand, BatteryState, _battery_command, _battery_state),
     'motor': RigIO(MotorCommand, MotorMeasurement, _motor_command, _motor_measurement),
 }
 

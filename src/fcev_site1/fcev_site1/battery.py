@@ -67,6 +67,7 @@ from .errors import CHECKS
 __all__ = [
     'BatteryParams',
     'BatteryKernel',
+    'ZERO_CELSIUS_K',
     'BAT_STATE',
     'BAT_SOC',
     'BAT_TEMPERATURE',
@@ -98,6 +99,8 @@ BAT_OUTPUTS: tuple[str, ...] = ('voltage', 'current', 'power', 'soc', 'temperatu
     BAT_OUT_OCV,
 ) = range(6)
 
+#: 0 deg C in kelvin (``sensor_msgs/BatteryState`` reports deg C) [K].
+ZERO_CELSIUS_K = 273.15
 #: Lowest SOC at which the OCV curve is evaluated [-].
 OCV_SOC_FLOOR = 0.01
 #: Lowest capacity factor of the linear temperature law [-].
