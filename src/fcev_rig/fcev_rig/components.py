@@ -14,6 +14,7 @@ from typing import NamedTuple
 from .battery import BatteryRigParams, battery_rig_step
 from .model import RigParams, rig_step
 from .motor import MotorRigParams, motor_rig_step
+from .road_load import RoadLoadRigParams, road_load_rig_step
 
 __all__ = ['RIG_MODELS', 'RigModel']
 
@@ -41,4 +42,5 @@ RIG_MODELS: dict[str, RigModel] = {
     'fuel_cell': RigModel(RigParams, rig_step),
     'battery': RigModel(BatteryRigParams, battery_rig_step),
     'motor': RigModel(MotorRigParams, motor_rig_step),
+    'road_load': RigModel(RoadLoadRigParams, road_load_rig_step),
 }

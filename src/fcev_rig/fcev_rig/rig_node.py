@@ -19,6 +19,11 @@ namespace:
   measurements on ``/site2/motor/measurement`` (``fcev_msgs/MotorMeasurement``);
   parameters :class:`fcev_rig.motor.MotorRigParams` (the ``actuator`` and ``sensor``
   sections have the motor's names; ``--help`` lists the fuel cell's).
+* ``component:=road_load`` (a chassis dynamometer): commands on
+  ``/site2/road_load/command`` (``fcev_msgs/RoadLoadCommand``: wheel torque),
+  measurements on ``/site2/road_load/measurement`` (``geometry_msgs/TwistStamped``,
+  ``twist.linear.x`` the vehicle speed [m/s]); parameters
+  :class:`fcev_rig.road_load.RoadLoadRigParams`.
 
 The newest command received is held; before the first one the rig idles.
 
@@ -33,6 +38,7 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
+from geometry_msgs.msg import TwistStamped
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import BatteryState
@@ -50,6 +56,7 @@ from fcev_msgs.msg import (
     FuelCellState,
     MotorCommand,
     MotorMeasurement,
+    RoadLoadCommand,
 )
 from fcev_rig.battery import battery_measurement_fields
 from fcev_rig.components import RIG_MODELS
@@ -120,11 +127,23 @@ def _motor_measurement(params: Any, measured: tuple, last: MotorCommand | None):
     return MotorMeasurement(torque=torques, speed=speeds, electrical_power=power)
 
 
+def _road_load_command(msg: RoadLoadCommand, command: np.ndarray) -> None:
+    command[0] = msg.wheel_torque
+
+
+def _road_load_measurement(params: Any, measured: tuple, last: RoadLoadCommand | None):
+    msg = TwistStamped()
+    msg.header.frame_id = 'base_link'  # the car's body frame: x forward
+    msg.twist.linear.x = float(measured[0])
+    return msg
+
+
 #: The messages of every component, by component name.
 RIG_IO: dict[str, RigIO] = {
     'fuel_cell': RigIO(FuelCellCommand, FuelCellState, _fuel_cell_command, _fuel_cell_state),
     'battery': RigIO(BatteryCommand, BatteryState, _battery_command, _battery_state),
     'motor': RigIO(MotorCommand, MotorMeasurement, _motor_command, _motor_measurement),
+    'road_load': RigIO(RoadLoadCommand, TwistStamped, _road_load_command, _road_load_measurement),
 }
 
 NODE_PARAMETERS = (

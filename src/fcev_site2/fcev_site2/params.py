@@ -52,6 +52,7 @@ from fcev_site2.site import NS2
 
 __all__ = [
     'VehicleParams',
+    'VehicleKernel',
     'MotorParams',
     'MotorKernel',
     'BrakeParams',
@@ -109,6 +110,27 @@ class VehicleParams:
     rotational_mass_factor: float = param_in(1.05, '-', 'a number in [1, 3]')
     gravity_m_s2: float = param_in(9.81, 'm/s2', 'a number in (0, 30]')
     road_grade_rad: float = param_in(0.0, 'rad', 'a number in [-0.5, 0.5]')
+
+    def kernel(self) -> VehicleKernel:
+        """Kernel parameters of the road load and the inertia alone (e.g. a chassis
+        dynamometer's, :mod:`fcev_rig.road_load`); the transmission is not part of them."""
+        return kernel_from(VehicleKernel, self)
+
+
+class VehicleKernel(NamedTuple):
+    """Flat kernel parameters of the road load and the inertia of the vehicle (SI units):
+    the forces of :func:`fcev_site2.vehicle.road_load_forces`, the mass ``m δ`` of
+    :func:`fcev_site2.vehicle.speed_update` and the tyre radius (wheel torque to force)."""
+
+    mass_kg: float
+    rotational_mass_factor: float
+    tyre_radius_m: float
+    rolling_resistance: float
+    drag_coefficient: float
+    frontal_area_m2: float
+    air_density_kg_m3: float
+    gravity_m_s2: float
+    road_grade_rad: float
 
 
 class MotorKernel(NamedTuple):
