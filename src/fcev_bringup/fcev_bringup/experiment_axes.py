@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from fcev_common.contract import MODEL_COPY_KINDS
+
 from .errors import CHECKS, ParameterError
 from .experiment_types import SITES, CompensatorChoice, SiteConfig
 
@@ -148,14 +150,14 @@ def copy_variants(entry: Mapping[str, Any], kind: str, name: str, base: Path) ->
     """
     raw = entry.get('model_copy')
     mismatch = entry.get('mismatch')
-    if kind != 'model_based':
+    if kind not in MODEL_COPY_KINDS:
         for key, value in (('model_copy', raw), ('mismatch', mismatch)):
             if value is not None:
                 raise ParameterError(
                     f'{name}.{key}',
                     value,
                     '-',
-                    f'absent for compensator {kind} (only model_based has model copies)',
+                    f'absent for compensator {kind} (model copies: {", ".join(MODEL_COPY_KINDS)})',
                 )
         return [('', {})]
     if raw is None:

@@ -43,6 +43,7 @@ from fcev_common.contract import (
     BAG_TOPICS,
     CLOCK_TOPIC,
     DIRECTION_NAMES,
+    MODEL_COPY_KINDS,
     SITES,
     received_by,
     relative,
@@ -251,7 +252,7 @@ def node_parameters(
             value = config[key]
             p[f'compensator.{key}'] = float(value) if isinstance(value, float) else value
         p.update(range_parameters(site, site1 if site == 'site1' else site2))
-        if comp.kind == 'model_based':
+        if comp.kind in MODEL_COPY_KINDS:
             p['model.params_file'] = str(bag_path.parent / f'.{run.id}_{other}.yaml')
             p['model.cycle_start_s'] = segment['cycle_start_s']
             p['model.cycle_end_s'] = segment['cycle_end_s']
@@ -326,7 +327,7 @@ def run_graph(
     )
     cfg_dir = bag_path.parent / f'.{run.id}_params'
     cfg_dir.mkdir(parents=True, exist_ok=True)
-    if run.compensator.kind == 'model_based':
+    if run.compensator.kind in MODEL_COPY_KINDS:
         for other in ('site1', 'site2'):
             site = experiment.copy_params(run, other)  # the model copy (mismatch) of it
             _write_params(bag_path.parent / f'.{run.id}_{other}.yaml', other, site.to_flat())

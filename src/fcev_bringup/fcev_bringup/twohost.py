@@ -51,6 +51,7 @@ from fcev_common.contract import (
     DIAGNOSTICS_TOPIC,
     DIRECTION_NAMES,
     ESTOP_SERVICES,
+    MODEL_COPY_KINDS,
     PARAMETER_CHANGES_TOPIC,
     SITES,
     STATES,
@@ -299,7 +300,7 @@ def run_two_hosts(
             raise TwoHostError(f'{path} exists already: choose another out_dir')
     work.mkdir(parents=True, exist_ok=True)
     merged.parent.mkdir(parents=True, exist_ok=True)
-    if run.compensator.kind == 'model_based':
+    if run.compensator.kind in MODEL_COPY_KINDS:
         for other in SITES:
             params = load_site(other, getattr(experiment, other), experiment.cycle)
             _write_params(hosts_dir / f'.{run.id}_{other}.yaml', other, params.to_flat())

@@ -29,8 +29,9 @@ Names and namespaces
 Compensator kinds (:data:`COMPENSATOR_KINDS`)
     ``none`` (zero-order hold of the newest sample), ``sliding`` (the sliding-surface
     observer), ``extrapolation`` (polynomial predictor), ``model_based`` (local model
-    copy corrected by the delayed samples); the position in the tuple is the kind code
-    of the compiled compensator kernel.
+    copy corrected by the delayed samples), ``model_aligned`` (the same, aligned with an
+    ideal link's exchange); the position in the tuple is the kind code of the compiled
+    compensator kernel. :data:`MODEL_COPY_KINDS` run a local model copy.
 Coupling status (:data:`COUPLING_STATUS`, contract version :data:`COUPLING_CONTRACT_VERSION`)
     Every coupling sample carries the operating state of its sender in ``status``:
     ``running``, ``safe_state`` or ``estop``, the position in the tuple being the code
@@ -61,6 +62,7 @@ __all__ = [
     'ESTOP_TOPIC',
     'LIFECYCLE_TRANSITIONS',
     'LINK_STATISTICS_TOPIC',
+    'MODEL_COPY_KINDS',
     'OBSERVER_STATUS_TYPE',
     'PARAMETER_CHANGES_TOPIC',
     'PARAMETER_CHANGES_TYPE',
@@ -93,7 +95,15 @@ SITE1_COUPLING_FIELDS: tuple[str, str] = ('torque_demand', 'source_power')
 SITE2_COUPLING_FIELDS: tuple[str, str] = ('vehicle_speed', 'power_request')
 
 #: Compensator kinds of the receiving sides; the index is the kernel's kind code.
-COMPENSATOR_KINDS: tuple[str, ...] = ('none', 'sliding', 'extrapolation', 'model_based')
+COMPENSATOR_KINDS: tuple[str, ...] = (
+    'none',
+    'sliding',
+    'extrapolation',
+    'model_based',
+    'model_aligned',
+)
+#: The kinds that run a local copy of the remote site's model (``fcev_observer.model_copy``).
+MODEL_COPY_KINDS: tuple[str, ...] = ('model_based', 'model_aligned')
 
 #: Names of the coupling status codes; the index is the code in the messages' ``status``.
 COUPLING_STATUS: tuple[str, str, str] = ('running', 'safe_state', 'estop')

@@ -58,6 +58,14 @@ Model-based: the residual ``r = x_s - x_model(t_s)`` (model history at the stamp
 held (``filter_s = 0``) or low-pass filtered with time constant ``filter_s``; the
 estimate is ``x_model(t_k) + r_f``.
 
+Model-aligned: the same residual, but the estimate for ``t_k`` is the copy's output of
+the previous estimate, ``x_model(t_{k-1}) + r_f`` (``model_now`` before the copy has a
+history). ``x_model(t_k)`` is the remote site's output *of* step ``k``, while an ideal
+link delivers at step ``k`` the remote output of step ``k-1`` (the exchange lag of the
+directly coupled loop, ``fcev_bringup.engine``): ``model_based`` leads that by one step,
+``model_aligned`` delivers exactly what the ideal link does when the copy is exact
+(``docs/compensation.md``).
+
 Extrapolation: least-squares polynomial of order ``q = min(order, m - 1)`` through the
 newest ``m = min(window, samples)`` samples, in the time ``tau = (t - t_s) / T`` scaled
 by the span ``T`` of the samples, solved by Gaussian elimination with partial pivoting
@@ -94,6 +102,7 @@ __all__ = [
     'CompensatorBuffers',
     'CompensatorKernel',
     'KIND_EXTRAPOLATION',
+    'KIND_MODEL_ALIGNED',
     'KIND_MODEL_BASED',
     'KIND_NONE',
     'KIND_SLIDING',
@@ -120,6 +129,7 @@ KIND_NONE = 0
 KIND_SLIDING = 1
 KIND_EXTRAPOLATION = 2
 KIND_MODEL_BASED = 3
+KIND_MODEL_ALIGNED = 4
 
 # float state columns
 ST_ESTIMATE = 0  # last estimate [signal unit]
@@ -506,14 +516,23 @@ def compensator_estimate(p, buf, b, target_ns, model_now):
     elif kind == KIND_EXTRAPOLATION:
         y = _extrapolate(p, buf, b, target_ns)
     else:
+        # model_aligned: the copy's output of the previous step (the value an ideal link
+        # delivers), model_now before the copy has a history
+        before = model_now
+        if buf.counters[b, CT_HIST_COUNT] > 0:
+            before = buf.history_value[b, buf.counters[b, CT_HIST_HEAD]]
         _history_push(buf, b, target_ns, model_now)
         if count > 0:
             t_s = buf.sample_ns[b, head]
             used = buf.counters[b, CT_USED_STAMP_NS]
+            hsize = buf.history_ns.shape[1]
+            kept = buf.counters[b, CT_HIST_COUNT]
+            oldest = (buf.counters[b, CT_HIST_HEAD] - kept + 1) % hsize
+            if kind == KIND_MODEL_ALIGNED and kept < hsize and t_s < buf.history_ns[b, oldest]:
+                # model_aligned: a sample from before the copy's first output has no copy
+                # value to be compared with (model_based takes that first output)
+                used = t_s
             if t_s > used:
-                hsize = buf.history_ns.shape[1]
-                kept = buf.counters[b, CT_HIST_COUNT]
-                oldest = (buf.counters[b, CT_HIST_HEAD] - kept + 1) % hsize
                 x_model_s = _history_at(buf, b, t_s, buf.history_value[b, oldest])
                 r = buf.sample_value[b, head] - x_model_s
                 if p.filter_s > 0.0 and used != _NO_STAMP:
@@ -522,7 +541,10 @@ def compensator_estimate(p, buf, b, target_ns, model_now):
                     alpha = 1.0
                 buf.state[b, ST_RESIDUAL] += alpha * (r - buf.state[b, ST_RESIDUAL])
                 buf.counters[b, CT_USED_STAMP_NS] = t_s
-        y = model_now + buf.state[b, ST_RESIDUAL]
+        if kind == KIND_MODEL_ALIGNED:
+            y = before + buf.state[b, ST_RESIDUAL]
+        else:
+            y = model_now + buf.state[b, ST_RESIDUAL]
     y = _in_range(p, y, buf.state[b, ST_ESTIMATE])
     buf.state[b, ST_ESTIMATE] = y
     buf.counters[b, CT_LAST_TARGET_NS] = target_ns

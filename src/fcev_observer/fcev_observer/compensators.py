@@ -14,6 +14,10 @@ Types (``CompensatorConfig.type``):
 ``model_based``
     A local copy of the remote subsystem's model (supplied by the caller every step as
     ``model_now``) corrected by the delayed residual ``x_d(t_s) - x_model(t_s)``.
+``model_aligned``
+    The same copy and residual, aligned with the exchange of an ideal link: the estimate
+    for ``t_k`` is the copy's output of step ``k-1`` plus the residual, which is what an
+    ideal link delivers when the copy is exact (``docs/compensation.md``).
 
 Timing (``docs/design.md``, "Step and exchange semantics"): at step ``k-1`` the
 compensator has received the samples that arrived by ``t_{k-1}`` and
@@ -36,7 +40,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
-from fcev_common.contract import COMPENSATOR_KINDS
+from fcev_common.contract import COMPENSATOR_KINDS, MODEL_COPY_KINDS
 from fcev_common.link_health import STAMP_TOLERANCE_NS, VALUE_LIMIT, SignalRange
 
 from . import compensator_kernels
@@ -52,6 +56,7 @@ from .compensator_kernels import (
     CT_SAMPLES,
     CT_STARTED,
     KIND_EXTRAPOLATION,
+    KIND_MODEL_ALIGNED,
     KIND_MODEL_BASED,
     KIND_NONE,
     KIND_SLIDING,
@@ -82,6 +87,10 @@ __all__ = [
     'make_compensator',
     *compensator_kernels.__all__,
 ]
+
+
+#: Types that keep a history ring (their estimates, or their model copy's outputs).
+HISTORY_KINDS: tuple[str, ...] = ('sliding', *MODEL_COPY_KINDS)
 
 
 # ------------------------------------------------------------------ configuration
@@ -130,7 +139,7 @@ class CompensatorConfig:
     ----------
     type : str
         One of :data:`fcev_common.contract.COMPENSATOR_KINDS` (``none``, ``sliding``,
-        ``extrapolation``, ``model_based``).
+        ``extrapolation``, ``model_based``, ``model_aligned``).
     lambda_per_s : float
         Observer gain lambda [1/s] (``sliding``; dict key ``lambda``), default 1.0.
     adaptive : bool
@@ -143,7 +152,8 @@ class CompensatorConfig:
         Samples fitted by ``extrapolation`` [-], >= order+1 (default order+1: the
         polynomial through the last samples; more: least squares).
     filter_s : float
-        Time constant of the residual low-pass of ``model_based`` [s] (0: hold).
+        Time constant of the residual low-pass of ``model_based`` and
+        ``model_aligned`` [s] (0: hold).
     delay_filter_s : float
         Time constant smoothing the measured delay [s] (0: last value), default 1.0.
     initial_value : float
@@ -270,7 +280,7 @@ class CompensatorConfig:
         """
         if delay_s is None:
             return
-        if self.type in ('sliding', 'model_based') and delay_s >= self.history_s:
+        if self.type in HISTORY_KINDS and delay_s >= self.history_s:
             raise ParameterError(
                 f'{self.name}.history_s', self.history_s, 's', f'a number > the delay {delay_s:g} s'
             )
@@ -293,7 +303,7 @@ class CompensatorConfig:
             initial_value=float(self.initial_value),
             dt_s=dt,
             ring_size=max(int(self.window), 2) + 1,
-            history_size=history if self.type in ('sliding', 'model_based') else 2,
+            history_size=history if self.type in HISTORY_KINDS else 2,
             low=float(self.low),
             high=float(self.high),
             stamp_tolerance_s=float(self.stamp_tolerance_s),
@@ -378,12 +388,12 @@ class Compensator:
 
     def estimate(self, target_ns: int, model_now: float = math.nan) -> float:
         """Estimate for ``target_ns`` [ns] (``model_now``: model copy at the target)."""
-        if self.kernel.kind == KIND_MODEL_BASED and not math.isfinite(model_now):
+        if self.config.type in MODEL_COPY_KINDS and not math.isfinite(model_now):
             raise ParameterError(
                 f'{self.config.name}.model_now',
                 model_now,
                 '-',
-                "a finite float (model_based needs the model copy's output)",
+                f"a finite float ({self.config.type} needs the model copy's output)",
             )
         return float(
             compensator_estimate(self.kernel, self.buffers, 0, int(target_ns), float(model_now))

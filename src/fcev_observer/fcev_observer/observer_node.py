@@ -309,7 +309,7 @@ class ObserverNode(ManagedNode):
             ]
             self._model = (
                 model_copy(self._site, p, p['step_period_s'])
-                if config.type == 'model_based'
+                if config.type in contract.MODEL_COPY_KINDS
                 else None
             )
         except (FcevObserverError, ValueError) as err:
@@ -377,10 +377,10 @@ class ObserverNode(ManagedNode):
         """
         try:
             config = compensator_config({**self._values, **values})
-            if config.type == 'model_based' and self._model is None:
+            if config.type in contract.MODEL_COPY_KINDS and self._model is None:
                 raise ConfigError(
-                    "parameter compensator.type = 'model_based': the model "
-                    'copy runs only when the observer starts with model_based '
+                    f"parameter compensator.type = '{config.type}': the model "
+                    'copy runs only when the observer starts with a model copy '
                     '(it follows the remote site from step 0)'
                 )
             measured = [c.delay_s for c in self._comps if math.isfinite(c.delay_s)]

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fcev_common.contract import DIRECTION_NAMES
+from fcev_common.contract import DIRECTION_NAMES, MODEL_COPY_KINDS
 from fcev_common.link_health import SignalRange, coupling_ranges
 from fcev_observer import compensators as comp
 from fcev_observer.link import Channel, delivery_order, newest_usable
@@ -335,7 +335,7 @@ def copies(
     sites, or the runs' ``model_copy``); ``v_ref`` is the extended reference speed
     (``n_steps + 2`` values).
     """
-    mb = [b for b, run in enumerate(runs) if run.compensator.kind == 'model_based']
+    mb = [b for b, run in enumerate(runs) if run.compensator.kind in MODEL_COPY_KINDS]
     index = np.full(len(runs), -1, np.int64)
     index[mb] = np.arange(len(mb))
     out = Copies(
@@ -397,7 +397,7 @@ def copy_groups(runs: Sequence[RunConfig]) -> list[list[RunConfig]]:
     groups: dict[str, list[RunConfig]] = {}
     plain: list[RunConfig] = []
     for run in runs:
-        if run.compensator.kind == 'model_based':
+        if run.compensator.kind in MODEL_COPY_KINDS:
             groups.setdefault(run.compensator.copy_key, []).append(run)
         else:
             plain.append(run)
@@ -473,7 +473,7 @@ def _simulate_group(
     dt_ns = experiment.dt_ns
     site1_params = load_site('site1', experiment.site1, experiment.cycle)
     site2_params = load_site('site2', experiment.site2, experiment.cycle)
-    copied = next((r for r in runs if r.compensator.kind == 'model_based'), None)
+    copied = next((r for r in runs if r.compensator.kind in MODEL_COPY_KINDS), None)
     copy1, copy2 = site1_params, site2_params
     if copied is not None and copied.compensator.model_copy:
         copy1 = experiment.copy_params(copied, 'site1')
