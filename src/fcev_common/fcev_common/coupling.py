@@ -20,6 +20,7 @@ from fcev_common.diagnostics import (
     receiver_status,
     to_message,
 )
+from fcev_common.handoff import EstimateBuffer
 from fcev_common.link_health import (
     ANY_VALUE,
     MAX_SEQ_STEP,
@@ -48,6 +49,7 @@ __all__ = [
     'SiteInput',
     'coupling_ranges',
     'site_input_parameters',
+    'take_queued',
 ]
 
 #: Period of a site input's check of the publishers on its topics [s] (node clock).
@@ -266,6 +268,25 @@ class CouplingReceiver(_ReceiverCounters):
         )
 
 
+def take_queued(subscription: Any, callback: Any, limit: int) -> int:
+    """Run ``callback(msg)`` on the messages queued on ``subscription`` now, at most
+    ``limit`` (its QoS depth: no more can be queued); return how many. Never waits.
+
+    A single-threaded executor takes one message per subscription per wait, so a node
+    whose callbacks run late falls behind on every subscription while its step timer
+    catches up in one call; taking the queue at the step hands it what has arrived. The
+    executor's own take of a message taken here finds none and runs no callback.
+    """
+    handle = subscription.handle
+    for n in range(limit):
+        with handle:
+            taken = handle.take_message(subscription.msg_type, subscription.raw)
+        if taken is None:
+            return n
+        callback(taken[0])
+    return limit
+
+
 def site_input_parameters(site: str) -> tuple[Param, ...]:
     """Parameters of a site node's coupling input, start time and link health."""
     topics = site_topics(site)
@@ -327,6 +348,11 @@ class SiteInput:
     publishers of the watched topics are pinned every :data:`PIN_CHECK_PERIOD_S`
     (:meth:`check_publishers`). ``ranges`` are the
     accepted ranges of the fields (:func:`coupling_ranges`; default :data:`ANY_VALUE`).
+
+    Paced mode on the observer's estimate: each step takes the estimate stamped for it
+    from :attr:`handoff` (:class:`fcev_common.handoff.EstimateBuffer`, fed every sample
+    the receiver takes or drops as ``late`` only), after taking the estimates queued on
+    the subscription (:func:`take_queued`); docs/design.md, "Step hand-off in paced mode".
     """
 
     def __init__(
@@ -351,7 +377,15 @@ class SiteInput:
         self.link = self.input
         stepper.add_input(self.topic, upstream, lag=1)
         self._stepper = stepper
-        node.create_subscription(msg_type, self.topic, self._on_input, profile)
+        self._sub = node.create_subscription(msg_type, self.topic, self._on_input, profile)
+        self._queue_depth = profile.depth
+        self._t0_ns = 0
+        estimate = relative(site_topics(site).estimate)
+        self.handoff: EstimateBuffer | None = None
+        if not self._lockstep and (
+            node.resolve_topic_name(self.topic) == node.resolve_topic_name(estimate)
+        ):
+            self.handoff = EstimateBuffer(stepper.step_period_ns, self.input.values)
         timeout_ns = round(p['link.timeout_s'] * 1e9)
         self.monitor: LinkMonitor | None = None
         if not self._lockstep and timeout_ns > 0:
@@ -419,7 +453,12 @@ class SiteInput:
             self._stepper.receive(self.topic, msg)
             return
         now = self._now()
-        if self.input.accept(msg, now) and self.link is self.input and self.monitor is not None:
+        accepted = self.input.accept(msg, now)
+        if self.handoff is not None and (accepted or self.input.dropped == 'late'):
+            # keyed by stamp: a sample stamped ahead does not make the next ones late here
+            values = [getattr(msg, f) for f in self.input.fields]
+            self.handoff.put(time_to_ns(msg.header.stamp), values)
+        if accepted and self.link is self.input and self.monitor is not None:
             self.monitor.arrived(now, self.input.last_stamp_ns)
 
     def _on_raw(self, msg: Any) -> None:
@@ -428,7 +467,9 @@ class SiteInput:
             self.monitor.arrived(now, self.link.last_stamp_ns)
 
     def start(self, t0_ns: int) -> None:
-        """The first step runs at ``t0_ns``: the link's silence is counted from there."""
+        """The first step runs at ``t0_ns``: the link's silence is counted from there (and
+        the hand-off's steps from the next one: no estimate is made for step 0)."""
+        self._t0_ns = t0_ns
         if self.monitor is not None:
             self.monitor.start(t0_ns)
 
@@ -438,11 +479,16 @@ class SiteInput:
             for msg in released[self.topic]:
                 self.input.accept(msg, t_ns)
             return self.input.values, False
+        values = self.input.values
+        if self.handoff is not None:
+            take_queued(self._sub, self._on_input, self._queue_depth)
+            self.handoff.take(t_ns, due=t_ns > self._t0_ns)
+            values = self.handoff.values
         if self.monitor is None:
-            return self.input.values, False
+            return values, False
         before = self.monitor.state
         # the silence is judged on the clock's now; a transition is dated to the step
-        return self.input.values, self.monitor.check(self._now(), t_ns) != before
+        return values, self.monitor.check(self._now(), t_ns) != before
 
     @property
     def link_up(self) -> bool:

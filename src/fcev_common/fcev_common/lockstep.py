@@ -192,6 +192,11 @@ class Stepper:
         return self._lockstep
 
     @property
+    def step_period_ns(self) -> int:
+        """Step period [ns]."""
+        return self._dt_ns
+
+    @property
     def start_time_ns(self) -> int | None:
         """Time of step 0 on the node clock [ns] (``None`` before it is known)."""
         return self._t0_ns

@@ -281,15 +281,19 @@ class SiteNode(ManagedNode):
         diag = DiagnosticArray()
         diag.header.stamp = self.get_clock().now().to_msg()
         st = self.stepper
-        diag.status.extend(
-            self.coupling_input.statuses(
-                (
-                    ('safe_state', self.in_safe_state),
-                    ('overruns', st.overruns),
-                    ('max_lateness_s', f'{st.max_lateness_ns * 1e-9:.6f}'),
-                )
-            )
-        )
+        extra = [
+            ('safe_state', self.in_safe_state),
+            ('overruns', st.overruns),
+            ('max_lateness_s', f'{st.max_lateness_ns * 1e-9:.6f}'),
+        ]
+        handoff = self.coupling_input.handoff
+        if handoff is not None:  # paced on the estimate: docs/design.md, "Step hand-off"
+            extra += [
+                ('estimates_late', handoff.late),
+                ('estimate_max_lag_s', f'{handoff.max_lag_ns * 1e-9:.6f}'),
+                ('estimates_refused', handoff.stale + handoff.duplicate + handoff.full),
+            ]
+        diag.status.extend(self.coupling_input.statuses(extra))
         diag.status.append(self.safety.diagnostic())
         diag.status.extend(self.rig_statuses())
         self._pub_diag.publish(diag)
