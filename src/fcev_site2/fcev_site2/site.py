@@ -31,10 +31,13 @@ outputs of step ``k`` is the integral up to ``t_k`` (before step ``k``).
 
 Motors as a rig (docs/design.md, "Rig seam"): :func:`site2_rig_step` keeps the torque
 split and the vehicle and takes the rig's measured torque, speed and electrical power
-where the motor model's would enter. Both steps share the torque split
-(:func:`_split`) and the vehicle (:func:`_vehicle_step`), inlined into each of them
-(``inline='always'``): as calls, each taking the whole kernel tuple, they made the step
-of a batch of 16 runs 1.5 times slower (37 against 24 ns per run-step).
+where the motor model's would enter. The road load as a rig (a chassis dynamometer):
+:func:`site2_road_load_step` sets the vehicle's speed to the measured one at the start
+of each step, sends the wheel torque of the step to the dynamometer and runs the rest
+as the model does, with the motor model or the motor rig's measurement. The steps share
+the torque split (:func:`_split`) and the vehicle (:func:`_vehicle_step`), inlined into
+each of them (``inline='always'``): as calls, each taking the whole kernel tuple, they
+made the step of a batch of 16 runs 1.5 times slower (37 against 24 ns per run-step).
 
 The step kernels and their per-run helpers allocate nothing and return no array, so they
 are compiled without the numba runtime's reference counting (``_nrt=False``): with it,
@@ -56,6 +59,7 @@ __all__ = [
     'measured_efficiency',
     'site2_step',
     'site2_rig_step',
+    'site2_road_load_step',
     'SITE2_STATE',
     'SITE2_OUTPUTS',
     'NS2',
@@ -335,4 +339,66 @@ def site2_rig_step(p, state, rx_torque_demand, rx_source_power, measured, dt, ou
         t_meas, w_meas, p_elec = measured[b, 0], measured[b, 1], measured[b, 2]
         p_mech = t_meas * w_meas
         motor = (t_meas, w_meas, measured_efficiency(p_mech, p_elec), p_mech, p_elec)
+        _vehicle_step(p, state, b, t_dem, t_lim, f_brake, motor, rx_source_power[b], dt, out)
+
+
+@numba.njit(cache=True, _nrt=False)
+def site2_road_load_step(
+    p,
+    state,
+    rx_torque_demand,
+    rx_source_power,
+    measured_speed,
+    dt,
+    out,
+    wheel_command,
+    motor_rig,
+    measured,
+    command,
+):
+    """:func:`site2_step` with the road load as a rig: the dynamometer's speed is the car's.
+
+    At the start of the step the vehicle's speed is the measured one (a negative reading,
+    sensor noise at standstill, counts as 0): the torque split, the motors' shaft speed,
+    the vehicle speed the site sends to site 1 and the road load of its vehicle state
+    (acceleration, distance and work over the step, the model's with its own parameters)
+    start from it. The wheel torque of the step, ``(F_drive - F_brake) r`` (the motors'
+    force after the transmission minus the friction brakes, times the tyre radius), is
+    the command to the dynamometer. The motors are the model, or with ``motor_rig`` the
+    motor rig's measurement as in :func:`site2_rig_step`, whose shaft speed set-point is
+    then the measured vehicle speed's.
+
+    Parameters
+    ----------
+    p, state, rx_torque_demand, rx_source_power, dt, out
+        As for :func:`site2_step`.
+    measured_speed : numpy.ndarray
+        Measured vehicle speed ``(batch, 1)`` [m/s] (the fields of
+        ``fcev_common.rig_seam.COMPONENTS['road_load']``).
+    wheel_command : numpy.ndarray
+        Receives the wheel torque ``(batch,)`` [N*m], + driving.
+    motor_rig : bool
+        The motors are a rig too.
+    measured, command : numpy.ndarray
+        With ``motor_rig``: the motors' measurement and command, as for
+        :func:`site2_rig_step`; else not used.
+    """
+    for b in range(state.shape[0]):
+        v = max(measured_speed[b, 0], 0.0)
+        state[b, STATE_SPEED] = v
+        t_dem = rx_torque_demand[b]
+        torque, f_brake, t_lim, w = _split(p, v, t_dem)
+        if motor_rig:
+            command[b, 0] = torque
+            command[b, 1] = w
+            t_meas, w_meas, p_elec = measured[b, 0], measured[b, 1], measured[b, 2]
+            p_mech = t_meas * w_meas
+            motor = (t_meas, w_meas, measured_efficiency(p_mech, p_elec), p_mech, p_elec)
+        else:
+            eta, p_mech, p_elec = motors_power(p, torque, w)
+            motor = (torque, w, eta, p_mech, p_elec)
+        f_drive = drive_force(
+            motor[0], p.transmission_ratio, p.transmission_efficiency, p.tyre_radius_m
+        )
+        wheel_command[b] = (f_drive - f_brake) * p.tyre_radius_m
         _vehicle_step(p, state, b, t_dem, t_lim, f_brake, motor, rx_source_power[b], dt, out)

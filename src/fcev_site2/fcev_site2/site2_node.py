@@ -40,6 +40,13 @@ motor, are counted and dropped); the vehicle is driven by the measured torque an
 power request is the measured electrical power. After ``rig.timeout_s`` without a valid
 measurement the site is in its safe state as for a silent link, with ERROR in
 ``site2: rig motor`` on ``/diagnostics``.
+
+The road load as a rig (``road_load.source:=rig``, a chassis dynamometer): the node
+publishes the wheel torque of each step on ``/site2/road_load/command`` and takes the
+vehicle speed from the measurements on ``/site2/road_load/measurement``
+(``geometry_msgs/TwistStamped``, ``twist.linear.x``) the same way
+(:func:`fcev_site2.site.site2_road_load_step`; ``site2: rig road_load``). With both rigs
+the motors' speed set-point is the measured speed's.
 """
 
 from __future__ import annotations
@@ -47,6 +54,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from geometry_msgs.msg import TwistStamped
 
 from fcev_common.entry import run_nodes
 from fcev_common.lockstep import ns_to_time
@@ -59,6 +67,7 @@ from fcev_msgs.msg import (
     MotorCommand,
     MotorMeasurement,
     MotorState,
+    RoadLoadCommand,
     Site1Coupling,
     Site2Coupling,
     VehicleState,
@@ -68,7 +77,7 @@ from fcev_site2 import site as s2
 from fcev_site2.errors import FcevSite2Error
 from fcev_site2.safe_state import safe_torque_demand
 
-__all__ = ['Site2Node', 'main', 'motor_values']
+__all__ = ['Site2Node', 'main', 'motor_values', 'road_load_values']
 
 NODE_PARAMETERS = site_node_parameters(
     'site2',
@@ -79,7 +88,7 @@ NODE_PARAMETERS = site_node_parameters(
         'deceleration of the brake to a stop [m/s^2].',
         bounds=(0.1, 10.0),
     ),
-) + rig_parameters('motor')
+) + rig_parameters('motor', 'road_load')
 MODEL_PARAMETERS = model_params(p2.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
 
@@ -112,13 +121,15 @@ class Site2Node(SiteNode):
         self._safe_torque_nm = safe_torque_demand(self._kernel, p['safe_state.deceleration_mps2'])
         self._measured = np.zeros((1, len(COMPONENTS['motor'].fields)))
         self._command = np.zeros((1, 2))  # total torque set-point [N*m], shaft speed [rad/s]
+        self._speed_measured = np.zeros((1, len(COMPONENTS['road_load'].fields)))
+        self._wheel_command = np.zeros(1)  # wheel torque [N*m]
         # load the compiled kernels now, not at the first step (a few hundred ms)
         state = self.params.initial_state(1)
-        for rig in (False, True):
-            self._kernel_step(state, rig)
+        for motor_rig, road_load_rig in ((False, False), (True, False), (False, True)):
+            self._kernel_step(state, motor_rig, road_load_rig)
         self._out[:] = 0.0
         self.wire(p, PARAMETERS, Site1Coupling, Site2Coupling, s2.SITE2_OUTPUTS)
-        self._rig = None
+        self._rig = self._road_load = None
         if p['motor.source'] == 'rig':
             n = self.params.motor.n_motors
             self._rig = RigInput(
@@ -130,15 +141,37 @@ class Site2Node(SiteNode):
                 lambda m: motor_values(m, n),
             )
             self._measured = self._rig.measured
+        if p['road_load.source'] == 'rig':
+            self._road_load = RigInput(
+                self, COMPONENTS['road_load'], p, RoadLoadCommand, TwistStamped, road_load_values
+            )
+            self._speed_measured = self._road_load.measured
+        self._rigs = [r for r in (self._rig, self._road_load) if r is not None]
         self._pub_motor = self.state_filler(MotorState, 'motor')
         self._pub_vehicle = self.state_filler(VehicleState, 'vehicle')
 
-    def _kernel_step(self, state: np.ndarray, rig: bool) -> None:
+    def _kernel_step(self, state: np.ndarray, rig: bool, road_load: bool = False) -> None:
         """Advance ``state`` by one step from the received inputs into ``self._out``: the
-        motor model (:func:`fcev_site2.site.site2_step`) or, with ``rig``, the rig's
+        motor model (:func:`fcev_site2.site.site2_step`) or, with ``rig``, the motor rig's
         measurement (:func:`fcev_site2.site.site2_rig_step`, the set-point into
-        ``self._command``)."""
-        if rig:
+        ``self._command``); with ``road_load`` the dynamometer's speed
+        (:func:`fcev_site2.site.site2_road_load_step`, the wheel torque into
+        ``self._wheel_command``)."""
+        if road_load:
+            s2.site2_road_load_step(
+                self._kernel,
+                state,
+                self._rx_torque,
+                self._rx_power,
+                self._speed_measured,
+                self._dt,
+                self._out,
+                self._wheel_command,
+                rig,
+                self._measured,
+                self._command,
+            )
+        elif rig:
             s2.site2_rig_step(
                 self._kernel,
                 state,
@@ -153,10 +186,11 @@ class Site2Node(SiteNode):
             s2.site2_step(self._kernel, state, self._rx_torque, self._rx_power, self._dt, self._out)
 
     def step_rigs(self, t_ns: int, released: dict[str, list]) -> bool:
-        return True if self._rig is None else self._rig.step(t_ns, released)
+        up = [rig.step(t_ns, released) for rig in self._rigs]  # every gate, every step
+        return all(up)
 
     def rig_statuses(self) -> list:
-        return [] if self._rig is None else [self._rig.status()]
+        return [rig.status() for rig in self._rigs]
 
     def apply_changes(self, changes: dict) -> None:
         """A new deceleration applies at once."""
@@ -169,8 +203,12 @@ class Site2Node(SiteNode):
         self._rx_torque[0], self._rx_power[0] = values
         if self.safety.supervisor.safe:
             self._rx_torque[0] = self._safe_torque_nm
-        self._kernel_step(self._state, self._rig is not None)
+        self._kernel_step(self._state, self._rig is not None, self._road_load is not None)
         y, stamp = self._out[0], ns_to_time(t_ns)
+        if self._road_load is not None:
+            command = RoadLoadCommand(seq=k, wheel_torque=float(self._wheel_command[0]))
+            command.header.stamp = stamp
+            self._road_load.publish_command(command)
         if self._rig is not None:
             # the motors are the rig's: each motor's share of the set-point, and the speed
             n = self.params.motor.n_motors
@@ -193,6 +231,12 @@ def motor_values(msg: MotorMeasurement, n_motors: int) -> tuple[float, float, fl
     if len(msg.torque) != n_motors or len(msg.speed) != n_motors:
         return (math.nan, math.nan, math.nan)
     return (float(sum(msg.torque)), float(sum(msg.speed)) / n_motors, msg.electrical_power)
+
+
+def road_load_values(msg: TwistStamped) -> tuple[float]:
+    """The gate's value of a dynamometer measurement: the vehicle speed [m/s], + forward
+    (``twist.linear.x``)."""
+    return (msg.twist.linear.x,)
 
 
 def main(argv=None) -> int:
