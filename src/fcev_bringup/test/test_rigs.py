@@ -67,8 +67,8 @@ def _columns(result, names):
 def test_the_rigs_section_is_validated_naming_the_key():
     with pytest.raises(ValueError, match=r'rigs\.fuel_cell\.actuator\.lag_s'):
         _experiment({'actuator': {'lag_s': -1.0}})
-    with pytest.raises(ValueError, match=r'rigs\.battery'):
-        parse_experiment({'rigs': {'battery': {}}})
+    with pytest.raises(ValueError, match=r'rigs\.gearbox'):
+        parse_experiment({'rigs': {'gearbox': {}}})
     with pytest.raises(ValueError, match=r'rigs\.fuel_cell\.timeout_s'):
         _experiment({'timeout_s': 0.01, 'max_age_s': 0.05})
     rig = rig_config(_experiment({'fuel_cell': WORSE_STACK}).rigs, 'fuel_cell')

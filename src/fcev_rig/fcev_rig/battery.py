@@ -99,7 +99,7 @@ class BatteryActuatorParams:
         0.02, 's', 0.0, 60.0, 'time constant of the first-order power response; 0: none'
     )
     rate_limit_w_per_s: float = param(
-        2.0e5,
+        1.0e6,
         'W/s',
         0.0,
         1.0e9,

@@ -20,7 +20,10 @@ Stateful outputs (``h2_consumed``, ``soc``, ``bat_temperature``) are the values 
 
 Fuel cell as a rig (docs/design.md, "Rig seam"): :func:`site1_rig_step` and
 :func:`site1_rig_safe_step` skip step 3 and take the rig's measured outputs instead;
-the battery and the bus (steps 4 and 5) are the same code as for the model.
+the battery and the bus (steps 4 and 5) are the same code as for the model. Battery as a
+rig (a battery cycler): :func:`site1_battery_rig_step` and
+:func:`site1_battery_rig_safe_step` skip the model of step 4, send the battery its power
+``p_req - P_fc`` and take its measured outputs (the ECU the measured SOC) into the bus.
 
 The step kernels and their per-run helpers allocate nothing and return no array, so they
 are compiled without the numba runtime's reference counting (``_nrt=False``): with it,
@@ -40,7 +43,13 @@ import numpy as np
 
 from fcev_common.kernels import store_row
 
-from .battery import BatteryKernel, BatteryParams, battery_core
+from .battery import (
+    ZERO_CELSIUS_K,
+    BatteryKernel,
+    BatteryParams,
+    battery_core,
+    cell_open_circuit_voltage,
+)
 from .driver import DriverKernel, DriverParams, driver_core
 from .ecu import EcuKernel, EcuParams, ecu_core
 from .errors import ParameterError
@@ -70,6 +79,8 @@ __all__ = [
     'site1_safe_step',
     'site1_rig_step',
     'site1_rig_safe_step',
+    'site1_battery_rig_step',
+    'site1_battery_rig_safe_step',
     'battery_state_fields',
 ]
 
@@ -487,13 +498,26 @@ def _sources_step(p, state, b, control, dt, out):
 def _bus_step(p, state, b, control, fc, rc_next, h2_next, dt, out):
     """Battery and bus of run ``b`` with the fuel cell's outputs ``fc`` (model or rig):
     ``(voltage, current, power, h2_mass_flow, h2_consumed, efficiency)``."""
-    torque, integral_next, v_ref_now, rx_speed, p_req, command, setpoint = control
-    u_fc, i_fc, p_fc, mdot, h2, eff = fc
+    p_req, p_fc = control[4], fc[2]
     soc = state[b, S1_SOC]
     temp = state[b, S1_BAT_TEMPERATURE]
     u_bat, i_bat, p_bat, ocv, soc_next, temp_next = battery_core(
         p.battery, soc, temp, p_req - p_fc, p.ambient_temperature_k, dt
     )
+    bat = (u_bat, i_bat, p_bat, soc, temp, ocv)
+    _store_bus(state, b, control, fc, bat, (rc_next, h2_next, soc_next, temp_next), out)
+
+
+@numba.njit(cache=True, _nrt=False)
+def _store_bus(state, b, control, fc, bat, next_state, out):
+    """Outputs and next state of run ``b``: the bus ``p_ist = P_fc + P_bat`` of the fuel
+    cell's outputs ``fc`` and the battery's ``bat`` (voltage, current, power, SOC,
+    temperature, OCV), ``next_state`` the RC voltage, H2, SOC and temperature at
+    ``t_{k+1}``."""
+    torque, integral_next, v_ref_now, rx_speed, p_req, command, setpoint = control
+    u_fc, i_fc, p_fc, mdot, h2, eff = fc
+    u_bat, i_bat, p_bat, soc, temp, ocv = bat
+    rc_next, h2_next, soc_next, temp_next = next_state
     p_ist = p_fc + p_bat
     store_row(
         out,
@@ -564,6 +588,88 @@ def site1_rig_safe_step(p, state, v_ref_now, torque_demand, rx_speed, bus_load, 
     for b in range(state.shape[0]):
         control = _hold(p, state, b, v_ref_now, torque_demand, rx_speed, bus_load, dt)
         _measured_step(p, state, b, control, fc, dt, out)
+
+
+@numba.njit(cache=True, _nrt=False)
+def _take_battery(state, b, bat):
+    """The state's SOC and cell temperature of run ``b`` become the measured ones
+    ``bat[b]``; held while there is none (the gate's zeros before the first measurement and
+    while the rig is down: a pack's terminal voltage is never 0)."""
+    if bat[b, 0] > 0.0:
+        state[b, S1_SOC] = bat[b, 2]
+        state[b, S1_BAT_TEMPERATURE] = bat[b, 3] + ZERO_CELSIUS_K
+
+
+@numba.njit(cache=True, _nrt=False)
+def _battery_rig_sources(p, state, b, control, fc_rig, fc, bat, command, dt, out):
+    """Fuel cell (model, or measured ``fc[b]`` with ``fc_rig``), measured battery ``bat[b]``
+    and bus of run ``b``; ``command[b]`` is the battery's power set-point ``p_req - P_fc``."""
+    if fc_rig:
+        fc_out = (fc[b, 0], fc[b, 1], fc[b, 2], fc[b, 3], fc[b, 4], fc[b, 5])
+        rc_next, h2_next = state[b, S1_FC_RC_VOLTAGE], fc[b, 4]
+    else:
+        h2 = state[b, S1_H2_CONSUMED]
+        u_fc, i_fc, p_fc, mdot, eff, rc_next, h2_next = fuel_cell_core(
+            p.fuel_cell, state[b, S1_FC_RC_VOLTAGE], h2, control[6], dt
+        )
+        fc_out = (u_fc, i_fc, p_fc, mdot, h2, eff)
+    command[b] = control[4] - fc_out[2]
+    soc = state[b, S1_SOC]
+    temp = state[b, S1_BAT_TEMPERATURE]
+    u_bat, i_bat = bat[b, 0], -bat[b, 1]  # BatteryState: current < 0 discharging
+    ocv = p.battery.n_series * cell_open_circuit_voltage(p.battery, soc)
+    battery = (u_bat, i_bat, u_bat * i_bat, soc, temp, ocv)
+    _store_bus(state, b, control, fc_out, battery, (rc_next, h2_next, soc, temp), out)
+
+
+@numba.njit(cache=True, _nrt=False)
+def site1_battery_rig_step(
+    p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, fc_rig, fc, bat, command, dt, out
+):
+    """:func:`site1_step` with the battery pack as a rig (a battery cycler).
+
+    The ECU takes the measured SOC (the state's SOC and temperature columns take the
+    measured ones, held while there is no measurement); the fuel cell is the model (or,
+    with ``fc_rig``, the measurement ``fc`` as in :func:`site1_rig_step`); the battery's
+    outputs are the measurement ``bat``: ``bat_voltage`` the measured voltage,
+    ``bat_current`` minus the measured current (the site's sign: + discharging),
+    ``bat_power`` their product, ``soc`` and ``bat_temperature`` the measured ones and
+    ``bat_ocv`` the site's OCV curve at the measured SOC (a cycler does not measure it).
+    The bus balance holds with the measured power, ``source_power = P_fc + P_bat,meas``;
+    the battery's command ``command[b] = p_req - P_fc`` [W, + discharging] is what the bus
+    needs from it (the cycler's power set-point, ``fcev_msgs/BatteryCommand``).
+
+    Parameters
+    ----------
+    p, state, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt, out
+        As for :func:`site1_step`.
+    fc_rig : bool
+        The fuel cell is a rig too (its measurement ``fc``).
+    fc : ndarray, shape (batch, 6)
+        Measured fuel cell outputs (see :func:`site1_rig_step`); unused without ``fc_rig``.
+    bat : ndarray, shape (batch, 4)
+        Measured battery outputs in the order of
+        ``fcev_common.rig_seam.COMPONENTS['battery'].fields``: voltage [V], current [A,
+        < 0 discharging], percentage = SOC [-], temperature [deg C]; all zero: none.
+    command : ndarray, shape (batch,)
+        Receives the battery's power set-point [W].
+    """
+    for b in range(state.shape[0]):
+        _take_battery(state, b, bat)
+        control = _drive(p, state, b, v_ref_now, v_ref_next, rx_speed, rx_power_request, dt)
+        _battery_rig_sources(p, state, b, control, fc_rig, fc, bat, command, dt, out)
+
+
+@numba.njit(cache=True, _nrt=False)
+def site1_battery_rig_safe_step(
+    p, state, v_ref_now, torque_demand, rx_speed, bus_load, fc_rig, fc, bat, command, dt, out
+):
+    """:func:`site1_safe_step` with the battery pack as a rig (see
+    :func:`site1_battery_rig_step`): the battery's command is ``bus_load - P_fc``."""
+    for b in range(state.shape[0]):
+        _take_battery(state, b, bat)
+        control = _hold(p, state, b, v_ref_now, torque_demand, rx_speed, bus_load, dt)
+        _battery_rig_sources(p, state, b, control, fc_rig, fc, bat, command, dt, out)
 
 
 #: ``sensor_msgs/BatteryState`` constants used by :func:`battery_state_fields`.

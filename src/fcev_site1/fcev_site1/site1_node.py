@@ -42,7 +42,16 @@ best-effort driver); non-finite, out-of-range
 and stale ones are counted and dropped; after ``rig.timeout_s`` without one the site is
 in its safe state as for a silent link, with ERROR in ``site1: rig fuel_cell`` on
 ``/diagnostics``. In lock-step the measurement of the rig's step ``k-1`` (node
-``rig.upstream``) is used at step ``k``.
+``rig.fuel_cell.upstream``) is used at step ``k``.
+
+Battery as a rig (``battery.source:=rig``, a battery cycler): the node publishes the
+power the bus needs from the pack (power request minus fuel cell power, + discharging) on
+``/site1/battery/command`` (``fcev_msgs/BatteryCommand``) every step and takes the pack's
+voltage, current, SOC and temperature from the rig's ``sensor_msgs/BatteryState`` on
+``/site1/battery/state`` (which it no longer publishes itself) through the same gate
+(``site1: rig battery`` on ``/diagnostics``, ``rig.battery.upstream`` in lock-step); the
+bus balance takes the measured power and the ECU the measured SOC. Both components may
+be rigs at once; ``rig.timeout_s`` and ``rig.max_age_s`` hold for both.
 """
 
 from __future__ import annotations
@@ -64,6 +73,7 @@ from fcev_common.rig_input import RigInput, rig_parameters
 from fcev_common.rig_seam import COMPONENTS
 from fcev_common.site_node import SiteNode
 from fcev_msgs.msg import (
+    BatteryCommand,
     BatteryPower,
     DriverState,
     FuelCellCommand,
@@ -95,7 +105,7 @@ NODE_PARAMETERS = site_node_parameters(
         ),
     ),
 )
-RIG_PARAMETERS = rig_parameters('fuel_cell')
+RIG_PARAMETERS = rig_parameters('fuel_cell', 'battery')
 NODE_PARAMETERS = NODE_PARAMETERS + RIG_PARAMETERS
 MODEL_PARAMETERS = model_params(s1.Site1Params.parameter_rows())
 PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
@@ -142,41 +152,53 @@ class Site1Node(SiteNode):
         self._load = np.zeros(1)
         self._safe = SafeState1(round(p['safe_state.ramp_s'] * 1e9))
         self._fc_measured = np.zeros((1, len(COMPONENTS['fuel_cell'].fields)))
+        self._bat_measured = np.zeros((1, len(COMPONENTS['battery'].fields)))
+        self._bat_command = np.zeros(1)
         self._warm_up()
         self.wire(p, PARAMETERS, Site2Coupling, Site1Coupling, s1.SITE1_OUTPUTS)
-        self._rig = None
-        # the kernels of the step, and the measured fuel cell they take with a rig
+        self._fc_rig = self._bat_rig = None
+        # the kernels of the step, and the measurements (and command) they take with rigs
         self._kernels = (s1.site1_step, s1.site1_safe_step)
         self._measured: tuple = ()
         if p['fuel_cell.source'] == 'rig':
-            self._wire_rig(p)
+            self._fc_rig = self._wire_rig(p, 'fuel_cell', FuelCellCommand, FuelCellState)
+            self._fc_measured = self._fc_rig.measured
             self._kernels = (s1.site1_rig_step, s1.site1_rig_safe_step)
             self._measured = (self._fc_measured,)
         else:
             self._pub_fc = self.state_filler(FuelCellState, 'fuel_cell')
-        self._pub_bat = self.state_publisher(BatteryState, 'battery')
+        if p['battery.source'] == 'rig':
+            self._bat_rig = self._wire_rig(p, 'battery', BatteryCommand, BatteryState)
+            self._bat_measured = self._bat_rig.measured
+            self._kernels = (s1.site1_battery_rig_step, s1.site1_battery_rig_safe_step)
+            fc_rig = self._fc_rig is not None
+            self._measured = (fc_rig, self._fc_measured, self._bat_measured, self._bat_command)
+        else:
+            self._pub_bat = self.state_publisher(BatteryState, 'battery')
+        self._rigs = [r for r in (self._fc_rig, self._bat_rig) if r is not None]
         self._pub_bat_power = self.state_filler(BatteryPower, 'battery_power')
         self._pub_driver = self.state_filler(DriverState, 'driver')
 
-    def _wire_rig(self, p: dict) -> None:
-        """Command publisher, measurement input and gate of the fuel cell rig."""
-        component = COMPONENTS['fuel_cell']
+    def _wire_rig(self, p: dict, name: str, command_type: type, state_type: type) -> RigInput:
+        """Command publisher, measurement input and gate of the rig of component ``name``
+        (the measured fields are the message's fields of the same names)."""
+        component = COMPONENTS[name]
         fields = component.fields
-        self._rig = RigInput(
+        return RigInput(
             self,
             component,
             p,
-            FuelCellCommand,
-            FuelCellState,
+            command_type,
+            state_type,
             lambda m: tuple(getattr(m, f) for f in fields),
         )
-        self._fc_measured = self._rig.measured
 
     def step_rigs(self, t_ns: int, released: dict[str, list]) -> bool:
-        return True if self._rig is None else self._rig.step(t_ns, released)
+        up = [rig.step(t_ns, released) for rig in self._rigs]  # every gate sees its step
+        return all(up)
 
     def rig_statuses(self) -> list:
-        return [] if self._rig is None else [self._rig.status()]
+        return [rig.status() for rig in self._rigs]
 
     def apply_changes(self, changes: dict) -> None:
         """A new ramp time applies from the next entry into the safe state."""
@@ -196,9 +218,16 @@ class Site1Node(SiteNode):
             (s1.site1_safe_step, self._inputs(True), ()),
             (s1.site1_rig_step, self._inputs(False), (self._fc_measured,)),
             (s1.site1_rig_safe_step, self._inputs(True), (self._fc_measured,)),
+            (s1.site1_battery_rig_step, self._inputs(False), self._battery_rig_args()),
+            (s1.site1_battery_rig_safe_step, self._inputs(True), self._battery_rig_args()),
         ):
             kernel(self._kernel, state, self._vnow, *inputs, *measured, self._dt, self._out)
         self._out[:] = 0.0
+
+    def _battery_rig_args(self) -> tuple:
+        """The battery rig kernels' arguments after the inputs (fuel cell a rig or not,
+        measured fuel cell and battery, the battery's command)."""
+        return (False, self._fc_measured, self._bat_measured, self._bat_command)
 
     def _inputs(self, safe: bool) -> tuple:
         """The step kernel's inputs after ``v_ref_now``: (``v_ref_next``, received speed,
@@ -236,7 +265,7 @@ class Site1Node(SiteNode):
             self._out,
         )
         y, stamp = self._out[0], ns_to_time(t_ns)
-        if self._rig is not None:
+        if self._fc_rig is not None:
             # the fuel cell is the rig's: its set-point out, its state published by the rig
             command = FuelCellCommand(
                 seq=k,
@@ -244,12 +273,18 @@ class Site1Node(SiteNode):
                 power_command=float(y[s1.Y1_FC_POWER_COMMAND]),
             )
             command.header.stamp = stamp
-            self._rig.publish_command(command)
-            self.publish_sample(k, stamp, y)
-        else:
-            self.publish_sample(k, stamp, y)
+            self._fc_rig.publish_command(command)
+        if self._bat_rig is not None:
+            # the battery is the rig's: the power the bus needs from it out, its state
+            # published by the rig
+            command = BatteryCommand(seq=k, power_setpoint=float(self._bat_command[0]))
+            command.header.stamp = stamp
+            self._bat_rig.publish_command(command)
+        self.publish_sample(k, stamp, y)
+        if self._fc_rig is None:
             self._pub_fc(y, stamp)
-        self._pub_bat(battery_state(self.params, y, stamp))
+        if self._bat_rig is None:
+            self._pub_bat(battery_state(self.params, y, stamp))
         self._pub_bat_power(y, stamp)
         self._pub_driver(y, stamp)
 

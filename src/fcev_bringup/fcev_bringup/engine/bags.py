@@ -36,6 +36,7 @@ from fcev_common.diagnostics import (
 from fcev_common.estop import STATUS_RUNNING
 from fcev_observer.link_statistics import DELAY_KEYS, link_statistics
 from fcev_observer.stability import STABLE_PRODUCT_MAX
+from fcev_rig.battery import battery_measurement_fields
 from fcev_site1.site import SITE1_OUTPUTS, battery_state_fields
 from fcev_site2.site import SITE2_OUTPUTS
 
@@ -380,6 +381,10 @@ def write_bag(
         )
         tick()
         battery = battery_state_fields(result.site1_params, col1)
+        rig = result.battery_rig
+        if rig is not None and rig.shape[1]:  # a rig's measurement is the battery state
+            pack = result.battery_rig_params.battery
+            battery = battery_measurement_fields(pack, *(rig[index][:, i] for i in range(4)))
         bag.write_fixed(
             STATES.battery,
             t_rec,

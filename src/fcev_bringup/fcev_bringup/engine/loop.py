@@ -30,6 +30,12 @@ import numpy as np
 from fcev_common.contract import DIRECTIONS
 from fcev_observer import compensators as comp
 from fcev_observer.model_copy import CopyBuffers, advance_site1_copy, advance_site2_copy
+from fcev_rig.battery import (
+    BATTERY_RIG_OUTPUTS,
+    BatteryRigKernel,
+    BatteryRigParams,
+    battery_rig_step,
+)
 from fcev_rig.model import RIG_OUTPUTS, RigKernel, RigParams, rig_step
 from fcev_rig.motor import MOTOR_RIG_OUTPUTS, MotorRigKernel, MotorRigParams, motor_rig_step
 from fcev_site1.site import (
@@ -41,6 +47,7 @@ from fcev_site1.site import (
     Y1_SOURCE_POWER,
     Y1_TORQUE_DEMAND,
     Y1_UNSERVED_POWER,
+    site1_battery_rig_step,
     site1_rig_step,
     site1_step,
 )
@@ -271,6 +278,16 @@ class Rigs(NamedTuple):
     motor_state, motor_command, motor_out, motor_measured : numpy.ndarray
         As ``state``, ``command`` (here ``(B, 2)``), ``out`` and ``measured`` for the
         motor rig (``fcev_rig.motor.MOTOR_RIG_OUTPUTS`` columns).
+    battery : bool
+        Site 1's battery pack is a rig (a battery cycler): site 1 steps
+        :func:`fcev_site1.site.site1_battery_rig_step` (with the fuel cell's measurement
+        too when that is a rig) with the cycler's measurement of the previous step, and
+        the rig steps after it with this step's power set-point, the same exchange.
+    battery_kernel : BatteryRigKernel
+        The battery rig's kernel parameters (its own pack, power loop and chamber).
+    battery_state, battery_command, battery_out, battery_measured, battery_record
+        As ``state``, ``command``, ``out``, ``measured`` and ``record`` for the battery
+        rig (``fcev_rig.battery.BATTERY_RIG_OUTPUTS`` columns).
     """
 
     fuel_cell: bool
@@ -286,13 +303,27 @@ class Rigs(NamedTuple):
     motor_command: np.ndarray
     motor_out: np.ndarray
     motor_measured: np.ndarray
+    battery: bool
+    battery_kernel: BatteryRigKernel
+    battery_state: np.ndarray
+    battery_command: np.ndarray
+    battery_out: np.ndarray
+    battery_measured: np.ndarray
+    battery_record: np.ndarray
 
 
 def rig_buffers(
-    fuel_cell: RigParams | None, batch: int, n_rec: int, motor: MotorRigParams | None = None
+    fuel_cell: RigParams | None,
+    batch: int,
+    n_rec: int,
+    motor: MotorRigParams | None = None,
+    battery: BatteryRigParams | None = None,
 ) -> Rigs:
-    """:class:`Rigs` of a batch: ``fuel_cell`` and ``motor`` the rigs' parameters, ``None``
-    for the model."""
+    """:class:`Rigs` of a batch: ``fuel_cell``, ``motor`` and ``battery`` the rigs'
+    parameters, ``None`` for the model."""
+    battery_params = BatteryRigParams() if battery is None else battery
+    n_battery_out = len(BATTERY_RIG_OUTPUTS)
+    n_battery_rec = 0 if battery is None else n_rec
     active = fuel_cell is not None
     params = fuel_cell if active else RigParams()
     n_out = len(RIG_OUTPUTS)
@@ -312,6 +343,13 @@ def rig_buffers(
         motor_command=motor_params.initial_command(batch),
         motor_out=np.zeros((batch, n_motor_out)),
         motor_measured=np.zeros((batch, n_motor_out)),
+        battery=battery is not None,
+        battery_kernel=battery_params.kernel(),
+        battery_state=battery_params.initial_state(batch),
+        battery_command=battery_params.initial_command(batch),
+        battery_out=np.zeros((batch, n_battery_out)),
+        battery_measured=np.zeros((batch, n_battery_out)),
+        battery_record=np.zeros((batch, n_battery_rec, n_battery_out)),
     )
 
 
@@ -389,6 +427,8 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec, rigs):
     fc_out, fc_measured, fc_record = rigs.out, rigs.measured, rigs.record
     m_rig, m_state, m_command = rigs.motor, rigs.motor_state, rigs.motor_command
     m_out, m_measured = rigs.motor_out, rigs.motor_measured
+    bat_rig, bat_state, bat_command = rigs.battery, rigs.battery_state, rigs.battery_command
+    bat_out, bat_measured, bat_record = rigs.battery_out, rigs.battery_measured, rigs.battery_record
     batch = state1.shape[0]
     n_copy = copy_run.shape[0]
     n_rec = rec1.shape[1]
@@ -403,8 +443,36 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec, rigs):
             rx_power[b] = est[b, C_SOURCE_POWER]
             rx_speed[b] = est[b, C_SPEED]
             rx_preq[b] = est[b, C_POWER_REQUEST]
-        if fc_rig:
+        if bat_rig:
+            site1_battery_rig_step(
+                p1,
+                state1,
+                v_now,
+                v_next,
+                rx_speed,
+                rx_preq,
+                fc_rig,
+                fc_measured,
+                bat_measured,
+                bat_command,
+                dt,
+                out1,
+            )
+            # the rig steps with this step's power set-point; its measurement is used next step
+            battery_rig_step(rigs.battery_kernel, bat_state, bat_command, dt, bat_out)
+            for b in range(batch):
+                for c in range(bat_out.shape[1]):
+                    bat_measured[b, c] = bat_out[b, c]
+            if k % record_every == 0:
+                i = k // record_every
+                for b in range(batch):
+                    for c in range(bat_out.shape[1]):
+                        bat_record[b, i, c] = bat_out[b, c]
+        elif fc_rig:
             site1_rig_step(p1, state1, v_now, v_next, rx_speed, rx_preq, fc_measured, dt, out1)
+        else:
+            site1_step(p1, state1, v_now, v_next, rx_speed, rx_preq, dt, out1)
+        if fc_rig:
             # the rig steps with this step's set-point; its measurement is used next step
             for b in range(batch):
                 fc_command[b] = out1[b, Y1_FC_POWER_SETPOINT]
@@ -417,8 +485,6 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec, rigs):
                 for b in range(batch):
                     for c in range(fc_out.shape[1]):
                         fc_record[b, i, c] = fc_out[b, c]
-        else:
-            site1_step(p1, state1, v_now, v_next, rx_speed, rx_preq, dt, out1)
         if m_rig:
             site2_rig_step(p2, state2, rx_torque, rx_power, m_measured, dt, out2, m_command)
             # the rig steps with this step's command; its measurement is used next step

@@ -150,6 +150,11 @@ class EngineResult:
     fuel_cell_rig : numpy.ndarray or None
         The fuel cell rig's outputs (its measurement topic) ``(B, n_rec, 6)`` when the
         fuel cell is a rig (``fcev_rig.model.RIG_OUTPUTS``), else ``(B, 0, 6)``.
+    battery_rig : numpy.ndarray or None
+        The battery rig's outputs (its measurement topic) ``(B, n_rec, 4)`` when the
+        battery is a rig (``fcev_rig.battery.BATTERY_RIG_OUTPUTS``), else ``(B, 0, 4)``.
+    battery_rig_params : fcev_rig.battery.BatteryRigParams or None
+        The battery rig's parameters (its pack, for the measurement topic's capacity).
     """
 
     runs: tuple[RunConfig, ...]
@@ -175,6 +180,8 @@ class EngineResult:
     simulation_wall_s: float
     compile_wall_s: float
     fuel_cell_rig: np.ndarray | None = None
+    battery_rig: np.ndarray | None = None
+    battery_rig_params: Any = None
 
     @property
     def n_records(self) -> int:
@@ -385,6 +392,7 @@ _BATCH_FIELDS = (
     'site2_state',
     'totals',
     'fuel_cell_rig',
+    'battery_rig',
 )
 
 
@@ -518,11 +526,14 @@ def _simulate_group(
 
     fc_rig = rig_config(experiment.rigs, 'fuel_cell')
     motor_rig = rig_config(experiment.rigs, 'motor')
+    battery_rig = rig_config(experiment.rigs, 'battery')
+    battery_params = None if battery_rig is None else battery_rig.params
     rigs = rig_buffers(
         None if fc_rig is None else fc_rig.params,
         batch,
         n_rec,
         motor=None if motor_rig is None else motor_rig.params,
+        battery=battery_params,
     )
     bounds = np.unique(np.linspace(0, n_steps, max(1, segments) + 1).round().astype(np.int64))
     compile_wall = 0.0
@@ -563,4 +574,6 @@ def _simulate_group(
         simulation_wall_s=loop_wall,
         compile_wall_s=compile_wall,
         fuel_cell_rig=rigs.record,
+        battery_rig=rigs.battery_record,
+        battery_rig_params=battery_params,
     )
