@@ -1,15 +1,17 @@
 # SPDX-License-Identifier: Apache-2.0
 """A rig that misbehaves on purpose, for the system tests (run as a script).
 
-usage: fake_rig.py --component fuel_cell|motor --out FILE [--nan-at N] [--range-at N]
-                   [--stale-at N] [--incomplete-at N] [--silent-from N]
+usage: fake_rig.py --component fuel_cell|motor|road_load --out FILE [--nan-at N]
+                   [--range-at N] [--stale-at N] [--incomplete-at N] [--silent-from N]
 
 Answers every command of the component (``/site1/fuel_cell/command``,
 ``/site2/motor/command``) with a measurement on its measurement topic stamped like the
 command, whose power is told apart by the command's ``seq``: the fuel cell's power is the
 set-point plus ``seq`` [W]; the motors draw ``1000 + seq`` [W] (each motor's torque the
-set-point, its speed the dynamometer's). The command of seq ``--nan-at`` gets a NaN power,
-``--range-at`` a power of 50 MW, ``--stale-at`` a stamp 1 s old (power 777 W),
+set-point, its speed the dynamometer's); the road load's "power" is the speed it measures,
+``1 + seq / 10`` [m/s]. The command of seq ``--nan-at`` gets a NaN power,
+``--range-at`` a power of 50 MW, ``--stale-at`` a stamp 1 s old (power 777 W; the road
+load's speed 55.5 m/s, within its range, far from the valid ones),
 ``--incomplete-at`` (motor) one motor too few; from ``--silent-from`` on the rig answers
 nothing. Each measurement published is written as a JSON line ``{"seq", "stamp_ns",
 "power", "kind"}``.
@@ -22,10 +24,17 @@ import json
 import math
 
 import rclpy
+from geometry_msgs.msg import TwistStamped
 from rclpy.node import Node
 from topic_probe import PROFILE, spin
 
-from fcev_msgs.msg import FuelCellCommand, FuelCellState, MotorCommand, MotorMeasurement
+from fcev_msgs.msg import (
+    FuelCellCommand,
+    FuelCellState,
+    MotorCommand,
+    MotorMeasurement,
+    RoadLoadCommand,
+)
 
 NS = 1_000_000_000
 
@@ -49,6 +58,12 @@ def motor_measurement(cmd: MotorCommand, power: float, incomplete: bool) -> Moto
     )
 
 
+def road_load_measurement(cmd: RoadLoadCommand, speed: float, incomplete: bool) -> TwistStamped:
+    msg = TwistStamped()
+    msg.twist.linear.x = speed
+    return msg
+
+
 #: component -> (command topic and type, measurement topic and type, measurement,
 #: the valid power of a command)
 COMPONENTS = {
@@ -64,7 +79,15 @@ COMPONENTS = {
         motor_measurement,
         lambda cmd: 1000.0 + cmd.seq,
     ),
+    'road_load': (
+        ('/site2/road_load/command', RoadLoadCommand),
+        ('/site2/road_load/measurement', TwistStamped),
+        road_load_measurement,
+        lambda cmd: 1.0 + 0.1 * cmd.seq,
+    ),
 }
+#: The in-range value of the stale measurement, where 777 is not (default 777).
+STALE_VALUES = {'road_load': 55.5}
 
 
 def main() -> int:
@@ -91,7 +114,8 @@ def main() -> int:
         elif seq == args.range_at:
             power, kind = 5.0e7, 'out_of_range'
         elif seq == args.stale_at:
-            power, kind, stamp_ns = 777.0, 'stale', stamp_ns - NS
+            power, kind = STALE_VALUES.get(args.component, 777.0), 'stale'
+            stamp_ns -= NS
         elif seq == args.incomplete_at:
             kind = 'incomplete'
         msg = build(cmd, power, kind == 'incomplete')
