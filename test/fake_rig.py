@@ -1,13 +1,14 @@
 # SPDX-License-Identifier: Apache-2.0
 """A rig that misbehaves on purpose, for the system tests (run as a script).
 
-usage: fake_rig.py --component fuel_cell|motor|road_load --out FILE [--nan-at N]
+usage: fake_rig.py --component fuel_cell|battery|motor|road_load --out FILE [--nan-at N]
                    [--range-at N] [--stale-at N] [--incomplete-at N] [--silent-from N]
 
 Answers every command of the component (``/site1/fuel_cell/command``,
 ``/site2/motor/command``) with a measurement on its measurement topic stamped like the
 command, whose power is told apart by the command's ``seq``: the fuel cell's power is the
-set-point plus ``seq`` [W]; the motors draw ``1000 + seq`` [W] (each motor's torque the
+set-point plus ``seq`` [W], the battery's too (current ``-power / 350 V``); the
+motors draw ``1000 + seq`` [W] (each motor's torque the
 set-point, its speed the dynamometer's); the road load's "power" is the speed it measures,
 ``1 + seq / 10`` [m/s]. The command of seq ``--nan-at`` gets a NaN power,
 ``--range-at`` a power of 50 MW, ``--stale-at`` a stamp 1 s old (power 777 W; the road
@@ -26,9 +27,11 @@ import math
 import rclpy
 from geometry_msgs.msg import TwistStamped
 from rclpy.node import Node
+from sensor_msgs.msg import BatteryState
 from topic_probe import PROFILE, spin
 
 from fcev_msgs.msg import (
+    BatteryCommand,
     FuelCellCommand,
     FuelCellState,
     MotorCommand,
@@ -48,6 +51,14 @@ def fuel_cell_state(cmd: FuelCellCommand, power: float, incomplete: bool) -> Fue
         h2_mass_flow=1e-5,
         h2_consumed=1e-6 * cmd.seq,
         efficiency=0.5,
+    )
+
+
+def battery_state(cmd: BatteryCommand, power: float, incomplete: bool) -> BatteryState:
+    """A 350 V pack delivering ``power`` [W]: current ``-power / 350`` (BatteryState's sign:
+    < 0 discharging), SOC 0.6 (the site's SOC target), 25 C."""
+    return BatteryState(
+        voltage=350.0, current=-power / 350.0, percentage=0.6, temperature=25.0, present=True
     )
 
 
@@ -71,6 +82,12 @@ COMPONENTS = {
         ('/site1/fuel_cell/command', FuelCellCommand),
         ('/site1/fuel_cell/state', FuelCellState),
         fuel_cell_state,
+        lambda cmd: cmd.power_setpoint + cmd.seq,
+    ),
+    'battery': (
+        ('/site1/battery/command', BatteryCommand),
+        ('/site1/battery/state', BatteryState),
+        battery_state,
         lambda cmd: cmd.power_setpoint + cmd.seq,
     ),
     'motor': (

@@ -2,7 +2,7 @@
 """A site with a component as a rig that misbehaves: bad measurements are counted and
 dropped, never used, and a rig that falls silent puts the site into its safe state within
 ``rig.timeout_s`` plus one step, with ERROR on ``/diagnostics``. One run per component:
-site 1's fuel cell, site 2's in-wheel motors and its chassis dynamometer (road load).
+site 1's fuel cell, its battery pack (on a cycler), site 2's in-wheel motors and its chassis dynamometer (road load).
 
 Paced on the wall clock: the site node against ``fake_rig.py``, which answers each command
 with a measurement whose power tells the command's seq apart (the fuel cell's: the
@@ -10,7 +10,8 @@ set-point plus seq; the motors': 1000 W plus seq), a NaN, a 50 MW and a 1 s old
 measurement in between (and, for the motors, one with a motor missing), and then nothing.
 The other site does not run (link monitor off). Site 1's power request is then 0 and its
 battery takes what the fuel cell gives: its power is minus the fuel cell power the site
-used at each step. Site 2's power request is the motors' electrical power it used, its
+used at each step; a battery rig's power is what the site used.
+Site 2's power request is the motors' electrical power it used, its
 vehicle speed the dynamometer's speed it used.
 """
 
@@ -54,6 +55,12 @@ CASES = {
         ('power', -1.0),
         ('nan-at', 'range-at', 'stale-at'),
     ),
+    'battery': Case(
+        {},
+        '/site1/battery/power:fcev_msgs/msg/BatteryPower',
+        ('power', 1.0),
+        ('nan-at', 'range-at', 'stale-at'),
+    ),
     'motor': Case(
         {},
         '/site2/coupling/out:fcev_msgs/msg/Site2Coupling',
@@ -70,6 +77,7 @@ CASES = {
 #: The coupling output of each component's site, and its type.
 OUT = {
     'fuel_cell': '/site1/coupling/out:fcev_msgs/msg/Site1Coupling',
+    'battery': '/site1/coupling/out:fcev_msgs/msg/Site1Coupling',
     'motor': '/site2/coupling/out:fcev_msgs/msg/Site2Coupling',
     'road_load': '/site2/coupling/out:fcev_msgs/msg/Site2Coupling',
 }
