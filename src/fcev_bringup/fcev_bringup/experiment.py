@@ -41,9 +41,11 @@ first such row, else a run ``reference`` added first (``docs/design.md``).
 Compensators: ``none`` (zero-order hold of the newest sample), ``sliding`` (the study's
 sliding-surface observer, gain ``lambda`` [1/s], or ``adaptive_product`` for
 ``lambda = product / measured delay``), ``extrapolation`` (linear extrapolation over the
-measured delay; ``order``, ``window``) and ``model_based`` (a local copy of the remote
+measured delay; ``order``, ``window``), ``model_based`` (a local copy of the remote
 site's model driven by the local signals, corrected by the delayed samples; ``filter_s``;
-``model_copy`` and ``mismatch`` give the copies parameters of their own).
+``model_copy`` and ``mismatch`` give the copies parameters of their own) and
+``model_aligned`` (the same copies, aligned with an ideal link's exchange:
+``docs/compensation.md``).
 A sliding gain with ``lambda * t_d >= pi/2`` for the nominal delay ``t_d`` of its receiving
 direction is refused unless ``allow_unstable: true``.
 
