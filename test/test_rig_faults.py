@@ -2,7 +2,8 @@
 """A site with a component as a rig that misbehaves: bad measurements are counted and
 dropped, never used, and a rig that falls silent puts the site into its safe state within
 ``rig.timeout_s`` plus one step, with ERROR on ``/diagnostics``. One run per component:
-site 1's fuel cell, its battery pack (on a cycler), site 2's in-wheel motors and its chassis dynamometer (road load).
+site 1's fuel cell and its battery pack (on a cycler), site 2's in-wheel motors and its
+chassis dynamometer (road load).
 
 Paced on the wall clock: the site node against ``fake_rig.py``, which answers each command
 with a measurement whose power tells the command's seq apart (the fuel cell's: the
@@ -10,9 +11,8 @@ set-point plus seq; the motors': 1000 W plus seq), a NaN, a 50 MW and a 1 s old
 measurement in between (and, for the motors, one with a motor missing), and then nothing.
 The other site does not run (link monitor off). Site 1's power request is then 0 and its
 battery takes what the fuel cell gives: its power is minus the fuel cell power the site
-used at each step; a battery rig's power is what the site used.
-Site 2's power request is the motors' electrical power it used, its
-vehicle speed the dynamometer's speed it used.
+used at each step; a battery rig's power is what the site used. Site 2's power request is
+the motors' electrical power it used, its vehicle speed the dynamometer's speed it used.
 """
 
 from __future__ import annotations
