@@ -4,11 +4,16 @@ same rig parameters (sensor noise off), on every state topic, to within 1e-9 rel
 
 The headline segment (400 ms both ways, sliding observer lambda 0.5 1/s) with, one run
 each, site 1's fuel cell as a bench whose stack has 10 % more ohmic resistance than the
-site's model (0.1 s actuator lag, 5 kW/s rate limit), and site 2's in-wheel motors as a
-bench 5 % less efficient at their rated point (20 ms torque lag, 5 kN*m/s per motor):
+site's model (0.1 s actuator lag, 5 kW/s rate limit), site 2's in-wheel motors as a
+bench 5 % less efficient at their rated point (20 ms torque lag, 5 kN*m/s per motor), and
+site 2's road load on a chassis dynamometer emulating a car 10 % heavier than the site's
+model (20 ms wheel torque lag, 20 kN*m/s):
 real processes (site1, site2, relay, observers, the ``fcev_rig`` rig, clock, recorder)
 against the compiled engine. The bag also holds the command (and the measurement) topic,
 and the site consumed the rig's measurements: its bus balances with the measured power.
+A further run has site 1's battery pack on a cycler whose cells have 10 % more internal
+resistance (20 ms power lag, 1 MW/s); its measurement travels as ``sensor_msgs/BatteryState``
+(float32 fields), rounded the same way in the engine.
 """
 
 from __future__ import annotations
@@ -31,11 +36,23 @@ RIGS = {
         'actuator': {'lag_s': 0.1, 'rate_limit_w_per_s': 5000.0},
         'fuel_cell': {'ohmic_resistance_ohm': 0.00033, 'peak_power_w': 6300.0},
     },
+    'battery': {
+        'timeout_s': 0.5,
+        'max_age_s': 0.05,
+        'actuator': {'lag_s': 0.02, 'rate_limit_w_per_s': 1.0e6},
+        'battery': {'cell_resistance_ohm': 0.011},
+    },
     'motor': {
         'timeout_s': 0.5,
         'max_age_s': 0.05,
         'actuator': {'lag_s': 0.02, 'rate_limit_nm_per_s': 5000.0},
         'motor': {'rated_efficiency': 0.874},
+    },
+    'road_load': {
+        'timeout_s': 0.5,
+        'max_age_s': 0.05,
+        'actuator': {'lag_s': 0.02, 'rate_limit_nm_per_s': 20000.0},
+        'vehicle': {'mass_kg': 1760.0},
     },
 }
 
@@ -152,3 +169,53 @@ def test_the_bag_holds_the_motor_topics_and_site2_consumed_the_measurements(runs
     rig = sum(measured[t]['electrical_power'] for t in out)
     assert drawn > 1.0e5
     assert abs(drawn - rig) <= 5e-3 * abs(rig)
+
+
+def _speeds(bag: Path, topic: str) -> dict[int, float]:
+    """Stamp -> ``twist.linear.x`` of a ``geometry_msgs/TwistStamped`` topic."""
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        assert conns, f'{bag}: no topic {topic}'
+        out = {}
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            out[stamp] = msg.twist.linear.x
+    return out
+
+
+def test_the_bag_holds_the_dynamometer_topics_and_site2_drove_on_its_speed(runs):
+    _, live = runs('road_load')
+    command = _messages(live, '/site2/road_load/command')
+    measured = _speeds(live, '/site2/road_load/measurement')
+    assert sorted(command) == sorted(measured) and len(command) >= 200
+    assert max(c['wheel_torque'] for c in command.values()) > 300.0
+    assert min(c['wheel_torque'] for c in command.values()) < -300.0  # braking too
+    vehicle = _messages(live, '/site2/vehicle/state')
+    # the dynamometer's speed at stamp t is the one at t + dt, what the site used at its
+    # next step: on the recording grid the two differ by at most the change of one step
+    worst = max(abs(vehicle[t]['speed'] - measured[t]) for t in measured)
+    accel = max(abs(vehicle[t]['acceleration']) for t in measured)
+    assert max(measured.values()) > 8.0 and worst <= 1.5 * accel * 0.01 + 1e-9
+
+
+def test_the_bag_holds_the_battery_topics_and_site1_consumed_the_measurements(runs):
+    _, live = runs('battery')
+    command = _messages(live, '/site1/battery/command')
+    state = _messages(live, '/site1/battery/state')
+    assert sorted(command) == sorted(state) and len(command) >= 200
+    assert max(c['power_setpoint'] for c in command.values()) > 5000.0
+    assert all(s['current'] < 0.0 for t, s in state.items() if command[t]['power_setpoint'] > 1e3)
+    fuel_cell = _messages(live, '/site1/fuel_cell/state')
+    out = _messages(live, '/site1/coupling/out')
+    # on the recording grid: the bus energy the site delivered is the fuel cell's plus what
+    # the cycler measured (BatteryState: current < 0 discharging), to within 0.5 % (the site
+    # uses each measurement one step after it was taken)
+    source = sum(out[t]['source_power'] for t in out)
+    battery = sum(-state[t]['voltage'] * state[t]['current'] for t in out)
+    parts = sum(fuel_cell[t]['power'] for t in out) + battery
+    assert battery > 0.2 * source
+    assert abs(parts - source) <= 5e-3 * abs(source)
+    # and the cycler delivered what it was commanded, to within its lag
+    commanded = sum(command[t]['power_setpoint'] for t in out)
+    assert abs(battery - commanded) <= 5e-3 * abs(commanded)

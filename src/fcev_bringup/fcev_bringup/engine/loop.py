@@ -38,6 +38,12 @@ from fcev_rig.battery import (
 )
 from fcev_rig.model import RIG_OUTPUTS, RigKernel, RigParams, rig_step
 from fcev_rig.motor import MOTOR_RIG_OUTPUTS, MotorRigKernel, MotorRigParams, motor_rig_step
+from fcev_rig.road_load import (
+    ROAD_LOAD_RIG_OUTPUTS,
+    RoadLoadRigKernel,
+    RoadLoadRigParams,
+    road_load_rig_step,
+)
 from fcev_site1.site import (
     Y1_BAT_POWER,
     Y1_FC_CURRENT,
@@ -51,7 +57,13 @@ from fcev_site1.site import (
     site1_rig_step,
     site1_step,
 )
-from fcev_site2.site import OUT_POWER_REQUEST, OUT_VEHICLE_SPEED, site2_rig_step, site2_step
+from fcev_site2.site import (
+    OUT_POWER_REQUEST,
+    OUT_VEHICLE_SPEED,
+    site2_rig_step,
+    site2_road_load_step,
+    site2_step,
+)
 
 __all__ = [
     'COMPENSATED_SIGNALS',
@@ -288,6 +300,16 @@ class Rigs(NamedTuple):
     battery_state, battery_command, battery_out, battery_measured, battery_record
         As ``state``, ``command``, ``out``, ``measured`` and ``record`` for the battery
         rig (``fcev_rig.battery.BATTERY_RIG_OUTPUTS`` columns).
+    road_load : bool
+        Site 2's road load is a rig (a chassis dynamometer): site 2 steps
+        :func:`fcev_site2.site.site2_road_load_step` with the rig's speed of the previous
+        step (and the motor rig's measurement, if the motors are a rig too), and the rig
+        steps after it with this step's wheel torque, the same exchange.
+    road_load_kernel : RoadLoadRigKernel
+        The dynamometer's kernel parameters (its own vehicle and actuator).
+    road_load_state, road_load_command, road_load_out, road_load_measured : numpy.ndarray
+        As ``state``, ``command`` (``(B,)`` [N*m]), ``out`` and ``measured`` for the
+        dynamometer (``fcev_rig.road_load.ROAD_LOAD_RIG_OUTPUTS`` columns).
     """
 
     fuel_cell: bool
@@ -310,6 +332,12 @@ class Rigs(NamedTuple):
     battery_out: np.ndarray
     battery_measured: np.ndarray
     battery_record: np.ndarray
+    road_load: bool
+    road_load_kernel: RoadLoadRigKernel
+    road_load_state: np.ndarray
+    road_load_command: np.ndarray
+    road_load_out: np.ndarray
+    road_load_measured: np.ndarray
 
 
 def rig_buffers(
@@ -318,9 +346,10 @@ def rig_buffers(
     n_rec: int,
     motor: MotorRigParams | None = None,
     battery: BatteryRigParams | None = None,
+    road_load: RoadLoadRigParams | None = None,
 ) -> Rigs:
-    """:class:`Rigs` of a batch: ``fuel_cell``, ``motor`` and ``battery`` the rigs'
-    parameters, ``None`` for the model."""
+    """:class:`Rigs` of a batch: ``fuel_cell``, ``motor``, ``battery`` and ``road_load``
+    the rigs' parameters, ``None`` for the model."""
     battery_params = BatteryRigParams() if battery is None else battery
     n_battery_out = len(BATTERY_RIG_OUTPUTS)
     n_battery_rec = 0 if battery is None else n_rec
@@ -329,6 +358,8 @@ def rig_buffers(
     n_out = len(RIG_OUTPUTS)
     motor_params = MotorRigParams() if motor is None else motor
     n_motor_out = len(MOTOR_RIG_OUTPUTS)
+    road_params = RoadLoadRigParams() if road_load is None else road_load
+    n_road_out = len(ROAD_LOAD_RIG_OUTPUTS)
     return Rigs(
         fuel_cell=active,
         kernel=params.kernel(),
@@ -350,6 +381,12 @@ def rig_buffers(
         battery_out=np.zeros((batch, n_battery_out)),
         battery_measured=np.zeros((batch, n_battery_out)),
         battery_record=np.zeros((batch, n_battery_rec, n_battery_out)),
+        road_load=road_load is not None,
+        road_load_kernel=road_params.kernel(),
+        road_load_state=road_params.initial_state(batch),
+        road_load_command=road_params.initial_command(batch),
+        road_load_out=np.zeros((batch, n_road_out)),
+        road_load_measured=np.zeros((batch, n_road_out)),
     )
 
 
@@ -427,6 +464,8 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec, rigs):
     fc_out, fc_measured, fc_record = rigs.out, rigs.measured, rigs.record
     m_rig, m_state, m_command = rigs.motor, rigs.motor_state, rigs.motor_command
     m_out, m_measured = rigs.motor_out, rigs.motor_measured
+    r_rig, r_state, r_command = rigs.road_load, rigs.road_load_state, rigs.road_load_command
+    r_out, r_measured = rigs.road_load_out, rigs.road_load_measured
     bat_rig, bat_state, bat_command = rigs.battery, rigs.battery_state, rigs.battery_command
     bat_out, bat_measured, bat_record = rigs.battery_out, rigs.battery_measured, rigs.battery_record
     batch = state1.shape[0]
@@ -458,11 +497,12 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec, rigs):
                 dt,
                 out1,
             )
-            # the rig steps with this step's power set-point; its measurement is used next step
+            # the rig steps with this step's power set-point; its measurement is used next
+            # step, as sent in sensor_msgs/BatteryState (float32 fields)
             battery_rig_step(rigs.battery_kernel, bat_state, bat_command, dt, bat_out)
             for b in range(batch):
                 for c in range(bat_out.shape[1]):
-                    bat_measured[b, c] = bat_out[b, c]
+                    bat_measured[b, c] = np.float32(bat_out[b, c])
             if k % record_every == 0:
                 i = k // record_every
                 for b in range(batch):
@@ -485,7 +525,30 @@ def engine_loop(p1, p2, k_start, k_stop, sites, links, copies, cs, rec, rigs):
                 for b in range(batch):
                     for c in range(fc_out.shape[1]):
                         fc_record[b, i, c] = fc_out[b, c]
-        if m_rig:
+        if r_rig:
+            site2_road_load_step(
+                p2,
+                state2,
+                rx_torque,
+                rx_power,
+                r_measured,
+                dt,
+                out2,
+                r_command,
+                m_rig,
+                m_measured,
+                m_command,
+            )
+            # the rigs step with this step's commands; their measurements are used next step
+            if m_rig:
+                motor_rig_step(rigs.motor_kernel, m_state, m_command, dt, m_out)
+                for b in range(batch):
+                    for c in range(m_out.shape[1]):
+                        m_measured[b, c] = m_out[b, c]
+            road_load_rig_step(rigs.road_load_kernel, r_state, r_command, dt, r_out)
+            for b in range(batch):
+                r_measured[b, 0] = r_out[b, 0]
+        elif m_rig:
             site2_rig_step(p2, state2, rx_torque, rx_power, m_measured, dt, out2, m_command)
             # the rig steps with this step's command; its measurement is used next step
             motor_rig_step(rigs.motor_kernel, m_state, m_command, dt, m_out)

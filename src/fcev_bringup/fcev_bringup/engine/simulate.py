@@ -528,12 +528,14 @@ def _simulate_group(
     motor_rig = rig_config(experiment.rigs, 'motor')
     battery_rig = rig_config(experiment.rigs, 'battery')
     battery_params = None if battery_rig is None else battery_rig.params
+    road_load_rig = rig_config(experiment.rigs, 'road_load')
     rigs = rig_buffers(
         None if fc_rig is None else fc_rig.params,
         batch,
         n_rec,
         motor=None if motor_rig is None else motor_rig.params,
         battery=battery_params,
+        road_load=None if road_load_rig is None else road_load_rig.params,
     )
     bounds = np.unique(np.linspace(0, n_steps, max(1, segments) + 1).round().astype(np.int64))
     compile_wall = 0.0
