@@ -15,9 +15,15 @@
         actuator: {lag_s: 0.02, rate_limit_nm_per_s: 5000.0}
         motor: {rated_efficiency: 0.874}                                   # the bench's motors
 
+      road_load:                  # site 2's road load and inertia on a chassis dynamometer
+        actuator: {lag_s: 0.02, rate_limit_nm_per_s: 20000.0}
+        vehicle: {mass_kg: 1760.0}                                         # the bench's car
+
 The sections besides ``timeout_s`` and ``max_age_s`` are the rig's own parameters
 (``fcev_rig.components.RIG_MODELS``: :class:`fcev_rig.model.RigParams` for the fuel cell,
-:class:`fcev_rig.motor.MotorRigParams` for the motors), independent of the site's model.
+:class:`fcev_rig.motor.MotorRigParams` for the motors,
+:class:`fcev_rig.road_load.RoadLoadRigParams` for the road load), independent of the
+site's model.
 ``fcev run`` starts one ``fcev_rig`` process per component listed; the offline engine runs
 the same rig physics with the sensor noise off (docs/design.md, "Rig seam").
 """
