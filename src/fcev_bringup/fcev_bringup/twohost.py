@@ -31,6 +31,12 @@ other site's outgoing topic as it arrives over the link
 own site and the remote outgoing topic as received there; :func:`merge_site_bags` puts
 them into one bag of the standard layout (``docs/design.md``), the received samples
 under ``/site<i>/coupling/in`` with their arrival times as log times.
+
+A component the experiment names as a rig (its ``rigs`` section, :mod:`fcev_bringup.rigs`)
+runs as an ``fcev_rig`` process (``rig_<component>``) in the namespace of the site that
+owns it, on the wall clock from its own start (a bench samples on its own clock, not on
+the sites' grid); that host's recorder also writes the component's command and
+measurement topics.
 """
 
 from __future__ import annotations
@@ -59,6 +65,7 @@ from fcev_common.contract import (
     relative,
     site_topics,
 )
+from fcev_common.rig_seam import COMPONENTS
 from fcev_common.typestore import message_definition
 
 from .bagwriter import fcev_typestore
@@ -68,6 +75,7 @@ from .errors import ParameterError
 from .experiment import load_site
 from .graph import NODES, executable, node_parameters
 from .netns import SiteHost, TwoHostError, TwoHosts, log_tail, preflight
+from .rigs import rig_node_name, rig_nodes
 
 __all__ = [
     'LOCAL_TOPICS',
@@ -112,15 +120,19 @@ def site_parameters(
     start_time_s: float = 0.0,
     site_overrides: Mapping[str, Any] | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """Parameters of the nodes of one host: ``site<i>``, ``observer_site<i>``, ``recorder_site<i>``.
+    """Parameters of the nodes of one host: ``site<i>``, ``observer_site<i>``, ``recorder_site<i>``
+    and ``rig_<component>`` for each rig of the experiment that site ``site<i>`` owns.
 
     The graph's parameters (:func:`fcev_bringup.graph.node_parameters`) on the wall clock
     (``use_sim_time: false``, ``lockstep: false``), with the start time ``start_time_s``
     (UNIX time [s], 0: each node starts when ready) for the site and the observer; the
     observer's nominal delay is the delay injected on the link towards it; the sites
     publish their states at every step (:mod:`fcev_bringup.link_replay` reads the inputs
-    they used from them); the recorder writes :data:`LOCAL_TOPICS`. ``site_overrides`` are
-    set on the site node last (e.g. ``link.timeout_s``).
+    they used from them); the recorder writes :data:`LOCAL_TOPICS` and the command and
+    measurement topics of the site's rigs. A rig node runs on the wall clock, paced, from
+    when it is ready (no common start: its samples are stamped on its own clock); the site
+    consumes it (``<component>.source: rig``, ``RigConfig.site_parameters``).
+    ``site_overrides`` are set on the site node last (e.g. ``link.timeout_s``).
     """
     if site not in SITES:
         raise ParameterError('site', site, '-', 'site1 or site2')
@@ -143,7 +155,17 @@ def site_parameters(
         'bag_path': str(bag_path),
         'topics': list(LOCAL_TOPICS[site]),
     }
-    return {site: node, f'observer_{site}': observer, f'recorder_{site}': recorder}
+    rigs = {}
+    for rig in experiment.rigs:
+        component = COMPONENTS[rig.component]
+        if component.site != site:
+            continue
+        name = rig_node_name(rig.component)
+        rigs[name] = {**graph[name], 'use_sim_time': False, 'lockstep': False}
+        for topic in (component.command_topic, component.state_topic):
+            if topic not in recorder['topics']:
+                recorder['topics'].append(topic)
+    return {site: node, f'observer_{site}': observer, f'recorder_{site}': recorder, **rigs}
 
 
 @dataclass
@@ -353,6 +375,9 @@ def run_two_hosts(
             launch(
                 site, f'recorder_{site}', *NODES['recorder'], params[site][f'recorder_{site}'], ()
             )
+            for node, (package, exe) in rig_nodes(experiment.rigs).items():
+                if node in params[site]:  # the bench at its own lab, before the site
+                    launch(site, node, package, exe, params[site][node], ())
             launch(
                 site,
                 f'observer_{site}',
