@@ -5,7 +5,9 @@ One node per receiving site (``site: site1`` or ``site2``). It feeds every sampl
 arrives on the site's ``…/coupling/in`` topic to one compensator per signal
 (:mod:`fcev_observer.compensators`, the kernels the offline engine runs) and publishes,
 once per step ``k``, the estimate **for** ``t_{k+1}`` on ``…/coupling/estimate``
-(stamped ``t_{k+1}``), which the site model consumes at step ``k+1``.
+(stamped ``t_{k+1}``), which the site model consumes at step ``k+1``. In paced mode each
+step first takes the samples queued on its subscriptions
+(:func:`fcev_common.coupling.take_queued`; docs/design.md, "Step hand-off in paced mode").
 
 Compensator ``model_based`` runs a local copy of the remote site's kernel driven by
 this site's own outgoing samples (``…/coupling/out``): at site 1 a copy of site 2
@@ -68,6 +70,7 @@ from fcev_common.coupling import (
     CouplingReceiver,
     SignalRange,
     coupling_ranges,
+    take_queued,
 )
 from fcev_common.diagnostics import observer_counts, observer_status, to_message
 from fcev_common.entry import run_node
@@ -334,14 +337,12 @@ class ObserverNode(ManagedNode):
             start_time_ns=round(p['start_time_s'] * 1e9) or None,
         )
         self._stepper.add_input(topic_in, p['input_upstream'], lag=0)
-        self.create_subscription(
-            in_type, topic_in, lambda m: self._on_message(topic_in, m), profile
-        )
+        # paced: (subscription, callback), whose queue each step takes first
+        self._queued = [self._subscribe(in_type, topic_in, profile)]
         if self._model is not None:
             self._stepper.add_input(topic_own, self._site, lag=0)
-            self.create_subscription(
-                own_type, topic_own, lambda m: self._on_message(topic_own, m), profile
-            )
+            self._queued.append(self._subscribe(own_type, topic_own, profile))
+        self._queue_depth = profile.depth
         self._topic_in, self._topic_own = topic_in, topic_own
         if not p['lockstep']:  # pin the publisher of the received samples
             self.create_timer(PIN_CHECK_PERIOD_S, self._check_publishers)
@@ -448,6 +449,12 @@ class ObserverNode(ManagedNode):
         infos = self.get_publishers_info_by_topic(self.resolve_topic_name(self._topic_in))
         self.receiver.check_publishers([bytes(i.endpoint_gid) for i in infos])
 
+    def _subscribe(self, msg_type: type, topic: str, profile) -> tuple:
+        def callback(msg) -> None:
+            self._on_message(topic, msg)
+
+        return self.create_subscription(msg_type, topic, callback, profile), callback
+
     def _on_step(self, k: int, t_ns: int, released: dict[str, list]) -> None:
         if self._stepper.lockstep:
             for msg in released[self._topic_in]:
@@ -455,6 +462,9 @@ class ObserverNode(ManagedNode):
             own = released.get(self._topic_own, [])
             if own:
                 self._local = tuple(getattr(own[-1], f) for f in self._own_fields)
+        else:  # what has arrived, not one message per executor wake-up (take_queued)
+            for sub, callback in self._queued:
+                take_queued(sub, callback, self._queue_depth)
         model = (math.nan, math.nan)
         if self._model is not None:
             model = self._model.advance(k, *self._local)
