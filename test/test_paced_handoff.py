@@ -236,6 +236,26 @@ def test_a_forged_estimate_stamped_ahead_does_not_displace_the_sites_own(site2, 
     assert (late >= 14, ahead) == ((True, 0) if lead_s < 1 else (False, 1))
 
 
+def test_the_sites_late_steps_are_reported_on_its_link_diagnostics(site2, monkeypatch):
+    """A step whose estimate has not arrived counts in ``estimates_late`` with its lag."""
+    inp = site2.coupling_input
+    base = 3000
+    site2.get_clock().set_ros_time_override(Time(nanoseconds=base * DT_NS))
+    inp._on_input(_estimate(base))
+    inp.step(base * DT_NS, {})
+    late = inp.handoff.late
+    for k in (base + 1, base + 2):  # their estimates never come
+        inp.step(k * DT_NS, {})
+    published = []
+    monkeypatch.setattr(site2._pub_diag, 'publish', published.append)
+    site2.publish_diagnostics()
+    (link,) = [s for s in published[0].status if s.name == 'site2: link']
+    values = {kv.key: kv.value for kv in link.values}
+    assert int(values['estimates_late']) == late + 2
+    assert float(values['estimate_max_lag_s']) >= 2 * DT - 1e-9
+    assert 'estimates_refused' in values
+
+
 # ------------------------------------------------------------------ the paced graph
 def _experiment():
     return parse_experiment(
