@@ -84,9 +84,11 @@ def test_the_rigs_section_takes_the_battery_rigs_own_parameters_naming_the_key()
         _experiment({'motor': {}})
 
 
-def test_the_site_uses_the_rigs_measurement_of_the_previous_step(runs):
+def test_the_site_uses_the_rigs_measurement_of_the_previous_step_as_sent(runs):
     result = runs['rig']
-    rig = result.battery_rig[0]
+    # sensor_msgs/BatteryState carries float32: the site uses the rounded values
+    rig = result.battery_rig[0].astype(np.float32).astype(np.float64)
+    assert not np.array_equal(rig, result.battery_rig[0])
     assert _column(result, 'bat_voltage')[0] == 0.0  # none yet at step 0
     assert _column(result, 'soc')[0] == BatteryParams().initial_soc  # held
     np.testing.assert_array_equal(_column(result, 'bat_voltage')[1:], rig[:-1, VOLT])
@@ -121,7 +123,7 @@ def test_an_ideal_rig_with_the_sites_pack_serves_the_drive_as_the_model_does(run
 def test_the_ecu_takes_the_measured_soc(runs):
     result = runs['low']
     ecu = Site1Params().kernel().ecu
-    soc = result.battery_rig[0, :-1, SOC]
+    soc = result.battery_rig[0, :-1, SOC].astype(np.float32).astype(np.float64)  # as sent
     assert soc[0] == 0.5  # the bench's pack, not the site's 0.6
     p_req = _column(result, 'power_request')[1:]
     target = p_req + ecu.soc_gain_w * (ecu.soc_target - soc)
