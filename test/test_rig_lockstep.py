@@ -14,9 +14,6 @@ and the site consumed the rig's measurements: its bus balances with the measured
 A further run has site 1's battery pack on a cycler whose cells have 10 % more internal
 resistance (20 ms power lag, 1 MW/s); its measurement travels as ``sensor_msgs/BatteryState``
 (float32 fields), rounded the same way in the engine.
-A further run has site 1's battery pack on a cycler whose cells have 10 % more internal
-resistance (20 ms power lag, 1 MW/s); its measurement travels as ``sensor_msgs/BatteryState``
-(float32 fields), rounded the same way in the engine.
 """
 
 from __future__ import annotations
@@ -38,12 +35,6 @@ RIGS = {
         'max_age_s': 0.05,
         'actuator': {'lag_s': 0.1, 'rate_limit_w_per_s': 5000.0},
         'fuel_cell': {'ohmic_resistance_ohm': 0.00033, 'peak_power_w': 6300.0},
-    },
-    'battery': {
-        'timeout_s': 0.5,
-        'max_age_s': 0.05,
-        'actuator': {'lag_s': 0.02, 'rate_limit_w_per_s': 1.0e6},
-        'battery': {'cell_resistance_ohm': 0.011},
     },
     'battery': {
         'timeout_s': 0.5,
@@ -206,28 +197,6 @@ def test_the_bag_holds_the_dynamometer_topics_and_site2_drove_on_its_speed(runs)
     worst = max(abs(vehicle[t]['speed'] - measured[t]) for t in measured)
     accel = max(abs(vehicle[t]['acceleration']) for t in measured)
     assert max(measured.values()) > 8.0 and worst <= 1.5 * accel * 0.01 + 1e-9
-
-
-def test_the_bag_holds_the_battery_topics_and_site1_consumed_the_measurements(runs):
-    _, live = runs('battery')
-    command = _messages(live, '/site1/battery/command')
-    state = _messages(live, '/site1/battery/state')
-    assert sorted(command) == sorted(state) and len(command) >= 200
-    assert max(c['power_setpoint'] for c in command.values()) > 5000.0
-    assert all(s['current'] < 0.0 for t, s in state.items() if command[t]['power_setpoint'] > 1e3)
-    fuel_cell = _messages(live, '/site1/fuel_cell/state')
-    out = _messages(live, '/site1/coupling/out')
-    # on the recording grid: the bus energy the site delivered is the fuel cell's plus what
-    # the cycler measured (BatteryState: current < 0 discharging), to within 0.5 % (the site
-    # uses each measurement one step after it was taken)
-    source = sum(out[t]['source_power'] for t in out)
-    battery = sum(-state[t]['voltage'] * state[t]['current'] for t in out)
-    parts = sum(fuel_cell[t]['power'] for t in out) + battery
-    assert battery > 0.2 * source
-    assert abs(parts - source) <= 5e-3 * abs(source)
-    # and the cycler delivered what it was commanded, to within its lag
-    commanded = sum(command[t]['power_setpoint'] for t in out)
-    assert abs(battery - commanded) <= 5e-3 * abs(commanded)
 
 
 def test_the_bag_holds_the_battery_topics_and_site1_consumed_the_measurements(runs):
