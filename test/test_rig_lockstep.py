@@ -11,6 +11,7 @@ model (20 ms wheel torque lag, 20 kN*m/s):
 real processes (site1, site2, relay, observers, the ``fcev_rig`` rig, clock, recorder)
 against the compiled engine. The bag also holds the command (and the measurement) topic,
 and the site consumed the rig's measurements: its bus balances with the measured power.
+One more run has both of site 2's rigs at once, each its own ``fcev_rig`` process.
 A further run has site 1's battery pack on a cycler whose cells have 10 % more internal
 resistance (20 ms power lag, 1 MW/s); its measurement travels as ``sensor_msgs/BatteryState``
 (float32 fields), rounded the same way in the engine.
@@ -55,10 +56,15 @@ RIGS = {
         'vehicle': {'mass_kg': 1760.0},
     },
 }
+#: Runs with several rigs at one site (each its own process): the components, by run name.
+COMBINED = {'motor_and_road_load': ('motor', 'road_load')}
 
 
 def _experiment(component: str):
+    """The experiment of one rig (a component) or of several (a :data:`COMBINED` name)."""
     from fcev_bringup.experiment import parse_experiment
+
+    components = COMBINED.get(component, (component,))
 
     return parse_experiment(
         {
@@ -68,7 +74,7 @@ def _experiment(component: str):
             'link': {'delay_s': 0.4},
             'compensation': [{'compensator': 'sliding', 'lambda': 0.5}],
             'reference': False,
-            'rigs': {component: RIGS[component]},
+            'rigs': {c: RIGS[c] for c in components},
         }
     )
 
@@ -118,7 +124,7 @@ def runs(tmp_path_factory, ros_env_factory):
 
 
 @pytest.mark.parametrize('topic', STATE_TOPICS)
-@pytest.mark.parametrize('component', sorted(RIGS))
+@pytest.mark.parametrize('component', [*sorted(RIGS), *COMBINED])
 def test_every_state_topic_equals_the_engine_with_the_same_rig(runs, component, topic):
     offline, live = runs(component)
     engine, graph = _messages(offline, topic), _messages(live, topic)
