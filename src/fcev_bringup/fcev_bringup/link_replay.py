@@ -19,9 +19,10 @@ at step ``K`` iff ``t_{K-2} < a_j <= t_{K-1}``.
 
 Live graph (paced, wall clock): the observer feeds a sample when it arrives (the
 measured delay is the arrival on the observer's clock minus the stamp) and publishes, at
-its step ``m``, the estimate stamped ``t_{m+1}``; the site takes the newest estimate it
-has received when its step runs. So sample ``j`` first reaches the site at the first
-site step whose consumed estimate was made after ``j`` arrived:
+its step ``m``, the estimate stamped ``t_{m+1}``; the site takes at its step ``k`` the
+estimate stamped ``t_k``, or the newest older one if that has not arrived
+(docs/design.md, "Step hand-off in paced mode"). So sample ``j`` first reaches the site
+at the first site step whose consumed estimate was made after ``j`` arrived:
 
 1. ``q_j``: the first estimate (by ``seq``) published at or after the arrival ``A_j``
    (both are the log times of the receiving host's recorder);
@@ -38,11 +39,11 @@ The replayed arrival is the measured one moved into the engine's window of that 
 samples, and the trace says so; where nothing was late the measured delay stays as it
 was (the observer's delay measurement and an adaptive gain see the same values).
 
-What a trace cannot hold: a site that consumed the estimate for ``t_{k+1}`` at step ``k``
-(its observer stepped first; about half of the steps with both nodes woken at ``t_k``)
-gets the samples one step earlier in the replay (the same information, a prediction one
-step shorter); nor a safe state (the engine has none: compare runs that stayed
-``running``). Measured, sliding observers at 250 ms: 300 s on a quiet machine, the
+What a trace cannot hold: a safe state (the engine has none: compare runs that stayed
+``running``); nor, before the step hand-off, a site that consumed the estimate for
+``t_{k+1}`` at step ``k`` (its observer stepped first; about half of the steps with both
+nodes woken at ``t_k``), which got the samples one step earlier in the replay. Measured
+before the hand-off, sliding observers at 250 ms: 300 s on a quiet machine, the
 replayed run's p_n lie 0.004-0.007 from the two-host ones (nominal delay 0.02-0.03),
 energies within 0.3 %; 60 s at a load average of 7, p_n 0.002-0.014 (nominal 0.08-0.19),
 hydrogen 2.2 % (nominal 4.8 %), where the ECU's switch to the minimum fuel-cell power
