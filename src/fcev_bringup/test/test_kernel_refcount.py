@@ -26,12 +26,14 @@ from fcev_bringup.experiment import parse_experiment
 PER_STEP_KERNELS = (
     'site.site1_step',
     'site.site1_rig_step',
+    'site.site1_battery_rig_step',
     'site.site2_step',
     'site.site2_rig_step',
     'site.site2_road_load_step',
     'motor.motor_rig_core',
     'road_load.road_load_rig_core',
     'model.rig_core',
+    'battery.battery_rig_core',
     'compensator_kernels.compensator_receive',
     'compensator_kernels.compensator_estimate',
 )
