@@ -19,6 +19,7 @@ from fcev_bringup.engine.simulate import simulate
 from fcev_bringup.experiment import parse_experiment
 from fcev_bringup.rigs import rig_config
 from fcev_rig.battery import BATTERY_RIG_OUTPUTS
+from fcev_rig.model import RIG_OUTPUTS
 from fcev_site1.battery import BatteryParams, cell_open_circuit_voltage
 from fcev_site1.site import SITE1_OUTPUTS, Site1Params
 
@@ -172,3 +173,27 @@ def test_the_soc_change_is_the_charge_drawn_over_the_capacity(runs, name):
     # and the charge itself, at the 46 A h of the pack near 25 C (the cells warm a little)
     charge = np.sum(-rig[:-1, AMP]) * DT
     assert rig[0, SOC] - rig[-1, SOC] == pytest.approx(charge / (46.0 * 3600.0), rel=1e-3)
+
+
+def test_with_the_fuel_cell_a_rig_too_the_bus_balances_with_both_measurements():
+    data = {
+        'name': 'battery_and_fuel_cell_rigs',
+        'cycle': {'name': 'wltc_class3b', 'start_s': 589.0, 'end_s': 609.0},
+        'step_s': DT,
+        'recording_period_s': DT,
+        'link': {'delay_s': 0.0},
+        'compensation': [{'compensator': 'none'}],
+        'rigs': {'fuel_cell': {}, 'battery': {}},
+    }
+    both = simulate(parse_experiment(data))
+    fc = both.fuel_cell_rig[0]
+    rig = both.battery_rig[0].astype(np.float32).astype(np.float64)
+    # each rig's measurement of the previous step (the pack's as float32, as sent)
+    np.testing.assert_array_equal(
+        _column(both, 'fc_power')[1:], fc[:-1, RIG_OUTPUTS.index('power')]
+    )
+    np.testing.assert_array_equal(_column(both, 'bat_voltage')[1:], rig[:-1, VOLT])
+    source = _column(both, 'fc_power') + _column(both, 'bat_power')
+    assert np.array_equal(_column(both, 'source_power'), source)
+    requested = np.sum(np.abs(_column(both, 'power_request'))) * DT
+    assert abs(np.sum(_column(both, 'unserved_power')) * DT) <= 5e-3 * requested
