@@ -294,6 +294,7 @@ def run_graph(
     stop: threading.Event | None = None,
     timeout_s: float | None = None,
     namespace: str | None = None,
+    site_overrides: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> GraphRun:
     """Run ``run`` through the graph and record it to ``bag_path``.
 
@@ -318,6 +319,9 @@ def run_graph(
         Wall-time limit; the run is stopped and :class:`GraphError` raised past it.
     namespace : str, optional
         Namespace of every node (see the module documentation); default the root.
+    site_overrides : mapping, optional
+        ``{"site1": {...}, "site2": {...}}``: parameters set on the site nodes last (e.g.
+        a QoS override ``qos_overrides.<topic>.subscription.depth``).
     """
     ns = check_namespace(namespace)
     bag_path = Path(bag_path)
@@ -325,6 +329,10 @@ def run_graph(
     params = node_parameters(
         experiment, run, mode=mode, bag_path=bag_path, real_time_factor=real_time_factor
     )
+    for site, values in (site_overrides or {}).items():
+        if site not in SITES:
+            raise ParameterError('site_overrides', site, '-', 'site1 or site2')
+        params[site].update(values)
     cfg_dir = bag_path.parent / f'.{run.id}_params'
     cfg_dir.mkdir(parents=True, exist_ok=True)
     if run.compensator.kind in MODEL_COPY_KINDS:
