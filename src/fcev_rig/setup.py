@@ -17,7 +17,8 @@ setup(
     maintainer_email='maintainers@fcev-platform.org',
     description=(
         'Rig emulator of the FCEV distributed test platform: a powertrain component '
-        '(the fuel cell system, the in-wheel motors) as a bench process with its own '
+        '(the fuel cell system, the battery pack on a cycler, the in-wheel motors) as a bench '
+        'process with its own '
         'parameters, actuator lag, rate limit, sensor noise and quantisation.'
     ),
     license='Apache-2.0',
