@@ -3,7 +3,7 @@
 <package format="3">
   <name>fcev_rig</name>
   <version>0.1.0</version>
-  <description>Rig emulator of the FCEV distributed test platform: a powertrain component (the fuel cell system, the in-wheel motors) as a bench process with its own parameters, actuator lag, rate limit, sensor noise and quantisation.</description>
+  <description>Rig emulator of the FCEV distributed test platform: a powertrain component (the fuel cell system, the battery pack on a cycler, the in-wheel motors, the road load on a chassis dynamometer) as a bench process with its own parameters, actuator lag, rate limit, sensor noise and quantisation.</description>
   <maintainer email="maintainers@fcev-platform.org">FCEV platform maintainers</maintainer>
   <license>Apache-2.0</license>
 

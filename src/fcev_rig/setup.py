@@ -17,9 +17,9 @@ setup(
     maintainer_email='maintainers@fcev-platform.org',
     description=(
         'Rig emulator of the FCEV distributed test platform: a powertrain component '
-        '(the fuel cell system, the battery pack on a cycler, the in-wheel motors) as a bench '
-        'process with its own parameters, actuator lag, rate limit, sensor noise and '
-        'quantisation.'
+        '(the fuel cell system, the battery pack on a cycler, the in-wheel motors, the road '
+        'load on a chassis dynamometer) as a bench process with its own parameters, actuator '
+        'lag, rate limit, sensor noise and quantisation.'
     ),
     license='Apache-2.0',
     entry_points={
