@@ -122,7 +122,16 @@ def parse_rigs(section: object, step_s: float) -> tuple[RigConfig, ...]:
             params = rig_params.from_flat(raw, source=name)
         except CommonParameterError as err:  # the rig's or its component's (the site's)
             raise ParameterError(f'{name}.{err.name}', err.value, err.unit, err.allowed) from None
-        out.append(RigConfig(component, params, float(timeout), float(max_age)))
+        rig = RigConfig(component, params, float(timeout), float(max_age))
+        for other in out:  # a site has one rig.timeout_s and rig.max_age_s for all its rigs
+            if COMPONENTS[other.component].site != COMPONENTS[component].site:
+                continue
+            for key in RIG_KEYS:
+                value = getattr(other, key)
+                if getattr(rig, key) != value:
+                    same = f'the same as rigs.{other.component}.{key} = {value:g} (one per site)'
+                    raise ParameterError(f'{name}.{key}', getattr(rig, key), 's', same)
+        out.append(rig)
     return tuple(out)
 
 

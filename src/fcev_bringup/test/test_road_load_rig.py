@@ -86,6 +86,11 @@ def test_the_rigs_section_takes_the_dynamometers_own_parameters_naming_the_key()
         _experiment({'road_load': {'vehicle': {'mass_kg': 0.0}}})
     with pytest.raises(ValueError, match=r'rigs\.road_load\.motor'):
         _experiment({'road_load': {'motor': {}}})
+    # one site, one timeout and age limit for all its rigs
+    with pytest.raises(ValueError, match=r'rigs\.road_load\.timeout_s.*rigs\.motor\.timeout_s'):
+        _experiment({'motor': {'timeout_s': 0.5}, 'road_load': {'timeout_s': 1.0}})
+    both = _experiment({'motor': {'timeout_s': 1.0}, 'road_load': {'timeout_s': 1.0}}).rigs
+    assert [r.timeout_s for r in both] == [1.0, 1.0]
 
 
 def test_an_ideal_dynamometer_with_the_sites_vehicle_drives_exactly_as_the_model(runs):
