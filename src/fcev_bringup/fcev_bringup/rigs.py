@@ -11,6 +11,10 @@
         sensor: {voltage_noise_v: 0.0, seed: 1}
         fuel_cell: {ohmic_resistance_ohm: 0.00033, peak_power_w: 6300.0}   # the bench's stack
 
+      battery:                    # site 1's battery pack on a battery cycler
+        actuator: {lag_s: 0.02, rate_limit_w_per_s: 1.0e6}
+        battery: {cell_resistance_ohm: 0.011}                              # the bench's pack
+
       motor:                      # site 2's in-wheel e-motors on a dynamometer
         actuator: {lag_s: 0.02, rate_limit_nm_per_s: 5000.0}
         motor: {rated_efficiency: 0.874}                                   # the bench's motors
@@ -21,6 +25,7 @@
 
 The sections besides ``timeout_s`` and ``max_age_s`` are the rig's own parameters
 (``fcev_rig.components.RIG_MODELS``: :class:`fcev_rig.model.RigParams` for the fuel cell,
+:class:`fcev_rig.battery.BatteryRigParams` for the battery pack,
 :class:`fcev_rig.motor.MotorRigParams` for the motors,
 :class:`fcev_rig.road_load.RoadLoadRigParams` for the road load), independent of the
 site's model.
