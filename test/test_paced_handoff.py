@@ -338,10 +338,20 @@ def test_no_step_uses_an_estimate_stamped_for_a_later_step(paced, site):
 
 def test_energies_are_near_the_engines(paced, engine):
     lines, _ = paced
-    n = round(SEGMENT_S / DT) - 10
+    # the estimates carry the other site's status: the engine has no safe state
+    off = sum(
+        1
+        for m in lines
+        if m['topic'] in PROBED and 'status' in m['msg'] and m['msg']['status'] != 0
+    )
+    if off:
+        pytest.skip(f'{off} estimates say a site left the running state: no like-for-like')
     fc = _by_step(lines, STATES.fuel_cell)
     bp = _by_step(lines, STATES.battery_power)
     veh = _by_step(lines, STATES.vehicle)
+    n = min(max(fc), max(bp), max(veh))  # the last step every energy topic has
+    assert n >= 0.9 * SEGMENT_S / DT
+    assert all(k in fc and k in bp for k in range(n)), 'states missing'
     ours = {
         'h2_consumed_g': fc[n]['h2_consumed'] * 1e3,
         'fc_energy_kj': sum(fc[k]['power'] for k in range(n)) * DT / 1e3,

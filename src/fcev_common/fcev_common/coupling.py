@@ -349,10 +349,11 @@ class SiteInput:
     (:meth:`check_publishers`). ``ranges`` are the
     accepted ranges of the fields (:func:`coupling_ranges`; default :data:`ANY_VALUE`).
 
-    Paced mode on the observer's estimate: each step takes the estimate stamped for it
-    from :attr:`handoff` (:class:`fcev_common.handoff.EstimateBuffer`, fed every sample
-    the receiver takes or drops as ``late`` only), after taking the estimates queued on
-    the subscription (:func:`take_queued`); docs/design.md, "Step hand-off in paced mode".
+    Paced mode: each step first takes the samples queued on the input and link
+    subscriptions (:func:`take_queued`); on the observer's estimate it then takes the one
+    stamped for it from :attr:`handoff` (:class:`fcev_common.handoff.EstimateBuffer`, fed
+    every sample the receiver takes or drops as ``late`` only); docs/design.md, "Step
+    hand-off in paced mode".
     """
 
     def __init__(
@@ -378,6 +379,8 @@ class SiteInput:
         stepper.add_input(self.topic, upstream, lag=1)
         self._stepper = stepper
         self._sub = node.create_subscription(msg_type, self.topic, self._on_input, profile)
+        # paced: the subscriptions whose queue each step takes first (take_queued)
+        self._queued = [(self._sub, self._on_input)]
         self._queue_depth = profile.depth
         self._t0_ns = 0
         estimate = relative(site_topics(site).estimate)
@@ -394,7 +397,8 @@ class SiteInput:
             )
             if node.resolve_topic_name(self.topic) != node.resolve_topic_name(self.raw_topic):
                 self.link = CouplingReceiver(self._link_name, fields, ranges)
-                node.create_subscription(msg_type, self.raw_topic, self._on_raw, profile)
+                raw = node.create_subscription(msg_type, self.raw_topic, self._on_raw, profile)
+                self._queued.append((raw, self._on_raw))
         if not self._lockstep:
             watched = [(self.input, self.topic)]
             if self.link is not self.input:
@@ -479,9 +483,10 @@ class SiteInput:
             for msg in released[self.topic]:
                 self.input.accept(msg, t_ns)
             return self.input.values, False
+        for sub, callback in self._queued:  # what has arrived, before it is judged
+            take_queued(sub, callback, self._queue_depth)
         values = self.input.values
         if self.handoff is not None:
-            take_queued(self._sub, self._on_input, self._queue_depth)
             self.handoff.take(t_ns, due=t_ns > self._t0_ns)
             values = self.handoff.values
         if self.monitor is None:
