@@ -2,7 +2,9 @@
 """The lock-step ROS graph computes exactly what the offline engine computes.
 
 Both engines run the same experiment (a WLTC segment with the car starting from rest):
-0 ms without compensation, and 400 ms with the sliding observer (lambda 0.5 1/s). Real
+0 ms without compensation, 400 ms with the sliding observer (lambda 0.5 1/s) and 400 ms
+with the aligned model copies (``model_aligned``: each observer runs a copy of the other
+site's kernel, docs/compensation.md). Real
 processes over DDS (site1, site2, delay_relay, two observers, clock, recorder) against
 the in-process compiled engine: every field of every state message the engine recorded
 equals the graph's message of the same stamp, bit for bit, so energies, hydrogen and
@@ -23,6 +25,9 @@ from fcev_common.contract import STATES, site_topics
 #: The sites' model states and coupling outputs (the contract's names).
 STATE_TOPICS = (*STATES, site_topics('site1').out, site_topics('site2').out)
 
+#: The runs of the experiment that both engines run.
+COMPARED = ('d0_none', 'd400_sliding_l0.5', 'd400_model_aligned')
+
 
 def _experiment():
     from fcev_bringup.experiment import parse_experiment
@@ -33,7 +38,11 @@ def _experiment():
             'cycle': {'name': 'wltc_class3b', 'start_s': 589.0, 'end_s': 629.0},
             'step_s': 0.01,
             'link': {'delay_s': [0.0, 0.4]},
-            'compensation': [{'compensator': 'none'}, {'compensator': 'sliding', 'lambda': 0.5}],
+            'compensation': [
+                {'compensator': 'none'},
+                {'compensator': 'sliding', 'lambda': 0.5},
+                {'compensator': 'model_aligned'},
+            ],
         }
     )
 
@@ -67,7 +76,7 @@ def both(tmp_path_factory, ros_env_factory):
     from fcev_bringup.graph import run_graph
 
     experiment = _experiment()
-    wanted = [r for r in experiment.runs if r.id in ('d0_none', 'd400_sliding_l0.5')]
+    wanted = [r for r in experiment.runs if r.id in COMPARED]
     offline = tmp_path_factory.mktemp('offline')
     run_experiment(experiment, offline, jobs=1)
     live = tmp_path_factory.mktemp('live')
@@ -80,7 +89,7 @@ def both(tmp_path_factory, ros_env_factory):
     return offline, live, results
 
 
-@pytest.mark.parametrize('run_id', ['d0_none', 'd400_sliding_l0.5'])
+@pytest.mark.parametrize('run_id', COMPARED)
 def test_lockstep_graph_equals_offline_engine(both, run_id):
     offline, live, results = both
     assert not results[run_id].interrupted
