@@ -184,10 +184,10 @@ def _age_steps(used: np.ndarray, measured: np.ndarray) -> np.ndarray:
 def _assert_every_step_used_a_measurement(ages: np.ndarray) -> None:
     """From the first step that had one, every step used one of the rig's measurements,
     none stamped after the step (age >= 0). Before it the component counts as delivering
-    nothing: the rig's first sample reached the site at step 1-3 in the runs measured,
-    ``max_age_s`` (20 steps) is the bound."""
+    nothing: the rig's first sample reached the site at step 1-35 in the runs measured (a
+    site that starts behind its clock), within ``timeout_s`` (else the safe state)."""
     first = int(np.argmax(ages >= 0))
-    assert ages[first] >= 0 and first <= round(LIMITS['max_age_s'] / STEP_S)
+    assert ages[first] >= 0 and first < round(LIMITS['timeout_s'] / STEP_S)
     assert np.all(ages[first:] >= 0), f'steps using no measurement: {np.flatnonzero(ages < 0)}'
 
 
