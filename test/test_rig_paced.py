@@ -24,11 +24,11 @@ operating points (offline ``test_motor_rig.py``: +13.37 %).
 
 The paced graph is a like-for-like of the reference only while both sites stayed in
 normal operation: each test first asserts that no coupling sample left ``running``
-(:func:`node_processes.assert_running_throughout`). For a loaded machine the site takes
-the newest measurement (its subscription at depth 1) with wider limits (:data:`LIMITS`,
-:data:`NEWEST`: why, and what the defaults did). ``-s`` prints the figures (wall time,
-energies, the measurements taken and how old they were when used); docs/rigs.md, "Rigs in
-paced and two-host runs", has them.
+(:func:`node_processes.assert_running_throughout`). The site takes the measurements
+queued on its subscription at each step (``fcev_common.rig_input``); for a loaded
+machine the rig's limits are wider than the defaults (:data:`LIMITS`: why). ``-s``
+prints the figures (wall time, energies, the measurements taken and how old they were
+when used); docs/rigs.md, "Rigs in paced and two-host runs", has them.
 """
 
 from __future__ import annotations
@@ -43,7 +43,6 @@ import pytest
 from fcev_bringup.experiment import parse_experiment
 from fcev_bringup.graph import run_graph
 from fcev_common.contract import site_topics
-from fcev_common.rig_seam import COMPONENTS
 from fcev_rig.model import RigParams
 from fcev_site1.fuel_cell import steady_state_current_a
 from fcev_site2.motor import motors_power
@@ -67,15 +66,6 @@ RUN_TIMEOUT_S = 400.0
 #: /diagnostics up to 2.58 s), site 1 in its safe state for 1574 of 4000 steps; with
 #: timeout_s 1.0 (test_rig_faults) one at a load of 8.5 still had 19 steps in it.
 LIMITS = {'timeout_s': 3.0, 'max_age_s': 0.2}
-#: The site's measurement subscription keeps the newest sample only (QoS override, depth
-#: 1; default 1000). A site running behind its clock (its /clock subscription has depth
-#: 1, it jumps to the newest tick) takes one message per subscription per executor wake:
-#: with depth 1000 it worked through a backlog of ever older measurements (at a load of
-#: 15-20 two runs with the limits above still timed out: the newest accepted 3.7 s old).
-NEWEST = {
-    c: {f'qos_overrides.{COMPONENTS[c].state_topic}.subscription.depth': 1}
-    for c in ('fuel_cell', 'motor')
-}
 #: Both sites' link timeout [s] in every run (default 0.5): at load averages of 17-25 the
 #: link monitor of a site took the other's samples up to 1.09 s late and put it in its
 #: safe state for 135-383 steps, in the all-model run as in the rig runs.
@@ -115,12 +105,8 @@ def _experiment(which: str):
     return parse_experiment(data)
 
 
-def _site_overrides(which: str) -> dict[str, dict]:
-    """The sites' parameters set last: the link timeout, and the rig's newest sample."""
-    out = {site: dict(LINK_TIMEOUT) for site in ('site1', 'site2')}
-    if which in NEWEST:
-        out[COMPONENTS[which].site].update(NEWEST[which])
-    return out
+#: The sites' parameters set last.
+SITE_OVERRIDES = {site: LINK_TIMEOUT for site in ('site1', 'site2')}
 
 
 class Paced(NamedTuple):
@@ -148,7 +134,7 @@ def paced(tmp_path_factory, ros_env_factory):
                 mode='paced',
                 env=ros_env_factory(out / 'log'),
                 timeout_s=RUN_TIMEOUT_S,
-                site_overrides=_site_overrides(which),
+                site_overrides=SITE_OVERRIDES,
             )
             assert not result.interrupted
             done[which] = Paced(np_.read_bag(result.bag), time.monotonic() - start)

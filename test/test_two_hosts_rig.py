@@ -66,10 +66,6 @@ RIG = {
     'actuator': {'lag_s': 0.02, 'rate_limit_nm_per_s': 5000.0},
     'motor': WORSE_MOTORS,
 }
-#: Site 2's measurement subscription keeps the newest sample only (QoS override, depth 1;
-#: default 1000): a site running late takes one message per subscription per executor
-#: wake, and would work through a backlog of ever older measurements (test_rig_paced).
-NEWEST = {'site2': {'qos_overrides./site2/motor/measurement.subscription.depth': 1}}
 
 
 def _experiment(rig: bool):
@@ -94,9 +90,7 @@ def two_hosts(tmp_path_factory):
     (run,) = experiment.runs
     out = tmp_path_factory.mktemp('two_hosts_rig')
     start = time.monotonic()
-    result = run_two_hosts(
-        experiment, run, out, DELAY_S, SEGMENT_S, start_lead_s=START_LEAD_S, site_overrides=NEWEST
-    )
+    result = run_two_hosts(experiment, run, out, DELAY_S, SEGMENT_S, start_lead_s=START_LEAD_S)
     wall = time.monotonic() - start
     print(f'\ntwo hosts with the motor rig: {wall:.1f} s of wall time')
     return result, np_.read_bag(result.bag)

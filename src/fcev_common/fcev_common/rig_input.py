@@ -8,6 +8,10 @@ each step through a :class:`fcev_common.rig_seam.MeasurementGate` into an array 
 site's kernel reads, logs when the rig goes down or comes back and gives its
 ``/diagnostics`` status. In lock-step the measurement of the rig's step ``k-1`` (node
 ``rig.<component>.upstream``) is used at step ``k``: a bench answers the previous command.
+In paced mode each step first takes the measurements queued on the subscription
+(:func:`fcev_common.coupling.take_queued`): a site behind its clock would otherwise get
+one measurement per executor wake-up and work through a backlog of ever older ones, drop
+them as stale and declare the rig down (docs/design.md, "Step hand-off in paced mode").
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from fcev_common import qos
 from fcev_common.contract import relative
+from fcev_common.coupling import take_queued
 from fcev_common.diagnostics import to_message
 from fcev_common.lockstep import time_to_ns
 from fcev_common.parameters import ConfigError, Param
@@ -117,7 +122,7 @@ class RigInput:
         self._topic = topic
         upstream = p[f'rig.{component.name}.upstream']
         node.stepper.add_input(topic, upstream, 1)  # answers the previous command
-        node.create_subscription(
+        self._sub = node.create_subscription(
             state_type,
             topic,
             lambda msg: node.stepper.receive(topic, msg),
@@ -125,14 +130,16 @@ class RigInput:
             # a bench's driver may publish best effort: qos_overrides.<topic>.subscription.*
             qos_overriding_options=QoSOverridingOptions.with_default_policies(),
         )
+        self._paced = not node.stepper.lockstep
 
     def step(self, t_ns: int, released: dict[str, list]) -> bool:
         """Take the measurements released to the step at ``t_ns``; False while the rig is
         down."""
         gate = self.gate
-        samples = [
-            (time_to_ns(m.header.stamp), self._values(m)) for m in released.get(self._topic, ())
-        ]
+        messages = list(released.get(self._topic, ()))
+        if self._paced:  # what has arrived, not one message per executor wake-up
+            take_queued(self._sub, messages.append, self._sub.qos_profile.depth)
+        samples = [(time_to_ns(m.header.stamp), self._values(m)) for m in messages]
         changed = gate.step(t_ns, samples)
         self.measured[0] = gate.values
         if changed:
