@@ -8,6 +8,11 @@
    uncompensated references) through the live ROS 2 graph (lock-step, a process per
    node) into ``results/headline-graph/``, and with the offline engine into
    ``results/headline-offline/``; that report shows the two engines side by side.
+3. Two benches in the loop (``config/experiments/rigs.yaml``): the fuel cell system and
+   the in-wheel motors as ``fcev_rig`` processes whose hardware differs from the sites'
+   models (+10 % stack resistance, -5 % motor efficiency), 40 s at 400 ms, through the
+   live graph (``results/rigs-graph/``) and the offline engine (``results/rigs-offline/``,
+   whose report compares the two).
 
 Finished steps are skipped on a second run (delete ``results/`` to start over).
 """
@@ -15,6 +20,7 @@ Finished steps are skipped on a second run (delete ``results/`` to start over).
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -63,13 +69,20 @@ def main() -> int:
     graph = RESULTS / 'headline-graph'
     if not _complete(graph, headline):
         if graph.exists():
-            import shutil
-
             shutil.rmtree(graph)  # an interrupted live run starts over
         _fcev('run', headline, '--out', str(graph), '--mode', 'lockstep')
     _fcev('analyze', str(offline), '--window', '0', '200', '--compare', str(graph))
+    rigs = _experiment_file('rigs')
+    rigs_offline, rigs_graph = RESULTS / 'rigs-offline', RESULTS / 'rigs-graph'
+    if not _complete(rigs_offline, rigs):
+        _fcev('experiment', rigs, '--out', str(rigs_offline), '--resume')
+    if not _complete(rigs_graph, rigs):
+        if rigs_graph.exists():
+            shutil.rmtree(rigs_graph)  # an interrupted live run starts over
+        _fcev('run', rigs, '--out', str(rigs_graph), '--mode', 'lockstep')
+    _fcev('analyze', str(rigs_offline), '--window', '0', '40', '--compare', str(rigs_graph))
     print('\nreports:')
-    for path in (out, offline):
+    for path in (out, offline, rigs_offline):
         print(f'  {path / "report" / "report.html"}')
     return 0
 

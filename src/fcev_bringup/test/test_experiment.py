@@ -11,6 +11,8 @@ import yaml
 
 from fcev_bringup.cli import main
 from fcev_bringup.experiment import default_experiment_path, load_experiment, parse_experiment
+from fcev_site1.fuel_cell import FuelCellParams
+from fcev_site2.params import MotorParams
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'experiments'
 
@@ -37,6 +39,30 @@ def test_paper_is_the_studys_sixteen_run_matrix():
     assert max(
         r.compensator.lambda_per_s * r.delay_s['site2_to_site1'] for r in exp.runs
     ) == pytest.approx(0.75)
+
+
+SHIPPED = sorted(p.name for p in CONFIG.glob('*.yaml'))
+
+
+@pytest.mark.parametrize('name', SHIPPED, ids=SHIPPED)
+def test_every_shipped_experiment_loads_with_an_ideal_reference_run(name):
+    exp = load_experiment(CONFIG / name)
+    assert exp.name == Path(name).stem and exp.runs
+    [reference] = [r for r in exp.runs if r.reference]
+    assert all(d == 0.0 for d in reference.delay_s.values())
+
+
+def test_the_rigs_experiment_runs_benches_unlike_the_sites_models():
+    """rigs.yaml (make demo): a stack with 10 % more ohmic resistance, motors 5 % less
+    efficient at their rated point than the default sites."""
+    bench = {r.component: r.params for r in load_experiment(CONFIG / 'rigs.yaml').rigs}
+    assert set(bench) == {'fuel_cell', 'motor'}
+    assert bench['fuel_cell'].fuel_cell.ohmic_resistance_ohm == pytest.approx(
+        1.1 * FuelCellParams().ohmic_resistance_ohm, rel=1e-12
+    )
+    assert bench['motor'].motor.rated_efficiency == pytest.approx(
+        0.95 * MotorParams().rated_efficiency, rel=1e-12
+    )
 
 
 def test_extra_rows_add_compensators_without_replacing_the_matrix():
