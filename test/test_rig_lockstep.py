@@ -195,8 +195,10 @@ def test_the_bag_holds_the_dynamometer_topics_and_site2_drove_on_its_speed(runs)
     command = _messages(live, '/site2/road_load/command')
     measured = _speeds(live, '/site2/road_load/measurement')
     assert sorted(command) == sorted(measured) and len(command) >= 200
+    # WLTC 589-609 s: the car stands for 11.5 s, then accelerates (no braking on this
+    # segment): the site's wheel torque, + driving, is never negative and reaches 300 N*m
     assert max(c['wheel_torque'] for c in command.values()) > 300.0
-    assert min(c['wheel_torque'] for c in command.values()) < -300.0  # braking too
+    assert min(c['wheel_torque'] for c in command.values()) >= 0.0
     vehicle = _messages(live, '/site2/vehicle/state')
     # the dynamometer's speed at stamp t is the one at t + dt, what the site used at its
     # next step: on the recording grid the two differ by at most the change of one step
