@@ -19,7 +19,9 @@ resistance (20 ms power lag, 1 MW/s); its measurement travels as ``sensor_msgs/B
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 from rosbags.highlevel import AnyReader
@@ -79,22 +81,31 @@ def _experiment(component: str):
     )
 
 
-def _messages(bag: Path, topic: str) -> dict[int, dict[str, object]]:
-    """Stamp -> the message's float and float-array fields (arrays as lists)."""
+def _by_stamp(bag: Path, topic: str, value: Callable[[Any], Any]) -> dict[int, Any]:
+    """Stamp -> ``value(msg)`` of each message of ``topic``."""
     with AnyReader([bag]) as reader:
         conns = [c for c in reader.connections if c.topic == topic]
         assert conns, f'{bag}: no topic {topic}'
         out = {}
         for conn, _, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            values = {name: getattr(msg, name) for name in msg.__dataclass_fields__}
-            out[stamp] = {
-                name: (value if isinstance(value, float) else [float(x) for x in value])
-                for name, value in values.items()
-                if isinstance(value, float) or getattr(value, 'dtype', None) == 'float64'
-            }
+            out[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = value(msg)
     return out
+
+
+def _fields(msg: Any) -> dict[str, object]:
+    """The message's float and float-array fields (arrays as lists)."""
+    values = {name: getattr(msg, name) for name in msg.__dataclass_fields__}
+    return {
+        name: (value if isinstance(value, float) else [float(x) for x in value])
+        for name, value in values.items()
+        if isinstance(value, float) or getattr(value, 'dtype', None) == 'float64'
+    }
+
+
+def _messages(bag: Path, topic: str) -> dict[int, dict[str, object]]:
+    """Stamp -> the message's float and float-array fields (arrays as lists)."""
+    return _by_stamp(bag, topic, _fields)
 
 
 @pytest.fixture(scope='module')
@@ -179,15 +190,7 @@ def test_the_bag_holds_the_motor_topics_and_site2_consumed_the_measurements(runs
 
 def _speeds(bag: Path, topic: str) -> dict[int, float]:
     """Stamp -> ``twist.linear.x`` of a ``geometry_msgs/TwistStamped`` topic."""
-    with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic == topic]
-        assert conns, f'{bag}: no topic {topic}'
-        out = {}
-        for conn, _, raw in reader.messages(connections=conns):
-            msg = reader.deserialize(raw, conn.msgtype)
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            out[stamp] = msg.twist.linear.x
-    return out
+    return _by_stamp(bag, topic, lambda msg: msg.twist.linear.x)
 
 
 def test_the_bag_holds_the_dynamometer_topics_and_site2_drove_on_its_speed(runs):
