@@ -17,8 +17,10 @@ are left out.
 ``--compare A,B`` runs the listed variants one after the other in the same invocation
 (round robin, ``--repeat`` times) and prints each one's figures and their ratio to the
 first, so that a change is measured against its baseline under the same machine load.
-Variants (:data:`VARIANTS`): ``default`` (the graph as ``fcev run`` starts it) and
-``executor`` (every node spun by rclpy's executor instead of the lean wait-set loop).
+Variants (:data:`VARIANTS`): ``default`` (the graph as ``fcev run`` starts it), ``step1``
+(the same with one ``/clock`` per step: no lookahead), ``events`` (also the state topics
+every step), ``executor`` (``step1`` with every node spun by rclpy's single-threaded
+executor instead of the events executor) and ``baseline`` (both).
 
 ``--profile DIR`` attaches ``py-spy record`` (pinned in requirements.lock) to every node
 process for the whole run (raw collapsed stacks in ``DIR/<node>.txt``) and prints each
@@ -49,12 +51,14 @@ from fcev_bringup.experiment import parse_experiment
 from fcev_bringup.graph import NODES, run_graph
 from fcev_common.entry import EXECUTOR_ENV
 
-#: Variant name -> (extra environment of the node processes, state topics every step).
+#: Variant name -> (extra environment of the node processes, state topics every step,
+#: clock lookahead in steps).
 VARIANTS = {
-    'default': ({}, False),
-    'events': ({}, True),
-    'executor': ({EXECUTOR_ENV: 'single'}, False),
-    'baseline': ({EXECUTOR_ENV: 'single'}, True),
+    'default': ({}, False, graph.LOOKAHEAD_STEPS),
+    'step1': ({}, False, 1),
+    'events': ({}, True, 1),
+    'executor': ({EXECUTOR_ENV: 'single'}, False, 1),
+    'baseline': ({EXECUTOR_ENV: 'single'}, True, 1),
 }
 STEP_S = 0.01
 #: Functions whose inclusive share of a process's samples the profile summary prints.
@@ -76,12 +80,19 @@ INCLUSIVE = (
 _node_parameters = graph.node_parameters
 
 
-def _every_step(*args, **kwargs) -> dict:
-    """The graph's node parameters with the sites' state topics published every step."""
-    params = _node_parameters(*args, **kwargs)
-    for site in ('site1', 'site2'):
-        params[site]['state_period_s'] = 0.0
-    return params
+def _variant_parameters(every_step: bool, lookahead: int):
+    """The graph's node parameters with the sites' state topics published every step
+    (``every_step``) and the clock's lookahead."""
+
+    def parameters(*args, **kwargs) -> dict:
+        params = _node_parameters(*args, **kwargs)
+        if every_step:
+            for site in ('site1', 'site2'):
+                params[site]['state_period_s'] = 0.0
+        params['clock']['lookahead_steps'] = lookahead
+        return params
+
+    return parameters
 
 
 def bag_messages(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
@@ -177,9 +188,9 @@ def run_once(
         if sim_s >= skip_s:
             samples.append((sim_s, time.monotonic(), {n: _cpu_s(p) for n, p in pids.items()}))
 
-    extra, every_step = VARIANTS[variant]
+    extra, every_step, lookahead = VARIANTS[variant]
     env = {**os.environ, **extra}
-    graph.node_parameters = _every_step if every_step else _node_parameters
+    graph.node_parameters = _variant_parameters(every_step, lookahead)
     try:
         result = run_graph(
             experiment, run, bag, mode='lockstep', timeout_s=24 * 3600, env=env, progress=progress
@@ -259,7 +270,7 @@ def main() -> int:
             'compensation': [{'compensator': 'sliding', 'lambda': args.lam}],
         }
     )
-    run = experiment.runs[0]
+    (run,) = (r for r in experiment.runs if r.compensator.kind == 'sliding')
     simulate(experiment)  # compile / load the kernels
     start = time.perf_counter()
     simulate(experiment)

@@ -1,10 +1,13 @@
 # SPDX-License-Identifier: Apache-2.0
 """Simulated time for the FCEV graph on one host: ``/clock`` in lock-step or paced mode.
 
-Lock-step (``mode: lockstep``): simulated time advances by one step only when every
-stepping node listed in ``stepping_nodes`` has reported the current step on
-``/fcev/step_done/<node>`` (the non-real-time mode of the Distributed Co-Simulation Protocol),
-so results do not depend on machine load. Paced (``mode: paced``): simulated time
+Lock-step (``mode: lockstep``): simulated time advances only as the stepping nodes listed
+in ``stepping_nodes`` report their steps on ``/fcev/step_done/<node>`` (the non-real-time
+mode of the Distributed Co-Simulation Protocol), so results do not depend on machine
+load. ``/clock`` is a horizon: the nodes may run up to ``lookahead_steps`` steps ahead of
+the last step all of them have reported (1: one step at a time), each step still waiting
+for its inputs (:mod:`fcev_common.lockstep`), so the horizon changes when steps run, never
+what they compute. Paced (``mode: paced``): simulated time
 advances by one step every ``step_period_s / real_time_factor`` of wall time. In both
 modes ``/clock`` starts ``start_delay_s`` after every stepping node has reported ready, so
 no node (and no recorder) misses the first steps.
@@ -66,6 +69,21 @@ PARAMETERS = (
         'behind (the recorder: off the critical path) [-].',
     ),
     Param(
+        'lookahead_steps',
+        1,
+        'Lock-step: steps the stepping nodes may run ahead of the last step all of them '
+        'have reported; a new horizon is published every lookahead_steps // 2 steps [-].',
+        low=1,
+        high=500,
+    ),
+    Param(
+        'horizon_nodes',
+        [''],
+        'Lock-step: the stepping nodes whose reports move the horizon once all are ready '
+        '(empty: all); a node whose every step waits for the reports of all the others, '
+        "as the recorder's does, stands for them [-].",
+    ),
+    Param(
         'start_delay_s',
         0.5,
         'Wall time to wait after every stepping node is ready, '
@@ -99,38 +117,53 @@ class ClockNode(Node):
             raise ConfigError(
                 f'parameter lagging_nodes = {sorted(self._lagging)}: must be among stepping_nodes'
             )
-        self._leading = self._steppers - self._lagging
+        tracked = {node_name(self, n) for n in p['horizon_nodes'] if n} or self._steppers
+        if not tracked <= self._steppers:
+            raise ConfigError(
+                f'parameter horizon_nodes = {sorted(tracked)}: must be among stepping_nodes'
+            )
+        self._leading = tracked - self._lagging
+        self._lagging &= tracked
         if self._mode == 'lockstep' and not self._steppers:
             raise ConfigError('parameter stepping_nodes = []: lockstep needs at least one node')
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, qos.STEP)
         self._k = -1
+        self._lookahead = p['lookahead_steps']
+        self._last_step = self._end_ns // self._dt_ns if self._end_ns else None
         self._ready: set[str] = set()
-        self._done: dict[int, set[str]] = {}
+        self._done: dict[str, int] = dict.fromkeys(self._steppers, -1)
+        self._completed = -1
         self._started_wall_ns: int | None = None
         self._last_progress = (0, 0)
         self.finished = False
         self.create_timer(p['progress_period_s'], self._progress, clock=self._wall)
         # Both modes start once every stepping node is ready (none listed: at once).
-        for name in sorted(self._steppers):
-            self.create_subscription(StepDone, step_topic(name), self._on_report, qos.STEP)
+        self._report_subs = {
+            name: self.create_subscription(StepDone, step_topic(name), self._on_report, qos.STEP)
+            for name in sorted(self._steppers)
+        }
         self._start_timer = None
         self._start_delay_s = p['start_delay_s']
         self._period_s = p['step_period_s'] / p['real_time_factor']
         if not self._steppers:
             self._start()
 
-    def _publish_next(self) -> None:
-        if self.finished:
-            return
-        t_ns = (self._k + 1) * self._dt_ns
-        if self._end_ns and t_ns > self._end_ns:
-            self._finish()
-            return
-        self._k += 1
+    def _publish(self, k: int) -> None:
+        """Publish ``t_k``: the horizon up to which the nodes may step."""
+        self._k = k
         if self._started_wall_ns is None:
             self._started_wall_ns = self._wall.now().nanoseconds
-        self._pub.publish(ClockMsg(clock=ns_to_time(t_ns)))
+        self._pub.publish(ClockMsg(clock=ns_to_time(k * self._dt_ns)))
+
+    def _publish_next(self) -> None:
+        """Paced mode and step 0: publish the next step."""
+        if self.finished:
+            return
+        if self._last_step is not None and self._k + 1 > self._last_step:
+            self._finish()
+            return
+        self._publish(self._k + 1)
 
     def _on_report(self, msg: StepDone) -> None:
         if msg.node not in self._steppers:
@@ -143,30 +176,34 @@ class ClockNode(Node):
                     self._start_delay_s, self._start, clock=self._wall
                 )
             return
-        if self._mode != 'lockstep':
+        if self._mode != 'lockstep' or self.finished or self._k < 0:
             return
-        self._done.setdefault(msg.step, set()).add(msg.node)
-        while self._k >= 0 and self._step_complete(self._k):
-            self._done.pop(self._k - 1, None)
-            self._publish_next()
-            if self.finished:
-                return
-
-    def _step_complete(self, k: int) -> bool:
-        """Whether t_{k+1} may be published: the leading nodes have finished step k and
-        the lagging ones step k - 1 (at the end: step k too)."""
-        done = self._done.get(k, set())
-        if not self._leading <= done:
-            return False
-        last = self._end_ns and (k + 1) * self._dt_ns > self._end_ns
-        lagging_step = k if last else k - 1
-        return lagging_step < 0 or self._lagging <= self._done.get(lagging_step, set())
+        self._done[msg.node] = max(self._done[msg.node], msg.step)
+        leading = [self._done[n] for n in self._leading]
+        lagging_steps = [self._done[n] for n in self._lagging]
+        done = min(leading) if leading else min(lagging_steps) + 1
+        lagging = min(lagging_steps) if lagging_steps else done
+        self._completed = min(done, lagging)
+        if self._last_step is not None and self._completed >= self._last_step:
+            self._finish()
+            return
+        horizon = min(done + self._lookahead, lagging + self._lookahead + 1)
+        if self._last_step is not None:
+            horizon = min(horizon, self._last_step)
+        if horizon >= self._k + max(1, self._lookahead // 2) or (
+            horizon > self._k and horizon == self._last_step
+        ):
+            self._publish(horizon)
 
     def _start(self) -> None:
         if self._start_timer is not None:
             self._start_timer.cancel()
         if self._k >= 0:
             return
+        if self._mode == 'lockstep':  # every node is ready: keep the reports that count
+            for name, sub in self._report_subs.items():
+                if name not in self._leading | self._lagging:
+                    self.destroy_subscription(sub)
         self._publish_next()
         if self._mode == 'paced':
             self.create_timer(self._period_s, self._publish_next, clock=self._wall)
@@ -175,7 +212,8 @@ class ClockNode(Node):
         if self._started_wall_ns is None:
             return
         wall_ns = self._wall.now().nanoseconds
-        sim_ns = max(self._k, 0) * self._dt_ns
+        done = self._completed if self._mode == 'lockstep' else self._k
+        sim_ns = max(done, 0) * self._dt_ns
         last_wall, last_sim = self._last_progress
         rtf = (sim_ns - last_sim) / (wall_ns - last_wall) if last_wall else float('nan')
         self._last_progress = (wall_ns, sim_ns)

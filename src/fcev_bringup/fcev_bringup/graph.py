@@ -49,7 +49,6 @@ from fcev_common.contract import (
     relative,
     site_topics,
 )
-from fcev_common.entry import EXECUTOR_ENV
 from fcev_observer.observer_node import COMPENSATOR_OPTIONS, range_parameters
 
 from .bagwriter import write_atomic
@@ -64,6 +63,7 @@ __all__ = [
     'NODES',
     'GraphRun',
     'GraphError',
+    'LOOKAHEAD_STEPS',
     'check_namespace',
     'executable',
     'node_parameters',
@@ -97,6 +97,9 @@ NODES = {
 #: 200 s run at a load average of 9 on 2 cores ended 1.5 s behind the clock).
 PACED_DRAIN_S = 5.0
 STEPPING = ('site1', 'site2', 'delay_relay', 'observer_site1', 'observer_site2', 'recorder')
+#: Lock-step: steps the nodes may run ahead of the slowest one (the clock's
+#: ``lookahead_steps``): one ``/clock`` per 10 steps instead of one per step, the same bag.
+LOOKAHEAD_STEPS = 20
 
 
 class GraphError(FcevBringupError):
@@ -230,6 +233,9 @@ def node_parameters(
             'real_time_factor': float(real_time_factor),
             'stepping_nodes': list(STEPPING),
             'lagging_nodes': ['recorder'],
+            'lookahead_steps': LOOKAHEAD_STEPS if lockstep else 1,
+            # each recorder step waits for every node's report of it
+            'horizon_nodes': ['recorder'],
         },
     }
     params['site2'].pop('preset', None)
@@ -342,8 +348,6 @@ def run_graph(
     environ = dict(os.environ if env is None else env)
     environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     environ.setdefault('PYTHONUNBUFFERED', '1')
-    if mode == 'lockstep':  # half the CPU per step (docs/performance.md, "Live graph")
-        environ.setdefault(EXECUTOR_ENV, 'events')
     procs: dict[str, subprocess.Popen] = {}
     logs: dict[str, Path] = {}
     start = time.monotonic()

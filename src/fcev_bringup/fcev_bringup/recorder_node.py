@@ -269,6 +269,10 @@ class BagSink:
             self.writer.close()
 
 
+#: Node names rmw gives a publisher whose node is not (yet) known.
+_UNNAMED = frozenset({'_NODE_NAME_UNKNOWN_', '_CREATED_BY_BARE_DDS_APP_', ''})
+
+
 def _message_class(msgtype: str):
     package, kind, name = msgtype.split('/')
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
@@ -280,6 +284,9 @@ class RecorderNode(ManagedNode):
     def __init__(self) -> None:
         super().__init__('recorder')
         self._sink: BagSink | None = None
+        #: on the wall clock the reception times come with the message info, which only
+        #: the single-threaded executor passes (fcev_common.entry)
+        self.needs_message_info = not self.get_parameter('use_sim_time').value
 
     def configure(self) -> None:
         """Read and check the parameters; create the bag and start discovering topics."""
@@ -406,6 +413,10 @@ class RecorderNode(ManagedNode):
                 continue
             infos = self.get_publishers_info_by_topic(name)
             if not infos:
+                continue
+            if self._stepper is not None and any(i.node_name in _UNNAMED for i in infos):
+                # the step inputs are keyed by publishing node: wait for the node names
+                # (a publisher is discovered before its node's graph information)
                 continue
             self._subscribe(name, bag_name, types[0], infos)
         if self._wanted and all(t in self._subs for t in self._wanted):

@@ -3,8 +3,10 @@
 
 Managed nodes (:class:`fcev_common.managed.ManagedNode`) configure and activate
 themselves here when their ``autostart`` parameter is set; a failed transition is a
-start-up error like any other. The executor is rclpy's ``SingleThreadedExecutor`` unless
-the environment variable ``FCEV_EXECUTOR`` says ``events`` (:data:`EXECUTORS`).
+start-up error like any other. The executor is rclpy's C++ ``EventsExecutor`` unless the
+environment variable ``FCEV_EXECUTOR`` says ``single`` (rclpy's ``SingleThreadedExecutor``;
+:data:`EXECUTORS`), or a node has a callback that takes the message info (its
+``needs_message_info`` is true), which only the ``SingleThreadedExecutor`` passes.
 """
 
 from __future__ import annotations
@@ -25,23 +27,39 @@ from rclpy.utilities import remove_ros_args
 from fcev_common.managed import ManagedNode
 from fcev_common.parameters import ConfigError, Param, describe
 
-__all__ = ['EXECUTORS', 'EXECUTOR_ENV', 'make_executor', 'run_node', 'run_nodes']
+__all__ = [
+    'DEFAULT_EXECUTOR',
+    'EXECUTORS',
+    'EXECUTOR_ENV',
+    'make_executor',
+    'run_node',
+    'run_nodes',
+]
 
 #: Environment variable naming the executor that spins the process's nodes.
 EXECUTOR_ENV = 'FCEV_EXECUTOR'
-#: Its values: rclpy's ``SingleThreadedExecutor`` (rebuilds the wait set in Python for
-#: every callback), or rclpy's C++ ``EventsExecutor`` (callbacks dispatched from the
-#: middleware's events; a lock-step graph's CPU per step about halves, docs/performance.md).
+#: Its values: rclpy's C++ ``EventsExecutor`` (callbacks dispatched from the middleware's
+#: events: a lock-step graph's CPU per step about halves, and so does a paced graph's,
+#: whose relayed samples reach their callbacks with a third of the timing error;
+#: docs/performance.md), or rclpy's ``SingleThreadedExecutor`` (rebuilds the wait set in
+#: Python for every callback).
 EXECUTORS = {'single': SingleThreadedExecutor, 'events': EventsExecutor}
+#: The executor without ``FCEV_EXECUTOR``.
+DEFAULT_EXECUTOR = 'events'
 
 
-def make_executor(name: str):
-    """The executor called ``name`` in :data:`EXECUTORS` (after ``rclpy.init``)."""
+def executor_class(name: str) -> type:
+    """The executor class called ``name`` in :data:`EXECUTORS`."""
     if name not in EXECUTORS:
         raise ConfigError(
             f'environment variable {EXECUTOR_ENV} = {name!r}: must be one of {sorted(EXECUTORS)}'
         )
-    return EXECUTORS[name]()
+    return EXECUTORS[name]
+
+
+def make_executor(name: str):
+    """The executor called ``name`` in :data:`EXECUTORS` (after ``rclpy.init``)."""
+    return executor_class(name)()
 
 
 def run_nodes(
@@ -81,8 +99,12 @@ def run_nodes(
     nodes: list[Node] = []
     try:
         try:
-            executor = make_executor(os.environ.get(EXECUTOR_ENV, 'single'))
+            name = os.environ.get(EXECUTOR_ENV, DEFAULT_EXECUTOR)
+            executor_class(name)  # a bad name is refused before the nodes are built
             nodes = list(factory())
+            if any(getattr(node, 'needs_message_info', False) for node in nodes):
+                name = 'single'  # the events executor cannot pass a message's info
+            executor = make_executor(name)
             for node in nodes:
                 if isinstance(node, ManagedNode):
                     node.autostart()

@@ -5,8 +5,11 @@ A :class:`Stepper` drives a node's ``step(k, t_ns)`` callback and, in lock-step 
 makes the result independent of machine load (the non-real-time mode of the
 Distributed Co-Simulation Protocol):
 
-* The ``clock`` node publishes simulated time ``t_k`` on ``/clock`` once every stepping
-  node has reported step ``k - 1`` on its step topic.
+* The ``clock`` node publishes simulated time on ``/clock`` as a horizon: a node runs
+  every step up to it, in order, each once its inputs are complete. The clock extends it
+  as the stepping nodes report their steps on their step topics (one step at a time by
+  default: ``t_k`` once every node has reported ``k - 1``; up to its ``lookahead_steps``
+  ahead of the slowest node otherwise), and begins with ``t_0``.
 * Each report (``fcev_msgs/StepDone`` on ``/fcev/step_done/<node>``, inside the nodes'
   namespace: ``/<ns>/fcev/step_done/<node>``, :func:`step_topic`) carries, per output
   topic of the node, how many messages it has published so far. A subscriber therefore
@@ -299,9 +302,11 @@ class Stepper:
         t_ns = time_to_ns(msg.clock)
         if self._t0_ns is None:
             self._t0_ns = t_ns
-        k = round((t_ns - self._t0_ns) / self._dt_ns)
-        if k >= self._next_k:
-            self._pending_steps.append((k, t_ns))
+        # /clock is a horizon (the clock's lookahead_steps): every step up to it is due
+        horizon = round((t_ns - self._t0_ns) / self._dt_ns)
+        while self._next_k <= horizon:
+            k = self._next_k
+            self._pending_steps.append((k, self._t0_ns + k * self._dt_ns))
             self._next_k = k + 1
         self._run_ready_steps()
 

@@ -158,3 +158,43 @@ def test_lockstep_step_k_gets_exactly_what_upstream_published_in_step_k_minus_la
     done = [(r.step, list(r.topics), list(r.counts)) for r in reports[1:]]
     # each report counts the messages published up to the end of its step
     assert done == [(k, ['/site2/coupling/out'], [k + 1]) for k in range(5)]
+
+
+def test_a_clock_horizon_runs_every_step_up_to_it_and_each_still_waits_for_its_inputs(graph):
+    """``/clock`` at t_4 right after step 0 makes steps 1-4 due at once; each runs only when
+    the upstream's report of the step before and the samples it counts are there, and gets
+    exactly the samples of the one-step-at-a-time run above."""
+    node = graph.node('site2')
+    steps = _Steps()
+    stepper = Stepper(node, step_period_ns=DT, lockstep=True, step=steps)
+    stepper.add_input(TOPIC, UPSTREAM, lag=1)
+    node.create_subscription(
+        Site1Coupling, TOPIC, lambda m: stepper.receive(TOPIC, m), qos.COUPLING
+    )
+    stepper.ready()
+    graph.clock(0)
+    graph.spin_until(lambda: len(steps.rows) == 1, what='step 0')
+    graph.clock(4 * DT)  # the horizon: steps 1-4 are due
+    graph.spin_for(0.2)
+    assert len(steps.rows) == 1  # no report of upstream step 0: step 1 waits
+    graph.publish(TOPIC, _sample(0))
+    graph.publish(TOPIC, _sample(1))
+    graph.publish(step_topic(UPSTREAM), _report(0, 2), qos.STEP)
+    graph.publish(step_topic(UPSTREAM), _report(1, 3), qos.STEP)
+    graph.spin_until(lambda: len(steps.rows) == 2, what='step 1')
+    graph.spin_for(0.2)
+    assert len(steps.rows) == 2  # step 2 waits for the third sample its report counts
+    for seq in (2, 3, 4, 5):
+        graph.publish(TOPIC, _sample(seq))
+    graph.publish(step_topic(UPSTREAM), _report(2, 5), qos.STEP)
+    graph.publish(step_topic(UPSTREAM), _report(3, 6), qos.STEP)
+    graph.spin_until(lambda: len(steps.rows) == 5, what='steps 2-4')
+    graph.spin_for(0.2)
+    assert steps.rows == [
+        (0, 0, []),
+        (1, DT, [0, 1]),
+        (2, 2 * DT, [2]),
+        (3, 3 * DT, [3, 4]),
+        (4, 4 * DT, [5]),
+    ]  # and nothing beyond the horizon
+    assert stepper.next_step == 5
