@@ -20,8 +20,9 @@ import node_processes
 #: The site that owns each component, and its package.
 SITES = {'fuel_cell': 'site1', 'battery': 'site1', 'motor': 'site2', 'road_load': 'site2'}
 #: Step 0 this long after the parameters are written: every process started and matched
-#: (a site node loads its compiled kernels first; 25 s were too few at a load of 16).
-START_DELAY_S = 40.0
+#: (a site node loads its compiled kernels first: 1.5 s after its start in a clean clone's
+#: make test; 25 s were too few at a load average of 16).
+START_DELAY_S = 20.0
 
 
 def site_parameters(component: str, **extra: Any) -> dict[str, Any]:

@@ -54,7 +54,12 @@ def _start(tmp_path_factory, ros_env_factory, best_effort: bool, override: bool)
     )
 
     def done(lines):
-        return sum(x['topic'] == '/site1/battery/power' for x in lines) > 400
+        # 400 steps run: the site's bus power, or (when the probe does not match the
+        # site's publisher) the rig status counting them
+        if sum(x['topic'] == '/site1/battery/power' for x in lines) > 400:
+            return True
+        statuses = list(harness.rig_statuses(lines, 'fuel_cell'))
+        return bool(statuses) and int(statuses[-1][1].get('accepted', 0)) > 400
 
     return harness.run_site_with_rig(
         tmp,

@@ -94,8 +94,9 @@ ENERGY_RTOL = {
 MARK = 4_000_000_000
 #: Time from the launch of the nodes to the common start [s]: the nodes must have started
 #: and discovered each other across the tunnel by then. A node's start (imports, numba
-#: kernels from a cold cache) took more than 20 s at a load average of 16 on 2 cores.
-START_LEAD_S = 90.0
+#: kernels) took more than 20 s at a load average of 16 on 2 cores, and 2-10 s in a clean
+#: clone's make test.
+START_LEAD_S = 30.0
 
 OUTSIDER = '''
 """An outsider on the link: forges both sites' coupling samples and listens for theirs."""

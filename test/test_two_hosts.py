@@ -163,9 +163,10 @@ TIMEOUT_S = 0.5
 RESUME_S = 0.5
 RAMP_S = 1.0
 DECEL = 2.0
-#: Time from the launch of the nodes to the common start of the 300 s run [s]: at a load
-#: average of 23-27 on 2 cores the recorders had not seen their topics within 20 s.
-START_LEAD_S = 90.0
+#: Time from the launch of the nodes to the common start of the 300 s run [s]: in a clean
+#: clone's make test every node was ready 2-4 s after its launch; at a load average of
+#: 23-27 on 2 cores the recorders had not seen their topics within 20 s.
+START_LEAD_S = 30.0
 
 
 def _experiment(end_s: float, start_s: float = CYCLE['start_s']):

@@ -54,9 +54,8 @@ SEGMENT_S = 40.0
 N_STEPS = round(SEGMENT_S / STEP_S)
 DELAY_S = 0.4
 COUPLING_OUT = (site_topics('site1').out, site_topics('site2').out)
-#: Launch to common start [s]: at a load average of 23-27 on 2 cores the recorders of the
-#: plain two-host run had not seen their topics within 20 s (test_two_hosts: 90 s).
-START_LEAD_S = 60.0
+#: Launch to common start [s]: as test_two_hosts.START_LEAD_S.
+START_LEAD_S = 30.0
 WORSE_MOTORS = {'rated_efficiency': 0.874}
 #: The site's rig limits on the wall clock: a loaded 2-core machine stalls a process for
 #: hundreds of ms now and then (test_rig_faults, rig_harness: the same values).
