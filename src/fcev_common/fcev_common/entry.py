@@ -31,6 +31,7 @@ __all__ = [
     'DEFAULT_EXECUTOR',
     'EXECUTORS',
     'EXECUTOR_ENV',
+    'executor_class',
     'make_executor',
     'run_node',
     'run_nodes',

@@ -102,8 +102,8 @@ def _sample(seq: int) -> Site1Coupling:
     return msg
 
 
-def test_lockstep_step_k_gets_exactly_what_upstream_published_in_step_k_minus_lag(graph):
-    """Step k waits for the upstream's report of step k-1 and for the messages it counts."""
+def _lockstep_site2(graph) -> tuple[object, _Steps, Stepper]:
+    """A lock-step node ``site2`` whose input ``TOPIC`` comes from ``UPSTREAM`` with lag 1."""
     node = graph.node('site2')
     steps = _Steps()
     stepper = Stepper(node, step_period_ns=DT, lockstep=True, step=steps)
@@ -111,6 +111,12 @@ def test_lockstep_step_k_gets_exactly_what_upstream_published_in_step_k_minus_la
     node.create_subscription(
         Site1Coupling, TOPIC, lambda m: stepper.receive(TOPIC, m), qos.COUPLING
     )
+    return node, steps, stepper
+
+
+def test_lockstep_step_k_gets_exactly_what_upstream_published_in_step_k_minus_lag(graph):
+    """Step k waits for the upstream's report of step k-1 and for the messages it counts."""
+    node, steps, stepper = _lockstep_site2(graph)
     steps.publish = stepper.counted(
         node.create_publisher(Site1Coupling, '/site2/coupling/out', qos.COUPLING)
     )
@@ -164,13 +170,7 @@ def test_a_clock_horizon_runs_every_step_up_to_it_and_each_still_waits_for_its_i
     """``/clock`` at t_4 right after step 0 makes steps 1-4 due at once; each runs only when
     the upstream's report of the step before and the samples it counts are there, and gets
     exactly the samples of the one-step-at-a-time run above."""
-    node = graph.node('site2')
-    steps = _Steps()
-    stepper = Stepper(node, step_period_ns=DT, lockstep=True, step=steps)
-    stepper.add_input(TOPIC, UPSTREAM, lag=1)
-    node.create_subscription(
-        Site1Coupling, TOPIC, lambda m: stepper.receive(TOPIC, m), qos.COUPLING
-    )
+    _, steps, stepper = _lockstep_site2(graph)
     stepper.ready()
     graph.clock(0)
     graph.spin_until(lambda: len(steps.rows) == 1, what='step 0')
