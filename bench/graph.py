@@ -2,9 +2,10 @@
 """CPU per step and real-time factor of the lock-step ROS graph, with recording.
 
 Runs one configuration (default: 400 ms one-way delay, sliding observer lambda 0.5, WLTC
-class 3b at a 10 ms step) through the live graph on this host — site1, site2,
-delay_relay, two observers, clock and recorder, each its own process, DDS on localhost —
-and prints, per process and for all of them together, the CPU time (user + system, from
+class 3b at a 10 ms step) through the live graph on this host as ``fcev run`` starts it
+— site1, site2, delay_relay and two observers in one container process (``cosim``),
+clock and recorder in their own, DDS on localhost — and prints, per process and for all
+of them together, the CPU time (user + system, from
 ``/proc/<pid>/stat``) per 10 ms step, and the real-time factor (simulated / stepping wall
 time). Other work on the machine stretches the wall time but hardly the CPU time, so CPU
 per step is the figure to compare; the issue's target is <= 4.5 ms per step for all
@@ -17,10 +18,13 @@ are left out.
 ``--compare A,B`` runs the listed variants one after the other in the same invocation
 (round robin, ``--repeat`` times) and prints each one's figures and their ratio to the
 first, so that a change is measured against its baseline under the same machine load.
-Variants (:data:`VARIANTS`): ``default`` (the graph as ``fcev run`` starts it), ``step1``
-(the same with one ``/clock`` per step: no lookahead), ``events`` (also the state topics
-every step), ``executor`` (``step1`` with every node spun by rclpy's single-threaded
-executor instead of the events executor) and ``baseline`` (both).
+Variants (:data:`VARIANTS`): ``default`` (the graph as ``fcev run`` starts it),
+``processes`` (the same with one process per node instead of the stepping nodes in one
+container, ``cosim``), ``report1`` (``processes`` with a recorder that reports every
+step), ``step1`` (one ``/clock`` per step: no lookahead, every recorder step
+reported), ``events`` (also the state topics every step), ``executor`` (``step1``
+with every node spun by rclpy's single-threaded executor instead of the events
+executor) and ``baseline`` (both).
 
 ``--profile DIR`` attaches ``py-spy record`` (pinned in requirements.lock) to every node
 process for the whole run (raw collapsed stacks in ``DIR/<node>.txt``) and prints each
@@ -35,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import math
 import os
 import shutil
 import subprocess
@@ -42,23 +47,36 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 from rosbags.highlevel import AnyReader
 
 from fcev_bringup import graph
 from fcev_bringup.engine import simulate
 from fcev_bringup.experiment import parse_experiment
-from fcev_bringup.graph import NODES, run_graph
+from fcev_bringup.graph import run_graph
 from fcev_common.entry import EXECUTOR_ENV
 
-#: Variant name -> (extra environment of the node processes, state topics every step,
-#: clock lookahead in steps).
+
+class Variant(NamedTuple):
+    """How one variant runs the graph."""
+
+    env: dict  # extra environment of the node processes
+    every_step: bool  # the sites' state topics every step
+    lookahead: int  # the clock's lookahead [steps]
+    report_period: int  # the recorder's report period [steps]
+    compose: bool  # the stepping nodes in one process
+
+
+_W = graph.LOOKAHEAD_STEPS
 VARIANTS = {
-    'default': ({}, False, graph.LOOKAHEAD_STEPS),
-    'step1': ({}, False, 1),
-    'events': ({}, True, 1),
-    'executor': ({EXECUTOR_ENV: 'single'}, False, 1),
-    'baseline': ({EXECUTOR_ENV: 'single'}, True, 1),
+    'default': Variant({}, False, _W, max(1, _W // 2), True),
+    'processes': Variant({}, False, _W, max(1, _W // 2), False),
+    'report1': Variant({}, False, _W, 1, False),
+    'step1': Variant({}, False, 1, 1, False),
+    'events': Variant({}, True, 1, 1, False),
+    'executor': Variant({EXECUTOR_ENV: 'single'}, False, 1, 1, False),
+    'baseline': Variant({EXECUTOR_ENV: 'single'}, True, 1, 1, False),
 }
 STEP_S = 0.01
 #: Functions whose inclusive share of a process's samples the profile summary prints.
@@ -80,9 +98,9 @@ INCLUSIVE = (
 _node_parameters = graph.node_parameters
 
 
-def _variant_parameters(every_step: bool, lookahead: int):
+def _variant_parameters(every_step: bool, lookahead: int, report_period: int):
     """The graph's node parameters with the sites' state topics published every step
-    (``every_step``) and the clock's lookahead."""
+    (``every_step``), the clock's lookahead and the recorder's report period."""
 
     def parameters(*args, **kwargs) -> dict:
         params = _node_parameters(*args, **kwargs)
@@ -90,6 +108,7 @@ def _variant_parameters(every_step: bool, lookahead: int):
             for site in ('site1', 'site2'):
                 params[site]['state_period_s'] = 0.0
         params['clock']['lookahead_steps'] = lookahead
+        params['recorder']['report_period_steps'] = report_period
         return params
 
     return parameters
@@ -121,7 +140,8 @@ def bag_differences(a: Path, b: Path) -> list[str]:
 
 
 def _children() -> dict[str, int]:
-    """node name -> pid of the node processes started by this process."""
+    """process name -> pid of the node processes started by this process: the node's
+    name, or ``cosim`` for the container of the composed nodes."""
     me = os.getpid()
     out: dict[str, int] = {}
     for entry in Path('/proc').iterdir():
@@ -137,6 +157,8 @@ def _children() -> dict[str, int]:
         for arg in cmdline:
             if arg.startswith(b'__node:='):
                 out[arg[8:].decode()] = int(entry.name)
+            elif arg.endswith(b'/container'):
+                out['cosim'] = int(entry.name)
     return out
 
 
@@ -188,12 +210,19 @@ def run_once(
         if sim_s >= skip_s:
             samples.append((sim_s, time.monotonic(), {n: _cpu_s(p) for n, p in pids.items()}))
 
-    extra, every_step, lookahead = VARIANTS[variant]
-    env = {**os.environ, **extra}
-    graph.node_parameters = _variant_parameters(every_step, lookahead)
+    v = VARIANTS[variant]
+    env = {**os.environ, **v.env}
+    graph.node_parameters = _variant_parameters(v.every_step, v.lookahead, v.report_period)
     try:
         result = run_graph(
-            experiment, run, bag, mode='lockstep', timeout_s=24 * 3600, env=env, progress=progress
+            experiment,
+            run,
+            bag,
+            mode='lockstep',
+            timeout_s=24 * 3600,
+            env=env,
+            progress=progress,
+            compose=v.compose,
         )
     finally:
         graph.node_parameters = _node_parameters
@@ -203,7 +232,7 @@ def run_once(
         raise SystemExit(f'run too short to measure: {len(samples)} progress reports after skip')
     (s0, w0, c0), (s1, w1, c1) = samples[0], samples[-1]
     steps = (s1 - s0) / STEP_S
-    cpu = {node: (c1[node] - c0[node]) / steps * 1e3 for node in NODES if node in c0}
+    cpu = {node: (c1[node] - c0[node]) / steps * 1e3 for node in c0}
     return {
         'cpu_ms': cpu,
         'total_ms': sum(cpu.values()),
@@ -294,7 +323,7 @@ def main() -> int:
                 flush=True,
             )
     print()
-    nodes = [n for n in NODES if n in results[variants[0]][0]['cpu_ms']]
+    nodes = list(dict.fromkeys(n for v in variants for r in results[v] for n in r['cpu_ms']))
     header = f'{"CPU ms/step":<16}' + ''.join(f'{v:>12}' for v in variants)
     if len(variants) > 1:
         header += ''.join(f'{v + "/" + variants[0]:>20}' for v in variants[1:])
@@ -304,12 +333,12 @@ def main() -> int:
         values = [key(r) for r in results[variant]]
         return sum(values) / len(values)
 
-    rows = [(n, lambda r, n=n: r['cpu_ms'][n]) for n in nodes]
+    rows = [(n, lambda r, n=n: r['cpu_ms'].get(n, math.nan)) for n in nodes]  # nan: none
     rows += [('total', lambda r: r['total_ms']), ('x real time', lambda r: r['rtf'])]
     for label, key in rows:
         line = f'{label:<16}' + ''.join(f'{mean(v, key):>12.2f}' for v in variants)
         base = mean(variants[0], key)
-        line += ''.join(f'{mean(v, key) / base:>20.2f}' for v in variants[1:])
+        line += ''.join(f'{mean(v, key) / base if base else math.nan:>20.2f}' for v in variants[1:])
         print(line)
     print(f'machine load   {os.getloadavg()[0]:.2f} (1-min load average at the end; 2 cores)')
     reference = tmp / f'0_{variants[0]}_0'

@@ -5,9 +5,12 @@ Runs site1, site2, the delay relay (0.25 s constant both ways) and one observer 
 on the wall clock, as on real rigs (``test/relay_delay.py``), and a probe that logs every
 relayed sample; prints, per direction, the distribution of the timing error
 ``|arrival - stamp - 0.25 s|`` in the probe's callback and at the middleware, the
-start-up samples, and the CPU share of each node. The target of the ROS graph issue is
-2 ms at p99; the tail depends on the machine's load, so this is a figure to read, not a
-test (``test/test_paced_delay.py`` asserts order, completeness and generous bounds).
+start-up samples, and the CPU share of each node. ``node`` is the callback of a probe spun
+by the events executor, as a receiving node is; ``callback`` that of the probe that reads
+the message info (the single-threaded executor), ``middleware`` its reception time. The
+target of the ROS graph issue is 2 ms at p99 at the receiving callback; the tail depends
+on the machine's load, so this is a figure to read, not a test
+(``test/test_paced_delay.py`` asserts order, completeness and generous bounds).
 
     tools/run python bench/paced_delay.py [--measure-s 30]
 """
@@ -51,8 +54,13 @@ def main() -> int:
     print(f'wall-clock relay, delay {relay.DELAY_S * 1e3:g} ms, {args.measure_s:g} s measured')
     for d in directions.values():
         window = ~d.startup
-        for label, delay in (('callback', d.delay_s), ('middleware', d.middleware_delay_s)):
-            error_ms = np.abs(delay[window] - relay.DELAY_S) * 1e3
+        got = d.node_arrival >= 0
+        for label, delay in (
+            ('node', d.node_delay_s[window[got]]),
+            ('callback', d.delay_s[window]),
+            ('middleware', d.middleware_delay_s[window]),
+        ):
+            error_ms = np.abs(delay - relay.DELAY_S) * 1e3
             p50, p90, p99 = np.percentile(error_ms, [50, 90, 99])
             print(
                 f'{d.topic} {label:>10}: n={error_ms.size} |delay - {relay.DELAY_S * 1e3:g} ms| '

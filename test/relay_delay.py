@@ -5,7 +5,10 @@ site1, site2, delay_relay (constant delay both ways) and one observer per site
 (compensator none) run on the wall clock (``use_sim_time: false``, ``lockstep: false``),
 as on real rigs, with the parameter files ``fcev run`` would write. A probe process
 subscribed to both ``…/coupling/in`` topics logs every relayed sample with its arrival
-time (the probe's callback, on its wall clock) and its reception time at the middleware.
+time (the probe's callback, on its wall clock) and its reception time at the middleware;
+that probe spins rclpy's single-threaded executor, the one that passes the message
+info. A second probe, spun by the events executor as the graph's nodes are, logs the
+arrival at a callback like a receiving node's.
 ``test/test_paced_delay.py`` asserts on the samples, ``bench/paced_delay.py`` prints the
 distribution of the timing error.
 """
@@ -50,7 +53,9 @@ class Direction:
     """Relayed samples of one direction as the probe saw them.
 
     ``seq``, ``stamp`` [ns], ``arrival`` (probe callback) [ns] and ``received``
-    (middleware reception) [ns] per sample in arrival order; ``startup`` marks the
+    (middleware reception) [ns] per sample in arrival order, ``node_arrival`` [ns] the
+    events-executor probe's callback time of the same sample (-1: that probe did not
+    get it); ``startup`` marks the
     samples stamped before both directions were seen flowing; ``statistics`` is the
     relay's last ``/link/statistics`` message of the direction.
     """
@@ -60,6 +65,7 @@ class Direction:
     stamp: np.ndarray
     arrival: np.ndarray
     received: np.ndarray
+    node_arrival: np.ndarray
     startup: np.ndarray
     statistics: dict
 
@@ -67,6 +73,12 @@ class Direction:
     def delay_s(self) -> np.ndarray:
         """One-way delay ``arrival - stamp`` of every sample [s]."""
         return (self.arrival - self.stamp) * 1e-9
+
+    @property
+    def node_delay_s(self) -> np.ndarray:
+        """``arrival at the events-executor probe - stamp`` of the samples it got [s]."""
+        got = self.node_arrival >= 0
+        return (self.node_arrival[got] - self.stamp[got]) * 1e-9
 
     @property
     def middleware_delay_s(self) -> np.ndarray:
@@ -111,7 +123,17 @@ def run_relay(
     params = _wall_clock_parameters(tmp_path)
     out = tmp_path / 'probe.jsonl'
     ready = tmp_path / 'ready'
+    node_out = tmp_path / 'node_probe.jsonl'
     with np_.Processes(env, tmp_path / 'logs') as procs:
+        procs.script(
+            'node_probe',
+            np_.PROBE,
+            '--out',
+            str(node_out),
+            '--executor',
+            'events',
+            *(f'{t}:{k}' for t, (k, _) in IN_TOPICS.items()),
+        )
         procs.script(
             'probe',
             np_.PROBE,
@@ -149,7 +171,9 @@ def run_relay(
         time.sleep(DELAY_S + 3 * STATS_PERIOD_S)  # the relay delivers what is pending
         procs.check_running()
         procs.stop('probe')
+        procs.stop('node_probe')
     lines = np_.read_lines(out)
+    node_lines = np_.read_lines(node_out)
     directions = {}
     for topic, (_, direction) in IN_TOPICS.items():
         items = [m for m in lines if m['topic'] == topic]
@@ -159,12 +183,15 @@ def run_relay(
             if m['topic'] == '/link/statistics' and m['msg']['direction'] == direction
         ]
         stamp = np.array([m['msg']['header']['stamp'] for m in items], dtype=np.int64)
+        seq = np.array([m['msg']['seq'] for m in items], dtype=np.int64)
+        at_node = {m['msg']['seq']: m['arrival_ns'] for m in node_lines if m['topic'] == topic}
         directions[topic] = Direction(
             topic=topic,
-            seq=np.array([m['msg']['seq'] for m in items], dtype=np.int64),
+            seq=seq,
             stamp=stamp,
             arrival=np.array([m['arrival_ns'] for m in items], dtype=np.int64),
             received=np.array([m['received_ns'] for m in items], dtype=np.int64),
+            node_arrival=np.array([at_node.get(int(q), -1) for q in seq], dtype=np.int64),
             startup=stamp < flowing_ns,
             statistics=stats[-1] if stats else {},
         )

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """Record what arrives on ROS topics, with arrival times, for the system tests.
 
-usage: topic_probe.py --out FILE [--ready FILE] TOPIC:PKG/msg/TYPE [...]
+usage: topic_probe.py --out FILE [--ready FILE] [--executor single|events] TOPIC:PKG/msg/TYPE [...]
 
 Each message is written as one JSON line ``{"topic", "arrival_ns", "received_ns",
 "msg"}``: ``arrival_ns`` is this process's wall clock when the callback ran,
@@ -9,7 +9,9 @@ Each message is written as one JSON line ``{"topic", "arrival_ns", "received_ns"
 as nested dicts (``header.stamp`` as integer nanoseconds ``stamp_ns``). Subscriptions
 are RELIABLE and VOLATILE (no replay of a transient-local history on match), depth
 1000. ``--ready`` is created once every topic has at least one publisher. Runs until
-SIGINT/SIGTERM.
+SIGINT/SIGTERM. ``--executor events`` spins the probe with rclpy's events executor, as
+the graph's nodes are spun (``fcev_common.entry``): its callbacks are then those of a
+receiving node, but that executor passes no message info, so ``received_ns`` is null.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 
@@ -59,7 +62,9 @@ def main() -> int:
     parser.add_argument('topics', nargs='+', help='TOPIC:PKG/msg/TYPE')
     parser.add_argument('--out', required=True)
     parser.add_argument('--ready', default='')
+    parser.add_argument('--executor', choices=('single', 'events'), default='single')
     args = parser.parse_args()
+    events = args.executor == 'events'
     rclpy.init()
     node = Node('topic_probe')
     out = open(args.out, 'w', buffering=1)
@@ -75,14 +80,19 @@ def main() -> int:
                     {
                         'topic': topic,
                         'arrival_ns': arrival,
-                        'received_ns': info['received_timestamp'],
+                        'received_ns': None if info is None else info['received_timestamp'],
                         'msg': to_plain(msg),
                     }
                 )
                 + '\n'
             )
 
-        node.create_subscription(_message_class(msgtype), topic, callback, PROFILE)
+        node.create_subscription(
+            _message_class(msgtype),
+            topic,
+            (lambda msg, cb=callback: cb(msg, None)) if events else callback,
+            PROFILE,
+        )
 
     def check_ready() -> None:
         if all(node.count_publishers(t) for t in topics):
@@ -91,15 +101,21 @@ def main() -> int:
 
     if args.ready:
         ready_timer = node.create_timer(0.05, check_ready)
-    spin(node, out)
+    spin(node, out, executor=EventsExecutor() if events else None)
     return 0
 
 
-def spin(node: Node, *files) -> None:
-    """Spin ``node`` until SIGINT/SIGTERM or an external shutdown; then close ``files``,
-    destroy the node and shut rclpy down (every test script's way out)."""
+def spin(node: Node, *files, executor=None) -> None:
+    """Spin ``node`` (with ``executor``, default rclpy's global one) until SIGINT/SIGTERM
+    or an external shutdown; then close ``files``, destroy the node and shut rclpy down
+    (every test script's way out)."""
     try:
-        rclpy.spin(node)
+        if executor is None:
+            rclpy.spin(node)
+        else:  # the events executor's spin() does not return on a signal: poll
+            executor.add_node(node)
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

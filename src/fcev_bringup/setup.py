@@ -30,6 +30,7 @@ setup(
         'console_scripts': [
             'fcev = fcev_bringup.cli:main',
             'clock = fcev_bringup.clock_node:main',
+            'container = fcev_bringup.container_node:main',
             'recorder = fcev_bringup.recorder_node:main',
             'live_view = fcev_bringup.live_view_node:main',
         ],

@@ -1,10 +1,13 @@
 # SPDX-License-Identifier: Apache-2.0
 """Run an experiment through the live ROS 2 graph on this host (``fcev run``).
 
-One run = one process per node, as ``ros2 run`` would start them: ``site1``, ``site2``,
-``delay_relay``, an ``observer`` per receiving site, ``clock`` and ``recorder``, each
-with a parameter file written from the run's resolved configuration, so the graph
-computes what the offline engine computes for the same experiment file.
+One run = the nodes ``site1``, ``site2``, ``delay_relay``, an ``observer`` per receiving
+site, ``clock`` and ``recorder`` (and any rigs), each with a parameter file written from
+the run's resolved configuration, so the graph computes what the offline engine
+computes for the same experiment file. Paced runs start one process per node, as
+``ros2 run`` would; lock-step runs (``compose``) start the stepping nodes of
+:data:`COMPOSED` in one ``container`` process called ``cosim``
+(:mod:`fcev_bringup.container_node`; docs/design.md, "Processes"), the others one each.
 
 Time modes: ``lockstep`` (simulated time advances when every node has finished the
 step: results independent of machine load, as fast as the graph can go) and ``paced``
@@ -59,6 +62,7 @@ from .experiment import load_site
 from .rigs import add_rig_parameters, rig_nodes
 
 __all__ = [
+    'COMPOSED',
     'GRAPH_TOPICS',
     'NODES',
     'GraphRun',
@@ -67,6 +71,7 @@ __all__ = [
     'check_namespace',
     'executable',
     'node_parameters',
+    'process_commands',
     'ros_arguments',
     'run_graph',
 ]
@@ -93,6 +98,8 @@ NODES = {
     'recorder': ('fcev_bringup', 'recorder'),
     'clock': ('fcev_bringup', 'clock'),
 }
+#: Nodes that a composed (lock-step) run starts in one container process, ``cosim``.
+COMPOSED = ('site1', 'site2', 'delay_relay', 'observer_site1', 'observer_site2')
 #: Paced mode: wall time the nodes keep running after the clock's last tick [s] (a
 #: 200 s run at a load average of 9 on 2 cores ended 1.5 s behind the clock).
 PACED_DRAIN_S = 5.0
@@ -129,10 +136,11 @@ def check_namespace(namespace: str | None) -> str:
     return '/' + namespace.strip('/')
 
 
-def ros_arguments(node: str, namespace: str = '') -> list[str]:
-    """ROS arguments that start ``node`` in ``namespace`` (fully qualified, ``''`` for the
-    root) with that namespace's ``/clock``."""
-    args = ['-r', f'__node:={node}']
+def ros_arguments(node: str | None, namespace: str = '') -> list[str]:
+    """ROS arguments that start ``node`` (``None``: the nodes of a container keep their
+    names) in ``namespace`` (fully qualified, ``''`` for the root) with that namespace's
+    ``/clock``."""
+    args = [] if node is None else ['-r', f'__node:={node}']
     if namespace:
         args += ['-r', f'__ns:={namespace}', '-r', f'{CLOCK_TOPIC}:={namespace}{CLOCK_TOPIC}']
     return args
@@ -225,6 +233,8 @@ def node_parameters(
             'decimate_period_s': experiment.recording_period_s,
             'decimated_topics': list(DECIMATED_TOPICS),
             'stepping_nodes': [n for n in STEPPING if n != 'recorder'],
+            # its reports only move the clock's horizon, by LOOKAHEAD_STEPS // 2 at a time
+            'report_period_steps': max(1, LOOKAHEAD_STEPS // 2) if lockstep else 1,
         },
         'clock': {
             'mode': mode,
@@ -301,6 +311,7 @@ def run_graph(
     timeout_s: float | None = None,
     namespace: str | None = None,
     site_overrides: Mapping[str, Mapping[str, Any]] | None = None,
+    compose: bool | None = None,
 ) -> GraphRun:
     """Run ``run`` through the graph and record it to ``bag_path``.
 
@@ -328,6 +339,9 @@ def run_graph(
     site_overrides : mapping, optional
         ``{"site1": {...}, "site2": {...}}``: parameters set on the site nodes last (e.g.
         a QoS override ``qos_overrides.<topic>.subscription.depth``).
+    compose : bool, optional
+        Run the nodes of :data:`COMPOSED` in one process (default: in lock-step mode).
+        :attr:`GraphRun.cpu_s` is then per process (``cosim`` for those).
     """
     ns = check_namespace(namespace)
     bag_path = Path(bag_path)
@@ -354,17 +368,13 @@ def run_graph(
     sim_time = 0.0
     stepping_wall = float('nan')
     interrupted = False
+    nodes = {**NODES, **rig_nodes(experiment.rigs)}
+    for node in nodes:
+        _write_params(cfg_dir / f'{node}.yaml', f'{ns}/{node}', params[node])
     try:
-        for node, (package, exe) in {**NODES, **rig_nodes(experiment.rigs)}.items():
-            file = cfg_dir / f'{node}.yaml'
-            _write_params(file, f'{ns}/{node}', params[node])
-            cmd = [
-                executable(package, exe),
-                '--ros-args',
-                *ros_arguments(node, ns),
-                '--params-file',
-                str(file),
-            ]
+        for node, cmd in process_commands(
+            nodes, cfg_dir, ns, mode == 'lockstep' if compose is None else compose
+        ).items():
             logs[node] = cfg_dir / f'{node}.log'
             if node == 'clock':
                 procs[node] = subprocess.Popen(
@@ -392,8 +402,13 @@ def run_graph(
             seen = len(lines)
             for node, proc in procs.items():
                 if node != 'clock' and proc.poll() is not None:
+                    what = (
+                        f'node {node}'
+                        if node in nodes
+                        else f'process {node} ({", ".join(COMPOSED)})'
+                    )
                     raise GraphError(
-                        f'node {node} stopped early (exit {proc.returncode}): {_tail(logs[node])}'
+                        f'{what} stopped early (exit {proc.returncode}): {_tail(logs[node])}'
                     )
             if stop is not None and stop.is_set():
                 interrupted = True
@@ -414,6 +429,41 @@ def run_graph(
         cpu = {node: _cpu_time_s(proc.pid) for node, proc in procs.items()}
         _stop_all(procs)
     return GraphRun(run.id, bag_path, wall, sim_time, interrupted, cpu, stepping_wall)
+
+
+def process_commands(
+    nodes: Mapping[str, tuple[str, str]], cfg_dir: Path, ns: str, compose: bool
+) -> dict[str, list[str]]:
+    """Process name -> command line, in start order: the nodes of :data:`COMPOSED` in one
+    container process ``cosim`` (``compose``) where the first of them stood, every other
+    node in a process of its own named after it."""
+    out: dict[str, list[str]] = {}
+    specs: list[str] = []
+    files: list[str] = []
+    for node, (package, exe) in nodes.items():
+        file = str(cfg_dir / f'{node}.yaml')
+        if compose and node in COMPOSED:
+            if not specs:
+                out['cosim'] = []  # filled below, at the place of the first composed node
+            specs.append(f'{node}={package}/{exe}')
+            files += ['--params-file', file]
+        else:
+            out[node] = [
+                executable(package, exe),
+                '--ros-args',
+                *ros_arguments(node, ns),
+                '--params-file',
+                file,
+            ]
+    if specs:
+        out['cosim'] = [
+            executable('fcev_bringup', 'container'),
+            *specs,
+            '--ros-args',
+            *ros_arguments(None, ns),
+            *files,
+        ]
+    return out
 
 
 def _cpu_time_s(pid: int) -> float:

@@ -139,6 +139,14 @@ PARAMETERS = (
     Param('lockstep', False, 'Step with the lock-step graph (exact log times) [-].'),
     Param('step_period_s', 0.01, 'Lock-step: step period [s].', low=1e-4, high=1.0),
     Param(
+        'report_period_steps',
+        1,
+        'Lock-step: report every this many steps (and the last step due) on the step '
+        "topic, which only the clock's horizon reads [-].",
+        low=1,
+        high=1000,
+    ),
+    Param(
         'stepping_nodes',
         ['site1', 'site2'],
         'Lock-step: nodes whose messages are '
@@ -326,6 +334,7 @@ class RecorderNode(ManagedNode):
                 step_period_ns=round(p['step_period_s'] * 1e9),
                 lockstep=True,
                 step=self._on_step,
+                report_period_steps=p['report_period_steps'],
             )
         self.create_timer(p['flush_period_s'], self._flush, clock=self._wall)
         self._discovery = self.create_timer(

@@ -4,20 +4,24 @@
 A lock-step graph run publishes the sites' state topics on the recording grid only
 (``state_period_s`` = the experiment's ``recording_period_s``: the bag keeps no other
 state message) and spins its nodes with rclpy's events executor
-(``fcev_bringup.graph.run_graph``); paced runs and nodes started by hand keep the
-defaults (every step, ``SingleThreadedExecutor``). Whether the
+(``fcev_bringup.graph.run_graph``), the five stepping nodes in one container process
+(``cosim``: their messages are delivered inside it, not across seven processes); paced
+runs keep one process per node and the states every step. Whether the
 bag stays the same bit for bit is test/test_graph_vs_engine.py's; bench/graph.py measures
 the CPU per step.
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
 from types import SimpleNamespace
 
 import pytest
 
+from fcev_bringup.container_node import parse_specs
 from fcev_bringup.experiment import parse_experiment
-from fcev_bringup.graph import node_parameters
+from fcev_bringup.graph import COMPOSED, NODES, executable, node_parameters, process_commands
 from fcev_common.entry import EXECUTORS, make_executor
 from fcev_common.parameters import ConfigError
 from fcev_common.site_node import on_grid, state_period_ns
@@ -91,3 +95,55 @@ def test_an_unknown_executor_is_refused_naming_the_variable():
     assert set(EXECUTORS) == {'single', 'events'}
     with pytest.raises(ConfigError, match='FCEV_EXECUTOR.*events.*single'):
         make_executor('multi')
+
+
+def test_a_lockstep_run_composes_the_stepping_nodes_into_one_container_in_start_order(tmp_path):
+    """``cosim`` runs the five stepping nodes, each under its own name, with one parameter
+    file each and the namespace once; recorder and clock keep their own processes."""
+    commands = process_commands(NODES, tmp_path, '/a', compose=True)
+    assert list(commands) == ['cosim', 'recorder', 'clock']
+    cosim = commands['cosim']
+    assert cosim[0].endswith('/lib/fcev_bringup/container')
+    specs = cosim[1 : cosim.index('--ros-args')]
+    assert specs == [f'{n}={"/".join(NODES[n])}' for n in COMPOSED]
+    files = [cosim[i + 1] for i, a in enumerate(cosim) if a == '--params-file']
+    assert files == [str(tmp_path / f'{n}.yaml') for n in COMPOSED]
+    assert not any(a.startswith('__node:=') for a in cosim)
+    assert cosim.count('__ns:=/a') == 1
+    assert commands['recorder'][2:4] == ['-r', '__node:=recorder']
+
+
+def test_without_compose_every_node_has_a_process_of_its_own(tmp_path):
+    commands = process_commands(NODES, tmp_path, '', compose=False)
+    assert list(commands) == list(NODES)
+    for node, cmd in commands.items():
+        assert cmd[1:4] == ['--ros-args', '-r', f'__node:={node}']
+
+
+@pytest.mark.parametrize(
+    ('args', 'message'),
+    [
+        (['site1'], r"argument 'site1': must be NAME=PACKAGE/EXECUTABLE"),
+        (['a=fcev_site1'], r"argument 'a=fcev_site1': must be"),
+        (['1a=fcev_site1/site1'], r"argument '1a=fcev_site1/site1': must be"),
+        (['r=fcev_bringup/recorder'], r'fcev_bringup/recorder is not one of fcev_site1/site1, '),
+        (['s=fcev_site1/site1', 's=fcev_site2/site2'], r'node name s is given twice'),
+        ([], r'no node given'),
+    ],
+    ids=['no-target', 'no-executable', 'bad-name', 'not-composable', 'twice', 'none'],
+)
+def test_a_bad_container_argument_is_refused_naming_it_and_the_allowed_ones(args, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_specs(args)
+
+
+def test_the_container_stops_at_start_with_exit_2_on_a_bad_argument():
+    proc = subprocess.run(
+        [executable('fcev_bringup', 'container'), 'x=fcev_site1/nope'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'},
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "container: argument 'x=fcev_site1/nope': fcev_site1/nope is not one of" in proc.stderr

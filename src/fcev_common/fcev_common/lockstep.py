@@ -152,6 +152,11 @@ class Stepper:
     start_time_ns : int, optional
         Paced mode: time of step 0 on the node clock [ns]; ``None`` starts when the
         node is ready. A start time in the past is refused at :meth:`ready`.
+    report_period_steps : int
+        Lock-step: report step ``k`` only when ``k + 1`` is a multiple of it or ``k`` is
+        the last step due (the clock's horizon); 1 reports every step. Only for a node
+        whose reports no other node takes as a step input (the recorder, whose reports
+        only move the clock's horizon).
 
     Attributes
     ----------
@@ -169,8 +174,12 @@ class Stepper:
         lockstep: bool,
         step: Callable[[int, int, dict[str, list]], None],
         start_time_ns: int | None = None,
+        report_period_steps: int = 1,
     ) -> None:
+        if report_period_steps < 1:
+            raise ValueError(f'report_period_steps = {report_period_steps}: must be >= 1')
         self._node = node
+        self._report_period = int(report_period_steps)
         self._dt_ns = int(step_period_ns)
         self._lockstep = lockstep
         self._step = step
@@ -285,6 +294,8 @@ class Stepper:
     def _report(self, k: int, t_ns: int) -> None:
         if not self._lockstep:
             return  # only the lock-step clock and subscribers read the reports
+        if (k + 1) % self._report_period and self._pending_steps:
+            return  # neither on the report period nor the last step due
         msg = StepDone(
             node=self.name, step=k, topics=list(self._counts), counts=list(self._counts.values())
         )

@@ -105,8 +105,8 @@ class SiteNode(ManagedNode):
         Run-time parameter changes (after :meth:`wire`).
     """
 
-    def __init__(self, site: str, safe_action: str) -> None:
-        super().__init__(site)
+    def __init__(self, site: str, safe_action: str, **node_options: Any) -> None:
+        super().__init__(site, **node_options)
         self.site = site
         self.safety = SiteSafety(self, site, safe_action)
 

@@ -198,3 +198,38 @@ def test_a_clock_horizon_runs_every_step_up_to_it_and_each_still_waits_for_its_i
         (4, 4 * DT, [5]),
     ]  # and nothing beyond the horizon
     assert stepper.next_step == 5
+
+
+def test_a_report_period_reports_every_nth_step_and_the_last_step_due(graph):
+    """With ``report_period_steps`` 3 and no inputs, a horizon of t_7 runs steps 0-7 and
+    reports 2 and 5 (k + 1 a multiple of 3) and 7 (the last step due); a horizon of t_8
+    then runs step 8, which is the last due: reported too."""
+    node = graph.node('recorder')
+    steps = _Steps()
+    stepper = Stepper(node, step_period_ns=DT, lockstep=True, step=steps, report_period_steps=3)
+    reports: list[int] = []
+    graph.feeder.create_subscription(
+        StepDone, step_topic('/recorder'), lambda m: reports.append(m.step), qos.STEP
+    )
+    stepper.ready()
+    graph.spin_until(lambda: reports, what='READY report')
+    graph.clock(0)
+    graph.spin_until(lambda: len(reports) == 2, what='report of step 0')
+    graph.clock(7 * DT)
+    graph.spin_until(lambda: len(steps.rows) == 8 and len(reports) == 5, what='steps 1-7')
+    graph.clock(8 * DT)
+    graph.spin_until(lambda: len(steps.rows) == 9 and len(reports) == 6, what='step 8')
+    graph.spin_for(0.2)
+    assert reports == [StepDone.READY, 0, 2, 5, 7, 8]
+
+
+@pytest.mark.parametrize('period', [0, -3], ids=['zero', 'negative'])
+def test_a_report_period_below_one_is_refused(graph, period):
+    with pytest.raises(ValueError, match=rf'report_period_steps = {period}: must be >= 1'):
+        Stepper(
+            graph.node('bad'),
+            step_period_ns=DT,
+            lockstep=True,
+            step=_Steps(),
+            report_period_steps=period,
+        )

@@ -293,8 +293,8 @@ class ObserverNode(ManagedNode):
         The shared receive checks of the received samples (after configure).
     """
 
-    def __init__(self) -> None:
-        super().__init__('observer')
+    def __init__(self, **node_options: object) -> None:
+        super().__init__('observer', **node_options)
 
     def configure(self) -> None:
         """Read and check the parameters; build the compensators, the model copy, the

@@ -229,8 +229,8 @@ class _Direction:
 class DelayRelayNode(ManagedNode):
     """Relays coupling samples between the sites with emulated Internet delay (managed)."""
 
-    def __init__(self) -> None:
-        super().__init__('delay_relay')
+    def __init__(self, **node_options: object) -> None:
+        super().__init__('delay_relay', **node_options)
         self._thread: threading.Thread | None = None
 
     def configure(self) -> None:

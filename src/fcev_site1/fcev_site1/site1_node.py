@@ -114,8 +114,10 @@ PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
 class Site1Node(SiteNode):
     """Steps the site-1 kernel and publishes its coupling sample and states (managed)."""
 
-    def __init__(self) -> None:
-        super().__init__('site1', 'torque demand and bus load ramped to zero, fuel cell to idle')
+    def __init__(self, **node_options: object) -> None:
+        super().__init__(
+            'site1', 'torque demand and bus load ramped to zero, fuel cell to idle', **node_options
+        )
 
     def configure(self) -> None:
         """Read and check the parameters; build the model, the input and the publishers."""

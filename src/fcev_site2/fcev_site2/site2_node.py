@@ -96,8 +96,8 @@ PARAMETERS = NODE_PARAMETERS + MODEL_PARAMETERS
 class Site2Node(SiteNode):
     """Steps the site-2 kernel and publishes its coupling sample and states (managed)."""
 
-    def __init__(self) -> None:
-        super().__init__('site2', 'brake to a stop')
+    def __init__(self, **node_options: object) -> None:
+        super().__init__('site2', 'brake to a stop', **node_options)
 
     def configure(self) -> None:
         """Read and check the parameters; build the model, the input and the publishers."""
