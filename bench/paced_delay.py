@@ -12,7 +12,7 @@ target of the ROS graph issue is 2 ms at p99 at the receiving callback; the tail
 on the machine's load, so this is a figure to read, not a test
 (``test/test_paced_delay.py`` asserts order, completeness and generous bounds).
 
-    tools/run python bench/paced_delay.py [--measure-s 30]
+    tools/run python bench/paced_delay.py [--measure-s 30] [--node-probe-only]
 """
 
 from __future__ import annotations
@@ -44,22 +44,28 @@ def main() -> int:
         default=30.0,
         help='measured time once samples flow both ways [s]',
     )
+    parser.add_argument(
+        '--node-probe-only',
+        action='store_true',
+        help='only the events-executor probe: no middleware figure, one reader fewer',
+    )
     args = parser.parse_args()
     relay = _relay_module()
     env = dict(os.environ)  # tools/run gives the DDS domain
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     with tempfile.TemporaryDirectory() as tmp:
         env['ROS_LOG_DIR'] = str(Path(tmp) / 'ros_log')
-        directions, cpu = relay.run_relay(Path(tmp), env, args.measure_s)
+        directions, cpu = relay.run_relay(
+            Path(tmp), env, args.measure_s, info_probe=not args.node_probe_only
+        )
     print(f'wall-clock relay, delay {relay.DELAY_S * 1e3:g} ms, {args.measure_s:g} s measured')
     for d in directions.values():
         window = ~d.startup
         got = d.node_arrival >= 0
-        for label, delay in (
-            ('node', d.node_delay_s[window[got]]),
-            ('callback', d.delay_s[window]),
-            ('middleware', d.middleware_delay_s[window]),
-        ):
+        rows = [('node', d.node_delay_s[window[got]])]
+        if not args.node_probe_only:
+            rows += [('callback', d.delay_s[window]), ('middleware', d.middleware_delay_s[window])]
+        for label, delay in rows:
             error_ms = np.abs(delay - relay.DELAY_S) * 1e3
             p50, p90, p99 = np.percentile(error_ms, [50, 90, 99])
             print(

@@ -110,9 +110,12 @@ def _wall_clock_parameters(tmp_path: Path) -> dict[str, dict]:
 
 
 def run_relay(
-    tmp_path: Path, env: Mapping[str, str], measure_s: float
+    tmp_path: Path, env: Mapping[str, str], measure_s: float, info_probe: bool = True
 ) -> tuple[dict[str, Direction], str]:
     """Run the wall-clock graph for ``measure_s`` once samples flow both ways.
+
+    Without ``info_probe`` only the events-executor probe runs (one reader fewer to wake
+    per relayed sample); ``received`` is then -1 and ``arrival`` is ``node_arrival``.
 
     Returns
     -------
@@ -123,17 +126,18 @@ def run_relay(
     params = _wall_clock_parameters(tmp_path)
     out = tmp_path / 'probe.jsonl'
     ready = tmp_path / 'ready'
-    node_out = tmp_path / 'node_probe.jsonl'
+    node_out = tmp_path / 'node_probe.jsonl' if info_probe else out
     with np_.Processes(env, tmp_path / 'logs') as procs:
-        procs.script(
-            'node_probe',
-            np_.PROBE,
-            '--out',
-            str(node_out),
-            '--executor',
-            'events',
-            *(f'{t}:{k}' for t, (k, _) in IN_TOPICS.items()),
-        )
+        if info_probe:
+            procs.script(
+                'node_probe',
+                np_.PROBE,
+                '--out',
+                str(node_out),
+                '--executor',
+                'events',
+                *(f'{t}:{k}' for t, (k, _) in IN_TOPICS.items()),
+            )
         procs.script(
             'probe',
             np_.PROBE,
@@ -141,6 +145,8 @@ def run_relay(
             str(out),
             '--ready',
             str(ready),
+            '--executor',
+            'single' if info_probe else 'events',
             *(f'{t}:{k}' for t, (k, _) in IN_TOPICS.items()),
             '/link/statistics:fcev_msgs/msg/LinkStatistics',
         )
@@ -171,7 +177,8 @@ def run_relay(
         time.sleep(DELAY_S + 3 * STATS_PERIOD_S)  # the relay delivers what is pending
         procs.check_running()
         procs.stop('probe')
-        procs.stop('node_probe')
+        if info_probe:
+            procs.stop('node_probe')
     lines = np_.read_lines(out)
     node_lines = np_.read_lines(node_out)
     directions = {}
@@ -190,7 +197,10 @@ def run_relay(
             seq=seq,
             stamp=stamp,
             arrival=np.array([m['arrival_ns'] for m in items], dtype=np.int64),
-            received=np.array([m['received_ns'] for m in items], dtype=np.int64),
+            received=np.array(
+                [-1 if m['received_ns'] is None else m['received_ns'] for m in items],
+                dtype=np.int64,
+            ),
             node_arrival=np.array([at_node.get(int(q), -1) for q in seq], dtype=np.int64),
             startup=stamp < flowing_ns,
             statistics=stats[-1] if stats else {},
