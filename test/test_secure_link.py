@@ -97,6 +97,11 @@ MARK = 4_000_000_000
 #: kernels) took more than 20 s at a load average of 16 on 2 cores, and 2-10 s in a clean
 #: clone's make test.
 START_LEAD_S = 30.0
+#: The same for the run with the outsider and the packet captures on the link: in a clean
+#: clone's make test its recorders saw all their topics 28 s (site 1) and more than 30 s
+#: (site 2) after launch, where the other two-host runs took 1.4-6 s; 90 s held in every
+#: make test before.
+OUTSIDER_START_LEAD_S = 90.0
 
 OUTSIDER = '''
 """An outsider on the link: forges both sites' coupling samples and listens for theirs."""
@@ -211,7 +216,7 @@ def secure_run(tmp_path_factory, keys):
         secure=keys,
         outsider=[sys.executable, str(script), str(MARK)],
         capture=True,
-        start_lead_s=START_LEAD_S,
+        start_lead_s=OUTSIDER_START_LEAD_S,
     )
     work = out / 'hosts' / f'{run.id}_work'
     return experiment, result, np_.read_bag(result.bag), simulate(experiment), work
