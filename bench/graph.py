@@ -68,10 +68,10 @@ class Variant(NamedTuple):
     compose: bool  # the stepping nodes in one process
 
 
-_W = graph.LOOKAHEAD_STEPS
+_W, _R = graph.LOOKAHEAD_STEPS, graph.RECORDER_REPORT_STEPS
 VARIANTS = {
-    'default': Variant({}, False, _W, max(1, _W // 2), True),
-    'processes': Variant({}, False, _W, max(1, _W // 2), False),
+    'default': Variant({}, False, _W, _R, True),
+    'processes': Variant({}, False, _W, _R, False),
     'report1': Variant({}, False, _W, 1, False),
     'step1': Variant({}, False, 1, 1, False),
     'events': Variant({}, True, 1, 1, False),
@@ -158,7 +158,7 @@ def _children() -> dict[str, int]:
             if arg.startswith(b'__node:='):
                 out[arg[8:].decode()] = int(entry.name)
             elif arg.endswith(b'/container'):
-                out['cosim'] = int(entry.name)
+                out[graph.COMPOSED_PROCESS] = int(entry.name)
     return out
 
 

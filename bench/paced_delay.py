@@ -61,11 +61,11 @@ def main() -> int:
     print(f'wall-clock relay, delay {relay.DELAY_S * 1e3:g} ms, {args.measure_s:g} s measured')
     for d in directions.values():
         window = ~d.startup
-        got = d.node_arrival >= 0
-        rows = [('node', d.node_delay_s[window[got]])]
+        rows = [('node', d.node_delay_s[window])]
         if not args.node_probe_only:
             rows += [('callback', d.delay_s[window]), ('middleware', d.middleware_delay_s[window])]
         for label, delay in rows:
+            delay = delay[~np.isnan(delay)]  # the node probe may have missed a sample
             error_ms = np.abs(delay - relay.DELAY_S) * 1e3
             p50, p90, p99 = np.percentile(error_ms, [50, 90, 99])
             print(

@@ -76,9 +76,10 @@ class Direction:
 
     @property
     def node_delay_s(self) -> np.ndarray:
-        """``arrival at the events-executor probe - stamp`` of the samples it got [s]."""
+        """``arrival at the events-executor probe - stamp`` of every sample [s] (NaN where
+        that probe did not get it)."""
         got = self.node_arrival >= 0
-        return (self.node_arrival[got] - self.stamp[got]) * 1e-9
+        return np.where(got, (self.node_arrival - self.stamp) * 1e-9, np.nan)
 
     @property
     def middleware_delay_s(self) -> np.ndarray:
@@ -126,7 +127,8 @@ def run_relay(
     params = _wall_clock_parameters(tmp_path)
     out = tmp_path / 'probe.jsonl'
     ready = tmp_path / 'ready'
-    node_out = tmp_path / 'node_probe.jsonl' if info_probe else out
+    node_out = tmp_path / 'node_probe.jsonl'
+    in_topics = [f'{t}:{k}' for t, (k, _) in IN_TOPICS.items()]
     with np_.Processes(env, tmp_path / 'logs') as procs:
         if info_probe:
             procs.script(
@@ -136,7 +138,7 @@ def run_relay(
                 str(node_out),
                 '--executor',
                 'events',
-                *(f'{t}:{k}' for t, (k, _) in IN_TOPICS.items()),
+                *in_topics,
             )
         procs.script(
             'probe',
@@ -147,7 +149,7 @@ def run_relay(
             str(ready),
             '--executor',
             'single' if info_probe else 'events',
-            *(f'{t}:{k}' for t, (k, _) in IN_TOPICS.items()),
+            *in_topics,
             '/link/statistics:fcev_msgs/msg/LinkStatistics',
         )
         for node, (package, exe) in NODES.items():
@@ -180,7 +182,7 @@ def run_relay(
         if info_probe:
             procs.stop('node_probe')
     lines = np_.read_lines(out)
-    node_lines = np_.read_lines(node_out)
+    node_lines = np_.read_lines(node_out) if info_probe else lines
     directions = {}
     for topic, (_, direction) in IN_TOPICS.items():
         items = [m for m in lines if m['topic'] == topic]

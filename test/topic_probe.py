@@ -24,9 +24,10 @@ from pathlib import Path
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+
+from fcev_common.entry import EXECUTORS, make_executor
 
 PROFILE = QoSProfile(
     depth=1000, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE
@@ -62,7 +63,7 @@ def main() -> int:
     parser.add_argument('topics', nargs='+', help='TOPIC:PKG/msg/TYPE')
     parser.add_argument('--out', required=True)
     parser.add_argument('--ready', default='')
-    parser.add_argument('--executor', choices=('single', 'events'), default='single')
+    parser.add_argument('--executor', choices=sorted(EXECUTORS), default='single')
     args = parser.parse_args()
     events = args.executor == 'events'
     rclpy.init()
@@ -101,7 +102,7 @@ def main() -> int:
 
     if args.ready:
         ready_timer = node.create_timer(0.05, check_ready)
-    spin(node, out, executor=EventsExecutor() if events else None)
+    spin(node, out, executor=make_executor(args.executor) if events else None)
     return 0
 
 

@@ -63,11 +63,13 @@ from .rigs import add_rig_parameters, rig_nodes
 
 __all__ = [
     'COMPOSED',
+    'COMPOSED_PROCESS',
     'GRAPH_TOPICS',
     'NODES',
     'GraphRun',
     'GraphError',
     'LOOKAHEAD_STEPS',
+    'RECORDER_REPORT_STEPS',
     'check_namespace',
     'executable',
     'node_parameters',
@@ -100,6 +102,8 @@ NODES = {
 }
 #: Nodes that a composed (lock-step) run starts in one container process, ``cosim``.
 COMPOSED = ('site1', 'site2', 'delay_relay', 'observer_site1', 'observer_site2')
+#: Name of that process (in :func:`process_commands`, :attr:`GraphRun.cpu_s`).
+COMPOSED_PROCESS = 'cosim'
 #: Paced mode: wall time the nodes keep running after the clock's last tick [s] (a
 #: 200 s run at a load average of 9 on 2 cores ended 1.5 s behind the clock).
 PACED_DRAIN_S = 5.0
@@ -107,6 +111,9 @@ STEPPING = ('site1', 'site2', 'delay_relay', 'observer_site1', 'observer_site2',
 #: Lock-step: steps the nodes may run ahead of the slowest one (the clock's
 #: ``lookahead_steps``): one ``/clock`` per 10 steps instead of one per step, the same bag.
 LOOKAHEAD_STEPS = 20
+#: Lock-step: the recorder's ``report_period_steps``. Its reports only move the clock's
+#: horizon, which moves by ``LOOKAHEAD_STEPS // 2`` at a time.
+RECORDER_REPORT_STEPS = max(1, LOOKAHEAD_STEPS // 2)
 
 
 class GraphError(FcevBringupError):
@@ -233,8 +240,7 @@ def node_parameters(
             'decimate_period_s': experiment.recording_period_s,
             'decimated_topics': list(DECIMATED_TOPICS),
             'stepping_nodes': [n for n in STEPPING if n != 'recorder'],
-            # its reports only move the clock's horizon, by LOOKAHEAD_STEPS // 2 at a time
-            'report_period_steps': max(1, LOOKAHEAD_STEPS // 2) if lockstep else 1,
+            'report_period_steps': RECORDER_REPORT_STEPS if lockstep else 1,
         },
         'clock': {
             'mode': mode,
@@ -444,7 +450,7 @@ def process_commands(
         file = str(cfg_dir / f'{node}.yaml')
         if compose and node in COMPOSED:
             if not specs:
-                out['cosim'] = []  # filled below, at the place of the first composed node
+                out[COMPOSED_PROCESS] = []  # filled below, at the first composed node's place
             specs.append(f'{node}={package}/{exe}')
             files += ['--params-file', file]
         else:
@@ -456,7 +462,7 @@ def process_commands(
                 file,
             ]
     if specs:
-        out['cosim'] = [
+        out[COMPOSED_PROCESS] = [
             executable('fcev_bringup', 'container'),
             *specs,
             '--ros-args',
