@@ -13,6 +13,9 @@ VENV_STAMP := $(VENV)/.fcev-ready
 BUILD_STAMP := install/.fcev-built
 SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' 2>/dev/null)
 RUN := tools/run
+# Test workers (pytest-xdist): the real-time runs mostly wait on the clock, so more
+# workers than cores overlap them (see conftest.py for the schedule).
+TEST_WORKERS ?= 4
 
 .PHONY: all venv build system test demo bench lock clean distclean
 
@@ -33,7 +36,7 @@ system:
 	tools/setup_system.sh
 
 test: system $(BUILD_STAMP)
-	$(RUN) python -m pytest $(PYTEST_ARGS)
+	$(RUN) python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder $(PYTEST_ARGS)
 
 demo: system $(BUILD_STAMP)
 	$(RUN) python tools/demo.py

@@ -16,6 +16,10 @@ import time
 from pathlib import Path
 
 import node_processes as np_
+import pytest
+
+#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
+pytestmark = pytest.mark.realtime(11)
 
 REPORT_PERIOD_S = 0.25
 TIMEOUT_S = 1.5  # link timeout: a loaded machine's stalls of the genuine stream stay below

@@ -25,6 +25,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
+pytestmark = pytest.mark.realtime(28)
+
 _spec = importlib.util.spec_from_file_location(
     'relay_delay', Path(__file__).with_name('relay_delay.py')
 )

@@ -24,6 +24,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
+pytestmark = pytest.mark.realtime(60)
+
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / 'README.md', *sorted((ROOT / 'docs').glob('*.md'))]
 SHELL_BLOCK = re.compile(r'^```(?:sh|bash|console)\n(.*?)^```', re.S | re.M)

@@ -160,6 +160,7 @@ def test_clean_stop_keeps_every_message_up_to_the_signal(tmp_path, ros_env, sig)
     assert not [p for p in run['bag'].iterdir() if p.name.startswith('.')]
 
 
+@pytest.mark.realtime(24)
 def test_sigkill_loses_at_most_one_flush_period(tmp_path, ros_env):
     run = _record(tmp_path, ros_env, signal.SIGKILL, f'split_duration_s:={SPLIT_S}')
     assert run['code'] == -signal.SIGKILL

@@ -24,6 +24,9 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
+#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
+pytestmark = pytest.mark.realtime(26)
+
 _spec = importlib.util.spec_from_file_location(
     'rig_harness', Path(__file__).with_name('rig_harness.py')
 )

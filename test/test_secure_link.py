@@ -47,6 +47,9 @@ from numpy.testing import assert_allclose
 
 from fcev_bringup.netns import TwoHosts, preflight
 
+#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
+pytestmark = pytest.mark.realtime(85)
+
 
 def _missing() -> str | None:
     reason = preflight()
@@ -161,7 +164,7 @@ print(json.dumps({"genuine": genuine, "selftest": own["selftest"], "forged": seq
 '''
 
 
-@pytest.fixture(scope='module')
+@pytest.fixture(scope='session')  # cheap: built by every worker that needs it
 def keys(tmp_path_factory):
     """Both sites' key pairs, made by ``fcev keys``."""
     from fcev_bringup.cli import main
@@ -318,6 +321,8 @@ def test_the_tunnel_adds_little_to_the_link_delay(probe_delays):
 # -- the 250 ms run over the secured link ------------------------------------------------
 
 
+# Through the secured run with the outsider and the packet captures [s].
+@pytest.mark.realtime(155)
 @pytest.mark.parametrize(
     ('in_topic', 'out_topic'),
     [

@@ -37,6 +37,9 @@ from numpy.testing import assert_allclose
 
 from fcev_bringup.twohost import TwoHosts, preflight, run_two_hosts
 
+#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
+pytestmark = pytest.mark.realtime(76)
+
 _REASON = preflight()
 if _REASON is not None:
     pytest.skip(f'two-host harness unavailable: {_REASON}', allow_module_level=True)
@@ -227,6 +230,8 @@ def replayed(wltc_run, tmp_path_factory):
     return simulate(replay_experiment(experiment, run, result.bag, link_dir))
 
 
+# Through wltc_run: the 300 s WLTC across the link, with start-up [s].
+@pytest.mark.realtime(340)
 @pytest.mark.parametrize(
     ('in_topic', 'out_topic'),
     [

@@ -43,6 +43,9 @@ from fcev_site2.motor import motors_power
 from fcev_site2.params import MotorParams, Site2Params
 from fcev_site2.site import STATE_MOTOR_ELECTRICAL_ENERGY
 
+#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
+pytestmark = pytest.mark.realtime(75)
+
 _REASON = preflight()
 if _REASON is not None:
     pytest.skip(f'two-host harness unavailable: {_REASON}', allow_module_level=True)

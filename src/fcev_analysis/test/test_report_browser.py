@@ -25,6 +25,9 @@ from PIL import Image
 
 from fcev_analysis.findings import ENERGY_REL_TOL, SOC_ABS_TOL
 
+#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
+pytestmark = pytest.mark.realtime(11)
+
 ROOT = Path(__file__).resolve().parents[3]
 PAPER = ROOT / 'src/fcev_bringup/config/experiments/paper.yaml'
 CHROMIUM = Path('/usr/bin/chromium')

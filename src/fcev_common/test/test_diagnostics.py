@@ -46,6 +46,9 @@ from fcev_observer.compensators import make_compensator
 from fcev_observer.link import Channel, delivery_order
 from fcev_observer.link_statistics import link_statistics
 
+#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
+pytestmark = pytest.mark.realtime(15)
+
 DOC = {
     'cycle': {'name': 'wltc_class3b', 'start_s': 589.0, 'end_s': 597.0},
     'step_s': 0.01,
