@@ -15,7 +15,7 @@ SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*
 RUN := tools/run
 # Test workers (pytest-xdist): the real-time runs mostly wait on the clock, so more
 # workers than cores overlap them (see conftest.py for the schedule).
-TEST_WORKERS ?= 4
+TEST_WORKERS ?= 3
 
 .PHONY: all venv build system test demo bench lock clean distclean
 

@@ -8,8 +8,8 @@ manifest is rewritten after every finished run. Where the batches run:
 
 - one batch (``jobs = 1``): in this process;
 - several, on this host: Dask's local process scheduler (``dask.multiprocessing.get``)
-  over forked worker processes, which inherit the compiled time loop and report their
-  progress events through a queue;
+  over worker processes forked from a fork server that has imported the engine, which
+  report their progress events through a queue;
 - on a Dask cluster (``scheduler='tcp://HOST:PORT'``), or on a ``distributed.LocalCluster``
   of ``jobs`` workers for a sweep of more than :data:`CLUSTER_RUNS` runs: tasks of at most
   :data:`CLUSTER_BATCH` runs; progress events through a ``distributed.Queue``, finished
@@ -307,12 +307,18 @@ def _run_local(
     out: Path,
     handle: Callable[[_Event], None],
 ) -> None:
-    """Dask's local process scheduler, one forked worker per batch; events to ``handle``.
+    """Dask's local process scheduler, one worker process per batch; events to ``handle``.
 
+    The workers are forked from a fork server (which imports this module once), not from
+    this process: a child forked from a process that runs threads (DDS, Dask, a test
+    process that used rclpy) inherits their locks and objects in whatever state they
+    were; in the parallel test suite such workers died. A script that calls this needs
+    the ``if __name__ == '__main__':`` guard, as for any non-fork start method.
     The Dask graph is computed in a thread; this thread reads the workers' progress
     events meanwhile, and it is the one Ctrl-C interrupts.
     """
-    ctx = multiprocessing.get_context('fork')
+    ctx = multiprocessing.get_context('forkserver')
+    ctx.set_forkserver_preload([__name__])
     queue = ctx.Queue()
     expected = sum(len(b) for b in batches)
     finished = []
