@@ -13,9 +13,10 @@ VENV_STAMP := $(VENV)/.fcev-ready
 BUILD_STAMP := install/.fcev-built
 SRC_FILES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' 2>/dev/null)
 RUN := tools/run
-# Test workers (pytest-xdist): the real-time runs mostly wait on the clock, so more
-# workers than cores overlap them (see conftest.py for the schedule).
-TEST_WORKERS ?= 3
+# Test workers (pytest-xdist; the schedule is in conftest.py): one per core. A real-time
+# two-host run takes about one core; with 3 or 4 workers on 2 cores the load average
+# reached 10-20 and the timing of the two-host and secured runs failed.
+TEST_WORKERS ?= 2
 
 .PHONY: all venv build system test demo bench lock clean distclean
 

@@ -126,7 +126,7 @@ def _wall_s(group: list[pytest.Item]) -> float:
 @pytest.hookimpl(trylast=True)
 def pytest_collection_modifyitems(config, items):
     """In a parallel run: one ``xdist_group`` per group of shared fixtures, long ones first."""
-    if 'PYTEST_XDIST_WORKER' not in os.environ:
+    if not hasattr(config, 'workerinput'):  # not a pytest-xdist worker
         return
     groups = _groups(items)
     # Real-time groups first, longest first; then the largest groups; else collection order.

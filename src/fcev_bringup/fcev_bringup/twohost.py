@@ -22,10 +22,12 @@ The namespaces, the link and the processes in them are :mod:`fcev_bringup.netns`
 out; root is needed); this module runs the FCEV graph on them.
 
 In each namespace the graph is: ``site<i>``, ``observer`` (``site: site<i>``) and
-``recorder``, on the wall clock (``use_sim_time: false``, ``lockstep: false``), all
-given one start time (``start_time_s``) so that both sites step on the same time grid
-from the same instant. The site consumes the observer's estimate (``input_topic:
-/site<i>/coupling/estimate``); the observer, and the site's link-health monitor, read the
+``recorder``, the site and the observer in one container process (``site<i>``; see
+``docs/design.md``, "Processes: one per node, or composed"), on the wall clock
+(``use_sim_time: false``, ``lockstep: false``), all given one start time
+(``start_time_s``) so that both sites step on the same time grid from the same instant.
+The site consumes the observer's estimate (``input_topic: /site<i>/coupling/estimate``);
+the observer, and the site's link-health monitor, read the
 other site's outgoing topic as it arrives over the link
 (``/site<i>/coupling/in:=/site<j>/coupling/out``). Each recorder writes the topics of its
 own site and the remote outgoing topic as received there; :func:`merge_site_bags` puts
@@ -227,6 +229,7 @@ def run_two_hosts(
     secure: Path | None = None,
     outsider: Sequence[str] | None = None,
     capture: bool = False,
+    compose: bool = True,
 ) -> TwoHostRun:
     """Run ``run`` with each site on its own emulated host, the link delaying the packets.
 
@@ -272,6 +275,10 @@ def run_two_hosts(
     capture : bool
         With ``secure``: capture the frames at the delay line and the packets on site 1's
         tunnel interface (``<work>/capture_link.bin``, ``capture_tunnel.bin``).
+    compose : bool
+        Run each host's site and observer in one container process (``site<i>``, as
+        ``fcev_bringup container``); False gives each its own process. The recorder and
+        the rigs keep their own processes either way.
 
     Returns
     -------
@@ -341,25 +348,26 @@ def run_two_hosts(
 
         def launch(
             site: str,
-            node: str,
-            package: str,
-            exe: str,
-            params: Mapping[str, Any],
+            process: str,
+            nodes: Mapping[str, tuple[str, str]],
             remaps: Sequence[str],
         ) -> None:
-            file = work / f'{node}.yaml'
-            _write_params(file, node, params)
-            cmd = [
-                executable(package, exe),
-                '--ros-args',
-                '-r',
-                f'__node:={node}',
-                '--params-file',
-                str(file),
-            ]
+            """One process named ``process`` on ``site``'s host running ``nodes`` (node
+            name -> package, executable), several through the container."""
+            files = []
+            for node in nodes:
+                files += ['--params-file', str(work / f'{node}.yaml')]
+                _write_params(work / f'{node}.yaml', node, params[site][node])
+            if len(nodes) == 1:
+                ((node, (package, exe)),) = nodes.items()
+                head = [executable(package, exe), '--ros-args', '-r', f'__node:={node}']
+            else:
+                specs = [f'{node}={package}/{exe}' for node, (package, exe) in nodes.items()]
+                head = [executable('fcev_bringup', 'container'), *specs, '--ros-args']
+            cmd = [*head, *files]
             for remap in remaps:
                 cmd += ['-r', remap]
-            hosts.start(site, node, cmd, hosts.environment(site, base))
+            hosts.start(site, process, cmd, hosts.environment(site, base))
 
         params = {
             site: site_parameters(
@@ -372,20 +380,16 @@ def run_two_hosts(
                 f'{relative(site_topics(site).incoming)}:='
                 f'{relative(site_topics(_OTHER[site]).out)}',
             )
-            launch(
-                site, f'recorder_{site}', *NODES['recorder'], params[site][f'recorder_{site}'], ()
-            )
-            for node, (package, exe) in rig_nodes(experiment.rigs).items():
+            launch(site, f'recorder_{site}', {f'recorder_{site}': NODES['recorder']}, ())
+            for node, package_exe in rig_nodes(experiment.rigs).items():
                 if node in params[site]:  # the bench at its own lab, before the site
-                    launch(site, node, package, exe, params[site][node], ())
-            launch(
-                site,
-                f'observer_{site}',
-                *NODES[f'observer_{site}'],
-                params[site][f'observer_{site}'],
-                remote,
-            )
-            launch(site, site, *NODES[site], params[site][site], remote)
+                    launch(site, node, {node: package_exe}, ())
+            stepping = {f'observer_{site}': NODES[f'observer_{site}'], site: NODES[site]}
+            if compose:
+                launch(site, site, stepping, remote)
+            else:
+                for node, package_exe in stepping.items():
+                    launch(site, node, {node: package_exe}, remote)
         calls = []
         for i, (at_s, site, action) in enumerate(estop):
             calls.append(work / f'estop_{i}_{action}_{site}.log')
