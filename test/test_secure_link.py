@@ -632,7 +632,10 @@ def test_a_cut_of_the_secured_link_is_detected_and_recovered_as_on_the_plain_lin
         f'up again {back_s - restore_s:.3f} s after the link returned'
     )
     assert -DT - 0.003 <= silent_since - cut_s - DELAY_S <= 0.03
-    assert TIMEOUT_S - 0.005 < down_since - silent_since <= TIMEOUT_S + DT + 1e-6
+    # The check of step k runs at t_k plus the step's lateness and records t_k: the
+    # recorded silence falls short of the timeout by that lateness (up to 7.4 ms seen
+    # with two test workers on 2 cores), never by a whole step.
+    assert TIMEOUT_S - DT < down_since - silent_since <= TIMEOUT_S + DT + 1e-6
     assert int(_value(errors[-1][1], 'outages')) == 1
     assert DELAY_S + RESUME_S - 0.02 <= back_s - restore_s <= RECOVERY_MAX_S
     # every coupling sample arrives, the ones sent during the cut after it (retransmitted)

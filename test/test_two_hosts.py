@@ -446,7 +446,10 @@ def test_link_cut_is_detected_within_the_timeout_plus_one_step(cut_run, site):
     # detection: the safe state is in force from a step no later than the timeout plus one
     # step (down_since is that step's time; the silence is judged on the clock, which runs
     # a wake-up latency ahead of the step time)
-    assert TIMEOUT_S - 0.005 < down_since - silent_since <= TIMEOUT_S + DT + 1e-6
+    # The check of step k runs at t_k plus the step's lateness and records t_k: the
+    # recorded silence falls short of the timeout by that lateness (up to 7.4 ms seen
+    # with two test workers on 2 cores), never by a whole step.
+    assert TIMEOUT_S - DT < down_since - silent_since <= TIMEOUT_S + DT + 1e-6
     assert int(_value(errors[-1][1], 'outages')) == 1
     # recovery: OK again, after the samples have flowed for the resume time
     ok_after = [(t, s) for t, s in diags if t > errors[-1][0] and s.level != ERROR]
