@@ -27,9 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 RECORD = """
 import json, os, time
 
-def record(log, test, instance=None):
-    from conftest import _ros_env
-    env = _ros_env(log.parent / 'ros_log')
+def record(log, env, test, instance=None):
     with log.open('a') as f:
         f.write(json.dumps({'test': test, 'worker': os.environ['PYTEST_XDIST_WORKER'],
                             'instance': instance, 'domain': int(env['ROS_DOMAIN_ID']),
@@ -51,12 +49,12 @@ def per_param(request):
     return f'{request.param}-{os.getpid()}-{id(object())}'
 
 @pytest.mark.parametrize('i', range(4))
-def test_uses_the_shared_fixture(expensive, i):
-    record(LOG, f'shared{i}', expensive)
+def test_uses_the_shared_fixture(expensive, ros_env, i):
+    record(LOG, ros_env, f'shared{i}', expensive)
 
 @pytest.mark.parametrize('i', range(3))
-def test_uses_the_parametrised_fixture(per_param, i):
-    record(LOG, f'param{i}', per_param)
+def test_uses_the_parametrised_fixture(per_param, ros_env, i):
+    record(LOG, ros_env, f'param{i}', per_param)
 """
 
 LONE = """
@@ -66,8 +64,8 @@ from pathlib import Path
 LOG = Path(os.environ['SCHEDULE_LOG'])
 
 @pytest.mark.parametrize('i', range(8))
-def test_alone(i):
-    record(LOG, f'alone{i}')
+def test_alone(ros_env, i):
+    record(LOG, ros_env, f'alone{i}')
     time.sleep(0.2)
 """
 
@@ -78,8 +76,8 @@ from pathlib import Path
 LOG = Path(os.environ['SCHEDULE_LOG'])
 
 @pytest.mark.realtime(100)
-def test_starts_a_long_run():
-    record(LOG, 'realtime')
+def test_starts_a_long_run(ros_env):
+    record(LOG, ros_env, 'realtime')
 """
 
 
