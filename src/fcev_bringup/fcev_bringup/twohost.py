@@ -27,12 +27,12 @@ In each namespace the graph is: ``site<i>``, ``observer`` (``site: site<i>``) an
 (``use_sim_time: false``, ``lockstep: false``), all given one start time
 (``start_time_s``) so that both sites step on the same time grid from the same instant.
 The site consumes the observer's estimate (``input_topic: /site<i>/coupling/estimate``);
-the observer, and the site's link-health monitor, read the
-other site's outgoing topic as it arrives over the link
-(``/site<i>/coupling/in:=/site<j>/coupling/out``). Each recorder writes the topics of its
-own site and the remote outgoing topic as received there; :func:`merge_site_bags` puts
-them into one bag of the standard layout (``docs/design.md``), the received samples
-under ``/site<i>/coupling/in`` with their arrival times as log times.
+the observer, and the site's link-health monitor, read the other site's outgoing topic
+as it arrives over the link (``/site<i>/coupling/in:=/site<j>/coupling/out``). Each
+recorder writes the topics of its own site and the remote outgoing topic as received
+there; :func:`merge_site_bags` puts them into one bag of the standard layout
+(``docs/design.md``), the received samples under ``/site<i>/coupling/in`` with their
+arrival times as log times.
 
 A component the experiment names as a rig (its ``rigs`` section, :mod:`fcev_bringup.rigs`)
 runs as an ``fcev_rig`` process (``rig_<component>``) in the namespace of the site that
