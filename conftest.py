@@ -74,7 +74,8 @@ def pytest_configure(config):
     config.addinivalue_line(
         'markers',
         'realtime(seconds): the test (or its module) starts a real-time run of about this '
-        'many seconds of wall time; parallel runs send such groups first, longest first',
+        'many seconds of wall time; parallel runs send such groups first, longest first '
+        '(a scheduling hint, not a time limit)',
     )
 
 

@@ -18,7 +18,6 @@ from pathlib import Path
 import node_processes as np_
 import pytest
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(11)
 
 REPORT_PERIOD_S = 0.25

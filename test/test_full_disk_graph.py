@@ -46,7 +46,6 @@ from fcev_common.contract import COUPLING_STATUS, site_topics
 from fcev_site1.site1_node import PARAMETERS as P1
 from fcev_site2.site2_node import PARAMETERS as P2
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(14)
 
 NS = np_.NS

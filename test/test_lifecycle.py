@@ -25,7 +25,6 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(16)
 
 DT_NS = 10_000_000

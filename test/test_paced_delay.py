@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(28)
 
 _spec = importlib.util.spec_from_file_location(

@@ -55,7 +55,6 @@ from fcev_common.lockstep import ns_to_time
 from fcev_msgs.msg import Site1Coupling
 from fcev_site2.site2_node import Site2Node
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(41)
 
 MS = 1_000_000

@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(60)
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import pytest
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(51)
 
 _spec = importlib.util.spec_from_file_location(

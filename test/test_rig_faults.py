@@ -24,7 +24,6 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(26)
 
 _spec = importlib.util.spec_from_file_location(

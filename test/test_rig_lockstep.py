@@ -28,7 +28,6 @@ from rosbags.highlevel import AnyReader
 
 from fcev_common.contract import STATES, site_topics
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(11)
 
 #: The sites' model states and coupling outputs (the contract's names).

@@ -48,7 +48,6 @@ from fcev_site1.fuel_cell import steady_state_current_a
 from fcev_site2.motor import motors_power
 from fcev_site2.params import MotorParams, Site2Params
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(53)
 
 RUN = 'd400_sliding_l0.5'

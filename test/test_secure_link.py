@@ -47,7 +47,6 @@ from numpy.testing import assert_allclose
 
 from fcev_bringup.netns import TwoHosts, preflight
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(85)
 
 

@@ -37,7 +37,6 @@ from numpy.testing import assert_allclose
 
 from fcev_bringup.twohost import TwoHosts, preflight, run_two_hosts
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(76)
 
 _REASON = preflight()

@@ -43,7 +43,6 @@ from fcev_site2.motor import motors_power
 from fcev_site2.params import MotorParams, Site2Params
 from fcev_site2.site import STATE_MOTOR_ELECTRICAL_ENERGY
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(75)
 
 _REASON = preflight()

@@ -28,7 +28,6 @@ from fcev_analysis.report import NO_TRACES
 from fcev_bringup.engine import run_experiment
 from fcev_bringup.experiment import REFERENCE_ID, parse_experiment
 
-#: Wall time of the longest run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(10)
 
 SEEDS = 4

@@ -25,7 +25,6 @@ from PIL import Image
 
 from fcev_analysis.findings import ENERGY_REL_TOL, SOC_ABS_TOL
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(11)
 
 ROOT = Path(__file__).resolve().parents[3]

@@ -46,7 +46,6 @@ from fcev_observer.compensators import make_compensator
 from fcev_observer.link import Channel, delivery_order
 from fcev_observer.link_statistics import link_statistics
 
-#: Wall time of the longest real-time run a test here starts [s] (scheduling hint).
 pytestmark = pytest.mark.realtime(15)
 
 DOC = {
